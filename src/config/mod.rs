@@ -1,0 +1,853 @@
+//! Configuration: the TOML file, `--set` overrides, and the validated [`Config`].
+//!
+//! Loading goes through three steps, as in vector: the text is parsed into a TOML document
+//! and the `--set key.path=value` overrides are applied to it ([`overrides`]); the document is
+//! deserialized into [`raw::RawConfig`] (every table `deny_unknown_fields`, errors carry the
+//! key path and the line); and [`Config::compile`] checks every value and reports *all*
+//! problems at once, each with its key path, the offending value and its unit.
+
+pub mod overrides;
+pub mod raw;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use crate::core::kinematics::Geometry;
+use raw::{RawConfig, ScalarOrList};
+
+/// One problem in a config, named by its key path.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ConfigProblem {
+    pub key: String,
+    pub message: String,
+}
+
+impl fmt::Display for ConfigProblem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.key, self.message)
+    }
+}
+
+/// Every problem found while compiling a config.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub struct ConfigProblems(pub Vec<ConfigProblem>);
+
+impl fmt::Display for ConfigProblems {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, p) in self.0.iter().enumerate() {
+            if i > 0 {
+                writeln!(f)?;
+            }
+            write!(f, "{p}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Why a config file could not be loaded.
+#[derive(Debug, Error)]
+pub enum LoadError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}:{column}: {message}")]
+    Syntax {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{path}:{line}: key `{key}`: {message}")]
+    Key {
+        path: PathBuf,
+        line: usize,
+        key: String,
+        message: String,
+    },
+    #[error("--set {arg}: {message}")]
+    Override { arg: String, message: String },
+    #[error("{path}: {count} problem(s):\n{problems}", count = problems.0.len())]
+    Invalid {
+        path: PathBuf,
+        problems: ConfigProblems,
+    },
+}
+
+/// What a channel measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelKind {
+    CylinderPressure,
+    ManifoldPressure,
+    ReferencePressure,
+    Torque,
+    Temperature,
+    Speed,
+}
+
+impl ChannelKind {
+    fn parse(s: &str) -> Option<(Self, &'static str)> {
+        Some(match s {
+            "cylinder_pressure" => (Self::CylinderPressure, "bar"),
+            "manifold_pressure" => (Self::ManifoldPressure, "bar"),
+            "reference_pressure" => (Self::ReferencePressure, "bar"),
+            "torque" => (Self::Torque, "nm"),
+            "temperature" => (Self::Temperature, "c"),
+            "speed" => (Self::Speed, "rpm"),
+            _ => return None,
+        })
+    }
+}
+
+/// A measured channel: raw value * gain + offset gives the engineering unit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channel {
+    pub name: String,
+    pub kind: ChannelKind,
+    pub cylinder: Option<u32>,
+    pub gain: f64,
+    pub offset: f64,
+    pub range: Option<[f64; 2]>,
+}
+
+/// Engine layout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Engine {
+    pub geometry: Geometry,
+    pub cylinders: u32,
+    pub firing_order: Vec<u32>,
+    /// Firing TDC of cylinder `k` (index `k - 1`) in cylinder 1's crank angle (deg).
+    pub tdc_phase_deg: Vec<f64>,
+}
+
+impl Engine {
+    /// Swept volume of all cylinders (m^3).
+    pub fn displacement_total_m3(&self) -> f64 {
+        self.geometry.displacement_m3() * self.cylinders as f64
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    Cam,
+    Pressure,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Encoder {
+    pub ppr: u32,
+    /// Edges per crankshaft revolution.
+    pub edges_per_rev: u32,
+    /// Crank angle between two edges (deg).
+    pub step_deg: f64,
+    pub index_deg: f64,
+    pub phase: Phase,
+    pub cam_deg: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cutoff {
+    Hz(f64),
+    Orders(f64),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FilterSpec {
+    pub order: u32,
+    pub cutoff: Cutoff,
+    pub redesign_tolerance_pct: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TdcMethod {
+    Static,
+    LossAngle,
+    ModelFit,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TdcSpec {
+    pub method: TdcMethod,
+    /// Static offset per cylinder (index `k - 1`), deg; the prior of the automatic methods.
+    pub offset_deg: Vec<f64>,
+    pub loss_angle_deg: f64,
+    pub window_cycles: u32,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pegging {
+    None,
+    /// Cylinder pressure equals the manifold pressure, averaged over the window.
+    Manifold {
+        window_deg: [f64; 2],
+    },
+    /// Cylinder pressure equals an absolute reference sensor, averaged over the window.
+    /// `channels[k - 1]` is the reference channel of cylinder k.
+    Reference {
+        window_deg: [f64; 2],
+        channels: Vec<u16>,
+    },
+    /// Two points on the compression stroke follow p V^n = const with the given n.
+    Polytropic {
+        angles_deg: [f64; 2],
+        n: f64,
+    },
+    /// A least-squares fit of p + c = K V^-n (n, c and K free) over the window.
+    LeastSquares {
+        window_deg: [f64; 2],
+    },
+    /// The pressure at `deg` is `bar`.
+    Fixed {
+        bar: f64,
+        deg: f64,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrictionSpec {
+    pub torque_channel: Option<u16>,
+    /// +1 when the flange reads positive for engine-delivered torque, -1 otherwise.
+    pub flange_sign: f64,
+    pub flange_accuracy_class_pct: f64,
+    pub flange_nominal_nm: f64,
+    pub window_cycles: u32,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CycleSpec {
+    pub start_deg: f64,
+    pub n_comp_window_deg: [f64; 2],
+    pub n_exp_window_deg: [f64; 2],
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Limits {
+    pub pressure_min_bar: f64,
+    pub pressure_max_bar: f64,
+    pub speed_min_rpm: f64,
+}
+
+/// A validated configuration. Every value in it has been checked.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// The effective raw config (after overrides), for metadata and `--print`.
+    pub raw: RawConfig,
+    pub engine: Engine,
+    pub encoder: Encoder,
+    pub channels: Vec<Channel>,
+    pub filter: Option<FilterSpec>,
+    pub tdc: TdcSpec,
+    pub pegging: Pegging,
+    pub friction: FrictionSpec,
+    pub cycle: CycleSpec,
+    pub limits: Limits,
+    pub sim: crate::sim::SimParams,
+}
+
+struct Problems(Vec<ConfigProblem>);
+
+impl Problems {
+    fn push(&mut self, key: impl Into<String>, message: impl Into<String>) {
+        self.0.push(ConfigProblem {
+            key: key.into(),
+            message: message.into(),
+        });
+    }
+    fn positive(&mut self, key: &str, v: f64, unit: &str) {
+        if !(v.is_finite() && v > 0.0) {
+            self.push(key, format!("= {v}: must be a positive number of {unit}"));
+        }
+    }
+}
+
+impl Config {
+    /// Reads, overrides and compiles a config file.
+    pub fn load(path: &Path, sets: &[String]) -> Result<Config, LoadError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path, sets)
+    }
+
+    /// Parses, overrides and compiles config text; `path` is used in messages.
+    pub fn from_toml_str(text: &str, path: &Path, sets: &[String]) -> Result<Config, LoadError> {
+        let raw = overrides::parse_with_overrides(text, path, sets)?;
+        Config::compile(raw).map_err(|problems| LoadError::Invalid {
+            path: path.to_owned(),
+            problems,
+        })
+    }
+
+    /// Checks every value of a raw config and reports all problems at once.
+    pub fn compile(raw: RawConfig) -> Result<Config, ConfigProblems> {
+        let mut p = Problems(Vec::new());
+
+        // Engine.
+        let e = &raw.engine;
+        if e.strokes != 4 {
+            p.push(
+                "engine.strokes",
+                format!("= {}: only four-stroke engines are supported", e.strokes),
+            );
+        }
+        if e.cylinders == 0 || e.cylinders > 24 {
+            p.push(
+                "engine.cylinders",
+                format!("= {}: must be between 1 and 24", e.cylinders),
+            );
+        }
+        p.positive("engine.bore_mm", e.bore_mm, "mm");
+        p.positive("engine.stroke_mm", e.stroke_mm, "mm");
+        let r_mm = e.stroke_mm / 2.0;
+        if !(e.conrod_mm.is_finite() && e.conrod_mm > r_mm + e.pin_offset_mm.abs()) {
+            p.push(
+                "engine.conrod_mm",
+                format!(
+                    "= {}: must exceed the crank radius {} mm{}",
+                    e.conrod_mm,
+                    r_mm,
+                    if e.pin_offset_mm != 0.0 {
+                        format!(" plus the pin offset {} mm", e.pin_offset_mm.abs())
+                    } else {
+                        String::new()
+                    }
+                ),
+            );
+        }
+        if !(e.compression_ratio.is_finite() && e.compression_ratio > 1.0) {
+            p.push(
+                "engine.compression_ratio",
+                format!("= {}: must be greater than 1", e.compression_ratio),
+            );
+        }
+        if !e.pin_offset_mm.is_finite() {
+            p.push("engine.pin_offset_mm", "must be a finite number of mm");
+        }
+        let geometry = Geometry::new(
+            e.bore_mm,
+            e.stroke_mm,
+            e.conrod_mm,
+            e.pin_offset_mm,
+            e.compression_ratio,
+        );
+        let n_cyl = e.cylinders.clamp(1, 24);
+        let firing_order = e
+            .firing_order
+            .clone()
+            .unwrap_or_else(|| (1..=n_cyl).collect());
+        {
+            let mut sorted = firing_order.clone();
+            sorted.sort_unstable();
+            if sorted != (1..=e.cylinders).collect::<Vec<_>>() {
+                p.push(
+                    "engine.firing_order",
+                    format!(
+                        "= {firing_order:?}: must name each of the {} cylinders once",
+                        e.cylinders
+                    ),
+                );
+            }
+        }
+        let firing_angles: Vec<f64> = match &e.firing_angles_deg {
+            Some(a) => {
+                if a.len() != firing_order.len() {
+                    p.push(
+                        "engine.firing_angles_deg",
+                        format!(
+                            "has {} entries: must have one per cylinder ({})",
+                            a.len(),
+                            firing_order.len()
+                        ),
+                    );
+                }
+                if a.first().copied().unwrap_or(0.0) != 0.0
+                    || a.windows(2).any(|w| !(w[1] > w[0]))
+                    || a.iter().any(|x| !(0.0..720.0).contains(x))
+                {
+                    p.push(
+                        "engine.firing_angles_deg",
+                        format!("= {a:?}: must start at 0 and rise strictly within [0, 720) deg"),
+                    );
+                }
+                a.clone()
+            }
+            None => (0..firing_order.len())
+                .map(|i| i as f64 * 720.0 / firing_order.len() as f64)
+                .collect(),
+        };
+        let mut tdc_phase_deg = vec![0.0; n_cyl as usize];
+        for (pos, &cyl) in firing_order.iter().enumerate() {
+            if (1..=n_cyl).contains(&cyl) {
+                tdc_phase_deg[cyl as usize - 1] = firing_angles.get(pos).copied().unwrap_or(0.0);
+            }
+        }
+
+        // Encoder.
+        let enc = &raw.encoder;
+        if enc.ppr < 36 || enc.ppr > 7200 {
+            p.push(
+                "encoder.ppr",
+                format!(
+                    "= {}: must be between 36 and 7200 pulses per revolution",
+                    enc.ppr
+                ),
+            );
+        }
+        if ![1, 2, 4].contains(&enc.edges_per_pulse) {
+            p.push(
+                "encoder.edges_per_pulse",
+                format!("= {}: must be 1, 2 or 4", enc.edges_per_pulse),
+            );
+        }
+        let edges_per_rev = enc.ppr.max(1) * enc.edges_per_pulse.max(1);
+        let phase = match enc.phase.as_str() {
+            "cam" => Phase::Cam,
+            "pressure" => Phase::Pressure,
+            other => {
+                p.push(
+                    "encoder.phase",
+                    format!("= {other:?}: must be \"cam\" or \"pressure\""),
+                );
+                Phase::Cam
+            }
+        };
+        for (k, v) in [
+            ("encoder.index_deg", enc.index_deg),
+            ("encoder.cam_deg", enc.cam_deg),
+        ] {
+            if !v.is_finite() {
+                p.push(k, format!("= {v}: must be a finite angle in deg"));
+            }
+        }
+        let encoder = Encoder {
+            ppr: enc.ppr,
+            edges_per_rev,
+            step_deg: 360.0 / edges_per_rev as f64,
+            index_deg: enc.index_deg.rem_euclid(360.0),
+            phase,
+            cam_deg: enc.cam_deg.rem_euclid(720.0),
+        };
+
+        // Channels.
+        let mut channels = Vec::new();
+        for (i, c) in raw.channels.iter().enumerate() {
+            let key = |k: &str| format!("channels[{i}].{k}");
+            let kind = match ChannelKind::parse(&c.kind) {
+                Some((kind, unit)) => {
+                    if c.unit != unit {
+                        p.push(
+                            key("unit"),
+                            format!(
+                                "= {:?}: a {} channel is in {unit:?} after gain and offset",
+                                c.unit, c.kind
+                            ),
+                        );
+                    }
+                    kind
+                }
+                None => {
+                    p.push(key("kind"), format!("= {:?}: must be one of cylinder_pressure, manifold_pressure, reference_pressure, torque, temperature, speed", c.kind));
+                    ChannelKind::Temperature
+                }
+            };
+            if c.name.is_empty() {
+                p.push(key("name"), "must not be empty");
+            }
+            if raw.channels[..i].iter().any(|o| o.name == c.name) {
+                p.push(key("name"), format!("= {:?}: used twice", c.name));
+            }
+            if matches!(kind, ChannelKind::CylinderPressure) {
+                match c.cylinder {
+                    Some(k) if (1..=e.cylinders).contains(&k) => {}
+                    other => p.push(
+                        key("cylinder"),
+                        format!(
+                            "= {other:?}: a cylinder_pressure channel needs a cylinder 1..={}",
+                            e.cylinders
+                        ),
+                    ),
+                }
+            }
+            if !(c.gain.is_finite() && c.gain != 0.0) {
+                p.push(
+                    key("gain"),
+                    format!("= {}: must be finite and non-zero", c.gain),
+                );
+            }
+            if !c.offset.is_finite() {
+                p.push(key("offset"), format!("= {}: must be finite", c.offset));
+            }
+            if let Some([lo, hi]) = c.range {
+                if !(lo < hi) {
+                    p.push(
+                        key("range"),
+                        format!("= [{lo}, {hi}]: low must be below high"),
+                    );
+                }
+            }
+            channels.push(Channel {
+                name: c.name.clone(),
+                kind,
+                cylinder: c.cylinder,
+                gain: c.gain,
+                offset: c.offset,
+                range: c.range,
+            });
+        }
+        let find = |name: &str| channels.iter().position(|c| c.name == name);
+        for k in 1..=e.cylinders {
+            let n = channels
+                .iter()
+                .filter(|c| c.kind == ChannelKind::CylinderPressure && c.cylinder == Some(k))
+                .count();
+            if n > 1 {
+                p.push(
+                    "channels",
+                    format!("cylinder {k} has {n} cylinder_pressure channels: at most one"),
+                );
+            }
+        }
+
+        // Filter.
+        let f = &raw.filter.pressure;
+        let filter = if f.order == 0 {
+            None
+        } else {
+            if f.order > 8 {
+                p.push(
+                    "filter.pressure.order",
+                    format!("= {}: must be 0 (off) to 8", f.order),
+                );
+            }
+            let cutoff = match (f.cutoff_hz, f.cutoff_orders) {
+                (Some(hz), None) => {
+                    p.positive("filter.pressure.cutoff_hz", hz, "Hz");
+                    Cutoff::Hz(hz)
+                }
+                (None, Some(o)) => {
+                    p.positive("filter.pressure.cutoff_orders", o, "engine orders");
+                    let nyquist_orders = edges_per_rev as f64 / 2.0;
+                    if o >= nyquist_orders {
+                        p.push(
+                            "filter.pressure.cutoff_orders",
+                            format!("= {o}: must be below the Nyquist order {nyquist_orders}"),
+                        );
+                    }
+                    Cutoff::Orders(o)
+                }
+                _ => {
+                    p.push(
+                        "filter.pressure",
+                        "give exactly one of cutoff_hz and cutoff_orders when order > 0",
+                    );
+                    Cutoff::Orders(1.0)
+                }
+            };
+            p.positive(
+                "filter.pressure.redesign_tolerance_pct",
+                f.redesign_tolerance_pct,
+                "percent",
+            );
+            Some(FilterSpec {
+                order: f.order.min(8),
+                cutoff,
+                redesign_tolerance_pct: f.redesign_tolerance_pct,
+            })
+        };
+
+        // TDC.
+        let t = &raw.tdc;
+        let method = match t.method.as_str() {
+            "static" => TdcMethod::Static,
+            "loss_angle" => TdcMethod::LossAngle,
+            "model_fit" => TdcMethod::ModelFit,
+            other => {
+                p.push(
+                    "tdc.method",
+                    format!("= {other:?}: must be \"static\", \"loss_angle\" or \"model_fit\""),
+                );
+                TdcMethod::Static
+            }
+        };
+        let offset_deg = match &t.offset_deg {
+            ScalarOrList::Scalar(x) => vec![*x; n_cyl as usize],
+            ScalarOrList::List(v) => {
+                if v.len() != e.cylinders as usize {
+                    p.push(
+                        "tdc.offset_deg",
+                        format!(
+                            "has {} entries: give one offset for all cylinders or one per cylinder ({})",
+                            v.len(),
+                            e.cylinders
+                        ),
+                    );
+                }
+                let mut v = v.clone();
+                v.resize(n_cyl as usize, 0.0);
+                v
+            }
+        };
+        if offset_deg.iter().any(|x| !x.is_finite() || x.abs() > 90.0) {
+            p.push(
+                "tdc.offset_deg",
+                format!("= {offset_deg:?}: each offset must be finite and within +/-90 deg"),
+            );
+        }
+        if !(t.loss_angle_deg.is_finite() && t.loss_angle_deg.abs() < 5.0) {
+            p.push(
+                "tdc.loss_angle_deg",
+                format!("= {}: must be within +/-5 deg", t.loss_angle_deg),
+            );
+        }
+        if t.window_cycles == 0 {
+            p.push("tdc.window_cycles", "= 0: must be at least 1 cycle");
+        }
+        let tdc = TdcSpec {
+            method,
+            offset_deg,
+            loss_angle_deg: t.loss_angle_deg,
+            window_cycles: t.window_cycles.max(1),
+        };
+
+        // Pegging.
+        let pg = &raw.pegging;
+        let window = |p: &mut Problems, key: &str, w: Option<[f64; 2]>, default: [f64; 2]| {
+            let w = w.unwrap_or(default);
+            if !(w[0].is_finite() && w[1].is_finite() && w[0] < w[1]) {
+                p.push(
+                    key,
+                    format!(
+                        "= [{}, {}]: must be a rising pair of angles in deg",
+                        w[0], w[1]
+                    ),
+                );
+            }
+            w
+        };
+        let pegging = match pg.method.as_str() {
+            "none" => Pegging::None,
+            "manifold" => {
+                if !channels
+                    .iter()
+                    .any(|c| c.kind == ChannelKind::ManifoldPressure)
+                {
+                    p.push(
+                        "pegging.method",
+                        "= \"manifold\": needs a channel of kind manifold_pressure",
+                    );
+                }
+                Pegging::Manifold {
+                    window_deg: window(
+                        &mut p,
+                        "pegging.window_deg",
+                        pg.window_deg,
+                        [-190.0, -170.0],
+                    ),
+                }
+            }
+            "reference" => {
+                let mut refs = Vec::new();
+                for k in 1..=n_cyl {
+                    let ch = match &pg.reference_channel {
+                        Some(name) => find(name),
+                        None => channels.iter().position(|c| {
+                            c.kind == ChannelKind::ReferencePressure
+                                && (c.cylinder == Some(k) || c.cylinder.is_none())
+                        }),
+                    };
+                    match ch {
+                        Some(i) => refs.push(i as u16),
+                        None => {
+                            p.push(
+                                "pegging.reference_channel",
+                                format!("no reference_pressure channel for cylinder {k}"),
+                            );
+                            refs.push(0);
+                        }
+                    }
+                }
+                Pegging::Reference {
+                    window_deg: window(&mut p, "pegging.window_deg", pg.window_deg, [115.0, 125.0]),
+                    channels: refs,
+                }
+            }
+            "polytropic" => {
+                if !(pg.n.is_finite() && pg.n > 1.0 && pg.n < 1.7) {
+                    p.push(
+                        "pegging.n",
+                        format!("= {}: a polytropic exponent between 1 and 1.7", pg.n),
+                    );
+                }
+                Pegging::Polytropic {
+                    angles_deg: window(
+                        &mut p,
+                        "pegging.angles_deg",
+                        pg.angles_deg,
+                        [-100.0, -60.0],
+                    ),
+                    n: pg.n,
+                }
+            }
+            "least_squares" => Pegging::LeastSquares {
+                window_deg: window(
+                    &mut p,
+                    "pegging.window_deg",
+                    pg.window_deg.or(pg.angles_deg),
+                    [-120.0, -50.0],
+                ),
+            },
+            "fixed" => {
+                if !pg.fixed_bar.is_finite() || !pg.fixed_deg.is_finite() {
+                    p.push(
+                        "pegging.fixed_bar",
+                        "fixed_bar and fixed_deg must be finite",
+                    );
+                }
+                Pegging::Fixed {
+                    bar: pg.fixed_bar,
+                    deg: pg.fixed_deg,
+                }
+            }
+            other => {
+                p.push("pegging.method", format!("= {other:?}: must be one of none, manifold, reference, polytropic, least_squares, fixed"));
+                Pegging::None
+            }
+        };
+
+        // Friction.
+        let fr = &raw.friction;
+        let torque_channel = match &fr.torque_channel {
+            None => None,
+            Some(name) => match find(name) {
+                Some(i) if channels[i].kind == ChannelKind::Torque => Some(i as u16),
+                Some(_) => {
+                    p.push(
+                        "friction.torque_channel",
+                        format!("= {name:?}: that channel is not of kind torque"),
+                    );
+                    None
+                }
+                None => {
+                    p.push(
+                        "friction.torque_channel",
+                        format!("= {name:?}: no channel of that name"),
+                    );
+                    None
+                }
+            },
+        };
+        let flange_sign = match fr.flange_sign.as_str() {
+            "engine_positive" => 1.0,
+            "dyno_positive" => -1.0,
+            other => {
+                p.push(
+                    "friction.flange_sign",
+                    format!("= {other:?}: must be \"engine_positive\" or \"dyno_positive\""),
+                );
+                1.0
+            }
+        };
+        if !(fr.flange_accuracy_class_pct.is_finite() && fr.flange_accuracy_class_pct >= 0.0) {
+            p.push(
+                "friction.flange_accuracy_class_pct",
+                format!(
+                    "= {}: must be zero or a positive percent",
+                    fr.flange_accuracy_class_pct
+                ),
+            );
+        }
+        p.positive("friction.flange_nominal_nm", fr.flange_nominal_nm, "N m");
+        if fr.window_cycles < 2 {
+            p.push(
+                "friction.window_cycles",
+                format!("= {}: must be at least 2 cycles", fr.window_cycles),
+            );
+        }
+        let friction = FrictionSpec {
+            torque_channel,
+            flange_sign,
+            flange_accuracy_class_pct: fr.flange_accuracy_class_pct,
+            flange_nominal_nm: fr.flange_nominal_nm,
+            window_cycles: fr.window_cycles.max(2),
+        };
+
+        // Cycle windows and limits.
+        let cy = &raw.cycle;
+        if !cy.start_deg.is_finite() {
+            p.push("cycle.start_deg", "must be a finite angle in deg");
+        }
+        for (k, w) in [
+            ("cycle.n_comp_window_deg", cy.n_comp_window_deg),
+            ("cycle.n_exp_window_deg", cy.n_exp_window_deg),
+        ] {
+            if !(w[0] < w[1]) {
+                p.push(k, format!("= [{}, {}]: must rise", w[0], w[1]));
+            }
+        }
+        let l = &raw.limits;
+        if !(l.pressure_min_bar < l.pressure_max_bar) {
+            p.push(
+                "limits.pressure_max_bar",
+                format!(
+                    "= {}: must exceed limits.pressure_min_bar = {}",
+                    l.pressure_max_bar, l.pressure_min_bar
+                ),
+            );
+        }
+        p.positive("limits.speed_min_rpm", l.speed_min_rpm, "rpm");
+
+        for problem in crate::sim::validate(&raw.sim) {
+            p.push(format!("sim.{}", problem.key), problem.message);
+        }
+
+        let geometry = match geometry {
+            Ok(g) if p.0.is_empty() => g,
+            Ok(_) => return Err(ConfigProblems(p.0)),
+            Err(err) => {
+                if p.0.is_empty() {
+                    p.push("engine", err.to_string());
+                }
+                return Err(ConfigProblems(p.0));
+            }
+        };
+        let engine = Engine {
+            geometry,
+            cylinders: e.cylinders,
+            firing_order,
+            tdc_phase_deg,
+        };
+        Ok(Config {
+            engine,
+            encoder,
+            channels,
+            filter,
+            tdc,
+            pegging,
+            friction,
+            cycle: CycleSpec {
+                start_deg: cy.start_deg,
+                n_comp_window_deg: cy.n_comp_window_deg,
+                n_exp_window_deg: cy.n_exp_window_deg,
+            },
+            limits: Limits {
+                pressure_min_bar: l.pressure_min_bar,
+                pressure_max_bar: l.pressure_max_bar,
+                speed_min_rpm: l.speed_min_rpm,
+            },
+            sim: raw.sim.clone(),
+            raw,
+        })
+    }
+
+    /// Index of the first channel of `kind` (for `cylinder`, when given).
+    pub fn channel_of(&self, kind: ChannelKind, cylinder: Option<u32>) -> Option<u16> {
+        self.channels
+            .iter()
+            .position(|c| c.kind == kind && (cylinder.is_none() || c.cylinder == cylinder))
+            .map(|i| i as u16)
+    }
+}

@@ -1,0 +1,367 @@
+//! The config file as written: TOML deserialized with serde, every table
+//! `deny_unknown_fields`. Nothing here is checked beyond its type; [`super::Config::compile`]
+//! turns it into the validated config.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    pub engine: RawEngine,
+    #[serde(default)]
+    pub encoder: RawEncoder,
+    #[serde(default)]
+    pub channels: Vec<RawChannel>,
+    #[serde(default)]
+    pub filter: RawFilter,
+    #[serde(default)]
+    pub tdc: RawTdc,
+    #[serde(default)]
+    pub pegging: RawPegging,
+    #[serde(default)]
+    pub friction: RawFriction,
+    #[serde(default)]
+    pub cycle: RawCycle,
+    #[serde(default)]
+    pub limits: RawLimits,
+    #[serde(default)]
+    pub sim: crate::sim::SimParams,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEngine {
+    pub cylinders: u32,
+    #[serde(default = "four")]
+    pub strokes: u32,
+    pub bore_mm: f64,
+    pub stroke_mm: f64,
+    pub conrod_mm: f64,
+    #[serde(default)]
+    pub pin_offset_mm: f64,
+    pub compression_ratio: f64,
+    /// Defaults to 1..=cylinders in order.
+    #[serde(default)]
+    pub firing_order: Option<Vec<u32>>,
+    /// Firing TDC of each cylinder (in firing-order position) after cylinder 1, crank deg.
+    /// Defaults to even firing: position * 720 / cylinders.
+    #[serde(default)]
+    pub firing_angles_deg: Option<Vec<f64>>,
+}
+
+fn four() -> u32 {
+    4
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEncoder {
+    #[serde(default = "default_ppr")]
+    pub ppr: u32,
+    /// Edges counted per pulse (1: one edge per pulse, 2: both edges, 4: quadrature x4).
+    #[serde(default = "one")]
+    pub edges_per_pulse: u32,
+    /// Recorded crank angle of cylinder 1 at the index pulse (deg, modulo 360).
+    #[serde(default)]
+    pub index_deg: f64,
+    /// Where the 720 deg cycle phase comes from: "cam" or "pressure".
+    #[serde(default = "default_phase")]
+    pub phase: String,
+    /// Recorded crank angle of cylinder 1 at the cam edge (deg, modulo 720).
+    #[serde(default)]
+    pub cam_deg: f64,
+}
+
+fn default_ppr() -> u32 {
+    720
+}
+fn one() -> u32 {
+    1
+}
+fn default_phase() -> String {
+    "cam".into()
+}
+
+impl Default for RawEncoder {
+    fn default() -> Self {
+        RawEncoder {
+            ppr: default_ppr(),
+            edges_per_pulse: 1,
+            index_deg: 0.0,
+            phase: default_phase(),
+            cam_deg: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawChannel {
+    pub name: String,
+    /// "cylinder_pressure", "manifold_pressure", "reference_pressure", "torque",
+    /// "temperature", "speed".
+    pub kind: String,
+    #[serde(default)]
+    pub cylinder: Option<u32>,
+    /// Engineering unit after gain and offset: "bar", "nm", "c", "rpm".
+    pub unit: String,
+    #[serde(default = "unit_gain")]
+    pub gain: f64,
+    #[serde(default)]
+    pub offset: f64,
+    /// Plausible range in the engineering unit; samples outside flag the cycle.
+    #[serde(default)]
+    pub range: Option<[f64; 2]>,
+}
+
+fn unit_gain() -> f64 {
+    1.0
+}
+
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFilter {
+    #[serde(default)]
+    pub pressure: RawPressureFilter,
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPressureFilter {
+    /// Butterworth order 1..=8; 0 turns the filter off.
+    #[serde(default)]
+    pub order: u32,
+    /// Cutoff in Hz; the filter is redesigned when the speed moves beyond the tolerance.
+    #[serde(default)]
+    pub cutoff_hz: Option<f64>,
+    /// Cutoff in engine orders (multiples of the crankshaft rotation frequency).
+    #[serde(default)]
+    pub cutoff_orders: Option<f64>,
+    /// Speed change (percent) that triggers a redesign of a cutoff given in Hz.
+    #[serde(default = "default_redesign")]
+    pub redesign_tolerance_pct: f64,
+}
+
+fn default_redesign() -> f64 {
+    1.0
+}
+
+impl Default for RawPressureFilter {
+    fn default() -> Self {
+        RawPressureFilter {
+            order: 0,
+            cutoff_hz: None,
+            cutoff_orders: None,
+            redesign_tolerance_pct: default_redesign(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(untagged)]
+pub enum ScalarOrList {
+    Scalar(f64),
+    List(Vec<f64>),
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTdc {
+    /// "static", "loss_angle" or "model_fit".
+    #[serde(default = "default_tdc_method")]
+    pub method: String,
+    #[serde(default = "zero_offset")]
+    pub offset_deg: ScalarOrList,
+    #[serde(default = "default_loss_angle")]
+    pub loss_angle_deg: f64,
+    /// Cycles in the rolling window of the automatic methods.
+    #[serde(default = "default_tdc_cycles")]
+    pub window_cycles: u32,
+}
+
+fn default_tdc_method() -> String {
+    "static".into()
+}
+fn zero_offset() -> ScalarOrList {
+    ScalarOrList::Scalar(0.0)
+}
+fn default_loss_angle() -> f64 {
+    0.7
+}
+fn default_tdc_cycles() -> u32 {
+    100
+}
+
+impl Default for RawTdc {
+    fn default() -> Self {
+        RawTdc {
+            method: default_tdc_method(),
+            offset_deg: zero_offset(),
+            loss_angle_deg: default_loss_angle(),
+            window_cycles: default_tdc_cycles(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPegging {
+    /// "none", "manifold", "reference", "polytropic", "least_squares", "fixed".
+    #[serde(default = "default_peg_method")]
+    pub method: String,
+    /// Angle window (deg, cylinder frame) for "manifold" and "reference".
+    #[serde(default)]
+    pub window_deg: Option<[f64; 2]>,
+    /// The two angles (polytropic) or the window (least squares) on the compression stroke.
+    #[serde(default)]
+    pub angles_deg: Option<[f64; 2]>,
+    /// Polytropic exponent for "polytropic".
+    #[serde(default = "default_peg_n")]
+    pub n: f64,
+    /// Pressure (bar absolute) for "fixed", applied at `fixed_deg`.
+    #[serde(default = "default_fixed_bar")]
+    pub fixed_bar: f64,
+    #[serde(default = "default_fixed_deg")]
+    pub fixed_deg: f64,
+    /// Name of the absolute reference channel for "reference" (per cylinder: first of kind
+    /// reference_pressure with that cylinder when not given).
+    #[serde(default)]
+    pub reference_channel: Option<String>,
+}
+
+fn default_peg_method() -> String {
+    "none".into()
+}
+fn default_peg_n() -> f64 {
+    1.35
+}
+fn default_fixed_bar() -> f64 {
+    1.0
+}
+fn default_fixed_deg() -> f64 {
+    -180.0
+}
+
+impl Default for RawPegging {
+    fn default() -> Self {
+        RawPegging {
+            method: default_peg_method(),
+            window_deg: None,
+            angles_deg: None,
+            n: default_peg_n(),
+            fixed_bar: default_fixed_bar(),
+            fixed_deg: default_fixed_deg(),
+            reference_channel: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFriction {
+    /// Name of the torque channel; none means no BMEP/FMEP (those fields are null).
+    #[serde(default)]
+    pub torque_channel: Option<String>,
+    /// "engine_positive": the flange reads positive when the engine drives the dynamometer;
+    /// "dyno_positive": positive when the dynamometer drives the engine.
+    #[serde(default = "default_sign")]
+    pub flange_sign: String,
+    /// Accuracy class of the flange in percent of its nominal torque (e.g. 0.05).
+    #[serde(default = "default_class")]
+    pub flange_accuracy_class_pct: f64,
+    #[serde(default = "default_nominal")]
+    pub flange_nominal_nm: f64,
+    #[serde(default = "default_window")]
+    pub window_cycles: u32,
+}
+
+fn default_sign() -> String {
+    "engine_positive".into()
+}
+fn default_class() -> f64 {
+    0.05
+}
+fn default_nominal() -> f64 {
+    500.0
+}
+fn default_window() -> u32 {
+    100
+}
+
+impl Default for RawFriction {
+    fn default() -> Self {
+        RawFriction {
+            torque_channel: None,
+            flange_sign: default_sign(),
+            flange_accuracy_class_pct: default_class(),
+            flange_nominal_nm: default_nominal(),
+            window_cycles: default_window(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCycle {
+    /// Start of each cylinder's 720 deg cycle window (deg, cylinder frame).
+    #[serde(default = "default_start")]
+    pub start_deg: f64,
+    /// Windows (deg, true angle) of the polytropic exponents.
+    #[serde(default = "default_ncomp")]
+    pub n_comp_window_deg: [f64; 2],
+    #[serde(default = "default_nexp")]
+    pub n_exp_window_deg: [f64; 2],
+}
+
+fn default_start() -> f64 {
+    -360.0
+}
+fn default_ncomp() -> [f64; 2] {
+    [-100.0, -40.0]
+}
+fn default_nexp() -> [f64; 2] {
+    [40.0, 100.0]
+}
+
+impl Default for RawCycle {
+    fn default() -> Self {
+        RawCycle {
+            start_deg: default_start(),
+            n_comp_window_deg: default_ncomp(),
+            n_exp_window_deg: default_nexp(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLimits {
+    /// Plausible absolute cylinder pressure after pegging (bar).
+    #[serde(default = "default_pmin")]
+    pub pressure_min_bar: f64,
+    #[serde(default = "default_pmax")]
+    pub pressure_max_bar: f64,
+    /// Lowest speed (rpm) at which a cycle is evaluated.
+    #[serde(default = "default_min_speed")]
+    pub speed_min_rpm: f64,
+}
+
+fn default_pmin() -> f64 {
+    -1.0
+}
+fn default_pmax() -> f64 {
+    300.0
+}
+fn default_min_speed() -> f64 {
+    50.0
+}
+
+impl Default for RawLimits {
+    fn default() -> Self {
+        RawLimits {
+            pressure_min_bar: default_pmin(),
+            pressure_max_bar: default_pmax(),
+            speed_min_rpm: default_min_speed(),
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Butterworth design and zero-phase filtering (placeholder; filled in by the filter work).

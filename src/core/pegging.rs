@@ -1,0 +1,1 @@
+//! Pegging (placeholder; filled in by the pegging work).

@@ -1,0 +1,1 @@
+//! TDC determination (placeholder; filled in by the TDC work).

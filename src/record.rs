@@ -1,0 +1,75 @@
+//! The raw record model: exactly what arrived from a source, before any processing.
+//!
+//! Every source (simulator, CSV import, later SocketCAN, iceoryx2 and MCAP replay) turns its
+//! input into [`Record`]s. One sequence of records is what the pipeline core consumes and what
+//! the logger writes, so a recording replays to the same results.
+
+/// Bit flags of an encoder edge.
+pub mod mark {
+    /// The edge coincides with the once-per-revolution index pulse.
+    pub const INDEX: u8 = 1;
+    /// The edge coincides with the once-per-cycle cam (phase) signal.
+    pub const CAM: u8 = 2;
+}
+
+/// A batch of consecutive encoder edges as counted by the DAQ front end.
+///
+/// Edge numbers count the edges the front end *received*: a pulse lost on the wire is simply
+/// absent, so the numbering stays contiguous and the core finds the loss by counting edges
+/// between index pulses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncoderBlock {
+    /// Number of the first edge in this block.
+    pub first_edge: u64,
+    /// Timestamp of each edge (ns, the source's clock).
+    pub t_ns: Vec<i64>,
+    /// Flags of each edge ([`mark`]); same length as `t_ns`.
+    pub marks: Vec<u8>,
+}
+
+/// How the samples of a block are clocked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SampleClock {
+    /// One sample per encoder edge; sample `i` belongs to edge `first_edge + i`.
+    Angle { first_edge: u64 },
+    /// Equidistant in time: sample `i` was taken at `t0_ns + i * dt_ns`.
+    Time { t0_ns: i64, dt_ns: i64 },
+}
+
+/// A block of samples of several channels, channel-major, in the sensor's raw unit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleBlock {
+    /// The publisher's block sequence number.
+    pub seq: u64,
+    pub clock: SampleClock,
+    /// Index of each channel in the config's `channels` list.
+    pub channels: Vec<u16>,
+    pub samples_per_channel: usize,
+    /// `channels.len() * samples_per_channel` values, channel after channel.
+    pub data: Vec<f32>,
+}
+
+impl SampleBlock {
+    /// The samples of the `k`-th channel of the block.
+    pub fn channel(&self, k: usize) -> &[f32] {
+        &self.data[k * self.samples_per_channel..(k + 1) * self.samples_per_channel]
+    }
+}
+
+/// One slow value with its own timestamp (a decoded CAN signal: torque, temperature, ...).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScalarSample {
+    pub t_ns: i64,
+    /// Index in the config's `channels` list.
+    pub channel: u16,
+    /// Raw value, before the channel's gain and offset.
+    pub value: f64,
+}
+
+/// One raw record.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Record {
+    Encoder(EncoderBlock),
+    Samples(SampleBlock),
+    Scalar(ScalarSample),
+}

@@ -1,0 +1,111 @@
+//! Per-cycle results: the JSON Lines objects of DESIGN.md (and, later, the MCAP result
+//! message). Field names are a contract: add fields, never rename them. A value whose input is
+//! missing is `None` (JSON `null`), never 0.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// Why a cycle (or one cylinder of it) is not valid. Serialized in snake_case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Flag {
+    /// Missing or extra encoder edges between two index pulses in this cycle.
+    EncoderFault,
+    /// A channel delivered no samples for part of the cycle.
+    SensorDropout,
+    /// A NaN or infinite sample.
+    NonFinite,
+    /// A sample outside the channel's plausible range or the pressure limits.
+    OutOfRange,
+    /// Speed below `limits.speed_min_rpm` or not measurable.
+    SpeedLow,
+    /// No torque sample during the cycle (BMEP and FMEP are null).
+    TorqueMissing,
+    /// The pegging reference was unavailable or the fit failed.
+    PeggingFailed,
+    /// The automatic TDC method has not yet seen enough cycles; the prior offset is used.
+    TdcUncalibrated,
+    /// A sample block arrived with a sequence gap.
+    SequenceGap,
+    /// A cylinder has no pressure channel, so the engine IMEP uses fewer cylinders.
+    CylinderMissing,
+}
+
+/// Values of one cylinder in one engine cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CylinderResult {
+    pub cylinder: u32,
+    pub imep_net_bar: Option<f64>,
+    pub imep_gross_bar: Option<f64>,
+    pub pmep_bar: Option<f64>,
+    pub pmax_bar: Option<f64>,
+    /// Angle of the pressure maximum (deg, true crank angle, cylinder frame).
+    pub pmax_deg: Option<f64>,
+    pub n_comp: Option<f64>,
+    pub n_exp: Option<f64>,
+    /// TDC offset applied (deg): theta_true = theta_recorded + offset.
+    pub tdc_offset_deg: f64,
+    /// Standard deviation of the automatic TDC estimate (deg); 0 for a static offset.
+    pub tdc_offset_std_deg: f64,
+    /// dIMEPn/dtheta: how much IMEPn moves per degree of TDC error (bar/deg).
+    pub tdc_sensitivity_bar_per_deg: Option<f64>,
+    /// Constant added to the pressure by pegging (bar).
+    pub peg_offset_bar: Option<f64>,
+    pub valid: bool,
+    pub flags: Vec<Flag>,
+}
+
+/// Rolling statistics over the last `friction.window_cycles` valid cycles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RollingStats {
+    /// Valid cycles in the window.
+    pub cycles: u32,
+    pub fmep_mean_bar: f64,
+    pub fmep_std_bar: f64,
+    /// Coefficient of variation of FMEP (percent).
+    pub fmep_cov_pct: f64,
+    /// Half-width of the 95 % confidence interval of the mean FMEP (bar).
+    pub fmep_ci95_bar: f64,
+    pub friction_torque_mean_nm: f64,
+    pub friction_torque_std_nm: f64,
+    pub friction_torque_ci95_nm: f64,
+    pub imep_net_mean_bar: f64,
+    pub bmep_mean_bar: f64,
+    /// Expanded (k = 2) uncertainty of the mean FMEP combining the statistical interval, the
+    /// flange accuracy class and the TDC uncertainty (bar).
+    pub fmep_uncertainty_bar: f64,
+    pub friction_torque_uncertainty_nm: f64,
+}
+
+/// One engine cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CycleResult {
+    pub cycle: u64,
+    /// Record time of the last sample of the cycle (ns, the sources' clock).
+    pub t_end_ns: i64,
+    /// Mean speed over the cycle (rpm).
+    pub speed_rpm: Option<f64>,
+    /// Lowest and highest instantaneous speed (edge to edge) in the cycle (rpm).
+    pub speed_min_rpm: Option<f64>,
+    pub speed_max_rpm: Option<f64>,
+    pub valid: bool,
+    pub flags: Vec<Flag>,
+    pub imep_net_bar: Option<f64>,
+    pub imep_gross_bar: Option<f64>,
+    pub pmep_bar: Option<f64>,
+    pub bmep_bar: Option<f64>,
+    pub fmep_bar: Option<f64>,
+    /// Cycle-mean flange torque delivered by the engine (N m; negative when motored).
+    pub torque_nm: Option<f64>,
+    pub friction_torque_nm: Option<f64>,
+    pub friction_power_kw: Option<f64>,
+    /// Highest pmax over the cylinders (bar).
+    pub pmax_bar: Option<f64>,
+    /// Mean over the indicated cylinders of dIMEPn/dtheta (bar/deg).
+    pub tdc_sensitivity_bar_per_deg: Option<f64>,
+    pub cylinders: Vec<CylinderResult>,
+    /// Cycle-mean temperature of each temperature channel, by channel name (C).
+    pub temperatures_c: BTreeMap<String, f64>,
+    pub stats: Option<RollingStats>,
+}

@@ -1,0 +1,1 @@
+//! CSV trace reader (placeholder; filled in by the CSV work).
