@@ -175,6 +175,7 @@ pub struct TdcSpec {
     pub offset_deg: Vec<f64>,
     pub loss_angle_deg: f64,
     pub window_cycles: u32,
+    pub uncertainty_deg: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -606,7 +607,14 @@ impl Config {
         if t.window_cycles == 0 {
             p.push("tdc.window_cycles", "= 0: must be at least 1 cycle");
         }
+        if !(t.uncertainty_deg.is_finite() && t.uncertainty_deg >= 0.0) {
+            p.push(
+                "tdc.uncertainty_deg",
+                format!("= {}: must be zero or a positive angle in deg", t.uncertainty_deg),
+            );
+        }
         let tdc = TdcSpec {
+            uncertainty_deg: t.uncertainty_deg,
             method,
             offset_deg,
             loss_angle_deg: t.loss_angle_deg,
@@ -800,6 +808,19 @@ impl Config {
         }
         p.positive("limits.speed_min_rpm", l.speed_min_rpm, "rpm");
 
+        if let Some(l) = &raw.csv.layout {
+            if l != "wide" && l != "long" {
+                p.push("csv.layout", format!("= {l:?}: must be \"wide\" or \"long\""));
+            }
+        }
+        if let Some(s) = raw.csv.speed_rpm {
+            p.positive("csv.speed_rpm", s, "rpm");
+        }
+        if let Some(t) = raw.csv.torque_nm {
+            if !t.is_finite() {
+                p.push("csv.torque_nm", format!("= {t}: must be a finite torque in N m"));
+            }
+        }
         for problem in crate::sim::validate(&raw.sim) {
             p.push(format!("sim.{}", problem.key), problem.message);
         }

@@ -25,7 +25,24 @@ pub struct RawConfig {
     #[serde(default)]
     pub limits: RawLimits,
     #[serde(default)]
+    pub csv: RawCsv,
+    #[serde(default)]
     pub sim: crate::sim::SimParams,
+}
+
+/// What a CSV trace file does not carry (`analyze`, `import`); flags override these.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCsv {
+    /// "wide" or "long".
+    #[serde(default)]
+    pub layout: Option<String>,
+    /// Engine speed for files without time information (rpm).
+    #[serde(default)]
+    pub speed_rpm: Option<f64>,
+    /// Constant flange torque for files without a torque column (N m).
+    #[serde(default)]
+    pub torque_nm: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -177,6 +194,14 @@ pub struct RawTdc {
     /// Cycles in the rolling window of the automatic methods.
     #[serde(default = "default_tdc_cycles")]
     pub window_cycles: u32,
+    /// Standard uncertainty of the TDC position (deg): of the static offset, or the systematic
+    /// part (loss angle, model) of an automatic method. Enters the FMEP uncertainty.
+    #[serde(default = "default_tdc_uncertainty")]
+    pub uncertainty_deg: f64,
+}
+
+fn default_tdc_uncertainty() -> f64 {
+    0.05
 }
 
 fn default_tdc_method() -> String {
@@ -199,6 +224,7 @@ impl Default for RawTdc {
             offset_deg: zero_offset(),
             loss_angle_deg: default_loss_angle(),
             window_cycles: default_tdc_cycles(),
+            uncertainty_deg: default_tdc_uncertainty(),
         }
     }
 }

@@ -1,7 +1,763 @@
-//! The pipeline core: pure, deterministic, no I/O and no clock.
+//! The pipeline core: a pure, deterministic state machine from raw records to per-cycle results.
+//!
+//! ```text
+//! Record ─► angle domain ─► cycle assembly ─► filter ─► TDC ─► pegging ─► thermo ─► friction ─► stats
+//!           (angle.rs)      (this file)      (butterworth) (tdc) (pegging) (thermo) (friction) (stats)
+//! ```
+//!
+//! **Architecture invariant:** nothing below this module does I/O or reads a clock. Time comes
+//! only from the records' own timestamps, so the same records always give the same results,
+//! bit for bit, live or replayed.
 
+pub mod angle;
 pub mod butterworth;
+pub mod friction;
 pub mod kinematics;
 pub mod pegging;
+pub mod stats;
 pub mod tdc;
+pub mod thermo;
 pub mod trace;
+
+use std::collections::{BTreeMap, VecDeque};
+
+use thiserror::Error;
+
+use crate::config::{ChannelKind, Config, Cutoff, Pegging, TdcMethod};
+use crate::record::{Record, ScalarSample};
+use crate::result::{CycleResult, CylinderResult, Flag};
+use angle::{AngleDomain, SLOT_DROPOUT, SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
+use butterworth::Sos;
+use kinematics::Geometry;
+use tdc::TdcEstimator;
+use thermo::ExponentWindows;
+use trace::{CycleTrace, VolumeTable};
+
+/// Why a core cannot be built from a (validated) config.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CoreError {
+    #[error("cylinder {cylinder}: firing TDC {phase_deg} deg is not a whole number of encoder steps of {step_deg} deg")]
+    FiringAngleOffGrid {
+        cylinder: u32,
+        phase_deg: f64,
+        step_deg: f64,
+    },
+}
+
+/// Counters of the whole core.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub records: u64,
+    pub cycles: u64,
+    pub invalid_cycles: u64,
+    pub scalars_unknown_channel: u64,
+    pub filter_redesigns: u64,
+    pub angle: angle::AngleCounters,
+}
+
+/// Volumes of one cylinder's window at a base TDC offset, with the second derivative so that
+/// a small change of the offset is applied by a Taylor step instead of a new table.
+#[derive(Debug, Clone)]
+struct BaseVolumes {
+    offset_deg: f64,
+    table: VolumeTable,
+    d2v: Vec<f64>,
+}
+
+/// Offsets this far from the base are applied by the Taylor step (error below 1e-12 of Vd).
+const TAYLOR_LIMIT_DEG: f64 = 0.05;
+
+impl BaseVolumes {
+    fn new(g: &Geometry, theta0_rec: f64, step: f64, len: usize, offset: f64) -> Self {
+        let table = VolumeTable::new(g, theta0_rec + offset, step, len);
+        let h = 1e-3;
+        let d2v = (0..len)
+            .map(|j| {
+                let a = table.angle_deg(j);
+                (g.dvolume_m3_per_deg(a + h) - g.dvolume_m3_per_deg(a - h)) / (2.0 * h)
+            })
+            .collect();
+        BaseVolumes {
+            offset_deg: offset,
+            table,
+            d2v,
+        }
+    }
+
+    /// Writes the table at `offset` into `out`.
+    fn shifted(&self, offset: f64, out: &mut VolumeTable) {
+        let d = offset - self.offset_deg;
+        out.theta0_true_deg = self.table.theta0_true_deg + d;
+        out.step_deg = self.table.step_deg;
+        out.v_m3.clear();
+        out.dv_m3_per_deg.clear();
+        for j in 0..self.table.len() {
+            let (v, dv, d2) = (self.table.v_m3[j], self.table.dv_m3_per_deg[j], self.d2v[j]);
+            out.v_m3.push(v + d * (dv + 0.5 * d * d2));
+            out.dv_m3_per_deg.push(dv + d * d2);
+        }
+    }
+}
+
+struct Cylinder {
+    number: u32,
+    channel: Option<usize>,
+    /// Firing TDC in cylinder 1's angle, in slots.
+    phase_slots: i64,
+    reference: Option<usize>,
+    tdc: Option<TdcEstimator>,
+    base: Option<BaseVolumes>,
+}
+
+struct FilterState {
+    sos: Sos,
+    margin: usize,
+    design_rpm: f64,
+}
+
+/// The pipeline core. Feed it records with [`Core::push`]; it appends a result for every
+/// completed engine cycle.
+pub struct Core {
+    config: Config,
+    geometry: Geometry,
+    angle: AngleDomain,
+    cylinders: Vec<Cylinder>,
+    /// Slots per cycle (720 deg).
+    n: usize,
+    /// Absolute slot of cylinder 1's window start of the next cycle.
+    next_start: Option<i64>,
+    /// Recorded angle (cylinder frame) of every window's first sample.
+    theta0_deg: f64,
+    next_cycle: u64,
+    filter: Option<FilterState>,
+    scalars: Vec<VecDeque<(i64, f64)>>,
+    last_scalar: Vec<Option<(i64, f64)>>,
+    rolling: stats::Rolling,
+    counters: Counters,
+    // Scratch buffers, reused from cycle to cycle.
+    buf: Vec<f64>,
+    filtered: Vec<f64>,
+    scratch: Vec<f64>,
+    vol: VolumeTable,
+    reference_buf: Vec<f64>,
+}
+
+/// How long a slow value (torque, temperature) is held when no new sample arrives (ns).
+const HOLD_NS: i64 = 2_000_000_000;
+
+impl Core {
+    pub fn new(config: &Config) -> Result<Core, CoreError> {
+        let angle = AngleDomain::new(config);
+        let step = angle.step_deg();
+        let n = angle.edges_per_rev() * 2;
+        let mut cylinders = Vec::new();
+        for k in 1..=config.engine.cylinders {
+            let phase = config.engine.tdc_phase_deg[k as usize - 1];
+            let slots = phase / step;
+            if (slots - slots.round()).abs() > 1e-9 {
+                return Err(CoreError::FiringAngleOffGrid {
+                    cylinder: k,
+                    phase_deg: phase,
+                    step_deg: step,
+                });
+            }
+            let reference = match &config.pegging {
+                Pegging::Manifold { .. } => config
+                    .channel_of(ChannelKind::ManifoldPressure, None)
+                    .map(usize::from),
+                Pegging::Reference { channels, .. } => {
+                    channels.get(k as usize - 1).map(|&c| c as usize)
+                }
+                _ => None,
+            };
+            cylinders.push(Cylinder {
+                number: k,
+                channel: config
+                    .channel_of(ChannelKind::CylinderPressure, Some(k))
+                    .map(usize::from),
+                phase_slots: slots.round() as i64,
+                reference,
+                tdc: match config.tdc.method {
+                    TdcMethod::Static => None,
+                    _ => Some(TdcEstimator::new(config.tdc.window_cycles as usize)),
+                },
+                base: None,
+            });
+        }
+        let flange_u_nm = config.friction.flange_accuracy_class_pct / 100.0
+            * config.friction.flange_nominal_nm
+            / 3f64.sqrt();
+        Ok(Core {
+            geometry: config.engine.geometry,
+            angle,
+            cylinders,
+            n,
+            next_start: None,
+            theta0_deg: 0.0,
+            next_cycle: 0,
+            filter: None,
+            scalars: vec![VecDeque::new(); config.channels.len()],
+            last_scalar: vec![None; config.channels.len()],
+            rolling: stats::Rolling::new(
+                config.friction.window_cycles as usize,
+                stats::Systematics {
+                    flange_u_nm,
+                    vd_total_m3: config.engine.displacement_total_m3(),
+                },
+            ),
+            counters: Counters::default(),
+            buf: Vec::new(),
+            filtered: Vec::new(),
+            scratch: Vec::new(),
+            vol: VolumeTable {
+                theta0_true_deg: 0.0,
+                step_deg: step,
+                v_m3: Vec::new(),
+                dv_m3_per_deg: Vec::new(),
+            },
+            reference_buf: Vec::new(),
+            config: config.clone(),
+        })
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    pub fn counters(&self) -> Counters {
+        let mut c = self.counters.clone();
+        c.angle = self.angle.counters.clone();
+        c
+    }
+
+    /// Consumes one record; appends the results of every cycle it completes.
+    pub fn push(&mut self, record: &Record, out: &mut Vec<CycleResult>) {
+        self.counters.records += 1;
+        match record {
+            Record::Encoder(b) => self.angle.push_edges(b),
+            Record::Samples(b) => self.angle.push_samples(b),
+            Record::Scalar(s) => {
+                self.push_scalar(s);
+                return;
+            }
+        }
+        if self.angle.advance(false) {
+            self.emit_ready(out, false);
+        }
+    }
+
+    /// Ends the stream: commits what is pending and emits the cycles that are complete, with
+    /// the filter's look-ahead taken from a reflection of the signal at the end.
+    pub fn finish(&mut self, out: &mut Vec<CycleResult>) {
+        self.angle.advance(true);
+        self.emit_ready(out, true);
+    }
+
+    fn push_scalar(&mut self, s: &ScalarSample) {
+        let ch = s.channel as usize;
+        let Some(c) = self.config.channels.get(ch) else {
+            self.counters.scalars_unknown_channel += 1;
+            return;
+        };
+        let v = s.value * c.gain + c.offset;
+        self.scalars[ch].push_back((s.t_ns, v));
+        // Bound the memory when no cycles complete (e.g. no encoder).
+        if self.scalars[ch].len() > 100_000 {
+            self.scalars[ch].pop_front();
+        }
+    }
+
+    /// Mean of a slow channel over [t0, t1); holds the last value for a while.
+    fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> Option<f64> {
+        let q = &mut self.scalars[ch];
+        let (mut sum, mut n) = (0.0, 0usize);
+        while let Some(&(t, v)) = q.front() {
+            if t >= t1 {
+                break;
+            }
+            q.pop_front();
+            if t >= t0 {
+                sum += v;
+                n += 1;
+            }
+            self.last_scalar[ch] = Some((t, v));
+        }
+        if n > 0 {
+            return Some(sum / n as f64);
+        }
+        match self.last_scalar[ch] {
+            Some((t, v)) if t1 - t <= HOLD_NS => Some(v),
+            _ => None,
+        }
+    }
+
+    fn emit_ready(&mut self, out: &mut Vec<CycleResult>, at_end: bool) {
+        if !self.angle.started() {
+            return;
+        }
+        let step = self.angle.step_deg();
+        let n = self.n as i64;
+        if self.next_start.is_none() {
+            // The first slot at or after a window start, in cylinder 1's recorded angle.
+            let origin = self.angle.stream.origin_deg;
+            let start = self.config.cycle.start_deg;
+            let gap = (start - origin).rem_euclid(720.0);
+            let s0 = (gap / step - 1e-9).ceil() as i64;
+            self.next_start = Some(s0);
+            let a = origin + s0 as f64 * step;
+            self.theta0_deg = start + (a - start).rem_euclid(720.0);
+        }
+        let max_phase = self.cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
+        loop {
+            let start = self.next_start.unwrap_or(0);
+            let margin = self.filter.as_ref().map_or(0, |f| f.margin) as i64;
+            let end = self.angle.stream.end();
+            let need = start + n + max_phase + 1 + margin;
+            let complete = if at_end {
+                // Only the closure sample and the look-ahead may be missing.
+                end >= start + n + max_phase
+            } else {
+                end >= need
+            };
+            if !complete {
+                break;
+            }
+            let result = self.cycle(start);
+            out.push(result);
+            self.next_start = Some(start + n);
+            self.next_cycle += 1;
+            self.angle.stream.drain_before(start + n - margin.max(1));
+        }
+    }
+
+    /// Evaluates the engine cycle whose cylinder-1 window starts at absolute slot `s0`.
+    fn cycle(&mut self, s0: i64) -> CycleResult {
+        let n = self.n;
+        let step = self.angle.step_deg();
+        let mut flags = Vec::new();
+
+        // Speed from cylinder 1's window.
+        let st = &self.angle.stream;
+        let t_at = |s: i64| st.pos(s).map(|p| st.t_ns[p]);
+        let t_start = t_at(s0).unwrap_or(0);
+        let t_last = t_at(s0 + n as i64 - 1).unwrap_or(t_start);
+        let t_close = t_at(s0 + n as i64);
+        let (speed_rpm, speed_min, speed_max) = {
+            let span = match t_close {
+                Some(t) => (t - t_start, n),
+                None => (t_last - t_start, n - 1),
+            };
+            let rpm = if span.0 > 0 {
+                span.1 as f64 * step / 360.0 / (span.0 as f64 * 1e-9) * 60.0
+            } else {
+                f64::NAN
+            };
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for s in s0..s0 + n as i64 {
+                if let (Some(a), Some(b)) = (t_at(s), t_at(s + 1)) {
+                    if b > a {
+                        let r = step / 360.0 / ((b - a) as f64 * 1e-9) * 60.0;
+                        lo = lo.min(r);
+                        hi = hi.max(r);
+                    }
+                }
+            }
+            (rpm, lo, hi)
+        };
+        let speed_ok = speed_rpm.is_finite() && speed_rpm >= self.config.limits.speed_min_rpm;
+        if !speed_ok {
+            flags.push(Flag::SpeedLow);
+        }
+        if speed_ok {
+            self.update_filter(speed_rpm);
+        }
+
+        // Faults over every slot any cylinder uses.
+        let st = &self.angle.stream;
+        let max_phase = self.cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
+        let mut faults = 0u8;
+        for s in s0..s0 + n as i64 + max_phase {
+            if let Some(p) = st.pos(s) {
+                faults |= st.faults[p];
+            }
+        }
+        if faults & SLOT_ENCODER_FAULT != 0 {
+            flags.push(Flag::EncoderFault);
+        }
+        if faults & SLOT_SEQUENCE_GAP != 0 {
+            flags.push(Flag::SequenceGap);
+        }
+
+        // Cylinders.
+        let windows = ExponentWindows {
+            compression_deg: self.config.cycle.n_comp_window_deg,
+            expansion_deg: self.config.cycle.n_exp_window_deg,
+        };
+        let mut cyl_results = Vec::with_capacity(self.cylinders.len());
+        let mut sens_sum = 0.0;
+        let mut tdc_u_sum = 0.0;
+        for k in 0..self.cylinders.len() {
+            let r = self.cylinder(k, s0, &windows);
+            if let Some(s) = r.0.tdc_sensitivity_bar_per_deg {
+                sens_sum += s;
+                tdc_u_sum += s.abs() * r.1;
+            }
+            cyl_results.push(r.0);
+        }
+        let indicated: Vec<&CylinderResult> = cyl_results
+            .iter()
+            .filter(|c| c.imep_net_bar.is_some())
+            .collect();
+        let n_ind = indicated.len();
+        if n_ind < self.cylinders.len() {
+            flags.push(Flag::CylinderMissing);
+        }
+        let mean_of = |f: fn(&CylinderResult) -> Option<f64>| {
+            (n_ind > 0).then(|| indicated.iter().filter_map(|c| f(c)).sum::<f64>() / n_ind as f64)
+        };
+        let imep_net = mean_of(|c| c.imep_net_bar);
+        let imep_gross = mean_of(|c| c.imep_gross_bar);
+        let pmax = indicated
+            .iter()
+            .filter_map(|c| c.pmax_bar)
+            .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
+        let sensitivity = (n_ind > 0).then(|| sens_sum / n_ind as f64);
+        let tdc_u_bar = if n_ind > 0 { tdc_u_sum / n_ind as f64 } else { 0.0 };
+
+        // Torque: the angle mean over cylinder 1's window (work = integral of T dtheta), or
+        // the time mean of the slow samples within the cycle.
+        let t_end_window = t_close.unwrap_or(t_last);
+        let torque = self.config.friction.torque_channel.and_then(|ch| {
+            let ch = ch as usize;
+            let st = &self.angle.stream;
+            let v = &st.values[ch];
+            if !v.is_empty() {
+                let p0 = st.pos(s0)?;
+                let slice = v.get(p0..p0 + n)?;
+                let mean = slice.iter().sum::<f64>() / n as f64;
+                mean.is_finite().then_some(mean)
+            } else {
+                self.scalar_mean(ch, t_start, t_end_window)
+            }
+        });
+        let torque = torque.map(|t| t * self.config.friction.flange_sign);
+        if self.config.friction.torque_channel.is_some() && torque.is_none() {
+            flags.push(Flag::TorqueMissing);
+        }
+
+        // Temperatures.
+        let mut temperatures_c = BTreeMap::new();
+        for ch in 0..self.config.channels.len() {
+            if self.config.channels[ch].kind != ChannelKind::Temperature {
+                continue;
+            }
+            let st = &self.angle.stream;
+            let value = if !st.values[ch].is_empty() {
+                st.pos(s0).and_then(|p0| {
+                    let s = st.values[ch].get(p0..p0 + n)?;
+                    let m = s.iter().sum::<f64>() / n as f64;
+                    m.is_finite().then_some(m)
+                })
+            } else {
+                self.scalar_mean(ch, t_start, t_end_window)
+            };
+            if let Some(v) = value {
+                temperatures_c.insert(self.config.channels[ch].name.clone(), v);
+            }
+        }
+
+        let vd_total = self.config.engine.displacement_total_m3();
+        let fr = match (imep_net, torque) {
+            (Some(i), Some(t)) if speed_rpm.is_finite() => {
+                Some(friction::friction(i, t, vd_total, speed_rpm))
+            }
+            _ => None,
+        };
+        for c in &cyl_results {
+            for f in &c.flags {
+                if !flags.contains(f) {
+                    flags.push(*f);
+                }
+            }
+        }
+        flags.sort();
+        flags.dedup();
+        let valid = n_ind > 0
+            && fr.is_some()
+            && flags
+                .iter()
+                .all(|f| matches!(f, Flag::CylinderMissing))
+            && cyl_results.iter().all(|c| c.valid || c.imep_net_bar.is_none());
+        if valid {
+            if let (Some(f), Some(i)) = (fr, imep_net) {
+                self.rolling.push(f.fmep_bar, i, f.bmep_bar, tdc_u_bar);
+            }
+        } else {
+            self.counters.invalid_cycles += 1;
+        }
+        self.counters.cycles += 1;
+        let finite = |x: f64| x.is_finite().then_some(x);
+        CycleResult {
+            cycle: self.next_cycle,
+            t_end_ns: t_last,
+            speed_rpm: finite(speed_rpm),
+            speed_min_rpm: finite(speed_min),
+            speed_max_rpm: finite(speed_max),
+            valid,
+            flags,
+            imep_net_bar: imep_net,
+            imep_gross_bar: imep_gross,
+            pmep_bar: imep_net.zip(imep_gross).map(|(a, b)| a - b),
+            bmep_bar: fr.map(|f| f.bmep_bar),
+            fmep_bar: fr.map(|f| f.fmep_bar),
+            torque_nm: torque,
+            friction_torque_nm: fr.map(|f| f.friction_torque_nm),
+            friction_power_kw: fr.map(|f| f.friction_power_kw),
+            pmax_bar: pmax,
+            tdc_sensitivity_bar_per_deg: sensitivity,
+            cylinders: cyl_results,
+            temperatures_c,
+            stats: self.rolling.stats(),
+        }
+    }
+
+    /// (Re)designs the pressure filter for the cycle's speed.
+    fn update_filter(&mut self, speed_rpm: f64) {
+        let Some(spec) = &self.config.filter else {
+            return;
+        };
+        let samples_per_rev = self.angle.edges_per_rev();
+        if let Some(f) = &self.filter {
+            let moved = (speed_rpm - f.design_rpm).abs() / f.design_rpm * 100.0;
+            if matches!(spec.cutoff, Cutoff::Orders(_)) || moved <= spec.redesign_tolerance_pct {
+                return;
+            }
+        }
+        let sos = match spec.cutoff {
+            Cutoff::Hz(hz) => {
+                butterworth::design_lowpass_for_speed(spec.order, hz, samples_per_rev, speed_rpm)
+            }
+            Cutoff::Orders(o) => butterworth::design_lowpass_orders(spec.order, o, samples_per_rev),
+        };
+        match sos {
+            Ok(sos) => {
+                let margin = sos.settle_len(1e-12).min(self.n);
+                self.counters.filter_redesigns += 1;
+                self.filter = Some(FilterState {
+                    sos,
+                    margin,
+                    design_rpm: speed_rpm,
+                });
+            }
+            // The cutoff lies above the Nyquist frequency at this speed: nothing to filter.
+            Err(_) => self.filter = None,
+        }
+    }
+
+    /// Evaluates one cylinder; returns its result and its TDC standard uncertainty (deg).
+    fn cylinder(&mut self, k: usize, s0: i64, windows: &ExponentWindows) -> (CylinderResult, f64) {
+        let n = self.n;
+        let step = self.angle.step_deg();
+        let number = self.cylinders[k].number;
+        let prior = self.config.tdc.offset_deg[k];
+        let empty = |flags: Vec<Flag>, offset: f64| CylinderResult {
+            cylinder: number,
+            imep_net_bar: None,
+            imep_gross_bar: None,
+            pmep_bar: None,
+            pmax_bar: None,
+            pmax_deg: None,
+            n_comp: None,
+            n_exp: None,
+            tdc_offset_deg: offset,
+            tdc_offset_std_deg: 0.0,
+            tdc_sensitivity_bar_per_deg: None,
+            peg_offset_bar: None,
+            valid: false,
+            flags,
+        };
+        let Some(ch) = self.cylinders[k].channel else {
+            return (empty(vec![Flag::CylinderMissing], prior), 0.0);
+        };
+        let start = s0 + self.cylinders[k].phase_slots;
+        let margin = self.filter.as_ref().map_or(0, |f| f.margin);
+
+        // Gather [start - margin, start + n + margin], reflecting where the stream ends.
+        let st = &self.angle.stream;
+        let values = &st.values[ch];
+        let mut flags = Vec::new();
+        let avail_lo = st.first;
+        let avail_hi = st.first + values.len() as i64; // exclusive
+        let lo = start - margin as i64;
+        let total = n + 1 + 2 * margin;
+        self.buf.clear();
+        let get = |s: i64| values[(s - st.first) as usize];
+        let mut closure_missing = false;
+        for i in 0..total as i64 {
+            let s = lo + i;
+            let v = if s < avail_lo {
+                2.0 * get(avail_lo) - get((2 * avail_lo - s).min(avail_hi - 1))
+            } else if s >= avail_hi {
+                if s == start + n as i64 && s >= avail_hi {
+                    closure_missing = true;
+                }
+                let last = avail_hi - 1;
+                2.0 * get(last) - get((2 * last - s).max(avail_lo))
+            } else {
+                get(s)
+            };
+            self.buf.push(v);
+        }
+        if closure_missing {
+            // The stream ended one sample short: close the cycle periodically.
+            self.buf[margin + n] = self.buf[margin];
+        }
+        let window = &self.buf[margin..margin + n + 1];
+        let mut fault = 0u8;
+        for s in start..start + n as i64 {
+            if let Some(p) = st.pos(s) {
+                fault |= st.faults[p];
+            }
+        }
+        if fault & SLOT_DROPOUT != 0 && window.iter().any(|x| x.is_nan()) {
+            flags.push(Flag::SensorDropout);
+        }
+        if window.iter().any(|x| !x.is_finite()) {
+            if !flags.contains(&Flag::SensorDropout) {
+                flags.push(Flag::NonFinite);
+            }
+            return (empty(flags, prior), 0.0);
+        }
+        if let Some([lo, hi]) = self.config.channels[ch].range {
+            if window.iter().any(|&x| x < lo || x > hi) {
+                flags.push(Flag::OutOfRange);
+            }
+        }
+
+        // Filter.
+        self.filtered.resize(n + 1, 0.0);
+        match &self.filter {
+            Some(f) => f
+                .sos
+                .filtfilt_window(&self.buf, margin, &mut self.filtered, &mut self.scratch),
+            None => self.filtered.copy_from_slice(window),
+        }
+
+        // TDC.
+        let trace = CycleTrace {
+            theta0_deg: self.theta0_deg,
+            step_deg: step,
+            pressure_bar: &self.filtered,
+        };
+        let (offset, offset_std, u_deg) = match &mut self.cylinders[k].tdc {
+            None => (prior, 0.0, self.config.tdc.uncertainty_deg),
+            Some(est) => {
+                let per_cycle = match self.config.tdc.method {
+                    TdcMethod::LossAngle => {
+                        tdc::loss_angle_offset_deg(&trace, self.config.tdc.loss_angle_deg)
+                    }
+                    _ => tdc::model_fit_offset_deg(&trace, &self.geometry, prior),
+                };
+                est.push(per_cycle);
+                match est.estimate() {
+                    Some(e) if e.cycles >= (self.config.tdc.window_cycles as usize).min(10) => {
+                        let u = (self.config.tdc.uncertainty_deg.powi(2)
+                            + e.std_deg.powi(2) / e.cycles as f64)
+                            .sqrt();
+                        (e.offset_deg, e.std_deg, u)
+                    }
+                    _ => {
+                        flags.push(Flag::TdcUncalibrated);
+                        (prior, 0.0, self.config.tdc.uncertainty_deg)
+                    }
+                }
+            }
+        };
+
+        // Volumes at the true angles.
+        let rebuild = match &self.cylinders[k].base {
+            Some(b) => (offset - b.offset_deg).abs() > TAYLOR_LIMIT_DEG,
+            None => true,
+        };
+        if rebuild {
+            self.cylinders[k].base = Some(BaseVolumes::new(
+                &self.geometry,
+                self.theta0_deg,
+                step,
+                n + 1,
+                offset,
+            ));
+        }
+        let base = self.cylinders[k].base.as_ref().expect("built above");
+        let vol: &VolumeTable = if base.offset_deg == offset {
+            &base.table
+        } else {
+            base.shifted(offset, &mut self.vol);
+            &self.vol
+        };
+
+        // Pegging.
+        let reference = match self.cylinders[k].reference {
+            Some(rc) => {
+                let st = &self.angle.stream;
+                let v = &st.values[rc];
+                self.reference_buf.clear();
+                for s in start..=start + n as i64 {
+                    let x = st
+                        .pos(s)
+                        .and_then(|p| v.get(p).copied())
+                        .unwrap_or(f64::NAN);
+                    self.reference_buf.push(x);
+                }
+                Some(self.reference_buf.as_slice())
+            }
+            None => None,
+        };
+        let peg = match &self.config.pegging {
+            Pegging::None => Some(0.0),
+            method => match pegging::peg_offset_bar(method, &trace, vol, reference) {
+                Ok(c) if c.is_finite() => Some(c),
+                _ => None,
+            },
+        };
+        if peg.is_none() {
+            flags.push(Flag::PeggingFailed);
+        }
+        let c = peg.unwrap_or(0.0);
+        for x in self.filtered.iter_mut() {
+            *x += c;
+        }
+        let lim = &self.config.limits;
+        if self
+            .filtered
+            .iter()
+            .any(|&x| x < lim.pressure_min_bar || x > lim.pressure_max_bar)
+            && !flags.contains(&Flag::OutOfRange)
+        {
+            flags.push(Flag::OutOfRange);
+        }
+        let ind = thermo::indicated(&self.filtered, vol, &self.geometry, windows);
+        let finite = |x: f64| x.is_finite().then_some(x);
+        flags.sort();
+        flags.dedup();
+        (
+            CylinderResult {
+                cylinder: number,
+                imep_net_bar: finite(ind.imep_net_bar),
+                imep_gross_bar: finite(ind.imep_gross_bar),
+                pmep_bar: finite(ind.pmep_bar),
+                pmax_bar: finite(ind.pmax_bar),
+                pmax_deg: finite(ind.pmax_deg),
+                n_comp: ind.n_comp,
+                n_exp: ind.n_exp,
+                tdc_offset_deg: offset,
+                tdc_offset_std_deg: offset_std,
+                tdc_sensitivity_bar_per_deg: finite(ind.sensitivity_bar_per_deg),
+                peg_offset_bar: peg,
+                valid: flags.is_empty(),
+                flags,
+            },
+            u_deg,
+        )
+    }
+}

@@ -1,1 +1,4 @@
 //! Sinks: where results go.
+
+pub mod console;
+pub mod jsonl;

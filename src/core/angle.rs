@@ -1,0 +1,572 @@
+//! The angle domain: encoder edges and sample blocks in, a gap-free stream of crank-angle
+//! slots out.
+//!
+//! A *slot* is one nominal encoder position: `edges_per_rev` slots per revolution, `step_deg`
+//! apart. Edges and angle-clocked samples are held per revolution until the next index pulse
+//! closes it; a revolution with exactly `edges_per_rev` edges maps edge for edge onto slots.
+//! One with missing or extra edges is mapped onto the nominal slots by linear interpolation
+//! and every slot of it carries [`SLOT_ENCODER_FAULT`]; the next index resynchronises, so a
+//! fault never shifts the angles of later revolutions. Time-based channels are resampled at
+//! the slots' edge times. The 720 deg phase comes from the cam mark or, without a cam, from
+//! the pressure trace (compression TDC has the higher peak).
+
+use std::collections::VecDeque;
+
+use crate::config::{ChannelKind, Config, Phase};
+use crate::record::{mark, EncoderBlock, SampleBlock, SampleClock};
+
+/// A slot lies in a revolution with missing or extra encoder edges.
+pub const SLOT_ENCODER_FAULT: u8 = 1;
+/// A channel delivered no sample for this slot.
+pub const SLOT_DROPOUT: u8 = 2;
+/// A sample block or encoder block before this slot arrived after a sequence gap.
+pub const SLOT_SEQUENCE_GAP: u8 = 4;
+
+/// Counters of the angle domain.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct AngleCounters {
+    /// Edges dropped before the first index pulse or while the phase was unknown.
+    pub unsynced_edges: u64,
+    /// Revolutions whose edge count differed from `edges_per_rev`.
+    pub faulty_revolutions: u64,
+    /// Blocks that overlap or skip edge numbers or arrive with a sequence gap.
+    pub sequence_gaps: u64,
+    /// Malformed blocks (length mismatch, unknown channel, bad clock) that were dropped.
+    pub malformed_blocks: u64,
+    /// Samples that arrived for edges already committed.
+    pub late_samples: u64,
+    /// Revolutions committed with a channel missing (sensor dropout).
+    pub dropouts: u64,
+}
+
+/// Samples of one time-based channel.
+#[derive(Debug, Clone, Default)]
+struct TimeSeries {
+    /// (t_ns, value) in time order.
+    samples: VecDeque<(i64, f64)>,
+}
+
+impl TimeSeries {
+    fn latest_ns(&self) -> Option<i64> {
+        self.samples.back().map(|s| s.0)
+    }
+
+    /// Linear interpolation at `t`; `None` outside the samples.
+    fn at(&self, t: i64, cursor: &mut usize) -> Option<f64> {
+        let s = &self.samples;
+        if s.is_empty() || t < s[0].0 || t > s[s.len() - 1].0 {
+            return None;
+        }
+        let mut i = (*cursor).min(s.len() - 1);
+        while i > 0 && s[i].0 > t {
+            i -= 1;
+        }
+        while i + 1 < s.len() && s[i + 1].0 <= t {
+            i += 1;
+        }
+        *cursor = i;
+        if i + 1 >= s.len() {
+            return Some(s[i].1);
+        }
+        let (t0, v0) = s[i];
+        let (t1, v1) = s[i + 1];
+        Some(v0 + (v1 - v0) * (t - t0) as f64 / (t1 - t0) as f64)
+    }
+
+    fn drop_before(&mut self, t: i64) {
+        while self.samples.len() > 2 && self.samples[1].0 < t {
+            self.samples.pop_front();
+        }
+    }
+}
+
+/// The committed, gap-free stream of slots.
+#[derive(Debug, Clone)]
+pub struct SlotStream {
+    /// Recorded cylinder-1 crank angle of slot 0 (deg).
+    pub origin_deg: f64,
+    /// Absolute slot number of the first element of the buffers.
+    pub first: i64,
+    pub t_ns: Vec<i64>,
+    pub faults: Vec<u8>,
+    /// Engineering values per config channel; empty for channels without samples.
+    pub values: Vec<Vec<f64>>,
+}
+
+impl SlotStream {
+    /// One past the last committed slot.
+    pub fn end(&self) -> i64 {
+        self.first + self.t_ns.len() as i64
+    }
+
+    /// Buffer position of absolute slot `s`, when present.
+    pub fn pos(&self, s: i64) -> Option<usize> {
+        (s >= self.first && s < self.end()).then(|| (s - self.first) as usize)
+    }
+
+    /// Drops every slot before `s`.
+    pub fn drain_before(&mut self, s: i64) {
+        let n = (s - self.first).clamp(0, self.t_ns.len() as i64) as usize;
+        if n == 0 {
+            return;
+        }
+        self.t_ns.drain(..n);
+        self.faults.drain(..n);
+        for v in &mut self.values {
+            if !v.is_empty() {
+                v.drain(..n.min(v.len()));
+            }
+        }
+        self.first += n as i64;
+    }
+}
+
+/// The angle-domain state machine.
+#[derive(Debug, Clone)]
+pub struct AngleDomain {
+    edges_per_rev: usize,
+    step_deg: f64,
+    index_deg: f64,
+    phase: Phase,
+    cam_deg: f64,
+    /// (channel, firing TDC in cylinder 1's angle) of a cylinder pressure channel for the
+    /// pressure phase method.
+    phase_channel: Option<(usize, f64)>,
+    gains: Vec<(f64, f64)>,
+    n_channels: usize,
+
+    /// Edge number of `edge_t[0]`.
+    pend_base: u64,
+    /// Next edge number expected.
+    next_edge: Option<u64>,
+    edge_t: VecDeque<i64>,
+    edge_marks: VecDeque<u8>,
+    edge_gap: VecDeque<bool>,
+    /// Angle-clocked samples per channel aligned to `pend_base`.
+    pend_samples: Vec<VecDeque<f64>>,
+    /// Whether a channel has ever delivered angle-clocked samples.
+    angle_active: Vec<bool>,
+    /// One past the highest edge number with an angle-clocked sample, per channel.
+    filled_to: Vec<u64>,
+    time_series: Vec<TimeSeries>,
+    time_active: Vec<bool>,
+    /// Whether the pending edges start at an index pulse.
+    synced: bool,
+    /// Recorded cylinder-1 angle of the next revolution to commit, once the phase is known.
+    next_rev_deg: Option<f64>,
+    last_seq: Vec<Option<u64>>,
+    pending_gap: bool,
+    pub stream: SlotStream,
+    pub counters: AngleCounters,
+}
+
+impl AngleDomain {
+    pub fn new(config: &Config) -> Self {
+        let n = config.channels.len();
+        let phase_channel = (1..=config.engine.cylinders).find_map(|k| {
+            config
+                .channel_of(ChannelKind::CylinderPressure, Some(k))
+                .map(|c| (c as usize, config.engine.tdc_phase_deg[k as usize - 1]))
+        });
+        AngleDomain {
+            edges_per_rev: config.encoder.edges_per_rev as usize,
+            step_deg: config.encoder.step_deg,
+            index_deg: config.encoder.index_deg,
+            phase: config.encoder.phase,
+            cam_deg: config.encoder.cam_deg,
+            phase_channel,
+            gains: config.channels.iter().map(|c| (c.gain, c.offset)).collect(),
+            n_channels: n,
+            pend_base: 0,
+            next_edge: None,
+            edge_t: VecDeque::new(),
+            edge_marks: VecDeque::new(),
+            edge_gap: VecDeque::new(),
+            pend_samples: vec![VecDeque::new(); n],
+            angle_active: vec![false; n],
+            filled_to: vec![0; n],
+            time_series: vec![TimeSeries::default(); n],
+            time_active: vec![false; n],
+            synced: false,
+            next_rev_deg: None,
+            last_seq: vec![None; n],
+            pending_gap: false,
+            stream: SlotStream {
+                origin_deg: 0.0,
+                first: 0,
+                t_ns: Vec::new(),
+                faults: Vec::new(),
+                values: vec![Vec::new(); n],
+            },
+            counters: AngleCounters::default(),
+        }
+    }
+
+    pub fn step_deg(&self) -> f64 {
+        self.step_deg
+    }
+
+    pub fn edges_per_rev(&self) -> usize {
+        self.edges_per_rev
+    }
+
+    /// Whether slot 0 has been committed and `stream.origin_deg` is meaningful.
+    pub fn started(&self) -> bool {
+        self.stream.end() > 0
+    }
+
+    /// Whether any channel is time-based.
+    pub fn has_time_channels(&self) -> bool {
+        self.time_active.iter().any(|&a| a)
+    }
+
+    pub fn push_edges(&mut self, block: &EncoderBlock) {
+        if block.marks.len() != block.t_ns.len() {
+            self.counters.malformed_blocks += 1;
+            return;
+        }
+        let mut first = block.first_edge;
+        let mut skip = 0usize;
+        let mut gap = false;
+        if let Some(next) = self.next_edge {
+            if first < next {
+                // Overlap: drop what we have already.
+                skip = ((next - first) as usize).min(block.t_ns.len());
+                first = next;
+                self.counters.sequence_gaps += 1;
+            } else if first > next {
+                // Edges were lost between blocks (not on the wire): resynchronise.
+                self.counters.sequence_gaps += 1;
+                self.counters.unsynced_edges += self.edge_t.len() as u64;
+                self.reset_pending(first);
+                gap = true;
+            }
+        } else {
+            self.reset_pending(first);
+        }
+        for i in skip..block.t_ns.len() {
+            self.edge_t.push_back(block.t_ns[i]);
+            self.edge_marks.push_back(block.marks[i]);
+            self.edge_gap.push_back(gap && i == skip);
+        }
+        self.next_edge = Some(first + (block.t_ns.len() - skip) as u64);
+        self.pending_gap |= gap;
+    }
+
+    fn reset_pending(&mut self, base: u64) {
+        self.pend_base = base;
+        self.edge_t.clear();
+        self.edge_marks.clear();
+        self.edge_gap.clear();
+        for s in &mut self.pend_samples {
+            s.clear();
+        }
+        self.synced = false;
+    }
+
+    pub fn push_samples(&mut self, block: &SampleBlock) {
+        let spc = block.samples_per_channel;
+        if block.data.len() != block.channels.len() * spc
+            || block.channels.iter().any(|&c| c as usize >= self.n_channels)
+        {
+            self.counters.malformed_blocks += 1;
+            return;
+        }
+        for (k, &ch) in block.channels.iter().enumerate() {
+            let ch = ch as usize;
+            if let Some(last) = self.last_seq[ch] {
+                if block.seq != last.wrapping_add(1) {
+                    self.counters.sequence_gaps += 1;
+                    self.pending_gap = true;
+                }
+            }
+            self.last_seq[ch] = Some(block.seq);
+            let (gain, offset) = self.gains[ch];
+            let data = block.channel(k);
+            match block.clock {
+                SampleClock::Angle { first_edge } => {
+                    self.angle_active[ch] = true;
+                    let buf = &mut self.pend_samples[ch];
+                    for (i, &raw) in data.iter().enumerate() {
+                        let e = first_edge + i as u64;
+                        if e < self.pend_base {
+                            self.counters.late_samples += 1;
+                            continue;
+                        }
+                        let pos = (e - self.pend_base) as usize;
+                        if pos > 64 * self.edges_per_rev {
+                            // Far ahead of every edge: the block cannot belong here.
+                            self.counters.malformed_blocks += 1;
+                            break;
+                        }
+                        while buf.len() <= pos {
+                            buf.push_back(f64::NAN);
+                        }
+                        buf[pos] = raw as f64 * gain + offset;
+                        self.filled_to[ch] = self.filled_to[ch].max(e + 1);
+                    }
+                }
+                SampleClock::Time { t0_ns, dt_ns } => {
+                    if dt_ns <= 0 {
+                        self.counters.malformed_blocks += 1;
+                        return;
+                    }
+                    self.time_active[ch] = true;
+                    let ts = &mut self.time_series[ch];
+                    for (i, &raw) in data.iter().enumerate() {
+                        let t = t0_ns + i as i64 * dt_ns;
+                        if ts.latest_ns().is_some_and(|l| t <= l) {
+                            self.counters.late_samples += 1;
+                            continue;
+                        }
+                        ts.samples.push_back((t, raw as f64 * gain + offset));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Commits every revolution that is complete. Returns whether slots were added.
+    pub fn advance(&mut self, flush: bool) -> bool {
+        let mut added = false;
+        loop {
+            if !self.synced {
+                // Drop everything before the first index pulse.
+                match self.edge_marks.iter().position(|m| m & mark::INDEX != 0) {
+                    Some(i) => {
+                        self.counters.unsynced_edges += i as u64;
+                        self.pop_front_edges(i);
+                        self.synced = true;
+                    }
+                    None => {
+                        let n = self.edge_t.len();
+                        self.counters.unsynced_edges += n as u64;
+                        self.pop_front_edges(n);
+                        return added;
+                    }
+                }
+            }
+            // The pending edges start at an index; find the next one.
+            let Some(end) = self
+                .edge_marks
+                .iter()
+                .skip(1)
+                .position(|m| m & mark::INDEX != 0)
+                .map(|i| i + 1)
+            else {
+                // At the end of the stream a last whole revolution needs no closing index.
+                let whole = self.edges_per_rev;
+                if flush
+                    && self.edge_t.len() >= whole
+                    && (self.next_rev_deg.is_some() || self.find_phase(whole))
+                {
+                    self.commit(whole);
+                    added = true;
+                    continue;
+                }
+                return added;
+            };
+            if self.next_rev_deg.is_none() && !self.find_phase(end) {
+                if self.pending_revolutions() > 6 {
+                    // No phase information: drop a revolution and try again.
+                    self.counters.unsynced_edges += end as u64;
+                    self.pop_front_edges(end);
+                    continue;
+                }
+                return added;
+            }
+            if !flush && !self.samples_ready(end) {
+                return added;
+            }
+            self.commit(end);
+            added = true;
+        }
+    }
+
+    fn pending_revolutions(&self) -> usize {
+        self.edge_marks
+            .iter()
+            .filter(|m| *m & mark::INDEX != 0)
+            .count()
+    }
+
+    /// Whether every active channel has delivered samples up to edge `end` (exclusive), or the
+    /// wait has become long enough to call the rest a dropout.
+    fn samples_ready(&self, end: usize) -> bool {
+        let stalled = self.edge_t.len() > end + 2 * self.edges_per_rev;
+        if stalled {
+            return true;
+        }
+        let angle_ok = (0..self.n_channels)
+            .filter(|&c| self.angle_active[c])
+            .all(|c| self.filled_to[c] >= self.pend_base + end as u64);
+        let t_last = self.edge_t[end - 1];
+        let time_ok = (0..self.n_channels)
+            .filter(|&c| self.time_active[c])
+            .all(|c| self.time_series[c].latest_ns().is_some_and(|l| l >= t_last));
+        angle_ok && time_ok
+    }
+
+    /// Determines the 720 deg phase of the revolution that starts at the first pending edge.
+    fn find_phase(&mut self, end: usize) -> bool {
+        let rev = self.edges_per_rev as f64;
+        let candidates = [self.index_deg, self.index_deg + 360.0];
+        let chosen = match self.phase {
+            Phase::Cam => {
+                let Some(c) = self.edge_marks.iter().position(|m| m & mark::CAM != 0) else {
+                    return false;
+                };
+                // Angle of the cam edge under each candidate, compared with cam_deg mod 720.
+                let dist = |a0: f64| {
+                    let a = a0 + c as f64 * self.step_deg * (self.edges_per_rev as f64 / end as f64);
+                    let d = (a - self.cam_deg).rem_euclid(720.0);
+                    d.min(720.0 - d)
+                };
+                if dist(candidates[0]) <= dist(candidates[1]) {
+                    candidates[0]
+                } else {
+                    candidates[1]
+                }
+            }
+            Phase::Pressure => {
+                let Some((ch, tdc_deg)) = self.phase_channel else {
+                    return false;
+                };
+                if self.pending_revolutions() < 3 {
+                    return false;
+                }
+                let p = &self.pend_samples[ch];
+                let two_revs = 2 * self.edges_per_rev;
+                if p.len() < two_revs {
+                    return false;
+                }
+                // Peak of the pressure within +/-30 deg of a slot.
+                let half = (30.0 / self.step_deg) as i64;
+                let peak_near = |slot: f64| {
+                    let c = slot.round() as i64;
+                    (c - half..=c + half)
+                        .map(|s| s.rem_euclid(two_revs as i64) as usize)
+                        .map(|s| p[s])
+                        .filter(|x| x.is_finite())
+                        .fold(f64::MIN, f64::max)
+                };
+                // Under candidate 0 the firing TDC lies at this slot of the two revolutions.
+                let slot0 = (tdc_deg - candidates[0]).rem_euclid(720.0) / self.step_deg;
+                let p0 = peak_near(slot0);
+                let p1 = peak_near(slot0 + rev);
+                if p0 == f64::MIN && p1 == f64::MIN {
+                    return false;
+                }
+                if p0 >= p1 {
+                    candidates[0]
+                } else {
+                    candidates[1]
+                }
+            }
+        };
+        self.next_rev_deg = Some(chosen);
+        if self.stream.end() == 0 {
+            self.stream.origin_deg = chosen;
+        }
+        true
+    }
+
+    fn pop_front_edges(&mut self, n: usize) {
+        let n = n.min(self.edge_t.len());
+        self.edge_t.drain(..n);
+        self.edge_marks.drain(..n);
+        self.edge_gap.drain(..n);
+        for s in &mut self.pend_samples {
+            let k = n.min(s.len());
+            s.drain(..k);
+        }
+        self.pend_base += n as u64;
+    }
+
+    /// Moves the revolution of pending edges `[0, end)` onto the slot stream.
+    fn commit(&mut self, end: usize) {
+        let slots = self.edges_per_rev;
+        let faulty = end != slots;
+        if faulty {
+            self.counters.faulty_revolutions += 1;
+        }
+        let mut base_fault = if faulty { SLOT_ENCODER_FAULT } else { 0 };
+        if self.pending_gap || self.edge_gap.iter().take(end).any(|&g| g) {
+            base_fault |= SLOT_SEQUENCE_GAP;
+            self.pending_gap = false;
+        }
+        let stream = &mut self.stream;
+        let start = stream.t_ns.len();
+        // Fractional edge position of slot i.
+        let ratio = end as f64 / slots as f64;
+        let at = |i: usize| -> (usize, f64) {
+            if !faulty {
+                return (i, 0.0);
+            }
+            let x = i as f64 * ratio;
+            let j = (x.floor() as usize).min(end - 1);
+            (j, x - j as f64)
+        };
+        let mut prev_t = stream.t_ns.last().copied();
+        for i in 0..slots {
+            let (j, f) = at(i);
+            let t = if f == 0.0 || j + 1 >= end {
+                self.edge_t[j]
+            } else {
+                let (a, b) = (self.edge_t[j], self.edge_t[j + 1]);
+                a + ((b - a) as f64 * f).round() as i64
+            };
+            let mut fault = base_fault;
+            if prev_t.is_some_and(|p| t <= p) {
+                fault |= SLOT_ENCODER_FAULT;
+            }
+            prev_t = Some(t);
+            stream.t_ns.push(t);
+            stream.faults.push(fault);
+        }
+        let mut dropped = false;
+        for c in 0..self.n_channels {
+            if self.angle_active[c] {
+                let src = &self.pend_samples[c];
+                let dst = &mut stream.values[c];
+                // Pad a channel that started late so all buffers stay aligned.
+                dst.resize(start, f64::NAN);
+                for i in 0..slots {
+                    let (j, f) = at(i);
+                    let get = |k: usize| src.get(k).copied().unwrap_or(f64::NAN);
+                    let v = if f == 0.0 || j + 1 >= end {
+                        get(j)
+                    } else {
+                        get(j) * (1.0 - f) + get(j + 1) * f
+                    };
+                    if v.is_nan() {
+                        stream.faults[start + i] |= SLOT_DROPOUT;
+                        dropped = true;
+                    }
+                    dst.push(v);
+                }
+            } else if self.time_active[c] {
+                let dst = &mut stream.values[c];
+                dst.resize(start, f64::NAN);
+                let mut cursor = 0;
+                for i in 0..slots {
+                    let v = self.time_series[c]
+                        .at(stream.t_ns[start + i], &mut cursor)
+                        .unwrap_or(f64::NAN);
+                    if v.is_nan() {
+                        stream.faults[start + i] |= SLOT_DROPOUT;
+                        dropped = true;
+                    }
+                    dst.push(v);
+                }
+                let t_keep = stream.t_ns[start + slots - 1];
+                self.time_series[c].drop_before(t_keep);
+            }
+        }
+        if dropped {
+            self.counters.dropouts += 1;
+        }
+        self.next_rev_deg = self.next_rev_deg.map(|a| a + 360.0);
+        self.pop_front_edges(end);
+    }
+}

@@ -1,0 +1,276 @@
+//! Indicated values of one cylinder cycle: IMEP, PMEP, pmax, polytropic exponents and the TDC
+//! sensitivity.
+//!
+//! The work integral uses the trapezoid rule in volume, `sum 0.5 (p_j + p_j+1) (V_j+1 - V_j)`.
+//! For a constant pressure the sum telescopes to `p (V_end - V_start)`, which is zero for a closed
+//! cycle, so a pegging offset never changes IMEP — by construction, not by approximation.
+
+use super::kinematics::Geometry;
+use super::trace::VolumeTable;
+
+/// Indicated values of one cylinder cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Indicated {
+    pub imep_net_bar: f64,
+    pub imep_gross_bar: f64,
+    pub pmep_bar: f64,
+    pub pmax_bar: f64,
+    /// True crank angle of the pressure maximum (deg).
+    pub pmax_deg: f64,
+    pub n_comp: Option<f64>,
+    pub n_exp: Option<f64>,
+    /// dIMEPn / d(tdc offset), bar per deg.
+    pub sensitivity_bar_per_deg: f64,
+}
+
+/// Windows of the polytropic exponents (true crank angle, deg).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExponentWindows {
+    pub compression_deg: [f64; 2],
+    pub expansion_deg: [f64; 2],
+}
+
+/// Computes the indicated values of one cylinder cycle.
+///
+/// `p_bar` (absolute, pegged) and `vol` have the same length N + 1 and cover 720 deg. The
+/// caller checks that every pressure is finite.
+pub fn indicated(
+    p_bar: &[f64],
+    vol: &VolumeTable,
+    geometry: &Geometry,
+    windows: &ExponentWindows,
+) -> Indicated {
+    debug_assert_eq!(p_bar.len(), vol.len());
+    let vd = geometry.displacement_m3();
+    let v = &vol.v_m3;
+    let dv = &vol.dv_m3_per_deg;
+    let n = p_bar.len();
+    let mut work = 0.0;
+    let mut dwork = 0.0;
+    for j in 0..n - 1 {
+        let pm = 0.5 * (p_bar[j] + p_bar[j + 1]);
+        work += pm * (v[j + 1] - v[j]);
+        dwork += pm * (dv[j + 1] - dv[j]);
+    }
+    let imep_net = work / vd;
+    let imep_gross = gross_work(p_bar, vol, geometry) / vd;
+
+    let (jmax, pmax) = p_bar[..n - 1]
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, f64::MIN), |acc, (j, x)| if x > acc.1 { (j, x) } else { acc });
+    let (pmax_bar, pmax_deg) = refine_peak(p_bar, jmax, pmax, vol);
+
+    Indicated {
+        imep_net_bar: imep_net,
+        imep_gross_bar: imep_gross,
+        pmep_bar: imep_net - imep_gross,
+        pmax_bar,
+        pmax_deg,
+        n_comp: polytropic_exponent(p_bar, vol, windows.compression_deg),
+        n_exp: polytropic_exponent(p_bar, vol, windows.expansion_deg),
+        sensitivity_bar_per_deg: dwork / vd,
+    }
+}
+
+/// Parabolic refinement of a sample maximum: value and true angle.
+fn refine_peak(p: &[f64], j: usize, pj: f64, vol: &VolumeTable) -> (f64, f64) {
+    if j == 0 || j + 1 >= p.len() {
+        return (pj, vol.angle_deg(j));
+    }
+    let (a, b, c) = (p[j - 1], pj, p[j + 1]);
+    let denom = a - 2.0 * b + c;
+    if denom >= 0.0 {
+        return (pj, vol.angle_deg(j));
+    }
+    let d = 0.5 * (a - c) / denom;
+    (b - 0.25 * (a - c) * d, vol.angle_deg(j) + d * vol.step_deg)
+}
+
+/// Gross work over the true angles [-180, 180] deg (bar m^3), with exact volumes at the window
+/// ends and linear interpolation of the pressure there.
+///
+/// When the trace's window does not contain -180 deg (it starts later, e.g. a file that starts
+/// at -180 recorded with a positive TDC offset), the missing start is taken from the same angle
+/// one cycle later (+540 deg), which is the periodic continuation of the cycle.
+fn gross_work(p: &[f64], vol: &VolumeTable, geometry: &Geometry) -> f64 {
+    let a0 = vol.angle_deg(0);
+    let a_end = vol.angle_deg(p.len() - 1);
+    // Shift the window by whole cycles until it starts inside the trace.
+    let mut lo = -180.0;
+    while lo < a0 - 1e-9 {
+        lo += 720.0;
+    }
+    while lo - 720.0 >= a0 - 1e-9 {
+        lo -= 720.0;
+    }
+    let hi = lo + 360.0;
+    if hi <= a_end + 1e-9 {
+        work_between(p, vol, geometry, lo, hi)
+    } else {
+        // Wrap: [lo, a_end] and [a0, hi - 720].
+        work_between(p, vol, geometry, lo, a_end) + work_between(p, vol, geometry, a0, hi - 720.0)
+    }
+}
+
+/// Work between two true angles inside the trace (bar m^3).
+fn work_between(p: &[f64], vol: &VolumeTable, geometry: &Geometry, lo: f64, hi: f64) -> f64 {
+    if hi <= lo {
+        return 0.0;
+    }
+    let step = vol.step_deg;
+    let a0 = vol.theta0_true_deg;
+    let last = p.len() - 1;
+    let pos = |angle: f64| ((angle - a0) / step).clamp(0.0, last as f64);
+    let interp = |x: f64| {
+        let j = (x.floor() as usize).min(last.saturating_sub(1));
+        let f = x - j as f64;
+        p[j] * (1.0 - f) + p[j + 1] * f
+    };
+    let xlo = pos(lo);
+    let xhi = pos(hi);
+    // First and last whole samples inside [lo, hi].
+    let jlo = (xlo - 1e-9).ceil() as usize;
+    let jhi = (xhi + 1e-9).floor() as usize;
+    let v = &vol.v_m3;
+    let v_lo = geometry.volume_m3(lo);
+    let v_hi = geometry.volume_m3(hi);
+    if jlo > jhi {
+        // Both ends fall between the same two samples.
+        return 0.5 * (interp(xlo) + interp(xhi)) * (v_hi - v_lo);
+    }
+    let mut w = 0.5 * (interp(xlo) + p[jlo]) * (v[jlo] - v_lo);
+    for j in jlo..jhi {
+        w += 0.5 * (p[j] + p[j + 1]) * (v[j + 1] - v[j]);
+    }
+    w + 0.5 * (p[jhi] + interp(xhi)) * (v_hi - v[jhi])
+}
+
+/// Polytropic exponent n of p V^n = const by a least-squares fit of ln p over ln V.
+pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Option<f64> {
+    let r = vol.range(window_deg);
+    if r.len() < 3 {
+        return None;
+    }
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    let mut count = 0.0;
+    for j in r {
+        if !(p[j] > 0.0) {
+            return None;
+        }
+        let x = vol.v_m3[j].ln();
+        let y = p[j].ln();
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
+        count += 1.0;
+    }
+    let den = count * sxx - sx * sx;
+    if den.abs() < 1e-300 {
+        return None;
+    }
+    let n = -(count * sxy - sx * sy) / den;
+    n.is_finite().then_some(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn geometry() -> Geometry {
+        Geometry::new(86.0, 86.0, 145.0, 0.0, 16.5).unwrap()
+    }
+
+    fn table(g: &Geometry, theta0_true: f64, step: f64) -> VolumeTable {
+        VolumeTable::new(g, theta0_true, step, (720.0 / step) as usize + 1)
+    }
+
+    fn windows() -> ExponentWindows {
+        ExponentWindows {
+            compression_deg: [-100.0, -40.0],
+            expansion_deg: [40.0, 100.0],
+        }
+    }
+
+    /// An ideal polytropic closed cycle: p V^n = const over the whole 720 deg.
+    #[test]
+    fn ideal_polytropic_cycle_has_zero_work_and_the_right_exponent() {
+        let g = geometry();
+        let vol = table(&g, -360.0, 0.5);
+        let p: Vec<f64> = vol
+            .v_m3
+            .iter()
+            .map(|v| 1.0 * (g.displacement_m3() / v).powf(1.35))
+            .collect();
+        let ind = indicated(&p, &vol, &g, &windows());
+        assert!(ind.imep_net_bar.abs() < 1e-9, "{}", ind.imep_net_bar);
+        assert!(ind.imep_gross_bar.abs() < 1e-9);
+        assert!((ind.n_comp.unwrap() - 1.35).abs() < 1e-9);
+        assert!((ind.n_exp.unwrap() - 1.35).abs() < 1e-9);
+        assert!(ind.pmax_deg.abs() < 1e-6, "{}", ind.pmax_deg);
+    }
+
+    /// A constant pressure offset does not change IMEP: the cycle is closed in volume.
+    #[test]
+    fn constant_offset_does_not_change_imep() {
+        let g = geometry();
+        for theta0 in [-360.0, -179.6, -360.37] {
+            let vol = table(&g, theta0, 0.5);
+            let p: Vec<f64> = (0..vol.len())
+                .map(|j| 3.0 + (vol.angle_deg(j) * 0.013).sin() * 40.0)
+                .collect();
+            let a = indicated(&p, &vol, &g, &windows());
+            let q: Vec<f64> = p.iter().map(|x| x + 0.77).collect();
+            let b = indicated(&q, &vol, &g, &windows());
+            assert!((a.imep_net_bar - b.imep_net_bar).abs() < 1e-12);
+            assert!((a.imep_gross_bar - b.imep_gross_bar).abs() < 1e-12, "{theta0}");
+        }
+    }
+
+    /// A square cycle in the p-V plane: constant high pressure on expansion (0..180 deg), low
+    /// elsewhere. Its gross work is exactly dp * Vd / 2 ... computed here in closed form.
+    #[test]
+    fn gross_work_of_a_step_cycle_matches_closed_form() {
+        let g = geometry();
+        let vd = g.displacement_m3();
+        let vol = table(&g, -360.0, 0.5);
+        // p = 10 bar on (0, 180], 1 bar elsewhere: the gross window [-180, 180] integrates
+        // 1 bar over compression (-Vd) and 10 bar over expansion (+Vd): 9 bar.
+        let p: Vec<f64> = (0..vol.len())
+            .map(|j| {
+                let a = vol.angle_deg(j);
+                if a > 0.0 && a <= 180.0 {
+                    10.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let ind = indicated(&p, &vol, &g, &windows());
+        // The trapezoid smears the step at 0 deg over one sample, where dV is tiny.
+        assert!((ind.imep_gross_bar - 9.0).abs() < 1e-3, "{}", ind.imep_gross_bar);
+        assert!((ind.imep_net_bar - ind.imep_gross_bar - ind.pmep_bar).abs() < 1e-12);
+        assert!((vd - g.displacement_m3()).abs() == 0.0);
+    }
+
+    /// The reported sensitivity predicts the change of IMEPn for a small TDC shift.
+    #[test]
+    fn sensitivity_predicts_shift() {
+        let g = geometry();
+        let p: Vec<f64> = (0..1441)
+            .map(|j| {
+                let a = -360.0 + j as f64 * 0.5;
+                1.0 + 90.0 * (-(a + 0.7) * (a + 0.7) / 800.0).exp()
+            })
+            .collect();
+        let base = indicated(&p, &table(&g, -360.0, 0.5), &g, &windows());
+        let d = 0.02;
+        let moved = indicated(&p, &table(&g, -360.0 + d, 0.5), &g, &windows());
+        let predicted = base.sensitivity_bar_per_deg * d;
+        let actual = moved.imep_net_bar - base.imep_net_bar;
+        assert!(base.sensitivity_bar_per_deg.abs() > 0.1);
+        assert!((predicted - actual).abs() < 0.01 * actual.abs(), "{predicted} {actual}");
+    }
+}

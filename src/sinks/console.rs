@@ -1,0 +1,118 @@
+//! Human-readable lines for the terminal: one per cycle shown, and a closing summary.
+
+use crate::result::CycleResult;
+
+fn num(x: Option<f64>, decimals: usize) -> String {
+    match x {
+        Some(v) => format!("{v:.decimals$}"),
+        None => "-".into(),
+    }
+}
+
+/// One line: cycle, speed, IMEPn, BMEP, FMEP +/- 95 % CI, friction torque, validity.
+pub fn cycle_line(r: &CycleResult) -> String {
+    let (fmep_mean, ci, tf_mean, tf_ci, u) = match &r.stats {
+        Some(s) => (
+            Some(s.fmep_mean_bar),
+            Some(s.fmep_ci95_bar),
+            Some(s.friction_torque_mean_nm),
+            Some(s.friction_torque_ci95_nm),
+            Some(s.fmep_uncertainty_bar),
+        ),
+        None => (r.fmep_bar, None, r.friction_torque_nm, None, None),
+    };
+    let flags = if r.flags.is_empty() {
+        "valid".to_string()
+    } else {
+        let names: Vec<String> = r
+            .flags
+            .iter()
+            .map(|f| {
+                serde_json::to_value(f)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_owned))
+                    .unwrap_or_default()
+            })
+            .collect();
+        format!("{}: {}", if r.valid { "valid" } else { "INVALID" }, names.join(","))
+    };
+    format!(
+        "cycle {:>6}  {:>7} rpm  IMEPn {:>7} bar  BMEP {:>7} bar  FMEP {:>6} ± {:<6} bar (U {:>6})  T_f {:>6} ± {:<5} N m  pmax {:>6} bar  {}",
+        r.cycle,
+        num(r.speed_rpm, 1),
+        num(r.imep_net_bar, 3),
+        num(r.bmep_bar, 3),
+        num(fmep_mean, 3),
+        num(ci, 3),
+        num(u, 3),
+        num(tf_mean, 2),
+        num(tf_ci, 2),
+        num(r.pmax_bar, 1),
+        flags
+    )
+}
+
+/// Mean and 95 % confidence half-width of a sample.
+pub fn mean_ci(values: &[f64]) -> Option<(f64, f64)> {
+    let n = values.len();
+    if n == 0 {
+        return None;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return Some((mean, f64::NAN));
+    }
+    let var = values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let ci = crate::core::stats::student_t_975(n - 1) * (var / n as f64).sqrt();
+    Some((mean, ci))
+}
+
+/// The closing summary over a run's valid cycles.
+pub fn summary(results: &[CycleResult]) -> String {
+    let valid: Vec<&CycleResult> = results.iter().filter(|r| r.valid).collect();
+    let pick = |f: fn(&CycleResult) -> Option<f64>| -> Vec<f64> {
+        valid.iter().filter_map(|r| f(r)).collect()
+    };
+    let line = |name: &str, unit: &str, v: Vec<f64>, d: usize| match mean_ci(&v) {
+        Some((m, ci)) if ci.is_finite() => format!("  {name:<16} {m:>9.d$} ± {ci:.d$} {unit}\n"),
+        Some((m, _)) => format!("  {name:<16} {m:>9.d$} {unit}\n"),
+        None => format!("  {name:<16} {:>9} {unit}\n", "-"),
+    };
+    let mut s = format!(
+        "{} cycles, {} valid, {} invalid (mean ± 95 % confidence interval of the valid cycles)\n",
+        results.len(),
+        valid.len(),
+        results.len() - valid.len()
+    );
+    s += &line("speed", "rpm", pick(|r| r.speed_rpm), 1);
+    s += &line("IMEPn", "bar", pick(|r| r.imep_net_bar), 4);
+    s += &line("IMEPg", "bar", pick(|r| r.imep_gross_bar), 4);
+    s += &line("PMEP", "bar", pick(|r| r.pmep_bar), 4);
+    s += &line("BMEP", "bar", pick(|r| r.bmep_bar), 4);
+    s += &line("FMEP", "bar", pick(|r| r.fmep_bar), 4);
+    s += &line("friction torque", "N m", pick(|r| r.friction_torque_nm), 3);
+    s += &line("friction power", "kW", pick(|r| r.friction_power_kw), 3);
+    s += &line("pmax", "bar", pick(|r| r.pmax_bar), 2);
+    s += &line(
+        "dIMEPn/dtheta",
+        "bar/deg",
+        pick(|r| r.tdc_sensitivity_bar_per_deg),
+        4,
+    );
+    if let Some(st) = results.last().and_then(|r| r.stats.as_ref()) {
+        s += &format!(
+            "  FMEP uncertainty (k=2, last {} cycles: statistics, flange class, TDC) {:.4} bar = {:.3} N m\n",
+            st.cycles, st.fmep_uncertainty_bar, st.friction_torque_uncertainty_nm
+        );
+    }
+    let invalid: Vec<String> = results
+        .iter()
+        .filter(|r| !r.valid)
+        .take(10)
+        .map(|r| format!("{} ({:?})", r.cycle, r.flags))
+        .collect();
+    if !invalid.is_empty() {
+        s += &format!("  invalid cycles: {}\n", invalid.join(", "));
+    }
+    s
+}
