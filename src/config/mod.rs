@@ -26,7 +26,12 @@ pub struct ConfigProblem {
 
 impl fmt::Display for ConfigProblem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.key, self.message)
+        // "engine.conrod_mm = 30: must exceed ..." reads as the line of the file it names.
+        if self.message.starts_with("= ") {
+            write!(f, "{} {}", self.key, self.message)
+        } else {
+            write!(f, "{}: {}", self.key, self.message)
+        }
     }
 }
 

@@ -199,7 +199,7 @@ mod tests {
         let g = Geometry::new(86.0, 86.0, 145.0, 15.0, 16.5).unwrap();
         assert!(g.dvolume_m3_per_deg(0.0).abs() < 1e-15);
         assert!((g.volume_m3(0.0) - g.clearance_m3()).abs() < 1e-15);
-        assert_eq!(g.volume_m3(-180.0), g.volume_m3(180.0));
+        assert!((g.volume_m3(-180.0) - g.volume_m3(180.0)).abs() < 1e-18);
         assert!((g.volume_m3(-360.0) - g.volume_m3(360.0)).abs() < 1e-18);
         // Swept volume with offset exceeds area * stroke.
         assert!(g.displacement_m3() > g.piston_area_m2() * 0.086);

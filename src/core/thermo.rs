@@ -55,10 +55,13 @@ pub fn indicated(
     let imep_net = work / vd;
     let imep_gross = gross_work(p_bar, vol, geometry) / vd;
 
-    let (jmax, pmax) = p_bar[..n - 1]
-        .iter()
-        .copied()
-        .enumerate()
+    // The maximum of the high-pressure part (compression and expansion strokes).
+    let mut high = vol.range([-180.0, 180.0]);
+    if high.is_empty() {
+        high = 0..n - 1;
+    }
+    let (jmax, pmax) = high
+        .map(|j| (j, p_bar[j]))
         .fold((0, f64::MIN), |acc, (j, x)| if x > acc.1 { (j, x) } else { acc });
     let (pmax_bar, pmax_deg) = refine_peak(p_bar, jmax, pmax, vol);
 
