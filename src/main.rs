@@ -24,7 +24,11 @@ use frictiond::sources::{csv, traces};
 const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
 
 #[derive(Parser)]
-#[command(name = "frictiond", version, about = "Online friction (FMEP) analysis for motored engine test rigs")]
+#[command(
+    name = "frictiond",
+    version,
+    about = "Online friction (FMEP) analysis for motored engine test rigs"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -155,8 +159,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
         } => {
             let config = match config {
                 Some(path) => Config::load(&path, &sets).map_err(usage)?,
-                None => Config::from_toml_str(DEMO_CONFIG, Path::new("<embedded demo.toml>"), &sets)
-                    .map_err(usage)?,
+                None => {
+                    Config::from_toml_str(DEMO_CONFIG, Path::new("<embedded demo.toml>"), &sets)
+                        .map_err(usage)?
+                }
             };
             demo(&config, duration_s, fast)
         }
@@ -235,8 +241,7 @@ fn analyze(
         ))
     })?;
     let torque = torque_nm.or(config.raw.csv.torque_nm);
-    let (records, mapping) =
-        traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
+    let (records, mapping) = traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
     if !mapping.ignored.is_empty() {
         eprintln!(
             "note: {}: columns without a channel of that name are ignored: {}",
@@ -251,7 +256,11 @@ fn analyze(
     }
     core.finish(&mut results);
     write_results(results_to, &results)?;
-    let samples: usize = traces.cycles.iter().map(|c| c.data.len() * traces.angles_deg.len()).sum();
+    let samples: usize = traces
+        .cycles
+        .iter()
+        .map(|c| c.data.len() * traces.angles_deg.len())
+        .sum();
     eprint!("{}: {}", path.display(), console::summary(&results));
     eprintln!(
         "  {} samples in {:.1} ms",
@@ -309,8 +318,7 @@ fn calibrate_tdc(
             let speed = speed_rpm
                 .or(config.raw.csv.speed_rpm)
                 .ok_or_else(|| usage(anyhow!("give --speed-rpm or csv.speed_rpm")))?;
-            let (records, _) =
-                traces::to_records(&traces, &config, speed, None).map_err(usage)?;
+            let (records, _) = traces::to_records(&traces, &config, speed, None).map_err(usage)?;
             (config, records)
         }
         None => {
@@ -356,7 +364,10 @@ fn calibrate_tdc(
         );
         offsets.push(format!("{:.3}", c.tdc_offset_deg));
     }
-    println!("\nconfig lines:\n[tdc]\nmethod = \"static\"\noffset_deg = [{}]", offsets.join(", "));
+    println!(
+        "\nconfig lines:\n[tdc]\nmethod = \"static\"\noffset_deg = [{}]",
+        offsets.join(", ")
+    );
     Ok(())
 }
 

@@ -131,7 +131,10 @@ fn set_of_an_unknown_key_is_an_error() {
 #[test]
 fn set_of_an_invalid_value_is_reported_like_the_file() {
     let msg = load(DEMO, &["engine.bore_mm=-86"]).unwrap_err().to_string();
-    assert!(msg.contains("engine.bore_mm = -86: must be a positive number of mm"), "{msg}");
+    assert!(
+        msg.contains("engine.bore_mm = -86: must be a positive number of mm"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -141,5 +144,8 @@ fn channel_problems_name_the_index() {
     assert!(msg.contains("channels[0].unit"), "{msg}");
     let text = DEMO.replace("torque_channel = \"torque\"", "torque_channel = \"torq\"");
     let msg = load(&text, &[]).unwrap_err().to_string();
-    assert!(msg.contains("friction.torque_channel = \"torq\": no channel of that name"), "{msg}");
+    assert!(
+        msg.contains("friction.torque_channel = \"torq\": no channel of that name"),
+        "{msg}"
+    );
 }

@@ -615,7 +615,10 @@ impl Config {
         if !(t.uncertainty_deg.is_finite() && t.uncertainty_deg >= 0.0) {
             p.push(
                 "tdc.uncertainty_deg",
-                format!("= {}: must be zero or a positive angle in deg", t.uncertainty_deg),
+                format!(
+                    "= {}: must be zero or a positive angle in deg",
+                    t.uncertainty_deg
+                ),
             );
         }
         let tdc = TdcSpec {
@@ -815,7 +818,10 @@ impl Config {
 
         if let Some(l) = &raw.csv.layout {
             if l != "wide" && l != "long" {
-                p.push("csv.layout", format!("= {l:?}: must be \"wide\" or \"long\""));
+                p.push(
+                    "csv.layout",
+                    format!("= {l:?}: must be \"wide\" or \"long\""),
+                );
             }
         }
         if let Some(s) = raw.csv.speed_rpm {
@@ -823,7 +829,10 @@ impl Config {
         }
         if let Some(t) = raw.csv.torque_nm {
             if !t.is_finite() {
-                p.push("csv.torque_nm", format!("= {t}: must be a finite torque in N m"));
+                p.push(
+                    "csv.torque_nm",
+                    format!("= {t}: must be a finite torque in N m"),
+                );
             }
         }
         for problem in crate::sim::validate(&raw.sim) {

@@ -144,6 +144,8 @@ pub struct AngleDomain {
     edge_gap: VecDeque<bool>,
     /// Angle-clocked samples per channel aligned to `pend_base`.
     pend_samples: Vec<VecDeque<f64>>,
+    /// Whether each pending sample arrived (a NaN *sample* is data, a missing one a dropout).
+    pend_present: Vec<VecDeque<bool>>,
     /// Whether a channel has ever delivered angle-clocked samples.
     angle_active: Vec<bool>,
     /// One past the highest edge number with an angle-clocked sample, per channel.
@@ -183,6 +185,7 @@ impl AngleDomain {
             edge_marks: VecDeque::new(),
             edge_gap: VecDeque::new(),
             pend_samples: vec![VecDeque::new(); n],
+            pend_present: vec![VecDeque::new(); n],
             angle_active: vec![false; n],
             filled_to: vec![0; n],
             time_series: vec![TimeSeries::default(); n],
@@ -261,32 +264,43 @@ impl AngleDomain {
         for s in &mut self.pend_samples {
             s.clear();
         }
+        for s in &mut self.pend_present {
+            s.clear();
+        }
         self.synced = false;
     }
 
     pub fn push_samples(&mut self, block: &SampleBlock) {
         let spc = block.samples_per_channel;
         if block.data.len() != block.channels.len() * spc
-            || block.channels.iter().any(|&c| c as usize >= self.n_channels)
+            || block
+                .channels
+                .iter()
+                .any(|&c| c as usize >= self.n_channels)
         {
             self.counters.malformed_blocks += 1;
             return;
         }
-        for (k, &ch) in block.channels.iter().enumerate() {
-            let ch = ch as usize;
-            if let Some(last) = self.last_seq[ch] {
+        // A publisher numbers the blocks of one stream; the first channel names the stream.
+        if let Some(&first) = block.channels.first() {
+            let key = first as usize;
+            if let Some(last) = self.last_seq[key] {
                 if block.seq != last.wrapping_add(1) {
                     self.counters.sequence_gaps += 1;
                     self.pending_gap = true;
                 }
             }
-            self.last_seq[ch] = Some(block.seq);
+            self.last_seq[key] = Some(block.seq);
+        }
+        for (k, &ch) in block.channels.iter().enumerate() {
+            let ch = ch as usize;
             let (gain, offset) = self.gains[ch];
             let data = block.channel(k);
             match block.clock {
                 SampleClock::Angle { first_edge } => {
                     self.angle_active[ch] = true;
                     let buf = &mut self.pend_samples[ch];
+                    let present = &mut self.pend_present[ch];
                     for (i, &raw) in data.iter().enumerate() {
                         let e = first_edge + i as u64;
                         if e < self.pend_base {
@@ -301,8 +315,10 @@ impl AngleDomain {
                         }
                         while buf.len() <= pos {
                             buf.push_back(f64::NAN);
+                            present.push_back(false);
                         }
                         buf[pos] = raw as f64 * gain + offset;
+                        present[pos] = true;
                         self.filled_to[ch] = self.filled_to[ch].max(e + 1);
                     }
                 }
@@ -418,7 +434,8 @@ impl AngleDomain {
                 };
                 // Angle of the cam edge under each candidate, compared with cam_deg mod 720.
                 let dist = |a0: f64| {
-                    let a = a0 + c as f64 * self.step_deg * (self.edges_per_rev as f64 / end as f64);
+                    let a =
+                        a0 + c as f64 * self.step_deg * (self.edges_per_rev as f64 / end as f64);
                     let d = (a - self.cam_deg).rem_euclid(720.0);
                     d.min(720.0 - d)
                 };
@@ -480,6 +497,10 @@ impl AngleDomain {
             let k = n.min(s.len());
             s.drain(..k);
         }
+        for s in &mut self.pend_present {
+            let k = n.min(s.len());
+            s.drain(..k);
+        }
         self.pend_base += n as u64;
     }
 
@@ -528,18 +549,20 @@ impl AngleDomain {
         for c in 0..self.n_channels {
             if self.angle_active[c] {
                 let src = &self.pend_samples[c];
+                let present = &self.pend_present[c];
                 let dst = &mut stream.values[c];
                 // Pad a channel that started late so all buffers stay aligned.
                 dst.resize(start, f64::NAN);
                 for i in 0..slots {
                     let (j, f) = at(i);
                     let get = |k: usize| src.get(k).copied().unwrap_or(f64::NAN);
-                    let v = if f == 0.0 || j + 1 >= end {
-                        get(j)
+                    let here = |k: usize| present.get(k).copied().unwrap_or(false);
+                    let (v, arrived) = if f == 0.0 || j + 1 >= end {
+                        (get(j), here(j))
                     } else {
-                        get(j) * (1.0 - f) + get(j + 1) * f
+                        (get(j) * (1.0 - f) + get(j + 1) * f, here(j) && here(j + 1))
                     };
-                    if v.is_nan() {
+                    if !arrived {
                         stream.faults[start + i] |= SLOT_DROPOUT;
                         dropped = true;
                     }

@@ -307,7 +307,12 @@ impl Core {
             let a = origin + s0 as f64 * step;
             self.theta0_deg = start + (a - start).rem_euclid(720.0);
         }
-        let max_phase = self.cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
+        let max_phase = self
+            .cylinders
+            .iter()
+            .map(|c| c.phase_slots)
+            .max()
+            .unwrap_or(0);
         loop {
             let start = self.next_start.unwrap_or(0);
             let margin = self.filter.as_ref().map_or(0, |f| f.margin) as i64;
@@ -374,7 +379,12 @@ impl Core {
 
         // Faults over every slot any cylinder uses.
         let st = &self.angle.stream;
-        let max_phase = self.cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
+        let max_phase = self
+            .cylinders
+            .iter()
+            .map(|c| c.phase_slots)
+            .max()
+            .unwrap_or(0);
         let mut faults = 0u8;
         for s in s0..s0 + n as i64 + max_phase {
             if let Some(p) = st.pos(s) {
@@ -409,7 +419,7 @@ impl Core {
             .filter(|c| c.imep_net_bar.is_some())
             .collect();
         let n_ind = indicated.len();
-        if n_ind < self.cylinders.len() {
+        if self.cylinders.iter().any(|c| c.channel.is_none()) {
             flags.push(Flag::CylinderMissing);
         }
         let mean_of = |f: fn(&CylinderResult) -> Option<f64>| {
@@ -422,7 +432,11 @@ impl Core {
             .filter_map(|c| c.pmax_bar)
             .fold(None, |m: Option<f64>, x| Some(m.map_or(x, |m| m.max(x))));
         let sensitivity = (n_ind > 0).then(|| sens_sum / n_ind as f64);
-        let tdc_u_bar = if n_ind > 0 { tdc_u_sum / n_ind as f64 } else { 0.0 };
+        let tdc_u_bar = if n_ind > 0 {
+            tdc_u_sum / n_ind as f64
+        } else {
+            0.0
+        };
 
         // Torque: the angle mean over cylinder 1's window (work = integral of T dtheta), or
         // the time mean of the slow samples within the cycle.
@@ -484,10 +498,10 @@ impl Core {
         flags.dedup();
         let valid = n_ind > 0
             && fr.is_some()
-            && flags
+            && flags.iter().all(|f| matches!(f, Flag::CylinderMissing))
+            && cyl_results
                 .iter()
-                .all(|f| matches!(f, Flag::CylinderMissing))
-            && cyl_results.iter().all(|c| c.valid || c.imep_net_bar.is_none());
+                .all(|c| c.valid || c.imep_net_bar.is_none());
         if valid {
             if let (Some(f), Some(i)) = (fr, imep_net) {
                 self.rolling.push(f.fmep_bar, i, f.bmep_bar, tdc_u_bar);
@@ -619,7 +633,7 @@ impl Core {
                 fault |= st.faults[p];
             }
         }
-        if fault & SLOT_DROPOUT != 0 && window.iter().any(|x| x.is_nan()) {
+        if fault & SLOT_DROPOUT != 0 {
             flags.push(Flag::SensorDropout);
         }
         if window.iter().any(|x| !x.is_finite()) {
@@ -637,9 +651,10 @@ impl Core {
         // Filter.
         self.filtered.resize(n + 1, 0.0);
         match &self.filter {
-            Some(f) => f
-                .sos
-                .filtfilt_window(&self.buf, margin, &mut self.filtered, &mut self.scratch),
+            Some(f) => {
+                f.sos
+                    .filtfilt_window(&self.buf, margin, &mut self.filtered, &mut self.scratch)
+            }
             None => self.filtered.copy_from_slice(window),
         }
 

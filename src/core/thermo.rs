@@ -60,9 +60,11 @@ pub fn indicated(
     if high.is_empty() {
         high = 0..n - 1;
     }
-    let (jmax, pmax) = high
-        .map(|j| (j, p_bar[j]))
-        .fold((0, f64::MIN), |acc, (j, x)| if x > acc.1 { (j, x) } else { acc });
+    let (jmax, pmax) =
+        high.map(|j| (j, p_bar[j])).fold(
+            (0, f64::MIN),
+            |acc, (j, x)| if x > acc.1 { (j, x) } else { acc },
+        );
     let (pmax_bar, pmax_deg) = refine_peak(p_bar, jmax, pmax, vol);
 
     Indicated {
@@ -228,7 +230,10 @@ mod tests {
             let q: Vec<f64> = p.iter().map(|x| x + 0.77).collect();
             let b = indicated(&q, &vol, &g, &windows());
             assert!((a.imep_net_bar - b.imep_net_bar).abs() < 1e-12);
-            assert!((a.imep_gross_bar - b.imep_gross_bar).abs() < 1e-12, "{theta0}");
+            assert!(
+                (a.imep_gross_bar - b.imep_gross_bar).abs() < 1e-12,
+                "{theta0}"
+            );
         }
     }
 
@@ -253,7 +258,11 @@ mod tests {
             .collect();
         let ind = indicated(&p, &vol, &g, &windows());
         // The trapezoid smears the step at 0 deg over one sample, where dV is tiny.
-        assert!((ind.imep_gross_bar - 9.0).abs() < 1e-3, "{}", ind.imep_gross_bar);
+        assert!(
+            (ind.imep_gross_bar - 9.0).abs() < 1e-3,
+            "{}",
+            ind.imep_gross_bar
+        );
         assert!((ind.imep_net_bar - ind.imep_gross_bar - ind.pmep_bar).abs() < 1e-12);
         assert!((vd - g.displacement_m3()).abs() == 0.0);
     }
@@ -274,6 +283,9 @@ mod tests {
         let predicted = base.sensitivity_bar_per_deg * d;
         let actual = moved.imep_net_bar - base.imep_net_bar;
         assert!(base.sensitivity_bar_per_deg.abs() > 0.1);
-        assert!((predicted - actual).abs() < 0.01 * actual.abs(), "{predicted} {actual}");
+        assert!(
+            (predicted - actual).abs() < 0.01 * actual.abs(),
+            "{predicted} {actual}"
+        );
     }
 }

@@ -34,7 +34,11 @@ pub fn cycle_line(r: &CycleResult) -> String {
                     .unwrap_or_default()
             })
             .collect();
-        format!("{}: {}", if r.valid { "valid" } else { "INVALID" }, names.join(","))
+        format!(
+            "{}: {}",
+            if r.valid { "valid" } else { "INVALID" },
+            names.join(",")
+        )
     };
     format!(
         "cycle {:>6}  {:>7} rpm  IMEPn {:>7} bar  BMEP {:>7} bar  FMEP {:>6} ± {:<6} bar (U {:>6})  T_f {:>6} ± {:<5} N m  pmax {:>6} bar  {}",

@@ -82,9 +82,10 @@ pub fn to_records(
             None => ignored.push(name.clone()),
         }
     }
-    if !map.iter().any(|&(_, ch)| {
-        config.channels[ch as usize].kind == ChannelKind::CylinderPressure
-    }) {
+    if !map
+        .iter()
+        .any(|&(_, ch)| config.channels[ch as usize].kind == ChannelKind::CylinderPressure)
+    {
         return Err(TraceError::NoPressure {
             path,
             columns: traces.columns.join(", "),
