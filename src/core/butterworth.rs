@@ -1029,18 +1029,22 @@ mod tests {
 
     #[test]
     fn sosfilt_zi_matches_the_cascade_steady_state() {
-        let sos = butter(5, 0.15, BandType::LowPass).expect("valid design");
-        let zi = sos.sosfilt_zi();
-        assert_eq!(zi.len(), 3);
-        // Started in zi * v, a constant input v comes straight out.
-        let v = -1.25;
-        let mut z: Vec<[f64; 2]> = zi.iter().map(|s| [s[0] * v, s[1] * v]).collect();
-        for _ in 0..20 {
-            let mut y = v;
-            for (c, zs) in sos.sections().iter().zip(z.iter_mut()) {
-                y = tdf2_step(c, zs, y);
+        for (band, dc_gain) in [(BandType::LowPass, 1.0), (BandType::HighPass, 0.0)] {
+            for order in 1..=MAX_ORDER {
+                let sos = butter(order, 0.15, band).expect("valid design");
+                let zi = sos.sosfilt_zi();
+                assert_eq!(zi.len(), sos.sections().len());
+                // Started in zi * v, a constant input v comes out as the DC gain times v.
+                let v = -1.25;
+                let mut z: Vec<[f64; 2]> = zi.iter().map(|s| [s[0] * v, s[1] * v]).collect();
+                for _ in 0..20 {
+                    let mut y = v;
+                    for (c, zs) in sos.sections().iter().zip(z.iter_mut()) {
+                        y = tdf2_step(c, zs, y);
+                    }
+                    assert!((y - dc_gain * v).abs() < 1e-13, "{band:?} {order}: {y}");
+                }
             }
-            assert!((y - v).abs() < 1e-13, "{y}");
         }
     }
 }
