@@ -540,7 +540,7 @@ impl Core {
         let Some(spec) = &self.config.filter else {
             return;
         };
-        let samples_per_rev = self.angle.edges_per_rev();
+        let samples_per_rev = self.angle.edges_per_rev() as u32;
         if let Some(f) = &self.filter {
             let moved = (speed_rpm - f.design_rpm).abs() / f.design_rpm * 100.0;
             if matches!(spec.cutoff, Cutoff::Orders(_)) || moved <= spec.redesign_tolerance_pct {
@@ -650,12 +650,15 @@ impl Core {
 
         // Filter.
         self.filtered.resize(n + 1, 0.0);
-        match &self.filter {
-            Some(f) => {
-                f.sos
-                    .filtfilt_window(&self.buf, margin, &mut self.filtered, &mut self.scratch)
-            }
-            None => self.filtered.copy_from_slice(window),
+        let filtered = match &self.filter {
+            Some(f) => f
+                .sos
+                .filtfilt_window(&self.buf, margin, &mut self.filtered, &mut self.scratch)
+                .is_ok(),
+            None => false,
+        };
+        if !filtered {
+            self.filtered.copy_from_slice(window);
         }
 
         // TDC.
