@@ -1,1 +1,996 @@
-//! CSV trace reader (placeholder; filled in by the CSV work).
+//! CSV trace reader: pressure (and other) traces per engine cycle from delimited text files.
+//!
+//! Two layouts are understood (see DESIGN.md, "CSV traces"):
+//!
+//! - [`Layout::Wide`]: column 1 is the crank angle in degrees and every further column is one
+//!   cycle of pressure. The first row is a header when its first cell is not a number and is
+//!   either empty or contains a letter (so `angle;1;2;3` is a header, while a mistyped angle
+//!   such as `1..0` is reported as an error instead of being skipped silently).
+//! - [`Layout::Long`]: a header row is required. The columns `cycle` and `angle_deg` (matched
+//!   case-insensitively, in any position) give the cycle number and the crank angle; every other
+//!   column is a data channel named by its header. Rows are grouped by non-decreasing cycle
+//!   number, and every cycle must have the same angle grid as the first.
+//!
+//! The field separator is a tab, a semicolon or a comma, detected from the first data line (in
+//! that order of preference). With a tab or semicolon separator a comma inside a cell is read as
+//! a decimal point, so European exports (`-180,0;0,97`) work. A UTF-8 byte order mark, CRLF line
+//! ends, trailing separators, spaces around cells, and blank lines before the data and at the end
+//! of the file are tolerated; a blank line between data rows is an error. Cells `nan`, `inf` and
+//! `-inf` (any case) are read as those floating-point values; the pipeline flags such cycles.
+//!
+//! Parsing is a single pass over the bytes with no allocation per cell: plain decimals are
+//! converted by an exact fast path (see [`fast_decimal`]) and anything else falls back to
+//! `str::parse::<f64>` on the cell's slice.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+/// How the traces are laid out in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// Column 1 crank angle, one column of pressure per cycle.
+    Wide,
+    /// Header row; columns `cycle`, `angle_deg` and named data columns, one row per sample.
+    Long,
+}
+
+/// Traces read from one file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Traces {
+    pub path: PathBuf,
+    /// Angle of each row within a cycle (deg), uniform step, strictly increasing. These are the
+    /// values of the file (of the first cycle for long files), not a regenerated grid.
+    pub angles_deg: Vec<f64>,
+    /// Mean angle step (deg): the angle span divided by the number of steps.
+    pub step_deg: f64,
+    /// Column names: for wide files `["pressure"]`, for long files the header names other than
+    /// `cycle` and `angle_deg`, in file order.
+    pub columns: Vec<String>,
+    pub cycles: Vec<TraceCycle>,
+}
+
+impl Traces {
+    /// The index into [`TraceCycle::data`] of the column with this name, if there is one.
+    pub fn column_index(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|c| c == name)
+    }
+}
+
+/// The samples of one engine cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TraceCycle {
+    /// Cycle number: from the `cycle` column for long files, 1, 2, ... in column order for wide
+    /// files.
+    pub number: u64,
+    /// `data[c][i]`: column `c` (as in [`Traces::columns`]), row `i` (as in
+    /// [`Traces::angles_deg`]).
+    pub data: Vec<Vec<f64>>,
+    /// First line number of this cycle in the file (1-based).
+    pub line: usize,
+}
+
+/// A column of the file, named in error messages by its 1-based index and its header name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Column {
+    /// 1-based column index.
+    pub index: usize,
+    /// The header name, when the file has a header and the name is not empty.
+    pub name: Option<String>,
+}
+
+impl fmt::Display for Column {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.name {
+            Some(name) => write!(f, "column {} ({name:?})", self.index),
+            None => write!(f, "column {}", self.index),
+        }
+    }
+}
+
+/// A number in an error message, rounded to 9 significant digits so that differences of
+/// parsed decimals (0.19999999999998863) read as what they are (0.2).
+struct Num(f64);
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let x = self.0;
+        if !x.is_finite() {
+            return write!(f, "{x}");
+        }
+        let rounded: f64 = format!("{x:.8e}").parse().unwrap_or(x);
+        write!(f, "{rounded:?}")
+    }
+}
+
+fn num(x: &f64) -> Num {
+    Num(*x)
+}
+
+/// Why a trace file could not be read. Every variant names the file and, where there is one,
+/// the 1-based line and column.
+#[derive(Debug, Error)]
+pub enum CsvError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: invalid UTF-8 at byte offset {offset}")]
+    InvalidUtf8 {
+        path: PathBuf,
+        line: usize,
+        offset: usize,
+    },
+    #[error("{path}: file is empty (no data rows)")]
+    Empty { path: PathBuf },
+    #[error("{path}:{line}: {column}: {value:?} is not a number")]
+    NotANumber {
+        path: PathBuf,
+        line: usize,
+        column: Column,
+        value: String,
+    },
+    #[error("{path}:{line}: {column}: empty cell")]
+    EmptyCell {
+        path: PathBuf,
+        line: usize,
+        column: Column,
+    },
+    #[error("{path}:{line}: row has {actual} cells, expected {expected}")]
+    CellCount {
+        path: PathBuf,
+        line: usize,
+        expected: usize,
+        actual: usize,
+    },
+    #[error(
+        "{path}:{line}: row has {cells} cell(s); need an angle column and at least one data column"
+    )]
+    NoDataColumns {
+        path: PathBuf,
+        line: usize,
+        cells: usize,
+    },
+    #[error("{path}:{line}: blank line between data rows")]
+    BlankLine { path: PathBuf, line: usize },
+    #[error("{path}:{line}: {column}: angle {} deg is not finite", num(.angle))]
+    NonFiniteAngle {
+        path: PathBuf,
+        line: usize,
+        column: Column,
+        angle: f64,
+    },
+    #[error("{path}:{line}: angle {} deg does not increase (previous {})", num(.angle), num(.previous))]
+    AngleNotIncreasing {
+        path: PathBuf,
+        line: usize,
+        angle: f64,
+        previous: f64,
+    },
+    #[error("{path}:{line}: angle step {} deg differs from the first step {} deg (non-uniform angle grid)", num(.step), num(.first_step))]
+    NonUniformStep {
+        path: PathBuf,
+        line: usize,
+        step: f64,
+        first_step: f64,
+    },
+    #[error("{path}:{line}: only {rows} data row(s) per cycle, need at least 3")]
+    TooFewRows {
+        path: PathBuf,
+        line: usize,
+        rows: usize,
+    },
+    #[error("{path}:{line}: missing column {name:?}")]
+    MissingColumn {
+        path: PathBuf,
+        line: usize,
+        name: String,
+    },
+    #[error("{path}:{line}: column {index} has the same name {name:?} as column {first}")]
+    DuplicateColumn {
+        path: PathBuf,
+        line: usize,
+        name: String,
+        index: usize,
+        first: usize,
+    },
+    #[error("{path}:{line}: column {index} has an empty header name")]
+    EmptyColumnName {
+        path: PathBuf,
+        line: usize,
+        index: usize,
+    },
+    #[error("{path}:{line}: {column}: cycle number {} is not a non-negative integer", num(.value))]
+    BadCycleNumber {
+        path: PathBuf,
+        line: usize,
+        column: Column,
+        value: f64,
+    },
+    #[error("{path}:{line}: cycle {cycle} follows cycle {previous}; rows must be grouped by non-decreasing cycle number")]
+    CycleOrder {
+        path: PathBuf,
+        line: usize,
+        cycle: u64,
+        previous: u64,
+    },
+    #[error("{path}:{line}: cycle {cycle} has {rows} rows, cycle {first} has {expected}")]
+    CycleLength {
+        path: PathBuf,
+        line: usize,
+        cycle: u64,
+        rows: usize,
+        first: u64,
+        expected: usize,
+    },
+    #[error("{path}:{line}: cycle {cycle} row {row}: angle {} deg differs from {} deg in cycle {first}", num(.angle), num(.expected))]
+    AngleGrid {
+        path: PathBuf,
+        line: usize,
+        cycle: u64,
+        row: usize,
+        angle: f64,
+        expected: f64,
+        first: u64,
+    },
+}
+
+/// Largest relative deviation of an angle step from the first step that still counts as a
+/// uniform grid; this absorbs angles printed with few decimals (0.333, 0.334, 0.333).
+const STEP_TOLERANCE: f64 = 1e-2;
+
+/// Largest deviation, as a fraction of the step, of a long file's angle from the first cycle's
+/// angle in the same row.
+const GRID_TOLERANCE: f64 = 1e-3;
+
+/// Cell text longer than this is shortened in error messages.
+const MAX_SHOWN_CELL: usize = 40;
+
+/// Reads and parses a trace file.
+pub fn read_file(path: &Path, layout: Layout) -> Result<Traces, CsvError> {
+    let bytes = std::fs::read(path).map_err(|source| CsvError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_bytes(&bytes, path, layout)
+}
+
+/// Parses the raw bytes of a trace file; invalid UTF-8 is an error naming the byte offset.
+pub fn parse_bytes(bytes: &[u8], path: &Path, layout: Layout) -> Result<Traces, CsvError> {
+    match std::str::from_utf8(bytes) {
+        Ok(text) => parse(text, path, layout),
+        Err(e) => {
+            let offset = e.valid_up_to();
+            let line = 1 + bytes[..offset].iter().filter(|&&b| b == b'\n').count();
+            Err(CsvError::InvalidUtf8 {
+                path: path.to_path_buf(),
+                line,
+                offset,
+            })
+        }
+    }
+}
+
+/// Parses the text of a trace file; `path` is only used in error messages and the result.
+pub fn parse(text: &str, path: &Path, layout: Layout) -> Result<Traces, CsvError> {
+    let bytes = text.as_bytes();
+    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    let mut parser = Parser::new(bytes, path, layout)?;
+    match layout {
+        Layout::Wide => parser.wide(),
+        Layout::Long => parser.long(),
+    }
+}
+
+/// One physical line: its 1-based number and the byte range of its content (without the line
+/// end).
+#[derive(Debug, Clone, Copy)]
+struct LineSpan {
+    number: usize,
+    start: usize,
+    end: usize,
+}
+
+/// Returns the line starting at `start` (line number `number`), or `None` at the end of input.
+fn line_at(bytes: &[u8], start: usize, number: usize) -> Option<LineSpan> {
+    if start >= bytes.len() {
+        return None;
+    }
+    let rest = &bytes[start..];
+    let len = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+    Some(LineSpan {
+        number,
+        start,
+        end: start + len,
+    })
+}
+
+/// Whether a line holds no data: only whitespace and separators.
+fn is_blank(line: &[u8]) -> bool {
+    line.iter()
+        .all(|b| matches!(b, b' ' | b'\t' | b'\r' | b';' | b','))
+}
+
+/// The next non-blank line at or after `start`.
+fn next_nonblank(bytes: &[u8], mut start: usize, mut number: usize) -> Option<LineSpan> {
+    while let Some(span) = line_at(bytes, start, number) {
+        if !is_blank(&bytes[span.start..span.end]) {
+            return Some(span);
+        }
+        start = span.end + 1;
+        number += 1;
+    }
+    None
+}
+
+/// Whether the first line of a wide file is a header: its first cell (up to any separator) is
+/// not a number and is empty or contains a letter.
+fn is_header(line: &[u8]) -> bool {
+    let first = line
+        .split(|&b| matches!(b, b'\t' | b';' | b','))
+        .next()
+        .unwrap_or(&[])
+        .trim_ascii();
+    let text = String::from_utf8_lossy(first);
+    let text = text.trim_matches('"');
+    text.parse::<f64>().is_err() && (text.is_empty() || text.chars().any(char::is_alphabetic))
+}
+
+/// The field separator of a data line: tab, else semicolon, else comma. A line without any of
+/// them has one cell; tab is returned then, and the row is rejected for having too few cells.
+fn detect_separator(line: &[u8]) -> u8 {
+    [b'\t', b';', b',']
+        .into_iter()
+        .find(|s| line.contains(s))
+        .unwrap_or(b'\t')
+}
+
+/// Powers of ten that are exact in f64.
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+/// Parses a plain decimal (`[+-]?digits[.digits]`, at least one digit, leading and trailing
+/// spaces allowed) starting at `start`, ending at a separator `sep`, a line end or the end of
+/// input. Returns the value and the index of the terminating byte (`sep`, `\n` or `bytes.len()`;
+/// a `\r` before `\n` is skipped). With `comma_decimal` a comma is also a decimal point.
+///
+/// This is Clinger's fast path: when the digits form an integer `m <= 2^53` and there are at most
+/// 22 fraction digits, both `m` and `10^k` are exact in f64 and one IEEE division gives the
+/// correctly rounded result, identical to `str::parse`. Anything else (exponents, more digits,
+/// `nan`, stray characters) returns `None` and the caller falls back to `str::parse`.
+fn fast_decimal(bytes: &[u8], start: usize, sep: u8, comma_decimal: bool) -> Option<(f64, usize)> {
+    let mut i = start;
+    let at = |i: usize| bytes.get(i).copied();
+    while at(i) == Some(b' ') {
+        i += 1;
+    }
+    let negative = match at(i) {
+        Some(b'-') => {
+            i += 1;
+            true
+        }
+        Some(b'+') => {
+            i += 1;
+            false
+        }
+        _ => false,
+    };
+    let mut mantissa: u64 = 0;
+    let mut digits = 0u32;
+    let mut fraction = 0usize;
+    while let Some(b @ b'0'..=b'9') = at(i) {
+        if digits == 19 {
+            return None;
+        }
+        mantissa = mantissa * 10 + u64::from(b - b'0');
+        digits += 1;
+        i += 1;
+    }
+    if at(i) == Some(b'.') || (comma_decimal && at(i) == Some(b',')) {
+        i += 1;
+        while let Some(b @ b'0'..=b'9') = at(i) {
+            if digits == 19 {
+                return None;
+            }
+            mantissa = mantissa * 10 + u64::from(b - b'0');
+            digits += 1;
+            fraction += 1;
+            i += 1;
+        }
+    }
+    if digits == 0 || mantissa > (1u64 << 53) || fraction >= POW10.len() {
+        return None;
+    }
+    while at(i) == Some(b' ') {
+        i += 1;
+    }
+    match at(i) {
+        None => {}
+        Some(b) if b == sep || b == b'\n' => {}
+        Some(b'\r') if matches!(at(i + 1), None | Some(b'\n')) => i += 1,
+        Some(_) => return None,
+    }
+    let magnitude = mantissa as f64 / POW10[fraction];
+    Some((if negative { -magnitude } else { magnitude }, i))
+}
+
+/// What one cell holds.
+enum Cell {
+    Number(f64),
+    Empty,
+    /// Not a number; the byte range of the trimmed cell text.
+    Bad(usize, usize),
+}
+
+/// Parses the cell starting at `start`; returns it and the index of its terminating byte.
+fn scan_cell(bytes: &[u8], start: usize, sep: u8, comma_decimal: bool) -> (Cell, usize) {
+    if let Some((value, end)) = fast_decimal(bytes, start, sep, comma_decimal) {
+        return (Cell::Number(value), end);
+    }
+    let len = bytes[start..]
+        .iter()
+        .position(|&b| b == sep || b == b'\n')
+        .unwrap_or(bytes.len() - start);
+    let end = start + len;
+    let raw = &bytes[start..end];
+    let text = raw.trim_ascii();
+    if text.is_empty() {
+        return (Cell::Empty, end);
+    }
+    let text_start = start + (raw.len() - raw.trim_ascii_start().len());
+    let bad = Cell::Bad(text_start, text_start + text.len());
+    let mut buffer = [0u8; 64];
+    let text = if comma_decimal && text.contains(&b',') && text.len() <= buffer.len() {
+        let buffer = &mut buffer[..text.len()];
+        for (out, &b) in buffer.iter_mut().zip(text) {
+            *out = if b == b',' { b'.' } else { b };
+        }
+        &*buffer
+    } else {
+        text
+    };
+    match std::str::from_utf8(text).ok().and_then(|s| s.parse().ok()) {
+        Some(value) => (Cell::Number(value), end),
+        None => (bad, end),
+    }
+}
+
+/// The cell text for an error message, shortened if long.
+fn shown(bytes: &[u8]) -> String {
+    let text = String::from_utf8_lossy(bytes);
+    if text.chars().count() <= MAX_SHOWN_CELL {
+        text.into_owned()
+    } else {
+        let head: String = text.chars().take(MAX_SHOWN_CELL).collect();
+        format!("{head}...")
+    }
+}
+
+/// Parsing state shared by both layouts.
+struct Parser<'a> {
+    bytes: &'a [u8],
+    path: &'a Path,
+    sep: u8,
+    comma_decimal: bool,
+    /// Header cells (trimmed, quotes removed), when the file has a header.
+    header: Option<Vec<String>>,
+    /// Line number of the header.
+    header_line: usize,
+    /// Start of the next line to read and its number.
+    pos: usize,
+    /// Start of the line read last.
+    row_start: usize,
+    line: usize,
+}
+
+/// What [`Parser::read_row`] found.
+enum RowKind {
+    /// No data on the line (only whitespace and separators).
+    Blank,
+    /// The cells are in the row buffer.
+    Cells,
+    /// End of input.
+    End,
+}
+
+impl<'a> Parser<'a> {
+    /// Finds the header (if any) and the separator, and positions the parser at the first row
+    /// after the header.
+    fn new(bytes: &'a [u8], path: &'a Path, layout: Layout) -> Result<Self, CsvError> {
+        let empty = || CsvError::Empty {
+            path: path.to_path_buf(),
+        };
+        let first = next_nonblank(bytes, 0, 1).ok_or_else(empty)?;
+        let first_text = &bytes[first.start..first.end];
+        let has_header = match layout {
+            Layout::Long => true,
+            Layout::Wide => is_header(first_text),
+        };
+        let data_line = if has_header {
+            next_nonblank(bytes, first.end + 1, first.number + 1)
+        } else {
+            Some(first)
+        };
+        let sep = detect_separator(match data_line {
+            Some(span) => &bytes[span.start..span.end],
+            None => first_text,
+        });
+        let header = has_header.then(|| {
+            let mut cells: Vec<String> = String::from_utf8_lossy(first_text)
+                .split(char::from(sep))
+                .map(|c| c.trim().trim_matches('"').trim().to_string())
+                .collect();
+            while cells.last().is_some_and(|c| c.is_empty()) {
+                cells.pop();
+            }
+            cells
+        });
+        let (pos, line) = if has_header {
+            (first.end + 1, first.number + 1)
+        } else {
+            (first.start, first.number)
+        };
+        Ok(Parser {
+            bytes,
+            path,
+            sep,
+            comma_decimal: sep != b',',
+            header,
+            header_line: first.number,
+            pos,
+            row_start: pos,
+            line,
+        })
+    }
+
+    fn path(&self) -> PathBuf {
+        self.path.to_path_buf()
+    }
+
+    /// Column `index` (0-based) with its header name, for error messages.
+    fn column(&self, index: usize) -> Column {
+        let name = self
+            .header
+            .as_ref()
+            .and_then(|h| h.get(index))
+            .filter(|n| !n.is_empty())
+            .cloned();
+        Column {
+            index: index + 1,
+            name,
+        }
+    }
+
+    /// Reads the next line's cells into `row`, checking that there are `expected` of them when
+    /// that is known. Empty cells at the end of the line are trailing separators and dropped; an
+    /// empty cell before a non-empty one, or where a value is expected, is an error. Returns the
+    /// kind of line and its number.
+    fn read_row(
+        &mut self,
+        row: &mut Vec<f64>,
+        expected: Option<usize>,
+    ) -> Result<(RowKind, usize), CsvError> {
+        let line = self.line;
+        if self.pos >= self.bytes.len() {
+            return Ok((RowKind::End, line));
+        }
+        row.clear();
+        self.row_start = self.pos;
+        let mut first_empty: Option<usize> = None;
+        let mut cells = 0;
+        let mut pos = self.pos;
+        loop {
+            let (cell, end) = scan_cell(self.bytes, pos, self.sep, self.comma_decimal);
+            match cell {
+                Cell::Number(value) => {
+                    if let Some(empty) = first_empty {
+                        return Err(CsvError::EmptyCell {
+                            path: self.path(),
+                            line,
+                            column: self.column(empty),
+                        });
+                    }
+                    row.push(value);
+                }
+                Cell::Empty => {
+                    first_empty.get_or_insert(cells);
+                }
+                Cell::Bad(start, stop) => {
+                    if let Some(empty) = first_empty {
+                        return Err(CsvError::EmptyCell {
+                            path: self.path(),
+                            line,
+                            column: self.column(empty),
+                        });
+                    }
+                    return Err(CsvError::NotANumber {
+                        path: self.path(),
+                        line,
+                        column: self.column(cells),
+                        value: shown(&self.bytes[start..stop]),
+                    });
+                }
+            }
+            cells += 1;
+            match self.bytes.get(end) {
+                Some(&b) if b == self.sep => pos = end + 1,
+                _ => {
+                    pos = end + 1;
+                    break;
+                }
+            }
+        }
+        self.pos = pos;
+        self.line += 1;
+        let actual = row.len();
+        if actual == 0 {
+            return Ok((RowKind::Blank, line));
+        }
+        if let Some(expected) = expected {
+            if actual < expected && cells >= expected {
+                return Err(CsvError::EmptyCell {
+                    path: self.path(),
+                    line,
+                    column: self.column(actual),
+                });
+            }
+            if actual != expected {
+                return Err(CsvError::CellCount {
+                    path: self.path(),
+                    line,
+                    expected,
+                    actual,
+                });
+            }
+        }
+        Ok((RowKind::Cells, line))
+    }
+
+    /// Reads the next data row, skipping blank lines at the end of the input. A blank line
+    /// followed by more data is an error.
+    fn next_data_row(
+        &mut self,
+        row: &mut Vec<f64>,
+        expected: Option<usize>,
+    ) -> Result<Option<usize>, CsvError> {
+        let mut blank: Option<usize> = None;
+        loop {
+            match self.read_row(row, expected)? {
+                (RowKind::End, _) => return Ok(None),
+                (RowKind::Blank, line) => {
+                    blank.get_or_insert(line);
+                }
+                (RowKind::Cells, line) => {
+                    return match blank {
+                        Some(blank) => Err(CsvError::BlankLine {
+                            path: self.path(),
+                            line: blank,
+                        }),
+                        None => Ok(Some(line)),
+                    };
+                }
+            }
+        }
+    }
+
+    /// Reads the first data row (blank lines before it are allowed) and checks it has at least
+    /// `min` cells. Returns its line number, or `None` if there is no data.
+    fn first_data_row(
+        &mut self,
+        row: &mut Vec<f64>,
+        expected: Option<usize>,
+        min: usize,
+    ) -> Result<Option<usize>, CsvError> {
+        loop {
+            match self.read_row(row, expected)? {
+                (RowKind::End, _) => return Ok(None),
+                (RowKind::Blank, _) => {}
+                (RowKind::Cells, line) => {
+                    if row.len() < min {
+                        return Err(CsvError::NoDataColumns {
+                            path: self.path(),
+                            line,
+                            cells: row.len(),
+                        });
+                    }
+                    return Ok(Some(line));
+                }
+            }
+        }
+    }
+
+    /// Checks that the angles are finite, strictly increasing and uniformly spaced, and at least
+    /// three. `first_line` is the line of `angles[0]`; the rows are on consecutive lines.
+    /// Returns the mean step.
+    fn check_grid(
+        &self,
+        angles: &[f64],
+        first_line: usize,
+        angle_column: usize,
+    ) -> Result<f64, CsvError> {
+        let mut first_step = 0.0;
+        for (i, &angle) in angles.iter().enumerate() {
+            let line = first_line + i;
+            if !angle.is_finite() {
+                return Err(CsvError::NonFiniteAngle {
+                    path: self.path(),
+                    line,
+                    column: self.column(angle_column),
+                    angle,
+                });
+            }
+            if i == 0 {
+                continue;
+            }
+            let previous = angles[i - 1];
+            let step = angle - previous;
+            // The angles are finite here, so the step is never NaN.
+            if step <= 0.0 {
+                return Err(CsvError::AngleNotIncreasing {
+                    path: self.path(),
+                    line,
+                    angle,
+                    previous,
+                });
+            }
+            if i == 1 {
+                first_step = step;
+            } else if (step - first_step).abs() > STEP_TOLERANCE * first_step {
+                return Err(CsvError::NonUniformStep {
+                    path: self.path(),
+                    line,
+                    step,
+                    first_step,
+                });
+            }
+        }
+        if angles.len() < 3 {
+            return Err(CsvError::TooFewRows {
+                path: self.path(),
+                line: first_line,
+                rows: angles.len(),
+            });
+        }
+        Ok((angles[angles.len() - 1] - angles[0]) / (angles.len() - 1) as f64)
+    }
+
+    fn wide(&mut self) -> Result<Traces, CsvError> {
+        let expected = self.header.as_ref().map(Vec::len);
+        if let Some(cells) = expected.filter(|&n| n < 2) {
+            return Err(CsvError::NoDataColumns {
+                path: self.path(),
+                line: self.header_line,
+                cells,
+            });
+        }
+        let mut row = Vec::new();
+        let Some(first_line) = self.first_data_row(&mut row, expected, 2)? else {
+            return Err(self.no_rows());
+        };
+        let expected = row.len();
+        let ncycles = expected - 1;
+        // A capacity guess from the length of the first line avoids most regrowth.
+        let line_len = (self.pos - self.row_start).max(1);
+        let rows_guess = (self.bytes.len() / line_len + 1).min(1 << 20);
+        let mut angles = Vec::with_capacity(rows_guess);
+        let mut columns: Vec<Vec<f64>> = (0..ncycles)
+            .map(|_| Vec::with_capacity(rows_guess))
+            .collect();
+        loop {
+            angles.push(row[0]);
+            for (column, &value) in columns.iter_mut().zip(&row[1..]) {
+                column.push(value);
+            }
+            if self.next_data_row(&mut row, Some(expected))?.is_none() {
+                break;
+            }
+        }
+        let step_deg = self.check_grid(&angles, first_line, 0)?;
+        let cycles = columns
+            .into_iter()
+            .zip(1..)
+            .map(|(column, number)| TraceCycle {
+                number,
+                data: vec![column],
+                line: first_line,
+            })
+            .collect();
+        Ok(Traces {
+            path: self.path(),
+            angles_deg: angles,
+            step_deg,
+            columns: vec!["pressure".to_string()],
+            cycles,
+        })
+    }
+
+    /// The error for a file with a header but no data rows.
+    fn no_rows(&self) -> CsvError {
+        CsvError::TooFewRows {
+            path: self.path(),
+            line: self.header_line + 1,
+            rows: 0,
+        }
+    }
+
+    fn long(&mut self) -> Result<Traces, CsvError> {
+        let header = self.header.clone().unwrap_or_default();
+        let line = self.header_line;
+        let find = |name: &str| -> Result<usize, CsvError> {
+            header
+                .iter()
+                .position(|h| h.eq_ignore_ascii_case(name))
+                .ok_or_else(|| CsvError::MissingColumn {
+                    path: self.path(),
+                    line,
+                    name: name.to_string(),
+                })
+        };
+        let cycle_index = find("cycle")?;
+        let angle_index = find("angle_deg")?;
+        for (index, name) in header.iter().enumerate() {
+            if name.is_empty() {
+                return Err(CsvError::EmptyColumnName {
+                    path: self.path(),
+                    line,
+                    index: index + 1,
+                });
+            }
+            if let Some(first) = header[..index].iter().position(|h| h == name) {
+                return Err(CsvError::DuplicateColumn {
+                    path: self.path(),
+                    line,
+                    name: name.clone(),
+                    index: index + 1,
+                    first: first + 1,
+                });
+            }
+        }
+        let data_indices: Vec<usize> = (0..header.len())
+            .filter(|&i| i != cycle_index && i != angle_index)
+            .collect();
+        if data_indices.is_empty() {
+            return Err(CsvError::NoDataColumns {
+                path: self.path(),
+                line,
+                cells: header.len(),
+            });
+        }
+        let columns: Vec<String> = data_indices.iter().map(|&i| header[i].clone()).collect();
+        let expected = header.len();
+
+        let mut row = Vec::new();
+        let Some(mut line) = self.first_data_row(&mut row, Some(expected), 0)? else {
+            return Err(self.no_rows());
+        };
+        let new_cycle = |number: u64, line: usize, capacity: usize| TraceCycle {
+            number,
+            data: vec![Vec::with_capacity(capacity); columns.len()],
+            line,
+        };
+        let mut done: Vec<TraceCycle> = Vec::new();
+        let mut current = new_cycle(
+            self.cycle_number(row[cycle_index], line, cycle_index)?,
+            line,
+            0,
+        );
+        // The angle grid of the first cycle, and its step once that cycle is complete.
+        let mut angles: Vec<f64> = Vec::new();
+        let mut step_deg = 0.0;
+        let mut rows = 0;
+        loop {
+            let number = self.cycle_number(row[cycle_index], line, cycle_index)?;
+            if number != current.number {
+                if number < current.number {
+                    return Err(CsvError::CycleOrder {
+                        path: self.path(),
+                        line,
+                        cycle: number,
+                        previous: current.number,
+                    });
+                }
+                self.finish_cycle(
+                    &current,
+                    done.first(),
+                    &angles,
+                    &mut step_deg,
+                    rows,
+                    angle_index,
+                )?;
+                let next = new_cycle(number, line, angles.len());
+                done.push(std::mem::replace(&mut current, next));
+                rows = 0;
+            }
+            let angle = row[angle_index];
+            match done.first() {
+                None => angles.push(angle),
+                Some(first) => {
+                    if let Some(&expected_angle) = angles.get(rows) {
+                        let on_grid = (angle - expected_angle).abs() <= GRID_TOLERANCE * step_deg;
+                        if !on_grid {
+                            return Err(CsvError::AngleGrid {
+                                path: self.path(),
+                                line,
+                                cycle: current.number,
+                                row: rows + 1,
+                                angle,
+                                expected: expected_angle,
+                                first: first.number,
+                            });
+                        }
+                    }
+                }
+            }
+            for (column, &index) in current.data.iter_mut().zip(&data_indices) {
+                column.push(row[index]);
+            }
+            rows += 1;
+            match self.next_data_row(&mut row, Some(expected))? {
+                Some(next) => line = next,
+                None => break,
+            }
+        }
+        self.finish_cycle(
+            &current,
+            done.first(),
+            &angles,
+            &mut step_deg,
+            rows,
+            angle_index,
+        )?;
+        done.push(current);
+        Ok(Traces {
+            path: self.path(),
+            angles_deg: angles,
+            step_deg,
+            columns,
+            cycles: done,
+        })
+    }
+
+    /// Converts a cycle cell to a cycle number.
+    fn cycle_number(&self, value: f64, line: usize, column: usize) -> Result<u64, CsvError> {
+        if value >= 0.0 && value.fract() == 0.0 && value <= 2f64.powi(53) {
+            Ok(value as u64)
+        } else {
+            Err(CsvError::BadCycleNumber {
+                path: self.path(),
+                line,
+                column: self.column(column),
+                value,
+            })
+        }
+    }
+
+    /// Checks a complete cycle: the first cycle (`first` is `None`) fixes the angle grid and
+    /// its step; later ones must have as many rows.
+    fn finish_cycle(
+        &self,
+        cycle: &TraceCycle,
+        first: Option<&TraceCycle>,
+        angles: &[f64],
+        step_deg: &mut f64,
+        rows: usize,
+        angle_index: usize,
+    ) -> Result<(), CsvError> {
+        match first {
+            None => *step_deg = self.check_grid(angles, cycle.line, angle_index)?,
+            Some(first) if rows != angles.len() => {
+                return Err(CsvError::CycleLength {
+                    path: self.path(),
+                    line: cycle.line,
+                    cycle: cycle.number,
+                    rows,
+                    first: first.number,
+                    expected: angles.len(),
+                });
+            }
+            Some(_) => {}
+        }
+        Ok(())
+    }
+}
