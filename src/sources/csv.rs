@@ -994,3 +994,461 @@ impl<'a> Parser<'a> {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn wide(text: &str) -> Result<Traces, CsvError> {
+        parse(text, Path::new("data.csv"), Layout::Wide)
+    }
+
+    fn long(text: &str) -> Result<Traces, CsvError> {
+        parse(text, Path::new("data.csv"), Layout::Long)
+    }
+
+    /// The error message of a parse that must fail.
+    fn message(result: Result<Traces, CsvError>) -> String {
+        match result {
+            Ok(t) => panic!("expected an error, got {} cycles", t.cycles.len()),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    /// What `scan_cell` makes of `text` as a whole cell of a semicolon-separated file.
+    fn cell_value(text: &str, sep: u8, comma_decimal: bool) -> Option<f64> {
+        match scan_cell(text.as_bytes(), 0, sep, comma_decimal).0 {
+            Cell::Number(v) => Some(v),
+            Cell::Empty | Cell::Bad(..) => None,
+        }
+    }
+
+    /// Checks that the reader agrees bit for bit with `str::parse` on `text`.
+    fn agrees(text: &str) {
+        let expected = text.trim().parse::<f64>().ok();
+        let actual = cell_value(text, b'\t', false);
+        match (expected, actual) {
+            (Some(e), Some(a)) => assert!(
+                e.to_bits() == a.to_bits() || (e.is_nan() && a.is_nan()),
+                "{text:?}: str::parse gives {e:?}, the reader {a:?}"
+            ),
+            (None, None) => {}
+            _ => panic!("{text:?}: str::parse gives {expected:?}, the reader {actual:?}"),
+        }
+    }
+
+    #[test]
+    fn fast_path_matches_str_parse_exhaustively_on_short_decimals() {
+        let mut checked = 0;
+        for m in (0..200_000u64).chain([9_999_999, 1 << 53, (1 << 53) + 1, u64::MAX / 10]) {
+            let digits = m.to_string();
+            for point in 0..=digits.len() {
+                let (int, frac) = digits.split_at(point);
+                for sign in ["", "-", "+"] {
+                    agrees(&format!("{sign}{int}.{frac}"));
+                    checked += 1;
+                }
+            }
+            agrees(&digits);
+        }
+        assert!(checked > 1_000_000);
+    }
+
+    #[test]
+    fn fast_path_handles_edge_cases_like_str_parse() {
+        let cases = [
+            "0",
+            "-0",
+            "-0.0",
+            "+0.0",
+            ".5",
+            "5.",
+            "-.5",
+            ".",
+            "-",
+            "+",
+            "",
+            " ",
+            "1.2.3",
+            "0.969240",
+            "-180.000000",
+            "539.800000",
+            "9007199254740992",
+            "9007199254740993",
+            "9007199254740992.5",
+            "0.1",
+            "0.30000000000000004",
+            "1234567890123456789",
+            "12345678901234567890",
+            "0.0000000000000000000001",
+            "0.00000000000000000000001",
+            "1.00000000000000000000000000001",
+            "00000000000000000000000001",
+            "1e5",
+            "1E-3",
+            "-2.5e+10",
+            "nan",
+            "NaN",
+            "NAN",
+            "inf",
+            "-inf",
+            "+inf",
+            "Infinity",
+            "-infinity",
+            "infinit",
+            "nana",
+            "0x10",
+            "1_000",
+            "١",
+            " 1.5",
+            "1.5 ",
+            " -1.5 ",
+            "1 5",
+            "--1",
+        ];
+        for case in cases {
+            agrees(case);
+        }
+    }
+
+    #[test]
+    fn special_values_parse_to_floats() {
+        assert!(cell_value("nan", b';', true).is_some_and(f64::is_nan));
+        assert!(cell_value("NaN", b';', true).is_some_and(f64::is_nan));
+        assert_eq!(cell_value("inf", b';', true), Some(f64::INFINITY));
+        assert_eq!(cell_value("-inf", b';', true), Some(f64::NEG_INFINITY));
+    }
+
+    #[test]
+    fn comma_is_a_decimal_point_only_when_allowed() {
+        assert_eq!(cell_value("0,5", b';', true), Some(0.5));
+        assert_eq!(cell_value("-1,25e2", b';', true), Some(-125.0));
+        assert_eq!(cell_value("0.5", b';', true), Some(0.5));
+        // With a comma separator the cell ends at the comma.
+        assert_eq!(cell_value("0,5", b',', false), Some(0.0));
+        assert_eq!(cell_value("1,2,3", b';', true), None);
+    }
+
+    #[test]
+    fn cr_before_lf_ends_a_cell_but_a_lone_cr_does_not() {
+        assert_eq!(cell_value("1.5\r", b'\t', false), Some(1.5));
+        assert_eq!(cell_value("1.5\r\n", b'\t', false), Some(1.5));
+        assert_eq!(cell_value("1.5\rx", b'\t', false), None);
+    }
+
+    proptest! {
+        #[test]
+        fn decimal_strings_agree_with_str_parse(s in "[+-]?[0-9]{0,21}(\\.[0-9]{0,24})?") {
+            agrees(&s);
+        }
+
+        #[test]
+        fn printed_floats_round_trip(x in proptest::num::f64::ANY, decimals in 0usize..20) {
+            agrees(&format!("{x:.decimals$}"));
+            agrees(&format!("{x}"));
+            agrees(&format!("{x:e}"));
+        }
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
+            let _ = parse_bytes(&bytes, Path::new("x"), Layout::Wide);
+            let _ = parse_bytes(&bytes, Path::new("x"), Layout::Long);
+        }
+
+        #[test]
+        fn csv_like_text_never_panics(text in "[0-9.,;\t\n\r +\\-enaiyc_dgl\u{feff}]{0,200}") {
+            let _ = wide(&text);
+            let _ = long(&text);
+            let _ = long(&format!("cycle;angle_deg;p\n{text}"));
+        }
+    }
+
+    #[test]
+    fn error_empty_file() {
+        for text in ["", "\u{feff}", "\n\n", " \r\n\t\n", ";;;\n"] {
+            let m = message(wide(text));
+            assert_eq!(m, "data.csv: file is empty (no data rows)", "{text:?}");
+        }
+    }
+
+    #[test]
+    fn error_invalid_utf8_names_line_and_byte_offset() {
+        let bytes = b"0\t1\n0.2\t1\n0.4\t\xff\n";
+        let m = parse_bytes(bytes, Path::new("data.csv"), Layout::Wide)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(m, "data.csv:3: invalid UTF-8 at byte offset 14");
+    }
+
+    #[test]
+    fn error_not_a_number_names_line_column_header_and_value() {
+        let text = "angle;p_cyl1;p_cyl2\n0;1;1\n0,2;1;1\n0,4;1;1.2.3\n";
+        assert_eq!(
+            message(wide(text)),
+            r#"data.csv:4: column 3 ("p_cyl2"): "1.2.3" is not a number"#
+        );
+        let text = "0\t1\n0.2\tabc\n";
+        assert_eq!(
+            message(wide(text)),
+            r#"data.csv:2: column 2: "abc" is not a number"#
+        );
+    }
+
+    #[test]
+    fn error_not_a_number_shortens_long_cells() {
+        let text = format!("0\t1\n0.2\t{}\n", "x".repeat(100));
+        let m = message(wide(&text));
+        assert!(m.starts_with("data.csv:2: column 2: \"xxxx"), "{m}");
+        assert!(m.ends_with("...\" is not a number"), "{m}");
+        assert!(m.len() < 100, "{m}");
+    }
+
+    #[test]
+    fn error_empty_cell_in_the_middle_of_a_row() {
+        let text = "0;1;1;1\n0,2;1;;1\n";
+        assert_eq!(message(wide(text)), "data.csv:2: column 3: empty cell");
+        let text = "angle;p1;p2;p3\n0;1;;x\n";
+        assert_eq!(
+            message(wide(text)),
+            r#"data.csv:2: column 3 ("p2"): empty cell"#
+        );
+    }
+
+    #[test]
+    fn error_empty_cell_at_the_end_where_a_value_is_expected() {
+        let text = "0\t1\t1\t\n0.2\t1\t\t\n";
+        assert_eq!(message(wide(text)), "data.csv:2: column 3: empty cell");
+    }
+
+    #[test]
+    fn error_cell_count() {
+        let text = "0,1,1,1\n0.2,1,1,1\n0.4,1,1\n";
+        assert_eq!(
+            message(wide(text)),
+            "data.csv:3: row has 3 cells, expected 4"
+        );
+        let text = "0,1\n0.2,1,1\n";
+        assert_eq!(
+            message(wide(text)),
+            "data.csv:2: row has 3 cells, expected 2"
+        );
+    }
+
+    #[test]
+    fn error_no_data_columns() {
+        assert_eq!(
+            message(wide("0\n0.2\n0.4\n")),
+            "data.csv:1: row has 1 cell(s); need an angle column and at least one data column"
+        );
+        assert_eq!(
+            message(wide("angle\n0\n")),
+            "data.csv:1: row has 1 cell(s); need an angle column and at least one data column"
+        );
+        assert_eq!(
+            message(long("cycle,angle_deg\n1,0\n")),
+            "data.csv:1: row has 2 cell(s); need an angle column and at least one data column"
+        );
+    }
+
+    #[test]
+    fn error_blank_line_between_rows() {
+        let text = "0\t1\n0.2\t1\n\n0.4\t1\n";
+        assert_eq!(
+            message(wide(text)),
+            "data.csv:3: blank line between data rows"
+        );
+    }
+
+    #[test]
+    fn error_angle_not_increasing() {
+        let text = "9,1\n9.5,1\n10.0,1\n10.5,1\n11.0,1\n11.0,1\n";
+        assert_eq!(
+            message(wide(text)),
+            "data.csv:6: angle 11.0 deg does not increase (previous 11.0)"
+        );
+        let text = "x;a\n10;1\n9,5;1\n";
+        assert_eq!(
+            message(wide(text)),
+            "data.csv:3: angle 9.5 deg does not increase (previous 10.0)"
+        );
+    }
+
+    #[test]
+    fn error_non_finite_angle() {
+        let text = "angle;p\n0;1\nnan;1\n1;1\n";
+        assert_eq!(
+            message(wide(text)),
+            r#"data.csv:3: column 1 ("angle"): angle NaN deg is not finite"#
+        );
+    }
+
+    #[test]
+    fn error_non_uniform_step_names_the_line_and_both_steps() {
+        let text = "-180.0\t1\n-179.8\t1\n-179.6\t1\n-179.2\t1\n";
+        assert_eq!(
+            message(wide(text)),
+            "data.csv:4: angle step 0.4 deg differs from the first step 0.2 deg (non-uniform angle grid)"
+        );
+    }
+
+    #[test]
+    fn grid_with_rounded_angles_is_uniform() {
+        let t = wide("0.000\t1\n0.333\t1\n0.667\t1\n1.000\t1\n").unwrap();
+        assert!((t.step_deg - 1.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn error_too_few_rows() {
+        assert_eq!(
+            message(wide("0\t1\n0.2\t1\n")),
+            "data.csv:1: only 2 data row(s) per cycle, need at least 3"
+        );
+        assert_eq!(
+            message(wide("angle\tp\n")),
+            "data.csv:2: only 0 data row(s) per cycle, need at least 3"
+        );
+        assert_eq!(
+            message(long("cycle,angle_deg,p\n")),
+            "data.csv:2: only 0 data row(s) per cycle, need at least 3"
+        );
+        let text = "cycle,angle_deg,p\n1,0,1\n1,1,1\n2,0,1\n2,1,1\n";
+        assert_eq!(
+            message(long(text)),
+            "data.csv:2: only 2 data row(s) per cycle, need at least 3"
+        );
+    }
+
+    #[test]
+    fn error_missing_column() {
+        assert_eq!(
+            message(long("cycle,angle,p\n1,0,1\n")),
+            r#"data.csv:1: missing column "angle_deg""#
+        );
+        assert_eq!(
+            message(long("\n1,0,1\n1,1,1\n")),
+            r#"data.csv:2: missing column "cycle""#
+        );
+    }
+
+    #[test]
+    fn error_duplicate_and_empty_column_names() {
+        assert_eq!(
+            message(long("cycle,angle_deg,p,t,p\n")),
+            r#"data.csv:1: column 5 has the same name "p" as column 3"#
+        );
+        assert_eq!(
+            message(long("cycle;angle_deg;;p\n")),
+            "data.csv:1: column 3 has an empty header name"
+        );
+    }
+
+    #[test]
+    fn error_bad_cycle_number() {
+        let text = "cycle,angle_deg,p\n1,0,1\n1.5,1,1\n";
+        assert_eq!(
+            message(long(text)),
+            r#"data.csv:3: column 1 ("cycle"): cycle number 1.5 is not a non-negative integer"#
+        );
+        let text = "angle_deg;cycle;p\n0;-1;1\n";
+        assert_eq!(
+            message(long(text)),
+            r#"data.csv:2: column 2 ("cycle"): cycle number -1.0 is not a non-negative integer"#
+        );
+        let text = "angle_deg;cycle;p\n0;nan;1\n";
+        assert!(
+            message(long(text)).starts_with("data.csv:2: column 2 (\"cycle\"): cycle number NaN")
+        );
+    }
+
+    #[test]
+    fn error_cycle_order() {
+        let text = "cycle,angle_deg,p\n2,0,1\n2,1,1\n2,2,1\n1,0,1\n";
+        assert_eq!(
+            message(long(text)),
+            "data.csv:5: cycle 1 follows cycle 2; rows must be grouped by non-decreasing cycle number"
+        );
+    }
+
+    #[test]
+    fn error_cycle_length_names_the_cycle_start() {
+        let mut text = String::from("cycle,angle_deg,p\n");
+        for cycle in 1..=3 {
+            let rows = if cycle == 3 { 4 } else { 5 };
+            for row in 0..rows {
+                text.push_str(&format!("{cycle},{row},1\n"));
+            }
+        }
+        assert_eq!(
+            message(long(&text)),
+            "data.csv:12: cycle 3 has 4 rows, cycle 1 has 5"
+        );
+        text.push_str("4,0,1\n");
+        assert_eq!(
+            message(long(&text)),
+            "data.csv:12: cycle 3 has 4 rows, cycle 1 has 5"
+        );
+        let text = "cycle,angle_deg,p\n1,0,1\n1,1,1\n1,2,1\n2,0,1\n2,1,1\n2,2,1\n2,3,1\n";
+        assert_eq!(
+            message(long(text)),
+            "data.csv:5: cycle 2 has 4 rows, cycle 1 has 3"
+        );
+    }
+
+    #[test]
+    fn error_angle_grid_differs_between_cycles() {
+        let text = "cycle,angle_deg,p\n1,0,1\n1,1,1\n1,2,1\n2,0,1\n2,1.5,1\n2,2,1\n";
+        assert_eq!(
+            message(long(text)),
+            "data.csv:6: cycle 2 row 2: angle 1.5 deg differs from 1.0 deg in cycle 1"
+        );
+    }
+
+    #[test]
+    fn error_io_names_the_file() {
+        let path = Path::new("/nonexistent/frictiond/trace.csv");
+        let m = read_file(path, Layout::Wide).unwrap_err().to_string();
+        assert!(
+            m.starts_with("/nonexistent/frictiond/trace.csv: cannot read: "),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn wide_header_detection() {
+        // A header of cycle numbers is still a header because its first cell has letters.
+        let t = wide("angle;1;2\n0;1;2\n1;1;2\n2;1;2\n").unwrap();
+        assert_eq!(t.cycles.len(), 2);
+        assert_eq!(t.cycles[0].line, 2);
+        // An empty first header cell is a header too.
+        let t = wide(",a,b\n0,1,2\n1,1,2\n2,1,2\n").unwrap();
+        assert_eq!(t.angles_deg, vec![0.0, 1.0, 2.0]);
+        // A mistyped first angle is an error, not a header.
+        assert_eq!(
+            message(wide("1..0;1\n2;1\n3;1\n")),
+            r#"data.csv:1: column 1: "1..0" is not a number"#
+        );
+    }
+
+    #[test]
+    fn long_columns_may_be_in_any_order_and_any_case() {
+        let text = "P1,Angle_Deg,Cycle\n5,0,7\n6,1,7\n7,2,7\n";
+        let t = long(text).unwrap();
+        assert_eq!(t.columns, vec!["P1".to_string()]);
+        assert_eq!(t.cycles.len(), 1);
+        assert_eq!(t.cycles[0].number, 7);
+        assert_eq!(t.cycles[0].data, vec![vec![5.0, 6.0, 7.0]]);
+        assert_eq!(t.column_index("P1"), Some(0));
+        assert_eq!(t.column_index("p1"), None);
+    }
+
+    #[test]
+    fn numbers_in_messages_are_rounded() {
+        assert_eq!(Num(0.19999999999998863).to_string(), "0.2");
+        assert_eq!(Num(10.0).to_string(), "10.0");
+        assert_eq!(Num(10.0000001).to_string(), "10.0000001");
+        assert_eq!(Num(-1e-300).to_string(), "-1e-300");
+        assert_eq!(Num(f64::NAN).to_string(), "NaN");
+        assert_eq!(Num(f64::NEG_INFINITY).to_string(), "-inf");
+    }
+}
