@@ -19,7 +19,7 @@
 //! `-inf` (any case) are read as those floating-point values; the pipeline flags such cycles.
 //!
 //! Parsing is a single pass over the bytes with no allocation per cell: plain decimals are
-//! converted by an exact fast path (see [`fast_decimal`]) and anything else falls back to
+//! converted by an exact fast path (see `fast_decimal`) and anything else falls back to
 //! `str::parse::<f64>` on the cell's slice.
 
 use std::fmt;
@@ -338,9 +338,12 @@ fn is_header(line: &[u8]) -> bool {
     text.parse::<f64>().is_err() && (text.is_empty() || text.chars().any(char::is_alphabetic))
 }
 
-/// The field separator of a data line: tab, else semicolon, else comma. A line without any of
-/// them has one cell; tab is returned then, and the row is rejected for having too few cells.
+/// The field separator of a data line: tab, else semicolon, else comma. Whitespace at the ends
+/// of the line does not count, so a comma file with a stray trailing tab is still a comma file.
+/// A line without any of them has one cell; tab is returned then, and the row is rejected for
+/// having too few cells.
 fn detect_separator(line: &[u8]) -> u8 {
+    let line = line.trim_ascii();
     [b'\t', b';', b',']
         .into_iter()
         .find(|s| line.contains(s))
@@ -1412,6 +1415,15 @@ mod tests {
             m.starts_with("/nonexistent/frictiond/trace.csv: cannot read: "),
             "{m}"
         );
+    }
+
+    #[test]
+    fn separator_detection_ignores_whitespace_at_the_line_ends() {
+        let t = wide("0,1,2\t\n1,1,2\n2,1,2 \t\n").unwrap();
+        assert_eq!(t.cycles.len(), 2);
+        assert_eq!(detect_separator(b"0;1,5\t"), b';');
+        assert_eq!(detect_separator(b"0\t1\t"), b'\t');
+        assert_eq!(detect_separator(b"0"), b'\t');
     }
 
     #[test]
