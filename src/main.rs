@@ -2,7 +2,7 @@
 //!
 //! Exit codes: 0 success, 1 runtime failure, 2 bad invocation or invalid config/input.
 
-use std::io::{self, IsTerminal, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -392,7 +392,6 @@ fn demo(config: &Config, duration_s: Option<f64>, fast: bool) -> Result<(), Fail
     let mut out = Vec::new();
     let mut all: Vec<CycleResult> = Vec::new();
     let mut t0_ns: Option<i64> = None;
-    let interactive = io::stdout().is_terminal();
     while !stop.load(Ordering::SeqCst) {
         records.clear();
         let truth = sim.next_cycle(&mut records);
@@ -408,11 +407,14 @@ fn demo(config: &Config, duration_s: Option<f64>, fast: bool) -> Result<(), Fail
             }
         }
         for r in out.drain(..) {
-            if last_print.elapsed() >= Duration::from_secs(1) || fast {
-                if !fast || r.cycle % 50 == 0 {
-                    println!("{}", console::cycle_line(&r));
-                    last_print = Instant::now();
-                }
+            let due = if fast {
+                r.cycle % 50 == 0
+            } else {
+                last_print.elapsed() >= Duration::from_secs(1)
+            };
+            if due {
+                println!("{}", console::cycle_line(&r));
+                last_print = Instant::now();
             }
             all.push(r);
         }
@@ -420,7 +422,6 @@ fn demo(config: &Config, duration_s: Option<f64>, fast: bool) -> Result<(), Fail
             break;
         }
     }
-    let _ = interactive;
     core.finish(&mut all);
     io::stdout().flush().map_err(runtime)?;
     eprint!("\nfrictiond demo summary: {}", console::summary(&all));

@@ -371,7 +371,8 @@ impl Config {
                     );
                 }
                 if a.first().copied().unwrap_or(0.0) != 0.0
-                    || a.windows(2).any(|w| !(w[1] > w[0]))
+                    || a.windows(2)
+                        .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
                     || a.iter().any(|x| !(0.0..720.0).contains(x))
                 {
                     p.push(
@@ -488,7 +489,7 @@ impl Config {
                 p.push(key("offset"), format!("= {}: must be finite", c.offset));
             }
             if let Some([lo, hi]) = c.range {
-                if !(lo < hi) {
+                if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
                     p.push(
                         key("range"),
                         format!("= [{lo}, {hi}]: low must be below high"),
@@ -800,12 +801,12 @@ impl Config {
             ("cycle.n_comp_window_deg", cy.n_comp_window_deg),
             ("cycle.n_exp_window_deg", cy.n_exp_window_deg),
         ] {
-            if !(w[0] < w[1]) {
+            if w[0].partial_cmp(&w[1]) != Some(std::cmp::Ordering::Less) {
                 p.push(k, format!("= [{}, {}]: must rise", w[0], w[1]));
             }
         }
         let l = &raw.limits;
-        if !(l.pressure_min_bar < l.pressure_max_bar) {
+        if l.pressure_min_bar.partial_cmp(&l.pressure_max_bar) != Some(std::cmp::Ordering::Less) {
             p.push(
                 "limits.pressure_max_bar",
                 format!(

@@ -161,7 +161,7 @@ pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -
     let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
     let mut count = 0.0;
     for j in r {
-        if !(p[j] > 0.0) {
+        if p[j].is_nan() || p[j] <= 0.0 {
             return None;
         }
         let x = vol.v_m3[j].ln();
