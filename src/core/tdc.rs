@@ -1,1 +1,934 @@
-//! TDC determination (placeholder; filled in by the TDC work).
+//! TDC determination from motored cycles.
+//!
+//! In a motored cycle the heat lost to the walls (and the mass lost by blow-by) makes the
+//! pressure maximum occur slightly before the true top dead centre, by the thermodynamic loss
+//! angle. Two per-cycle estimators of the TDC offset are provided, both returning the value to
+//! add to the recorded crank angle (`theta_true = theta_recorded + offset`):
+//!
+//! - [`loss_angle_offset_deg`] places the measured pressure peak ([`peak_angle_deg`]) at
+//!   `-loss_angle_deg` true crank angle; it needs the loss angle from elsewhere.
+//! - [`model_fit_offset_deg`] needs no loss angle: it fits a single-zone motored model with
+//!   wall heat transfer to the closed phase around TDC and chooses the offset that explains
+//!   the trace best.
+//!
+//! [`TdcEstimator`] averages the per-cycle estimates over a rolling window of cycles.
+//!
+//! All angles are in the cylinder frame: recorded 0 deg is the firing TDC as the encoder
+//! reports it, and the search looks for the compression maximum within +/-30 deg of it
+//! (modulo 720 deg when the trace covers a whole cycle).
+
+use std::collections::VecDeque;
+
+use super::kinematics::Geometry;
+use super::trace::CycleTrace;
+
+/// Half-width (deg) of the region around recorded 0 deg searched for the pressure maximum.
+pub const PEAK_SEARCH_HALF_DEG: f64 = 30.0;
+
+/// Half-width (deg) of the least-squares polynomial fit around the sample maximum.
+pub const PEAK_FIT_HALF_DEG: f64 = 8.0;
+
+/// Degree of the least-squares polynomial fitted around the sample maximum.
+const PEAK_FIT_DEGREE: usize = 4;
+
+/// True crank-angle window (deg) over which [`model_fit_offset_deg`] fits the model.
+pub const MODEL_FIT_WINDOW_DEG: [f64; 2] = [-60.0, 60.0];
+
+/// Half-width (deg) of the offset range searched around the prior by [`model_fit_offset_deg`].
+pub const MODEL_FIT_SEARCH_HALF_DEG: f64 = 4.0;
+
+/// A view of a cycle trace that indexes samples relative to recorded 0 deg.
+///
+/// Indices are "unwrapped": index `j` lies at recorded angle `(j - j0) * step`, which is near
+/// 0 deg for the samples around the compression TDC. When the trace covers exactly one cycle
+/// (N + 1 samples with N * step = 720 deg), indices wrap around the cycle, so a trace whose
+/// window starts at 0 deg still sees the samples just before TDC (at its end).
+struct TdcView<'a> {
+    p: &'a [f64],
+    period: Option<usize>,
+    j0: f64,
+    step: f64,
+}
+
+impl<'a> TdcView<'a> {
+    fn new(trace: &CycleTrace<'a>) -> Option<Self> {
+        let step = trace.step_deg;
+        let t0 = trace.theta0_deg;
+        if !(step.is_finite() && step > 0.0 && step <= 5.0 && t0.is_finite()) {
+            return None;
+        }
+        let len = trace.pressure_bar.len();
+        if len < 3 {
+            return None;
+        }
+        let n = len - 1;
+        let periodic = ((n as f64) * step - 720.0).abs() < 1e-6 * 720.0;
+        let mut j0 = -t0 / step;
+        if periodic {
+            j0 = j0.rem_euclid(n as f64);
+        }
+        if !j0.is_finite() || j0.abs() > 1e9 {
+            return None;
+        }
+        Some(TdcView {
+            p: trace.pressure_bar,
+            period: periodic.then_some(n),
+            j0,
+            step,
+        })
+    }
+
+    /// Pressure at unwrapped index `j`, or None outside a non-periodic trace.
+    #[inline]
+    fn at(&self, j: i64) -> Option<f64> {
+        let idx = match self.period {
+            Some(n) => j.rem_euclid(n as i64) as usize,
+            None => usize::try_from(j).ok()?,
+        };
+        self.p.get(idx).copied()
+    }
+
+    /// Recorded angle (deg, near 0 around the compression TDC) of unwrapped index `j`.
+    #[inline]
+    fn angle(&self, j: i64) -> f64 {
+        (j as f64 - self.j0) * self.step
+    }
+
+    /// First and last unwrapped index (inclusive) with recorded angle in `[lo, hi]`.
+    fn span(&self, lo: f64, hi: f64) -> (i64, i64) {
+        let a = (self.j0 + lo / self.step - 1e-9).ceil() as i64;
+        let b = (self.j0 + hi / self.step + 1e-9).floor() as i64;
+        (a, b)
+    }
+}
+
+/// Solves the `n` x `n` system `a x = b` (n <= 8) by Gaussian elimination with partial
+/// pivoting; None when the matrix is singular or the result is not finite.
+fn solve_small(a: &mut [[f64; 8]; 8], b: &mut [f64; 8], n: usize) -> Option<[f64; 8]> {
+    if n == 0 || n > 8 {
+        return None;
+    }
+    let scale = (0..n)
+        .flat_map(|i| (0..n).map(move |k| (i, k)))
+        .fold(0.0f64, |m, (i, k)| m.max(a[i][k].abs()));
+    if !(scale.is_finite() && scale > 0.0) {
+        return None;
+    }
+    for col in 0..n {
+        let piv = (col..n).max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))?;
+        if a[piv][col].abs() <= 1e-14 * scale {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for row in col + 1..n {
+            let f = a[row][col] / a[col][col];
+            let (top, bottom) = a.split_at_mut(row);
+            for (x, &y) in bottom[0][col..n].iter_mut().zip(&top[col][col..n]) {
+                *x -= f * y;
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 8];
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[i][k] * x[k];
+        }
+        x[i] = s / a[i][i];
+        if !x[i].is_finite() {
+            return None;
+        }
+    }
+    Some(x)
+}
+
+/// Recorded crank angle (deg) of the compression pressure maximum near recorded 0 deg.
+///
+/// The sample maximum within +/-[`PEAK_SEARCH_HALF_DEG`] of recorded 0 deg is refined by a
+/// least-squares polynomial of degree 4 over +/-[`PEAK_FIT_HALF_DEG`] around it (the quartic
+/// follows the asymmetric motored peak; a parabola over the same width would be biased), whose
+/// stationary point is the estimate. None when the trace is too short, has non-finite samples
+/// in the search region, is flat there, or has no interior maximum.
+pub fn peak_angle_deg(trace: &CycleTrace) -> Option<f64> {
+    let view = TdcView::new(trace)?;
+    peak_in_view(&view, PEAK_FIT_HALF_DEG, PEAK_FIT_DEGREE)
+}
+
+fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64> {
+    let (a, b) = view.span(-PEAK_SEARCH_HALF_DEG, PEAK_SEARCH_HALF_DEG);
+    let mut best: Option<(i64, f64)> = None;
+    let mut lo = f64::INFINITY;
+    let mut count = 0usize;
+    for j in a..=b {
+        let Some(v) = view.at(j) else { continue };
+        if !v.is_finite() {
+            return None;
+        }
+        count += 1;
+        lo = lo.min(v);
+        if best.map_or(true, |(_, m)| v > m) {
+            best = Some((j, v));
+        }
+    }
+    let (jm, pm) = best?;
+    if count < 5 || pm - lo <= 1e-9 * pm.abs().max(1.0) {
+        return None;
+    }
+    let half = ((fit_half_deg / view.step).round() as i64).max(2);
+    if jm - half < a || jm + half > b {
+        // The maximum sits at the edge of the search region: no interior peak.
+        return None;
+    }
+    // Least-squares polynomial in x = (j - jm) / half, so that x lies in [-1, 1].
+    let nc = degree.clamp(2, 4) + 1;
+    let mut ata = [[0.0; 8]; 8];
+    let mut aty = [0.0; 8];
+    let mut moments = [0.0; 9];
+    for j in jm - half..=jm + half {
+        let y = view.at(j)? - pm;
+        let x = (j - jm) as f64 / half as f64;
+        let mut xk = 1.0;
+        for (k, m) in moments.iter_mut().enumerate().take(2 * nc - 1) {
+            *m += xk;
+            if k < nc {
+                aty[k] += xk * y;
+            }
+            xk *= x;
+        }
+    }
+    for (i, row) in ata.iter_mut().enumerate().take(nc) {
+        for (k, cell) in row.iter_mut().enumerate().take(nc) {
+            *cell = moments[i + k];
+        }
+    }
+    let c = solve_small(&mut ata, &mut aty, nc)?;
+    let d1 = |x: f64| c[1] + 2.0 * c[2] * x + 3.0 * c[3] * x * x + 4.0 * c[4] * x * x * x;
+    let d2 = |x: f64| 2.0 * c[2] + 6.0 * c[3] * x + 12.0 * c[4] * x * x;
+    if c[2].is_nan() || c[2] >= 0.0 {
+        return None;
+    }
+    let mut x = (-c[1] / (2.0 * c[2])).clamp(-0.5, 0.5);
+    for _ in 0..30 {
+        let h = d2(x);
+        if h.is_nan() || h >= 0.0 {
+            return None;
+        }
+        let dx = d1(x) / h;
+        x -= dx;
+        if !x.is_finite() || x.abs() > 0.75 {
+            return None;
+        }
+        if dx.abs() < 1e-12 {
+            break;
+        }
+    }
+    if d2(x).is_nan() || d2(x) >= 0.0 {
+        return None;
+    }
+    Some(view.angle(jm) + x * half as f64 * view.step)
+}
+
+/// TDC offset (deg) that places the measured pressure peak at `-loss_angle_deg` true angle.
+///
+/// `offset = -loss_angle_deg - peak_recorded`, so that `theta_true = theta_recorded + offset`
+/// puts the peak before TDC by the loss angle. None when no peak is found or the loss angle
+/// is not finite.
+pub fn loss_angle_offset_deg(trace: &CycleTrace, loss_angle_deg: f64) -> Option<f64> {
+    if !loss_angle_deg.is_finite() {
+        return None;
+    }
+    let peak = peak_angle_deg(trace)?;
+    Some(-loss_angle_deg - peak)
+}
+
+/// Number of unknowns in the linear part of the motored model.
+const NP: usize = 6;
+
+/// One evaluation of the motored model at a trial offset.
+#[derive(Debug, Clone, Copy)]
+struct ModelEval {
+    /// Weighted residual sum of squares.
+    rss: f64,
+    /// Pressure offset (bar) the fit attributes to the trace.
+    c_bar: f64,
+    /// 1 / (gamma - 1) at the reference temperature scale.
+    a0: f64,
+}
+
+/// The closed-phase samples used by the model fit, and the geometry.
+struct ModelFit<'a> {
+    geometry: &'a Geometry,
+    rec_deg: Vec<f64>,
+    p_bar: Vec<f64>,
+    step_deg: f64,
+}
+
+impl ModelFit<'_> {
+    /// Fits the linear part of the motored energy balance at trial offset `offset_deg`.
+    ///
+    /// With `P = p + c`, the closed-phase first law with a linear c_v(T), written with
+    /// T proportional to P V, integrates to
+    ///
+    /// `-int p dV = a0 p V + (a0 + 1) c V + b (P V)^2 + C1 G1 + C2 G2 + K`,
+    ///
+    /// where `G1 = int A P^0.8 T^0.45 dtheta` and `G2 = int A P^0.8 T^-0.55 dtheta` carry a
+    /// Woschni-type wall heat flux `h A (T - T_w)` with `h ~ p^0.8 T^-0.55` (any wall
+    /// temperature: `C2 = -C1 T_w`). The unknowns are linear; the model's nonlinear terms use
+    /// `c_nl_bar` as the pressure offset. Rows are weighted by 1/V so that pressure noise
+    /// gives equal residual variance. The least-squares problem is solved by Givens rotations
+    /// without storing the rows.
+    fn eval(&self, offset_deg: f64, c_nl_bar: f64) -> Option<ModelEval> {
+        let g = self.geometry;
+        let vc = g.clearance_m3();
+        let ap2 = 2.0 * g.piston_area_m2();
+        let liner = 4.0 * vc / g.bore_m() / ap2;
+        let mut r = [[0.0f64; NP + 1]; NP];
+        let mut rss = 0.0;
+        let mut int_pdv = 0.0;
+        let mut g1_int = 0.0;
+        let mut g2_int = 0.0;
+        let mut prev = (0.0, 0.0, 0.0, 0.0);
+        let h = self.step_deg;
+        for (k, (&th, &p)) in self.rec_deg.iter().zip(&self.p_bar).enumerate() {
+            let v = g.volume_m3(th + offset_deg) / vc;
+            let pp = p + c_nl_bar;
+            if !(pp > 0.0 && v > 0.0) {
+                return None;
+            }
+            let area = 1.0 + liner * v;
+            let pv = pp * v;
+            let g1 = area * (0.8 * pp.ln() + 0.45 * pv.ln()).exp();
+            let g2 = g1 / pv;
+            if k > 0 {
+                int_pdv += 0.5 * (p + prev.1) * (v - prev.0);
+                g1_int += 0.5 * (g1 + prev.2) * h;
+                g2_int += 0.5 * (g2 + prev.3) * h;
+            }
+            prev = (v, p, g1, g2);
+            let w = 1.0 / v;
+            let mut row = [
+                w * p * v,
+                w * v,
+                w * pv * pv * 1e-4,
+                w * g1_int * 1e-4,
+                w * g2_int * 1e-2,
+                w,
+                -w * int_pdv,
+            ];
+            for i in 0..NP {
+                let b = row[i];
+                if b == 0.0 {
+                    continue;
+                }
+                let a = r[i][i];
+                let rr = (a * a + b * b).sqrt();
+                let (c, s) = (a / rr, b / rr);
+                for kk in i..=NP {
+                    let (x, y) = (r[i][kk], row[kk]);
+                    r[i][kk] = c * x + s * y;
+                    row[kk] = c * y - s * x;
+                }
+            }
+            rss += row[NP] * row[NP];
+        }
+        // Back substitution; directions the data do not determine get a zero coefficient.
+        let dmax = (0..NP).fold(0.0f64, |m, i| m.max(r[i][i].abs()));
+        if !(dmax.is_finite() && dmax > 0.0 && rss.is_finite()) {
+            return None;
+        }
+        let mut x = [0.0; NP];
+        for i in (0..NP).rev() {
+            if r[i][i].abs() <= 1e-13 * dmax {
+                continue;
+            }
+            let mut s = r[i][NP];
+            for kk in i + 1..NP {
+                s -= r[i][kk] * x[kk];
+            }
+            x[i] = s / r[i][i];
+        }
+        let a0 = x[0];
+        if !(a0.is_finite() && a0 > -0.5) {
+            return None;
+        }
+        Some(ModelEval {
+            rss,
+            c_bar: x[1] / (a0 + 1.0),
+            a0,
+        })
+    }
+}
+
+/// TDC offset (deg) from a least-squares fit of a motored model with wall heat loss.
+///
+/// No loss angle is needed: the heat loss is part of the model, whose linear parameters
+/// (1/(gamma-1) and its temperature slope, the sensor's pressure offset, two heat-loss
+/// coefficients that stand for a scale and a wall temperature, an integration constant) are
+/// fitted for every trial offset over the true window [`MODEL_FIT_WINDOW_DEG`]; the offset
+/// minimises the residual. The search covers `prior_offset_deg` +/-
+/// [`MODEL_FIT_SEARCH_HALF_DEG`] (a coarse scan, then golden-section search) and the samples
+/// are chosen with the prior, so an accurate prior (the static offset) helps. None when the
+/// trace is unusable or the best offset lies at the edge of the search range.
+pub fn model_fit_offset_deg(
+    trace: &CycleTrace,
+    geometry: &Geometry,
+    prior_offset_deg: f64,
+) -> Option<f64> {
+    if !(prior_offset_deg.is_finite() && prior_offset_deg.abs() < 180.0) {
+        return None;
+    }
+    let view = TdcView::new(trace)?;
+    // The trace must show a compression peak at all.
+    peak_in_view(&view, PEAK_FIT_HALF_DEG, PEAK_FIT_DEGREE)?;
+    let (a, b) = view.span(
+        MODEL_FIT_WINDOW_DEG[0] - prior_offset_deg,
+        MODEL_FIT_WINDOW_DEG[1] - prior_offset_deg,
+    );
+    let m = usize::try_from(b - a + 1).ok()?;
+    if m < 40 {
+        return None;
+    }
+    let mut rec_deg = Vec::with_capacity(m);
+    let mut p_bar = Vec::with_capacity(m);
+    for j in a..=b {
+        let p = view.at(j)?;
+        if !p.is_finite() {
+            return None;
+        }
+        rec_deg.push(view.angle(j));
+        p_bar.push(p);
+    }
+    let fit = ModelFit {
+        geometry,
+        rec_deg,
+        p_bar,
+        step_deg: view.step,
+    };
+    // The pressure offset used in the nonlinear terms, from two fits at the prior.
+    let c0 = fit.eval(prior_offset_deg, 0.0)?.c_bar;
+    let c_nl = fit.eval(prior_offset_deg, c0)?.c_bar;
+    if !c_nl.is_finite() {
+        return None;
+    }
+    let rss = |d: f64| fit.eval(d, c_nl).map_or(f64::INFINITY, |e| e.rss);
+
+    // Coarse scan.
+    const COARSE_DEG: f64 = 0.5;
+    let n_coarse = (MODEL_FIT_SEARCH_HALF_DEG / COARSE_DEG).round() as i32;
+    let mut best = (0i32, f64::INFINITY);
+    for k in -n_coarse..=n_coarse {
+        let f = rss(prior_offset_deg + k as f64 * COARSE_DEG);
+        if f < best.1 {
+            best = (k, f);
+        }
+    }
+    if !best.1.is_finite() || best.0.abs() == n_coarse {
+        return None;
+    }
+    let centre = prior_offset_deg + best.0 as f64 * COARSE_DEG;
+
+    // Golden-section search in the bracket around the best coarse point.
+    let inv_phi = (5.0f64.sqrt() - 1.0) / 2.0;
+    let (mut lo, mut hi) = (centre - COARSE_DEG, centre + COARSE_DEG);
+    let mut x1 = hi - inv_phi * (hi - lo);
+    let mut x2 = lo + inv_phi * (hi - lo);
+    let (mut f1, mut f2) = (rss(x1), rss(x2));
+    while hi - lo > 2e-3 {
+        if f1 < f2 {
+            hi = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = hi - inv_phi * (hi - lo);
+            f1 = rss(x1);
+        } else {
+            lo = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = lo + inv_phi * (hi - lo);
+            f2 = rss(x2);
+        }
+    }
+    // A parabola through the last bracket refines the minimum below the bracket width.
+    let (xa, xb) = (x1, x2);
+    let xm = 0.5 * (lo + hi);
+    let (fa, fb, fm) = (f1, f2, rss(xm));
+    let est = parabola_min(xa, fa, xm, fm, xb, fb).unwrap_or(xm);
+    let est = if (est - xm).abs() <= hi - lo { est } else { xm };
+    let check = fit.eval(est, c_nl)?;
+    // 1 / (gamma - 1) must be physical (gamma between about 1.2 and 2).
+    if !(check.a0 > 1.0 && check.a0 < 5.0) {
+        return None;
+    }
+    Some(est)
+}
+
+/// Abscissa of the vertex of the parabola through three points, when it is a minimum.
+fn parabola_min(x0: f64, f0: f64, x1: f64, f1: f64, x2: f64, f2: f64) -> Option<f64> {
+    let d01 = (f1 - f0) / (x1 - x0);
+    let d12 = (f2 - f1) / (x2 - x1);
+    let curv = (d12 - d01) / (x2 - x0);
+    if curv.is_nan() || curv <= 0.0 {
+        return None;
+    }
+    let v = 0.5 * (x0 + x1) - d01 / (2.0 * curv);
+    v.is_finite().then_some(v)
+}
+
+/// The rolling TDC estimate: mean and sample standard deviation of the per-cycle offsets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TdcEstimate {
+    pub offset_deg: f64,
+    /// Sample standard deviation of the per-cycle offsets (0 for a single cycle).
+    pub std_deg: f64,
+    pub cycles: usize,
+}
+
+/// A rolling window of per-cycle TDC offsets.
+#[derive(Debug, Clone)]
+pub struct TdcEstimator {
+    window: usize,
+    values: VecDeque<f64>,
+}
+
+impl TdcEstimator {
+    /// A window of `window` cycles (at least 1).
+    pub fn new(window: usize) -> Self {
+        let window = window.max(1);
+        TdcEstimator {
+            window,
+            values: VecDeque::with_capacity(window),
+        }
+    }
+
+    /// Adds one cycle's estimate; None and non-finite values are ignored.
+    pub fn push(&mut self, offset_deg: Option<f64>) {
+        let Some(x) = offset_deg.filter(|x| x.is_finite()) else {
+            return;
+        };
+        if self.values.len() == self.window {
+            self.values.pop_front();
+        }
+        self.values.push_back(x);
+    }
+
+    /// Forgets every estimate.
+    pub fn clear(&mut self) {
+        self.values.clear();
+    }
+
+    /// Mean and sample standard deviation over the window; None when it is empty.
+    pub fn estimate(&self) -> Option<TdcEstimate> {
+        let n = self.values.len();
+        if n == 0 {
+            return None;
+        }
+        let mean = self.values.iter().sum::<f64>() / n as f64;
+        let std = if n > 1 {
+            let ss: f64 = self.values.iter().map(|x| (x - mean) * (x - mean)).sum();
+            (ss / (n - 1) as f64).sqrt()
+        } else {
+            0.0
+        };
+        Some(TdcEstimate {
+            offset_deg: mean,
+            std_deg: std,
+            cycles: n,
+        })
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A tiny deterministic random source: splitmix64 with Box-Muller normals.
+    pub(crate) struct Rng(u64);
+
+    impl Rng {
+        pub(crate) fn new(seed: u64) -> Self {
+            Rng(seed)
+        }
+
+        fn next_u64(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+
+        fn uniform(&mut self) -> f64 {
+            ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        }
+
+        pub(crate) fn normal(&mut self) -> f64 {
+            let (u1, u2) = (self.uniform(), self.uniform());
+            (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+        }
+    }
+
+    /// Which wall heat-transfer correlation the generator uses.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub(crate) enum HeatTransfer {
+        Woschni,
+        Hohenberg,
+    }
+
+    /// A motored cycle integrated on a fine grid: the ground truth for the tests.
+    pub(crate) struct Motored {
+        pub(crate) geometry: Geometry,
+        /// Pressure (bar) at true angles -180 + k * FINE_DEG, k = 0..=360 / FINE_DEG.
+        fine_bar: Vec<f64>,
+        pub(crate) p_ivc_bar: f64,
+        pub(crate) p_exh_bar: f64,
+    }
+
+    const FINE_DEG: f64 = 0.01;
+
+    pub(crate) fn demo_geometry() -> Geometry {
+        Geometry::new(86.0, 86.0, 145.0, 0.0, 16.5).unwrap()
+    }
+
+    impl Motored {
+        /// Integrates the closed phase from intake closing at -180 deg to 180 deg with RK4.
+        ///
+        /// Air with c_p(T) = 1002.5 + 275e-6 (T - 200)^2 J/(kg K), R = 287 J/(kg K), wall at
+        /// 400 K, intake closing at `p_ivc_bar` and 320 K, engine speed `rpm`.
+        pub(crate) fn new(p_ivc_bar: f64, rpm: f64, ht: HeatTransfer, blowby_mm2: f64) -> Self {
+            let g = demo_geometry();
+            let r_gas = 287.0;
+            let t_wall = 400.0;
+            let bore = g.bore_m();
+            let cm = 2.0 * 2.0 * g.crank_radius_m() * rpm / 60.0;
+            let w = 2.28 * cm;
+            let v_ivc = g.volume_m3(-180.0);
+            let mass = p_ivc_bar * 1e5 * v_ivc / (r_gas * 320.0);
+            let deg_per_s = 6.0 * rpm;
+            let cv = |t: f64| 1002.5 + 275e-6 * (t - 200.0).powi(2) - r_gas;
+            let a_bb = blowby_mm2 * 1e-6;
+            // State: temperature (K) and trapped mass (kg); blow-by is choked flow to the
+            // crankcase, and the gas leaves with its enthalpy.
+            let rhs = |th: f64, t: f64, mass: f64| {
+                let v = g.volume_m3(th);
+                let dv = g.dvolume_m3_per_deg(th);
+                let p = mass * r_gas * t / v;
+                let area = 2.0 * g.piston_area_m2() + 4.0 * v / bore;
+                let h = match ht {
+                    HeatTransfer::Woschni => {
+                        3.26 * bore.powf(-0.2) * (p / 1e3).powf(0.8) * t.powf(-0.55) * w.powf(0.8)
+                    }
+                    HeatTransfer::Hohenberg => {
+                        130.0
+                            * v.powf(-0.06)
+                            * (p / 1e5).powf(0.8)
+                            * t.powf(-0.4)
+                            * (cm + 1.4).powf(0.8)
+                    }
+                };
+                let dq = -h * area * (t - t_wall) / deg_per_s;
+                let dm = -a_bb * p * 0.6847 / (r_gas * t).sqrt() / deg_per_s;
+                ((-p * dv + dq + r_gas * t * dm) / (mass * cv(t)), dm)
+            };
+            let n = (360.0 / FINE_DEG).round() as usize;
+            let mut fine_bar = Vec::with_capacity(n + 1);
+            let mut t = 320.0;
+            let mut m = mass;
+            for k in 0..=n {
+                let th = -180.0 + k as f64 * FINE_DEG;
+                fine_bar.push(m * r_gas * t / g.volume_m3(th) / 1e5);
+                let hh = FINE_DEG;
+                let k1 = rhs(th, t, m);
+                let k2 = rhs(th + hh / 2.0, t + hh / 2.0 * k1.0, m + hh / 2.0 * k1.1);
+                let k3 = rhs(th + hh / 2.0, t + hh / 2.0 * k2.0, m + hh / 2.0 * k2.1);
+                let k4 = rhs(th + hh, t + hh * k3.0, m + hh * k3.1);
+                t += hh / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
+                m += hh / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
+            }
+            Motored {
+                geometry: g,
+                fine_bar,
+                p_ivc_bar,
+                p_exh_bar: p_ivc_bar + 0.1,
+            }
+        }
+
+        /// Absolute cylinder pressure (bar) at true angle `theta_deg` (any angle, periodic).
+        pub(crate) fn pressure_bar(&self, theta_deg: f64) -> f64 {
+            let th = (theta_deg + 360.0).rem_euclid(720.0) - 360.0;
+            if th < -180.0 {
+                // Intake stroke: the cylinder is at manifold pressure.
+                return self.p_ivc_bar;
+            }
+            let x = (th + 180.0) / FINE_DEG;
+            let n = self.fine_bar.len() - 1;
+            if x >= n as f64 {
+                // Exhaust: blow-down from the closed-phase end to the exhaust back pressure.
+                let p_end = self.fine_bar[n];
+                return self.p_exh_bar + (p_end - self.p_exh_bar) * (-(th - 180.0) / 15.0).exp();
+            }
+            let k = x.floor() as usize;
+            let f = x - k as f64;
+            self.fine_bar[k] * (1.0 - f) + self.fine_bar[k + 1] * f
+        }
+
+        /// True angle (deg) of the pressure maximum on the fine grid, refined by a parabola.
+        pub(crate) fn peak_true_deg(&self) -> f64 {
+            let (k, _) = self
+                .fine_bar
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .unwrap();
+            let (a, b, c) = (self.fine_bar[k - 1], self.fine_bar[k], self.fine_bar[k + 1]);
+            let dx = 0.5 * (a - c) / (a - 2.0 * b + c);
+            -180.0 + (k as f64 + dx) * FINE_DEG
+        }
+
+        /// One recorded cycle on the grid -360 + j * step (j = 0..=720 / step), as a sensor
+        /// with TDC offset `offset_deg` (theta_true = theta_recorded + offset) sees it: the
+        /// absolute pressure minus `sensor_offset_bar`, plus white noise of `noise_bar`.
+        pub(crate) fn record(
+            &self,
+            offset_deg: f64,
+            step_deg: f64,
+            sensor_offset_bar: f64,
+            noise_bar: f64,
+            rng: &mut Rng,
+        ) -> Vec<f64> {
+            let n = (720.0 / step_deg).round() as usize;
+            let mut out: Vec<f64> = (0..=n)
+                .map(|j| {
+                    let th = -360.0 + j as f64 * step_deg + offset_deg;
+                    self.pressure_bar(th) - sensor_offset_bar + noise_bar * rng.normal()
+                })
+                .collect();
+            // The closing sample repeats the first one.
+            out[n] = out[0];
+            out
+        }
+    }
+
+    fn trace(p: &[f64]) -> CycleTrace<'_> {
+        CycleTrace {
+            theta0_deg: -360.0,
+            step_deg: 0.5,
+            pressure_bar: p,
+        }
+    }
+
+    const OFFSET: f64 = 0.93;
+
+    #[test]
+    fn generator_is_realistic() {
+        let m = standard();
+        let pmax = m.pressure_bar(m.peak_true_deg());
+        let loss = -m.peak_true_deg();
+        eprintln!("pmax {pmax:.2} bar, loss angle {loss:.4} deg");
+        assert!((85.0..115.0).contains(&pmax), "{pmax}");
+        assert!((0.3..1.5).contains(&loss), "{loss}");
+    }
+
+    /// The standard test engine: 2000 rpm, Woschni heat transfer and 1 mm^2 of blow-by,
+    /// which gives a loss angle of about 0.5 deg at about 98 bar peak pressure.
+    fn standard() -> Motored {
+        Motored::new(2.2, 2000.0, HeatTransfer::Woschni, 1.0)
+    }
+
+    /// Mean and sample standard deviation.
+    pub(crate) fn stats(x: &[f64]) -> (f64, f64) {
+        let n = x.len() as f64;
+        let m = x.iter().sum::<f64>() / n;
+        let v = x.iter().map(|a| (a - m) * (a - m)).sum::<f64>() / (n - 1.0);
+        (m, v.sqrt())
+    }
+
+    /// Per-cycle errors of `method` (estimate minus `truth`) over `cycles` noisy cycles.
+    fn errors(
+        m: &Motored,
+        cycles: usize,
+        seed: u64,
+        truth: f64,
+        method: impl Fn(&CycleTrace) -> Option<f64>,
+    ) -> Vec<f64> {
+        let mut rng = Rng::new(seed);
+        (0..cycles)
+            .map(|_| {
+                let p = m.record(OFFSET, 0.5, 0.8, 0.05, &mut rng);
+                method(&trace(&p)).expect("estimate") - truth
+            })
+            .collect()
+    }
+
+    #[test]
+    fn peak_angle_is_unbiased_and_precise() {
+        let m = standard();
+        let peak_true = m.peak_true_deg();
+        let mut rng = Rng::new(1);
+        let clean = m.record(OFFSET, 0.5, 0.0, 0.0, &mut rng);
+        let bias = peak_angle_deg(&trace(&clean)).unwrap() + OFFSET - peak_true;
+        eprintln!("peak bias on the clean trace: {bias:.5} deg");
+        assert!(bias.abs() < 0.005, "{bias}");
+        let e = errors(&m, 200, 2, peak_true - OFFSET, peak_angle_deg);
+        let (mean, std) = stats(&e);
+        eprintln!("peak over 200 noisy cycles: mean error {mean:.5} deg, std {std:.5} deg");
+        assert!(mean.abs() < 0.005, "{mean}");
+        assert!(std < 0.02, "{std}");
+    }
+
+    #[test]
+    fn peak_search_wraps_around_the_cycle_window() {
+        // The same cycle recorded with a window starting at recorded 0 deg: the samples
+        // before TDC sit at the end of the window.
+        let m = standard();
+        let mut rng = Rng::new(3);
+        let p = m.record(OFFSET, 0.5, 0.0, 0.0, &mut rng);
+        let a = peak_angle_deg(&trace(&p)).unwrap();
+        let mut q: Vec<f64> = p[720..1440].iter().chain(&p[0..720]).copied().collect();
+        q.push(q[0]);
+        let t = CycleTrace {
+            theta0_deg: 0.0,
+            step_deg: 0.5,
+            pressure_bar: &q,
+        };
+        let b = peak_angle_deg(&t).unwrap();
+        assert!((a - b).abs() < 1e-9, "{a} {b}");
+        let g = m.geometry;
+        let fa = model_fit_offset_deg(&trace(&p), &g, 0.0).unwrap();
+        let fb = model_fit_offset_deg(&t, &g, 0.0).unwrap();
+        assert!((fa - fb).abs() < 1e-9, "{fa} {fb}");
+    }
+
+    #[test]
+    fn loss_angle_method_finds_the_offset() {
+        let m = standard();
+        let loss = -m.peak_true_deg();
+        let e = errors(&m, 100, 4, OFFSET, |t| loss_angle_offset_deg(t, loss));
+        let (mean, std) = stats(&e);
+        eprintln!("loss angle {loss:.4} deg: mean error {mean:.5} deg, per-cycle std {std:.5} deg");
+        let tol = 0.02;
+        assert!(mean.abs() < tol, "{mean}");
+        // A deliberate 0.2 deg mistake in the truth would be caught by this tolerance.
+        assert!((mean - 0.2).abs() > tol);
+        // So would a loss angle that is 0.2 deg wrong.
+        let e = errors(&m, 100, 4, OFFSET, |t| loss_angle_offset_deg(t, loss + 0.2));
+        assert!(stats(&e).0.abs() > tol);
+    }
+
+    #[test]
+    fn model_fit_finds_the_offset_without_a_loss_angle() {
+        let cases = [
+            ("Woschni, blow-by 1 mm^2", standard(), 0.1),
+            (
+                "Woschni, no blow-by",
+                Motored::new(2.2, 2000.0, HeatTransfer::Woschni, 0.0),
+                0.02,
+            ),
+            (
+                "Hohenberg, blow-by 0.5 mm^2, 1000 rpm",
+                Motored::new(2.2, 1000.0, HeatTransfer::Hohenberg, 0.5),
+                0.1,
+            ),
+        ];
+        for (name, m, tol) in cases {
+            let g = m.geometry;
+            let e = errors(&m, 100, 5, OFFSET, |t| model_fit_offset_deg(t, &g, 0.0));
+            let (mean, std) = stats(&e);
+            eprintln!(
+                "model fit, {name} (loss angle {:.3} deg): mean error {mean:.5} deg, per-cycle std {std:.5} deg",
+                -m.peak_true_deg()
+            );
+            assert!(mean.abs() < tol, "{name}: {mean}");
+            assert!(
+                (mean - 0.2).abs() > tol,
+                "{name}: a 0.2 deg shift must be caught"
+            );
+        }
+    }
+
+    #[test]
+    fn model_fit_does_not_depend_much_on_the_prior() {
+        let m = standard();
+        let g = m.geometry;
+        let mut rng = Rng::new(6);
+        let p = m.record(OFFSET, 0.5, 0.8, 0.05, &mut rng);
+        let base = model_fit_offset_deg(&trace(&p), &g, OFFSET).unwrap();
+        for prior in [-1.5, 0.0, 2.5] {
+            let x = model_fit_offset_deg(&trace(&p), &g, prior).unwrap();
+            assert!((x - base).abs() < 0.05, "prior {prior}: {x} vs {base}");
+        }
+        // A prior far from the truth puts the optimum at the edge of the search: no answer.
+        assert_eq!(model_fit_offset_deg(&trace(&p), &g, OFFSET + 6.0), None);
+    }
+
+    #[test]
+    fn bad_input_gives_none() {
+        let g = demo_geometry();
+        let m = standard();
+        let mut rng = Rng::new(8);
+        let good = m.record(OFFSET, 0.5, 0.0, 0.05, &mut rng);
+        let mut cases: Vec<Vec<f64>> = vec![
+            vec![],
+            vec![1.0],
+            vec![1.0; 1441],
+            vec![f64::NAN; 1441],
+            vec![f64::INFINITY; 1441],
+            vec![0.0; 1441],
+        ];
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut p = good.clone();
+            p[720] = bad;
+            cases.push(p);
+        }
+        for p in &cases {
+            let t = trace(p);
+            assert_eq!(peak_angle_deg(&t), None);
+            assert_eq!(loss_angle_offset_deg(&t, 0.5), None);
+            assert_eq!(model_fit_offset_deg(&t, &g, 0.0), None);
+        }
+        // A decreasing ramp has no interior maximum.
+        let ramp: Vec<f64> = (0..1441).map(|j| 100.0 - j as f64 * 0.01).collect();
+        assert_eq!(peak_angle_deg(&trace(&ramp)), None);
+        // Bad grids and arguments.
+        for (t0, step) in [
+            (f64::NAN, 0.5),
+            (-360.0, 0.0),
+            (-360.0, -0.5),
+            (-360.0, f64::INFINITY),
+        ] {
+            let t = CycleTrace {
+                theta0_deg: t0,
+                step_deg: step,
+                pressure_bar: &good,
+            };
+            assert_eq!(peak_angle_deg(&t), None);
+            assert_eq!(model_fit_offset_deg(&t, &g, 0.0), None);
+        }
+        assert_eq!(loss_angle_offset_deg(&trace(&good), f64::NAN), None);
+        assert_eq!(model_fit_offset_deg(&trace(&good), &g, f64::NAN), None);
+        // The good trace itself works.
+        assert!(peak_angle_deg(&trace(&good)).is_some());
+    }
+
+    #[test]
+    fn estimator_rolls_and_ignores_none() {
+        let mut est = TdcEstimator::new(3);
+        assert_eq!(est.estimate(), None);
+        est.push(None);
+        est.push(Some(f64::NAN));
+        assert_eq!(est.estimate(), None);
+        est.push(Some(1.0));
+        let e = est.estimate().unwrap();
+        assert_eq!((e.offset_deg, e.std_deg, e.cycles), (1.0, 0.0, 1));
+        for x in [2.0, 3.0, 4.0] {
+            est.push(Some(x));
+        }
+        est.push(None);
+        let e = est.estimate().unwrap();
+        assert_eq!(e.cycles, 3);
+        assert!((e.offset_deg - 3.0).abs() < 1e-12);
+        assert!((e.std_deg - 1.0).abs() < 1e-12);
+        assert_eq!(TdcEstimator::new(0).window, 1);
+    }
+}
