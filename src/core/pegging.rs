@@ -1,1 +1,731 @@
-//! Pegging (placeholder; filled in by the pegging work).
+//! Pegging: the absolute pressure level of one cylinder's cycle.
+//!
+//! A piezoelectric sensor measures pressure up to an unknown constant. Pegging finds the
+//! constant `c` (bar) to *add* to the trace so that it reads absolute pressure. Every window
+//! and angle is a *true* crank angle in the cylinder frame (after the TDC offset), resolved
+//! through the [`VolumeTable`] of the trace's sample layout.
+//!
+//! - `Manifold`: the mean cylinder pressure over the window (around intake BDC) equals the
+//!   mean manifold pressure.
+//! - `Reference`: the same with an absolute reference sensor.
+//! - `Polytropic`: two points on the compression stroke follow `p V^n = const` with fixed n.
+//! - `LeastSquares`: `p_i + c = K V_i^-n` over the window, with n, c and K fitted.
+//! - `Fixed`: the pressure at one angle is a given value.
+
+use thiserror::Error;
+
+use super::trace::{CycleTrace, VolumeTable};
+use crate::config::Pegging;
+
+/// Range of the polytropic exponent searched by the least-squares method.
+pub const LEAST_SQUARES_N_RANGE: [f64; 2] = [1.0, 1.7];
+
+/// Why a cycle could not be pegged. Every variant carries the values involved.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PegError {
+    #[error("the trace has {trace_len} samples at {trace_step_deg} deg, the volume table {table_len} at {table_step_deg} deg: layouts differ")]
+    LayoutMismatch {
+        trace_len: usize,
+        table_len: usize,
+        trace_step_deg: f64,
+        table_step_deg: f64,
+    },
+    #[error("window [{lo_deg}, {hi_deg}] deg must be a rising pair of finite angles")]
+    BadWindow { lo_deg: f64, hi_deg: f64 },
+    #[error("window [{lo_deg}, {hi_deg}] deg lies (partly) outside the trace, which covers true angles {first_deg} to {last_deg} deg")]
+    WindowOutside {
+        lo_deg: f64,
+        hi_deg: f64,
+        first_deg: f64,
+        last_deg: f64,
+    },
+    #[error(
+        "window [{lo_deg}, {hi_deg}] deg holds {samples} samples, at least {needed} are needed"
+    )]
+    TooFewSamples {
+        lo_deg: f64,
+        hi_deg: f64,
+        samples: usize,
+        needed: usize,
+    },
+    #[error("angle {deg} deg lies outside the trace, which covers true angles {first_deg} to {last_deg} deg")]
+    AngleOutside {
+        deg: f64,
+        first_deg: f64,
+        last_deg: f64,
+    },
+    #[error("pegging method `{method}` needs a reference channel, none was given")]
+    ReferenceMissing { method: &'static str },
+    #[error("the reference channel has {reference_len} samples, the trace {trace_len}")]
+    ReferenceLength {
+        reference_len: usize,
+        trace_len: usize,
+    },
+    #[error("{channel} sample {index} (true angle {deg} deg) is not finite: {value}")]
+    NonFinite {
+        channel: &'static str,
+        index: usize,
+        deg: f64,
+        value: f64,
+    },
+    #[error("polytropic exponent {n} must be finite and positive")]
+    BadExponent { n: f64 },
+    #[error("fixed pegging needs a finite pressure and angle, got {bar} bar at {deg} deg")]
+    BadFixed { bar: f64, deg: f64 },
+    #[error("angles {deg1} deg and {deg2} deg have the same volume: the two-point equation has no solution")]
+    EqualVolumes { deg1: f64, deg2: f64 },
+    #[error("least-squares fit over [{lo_deg}, {hi_deg}] deg failed: {reason}")]
+    FitFailed {
+        lo_deg: f64,
+        hi_deg: f64,
+        reason: &'static str,
+    },
+    #[error(
+        "least-squares fit over [{lo_deg}, {hi_deg}] deg puts the exponent at its bound n = {n}"
+    )]
+    ExponentAtBound { lo_deg: f64, hi_deg: f64, n: f64 },
+}
+
+/// The offset (bar) to add to `trace` so that it reads absolute pressure.
+///
+/// `vol` is the volume table of the trace's sample layout at true angles; `reference` is the
+/// manifold channel (`Manifold`) or the absolute reference sensor (`Reference`) on the same
+/// sample grid as the trace. `Pegging::None` gives 0.
+pub fn peg_offset_bar(
+    method: &Pegging,
+    trace: &CycleTrace,
+    vol: &VolumeTable,
+    reference: Option<&[f64]>,
+) -> Result<f64, PegError> {
+    let p = trace.pressure_bar;
+    let same_step = (trace.step_deg - vol.step_deg).abs() <= 1e-9 * vol.step_deg.abs();
+    if p.len() != vol.len() || !same_step || vol.is_empty() {
+        return Err(PegError::LayoutMismatch {
+            trace_len: p.len(),
+            table_len: vol.len(),
+            trace_step_deg: trace.step_deg,
+            table_step_deg: vol.step_deg,
+        });
+    }
+    match method {
+        Pegging::None => Ok(0.0),
+        Pegging::Manifold { window_deg } => {
+            mean_difference(p, vol, *window_deg, reference, "manifold")
+        }
+        Pegging::Reference { window_deg, .. } => {
+            mean_difference(p, vol, *window_deg, reference, "reference")
+        }
+        Pegging::Polytropic { angles_deg, n } => polytropic(p, vol, *angles_deg, *n),
+        Pegging::LeastSquares { window_deg } => least_squares(p, vol, *window_deg),
+        Pegging::Fixed { bar, deg } => {
+            if !(bar.is_finite() && deg.is_finite()) {
+                return Err(PegError::BadFixed {
+                    bar: *bar,
+                    deg: *deg,
+                });
+            }
+            let (pf, _) = at_angle(p, vol, *deg)?;
+            Ok(bar - pf)
+        }
+    }
+}
+
+/// True angles of the first and last sample of the table.
+fn span(vol: &VolumeTable) -> (f64, f64) {
+    (vol.angle_deg(0), vol.angle_deg(vol.len().saturating_sub(1)))
+}
+
+/// The sample range of a window that must lie inside the trace.
+fn window_range(
+    vol: &VolumeTable,
+    window_deg: [f64; 2],
+    needed: usize,
+) -> Result<std::ops::Range<usize>, PegError> {
+    let [lo, hi] = window_deg;
+    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+        return Err(PegError::BadWindow {
+            lo_deg: lo,
+            hi_deg: hi,
+        });
+    }
+    let (first, last) = span(vol);
+    let tol = 1e-9 * vol.step_deg.abs();
+    if lo < first - tol || hi > last + tol {
+        return Err(PegError::WindowOutside {
+            lo_deg: lo,
+            hi_deg: hi,
+            first_deg: first,
+            last_deg: last,
+        });
+    }
+    let r = vol.range(window_deg);
+    if r.len() < needed {
+        return Err(PegError::TooFewSamples {
+            lo_deg: lo,
+            hi_deg: hi,
+            samples: r.len(),
+            needed,
+        });
+    }
+    Ok(r)
+}
+
+/// Checks that a sample is finite.
+fn finite(
+    channel: &'static str,
+    vol: &VolumeTable,
+    index: usize,
+    value: f64,
+) -> Result<f64, PegError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(PegError::NonFinite {
+            channel,
+            index,
+            deg: vol.angle_deg(index),
+            value,
+        })
+    }
+}
+
+/// mean(reference) - mean(p) over the window.
+fn mean_difference(
+    p: &[f64],
+    vol: &VolumeTable,
+    window_deg: [f64; 2],
+    reference: Option<&[f64]>,
+    method: &'static str,
+) -> Result<f64, PegError> {
+    let reference = reference.ok_or(PegError::ReferenceMissing { method })?;
+    if reference.len() != p.len() {
+        return Err(PegError::ReferenceLength {
+            reference_len: reference.len(),
+            trace_len: p.len(),
+        });
+    }
+    let r = window_range(vol, window_deg, 1)?;
+    let n = r.len() as f64;
+    let mut sum = 0.0;
+    for i in r {
+        let pr = finite(method, vol, i, reference[i])?;
+        let pc = finite("cylinder pressure", vol, i, p[i])?;
+        sum += pr - pc;
+    }
+    Ok(sum / n)
+}
+
+/// Pressure (linear between samples) and volume (cubic Hermite from V and dV/dtheta) at an
+/// exact true angle.
+fn at_angle(p: &[f64], vol: &VolumeTable, deg: f64) -> Result<(f64, f64), PegError> {
+    let (first, last) = span(vol);
+    let outside = PegError::AngleOutside {
+        deg,
+        first_deg: first,
+        last_deg: last,
+    };
+    if !deg.is_finite() {
+        return Err(outside);
+    }
+    let x = (deg - vol.theta0_true_deg) / vol.step_deg;
+    let n = vol.len();
+    let tol = 1e-9;
+    if !(x >= -tol && x <= (n - 1) as f64 + tol) {
+        return Err(outside);
+    }
+    let k = (x.floor().max(0.0) as usize).min(n.saturating_sub(2));
+    if n < 2 {
+        let p0 = finite("cylinder pressure", vol, 0, p[0])?;
+        return Ok((p0, vol.v_m3[0]));
+    }
+    let f = (x - k as f64).clamp(0.0, 1.0);
+    let p0 = finite("cylinder pressure", vol, k, p[k])?;
+    let p1 = finite("cylinder pressure", vol, k + 1, p[k + 1])?;
+    let h = vol.step_deg;
+    let (v0, v1) = (vol.v_m3[k], vol.v_m3[k + 1]);
+    let (d0, d1) = (vol.dv_m3_per_deg[k] * h, vol.dv_m3_per_deg[k + 1] * h);
+    let f2 = f * f;
+    let f3 = f2 * f;
+    let v = (2.0 * f3 - 3.0 * f2 + 1.0) * v0
+        + (f3 - 2.0 * f2 + f) * d0
+        + (-2.0 * f3 + 3.0 * f2) * v1
+        + (f3 - f2) * d1;
+    Ok((p0 + f * (p1 - p0), v))
+}
+
+/// Two-point pegging: (p1 + c) V1^n = (p2 + c) V2^n.
+fn polytropic(p: &[f64], vol: &VolumeTable, angles_deg: [f64; 2], n: f64) -> Result<f64, PegError> {
+    if !(n.is_finite() && n > 0.0) {
+        return Err(PegError::BadExponent { n });
+    }
+    let (p1, v1) = at_angle(p, vol, angles_deg[0])?;
+    let (p2, v2) = at_angle(p, vol, angles_deg[1])?;
+    let (w1, w2) = (v1.powf(n), v2.powf(n));
+    let den = w1 - w2;
+    if den.is_nan() || den.abs() <= 1e-9 * w1.abs().max(w2.abs()) {
+        return Err(PegError::EqualVolumes {
+            deg1: angles_deg[0],
+            deg2: angles_deg[1],
+        });
+    }
+    let c = (p2 * w2 - p1 * w1) / den;
+    if c.is_finite() {
+        Ok(c)
+    } else {
+        Err(PegError::EqualVolumes {
+            deg1: angles_deg[0],
+            deg2: angles_deg[1],
+        })
+    }
+}
+
+/// Least-squares fit of p_i + c = K V_i^-n for fixed n: returns (rss, c).
+///
+/// With x_i = (V_i / V_ref)^-n the model p_i = K x_i - c is a straight line in x, solved in
+/// closed form. `v_ref` keeps x near 1.
+fn line_fit(
+    p: &[f64],
+    vol: &VolumeTable,
+    r: std::ops::Range<usize>,
+    n: f64,
+    v_ref: f64,
+) -> Option<(f64, f64)> {
+    let m = r.len() as f64;
+    let (mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for i in r {
+        let x = (-n * (vol.v_m3[i] / v_ref).ln()).exp();
+        let y = p[i];
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
+        syy += y * y;
+    }
+    let cxx = sxx - sx * sx / m;
+    let cxy = sxy - sx * sy / m;
+    let cyy = syy - sy * sy / m;
+    if cxx.is_nan() || cxx <= 1e-12 * sxx {
+        return None;
+    }
+    let k = cxy / cxx;
+    let intercept = (sy - k * sx) / m;
+    let rss = (cyy - k * cxy).max(0.0);
+    // K must be positive: the pressure has to rise as the volume falls.
+    (rss.is_finite() && intercept.is_finite() && k > 0.0).then_some((rss, -intercept))
+}
+
+/// Least-squares pegging with a free exponent: 1-D search over n, closed form in c and K.
+fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f64, PegError> {
+    let r = window_range(vol, window_deg, 5)?;
+    let [lo_deg, hi_deg] = window_deg;
+    let fail = |reason| PegError::FitFailed {
+        lo_deg,
+        hi_deg,
+        reason,
+    };
+    let mut v_sum = 0.0;
+    for i in r.clone() {
+        finite("cylinder pressure", vol, i, p[i])?;
+        let v = vol.v_m3[i];
+        if !(v.is_finite() && v > 0.0) {
+            return Err(fail("non-positive volume in the window"));
+        }
+        v_sum += v;
+    }
+    let v_ref = v_sum / r.len() as f64;
+    let rss = |n: f64| line_fit(p, vol, r.clone(), n, v_ref).map_or(f64::INFINITY, |f| f.0);
+    let [n_lo, n_hi] = LEAST_SQUARES_N_RANGE;
+    // Coarse scan, then golden-section search around the best grid point.
+    const STEPS: usize = 28;
+    let dn = (n_hi - n_lo) / STEPS as f64;
+    let mut best = (0usize, f64::INFINITY);
+    for k in 0..=STEPS {
+        let f = rss(n_lo + k as f64 * dn);
+        if f < best.1 {
+            best = (k, f);
+        }
+    }
+    if !best.1.is_finite() {
+        return Err(fail("the volume does not vary over the window"));
+    }
+    let centre = n_lo + best.0 as f64 * dn;
+    let (mut a, mut b) = ((centre - dn).max(n_lo), (centre + dn).min(n_hi));
+    let inv_phi = (5.0f64.sqrt() - 1.0) / 2.0;
+    let mut x1 = b - inv_phi * (b - a);
+    let mut x2 = a + inv_phi * (b - a);
+    let (mut f1, mut f2) = (rss(x1), rss(x2));
+    while b - a > 1e-7 {
+        if f1 < f2 {
+            b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - inv_phi * (b - a);
+            f1 = rss(x1);
+        } else {
+            a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + inv_phi * (b - a);
+            f2 = rss(x2);
+        }
+    }
+    let n = 0.5 * (a + b);
+    if n - n_lo < 1e-5 || n_hi - n < 1e-5 {
+        return Err(PegError::ExponentAtBound { lo_deg, hi_deg, n });
+    }
+    let (_, c) = line_fit(p, vol, r, n, v_ref).ok_or_else(|| fail("singular fit"))?;
+    Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::tdc::tests::{stats, HeatTransfer, Motored, Rng};
+
+    const OFFSET: f64 = 0.93;
+    const SENSOR: f64 = -1.234;
+
+    fn engine() -> Motored {
+        Motored::new(2.2, 2000.0, HeatTransfer::Woschni, 1.0)
+    }
+
+    fn table(m: &Motored) -> VolumeTable {
+        VolumeTable::new(&m.geometry, -360.0 + OFFSET, 0.5, 1441)
+    }
+
+    fn trace(p: &[f64]) -> CycleTrace<'_> {
+        CycleTrace {
+            theta0_deg: -360.0,
+            step_deg: 0.5,
+            pressure_bar: p,
+        }
+    }
+
+    /// The absolute pressure at the samples plus noise: a reference sensor.
+    fn absolute(m: &Motored, noise_bar: f64, rng: &mut Rng) -> Vec<f64> {
+        m.record(OFFSET, 0.5, 0.0, noise_bar, rng)
+    }
+
+    /// Mean and standard deviation of the pegging error (estimate - truth) over cycles.
+    fn peg_errors(
+        m: &Motored,
+        method: &Pegging,
+        cycles: usize,
+        with_reference: impl Fn(&mut Rng) -> Option<Vec<f64>>,
+    ) -> (f64, f64) {
+        let vol = table(m);
+        let mut rng = Rng::new(11);
+        let e: Vec<f64> = (0..cycles)
+            .map(|_| {
+                let p = m.record(OFFSET, 0.5, SENSOR, 0.05, &mut rng);
+                let r = with_reference(&mut rng);
+                peg_offset_bar(method, &trace(&p), &vol, r.as_deref()).unwrap() - SENSOR
+            })
+            .collect();
+        stats(&e)
+    }
+
+    #[test]
+    fn manifold_and_reference_find_the_sensor_offset() {
+        let m = engine();
+        let p_ivc = m.p_ivc_bar;
+        let manifold =
+            |rng: &mut Rng| Some((0..1441).map(|_| p_ivc + 0.05 * rng.normal()).collect());
+        let method = Pegging::Manifold {
+            window_deg: [-200.0, -180.0],
+        };
+        let (mean, std) = peg_errors(&m, &method, 100, manifold);
+        eprintln!(
+            "manifold: mean error {:.2} mbar, per-cycle std {:.2} mbar",
+            mean * 1e3,
+            std * 1e3
+        );
+        assert!(mean.abs() < 0.005, "{mean}");
+        let method = Pegging::Reference {
+            window_deg: [115.0, 125.0],
+            channels: vec![0],
+        };
+        let (mean, std) = peg_errors(&m, &method, 100, |rng| Some(absolute(&m, 0.05, rng)));
+        eprintln!(
+            "reference: mean error {:.2} mbar, per-cycle std {:.2} mbar",
+            mean * 1e3,
+            std * 1e3
+        );
+        assert!(mean.abs() < 0.005, "{mean}");
+        // Noise-free, the mean difference is exact.
+        let mut rng = Rng::new(1);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
+        let r = absolute(&m, 0.0, &mut rng);
+        let c = peg_offset_bar(&method, &trace(&p), &table(&m), Some(&r)).unwrap();
+        assert!((c - SENSOR).abs() < 1e-9, "{c}");
+    }
+
+    /// The effective exponent between two true angles of the noise-free absolute trace.
+    fn true_n(m: &Motored, a: f64, b: f64) -> f64 {
+        let g = m.geometry;
+        (m.pressure_bar(a) / m.pressure_bar(b)).ln() / (g.volume_m3(b) / g.volume_m3(a)).ln()
+    }
+
+    #[test]
+    fn polytropic_with_the_true_exponent_finds_the_sensor_offset() {
+        let m = engine();
+        let angles = [-100.0, -60.0];
+        let n = true_n(&m, angles[0], angles[1]);
+        let method = Pegging::Polytropic {
+            angles_deg: angles,
+            n,
+        };
+        let mut rng = Rng::new(2);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
+        let c = peg_offset_bar(&method, &trace(&p), &table(&m), None).unwrap();
+        eprintln!(
+            "polytropic n = {n:.4}: noise-free error {:.3} mbar",
+            (c - SENSOR) * 1e3
+        );
+        assert!((c - SENSOR).abs() < 0.001, "{c}");
+        // Two single samples carry the noise: average many cycles.
+        let (mean, std) = peg_errors(&m, &method, 4000, |_| None);
+        eprintln!(
+            "polytropic: mean error {:.2} mbar over 4000 cycles, per-cycle std {:.1} mbar",
+            mean * 1e3,
+            std * 1e3
+        );
+        assert!(mean.abs() < 0.005, "{mean}");
+        // A wrong exponent shows up as a wrong offset.
+        let wrong = Pegging::Polytropic {
+            angles_deg: angles,
+            n: n + 0.03,
+        };
+        let c = peg_offset_bar(&wrong, &trace(&p), &table(&m), None).unwrap();
+        assert!((c - SENSOR).abs() > 0.02, "{c}");
+    }
+
+    #[test]
+    fn least_squares_finds_the_sensor_offset_on_a_polytropic_trace() {
+        // A compression that follows p V^1.33 exactly: the model holds, the fit must be exact.
+        let m = engine();
+        let vol = table(&m);
+        let k = 2.2 * m.geometry.volume_m3(-180.0).powf(1.33);
+        let method = Pegging::LeastSquares {
+            window_deg: [-120.0, -50.0],
+        };
+        let mut rng = Rng::new(3);
+        let e: Vec<f64> = (0..100)
+            .map(|_| {
+                let p: Vec<f64> = vol
+                    .v_m3
+                    .iter()
+                    .map(|v| k * v.powf(-1.33) - SENSOR + 0.05 * rng.normal())
+                    .collect();
+                peg_offset_bar(&method, &trace(&p), &vol, None).unwrap() - SENSOR
+            })
+            .collect();
+        let (mean, std) = stats(&e);
+        eprintln!(
+            "least squares, polytropic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
+            mean * 1e3,
+            std * 1e3
+        );
+        assert!(mean.abs() < 0.02, "{mean}");
+    }
+
+    #[test]
+    fn least_squares_bias_on_a_realistic_trace_is_bounded() {
+        // With heat transfer, blow-by and c_p(T) the effective exponent drifts along the
+        // compression, which a single free n cannot follow: the fit trades the drift against
+        // the offset. This pins the size of that known bias on the default window.
+        let m = engine();
+        let method = Pegging::LeastSquares {
+            window_deg: [-120.0, -50.0],
+        };
+        let mut rng = Rng::new(3);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
+        let c = peg_offset_bar(&method, &trace(&p), &table(&m), None).unwrap();
+        eprintln!(
+            "least squares, realistic trace: noise-free error {:.2} mbar",
+            (c - SENSOR) * 1e3
+        );
+        let (mean, std) = peg_errors(&m, &method, 100, |_| None);
+        eprintln!(
+            "least squares, realistic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
+            mean * 1e3,
+            std * 1e3
+        );
+        assert!(mean.abs() < 0.1, "{mean}");
+    }
+
+    #[test]
+    fn fixed_and_none() {
+        let m = engine();
+        let mut rng = Rng::new(4);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
+        let vol = table(&m);
+        let c = peg_offset_bar(
+            &Pegging::Fixed {
+                bar: m.p_ivc_bar,
+                deg: -270.0,
+            },
+            &trace(&p),
+            &vol,
+            None,
+        )
+        .unwrap();
+        assert!((c - SENSOR).abs() < 1e-9, "{c}");
+        assert_eq!(
+            peg_offset_bar(&Pegging::None, &trace(&p), &vol, None),
+            Ok(0.0)
+        );
+    }
+
+    #[test]
+    fn bad_input_gives_errors() {
+        let m = engine();
+        let mut rng = Rng::new(5);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.05, &mut rng);
+        let vol = table(&m);
+        let t = trace(&p);
+        let good_ref = absolute(&m, 0.0, &mut rng);
+        let manifold = |w: [f64; 2]| Pegging::Manifold { window_deg: w };
+        let err =
+            |method: &Pegging, r: Option<&[f64]>| peg_offset_bar(method, &t, &vol, r).unwrap_err();
+
+        // Empty and inverted windows, windows outside the trace.
+        assert!(matches!(
+            err(&manifold([-180.2, -180.1]), Some(&good_ref)),
+            PegError::TooFewSamples { samples: 0, .. }
+        ));
+        assert!(matches!(
+            err(&manifold([-170.0, -190.0]), Some(&good_ref)),
+            PegError::BadWindow { .. }
+        ));
+        assert!(matches!(
+            err(&manifold([f64::NAN, 0.0]), Some(&good_ref)),
+            PegError::BadWindow { .. }
+        ));
+        assert!(matches!(
+            err(&manifold([400.0, 410.0]), Some(&good_ref)),
+            PegError::WindowOutside { .. }
+        ));
+        assert!(matches!(
+            err(&manifold([-370.0, -350.0]), Some(&good_ref)),
+            PegError::WindowOutside { .. }
+        ));
+        // Missing, short and non-finite references.
+        assert!(matches!(
+            err(&manifold([-190.0, -170.0]), None),
+            PegError::ReferenceMissing { .. }
+        ));
+        assert!(matches!(
+            err(&manifold([-190.0, -170.0]), Some(&good_ref[..100])),
+            PegError::ReferenceLength { .. }
+        ));
+        let mut nan_ref = good_ref.clone();
+        nan_ref[vol.range([-190.0, -170.0]).start + 3] = f64::NAN;
+        assert!(matches!(
+            err(&manifold([-190.0, -170.0]), Some(&nan_ref)),
+            PegError::NonFinite {
+                channel: "manifold",
+                ..
+            }
+        ));
+        // Non-finite cylinder pressure in the window.
+        let mut q = p.clone();
+        let i = vol.range([-100.0, -99.0]).start;
+        q[i] = f64::INFINITY;
+        let tq = trace(&q);
+        for method in [
+            Pegging::Polytropic {
+                angles_deg: [-100.0, -60.0],
+                n: 1.35,
+            },
+            Pegging::LeastSquares {
+                window_deg: [-120.0, -50.0],
+            },
+        ] {
+            assert!(
+                matches!(
+                    peg_offset_bar(&method, &tq, &vol, None),
+                    Err(PegError::NonFinite { .. })
+                ),
+                "{method:?}"
+            );
+        }
+        // Bad exponents and angles.
+        assert!(matches!(
+            err(
+                &Pegging::Polytropic {
+                    angles_deg: [-100.0, -60.0],
+                    n: f64::NAN
+                },
+                None
+            ),
+            PegError::BadExponent { .. }
+        ));
+        assert!(matches!(
+            err(
+                &Pegging::Polytropic {
+                    angles_deg: [-100.0, 100.0],
+                    n: 1.3
+                },
+                None
+            ),
+            PegError::EqualVolumes { .. }
+        ));
+        assert!(matches!(
+            err(
+                &Pegging::Polytropic {
+                    angles_deg: [-400.0, -60.0],
+                    n: 1.3
+                },
+                None
+            ),
+            PegError::AngleOutside { .. }
+        ));
+        assert!(matches!(
+            err(
+                &Pegging::Fixed {
+                    bar: 1.0,
+                    deg: 500.0
+                },
+                None
+            ),
+            PegError::AngleOutside { .. }
+        ));
+        assert!(matches!(
+            err(
+                &Pegging::Fixed {
+                    bar: f64::NAN,
+                    deg: 0.0
+                },
+                None
+            ),
+            PegError::BadFixed { .. }
+        ));
+        // A layout that does not match the table, and an empty trace.
+        let short = trace(&p[..100]);
+        assert!(matches!(
+            peg_offset_bar(&Pegging::None, &short, &vol, None),
+            Err(PegError::LayoutMismatch { .. })
+        ));
+        let empty = trace(&[]);
+        let empty_vol = VolumeTable::new(&m.geometry, 0.0, 0.5, 0);
+        assert!(matches!(
+            peg_offset_bar(&manifold([-190.0, -170.0]), &empty, &empty_vol, Some(&[])),
+            Err(PegError::LayoutMismatch { .. })
+        ));
+        // A flat trace cannot be fitted: no panic, an error.
+        let flat = vec![1.0; 1441];
+        assert!(peg_offset_bar(
+            &Pegging::LeastSquares {
+                window_deg: [-120.0, -50.0]
+            },
+            &trace(&flat),
+            &vol,
+            None
+        )
+        .is_err());
+        // Errors print with their values.
+        let text = err(&manifold([400.0, 410.0]), Some(&good_ref)).to_string();
+        assert!(text.contains("400") && text.contains("410"), "{text}");
+    }
+}
