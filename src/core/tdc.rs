@@ -262,10 +262,21 @@ struct ModelFit<'a> {
     geometry: &'a Geometry,
     rec_deg: Vec<f64>,
     p_bar: Vec<f64>,
+    /// ln(p + c_nl) at each sample, for the `c_nl` the fit was prepared with.
+    ln_pp: Vec<f64>,
+    c_nl_bar: f64,
     step_deg: f64,
 }
 
 impl ModelFit<'_> {
+    /// Caches ln(p + c) at every sample for the pressure offset `c_nl_bar`.
+    fn prepare(&mut self, c_nl_bar: f64) {
+        self.c_nl_bar = c_nl_bar;
+        self.ln_pp.clear();
+        self.ln_pp
+            .extend(self.p_bar.iter().map(|&p| (p + c_nl_bar).ln()));
+    }
+
     /// Fits the linear part of the motored energy balance at trial offset `offset_deg`.
     ///
     /// With `P = p + c`, the closed-phase first law with a linear c_v(T), written with
@@ -276,7 +287,8 @@ impl ModelFit<'_> {
     /// where `G1 = int A P^0.8 T^0.45 dtheta` and `G2 = int A P^0.8 T^-0.55 dtheta` carry a
     /// Woschni-type wall heat flux `h A (T - T_w)` with `h ~ p^0.8 T^-0.55` (any wall
     /// temperature: `C2 = -C1 T_w`). The unknowns are linear; the model's nonlinear terms use
-    /// `c_nl_bar` as the pressure offset. Rows are weighted by 1/V so that pressure noise
+    /// `c_nl_bar` as the pressure offset (cached logarithms are used when it equals the one
+    /// given to [`ModelFit::prepare`]). Rows are weighted by 1/V so that pressure noise
     /// gives equal residual variance. The least-squares problem is solved by Givens rotations
     /// without storing the rows.
     fn eval(&self, offset_deg: f64, c_nl_bar: f64) -> Option<ModelEval> {
@@ -299,7 +311,12 @@ impl ModelFit<'_> {
             }
             let area = 1.0 + liner * v;
             let pv = pp * v;
-            let g1 = area * (0.8 * pp.ln() + 0.45 * pv.ln()).exp();
+            let ln_pp = if c_nl_bar == self.c_nl_bar {
+                self.ln_pp[k]
+            } else {
+                pp.ln()
+            };
+            let g1 = area * (1.25 * ln_pp + 0.45 * v.ln()).exp();
             let g2 = g1 / pv;
             if k > 0 {
                 int_pdv += 0.5 * (p + prev.1) * (v - prev.0);
@@ -368,7 +385,7 @@ impl ModelFit<'_> {
 /// coefficients that stand for a scale and a wall temperature, an integration constant) are
 /// fitted for every trial offset over the true window [`MODEL_FIT_WINDOW_DEG`]; the offset
 /// minimises the residual. The search covers `prior_offset_deg` +/-
-/// [`MODEL_FIT_SEARCH_HALF_DEG`] (a coarse scan, then golden-section search) and the samples
+/// [`MODEL_FIT_SEARCH_HALF_DEG`] (a coarse scan, then parabolic refinement) and the samples
 /// are chosen with the prior, so an accurate prior (the static offset) helps. None when the
 /// trace is unusable or the best offset lies at the edge of the search range.
 pub fn model_fit_offset_deg(
@@ -400,10 +417,12 @@ pub fn model_fit_offset_deg(
         rec_deg.push(view.angle(j));
         p_bar.push(p);
     }
-    let fit = ModelFit {
+    let mut fit = ModelFit {
         geometry,
         rec_deg,
         p_bar,
+        ln_pp: Vec::with_capacity(m),
+        c_nl_bar: f64::NAN,
         step_deg: view.step,
     };
     // The pressure offset used in the nonlinear terms, from two fits at the prior.
@@ -412,14 +431,18 @@ pub fn model_fit_offset_deg(
     if !c_nl.is_finite() {
         return None;
     }
+    fit.prepare(c_nl);
     let rss = |d: f64| fit.eval(d, c_nl).map_or(f64::INFINITY, |e| e.rss);
 
-    // Coarse scan.
+    // Coarse scan, then two parabolic refinements on shrinking stencils: the residual is a
+    // smooth, nearly quadratic function of the offset near its minimum.
     const COARSE_DEG: f64 = 0.5;
     let n_coarse = (MODEL_FIT_SEARCH_HALF_DEG / COARSE_DEG).round() as i32;
     let mut best = (0i32, f64::INFINITY);
+    let mut coarse = [f64::INFINITY; 64];
     for k in -n_coarse..=n_coarse {
         let f = rss(prior_offset_deg + k as f64 * COARSE_DEG);
+        coarse[(k + n_coarse) as usize] = f;
         if f < best.1 {
             best = (k, f);
         }
@@ -427,35 +450,23 @@ pub fn model_fit_offset_deg(
     if !best.1.is_finite() || best.0.abs() == n_coarse {
         return None;
     }
+    let i = (best.0 + n_coarse) as usize;
     let centre = prior_offset_deg + best.0 as f64 * COARSE_DEG;
-
-    // Golden-section search in the bracket around the best coarse point.
-    let inv_phi = (5.0f64.sqrt() - 1.0) / 2.0;
-    let (mut lo, mut hi) = (centre - COARSE_DEG, centre + COARSE_DEG);
-    let mut x1 = hi - inv_phi * (hi - lo);
-    let mut x2 = lo + inv_phi * (hi - lo);
-    let (mut f1, mut f2) = (rss(x1), rss(x2));
-    while hi - lo > 2e-3 {
-        if f1 < f2 {
-            hi = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = hi - inv_phi * (hi - lo);
-            f1 = rss(x1);
-        } else {
-            lo = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = lo + inv_phi * (hi - lo);
-            f2 = rss(x2);
-        }
+    let mut est = parabola_min(
+        centre - COARSE_DEG,
+        coarse[i - 1],
+        centre,
+        coarse[i],
+        centre + COARSE_DEG,
+        coarse[i + 1],
+    )
+    .unwrap_or(centre)
+    .clamp(centre - COARSE_DEG, centre + COARSE_DEG);
+    for h in [0.1, 0.01] {
+        let (fa, fm, fb) = (rss(est - h), rss(est), rss(est + h));
+        let next = parabola_min(est - h, fa, est, fm, est + h, fb)?;
+        est = next.clamp(est - 2.0 * h, est + 2.0 * h);
     }
-    // A parabola through the last bracket refines the minimum below the bracket width.
-    let (xa, xb) = (x1, x2);
-    let xm = 0.5 * (lo + hi);
-    let (fa, fb, fm) = (f1, f2, rss(xm));
-    let est = parabola_min(xa, fa, xm, fm, xb, fb).unwrap_or(xm);
-    let est = if (est - xm).abs() <= hi - lo { est } else { xm };
     let check = fit.eval(est, c_nl)?;
     // 1 / (gamma - 1) must be physical (gamma between about 1.2 and 2).
     if !(check.a0 > 1.0 && check.a0 < 5.0) {
