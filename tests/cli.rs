@@ -1,0 +1,193 @@
+//! The `frictiond` binary end to end: exit codes, messages, and `analyze` on measured data.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn frictiond(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the frictiond binary runs")
+}
+
+fn yanmar() -> String {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/yanmar-l100v-fired-1800rpm-18nm.txt");
+    assert!(
+        p.exists(),
+        "{} is missing: the tests need ../shared",
+        p.display()
+    );
+    p.display().to_string()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn results(o: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is one JSON object"))
+        .collect()
+}
+
+fn mean(rs: &[serde_json::Value], key: &str) -> f64 {
+    rs.iter().map(|r| r[key].as_f64().unwrap()).sum::<f64>() / rs.len() as f64
+}
+
+#[test]
+fn validate_exit_codes_and_messages() {
+    let ok = frictiond(&["validate", "--config", "config/demo.toml"]);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+    let ok = frictiond(&["validate", "--config", "config/yanmar-l100v.toml"]);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+    let bad = frictiond(&[
+        "validate",
+        "--config",
+        "config/demo.toml",
+        "--set",
+        "engine.conrod_mm=30",
+        "--set",
+        "filter.pressure.order=12",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    let e = stderr(&bad);
+    assert!(e.contains("config/demo.toml: 2 problem(s)"), "{e}");
+    assert!(
+        e.contains("engine.conrod_mm = 30: must exceed the crank radius 43 mm"),
+        "{e}"
+    );
+    assert!(e.contains("filter.pressure.order = 12"), "{e}");
+    let missing = frictiond(&["validate", "--config", "config/nope.toml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr(&missing).contains("config/nope.toml: cannot read"));
+    let usage = frictiond(&["validate"]);
+    assert_eq!(usage.status.code(), Some(2));
+}
+
+#[test]
+fn analyze_the_measured_yanmar_trace() {
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rs = results(&out);
+    assert_eq!(rs.len(), 60);
+    for (i, r) in rs.iter().enumerate() {
+        assert_eq!(r["cycle"], i as u64);
+        assert_eq!(r["valid"], true, "{r}");
+    }
+    // The data README: a plain trapezoid over the full 720 deg gives IMEPn 4.77 bar as
+    // recorded; BMEP = 4 pi 18 / 435e-6 = 5.20 bar; so FMEP is negative (-0.43 bar).
+    let imep = mean(&rs, "imep_net_bar");
+    let bmep = mean(&rs, "bmep_bar");
+    let fmep = mean(&rs, "fmep_bar");
+    assert!((imep - 4.77).abs() < 0.01, "{imep}");
+    assert!((bmep - 5.19).abs() < 0.01, "{bmep}");
+    assert!((fmep + 0.43).abs() < 0.01, "{fmep}");
+    assert!((mean(&rs, "speed_rpm") - 1799.9).abs() < 0.01);
+    let e = stderr(&out);
+    assert!(e.contains("60 cycles, 60 valid"), "{e}");
+
+    // With the authors' 0.4 deg loss-angle shift IMEPn is 5.00 bar.
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+        "--set",
+        "tdc.offset_deg=0.4",
+    ]);
+    let rs = results(&out);
+    let imep = mean(&rs, "imep_net_bar");
+    assert!((imep - 5.00).abs() < 0.01, "{imep}");
+    // The reported sensitivity explains the change.
+    let sens = mean(&rs, "tdc_sensitivity_bar_per_deg");
+    assert!(((imep - 4.765) - 0.4 * sens).abs() < 0.01, "{sens}");
+}
+
+#[test]
+fn analyze_writes_a_results_file() {
+    let dir = std::env::temp_dir().join(format!("frictiond-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("r.jsonl");
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+        "--results",
+        file.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(out.stdout.is_empty());
+    assert_eq!(std::fs::read_to_string(&file).unwrap().lines().count(), 60);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn analyze_bad_input_names_file_and_line() {
+    let dir = std::env::temp_dir().join(format!("frictiond-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, "0.0\t1.0\n0.5\t1.1\n0.5\t1.2\n1.5\t1.0\n").unwrap();
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let e = stderr(&out);
+    assert!(e.contains("bad.csv:3:"), "{e}");
+    assert!(e.contains("does not increase"), "{e}");
+
+    // A file that does not cover 720 deg per cycle.
+    let short = dir.join("short.csv");
+    let text: String = (0..100)
+        .map(|i| format!("{}\t1.0\n", i as f64 * 0.2))
+        .collect();
+    std::fs::write(&short, text).unwrap();
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        short.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("720 deg"), "{}", stderr(&out));
+
+    // Zero speed.
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+        "--speed-rpm",
+        "0",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("speed 0 rpm"), "{}", stderr(&out));
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+        "--speed-rpm",
+        "-5",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
