@@ -1,0 +1,421 @@
+//! The `[sim]` table: simulator settings and their validation.
+
+use serde::{Deserialize, Serialize};
+
+/// How the fast (pressure, torque) channels are sampled.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// One sample per encoder edge (`SampleClock::Angle`).
+    #[default]
+    Angle,
+    /// Equidistant in time at `time_sample_rate_hz` (`SampleClock::Time`); edges are still
+    /// emitted so the core can resample to angle.
+    Time,
+}
+
+/// Simulator settings, the `[sim]` table of the config.
+///
+/// Every key carries its unit in its name; every key may be left out. The defaults describe a
+/// pressurized-motored 2.0 l diesel at 2000 rpm with about 100 bar peak pressure and realistic
+/// sensor noise. [`SimParams::noise_free`] switches every random element off for exact tests.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimParams {
+    /// Master switch of all randomness: `false` zeroes every noise, drift, gain error,
+    /// quantisation and random edge loss below, whatever their values.
+    pub noise: bool,
+    /// Seed of every random stream; the same seed gives bit-identical records.
+    pub seed: u64,
+
+    // Operating point.
+    /// Mean crankshaft speed (rpm).
+    pub speed_rpm: f64,
+    /// Standard deviation of the per-cycle speed random walk (rpm), mean-reverting to
+    /// `speed_rpm` (each cycle keeps 98 % of the previous deviation).
+    pub speed_drift_rpm: f64,
+    /// Amplitude of the instantaneous speed ripple at the firing frequency (percent of the mean).
+    pub speed_ripple_pct: f64,
+    /// Intake manifold pressure (bar absolute).
+    pub intake_pressure_bar: f64,
+    /// Intake air temperature (C).
+    pub intake_temperature_c: f64,
+    /// Exhaust back pressure (bar absolute).
+    pub exhaust_pressure_bar: f64,
+    /// Temperature of gas flowing back from the exhaust manifold (C).
+    pub exhaust_temperature_c: f64,
+    /// Crankcase pressure, the sink of the blow-by (bar absolute).
+    pub crankcase_pressure_bar: f64,
+    /// Oil gallery temperature (C): drives the friction model and the piston wall temperature.
+    pub oil_temperature_c: f64,
+    /// Coolant temperature (C): drives the head and liner wall temperatures.
+    pub coolant_temperature_c: f64,
+
+    // Cylinder model.
+    /// Effective blow-by orifice area per cylinder (mm^2); 0 switches blow-by off.
+    pub blowby_area_mm2: f64,
+    /// Multiplier on the Woschni heat transfer coefficient (0 = adiabatic). The default 2 brings
+    /// Woschni's motored correlation to the level of Hohenberg's, which motored measurements
+    /// favour, and gives thermodynamic loss angles of about 0.5 to 0.7 deg.
+    pub heat_transfer_factor: f64,
+    /// Constant ratio of specific heats; absent means air with a temperature-dependent cp.
+    pub gamma: Option<f64>,
+    /// Largest step of the fine integration grid (deg); the grid step is the encoder step
+    /// divided by the smallest integer that brings it to this value or below.
+    pub fine_grid_deg: f64,
+
+    // Friction model: FMEP = (base + speed * n + speed2 * n^2 + pmax_coeff * pmax)
+    //   * exp(viscosity * (ref - oil)), with n in 1000 rpm.
+    pub fmep_base_bar: f64,
+    pub fmep_speed_bar_per_krpm: f64,
+    pub fmep_speed2_bar_per_krpm2: f64,
+    /// Dependence of the friction on the mean peak cylinder pressure (bar per bar).
+    pub fmep_pmax_bar_per_bar: f64,
+    /// Exponential oil-temperature (viscosity) coefficient (1/K).
+    pub fmep_viscosity_per_k: f64,
+    /// Oil temperature at which the viscosity factor is 1 (C).
+    pub fmep_reference_temperature_c: f64,
+    /// Step added to the friction torque from `friction_step_cycle` on (N m).
+    pub friction_step_nm: f64,
+    /// First engine cycle with the friction step.
+    pub friction_step_cycle: u64,
+
+    // Torque flange.
+    /// Gaussian noise on every torque sample (N m).
+    pub torque_noise_nm: f64,
+    /// Send torque as 1 kHz-style CAN scalars (`Record::Scalar`) instead of angle-clocked.
+    pub torque_over_can: bool,
+    /// Rate of the CAN torque scalars (Hz); each is the mean torque over its interval.
+    pub torque_can_rate_hz: f64,
+
+    // Pressure sensors.
+    /// Gaussian noise on every cylinder pressure sample (bar).
+    pub pressure_noise_bar: f64,
+    /// Offset of the (relative, piezoelectric) pressure sensors in cycle 0 (bar).
+    pub pressure_offset_bar: f64,
+    /// Standard deviation of the per-cycle random walk of each sensor offset (bar).
+    pub pressure_drift_bar: f64,
+    /// Standard deviation of the per-cylinder sensor gain error (fraction, 0.01 = 1 %).
+    pub pressure_gain_error: f64,
+    /// ADC quantisation step of the cylinder pressure (bar); 0 switches it off.
+    pub adc_lsb_bar: f64,
+    /// Gaussian noise of the absolute manifold and reference pressure sensors (bar).
+    pub manifold_noise_bar: f64,
+
+    // Thermocouples.
+    /// Gaussian noise of the thermocouples (C).
+    pub temperature_noise_c: f64,
+    /// First-order lag of the thermocouples (s).
+    pub thermocouple_time_constant_s: f64,
+    /// Rate of the temperature (and speed) scalars (Hz).
+    pub temperature_rate_hz: f64,
+
+    // Encoder and sampling.
+    /// True minus recorded crank angle (deg); `tdc.offset_deg` must equal it.
+    pub encoder_offset_deg: f64,
+    /// Edges lost on the wire, as `[cycle, edge_in_cycle]` (edge 0 is the first edge of
+    /// cylinder 1's window of that cycle).
+    pub missing_edges: Vec<[u64; 2]>,
+    /// Probability that any edge of cycle 0 or later is lost.
+    pub missing_edge_probability: f64,
+    /// Spurious edges, as `[cycle, edge_in_cycle]`: an extra edge half-way after that edge,
+    /// carrying a duplicate of its samples.
+    pub extra_edges: Vec<[u64; 2]>,
+    /// `"angle"` (one sample per edge) or `"time"`.
+    pub sampling: Sampling,
+    /// Sample rate of `sampling = "time"` (Hz); the sample interval is rounded to whole ns.
+    pub time_sample_rate_hz: f64,
+}
+
+impl Default for SimParams {
+    fn default() -> Self {
+        SimParams {
+            noise: true,
+            seed: 1,
+            speed_rpm: 2000.0,
+            speed_drift_rpm: 0.2,
+            speed_ripple_pct: 0.3,
+            intake_pressure_bar: 2.3,
+            intake_temperature_c: 40.0,
+            exhaust_pressure_bar: 2.2,
+            exhaust_temperature_c: 80.0,
+            crankcase_pressure_bar: 1.0,
+            oil_temperature_c: 90.0,
+            coolant_temperature_c: 90.0,
+            blowby_area_mm2: 0.25,
+            heat_transfer_factor: 2.0,
+            gamma: None,
+            fine_grid_deg: 0.05,
+            fmep_base_bar: 0.4,
+            fmep_speed_bar_per_krpm: 0.25,
+            fmep_speed2_bar_per_krpm2: 0.06,
+            fmep_pmax_bar_per_bar: 0.004,
+            fmep_viscosity_per_k: 0.01,
+            fmep_reference_temperature_c: 90.0,
+            friction_step_nm: 0.0,
+            friction_step_cycle: 0,
+            torque_noise_nm: 0.5,
+            torque_over_can: false,
+            torque_can_rate_hz: 1000.0,
+            pressure_noise_bar: 0.05,
+            pressure_offset_bar: 0.3,
+            pressure_drift_bar: 0.005,
+            pressure_gain_error: 0.0,
+            adc_lsb_bar: 0.004,
+            manifold_noise_bar: 0.002,
+            temperature_noise_c: 0.05,
+            thermocouple_time_constant_s: 2.0,
+            temperature_rate_hz: 10.0,
+            encoder_offset_deg: 0.0,
+            missing_edges: Vec::new(),
+            missing_edge_probability: 0.0,
+            extra_edges: Vec::new(),
+            sampling: Sampling::Angle,
+            time_sample_rate_hz: 200_000.0,
+        }
+    }
+}
+
+impl SimParams {
+    /// The default operating point with every random element off (`noise = false`, and every
+    /// noise, drift, gain error, quantisation and edge-loss probability set to zero). The
+    /// deterministic sensor offset, speed ripple and encoder offset keep their values.
+    pub fn noise_free() -> Self {
+        SimParams {
+            noise: false,
+            ..SimParams::default()
+        }
+        .effective()
+    }
+
+    /// The parameters as the simulator uses them: with `noise = false` every random element
+    /// is zeroed.
+    pub fn effective(&self) -> Self {
+        let mut p = self.clone();
+        if !p.noise {
+            p.speed_drift_rpm = 0.0;
+            p.torque_noise_nm = 0.0;
+            p.pressure_noise_bar = 0.0;
+            p.pressure_drift_bar = 0.0;
+            p.pressure_gain_error = 0.0;
+            p.adc_lsb_bar = 0.0;
+            p.manifold_noise_bar = 0.0;
+            p.temperature_noise_c = 0.0;
+            p.missing_edge_probability = 0.0;
+        }
+        p
+    }
+}
+
+/// A problem in `[sim]`, named by its key below `sim.`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimProblem {
+    pub key: String,
+    pub message: String,
+}
+
+struct Checker(Vec<SimProblem>);
+
+impl Checker {
+    fn range(&mut self, key: &str, v: f64, lo: f64, hi: f64, unit: &str) {
+        if !(v.is_finite() && v >= lo && v <= hi) {
+            self.0.push(SimProblem {
+                key: key.into(),
+                message: format!("= {v} {unit}: must be between {lo} and {hi} {unit}"),
+            });
+        }
+    }
+    fn push(&mut self, key: &str, message: String) {
+        self.0.push(SimProblem {
+            key: key.into(),
+            message,
+        });
+    }
+}
+
+/// Checks the `[sim]` table; every problem names its key (below `sim.`), value and unit.
+pub fn validate(p: &SimParams) -> Vec<SimProblem> {
+    let mut c = Checker(Vec::new());
+    c.range("speed_rpm", p.speed_rpm, 500.0, 8000.0, "rpm");
+    c.range("speed_drift_rpm", p.speed_drift_rpm, 0.0, 50.0, "rpm");
+    c.range("speed_ripple_pct", p.speed_ripple_pct, 0.0, 20.0, "%");
+    c.range(
+        "intake_pressure_bar",
+        p.intake_pressure_bar,
+        0.3,
+        6.0,
+        "bar",
+    );
+    c.range(
+        "intake_temperature_c",
+        p.intake_temperature_c,
+        -30.0,
+        200.0,
+        "C",
+    );
+    c.range(
+        "exhaust_pressure_bar",
+        p.exhaust_pressure_bar,
+        0.3,
+        6.0,
+        "bar",
+    );
+    c.range(
+        "exhaust_temperature_c",
+        p.exhaust_temperature_c,
+        -30.0,
+        800.0,
+        "C",
+    );
+    c.range(
+        "crankcase_pressure_bar",
+        p.crankcase_pressure_bar,
+        0.3,
+        3.0,
+        "bar",
+    );
+    c.range("oil_temperature_c", p.oil_temperature_c, -30.0, 160.0, "C");
+    c.range(
+        "coolant_temperature_c",
+        p.coolant_temperature_c,
+        -30.0,
+        130.0,
+        "C",
+    );
+    c.range("blowby_area_mm2", p.blowby_area_mm2, 0.0, 5.0, "mm^2");
+    c.range(
+        "heat_transfer_factor",
+        p.heat_transfer_factor,
+        0.0,
+        5.0,
+        "(factor)",
+    );
+    if let Some(g) = p.gamma {
+        if !(g.is_finite() && g > 1.05 && g < 1.7) {
+            c.push(
+                "gamma",
+                format!("= {g}: a ratio of specific heats between 1.05 and 1.7"),
+            );
+        }
+    }
+    c.range("fine_grid_deg", p.fine_grid_deg, 0.005, 0.05, "deg");
+    c.range("fmep_base_bar", p.fmep_base_bar, -5.0, 10.0, "bar");
+    c.range(
+        "fmep_speed_bar_per_krpm",
+        p.fmep_speed_bar_per_krpm,
+        -5.0,
+        5.0,
+        "bar/krpm",
+    );
+    c.range(
+        "fmep_speed2_bar_per_krpm2",
+        p.fmep_speed2_bar_per_krpm2,
+        -5.0,
+        5.0,
+        "bar/krpm^2",
+    );
+    c.range(
+        "fmep_pmax_bar_per_bar",
+        p.fmep_pmax_bar_per_bar,
+        -0.1,
+        0.1,
+        "bar/bar",
+    );
+    c.range(
+        "fmep_viscosity_per_k",
+        p.fmep_viscosity_per_k,
+        0.0,
+        0.1,
+        "1/K",
+    );
+    c.range(
+        "fmep_reference_temperature_c",
+        p.fmep_reference_temperature_c,
+        -30.0,
+        160.0,
+        "C",
+    );
+    c.range(
+        "friction_step_nm",
+        p.friction_step_nm,
+        -1000.0,
+        1000.0,
+        "N m",
+    );
+    c.range("torque_noise_nm", p.torque_noise_nm, 0.0, 100.0, "N m");
+    c.range(
+        "torque_can_rate_hz",
+        p.torque_can_rate_hz,
+        1.0,
+        100_000.0,
+        "Hz",
+    );
+    c.range("pressure_noise_bar", p.pressure_noise_bar, 0.0, 10.0, "bar");
+    c.range(
+        "pressure_offset_bar",
+        p.pressure_offset_bar,
+        -100.0,
+        100.0,
+        "bar",
+    );
+    c.range("pressure_drift_bar", p.pressure_drift_bar, 0.0, 1.0, "bar");
+    c.range(
+        "pressure_gain_error",
+        p.pressure_gain_error,
+        0.0,
+        0.2,
+        "(fraction)",
+    );
+    c.range("adc_lsb_bar", p.adc_lsb_bar, 0.0, 1.0, "bar");
+    c.range("manifold_noise_bar", p.manifold_noise_bar, 0.0, 1.0, "bar");
+    c.range("temperature_noise_c", p.temperature_noise_c, 0.0, 10.0, "C");
+    c.range(
+        "thermocouple_time_constant_s",
+        p.thermocouple_time_constant_s,
+        0.0,
+        600.0,
+        "s",
+    );
+    c.range(
+        "temperature_rate_hz",
+        p.temperature_rate_hz,
+        0.1,
+        1000.0,
+        "Hz",
+    );
+    c.range(
+        "encoder_offset_deg",
+        p.encoder_offset_deg,
+        -90.0,
+        90.0,
+        "deg",
+    );
+    if !(p.missing_edge_probability.is_finite() && (0.0..0.5).contains(&p.missing_edge_probability))
+    {
+        c.push(
+            "missing_edge_probability",
+            format!(
+                "= {}: must be a probability in [0, 0.5)",
+                p.missing_edge_probability
+            ),
+        );
+    }
+    c.range(
+        "time_sample_rate_hz",
+        p.time_sample_rate_hz,
+        1000.0,
+        100_000_000.0,
+        "Hz",
+    );
+    for (key, list) in [
+        ("missing_edges", &p.missing_edges),
+        ("extra_edges", &p.extra_edges),
+    ] {
+        let mut sorted = list.clone();
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            c.push(key, format!("= {list:?}: an edge is listed twice"));
+        }
+    }
+    c.0
+}

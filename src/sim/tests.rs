@@ -1,0 +1,542 @@
+//! Tests of the simulated rig against its own conventions and physics.
+
+use std::path::Path;
+
+use super::*;
+use crate::config::Config;
+
+const ENGINE: &str = r#"
+[engine]
+cylinders = 4
+bore_mm = 86.0
+stroke_mm = 86.0
+conrod_mm = 145.0
+compression_ratio = 16.5
+firing_order = [1, 3, 4, 2]
+
+[encoder]
+ppr = 720
+
+[friction]
+torque_channel = "torque"
+
+[[channels]]
+name = "p_cyl1"
+kind = "cylinder_pressure"
+cylinder = 1
+unit = "bar"
+
+[[channels]]
+name = "p_cyl2"
+kind = "cylinder_pressure"
+cylinder = 2
+unit = "bar"
+
+[[channels]]
+name = "p_cyl3"
+kind = "cylinder_pressure"
+cylinder = 3
+unit = "bar"
+
+[[channels]]
+name = "p_cyl4"
+kind = "cylinder_pressure"
+cylinder = 4
+unit = "bar"
+
+[[channels]]
+name = "torque"
+kind = "torque"
+unit = "nm"
+
+[[channels]]
+name = "manifold"
+kind = "manifold_pressure"
+unit = "bar"
+
+[[channels]]
+name = "oil_supply"
+kind = "temperature"
+unit = "c"
+
+[[channels]]
+name = "coolant_out"
+kind = "temperature"
+unit = "c"
+"#;
+
+/// A config of the test engine with extra TOML appended (a `[sim]` table and the like).
+fn config(extra: &str) -> Config {
+    let text = format!("{ENGINE}\n{extra}");
+    match Config::from_toml_str(&text, Path::new("test.toml"), &[]) {
+        Ok(c) => c,
+        Err(e) => panic!("test config invalid: {e}"),
+    }
+}
+
+fn noise_free(extra: &str) -> Config {
+    config(&format!("[sim]\nnoise = false\n{extra}"))
+}
+
+fn sim(c: &Config) -> Simulator {
+    match Simulator::new(c) {
+        Ok(s) => s,
+        Err(e) => panic!("simulator: {e}"),
+    }
+}
+
+fn run(s: &mut Simulator, cycles: usize) -> (Vec<Record>, Vec<CycleTruth>) {
+    let mut out = Vec::new();
+    let truths = (0..cycles).map(|_| s.next_cycle(&mut out)).collect();
+    (out, truths)
+}
+
+fn edges(records: &[Record]) -> Vec<(u64, i64, u8)> {
+    let mut v = Vec::new();
+    for r in records {
+        if let Record::Encoder(b) = r {
+            for (i, (&t, &m)) in b.t_ns.iter().zip(&b.marks).enumerate() {
+                v.push((b.first_edge + i as u64, t, m));
+            }
+        }
+    }
+    v
+}
+
+/// All angle-clocked samples of config channel `channel`, in edge order.
+fn channel_samples(records: &[Record], channel: u16) -> Vec<f32> {
+    let mut v = Vec::new();
+    for r in records {
+        if let Record::Samples(b) = r {
+            if let Some(k) = b.channels.iter().position(|&c| c == channel) {
+                v.extend_from_slice(b.channel(k));
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn record_layout_marks_and_channels() {
+    let c = noise_free("");
+    let mut s = sim(&c);
+    let (rec, truth) = run(&mut s, 3);
+    let ed = edges(&rec);
+    // One lead-in revolution and 1440 edges per cycle.
+    assert_eq!(ed.len(), 720 + 3 * 1440);
+    for (n, (e, _, _)) in ed.iter().enumerate() {
+        assert_eq!(*e, n as u64, "edge numbers are contiguous");
+    }
+    assert!(ed.windows(2).all(|w| w[1].1 > w[0].1), "time rises");
+    assert!(
+        ed[0].1 > 0 && ed[0].1 < 2_000_000,
+        "starts near 0: {}",
+        ed[0].1
+    );
+    // Edge 0 is recorded at -720 deg: index on every 720th, cam (0 deg) on every 1440th edge
+    // starting at edge 0 (-720 = 0 mod 720).
+    for (n, (_, _, m)) in ed.iter().enumerate() {
+        assert_eq!(m & mark::INDEX != 0, n % 720 == 0, "index at {n}");
+        assert_eq!(m & mark::CAM != 0, n % 1440 == 0, "cam at {n}");
+    }
+    // Each cycle ends at the last edge of cylinder 1's window.
+    for (n, t) in truth.iter().enumerate() {
+        assert_eq!(t.t_end_ns, ed[720 + 1440 * (n + 1) - 1].1);
+        assert_eq!(t.cycle, n as u64);
+    }
+    // Blocks: encoder then samples, per revolution, with every fast channel.
+    let mut seq = 0;
+    let mut last_first = None;
+    for r in &rec {
+        match r {
+            Record::Encoder(b) => {
+                assert_eq!(b.t_ns.len(), 720);
+                last_first = Some((b.first_edge, b.t_ns.len()));
+            }
+            Record::Samples(b) => {
+                let (first, len) = last_first.take().expect("samples follow their edges");
+                assert_eq!(b.clock, SampleClock::Angle { first_edge: first });
+                assert_eq!(b.samples_per_channel, len);
+                assert_eq!(b.channels, vec![0, 1, 2, 3, 4, 5]);
+                assert_eq!(b.data.len(), 6 * len);
+                assert_eq!(b.seq, seq);
+                seq += 1;
+            }
+            Record::Scalar(sc) => assert!(sc.channel == 6 || sc.channel == 7),
+        }
+    }
+    // Temperatures at 10 Hz name their truth.
+    let temps: Vec<_> = rec
+        .iter()
+        .filter_map(|r| match r {
+            Record::Scalar(s) => Some(*s),
+            _ => None,
+        })
+        .collect();
+    assert!(!temps.is_empty());
+    assert!(temps.iter().all(|s| (s.value - 90.0).abs() < 1e-12));
+    assert!(temps.windows(2).all(|w| w[1].t_ns >= w[0].t_ns));
+}
+
+#[test]
+fn same_seed_same_records_other_seed_differs() {
+    let c = config("[sim]\nseed = 42\nspeed_drift_rpm = 2.0\nmissing_edge_probability = 0.001");
+    let (a, ta) = run(&mut sim(&c), 4);
+    let (b, tb) = run(&mut sim(&c), 4);
+    assert_eq!(a, b);
+    assert_eq!(
+        serde_json::to_string(&ta).unwrap(),
+        serde_json::to_string(&tb).unwrap()
+    );
+    let c2 = config("[sim]\nseed = 43\nspeed_drift_rpm = 2.0");
+    let (d, _) = run(&mut sim(&c2), 4);
+    assert_ne!(a, d);
+}
+
+#[test]
+fn truth_is_self_consistent() {
+    let c = config("[sim]\nfriction_step_nm = 0.1\nfriction_step_cycle = 2");
+    let mut s = sim(&c);
+    let (_, truth) = run(&mut s, 4);
+    let vd_total = c.engine.displacement_total_m3();
+    for t in &truth {
+        let k = vd_total * 1e5 / (4.0 * PI);
+        assert!((t.bmep_bar - t.torque_nm / k).abs() < 1e-12);
+        assert!((t.fmep_bar - (t.imep_net_bar - t.bmep_bar)).abs() < 1e-12);
+        assert!((t.friction_torque_nm - t.fmep_bar * k).abs() < 1e-9);
+        assert!((t.torque_nm - (t.imep_net_bar - t.fmep_bar) * k).abs() < 1e-9);
+        let pw = 2.0 * PI * t.speed_rpm / 60.0 * t.friction_torque_nm / 1000.0;
+        assert!((t.friction_power_kw - pw).abs() < 1e-12);
+        assert!(t.torque_nm < 0.0, "motored: {}", t.torque_nm);
+        assert!(t.fmep_bar > 0.8 && t.fmep_bar < 2.5, "fmep {}", t.fmep_bar);
+        let mean = t.cylinders.iter().map(|c| c.imep_net_bar).sum::<f64>() / 4.0;
+        assert!((t.imep_net_bar - mean).abs() < 1e-12);
+        for cy in &t.cylinders {
+            assert!((cy.loss_angle_deg + cy.pmax_deg).abs() < 1e-15);
+            assert!((cy.pmep_bar - (cy.imep_net_bar - cy.imep_gross_bar)).abs() < 1e-12);
+        }
+    }
+    // Without noise the friction torque is the model's and the step is exactly 0.1 N m.
+    let c = noise_free("friction_step_nm = 0.1\nfriction_step_cycle = 2");
+    let (_, truth) = run(&mut sim(&c), 4);
+    let k = vd_total * 1e5 / (4.0 * PI);
+    for t in &truth {
+        let step = if t.cycle >= 2 { 0.1 } else { 0.0 };
+        let model = t.model_fmep_bar * k + step;
+        assert!(
+            (t.friction_torque_nm - model).abs() < 1e-4,
+            "{} vs {model}",
+            t.friction_torque_nm
+        );
+    }
+    assert!(((truth[3].friction_torque_nm - truth[1].friction_torque_nm) - 0.1).abs() < 1e-9);
+}
+
+#[test]
+fn emitted_torque_mean_matches_truth() {
+    // Noise-free: the mean of the emitted torque over cylinder 1's window is truth.torque_nm.
+    let c = noise_free("");
+    let mut s = sim(&c);
+    let (rec, truth) = run(&mut s, 2);
+    let tq = channel_samples(&rec, 4);
+    for (n, t) in truth.iter().enumerate() {
+        let w = &tq[720 + 1440 * n..720 + 1440 * (n + 1)];
+        let mean = w.iter().map(|&x| x as f64).sum::<f64>() / 1440.0;
+        assert!(
+            (mean - t.torque_nm).abs() < 1e-3,
+            "{mean} vs {}",
+            t.torque_nm
+        );
+        // Realistic ripple of the instantaneous torque.
+        let max = w.iter().cloned().fold(f32::MIN, f32::max) as f64;
+        assert!(max - mean > 50.0, "ripple {max} {mean}");
+    }
+    // The rectangle mean of the indicated torque is the IMEP (spectral accuracy of a periodic
+    // trace): bmep + fmep reproduces the indicated work.
+    let k = c.engine.displacement_total_m3() * 1e5 / (4.0 * PI);
+    let t = &truth[1];
+    assert!((t.friction_torque_nm - t.model_fmep_bar * k).abs() < 1e-4);
+}
+
+#[test]
+fn fine_grid_imep_is_converged() {
+    let c = noise_free("");
+    let g = c.engine.geometry;
+    let cond = sim(&c).base;
+    for speed in [1000.0, 3000.0] {
+        let cond = Conditions {
+            speed_rpm: speed,
+            ..cond
+        };
+        let coarse = Layout::new(&g, -360.0, 0.05, 14400);
+        let fine = Layout::new(&g, -360.0, 0.025, 28800);
+        let a = thermo::solve(&coarse, cond, None).unwrap();
+        let b = thermo::solve(&fine, cond, None).unwrap();
+        eprintln!(
+            "{speed}: dnet {:e} dgross {:e} dpmax_deg {:e}",
+            a.imep_net_bar - b.imep_net_bar,
+            a.imep_gross_bar - b.imep_gross_bar,
+            a.pmax_deg - b.pmax_deg
+        );
+        assert!((a.imep_net_bar - b.imep_net_bar).abs() < 1e-6);
+        assert!((a.imep_gross_bar - b.imep_gross_bar).abs() < 1e-6);
+        assert!((a.pmax_deg - b.pmax_deg).abs() < 1e-4);
+        // Trapezoid on the grid agrees with the RK4 work integral.
+        let trap: f64 = (0..a.p.len() - 1)
+            .map(|j| 0.5 * (a.dw[j] + a.dw[j + 1]) * 0.05)
+            .sum::<f64>()
+            / g.displacement_m3()
+            * 1e-5;
+        assert!(
+            (trap - a.imep_net_bar).abs() < 1e-6,
+            "{trap} {}",
+            a.imep_net_bar
+        );
+    }
+}
+
+#[test]
+fn loss_angle_is_physical_and_shrinks_with_speed() {
+    let mut la = Vec::new();
+    for speed in [1000.0, 2000.0, 3000.0] {
+        let c = noise_free(&format!("speed_rpm = {speed}"));
+        let (_, t) = run(&mut sim(&c), 1);
+        let cyl = &t[0].cylinders[0];
+        assert!(
+            (0.4..1.2).contains(&cyl.loss_angle_deg),
+            "{speed} rpm: {}",
+            cyl.loss_angle_deg
+        );
+        // All cylinders are equal without noise.
+        for other in &t[0].cylinders {
+            assert_eq!(other.loss_angle_deg, cyl.loss_angle_deg);
+            assert_eq!(other.imep_net_bar, cyl.imep_net_bar);
+        }
+        la.push(cyl.loss_angle_deg);
+        eprintln!(
+            "{speed} rpm: loss angle {:.4} deg, pmax {:.2} bar, imepn {:.4} bar, imepg {:.4} bar, fmep {:.4} bar",
+            cyl.loss_angle_deg, cyl.pmax_bar, cyl.imep_net_bar, cyl.imep_gross_bar, t[0].fmep_bar
+        );
+    }
+    assert!(la[2] < la[1] && la[1] < la[0], "{la:?}");
+}
+
+#[test]
+fn default_pmax_is_about_100_bar() {
+    let c = noise_free("");
+    let (_, t) = run(&mut sim(&c), 1);
+    let p = t[0].pmax_bar;
+    assert!((90.0..110.0).contains(&p), "{p}");
+}
+
+#[test]
+fn intake_bdc_pressure_equals_manifold() {
+    for speed in [1000.0, 2000.0, 3000.0, 4000.0] {
+        let c = noise_free(&format!("speed_rpm = {speed}\npressure_offset_bar = 0.0"));
+        let mut s = sim(&c);
+        let (rec, t) = run(&mut s, 2);
+        // Cylinder 1 at intake BDC (-180 deg): edge 720 + 1440 + 360 of cycle 1.
+        let p1 = channel_samples(&rec, 0);
+        let man = channel_samples(&rec, 5);
+        let i = 720 + 1440 + 360;
+        let dp = (p1[i] as f64 - man[i] as f64).abs();
+        assert!(dp < 0.002, "{speed} rpm: {dp} bar");
+        // The pegging window mean [-190, -170] too.
+        let mean: f64 = (i - 20..=i + 20).map(|j| p1[j] as f64).sum::<f64>() / 41.0;
+        assert!(
+            (mean - t[1].manifold_pressure_bar).abs() < 0.005,
+            "{speed}: {mean}"
+        );
+    }
+}
+
+#[test]
+fn missing_and_extra_edges() {
+    let base = noise_free("");
+    let (a, _) = run(&mut sim(&base), 2);
+    let c = noise_free("missing_edges = [[1, 100]]");
+    let (b, tb) = run(&mut sim(&c), 2);
+    let (ea, eb) = (edges(&a), edges(&b));
+    assert_eq!(ea.len(), eb.len() + 1);
+    assert_eq!(tb[1].edges_lost, 1);
+    let lost = 720 + 1440 + 100;
+    assert_eq!(&ea[..lost], &eb[..lost]);
+    // After the loss the times shift by one edge; the numbering stays contiguous.
+    assert_eq!(ea[lost + 1].1, eb[lost].1);
+    assert_eq!(eb[lost].0, lost as u64);
+    for ch in 0..6 {
+        let (sa, sb) = (channel_samples(&a, ch), channel_samples(&b, ch));
+        assert_eq!(sa.len(), sb.len() + 1);
+        assert_eq!(sa[lost + 1], sb[lost]);
+    }
+    let c = noise_free("extra_edges = [[0, 5]]");
+    let (x, tx) = run(&mut sim(&c), 1);
+    let ex = edges(&x);
+    assert_eq!(ex.len(), 720 + 1440 + 1);
+    assert_eq!(tx[0].edges_extra, 1);
+    let i = 720 + 5;
+    assert!(ex[i].1 < ex[i + 1].1 && ex[i + 1].1 < ex[i + 2].1);
+    assert_eq!(ex[i + 1].2, 0);
+    let p = channel_samples(&x, 0);
+    assert_eq!(p[i], p[i + 1]);
+    // Out-of-range entries are refused.
+    let c = noise_free("missing_edges = [[0, 1440]]");
+    assert!(matches!(
+        Simulator::new(&c),
+        Err(SimError::EdgeOutOfRange { .. })
+    ));
+}
+
+#[test]
+fn encoder_offset_shifts_truth_and_recorded_angles() {
+    let c = noise_free("encoder_offset_deg = 0.5\npressure_offset_bar = 0.0");
+    let (rec, t) = run(&mut sim(&c), 2);
+    assert_eq!(t[1].tdc_offset_deg, 0.5);
+    // The recorded pressure peak lies 0.5 deg (one edge) before where the true peak lies.
+    let p1 = channel_samples(&rec, 0);
+    let w = &p1[720 + 1440..720 + 2880];
+    let jmax = (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b])).unwrap();
+    let theta_rec = -360.0 + jmax as f64 * 0.5;
+    let theta_true = theta_rec + 0.5;
+    assert!((theta_true - t[1].cylinders[0].pmax_deg).abs() <= 0.25 + 1e-9);
+}
+
+#[test]
+fn time_sampling_emits_time_blocks() {
+    let c = noise_free("sampling = \"time\"\ntime_sample_rate_hz = 100000");
+    let (rec, t) = run(&mut sim(&c), 2);
+    let mut next = 0;
+    let mut count = 0;
+    for r in &rec {
+        if let Record::Samples(b) = r {
+            match b.clock {
+                SampleClock::Time { t0_ns, dt_ns } => {
+                    assert_eq!(dt_ns, 10_000);
+                    assert_eq!(t0_ns, next);
+                    next = t0_ns + dt_ns * b.samples_per_channel as i64;
+                    count += b.samples_per_channel;
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+    // About 60 ms per cycle at 2000 rpm plus the lead-in: 100 kHz gives ~15000 samples.
+    assert!(count > 14000 && count < 16000, "{count}");
+    // The time samples of cylinder 1 reach the true pmax.
+    let p1 = channel_samples(&rec, 0);
+    let pmax = p1.iter().cloned().fold(f32::MIN, f32::max) as f64 - 0.3;
+    assert!((pmax - t[1].cylinders[0].pmax_bar).abs() < 0.05, "{pmax}");
+}
+
+#[test]
+fn torque_over_can_and_flange_sign() {
+    let text = ENGINE.replace(
+        "torque_channel = \"torque\"",
+        "torque_channel = \"torque\"\nflange_sign = \"dyno_positive\"",
+    ) + "[sim]\nnoise = false\ntorque_over_can = true\n";
+    let c = match Config::from_toml_str(&text, Path::new("test.toml"), &[]) {
+        Ok(c) => c,
+        Err(e) => panic!("{e}"),
+    };
+    let (rec, t) = run(&mut sim(&c), 3);
+    let can: Vec<_> = rec
+        .iter()
+        .filter_map(|r| match r {
+            Record::Scalar(s) if s.channel == 4 => Some(*s),
+            _ => None,
+        })
+        .collect();
+    // 1 kHz over ~180 ms.
+    assert!(can.len() > 150, "{}", can.len());
+    for r in &rec {
+        if let Record::Samples(b) = r {
+            assert!(!b.channels.contains(&4));
+        }
+    }
+    // Dyno-positive: the raw torque is positive when motored.
+    // Over whole cycles the 1 ms means average out the ripple.
+    let tail: Vec<_> = can
+        .iter()
+        .filter(|s| s.t_ns > t[0].t_end_ns && s.t_ns <= t[2].t_end_ns)
+        .collect();
+    let mean = tail.iter().map(|s| s.value).sum::<f64>() / tail.len() as f64;
+    let truth = 0.5 * (t[1].torque_nm + t[2].torque_nm);
+    assert!((mean + truth).abs() < 0.01, "{mean} {truth}");
+}
+
+#[test]
+fn noise_and_drift_are_present_by_default() {
+    let c = config("");
+    let (rec, t) = run(&mut sim(&c), 3);
+    assert_ne!(
+        t[0].cylinders[0].sensor_offset_bar,
+        t[2].cylinders[0].sensor_offset_bar
+    );
+    let man = channel_samples(&rec, 5);
+    let mean = man.iter().map(|&x| x as f64).sum::<f64>() / man.len() as f64;
+    let sd =
+        (man.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / man.len() as f64).sqrt();
+    assert!(sd > 0.001 && sd < 0.003, "{sd}");
+    assert!(SimParams::noise_free().pressure_noise_bar == 0.0);
+    assert!(!SimParams::noise_free().noise);
+}
+
+#[test]
+fn validate_reports_bad_values() {
+    let p = SimParams {
+        speed_rpm: -5.0,
+        pressure_noise_bar: f64::NAN,
+        missing_edge_probability: 1.5,
+        gamma: Some(3.0),
+        missing_edges: vec![[1, 2], [1, 2]],
+        ..SimParams::default()
+    };
+    let problems = validate(&p);
+    let keys: Vec<_> = problems.iter().map(|p| p.key.as_str()).collect();
+    for k in [
+        "speed_rpm",
+        "pressure_noise_bar",
+        "missing_edge_probability",
+        "gamma",
+        "missing_edges",
+    ] {
+        assert!(keys.contains(&k), "{k} missing in {keys:?}");
+    }
+    assert!(
+        problems[0].message.contains("-5 rpm"),
+        "{}",
+        problems[0].message
+    );
+    assert!(validate(&SimParams::default()).is_empty());
+    assert!(validate(&SimParams::noise_free()).is_empty());
+    // Through the config: the key is prefixed with `sim.`, and unknown keys are refused.
+    let text = format!("{ENGINE}\n[sim]\nspeed_rpm = 20000");
+    let err = Config::from_toml_str(&text, Path::new("t.toml"), &[]).unwrap_err();
+    assert!(err.to_string().contains("sim.speed_rpm"), "{err}");
+    let text = format!("{ENGINE}\n[sim]\nspeed = 2000");
+    assert!(Config::from_toml_str(&text, Path::new("t.toml"), &[]).is_err());
+    // An empty [sim] table is the default.
+    let c = config("[sim]\n");
+    assert_eq!(c.sim, SimParams::default());
+}
+
+#[test]
+fn generation_speed_report() {
+    // Not a timing assertion: prints cycles per second for the report.
+    let c = config("");
+    let mut s = sim(&c);
+    let mut out = Vec::new();
+    s.next_cycle(&mut out);
+    let t0 = std::time::Instant::now();
+    let n = 50;
+    for _ in 0..n {
+        out.clear();
+        s.next_cycle(&mut out);
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "{:.1} cycles/s ({:.3} ms per cycle)",
+        n as f64 / dt,
+        dt / n as f64 * 1e3
+    );
+}
