@@ -621,7 +621,9 @@ impl Simulator {
             self.speed_dev_rpm =
                 0.98 * self.speed_dev_rpm + p.speed_drift_rpm * self.rng_speed.normal();
         }
-        let speed = self.p.speed_rpm + self.speed_dev_rpm;
+        // The speed stays within +/-50 % of the set point whatever the drift.
+        let speed = (self.p.speed_rpm + self.speed_dev_rpm)
+            .clamp(0.5 * self.p.speed_rpm, 1.5 * self.p.speed_rpm);
         let blend = self.blend(speed);
         let p = &self.p;
         let offsets_bar: Vec<f64> = match &self.prev {
@@ -638,8 +640,14 @@ impl Simulator {
             let imep_net = blend.mix(|s| s.imep_net_bar, c);
             let imep_gross = blend.mix(|s| s.imep_gross_bar, c);
             let (pmax, pdeg) = if blend.b.is_some() {
+                // The blended peak lies between the peaks of the two nodes, a few grid
+                // points apart: search around them only.
+                let l = &self.layouts[c];
+                let ja = ((blend.a[c].pmax_deg - l.theta0_deg) / l.h_deg) as usize;
+                let r = 64;
+                let range = ja.saturating_sub(r)..(ja + r).min(l.n + 1);
                 let (pm, pd) =
-                    thermo::find_pmax(&self.layouts[c], |j| blend.p(c, j), |j| blend.dp(c, j));
+                    thermo::find_pmax_in(l, |j| blend.p(c, j), |j| blend.dp(c, j), range);
                 (pm * 1e-5, pd)
             } else {
                 (blend.a[c].pmax_bar, blend.a[c].pmax_deg)

@@ -523,20 +523,153 @@ fn validate_reports_bad_values() {
 #[test]
 fn generation_speed_report() {
     // Not a timing assertion: prints cycles per second for the report.
-    let c = config("");
-    let mut s = sim(&c);
-    let mut out = Vec::new();
-    s.next_cycle(&mut out);
-    let t0 = std::time::Instant::now();
-    let n = 50;
-    for _ in 0..n {
-        out.clear();
-        s.next_cycle(&mut out);
+    for extra in [
+        "",
+        "noise = false",
+        "sampling = \"time\"",
+        "torque_over_can = true",
+    ] {
+        let c = config(&format!("[sim]\n{extra}"));
+        let mut s = sim(&c);
+        let mut out = Vec::new();
+        // Warm up past the first speed nodes of the drift.
+        for _ in 0..20 {
+            out.clear();
+            s.next_cycle(&mut out);
+        }
+        let t0 = std::time::Instant::now();
+        let n = 200;
+        for _ in 0..n {
+            out.clear();
+            s.next_cycle(&mut out);
+        }
+        let dt = t0.elapsed().as_secs_f64();
+        eprintln!(
+            "[{extra}] {:.1} cycles/s ({:.3} ms per cycle), {} speed nodes solved",
+            n as f64 / dt,
+            dt / n as f64 * 1e3,
+            s.cache.len()
+        );
     }
-    let dt = t0.elapsed().as_secs_f64();
-    eprintln!(
-        "{:.1} cycles/s ({:.3} ms per cycle)",
-        n as f64 / dt,
-        dt / n as f64 * 1e3
-    );
+}
+
+/// IMEP of one cylinder window from the emitted samples, as the core computes it: the
+/// trapezoid of p dV over the N + 1 samples of the window, at true angles.
+fn imep_from_samples(
+    c: &Config,
+    p: &[f32],
+    first: usize,
+    theta0_true: f64,
+    window: [f64; 2],
+) -> f64 {
+    let g = c.engine.geometry;
+    let step = c.encoder.step_deg;
+    let mut w = 0.0;
+    for j in 0..1440 {
+        let (ta, tb) = (
+            theta0_true + j as f64 * step,
+            theta0_true + (j + 1) as f64 * step,
+        );
+        if ta < window[0] - 1e-9 || tb > window[1] + 1e-9 {
+            continue;
+        }
+        let (pa, pb) = (p[first + j] as f64 * 1e5, p[first + j + 1] as f64 * 1e5);
+        w += 0.5 * (pa + pb) * (g.volume_m3(tb) - g.volume_m3(ta));
+    }
+    w / g.displacement_m3() * 1e-5
+}
+
+#[test]
+fn imep_from_emitted_samples_matches_truth() {
+    for offset in [0.0, 0.5, -1.0] {
+        let c = noise_free(&format!("encoder_offset_deg = {offset}"));
+        let (rec, t) = run(&mut sim(&c), 3);
+        for k in 0..4usize {
+            let p = channel_samples(&rec, k as u16);
+            let phase = c.engine.tdc_phase_deg[k];
+            // Cylinder k's window 1 starts at its own recorded -360 + 720 = 360, i.e. at
+            // cylinder-1 recorded angle 360 + phase, which is edge (360 + phase + 720) / 0.5.
+            let first = ((360.0 + phase + 720.0) / 0.5) as usize;
+            let theta0 = 360.0 + offset;
+            let net = imep_from_samples(&c, &p, first, theta0, [f64::MIN, f64::MAX]);
+            let gross = imep_from_samples(&c, &p, first, theta0 - 720.0, [-180.0, 180.0]);
+            let truth = &t[1].cylinders[k];
+            assert!(
+                (net - truth.imep_net_bar).abs() < 1e-4,
+                "offset {offset} cyl {}: net {net} vs {}",
+                k + 1,
+                truth.imep_net_bar
+            );
+            if offset == 0.0 {
+                assert!(
+                    (gross - truth.imep_gross_bar).abs() < 1e-4,
+                    "cyl {}: gross {gross} vs {}",
+                    k + 1,
+                    truth.imep_gross_bar
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn reference_channel_and_uneven_phases() {
+    let text = ENGINE.replace("firing_order = [1, 3, 4, 2]", "firing_order = [1, 3, 4, 2]\nfiring_angles_deg = [0.0, 180.02, 360.0, 540.0]")
+        + "[[channels]]\nname = \"p_ref1\"\nkind = \"reference_pressure\"\ncylinder = 1\nunit = \"bar\"\n[sim]\nnoise = false\n";
+    let c = match Config::from_toml_str(&text, Path::new("test.toml"), &[]) {
+        Ok(c) => c,
+        Err(e) => panic!("{e}"),
+    };
+    let s = sim(&c);
+    assert_eq!(s.layouts.len(), 2, "cylinder 3 sits on its own fine grid");
+    let mut s = s;
+    let (rec, t) = run(&mut s, 2);
+    let p1 = channel_samples(&rec, 0);
+    let r1 = channel_samples(&rec, 8);
+    assert_eq!(p1.len(), r1.len());
+    // The reference is absolute, the piezo channel carries the sensor offset.
+    let i = 720 + 1440 + 600;
+    assert!((p1[i] as f64 - r1[i] as f64 - 0.3).abs() < 1e-4);
+    let (a, b) = (&t[1].cylinders[0], &t[1].cylinders[2]);
+    assert!((a.imep_net_bar - b.imep_net_bar).abs() < 1e-6);
+    assert!((a.pmax_deg - b.pmax_deg).abs() < 1e-6);
+}
+
+#[test]
+fn extreme_settings_do_not_fail() {
+    for extra in [
+        "speed_rpm = 500",
+        "speed_rpm = 8000",
+        "intake_pressure_bar = 0.3\nexhaust_pressure_bar = 6.0",
+        "intake_pressure_bar = 6.0\nexhaust_pressure_bar = 0.3",
+        "heat_transfer_factor = 0.0\nblowby_area_mm2 = 0.0\ngamma = 1.4",
+        "heat_transfer_factor = 5.0\nblowby_area_mm2 = 5.0\noil_temperature_c = -30\ncoolant_temperature_c = -30",
+        "speed_rpm = 500\nspeed_drift_rpm = 50\nmissing_edge_probability = 0.4\nnoise = true",
+        "sampling = \"time\"\ntime_sample_rate_hz = 1000\nspeed_ripple_pct = 20",
+    ] {
+        let c = if extra.contains("noise") {
+            config(&format!("[sim]\n{extra}"))
+        } else {
+            noise_free(extra)
+        };
+        let mut s = match Simulator::new(&c) {
+            Ok(s) => s,
+            Err(e) => panic!("{extra}: {e}"),
+        };
+        let (_, t) = run(&mut s, 5);
+        for tr in &t {
+            assert!(tr.imep_net_bar.is_finite() && tr.pmax_bar > 0.0, "{extra}");
+        }
+    }
+    // Coarse and fine encoders.
+    for enc in ["ppr = 36", "ppr = 3600\nedges_per_pulse = 2"] {
+        let text = ENGINE.replace("ppr = 720", enc) + "[sim]\nnoise = false\n";
+        let c = match Config::from_toml_str(&text, Path::new("test.toml"), &[]) {
+            Ok(c) => c,
+            Err(e) => panic!("{e}"),
+        };
+        let (rec, t) = run(&mut sim(&c), 2);
+        assert_eq!(edges(&rec).len() as u32, 5 * c.encoder.edges_per_rev);
+        assert!((0.3..1.0).contains(&t[1].cylinders[0].loss_angle_deg));
+    }
 }

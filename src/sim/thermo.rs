@@ -352,9 +352,19 @@ impl Solution {
 
 /// The pressure maximum of a trace given on a grid: (pmax in Pa, own true angle in deg).
 pub fn find_pmax(l: &Layout, p: impl Fn(usize) -> f64, dp: impl Fn(usize) -> f64) -> (f64, f64) {
-    let mut jm = 0;
+    find_pmax_in(l, p, dp, 0..l.n + 1)
+}
+
+/// The pressure maximum within the grid points `range` (see [`find_pmax`]).
+pub fn find_pmax_in(
+    l: &Layout,
+    p: impl Fn(usize) -> f64,
+    dp: impl Fn(usize) -> f64,
+    range: std::ops::Range<usize>,
+) -> (f64, f64) {
+    let mut jm = range.start;
     let mut pm = f64::MIN;
-    for j in 0..=l.n {
+    for j in range {
         let v = p(j);
         if v > pm {
             pm = v;
