@@ -293,6 +293,8 @@ pub struct Simulator {
     cyls: Vec<CylLayout>,
     base: Conditions,
     cache: BTreeMap<i64, SolutionSet>,
+    /// The solution at the set point speed, kept whatever the cache evicts.
+    home: SolutionSet,
     gains: Vec<f64>,
     fast: Vec<FastChannel>,
     torque_channels: Vec<(u16, f64, f64)>,
@@ -511,6 +513,7 @@ impl Simulator {
             cyls,
             base,
             cache: BTreeMap::new(),
+            home: Arc::new(Vec::new()),
             gains,
             fast,
             torque_channels,
@@ -530,7 +533,7 @@ impl Simulator {
             can_prev: None,
             p,
         };
-        sim.node(0)?;
+        sim.home = sim.node(0)?;
         Ok(sim)
     }
 
@@ -590,7 +593,9 @@ impl Simulator {
         let lam = x - ja as f64;
         let a = match self.node(ja) {
             Ok(a) => a,
-            Err(_) => self.node(0).unwrap_or_else(|_| self.any_node()),
+            // A node that cannot be solved (far off the set point) falls back to the set
+            // point's solution, which is always kept.
+            Err(_) => self.home.clone(),
         };
         let b = if lam > 0.0 {
             self.node(ja + 1).ok()
@@ -604,17 +609,7 @@ impl Simulator {
         }
     }
 
-    fn any_node(&self) -> SolutionSet {
-        // The node solved in `new` is always cached (it is never evicted while it is the
-        // nearest), so this only guards against an impossible empty cache.
-        self.cache
-            .values()
-            .next()
-            .cloned()
-            .unwrap_or_else(|| Arc::new(Vec::new()))
-    }
-
-    /// Builds the state of cycle `n` (conditions, truth, time segment).
+    /// Builds the state of cycle `n` (conditions and truth; the time base follows).
     fn make_cycle(&mut self, n: u64) -> CycleState {
         let p = &self.p;
         if n > 0 && p.speed_drift_rpm > 0.0 {

@@ -673,3 +673,16 @@ fn extreme_settings_do_not_fail() {
         assert!((0.3..1.0).contains(&t[1].cylinders[0].loss_angle_deg));
     }
 }
+
+#[test]
+fn simulator_can_move_to_another_thread() {
+    fn assert_send<T: Send + 'static>(_: &T) {}
+    let s = sim(&noise_free(""));
+    assert_send(&s);
+    let handle = std::thread::spawn(move || {
+        let mut s = s;
+        let mut out = Vec::new();
+        s.next_cycle(&mut out).cycle
+    });
+    assert_eq!(handle.join().ok(), Some(0));
+}
