@@ -1005,6 +1005,7 @@ impl Simulator {
         let mut vals: Vec<f32> = Vec::with_capacity((e as usize + 4) * n_fast);
         let mut pending: Vec<Record> = Vec::new();
         let mut pressures = vec![(0.0, 0i64); n_cyl];
+        let mut edge_vals: Vec<f32> = Vec::with_capacity(n_fast);
         let mut last_nominal_t = self.last_t_ns;
         for i in i_start..i_end {
             let grid = self.m0 + i as i64;
@@ -1051,14 +1052,18 @@ impl Simulator {
             let lost = (i >= e && self.missing.contains(&key)) || lost_random;
             self.last_t_ns = t_ns;
             last_nominal_t = t_ns;
+            // The samples of every nominal edge are drawn, lost or not, so that a lost edge
+            // leaves the noise of all other samples unchanged.
+            edge_vals.clear();
+            if angle_mode {
+                self.fast_values(cur, &pressures, engine_torque, &mut edge_vals);
+            }
             if lost {
                 stats.lost += 1;
             } else {
                 t_ns_v.push(t_ns);
                 marks.push(m);
-                if angle_mode {
-                    self.fast_values(cur, &pressures, engine_torque, &mut vals);
-                }
+                vals.extend_from_slice(&edge_vals);
                 stats.emitted += 1;
                 stats.last_t_ns = t_ns;
             }
@@ -1067,10 +1072,8 @@ impl Simulator {
                 let t_extra = (t_ns + (t_next - t_ns) / 2).max(t_ns + 1);
                 t_ns_v.push(t_extra);
                 marks.push(0);
-                if angle_mode {
-                    // A duplicate of the samples of this edge (drawn again for the noise).
-                    self.fast_values(cur, &pressures, engine_torque, &mut vals);
-                }
+                // An exact duplicate of the samples of this edge.
+                vals.extend_from_slice(&edge_vals);
                 self.last_t_ns = t_extra;
                 stats.extra += 1;
                 stats.emitted += 1;

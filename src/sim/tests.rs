@@ -379,6 +379,12 @@ fn missing_and_extra_edges() {
     assert_eq!(ex[i + 1].2, 0);
     let p = channel_samples(&x, 0);
     assert_eq!(p[i], p[i + 1]);
+    // With noise, a lost edge leaves every other sample unchanged.
+    let (a, _) = run(&mut sim(&config("")), 2);
+    let (b, _) = run(&mut sim(&config("[sim]\nmissing_edges = [[1, 100]]")), 2);
+    let (sa, sb) = (channel_samples(&a, 0), channel_samples(&b, 0));
+    assert_eq!(&sa[..lost], &sb[..lost]);
+    assert_eq!(&sa[lost + 1..], &sb[lost..]);
     // Out-of-range entries are refused.
     let c = noise_free("missing_edges = [[0, 1440]]");
     assert!(matches!(
@@ -685,4 +691,43 @@ fn simulator_can_move_to_another_thread() {
         s.next_cycle(&mut out).cycle
     });
     assert_eq!(handle.join().ok(), Some(0));
+}
+
+#[test]
+fn time_samples_interpolated_at_edges_match_angle_samples() {
+    let (ang, _) = run(&mut sim(&noise_free("")), 2);
+    let (tim, _) = run(
+        &mut sim(&noise_free(
+            "sampling = \"time\"\ntime_sample_rate_hz = 1000000",
+        )),
+        2,
+    );
+    let ed = edges(&tim);
+    assert_eq!(ed, edges(&ang), "edges do not depend on the sampling");
+    let mut dt_ns = 0;
+    for r in &tim {
+        if let Record::Samples(SampleBlock {
+            clock: SampleClock::Time { dt_ns: d, .. },
+            ..
+        }) = r
+        {
+            dt_ns = *d;
+        }
+    }
+    assert_eq!(dt_ns, 1000);
+    for ch in [0u16, 2, 4] {
+        let pa = channel_samples(&ang, ch);
+        let pt = channel_samples(&tim, ch);
+        let mut worst: f64 = 0.0;
+        for (i, &(_, t, _)) in ed.iter().enumerate().take(ed.len() - 1).skip(720) {
+            let x = t as f64 / dt_ns as f64;
+            let j = x.floor() as usize;
+            let s = x - j as f64;
+            let v = pt[j] as f64 * (1.0 - s) + pt[j + 1] as f64 * s;
+            worst = worst.max((v - pa[i] as f64).abs());
+        }
+        // Linear interpolation over 1 us (0.012 deg) of the pressure or torque trace.
+        let tol = if ch == 4 { 0.01 } else { 2e-4 };
+        assert!(worst < tol, "channel {ch}: {worst}");
+    }
 }
