@@ -731,3 +731,26 @@ fn time_samples_interpolated_at_edges_match_angle_samples() {
         assert!(worst < tol, "channel {ch}: {worst}");
     }
 }
+
+#[test]
+fn params_round_trip_through_toml() {
+    for p in [
+        SimParams::default(),
+        SimParams {
+            gamma: Some(1.38),
+            missing_edges: vec![[3, 7]],
+            sampling: Sampling::Time,
+            ..SimParams::noise_free()
+        },
+    ] {
+        let text = match toml::to_string(&p) {
+            Ok(t) => t,
+            Err(e) => panic!("{e}"),
+        };
+        let back: SimParams = match toml::from_str(&text) {
+            Ok(b) => b,
+            Err(e) => panic!("{e}\n{text}"),
+        };
+        assert_eq!(back, p);
+    }
+}
