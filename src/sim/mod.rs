@@ -1182,19 +1182,3 @@ struct EmitStats {
     lost: u64,
     extra: u64,
 }
-
-#[derive(Debug, thiserror::Error)]
-#[error("sim")]
-pub struct SimError;
-pub struct CycleTruth {
-    pub t_end_ns: i64,
-}
-pub struct Simulator;
-impl Simulator {
-    pub fn new(_c: &crate::config::Config) -> Result<Self, SimError> {
-        Err(SimError)
-    }
-    pub fn next_cycle(&mut self, _out: &mut Vec<crate::record::Record>) -> CycleTruth {
-        CycleTruth { t_end_ns: 0 }
-    }
-}
