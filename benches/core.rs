@@ -64,14 +64,8 @@ fn main() {
             "angle domain + cycle assembly + IMEP/FMEP/stats (no filter, static TDC, no pegging)",
             &["filter.pressure.order=0", "pegging.method=\"none\""],
         ),
-        (
-            "+ manifold pegging",
-            &["filter.pressure.order=0"],
-        ),
-        (
-            "+ 4th-order zero-phase Butterworth (4 kHz)",
-            &[],
-        ),
+        ("+ manifold pegging", &["filter.pressure.order=0"]),
+        ("+ 4th-order zero-phase Butterworth (4 kHz)", &[]),
         (
             "+ TDC loss-angle method (rolling)",
             &["tdc.method=\"loss_angle\""],
@@ -89,12 +83,19 @@ fn main() {
     let mut previous: Option<f64> = None;
     for (name, sets) in stages {
         let c = config(sets);
-        let reps = if sets.contains(&"tdc.method=\"model_fit\"") { 1 } else { 5 };
+        let reps = if sets.contains(&"tdc.method=\"model_fit\"") {
+            1
+        } else {
+            5
+        };
         let (rate, n) = measure(&c, &records, reps);
         let per_cycle_us = 1e6 * 4.0 * 1440.0 / rate;
         let stage = match previous {
             Some(p) if !name.starts_with("  ") => {
-                format!("  stage cost {:+.1} us/cycle", per_cycle_us - 1e6 * 5760.0 / p)
+                format!(
+                    "  stage cost {:+.1} us/cycle",
+                    per_cycle_us - 1e6 * 5760.0 / p
+                )
             }
             _ => String::new(),
         };
