@@ -81,7 +81,12 @@ fn main() {
     ];
     println!("core, one thread, best of 5 (pressure samples per second):");
     let mut previous: Option<f64> = None;
-    for (name, sets) in stages {
+    // FRICTIOND_BENCH_STAGES=k runs only the first k configurations (for profiling).
+    let only = std::env::var("FRICTIOND_BENCH_STAGES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(stages.len());
+    for (name, sets) in stages.into_iter().take(only) {
         let c = config(sets);
         let reps = if sets.contains(&"tdc.method=\"model_fit\"") {
             1

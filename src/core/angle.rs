@@ -104,6 +104,20 @@ impl SlotStream {
         (s >= self.first && s < self.end()).then(|| (s - self.first) as usize)
     }
 
+    /// Buffer positions of the absolute slots `[lo, hi)` that are present.
+    pub fn range(&self, lo: i64, hi: i64) -> std::ops::Range<usize> {
+        let a = (lo - self.first).clamp(0, self.t_ns.len() as i64) as usize;
+        let b = (hi - self.first).clamp(0, self.t_ns.len() as i64) as usize;
+        a..b.max(a)
+    }
+
+    /// The union of the fault bits of the absolute slots `[lo, hi)`.
+    pub fn faults_in(&self, lo: i64, hi: i64) -> u8 {
+        self.faults[self.range(lo, hi)]
+            .iter()
+            .fold(0, |acc, &f| acc | f)
+    }
+
     /// Drops every slot before `s`.
     pub fn drain_before(&mut self, s: i64) {
         let n = (s - self.first).clamp(0, self.t_ns.len() as i64) as usize;
@@ -301,6 +315,16 @@ impl AngleDomain {
                     self.angle_active[ch] = true;
                     let buf = &mut self.pend_samples[ch];
                     let present = &mut self.pend_present[ch];
+                    // The usual case: the block continues the pending samples exactly.
+                    if first_edge >= self.pend_base
+                        && (first_edge - self.pend_base) as usize == buf.len()
+                        && buf.len() + data.len() <= 64 * self.edges_per_rev
+                    {
+                        buf.extend(data.iter().map(|&raw| raw as f64 * gain + offset));
+                        present.extend(std::iter::repeat_n(true, data.len()));
+                        self.filled_to[ch] = self.filled_to[ch].max(first_edge + data.len() as u64);
+                        continue;
+                    }
                     for (i, &raw) in data.iter().enumerate() {
                         let e = first_edge + i as u64;
                         if e < self.pend_base {
@@ -553,6 +577,11 @@ impl AngleDomain {
                 let dst = &mut stream.values[c];
                 // Pad a channel that started late so all buffers stay aligned.
                 dst.resize(start, f64::NAN);
+                if !faulty && src.len() >= slots && present.range(..slots).all(|&p| p) {
+                    // Edge for edge, every sample present: a plain copy.
+                    dst.extend(src.range(..slots));
+                    continue;
+                }
                 for i in 0..slots {
                     let (j, f) = at(i);
                     let get = |k: usize| src.get(k).copied().unwrap_or(f64::NAN);

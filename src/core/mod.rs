@@ -134,12 +134,42 @@ pub struct Core {
     last_scalar: Vec<Option<(i64, f64)>>,
     rolling: stats::Rolling,
     counters: Counters,
-    // Scratch buffers, reused from cycle to cycle.
-    buf: Vec<f64>,
-    filtered: Vec<f64>,
+    // Scratch buffers per cylinder, reused from cycle to cycle.
+    bufs: Vec<Vec<f64>>,
+    filtered: Vec<Vec<f64>>,
     scratch: Vec<f64>,
     vol: VolumeTable,
     reference_buf: Vec<f64>,
+}
+
+/// One cylinder's window, gathered for evaluation.
+enum Gather {
+    /// The cylinder has no pressure channel.
+    Missing,
+    /// The window cannot be evaluated (non-finite samples, dropout); the flags say why.
+    Bad(Vec<Flag>),
+    /// The window is in `Core::bufs`; the flags so far.
+    Ready(Vec<Flag>),
+}
+
+/// The result of a cylinder that could not be evaluated.
+fn empty_cylinder(c: &Cylinder, config: &Config, flags: Vec<Flag>) -> CylinderResult {
+    CylinderResult {
+        cylinder: c.number,
+        imep_net_bar: None,
+        imep_gross_bar: None,
+        pmep_bar: None,
+        pmax_bar: None,
+        pmax_deg: None,
+        n_comp: None,
+        n_exp: None,
+        tdc_offset_deg: config.tdc.offset_deg[c.number as usize - 1],
+        tdc_offset_std_deg: 0.0,
+        tdc_sensitivity_bar_per_deg: None,
+        peg_offset_bar: None,
+        valid: false,
+        flags,
+    }
 }
 
 /// How long a slow value (torque, temperature) is held when no new sample arrives (ns).
@@ -206,8 +236,8 @@ impl Core {
                 },
             ),
             counters: Counters::default(),
-            buf: Vec::new(),
-            filtered: Vec::new(),
+            bufs: vec![Vec::new(); config.engine.cylinders as usize],
+            filtered: vec![Vec::new(); config.engine.cylinders as usize],
             scratch: Vec::new(),
             vol: VolumeTable {
                 theta0_true_deg: 0.0,
@@ -357,17 +387,22 @@ impl Core {
             } else {
                 f64::NAN
             };
-            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-            for s in s0..s0 + n as i64 {
-                if let (Some(a), Some(b)) = (t_at(s), t_at(s + 1)) {
-                    if b > a {
-                        let r = step / 360.0 / ((b - a) as f64 * 1e-9) * 60.0;
-                        lo = lo.min(r);
-                        hi = hi.max(r);
-                    }
+            // Instantaneous speed from edge to edge: the shortest interval is the fastest.
+            let times = &st.t_ns[st.range(s0, s0 + n as i64 + 1)];
+            let (mut dt_min, mut dt_max) = (i64::MAX, 0i64);
+            for w in times.windows(2) {
+                let dt = w[1] - w[0];
+                if dt > 0 {
+                    dt_min = dt_min.min(dt);
+                    dt_max = dt_max.max(dt);
                 }
             }
-            (rpm, lo, hi)
+            let rpm_of = |dt: i64| step / 360.0 / (dt as f64 * 1e-9) * 60.0;
+            if dt_max > 0 {
+                (rpm, rpm_of(dt_max), rpm_of(dt_min))
+            } else {
+                (rpm, f64::NAN, f64::NAN)
+            }
         };
         let speed_ok = speed_rpm.is_finite() && speed_rpm >= self.config.limits.speed_min_rpm;
         if !speed_ok {
@@ -385,12 +420,7 @@ impl Core {
             .map(|c| c.phase_slots)
             .max()
             .unwrap_or(0);
-        let mut faults = 0u8;
-        for s in s0..s0 + n as i64 + max_phase {
-            if let Some(p) = st.pos(s) {
-                faults |= st.faults[p];
-            }
-        }
+        let faults = st.faults_in(s0, s0 + n as i64 + max_phase);
         if faults & SLOT_ENCODER_FAULT != 0 {
             flags.push(Flag::EncoderFault);
         }
@@ -406,8 +436,25 @@ impl Core {
         let mut cyl_results = Vec::with_capacity(self.cylinders.len());
         let mut sens_sum = 0.0;
         let mut tdc_u_sum = 0.0;
-        for k in 0..self.cylinders.len() {
-            let r = self.cylinder(k, s0, &windows);
+        let gathers: Vec<Gather> = (0..self.cylinders.len())
+            .map(|k| self.gather(k, s0))
+            .collect();
+        self.filter_ready(&gathers);
+        for (k, gather) in gathers.into_iter().enumerate() {
+            let r = match gather {
+                Gather::Missing => (
+                    empty_cylinder(
+                        &self.cylinders[k],
+                        &self.config,
+                        vec![Flag::CylinderMissing],
+                    ),
+                    0.0,
+                ),
+                Gather::Bad(flags) => {
+                    (empty_cylinder(&self.cylinders[k], &self.config, flags), 0.0)
+                }
+                Gather::Ready(flags) => self.evaluate(k, s0, flags, &windows),
+            };
             if let Some(s) = r.0.tdc_sensitivity_bar_per_deg {
                 sens_sum += s;
                 tdc_u_sum += s.abs() * r.1;
@@ -568,104 +615,141 @@ impl Core {
         }
     }
 
-    /// Evaluates one cylinder; returns its result and its TDC standard uncertainty (deg).
-    fn cylinder(&mut self, k: usize, s0: i64, windows: &ExponentWindows) -> (CylinderResult, f64) {
+    /// Gathers cylinder `k`'s window of the cycle at slot `s0`, with the filter's margins on
+    /// both sides (an odd reflection where the stream ends), into `self.bufs[k]`.
+    fn gather(&mut self, k: usize, s0: i64) -> Gather {
         let n = self.n;
-        let step = self.angle.step_deg();
-        let number = self.cylinders[k].number;
-        let prior = self.config.tdc.offset_deg[k];
-        let empty = |flags: Vec<Flag>, offset: f64| CylinderResult {
-            cylinder: number,
-            imep_net_bar: None,
-            imep_gross_bar: None,
-            pmep_bar: None,
-            pmax_bar: None,
-            pmax_deg: None,
-            n_comp: None,
-            n_exp: None,
-            tdc_offset_deg: offset,
-            tdc_offset_std_deg: 0.0,
-            tdc_sensitivity_bar_per_deg: None,
-            peg_offset_bar: None,
-            valid: false,
-            flags,
-        };
         let Some(ch) = self.cylinders[k].channel else {
-            return (empty(vec![Flag::CylinderMissing], prior), 0.0);
+            return Gather::Missing;
         };
         let start = s0 + self.cylinders[k].phase_slots;
         let margin = self.filter.as_ref().map_or(0, |f| f.margin);
-
-        // Gather [start - margin, start + n + margin], reflecting where the stream ends.
         let st = &self.angle.stream;
         let values = &st.values[ch];
-        let mut flags = Vec::new();
+        let buf = &mut self.bufs[k];
+        buf.clear();
         let avail_lo = st.first;
         let avail_hi = st.first + values.len() as i64; // exclusive
         let lo = start - margin as i64;
         let total = n + 1 + 2 * margin;
-        self.buf.clear();
-        let get = |s: i64| values[(s - st.first) as usize];
-        let mut closure_missing = false;
-        for i in 0..total as i64 {
-            let s = lo + i;
-            let v = if s < avail_lo {
-                2.0 * get(avail_lo) - get((2 * avail_lo - s).min(avail_hi - 1))
-            } else if s >= avail_hi {
-                if s == start + n as i64 && s >= avail_hi {
-                    closure_missing = true;
-                }
-                let last = avail_hi - 1;
-                2.0 * get(last) - get((2 * last - s).max(avail_lo))
-            } else {
-                get(s)
-            };
-            self.buf.push(v);
+        if avail_hi <= avail_lo {
+            return Gather::Bad(vec![Flag::SensorDropout]);
         }
-        if closure_missing {
-            // The stream ended one sample short: close the cycle periodically.
-            self.buf[margin + n] = self.buf[margin];
-        }
-        let window = &self.buf[margin..margin + n + 1];
-        let mut fault = 0u8;
-        for s in start..start + n as i64 {
-            if let Some(p) = st.pos(s) {
-                fault |= st.faults[p];
+        if lo >= avail_lo && lo + total as i64 <= avail_hi {
+            let p = (lo - avail_lo) as usize;
+            buf.extend_from_slice(&values[p..p + total]);
+        } else {
+            let get = |s: i64| values[(s - avail_lo) as usize];
+            let last = avail_hi - 1;
+            for s in lo..lo + total as i64 {
+                let v = if s < avail_lo {
+                    2.0 * get(avail_lo) - get((2 * avail_lo - s).min(last))
+                } else if s > last {
+                    2.0 * get(last) - get((2 * last - s).max(avail_lo))
+                } else {
+                    get(s)
+                };
+                buf.push(v);
+            }
+            if start + n as i64 > last {
+                // The stream ended one sample short: close the cycle periodically.
+                buf[margin + n] = buf[margin];
             }
         }
-        if fault & SLOT_DROPOUT != 0 {
+        let window = &buf[margin..margin + n + 1];
+        let mut flags = Vec::new();
+        if st.faults_in(start, start + n as i64) & SLOT_DROPOUT != 0 {
             flags.push(Flag::SensorDropout);
         }
         if window.iter().any(|x| !x.is_finite()) {
             if !flags.contains(&Flag::SensorDropout) {
                 flags.push(Flag::NonFinite);
             }
-            return (empty(flags, prior), 0.0);
+            return Gather::Bad(flags);
         }
         if let Some([lo, hi]) = self.config.channels[ch].range {
             if window.iter().any(|&x| x < lo || x > hi) {
                 flags.push(Flag::OutOfRange);
             }
         }
+        Gather::Ready(flags)
+    }
 
-        // Filter.
-        self.filtered.resize(n + 1, 0.0);
-        let filtered = match &self.filter {
-            Some(f) => f
-                .sos
-                .filtfilt_window(&self.buf, margin, &mut self.filtered, &mut self.scratch)
-                .is_ok(),
-            None => false,
-        };
-        if !filtered {
-            self.filtered.copy_from_slice(window);
+    /// Filters the gathered windows of the ready cylinders into `self.filtered`, four
+    /// cylinders at a time so that their recursions overlap in the processor.
+    fn filter_ready(&mut self, gathers: &[Gather]) {
+        let n = self.n;
+        let margin = self.filter.as_ref().map_or(0, |f| f.margin);
+        let ready: Vec<usize> = (0..gathers.len())
+            .filter(|&k| matches!(gathers[k], Gather::Ready(_)))
+            .collect();
+        for &k in &ready {
+            self.filtered[k].resize(n + 1, 0.0);
         }
+        let mut done = vec![false; gathers.len()];
+        if let Some(f) = &self.filter {
+            for group in ready.chunks(4) {
+                if let [a, b, c, d] = *group {
+                    let idx = [a, b, c, d];
+                    let mut outs: [Vec<f64>; 4] =
+                        std::array::from_fn(|i| std::mem::take(&mut self.filtered[idx[i]]));
+                    let ins: [&[f64]; 4] = std::array::from_fn(|i| self.bufs[idx[i]].as_slice());
+                    let ok = f
+                        .sos
+                        .filtfilt_window_multi::<4>(
+                            ins,
+                            margin,
+                            outs.each_mut().map(|v| v.as_mut_slice()),
+                            &mut self.scratch,
+                        )
+                        .is_ok();
+                    for (i, out) in outs.into_iter().enumerate() {
+                        self.filtered[idx[i]] = out;
+                        done[idx[i]] = ok;
+                    }
+                } else {
+                    for &k in group {
+                        done[k] = f
+                            .sos
+                            .filtfilt_window(
+                                &self.bufs[k],
+                                margin,
+                                &mut self.filtered[k],
+                                &mut self.scratch,
+                            )
+                            .is_ok();
+                    }
+                }
+            }
+        }
+        for &k in &ready {
+            if !done[k] {
+                let (buf, out) = (&self.bufs[k], &mut self.filtered[k]);
+                out.copy_from_slice(&buf[margin..margin + n + 1]);
+            }
+        }
+    }
+
+    /// Evaluates one gathered and filtered cylinder; returns its result and its TDC standard
+    /// uncertainty (deg).
+    fn evaluate(
+        &mut self,
+        k: usize,
+        s0: i64,
+        mut flags: Vec<Flag>,
+        windows: &ExponentWindows,
+    ) -> (CylinderResult, f64) {
+        let n = self.n;
+        let step = self.angle.step_deg();
+        let number = self.cylinders[k].number;
+        let prior = self.config.tdc.offset_deg[k];
+        let start = s0 + self.cylinders[k].phase_slots;
 
         // TDC.
         let trace = CycleTrace {
             theta0_deg: self.theta0_deg,
             step_deg: step,
-            pressure_bar: &self.filtered,
+            pressure_bar: &self.filtered[k],
         };
         let (offset, offset_std, u_deg) = match &mut self.cylinders[k].tdc {
             None => (prior, 0.0, self.config.tdc.uncertainty_deg),
@@ -720,12 +804,12 @@ impl Core {
                 let st = &self.angle.stream;
                 let v = &st.values[rc];
                 self.reference_buf.clear();
-                for s in start..=start + n as i64 {
-                    let x = st
-                        .pos(s)
-                        .and_then(|p| v.get(p).copied())
-                        .unwrap_or(f64::NAN);
-                    self.reference_buf.push(x);
+                let r = st.range(start, start + n as i64 + 1);
+                match v.get(r) {
+                    Some(x) if x.len() == n + 1 => self.reference_buf.extend_from_slice(x),
+                    // Where the stream starts late or ends early the reference is missing:
+                    // pegging fails for this cycle.
+                    _ => self.reference_buf.resize(n + 1, f64::NAN),
                 }
                 Some(self.reference_buf.as_slice())
             }
@@ -742,19 +826,18 @@ impl Core {
             flags.push(Flag::PeggingFailed);
         }
         let c = peg.unwrap_or(0.0);
-        for x in self.filtered.iter_mut() {
+        for x in self.filtered[k].iter_mut() {
             *x += c;
         }
         let lim = &self.config.limits;
-        if self
-            .filtered
+        if self.filtered[k]
             .iter()
             .any(|&x| x < lim.pressure_min_bar || x > lim.pressure_max_bar)
             && !flags.contains(&Flag::OutOfRange)
         {
             flags.push(Flag::OutOfRange);
         }
-        let ind = thermo::indicated(&self.filtered, vol, &self.geometry, windows);
+        let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
         let finite = |x: f64| x.is_finite().then_some(x);
         flags.sort();
         flags.dedup();

@@ -158,9 +158,12 @@ pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -
     if r.len() < 3 {
         return None;
     }
+    // About one point per degree is plenty for a straight line in log p over log V, and
+    // halves the logarithms at 0.5 deg sampling.
+    let stride = ((1.0 / vol.step_deg).round() as usize).clamp(1, (r.len() / 8).max(1));
     let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
     let mut count = 0.0;
-    for j in r {
+    for j in r.step_by(stride) {
         if p[j].is_nan() || p[j] <= 0.0 {
             return None;
         }
