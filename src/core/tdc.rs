@@ -168,7 +168,7 @@ fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64>
         }
         count += 1;
         lo = lo.min(v);
-        if best.map_or(true, |(_, m)| v > m) {
+        if best.is_none_or(|(_, m)| v > m) {
             best = Some((j, v));
         }
     }
