@@ -355,10 +355,11 @@ fn calibrate_tdc(
     let mut offsets = Vec::new();
     for c in &last.cylinders {
         println!(
-            "  cylinder {}: offset {:+.3} deg ± {:.3} deg (std over cycles), dIMEPn/dtheta {} bar/deg",
+            "  cylinder {}: offset {:+.3} deg (std {:.3} deg per cycle, standard error {:.4} deg), dIMEPn/dtheta {} bar/deg",
             c.cylinder,
             c.tdc_offset_deg,
             c.tdc_offset_std_deg,
+            c.tdc_offset_std_deg / (results.len().max(1) as f64).sqrt(),
             c.tdc_sensitivity_bar_per_deg
                 .map_or("-".into(), |s| format!("{s:.3}"))
         );

@@ -191,3 +191,57 @@ fn analyze_bad_input_names_file_and_line() {
     assert_eq!(out.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn demo_prints_live_lines_and_a_summary() {
+    let out = frictiond(&["demo", "--fast", "--duration-s", "10"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert!(lines.len() >= 2, "{stdout}");
+    for l in &lines {
+        assert!(l.starts_with("cycle "), "{l}");
+        for unit in ["rpm", "IMEPn", "BMEP", "FMEP", "N m", "bar"] {
+            assert!(l.contains(unit), "{unit} missing in {l}");
+        }
+        assert!(l.ends_with("valid"), "{l}");
+    }
+    let e = stderr(&out);
+    assert!(e.contains("frictiond demo summary:"), "{e}");
+    assert!(e.contains("0 invalid"), "{e}");
+    assert!(e.contains("FMEP "), "{e}");
+}
+
+#[test]
+fn calibrate_tdc_finds_the_simulated_encoder_offset() {
+    // The demo rig's encoder is 0.93 deg off; its loss angle at 2000 rpm is 0.512 deg.
+    let out = frictiond(&[
+        "calibrate-tdc",
+        "--config",
+        "config/demo.toml",
+        "--method",
+        "loss-angle",
+        "--set",
+        "tdc.loss_angle_deg=0.512",
+        "--set",
+        "tdc.offset_deg=0",
+        "--cycles",
+        "60",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("offset_deg = ["))
+        .unwrap_or_else(|| panic!("no config line in {text}"));
+    let values: Vec<f64> = line
+        .trim_start_matches("offset_deg = [")
+        .trim_end_matches(']')
+        .split(", ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(values.len(), 4);
+    for v in values {
+        assert!((v - 0.93).abs() < 0.02, "{v}");
+    }
+}
