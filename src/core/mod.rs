@@ -344,6 +344,18 @@ impl Core {
             .max()
             .unwrap_or(0);
         loop {
+            if self.filter.is_none() && self.config.filter.is_some() {
+                // Design the filter before the first cycle so that its look-ahead is known
+                // when the cycle is cut: the speed of the last committed revolution.
+                let st = &self.angle.stream;
+                let rev = self.angle.edges_per_rev();
+                if st.t_ns.len() > rev {
+                    let dt = st.t_ns[st.t_ns.len() - 1] - st.t_ns[st.t_ns.len() - 1 - rev];
+                    if dt > 0 {
+                        self.update_filter(60.0 / (dt as f64 * 1e-9));
+                    }
+                }
+            }
             let start = self.next_start.unwrap_or(0);
             let margin = self.filter.as_ref().map_or(0, |f| f.margin) as i64;
             let end = self.angle.stream.end();
