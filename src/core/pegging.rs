@@ -9,7 +9,9 @@
 //!   mean manifold pressure.
 //! - `Reference`: the same with an absolute reference sensor.
 //! - `Polytropic`: two points on the compression stroke follow `p V^n = const` with fixed n.
-//! - `LeastSquares`: `p_i + c = K V_i^-n` over the window, with n, c and K fitted.
+//! - `LeastSquares`: `p_i + c = K T_s(V_i) / V_i` over a compression window, with c and K
+//!   fitted, where `T_s(V)` is the isentrope of air with a temperature-dependent c_p (see
+//!   [`least_squares`] for the physics).
 //! - `Fixed`: the pressure at one angle is a given value.
 
 use thiserror::Error;
@@ -17,8 +19,15 @@ use thiserror::Error;
 use super::trace::{CycleTrace, VolumeTable};
 use crate::config::Pegging;
 
-/// Range of the polytropic exponent searched by the least-squares method.
-pub const LEAST_SQUARES_N_RANGE: [f64; 2] = [1.0, 1.7];
+/// Charge temperature (K) at bottom dead centre that fixes the isentrope of the least-squares
+/// method: intake air of 20 to 60 C warmed by the walls during the intake stroke. The
+/// isentropic exponent changes by only about 0.003 per 50 K, so an error here moves the offset
+/// by about 0.2 mbar per kelvin on a [-130, -80] deg window.
+pub const LEAST_SQUARES_T_BDC_K: f64 = 340.0;
+
+/// Smallest ratio of the largest to the smallest volume in a least-squares window. Below it,
+/// the offset and the scale of the fit cannot be told apart (a window around BDC).
+pub const LEAST_SQUARES_MIN_VOLUME_RATIO: f64 = 1.1;
 
 /// Why a cycle could not be pegged. Every variant carries the values involved.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -80,10 +89,6 @@ pub enum PegError {
         hi_deg: f64,
         reason: &'static str,
     },
-    #[error(
-        "least-squares fit over [{lo_deg}, {hi_deg}] deg puts the exponent at its bound n = {n}"
-    )]
-    ExponentAtBound { lo_deg: f64, hi_deg: f64, n: f64 },
 }
 
 /// The offset (bar) to add to `trace` so that it reads absolute pressure.
@@ -279,42 +284,54 @@ fn polytropic(p: &[f64], vol: &VolumeTable, angles_deg: [f64; 2], n: f64) -> Res
     }
 }
 
-/// Least-squares fit of p_i + c = K V_i^-n for fixed n: returns (rss, c).
-///
-/// With x_i = (V_i / V_ref)^-n the model p_i = K x_i - c is a straight line in x, solved in
-/// closed form. `v_ref` keeps x near 1.
-fn line_fit(
-    p: &[f64],
-    vol: &VolumeTable,
-    r: std::ops::Range<usize>,
-    n: f64,
-    v_ref: f64,
-) -> Option<(f64, f64)> {
-    let m = r.len() as f64;
-    let (mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for i in r {
-        let x = (-n * (vol.v_m3[i] / v_ref).ln()).exp();
-        let y = p[i];
-        sx += x;
-        sy += y;
-        sxx += x * x;
-        sxy += x * y;
-        syy += y * y;
-    }
-    let cxx = sxx - sx * sx / m;
-    let cxy = sxy - sx * sy / m;
-    let cyy = syy - sy * sy / m;
-    if cxx.is_nan() || cxx <= 1e-12 * sxx {
-        return None;
-    }
-    let k = cxy / cxx;
-    let intercept = (sy - k * sx) / m;
-    let rss = (cyy - k * cxy).max(0.0);
-    // K must be positive: the pressure has to rise as the volume falls.
-    (rss.is_finite() && intercept.is_finite() && k > 0.0).then_some((rss, -intercept))
+/// Gas constant of air (J/(kg K)).
+const R_AIR: f64 = 287.05;
+
+/// Isobaric specific heat of dry air (J/(kg K)): a cubic fitted to the tabulated values of
+/// Incropera and DeWitt (Table A.4, 250 to 1000 K), within 1 J/(kg K) there.
+fn cp_air(t_k: f64) -> f64 {
+    let x = t_k.clamp(200.0, 1500.0) * 1e-3;
+    let [a0, a1, a2, a3] = CP_AIR;
+    a0 + x * (a1 + x * (a2 + a3 * x))
 }
 
-/// Least-squares pegging with a free exponent: 1-D search over n, closed form in c and K.
+/// Coefficients of c_p of air (J/(kg K)) in powers of T / 1000 K.
+const CP_AIR: [f64; 4] = [1050.66, -364.48, 838.85, -384.83];
+
+/// dT/d(ln V) on the isentrope of air.
+fn isentrope_slope(t_k: f64) -> f64 {
+    -R_AIR * t_k / (cp_air(t_k) - R_AIR)
+}
+
+/// Temperature after an isentropic volume change by ln(V1/V0) = `du` from `t_k` (RK4).
+fn isentrope_step(mut t_k: f64, du: f64) -> f64 {
+    let steps = (du.abs() / 0.02).ceil().max(1.0);
+    let h = du / steps;
+    for _ in 0..steps as usize {
+        let k1 = isentrope_slope(t_k);
+        let k2 = isentrope_slope(t_k + 0.5 * h * k1);
+        let k3 = isentrope_slope(t_k + 0.5 * h * k2);
+        let k4 = isentrope_slope(t_k + h * k3);
+        t_k += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+    }
+    t_k
+}
+
+/// Least-squares pegging against the isentrope of air.
+///
+/// Shortly after intake valve closing the charge is close to the wall temperature: the wall
+/// heats the gas at first and cools it once compression has carried the gas temperature past
+/// the wall's, so the net heat exchange over such a window is small. Blow-by is negligible at
+/// these pressures. The compression there is nearly isentropic, and the isentropic exponent of
+/// air is known: it falls from about 1.40 to 1.38 as c_p rises with temperature. Fitting a free
+/// polytropic exponent instead lets the exponent trade against the offset and follow the drift
+/// of the effective exponent, which biases the offset by about 0.1 bar.
+///
+/// The model is therefore `p_i + c = K T_s(V_i) / V_i` (the ideal gas law along the
+/// isentrope `T_s`), with `T_s` integrated from `LEAST_SQUARES_T_BDC_K` at the largest volume
+/// of the table (BDC) by `c_v(T) dT / T = -R dV / V`, and only c and K fitted: a straight
+/// line in `x_i = T_s(V_i) / V_i`, solved in closed form. It needs no search and no bounds, so
+/// it does not fail on noisy cycles.
 fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f64, PegError> {
     let r = window_range(vol, window_deg, 5)?;
     let [lo_deg, hi_deg] = window_deg;
@@ -323,58 +340,56 @@ fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f
         hi_deg,
         reason,
     };
-    let mut v_sum = 0.0;
     for i in r.clone() {
         finite("cylinder pressure", vol, i, p[i])?;
         let v = vol.v_m3[i];
         if !(v.is_finite() && v > 0.0) {
             return Err(fail("non-positive volume in the window"));
         }
-        v_sum += v;
     }
-    let v_ref = v_sum / r.len() as f64;
-    let rss = |n: f64| line_fit(p, vol, r.clone(), n, v_ref).map_or(f64::INFINITY, |f| f.0);
-    let [n_lo, n_hi] = LEAST_SQUARES_N_RANGE;
-    // Coarse scan, then golden-section search around the best grid point.
-    const STEPS: usize = 28;
-    let dn = (n_hi - n_lo) / STEPS as f64;
-    let mut best = (0usize, f64::INFINITY);
-    for k in 0..=STEPS {
-        let f = rss(n_lo + k as f64 * dn);
-        if f < best.1 {
-            best = (k, f);
-        }
+    let w = &vol.v_m3[r.clone()];
+    let falling = w.windows(2).all(|s| s[1] < s[0]);
+    let rising = w.windows(2).all(|s| s[1] > s[0]);
+    let (v_first, v_last) = (w[0], w[w.len() - 1]);
+    let ratio = v_first.max(v_last) / v_first.min(v_last);
+    if !(falling || rising) || ratio < LEAST_SQUARES_MIN_VOLUME_RATIO {
+        return Err(fail(
+            "the volume must change monotonically by at least 10 % over the window",
+        ));
     }
-    if !best.1.is_finite() {
-        return Err(fail("the volume does not vary over the window"));
+    let v_bdc = vol
+        .v_m3
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(v_first, f64::max);
+    // The isentrope from BDC to the first sample, then from sample to sample. The
+    // regressor is normalised to 1 at the first sample.
+    let t_first = isentrope_step(LEAST_SQUARES_T_BDC_K, (v_first / v_bdc).ln());
+    let (mut t, mut v_prev) = (t_first, v_first);
+    let m = r.len() as f64;
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for (&v, &y) in w.iter().zip(&p[r]) {
+        t = isentrope_step(t, (v / v_prev).ln());
+        v_prev = v;
+        let x = (t / t_first) * (v_first / v);
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
     }
-    let centre = n_lo + best.0 as f64 * dn;
-    let (mut a, mut b) = ((centre - dn).max(n_lo), (centre + dn).min(n_hi));
-    let inv_phi = (5.0f64.sqrt() - 1.0) / 2.0;
-    let mut x1 = b - inv_phi * (b - a);
-    let mut x2 = a + inv_phi * (b - a);
-    let (mut f1, mut f2) = (rss(x1), rss(x2));
-    while b - a > 1e-7 {
-        if f1 < f2 {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - inv_phi * (b - a);
-            f1 = rss(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + inv_phi * (b - a);
-            f2 = rss(x2);
-        }
+    let cxx = sxx - sx * sx / m;
+    let cxy = sxy - sx * sy / m;
+    if !(cxx.is_finite() && cxx > 1e-12 * sxx) {
+        return Err(fail("singular fit"));
     }
-    let n = 0.5 * (a + b);
-    if n - n_lo < 1e-5 || n_hi - n < 1e-5 {
-        return Err(PegError::ExponentAtBound { lo_deg, hi_deg, n });
+    let k = cxy / cxx;
+    let intercept = (sy - k * sx) / m;
+    // K must be positive: the pressure has to rise as the volume falls.
+    if !(k > 0.0 && intercept.is_finite()) {
+        return Err(fail("the pressure does not follow the volume"));
     }
-    let (_, c) = line_fit(p, vol, r, n, v_ref).ok_or_else(|| fail("singular fit"))?;
-    Ok(c)
+    Ok(-intercept)
 }
 
 #[cfg(test)]
@@ -500,43 +515,90 @@ mod tests {
         assert!((c - SENSOR).abs() > 0.02, "{c}");
     }
 
+    /// The isentrope of air through (V_BDC, t_bdc_k), solved independently of the method's
+    /// integrator: bisection on the entropy function phi(T) = integral of c_v / T dT, which
+    /// is closed-form for the c_p polynomial.
+    fn isentropic_trace(vol: &VolumeTable, t_bdc_k: f64, p_bdc_bar: f64) -> Vec<f64> {
+        let [a0, a1, a2, a3] = CP_AIR;
+        let phi = |t: f64| {
+            let x = t * 1e-3;
+            (a0 - R_AIR) * t.ln() + a1 * x + a2 * x * x / 2.0 + a3 * x * x * x / 3.0
+        };
+        let v_bdc = vol.v_m3.iter().copied().fold(f64::MIN, f64::max);
+        vol.v_m3
+            .iter()
+            .map(|&v| {
+                let target = phi(t_bdc_k) - R_AIR * (v / v_bdc).ln();
+                let (mut lo, mut hi) = (100.0, 3000.0);
+                for _ in 0..100 {
+                    let mid = 0.5 * (lo + hi);
+                    if phi(mid) < target {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                p_bdc_bar * (0.5 * (lo + hi) / t_bdc_k) * (v_bdc / v)
+            })
+            .collect()
+    }
+
     #[test]
-    fn least_squares_finds_the_sensor_offset_on_a_polytropic_trace() {
-        // A compression that follows p V^1.33 exactly: the model holds, the fit must be exact.
+    fn least_squares_finds_the_sensor_offset_on_an_isentropic_trace() {
+        // A compression along the isentrope of air: the model holds, the fit must be exact.
         let m = engine();
         let vol = table(&m);
-        let k = 2.2 * m.geometry.volume_m3(-180.0).powf(1.33);
         let method = Pegging::LeastSquares {
-            window_deg: [-120.0, -50.0],
+            window_deg: [-130.0, -80.0],
         };
+        let exact = isentropic_trace(&vol, LEAST_SQUARES_T_BDC_K, 2.2);
+        let shifted: Vec<f64> = exact.iter().map(|p| p - SENSOR).collect();
+        let c = peg_offset_bar(&method, &trace(&shifted), &vol, None).unwrap();
+        eprintln!(
+            "least squares, isentropic trace: noise-free error {:.4} mbar",
+            (c - SENSOR) * 1e3
+        );
+        assert!((c - SENSOR).abs() < 1e-4, "{c}");
         let mut rng = Rng::new(3);
         let e: Vec<f64> = (0..100)
             .map(|_| {
-                let p: Vec<f64> = vol
-                    .v_m3
+                let p: Vec<f64> = exact
                     .iter()
-                    .map(|v| k * v.powf(-1.33) - SENSOR + 0.05 * rng.normal())
+                    .map(|p| p - SENSOR + 0.05 * rng.normal())
                     .collect();
                 peg_offset_bar(&method, &trace(&p), &vol, None).unwrap() - SENSOR
             })
             .collect();
         let (mean, std) = stats(&e);
         eprintln!(
-            "least squares, polytropic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
+            "least squares, isentropic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
             mean * 1e3,
             std * 1e3
         );
-        assert!(mean.abs() < 0.02, "{mean}");
+        assert!(mean.abs() < 0.01, "{mean}");
+        // A charge 40 K colder or warmer than assumed moves the offset by a few mbar only.
+        for t_bdc in [LEAST_SQUARES_T_BDC_K - 40.0, LEAST_SQUARES_T_BDC_K + 40.0] {
+            let p: Vec<f64> = isentropic_trace(&vol, t_bdc, 2.2)
+                .iter()
+                .map(|p| p - SENSOR)
+                .collect();
+            let c = peg_offset_bar(&method, &trace(&p), &vol, None).unwrap();
+            eprintln!(
+                "least squares, isentrope from {t_bdc} K: error {:.2} mbar",
+                (c - SENSOR) * 1e3
+            );
+            assert!((c - SENSOR).abs() < 0.015, "{t_bdc} {c}");
+        }
     }
 
     #[test]
     fn least_squares_bias_on_a_realistic_trace_is_bounded() {
-        // With heat transfer, blow-by and c_p(T) the effective exponent drifts along the
-        // compression, which a single free n cannot follow: the fit trades the drift against
-        // the offset. This pins the size of that known bias on the default window.
+        // With heat transfer and blow-by the compression is not isentropic; on the window
+        // after intake closing the wall first heats, then cools the charge, and the bias stays
+        // small. This pins its size.
         let m = engine();
         let method = Pegging::LeastSquares {
-            window_deg: [-120.0, -50.0],
+            window_deg: [-130.0, -80.0],
         };
         let mut rng = Rng::new(3);
         let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
@@ -545,13 +607,14 @@ mod tests {
             "least squares, realistic trace: noise-free error {:.2} mbar",
             (c - SENSOR) * 1e3
         );
+        assert!((c - SENSOR).abs() < 0.01, "{c}");
         let (mean, std) = peg_errors(&m, &method, 100, |_| None);
         eprintln!(
             "least squares, realistic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
             mean * 1e3,
             std * 1e3
         );
-        assert!(mean.abs() < 0.1, "{mean}");
+        assert!(mean.abs() < 0.015, "{mean}");
     }
 
     #[test]
@@ -724,6 +787,18 @@ mod tests {
             None
         )
         .is_err());
+        // A window around BDC, where the volume hardly changes, is refused.
+        assert!(matches!(
+            peg_offset_bar(
+                &Pegging::LeastSquares {
+                    window_deg: [-190.0, -170.0]
+                },
+                &t,
+                &vol,
+                None
+            ),
+            Err(PegError::FitFailed { .. })
+        ));
         // Errors print with their values.
         let text = err(&manifold([400.0, 410.0]), Some(&good_ref)).to_string();
         assert!(text.contains("400") && text.contains("410"), "{text}");
