@@ -246,7 +246,6 @@ fn least_squares_pegging_within_20_mbar() {
     let core = config(&sets(&[
         &format!("tdc.offset_deg={ENCODER_OFFSET}"),
         "pegging.method=\"least_squares\"",
-        "pegging.window_deg=[-130.0, -80.0]",
     ]));
     let (bias, std, n) = peg_errors(&run(&rig, &core, 100));
     eprintln!(

@@ -201,7 +201,9 @@ pub enum Pegging {
         angles_deg: [f64; 2],
         n: f64,
     },
-    /// A least-squares fit of p + c = K V^-n (n, c and K free) over the window.
+    /// A least-squares fit of p + c = K T_s(V) / V over a compression window, T_s the
+    /// isentrope of air with c_p(T) from an assumed 340 K at BDC (the "variable n" of air);
+    /// c and K are fitted.
     LeastSquares {
         window_deg: [f64; 2],
     },
@@ -709,13 +711,10 @@ impl Config {
                     n: pg.n,
                 }
             }
+            // The compression-stroke window comes from `angles_deg`, never from the manifold
+            // window around BDC, where the volume hardly changes.
             "least_squares" => Pegging::LeastSquares {
-                window_deg: window(
-                    &mut p,
-                    "pegging.window_deg",
-                    pg.window_deg.or(pg.angles_deg),
-                    [-120.0, -50.0],
-                ),
+                window_deg: window(&mut p, "pegging.angles_deg", pg.angles_deg, [-130.0, -80.0]),
             },
             "fixed" => {
                 if !pg.fixed_bar.is_finite() || !pg.fixed_deg.is_finite() {

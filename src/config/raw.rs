@@ -238,7 +238,8 @@ pub struct RawPegging {
     /// Angle window (deg, cylinder frame) for "manifold" and "reference".
     #[serde(default)]
     pub window_deg: Option<[f64; 2]>,
-    /// The two angles (polytropic) or the window (least squares) on the compression stroke.
+    /// The two angles (polytropic) or the window (least squares, default [-130, -80]) on the
+    /// compression stroke, after the intake valve closes.
     #[serde(default)]
     pub angles_deg: Option<[f64; 2]>,
     /// Polytropic exponent for "polytropic".
