@@ -1,4 +1,26 @@
 //! frictiond: online friction (FMEP) analysis for motored engine test rigs.
+//!
+//! The crate is laid out as the pipeline it implements:
+//!
+//! ```text
+//! sources ──► core (pure, deterministic) ──► sinks
+//! ```
+//!
+//! - [`record`] is the raw record model: what arrived from a source, before any processing
+//!   (encoder edge blocks, angle- or time-clocked sample blocks, slow scalar samples).
+//! - [`sources`] turn inputs into records: [`sources::csv`] reads angle-resolved traces and
+//!   [`sources::traces`] turns them into records with a synthetic encoder; the simulated rig in
+//!   [`sim`] emits the records of a running engine together with its ground truth.
+//! - [`core`] is the pipeline core, a pure state machine from records to per-cycle results:
+//!   angle domain, cycle assembly, Butterworth filter, TDC, pegging, thermodynamics, friction
+//!   and rolling statistics. It does no I/O and reads no clock.
+//! - [`result`] is the per-cycle result, the JSON Lines contract of the design brief.
+//! - [`sinks`] write results: JSON Lines and console lines.
+//! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
+//!   reporting every problem with its key path.
+//!
+//! The binary (`src/main.rs`) parses the command line and drives a source through a
+//! [`core::Core`] into sinks; pacing and signals live there, never in the core.
 
 pub mod config;
 pub mod core;

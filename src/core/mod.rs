@@ -124,6 +124,9 @@ pub struct Core {
     cylinders: Vec<Cylinder>,
     /// Slots per cycle (720 deg).
     n: usize,
+    /// The latest firing TDC of any cylinder after cylinder 1's, in slots: how far the last
+    /// cylinder's window reaches beyond cylinder 1's.
+    max_phase_slots: i64,
     /// Absolute slot of cylinder 1's window start of the next cycle.
     next_start: Option<i64>,
     /// Recorded angle (cylinder frame) of every window's first sample.
@@ -217,7 +220,9 @@ impl Core {
         let flange_u_nm = config.friction.flange_accuracy_class_pct / 100.0
             * config.friction.flange_nominal_nm
             / 3f64.sqrt();
+        let max_phase_slots = cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
         Ok(Core {
+            max_phase_slots,
             geometry: config.engine.geometry,
             angle,
             cylinders,
@@ -337,12 +342,7 @@ impl Core {
             let a = origin + s0 as f64 * step;
             self.theta0_deg = start + (a - start).rem_euclid(720.0);
         }
-        let max_phase = self
-            .cylinders
-            .iter()
-            .map(|c| c.phase_slots)
-            .max()
-            .unwrap_or(0);
+        let max_phase = self.max_phase_slots;
         loop {
             if self.filter.is_none() && self.config.filter.is_some() {
                 // Design the filter before the first cycle so that its look-ahead is known
@@ -426,12 +426,7 @@ impl Core {
 
         // Faults over every slot any cylinder uses.
         let st = &self.angle.stream;
-        let max_phase = self
-            .cylinders
-            .iter()
-            .map(|c| c.phase_slots)
-            .max()
-            .unwrap_or(0);
+        let max_phase = self.max_phase_slots;
         let faults = st.faults_in(s0, s0 + n as i64 + max_phase);
         if faults & SLOT_ENCODER_FAULT != 0 {
             flags.push(Flag::EncoderFault);

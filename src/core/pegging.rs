@@ -11,7 +11,7 @@
 //! - `Polytropic`: two points on the compression stroke follow `p V^n = const` with fixed n.
 //! - `LeastSquares`: `p_i + c = K T_s(V_i) / V_i` over a compression window, with c and K
 //!   fitted, where `T_s(V)` is the isentrope of air with a temperature-dependent c_p (see
-//!   [`least_squares`] for the physics).
+//!   `least_squares` for the physics).
 //! - `Fixed`: the pressure at one angle is a given value.
 
 use thiserror::Error;
