@@ -245,3 +245,48 @@ fn calibrate_tdc_finds_the_simulated_encoder_offset() {
         assert!((v - 0.93).abs() < 0.02, "{v}");
     }
 }
+
+#[test]
+fn analyze_long_layout_equals_wide() {
+    // The Yanmar file rewritten in the long layout: cycle, angle_deg, p_cyl1, torque.
+    let text = std::fs::read_to_string(yanmar()).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .map(|l| l.split('\t').filter(|c| !c.is_empty()).collect())
+        .collect();
+    let mut long = String::from("cycle,angle_deg,p_cyl1,torque\n");
+    for c in 1..rows[0].len() {
+        for r in &rows {
+            long.push_str(&format!("{},{},{},18.0\n", c, r[0], r[c]));
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("frictiond-long-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("long.csv");
+    std::fs::write(&path, long).unwrap();
+    let wide = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+    ]);
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        path.to_str().unwrap(),
+        "--layout",
+        "long",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (a, b) = (results(&wide), results(&out));
+    assert_eq!(a.len(), 60);
+    assert_eq!(b.len(), 60);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x["imep_net_bar"], y["imep_net_bar"]);
+        assert_eq!(x["fmep_bar"], y["fmep_bar"]);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

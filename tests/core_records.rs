@@ -515,3 +515,60 @@ fn arbitrary_garbage_never_panics() {
         serde_json::to_string(r).unwrap();
     }
 }
+
+#[test]
+fn a_cutoff_in_hz_is_redesigned_when_the_speed_moves() {
+    let mut records = generate(&Gen {
+        cycles: 8,
+        ..Gen::default()
+    });
+    // From position 720 + 4 * 1440 on, the engine runs 5 % faster.
+    let t_switch = edge_time(720 + 4 * 1440);
+    let speed_up = |t: i64| {
+        if t > t_switch {
+            t_switch + ((t - t_switch) as f64 / 1.05).round() as i64
+        } else {
+            t
+        }
+    };
+    for r in &mut records {
+        match r {
+            Record::Encoder(b) => b.t_ns.iter_mut().for_each(|t| *t = speed_up(*t)),
+            Record::Scalar(s) => s.t_ns = speed_up(s.t_ns),
+            Record::Samples(_) => {}
+        }
+    }
+    let config = config(&[
+        "filter.pressure.order=4",
+        "filter.pressure.cutoff_hz=3000.0",
+        "filter.pressure.redesign_tolerance_pct=1.0",
+    ]);
+    let mut core = Core::new(&config).unwrap();
+    let mut out = Vec::new();
+    for r in &records {
+        core.push(r, &mut out);
+    }
+    core.finish(&mut out);
+    assert_eq!(core.counters().filter_redesigns, 2);
+    let (net, _) = truth_imep();
+    for r in &out {
+        assert!(r.valid, "{:?}", r.flags);
+        assert!((r.imep_net_bar.unwrap() - net).abs() < 2e-3);
+    }
+    assert!((out[1].speed_rpm.unwrap() - 2000.0).abs() < 0.1);
+    assert!((out[6].speed_rpm.unwrap() - 2100.0).abs() < 0.1);
+    // Engine orders do not depend on speed: one design for the whole run.
+    let config = config_orders();
+    let mut core = Core::new(&config).unwrap();
+    for r in &records {
+        core.push(r, &mut out);
+    }
+    assert_eq!(core.counters().filter_redesigns, 1);
+}
+
+fn config_orders() -> Config {
+    config(&[
+        "filter.pressure.order=4",
+        "filter.pressure.cutoff_orders=90.0",
+    ])
+}
