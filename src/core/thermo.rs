@@ -291,4 +291,48 @@ mod tests {
             "{predicted} {actual}"
         );
     }
+
+    proptest::proptest! {
+        /// For any smooth motored-like trace, window start and TDC offset: a constant pressure
+        /// offset changes neither IMEP, a gain scales both, and a small TDC shift moves IMEPn
+        /// by the reported sensitivity times the shift.
+        #[test]
+        fn imep_properties(
+            peak in 10.0f64..150.0,
+            width in 10.0f64..60.0,
+            lead in -3.0f64..3.0,
+            offset in -5.0f64..5.0,
+            gain in 0.5f64..2.0,
+            start in -361.0f64..-359.0,
+            tdc in -2.0f64..2.0,
+            delta in -0.05f64..0.05,
+        ) {
+            let g = geometry();
+            let p: Vec<f64> = (0..1441)
+                .map(|j| {
+                    let a = start + j as f64 * 0.5 + tdc;
+                    let a = (a + 360.0).rem_euclid(720.0) - 360.0;
+                    1.0 + peak * (-((a - lead) / width).powi(2)).exp()
+                })
+                .collect();
+            let vol = table(&g, start + tdc, 0.5);
+            let base = indicated(&p, &vol, &g, &windows());
+            let shifted: Vec<f64> = p.iter().map(|x| x + offset).collect();
+            let o = indicated(&shifted, &vol, &g, &windows());
+            proptest::prop_assert!((o.imep_net_bar - base.imep_net_bar).abs() < 1e-9);
+            proptest::prop_assert!((o.imep_gross_bar - base.imep_gross_bar).abs() < 1e-9);
+            let scaled: Vec<f64> = p.iter().map(|x| x * gain).collect();
+            let s = indicated(&scaled, &vol, &g, &windows());
+            proptest::prop_assert!((s.imep_net_bar - gain * base.imep_net_bar).abs() < 1e-9);
+            proptest::prop_assert!((s.imep_gross_bar - gain * base.imep_gross_bar).abs() < 1e-9);
+            let moved = indicated(&p, &table(&g, start + tdc + delta, 0.5), &g, &windows());
+            let predicted = base.sensitivity_bar_per_deg * delta;
+            let actual = moved.imep_net_bar - base.imep_net_bar;
+            // Second order in the shift: |error| <= C delta^2.
+            proptest::prop_assert!(
+                (predicted - actual).abs() <= 5e-5 * delta * delta * peak + 1e-12,
+                "{} {}", predicted, actual
+            );
+        }
+    }
 }
