@@ -262,6 +262,9 @@ fn analyze(
         .map(|c| c.data.len() * traces.angles_deg.len())
         .sum();
     eprint!("{}: {}", path.display(), console::summary(&results));
+    if let Some(line) = console::counters_line(&core.counters()) {
+        eprintln!("  {line}");
+    }
     eprintln!(
         "  {} samples in {:.1} ms",
         samples,
@@ -426,5 +429,8 @@ fn demo(config: &Config, duration_s: Option<f64>, fast: bool) -> Result<(), Fail
     core.finish(&mut all);
     io::stdout().flush().map_err(runtime)?;
     eprint!("\nfrictiond demo summary: {}", console::summary(&all));
+    if let Some(line) = console::counters_line(&core.counters()) {
+        eprintln!("  {line}");
+    }
     Ok(())
 }

@@ -120,3 +120,28 @@ pub fn summary(results: &[CycleResult]) -> String {
     }
     s
 }
+
+/// The core's input problems in one line, or `None` when there were none.
+pub fn counters_line(c: &crate::core::Counters) -> Option<String> {
+    let a = &c.angle;
+    let parts: Vec<String> = [
+        (a.unsynced_edges, "encoder edges before sync"),
+        (
+            a.faulty_revolutions,
+            "revolutions with missing or extra edges",
+        ),
+        (a.sequence_gaps, "sequence gaps"),
+        (a.malformed_blocks, "malformed blocks dropped"),
+        (a.late_samples, "late samples dropped"),
+        (a.dropouts, "revolutions with a sensor dropout"),
+        (
+            c.scalars_unknown_channel,
+            "scalar samples of unknown channels",
+        ),
+    ]
+    .iter()
+    .filter(|(n, _)| *n > 0)
+    .map(|(n, what)| format!("{n} {what}"))
+    .collect();
+    (!parts.is_empty()).then(|| format!("input: {}", parts.join(", ")))
+}
