@@ -9,6 +9,20 @@ fn num(x: Option<f64>, decimals: usize) -> String {
     }
 }
 
+/// The flags by their JSON names, comma-separated.
+pub fn flag_names(flags: &[crate::result::Flag]) -> String {
+    let names: Vec<String> = flags
+        .iter()
+        .map(|f| {
+            serde_json::to_value(f)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default()
+        })
+        .collect();
+    names.join(",")
+}
+
 /// One line: cycle, speed, IMEPn, BMEP, FMEP +/- 95 % CI, friction torque, validity.
 pub fn cycle_line(r: &CycleResult) -> String {
     let (fmep_mean, ci, tf_mean, tf_ci, u) = match &r.stats {
@@ -24,20 +38,10 @@ pub fn cycle_line(r: &CycleResult) -> String {
     let flags = if r.flags.is_empty() {
         "valid".to_string()
     } else {
-        let names: Vec<String> = r
-            .flags
-            .iter()
-            .map(|f| {
-                serde_json::to_value(f)
-                    .ok()
-                    .and_then(|v| v.as_str().map(str::to_owned))
-                    .unwrap_or_default()
-            })
-            .collect();
         format!(
             "{}: {}",
             if r.valid { "valid" } else { "INVALID" },
-            names.join(",")
+            flag_names(&r.flags)
         )
     };
     format!(
@@ -113,7 +117,7 @@ pub fn summary(results: &[CycleResult]) -> String {
         .iter()
         .filter(|r| !r.valid)
         .take(10)
-        .map(|r| format!("{} ({:?})", r.cycle, r.flags))
+        .map(|r| format!("{} ({})", r.cycle, flag_names(&r.flags)))
         .collect();
     if !invalid.is_empty() {
         s += &format!("  invalid cycles: {}\n", invalid.join(", "));
