@@ -577,7 +577,7 @@ impl AngleDomain {
                 let dst = &mut stream.values[c];
                 // Pad a channel that started late so all buffers stay aligned.
                 dst.resize(start, f64::NAN);
-                if !faulty && src.len() >= slots && present.range(..slots).all(|&p| p) {
+                if !faulty && src.len() >= slots && all_present(present, slots) {
                     // Edge for edge, every sample present: a plain copy.
                     dst.extend(src.range(..slots));
                     continue;
@@ -621,4 +621,11 @@ impl AngleDomain {
         self.next_rev_deg = self.next_rev_deg.map(|a| a + 360.0);
         self.pop_front_edges(end);
     }
+}
+
+/// Whether the first `n` pending samples all arrived (a slice scan, not a deque walk).
+fn all_present(present: &VecDeque<bool>, n: usize) -> bool {
+    let (a, b) = present.as_slices();
+    let in_a = n.min(a.len());
+    !a[..in_a].contains(&false) && !b[..(n - in_a).min(b.len())].contains(&false)
 }

@@ -45,13 +45,8 @@ pub fn indicated(
     let v = &vol.v_m3;
     let dv = &vol.dv_m3_per_deg;
     let n = p_bar.len();
-    let mut work = 0.0;
-    let mut dwork = 0.0;
-    for j in 0..n - 1 {
-        let pm = 0.5 * (p_bar[j] + p_bar[j + 1]);
-        work += pm * (v[j + 1] - v[j]);
-        dwork += pm * (dv[j + 1] - dv[j]);
-    }
+    let work = trapezoid(p_bar, v);
+    let dwork = trapezoid(p_bar, dv);
     let imep_net = work / vd;
     let imep_gross = gross_work(p_bar, vol, geometry) / vd;
 
@@ -145,11 +140,30 @@ fn work_between(p: &[f64], vol: &VolumeTable, geometry: &Geometry, lo: f64, hi: 
         // Both ends fall between the same two samples.
         return 0.5 * (interp(xlo) + interp(xhi)) * (v_hi - v_lo);
     }
-    let mut w = 0.5 * (interp(xlo) + p[jlo]) * (v[jlo] - v_lo);
-    for j in jlo..jhi {
-        w += 0.5 * (p[j] + p[j + 1]) * (v[j + 1] - v[j]);
+    0.5 * (interp(xlo) + p[jlo]) * (v[jlo] - v_lo)
+        + trapezoid(&p[jlo..=jhi], &v[jlo..=jhi])
+        + 0.5 * (p[jhi] + interp(xhi)) * (v_hi - v[jhi])
+}
+
+/// `sum 0.5 (p_j + p_j+1) (x_j+1 - x_j)` over two slices of equal length.
+///
+/// Four partial sums break the dependency chain of one long sum so that the processor can
+/// overlap the additions; the result is deterministic (the same order every time).
+#[inline]
+fn trapezoid(p: &[f64], x: &[f64]) -> f64 {
+    let m = p.len().min(x.len()).saturating_sub(1);
+    let (p0, p1, x0, x1) = (&p[..m], &p[1..=m], &x[..m], &x[1..=m]);
+    let mut acc = [0.0f64; 4];
+    let whole = m / 4 * 4;
+    for j in (0..whole).step_by(4) {
+        for l in 0..4 {
+            acc[l] += (p0[j + l] + p1[j + l]) * (x1[j + l] - x0[j + l]);
+        }
     }
-    w + 0.5 * (p[jhi] + interp(xhi)) * (v_hi - v[jhi])
+    for j in whole..m {
+        acc[0] += (p0[j] + p1[j]) * (x1[j] - x0[j]);
+    }
+    0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
 }
 
 /// Polytropic exponent n of p V^n = const by a least-squares fit of ln p over ln V.
