@@ -71,11 +71,11 @@ fn main() {
             &["tdc.method=\"loss_angle\""],
         ),
         (
-            "  (Butterworth cutoff 2 kHz: longer look-ahead)",
+            "  (the Butterworth line with a 2 kHz cutoff: longer look-ahead)",
             &["filter.pressure.cutoff_hz=2000.0"],
         ),
         (
-            "  (TDC model fit every cycle instead of loss angle)",
+            "  (everything on, with the TDC model fit on every cycle instead of the loss angle)",
             &["tdc.method=\"model_fit\""],
         ),
     ];
