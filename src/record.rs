@@ -66,10 +66,55 @@ pub struct ScalarSample {
     pub value: f64,
 }
 
+/// Flag bits of a CAN frame.
+pub mod can_flag {
+    /// 29-bit extended identifier.
+    pub const EXTENDED: u8 = 1;
+    /// Remote transmission request.
+    pub const RTR: u8 = 2;
+    /// An error frame (the id carries the error class).
+    pub const ERROR: u8 = 4;
+    /// A CAN FD frame.
+    pub const FD: u8 = 8;
+    /// CAN FD bit rate switch.
+    pub const BRS: u8 = 16;
+    /// CAN FD error state indicator.
+    pub const ESI: u8 = 32;
+}
+
+/// One CAN or CAN FD frame exactly as it arrived.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CanFrame {
+    /// Interface name (`can0`, `vcan0`).
+    pub interface: String,
+    /// Identifier without flag bits.
+    pub id: u32,
+    /// [`can_flag`] bits.
+    pub flags: u8,
+    /// 0 to 8 bytes (classic) or up to 64 (FD).
+    pub data: Vec<u8>,
+    /// Kernel receive timestamp (ns, the sources' clock).
+    pub t_ns: i64,
+    /// Hardware timestamp of the adapter, where it has one (ns).
+    pub hw_t_ns: Option<i64>,
+}
+
+/// Something an operator or the automation did: "operating point marked", a note.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OperatorEvent {
+    pub t_ns: i64,
+    /// A short machine-readable kind, e.g. `mark`, `note`, `recording_started`.
+    pub kind: String,
+    /// Free text.
+    pub text: String,
+}
+
 /// One raw record.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Record {
     Encoder(EncoderBlock),
     Samples(SampleBlock),
     Scalar(ScalarSample),
+    Can(CanFrame),
+    Event(OperatorEvent),
 }

@@ -51,6 +51,8 @@ pub struct Counters {
     pub cycles: u64,
     pub invalid_cycles: u64,
     pub scalars_unknown_channel: u64,
+    /// Raw CAN frames seen (not decoded by the core).
+    pub can_frames: u64,
     pub filter_redesigns: u64,
     pub angle: angle::AngleCounters,
 }
@@ -275,6 +277,13 @@ impl Core {
                 self.push_scalar(s);
                 return;
             }
+            // CAN signals reach the core decoded, as scalars (DBC decoding sits in the source);
+            // raw frames and operator events are for the log.
+            Record::Can(_) => {
+                self.counters.can_frames += 1;
+                return;
+            }
+            Record::Event(_) => return,
         }
         if self.angle.advance(false) {
             self.emit_ready(out, false);
