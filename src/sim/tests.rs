@@ -163,6 +163,9 @@ fn record_layout_marks_and_channels() {
                 seq += 1;
             }
             Record::Scalar(sc) => assert!(sc.channel == 6 || sc.channel == 7),
+            Record::Can(_) | Record::Event(_) => {
+                panic!("the simulator emits no CAN frames or events yet")
+            }
         }
     }
     // Temperatures at 10 Hz name their truth.

@@ -1,4 +1,5 @@
 //! Sources: where raw records come from.
 
+pub mod candump;
 pub mod csv;
 pub mod traces;
