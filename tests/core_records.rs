@@ -535,7 +535,7 @@ fn a_cutoff_in_hz_is_redesigned_when_the_speed_moves() {
         match r {
             Record::Encoder(b) => b.t_ns.iter_mut().for_each(|t| *t = speed_up(*t)),
             Record::Scalar(s) => s.t_ns = speed_up(s.t_ns),
-            Record::Samples(_) => {}
+            Record::Samples(_) | Record::Can(_) | Record::Event(_) => {}
         }
     }
     let config = config(&[
