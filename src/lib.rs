@@ -26,6 +26,7 @@ pub mod config;
 pub mod core;
 pub mod record;
 pub mod result;
+pub mod sequencer;
 pub mod sim;
 pub mod sinks;
 pub mod sources;
