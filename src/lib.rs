@@ -25,6 +25,7 @@
 pub mod config;
 pub mod core;
 pub mod record;
+pub mod recording;
 pub mod result;
 pub mod sim;
 pub mod sinks;

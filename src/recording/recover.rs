@@ -1,0 +1,90 @@
+//! Recovery of a broken recording: everything that can be read from it (see
+//! [`super::reader`]: the complete chunks before a truncation, every chunk but the corrupt
+//! ones) is written into a new, finished file with a summary section and indexes.
+//!
+//! Messages are copied as stored (payload, `sequence`, `log_time`, `publish_time`), in file
+//! order, together with the metadata records and attachments.
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use super::codec;
+use super::reader::{RawItem, RawReader, ReadError};
+use super::writer::{McapFile, Metadata, RecorderOptions, RecordingError};
+
+/// What [`recover`] found and wrote.
+#[derive(Debug, Default)]
+pub struct RecoverReport {
+    pub output: PathBuf,
+    /// Messages copied.
+    pub messages: u64,
+    pub metadata_records: u64,
+    pub attachments: u64,
+    /// Messages on topics that are not a recording's (not copied).
+    pub skipped_unknown_topic: u64,
+    /// What could not be read from the input (truncation, corrupt chunks, ...).
+    pub read_errors: Vec<ReadError>,
+    /// Size of the recovered file (bytes).
+    pub bytes: u64,
+}
+
+/// Why recovery failed: only the output can make it fail; a broken input is what it is for.
+#[derive(Debug, Error)]
+pub enum RecoverError {
+    #[error("{input}: cannot be read: {source}")]
+    Input {
+        input: PathBuf,
+        #[source]
+        source: ReadError,
+    },
+    #[error("writing the recovered file: {0}")]
+    Output(#[from] RecordingError),
+}
+
+/// Writes to `output` (which must not exist) a complete, indexed MCAP file of everything that
+/// can be read from `input`.
+pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverError> {
+    // An input that cannot even be opened leaves nothing to recover.
+    if let Err(source) = std::fs::File::open(input) {
+        return Err(RecoverError::Input {
+            input: input.to_owned(),
+            source: ReadError::Open {
+                path: input.to_owned(),
+                source,
+            },
+        });
+    }
+    let mut out = McapFile::create(output, &RecorderOptions::default(), &Metadata::default())?;
+    let mut report = RecoverReport {
+        output: output.to_owned(),
+        ..RecoverReport::default()
+    };
+    for item in RawReader::new([input]) {
+        match item {
+            Ok(RawItem::Message(m)) => match codec::topic_index(&m.topic) {
+                Some(index) => {
+                    out.write(index, m.sequence, m.log_time, m.publish_time, &m.data)?;
+                    report.messages += 1;
+                }
+                None => report.skipped_unknown_topic += 1,
+            },
+            Ok(RawItem::Metadata { name, entries }) => {
+                out.write_metadata(&name, &entries)?;
+                report.metadata_records += 1;
+            }
+            Ok(RawItem::Attachment {
+                name,
+                media_type,
+                log_time,
+                data,
+            }) => {
+                out.attach(log_time, &name, &media_type, &data)?;
+                report.attachments += 1;
+            }
+            Err(e) => report.read_errors.push(e),
+        }
+    }
+    report.bytes = out.finish()?.bytes;
+    Ok(report)
+}

@@ -1,0 +1,614 @@
+//! The [`Recorder`]: writes raw records and per-cycle results to a series of MCAP files.
+//!
+//! Files are `DIR/PREFIX-0001.mcap`, `DIR/PREFIX-0002.mcap`, ... Each one is self-contained:
+//! its own header, schemas, channels, metadata records and attachments, and, once finished,
+//! a summary section with chunk and message indexes. A record goes to exactly one file, in
+//! the order of the calls, so the files concatenated in name order are the whole recording.
+//!
+//! Chunks are zstd-compressed and buffered in memory until they are closed (the `mcap`
+//! writer's non-seeking mode), so a file on disk only ever holds whole chunks plus, at worst,
+//! the start of one being written. A chunk is closed when it reaches
+//! [`RecorderOptions::chunk_size_bytes`] uncompressed, on [`Recorder::flush`], and before a
+//! message whose record time is [`RecorderOptions::flush_interval_ns`] (1 s) or more past the
+//! oldest message of the open chunk. So after any write, every message at least one second
+//! of record time older than that write has reached the operating system: a killed process
+//! loses at most the last second. (A power loss can lose more: the recorder does not fsync
+//! except when a file is finished.)
+//!
+//! Record time is the record's own timestamp: the first edge of an encoder block, `t0_ns` of a
+//! time-based sample block, `t_ns` of a scalar, CAN frame or event, and `t_end_ns` of a
+//! result. An angle-clocked sample block takes the time of its first edge from the latest
+//! encoder block (exact when the block starts at that block's first edge, as the simulator's
+//! and the DAQ's blocks do; interpolated or extrapolated otherwise; the previous message's
+//! time before any encoder block). MCAP's `log_time` and `publish_time` are that time
+//! (negative times are written as 0; the payload keeps the exact value).
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{self, BufWriter, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use mcap::records::MessageHeader;
+use thiserror::Error;
+
+use super::codec::{self, TOPICS};
+use crate::config::Config;
+use crate::record::{Record, SampleClock};
+use crate::result::CycleResult;
+
+/// How a [`Recorder`] chunks, flushes and rotates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecorderOptions {
+    /// A new file is started before the next message once the current one has reached this
+    /// size (bytes). A file ends at most one compressed chunk plus its summary past it.
+    pub max_file_bytes: u64,
+    /// A new file is started before a message whose record time is this far (ns) or more past
+    /// the first message of the current file.
+    pub max_file_duration_ns: i64,
+    /// The longest stretch of record time (ns) a chunk may cover before it is closed.
+    pub flush_interval_ns: i64,
+    /// Uncompressed chunk size (bytes) at which a chunk is closed regardless of time.
+    pub chunk_size_bytes: u64,
+    /// zstd level (0 is zstd's default, 3).
+    pub zstd_level: u32,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        RecorderOptions {
+            max_file_bytes: 1 << 30,
+            max_file_duration_ns: 3600 * 1_000_000_000,
+            flush_interval_ns: 1_000_000_000,
+            chunk_size_bytes: 4 << 20,
+            zstd_level: 0,
+        }
+    }
+}
+
+/// Metadata records written at the start of every file: name → key/value map.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Metadata {
+    pub records: BTreeMap<String, BTreeMap<String, String>>,
+}
+
+impl Metadata {
+    /// The metadata of a recording made with `config`: `frictiond` (software version and
+    /// codec versions), `config` (the full effective config as TOML), `engine_geometry` and
+    /// `tdc_calibration` (each key a config key, each value its JSON text).
+    pub fn from_config(config: &Config) -> Metadata {
+        let mut m = Metadata::default();
+        m.insert(
+            "frictiond",
+            [
+                ("software_version", env!("CARGO_PKG_VERSION").to_string()),
+                ("encoder_format_version", codec::ENCODER_VERSION.to_string()),
+                ("samples_format_version", codec::SAMPLES_VERSION.to_string()),
+            ],
+        );
+        let toml_text = toml::to_string(&config.raw)
+            .unwrap_or_else(|e| format!("# the config could not be written as TOML: {e}\n"));
+        m.insert("config", [("toml", toml_text)]);
+        m.insert("engine_geometry", json_fields(&config.raw.engine));
+        let mut tdc = json_fields(&config.raw.tdc);
+        tdc.insert(
+            "offset_deg_per_cylinder".into(),
+            serde_json::to_string(&config.tdc.offset_deg).unwrap_or_default(),
+        );
+        m.records.insert("tdc_calibration".into(), tdc);
+        m
+    }
+
+    /// Adds (or replaces) one metadata record.
+    pub fn insert<K: Into<String>, V: Into<String>>(
+        &mut self,
+        name: &str,
+        entries: impl IntoIterator<Item = (K, V)>,
+    ) {
+        self.records.insert(
+            name.to_string(),
+            entries
+                .into_iter()
+                .map(|(k, v)| (k.into(), v.into()))
+                .collect(),
+        );
+    }
+}
+
+/// The fields of a serde struct as key → JSON text.
+fn json_fields<T: serde::Serialize>(value: &T) -> BTreeMap<String, String> {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::Object(map)) => {
+            map.into_iter().map(|(k, v)| (k, v.to_string())).collect()
+        }
+        Ok(other) => [("value".to_string(), other.to_string())].into(),
+        Err(e) => [("error".to_string(), e.to_string())].into(),
+    }
+}
+
+/// Why recording failed. Every variant names the file.
+#[derive(Debug, Error)]
+pub enum RecordingError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{path}: MCAP writer: {source}")]
+    Mcap {
+        path: PathBuf,
+        #[source]
+        source: mcap::McapError,
+    },
+    #[error("{dir}: more than 9999 files with prefix {prefix:?}")]
+    TooManyFiles { dir: PathBuf, prefix: String },
+    #[error("the recorder has already failed or finished; no more messages are accepted")]
+    Closed,
+}
+
+/// What a finished recording consists of.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecordingSummary {
+    /// The files in order, each with its size (bytes) and message count.
+    pub files: Vec<FileSummary>,
+    /// Messages per topic over all files.
+    pub messages_per_topic: BTreeMap<String, u64>,
+    /// Total size of all files (bytes).
+    pub bytes: u64,
+}
+
+/// One finished file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileSummary {
+    pub path: PathBuf,
+    pub bytes: u64,
+    pub messages: u64,
+}
+
+/// A `Write + Seek` over a buffered file that counts what it has written. The `mcap` writer in
+/// its non-seeking mode only asks for the stream position, which this answers from the count
+/// (without the flush a `BufWriter` would do); any real seek is refused.
+struct CountingWriter {
+    inner: BufWriter<File>,
+    written: Arc<AtomicU64>,
+}
+
+impl Write for CountingWriter {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.written.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl Seek for CountingWriter {
+    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+        match pos {
+            SeekFrom::Current(0) => Ok(self.written.load(Ordering::Relaxed)),
+            _ => Err(io::Error::new(
+                io::ErrorKind::Unsupported,
+                "the recording writer does not seek",
+            )),
+        }
+    }
+}
+
+/// One open MCAP file with the recording's schemas and channels registered.
+pub(crate) struct McapFile {
+    path: PathBuf,
+    writer: mcap::Writer<CountingWriter>,
+    written: Arc<AtomicU64>,
+    channels: [u16; TOPICS.len()],
+    pub(crate) messages: [u64; TOPICS.len()],
+}
+
+impl McapFile {
+    /// Creates `path` (never overwriting an existing file) and writes the header, schemas,
+    /// channels and `metadata`.
+    pub(crate) fn create(
+        path: &Path,
+        options: &RecorderOptions,
+        metadata: &Metadata,
+    ) -> Result<McapFile, RecordingError> {
+        let io_err = |source| RecordingError::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(io_err)?;
+        let written = Arc::new(AtomicU64::new(0));
+        let sink = CountingWriter {
+            inner: BufWriter::with_capacity(1 << 16, file),
+            written: written.clone(),
+        };
+        let mcap_err = |source| RecordingError::Mcap {
+            path: path.to_owned(),
+            source,
+        };
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(options.zstd_level)
+            // No worker threads: the recorder runs on the caller's thread only.
+            .compression_threads(0)
+            .chunk_size(Some(options.chunk_size_bytes))
+            .disable_seeking(true)
+            .profile("")
+            .library(concat!("frictiond ", env!("CARGO_PKG_VERSION")))
+            .create(sink)
+            .map_err(mcap_err)?;
+        let mut channels = [0u16; TOPICS.len()];
+        for (slot, spec) in channels.iter_mut().zip(TOPICS.iter()) {
+            let schema = writer
+                .add_schema(
+                    spec.schema_name,
+                    spec.schema_encoding,
+                    spec.schema_data.as_bytes(),
+                )
+                .map_err(mcap_err)?;
+            *slot = writer
+                .add_channel(schema, spec.topic, spec.message_encoding, &BTreeMap::new())
+                .map_err(mcap_err)?;
+        }
+        // The schemas and channels get a chunk of their own, closed before anything else.
+        writer.flush().map_err(mcap_err)?;
+        for (name, entries) in &metadata.records {
+            writer
+                .write_metadata(&mcap::records::Metadata {
+                    name: name.clone(),
+                    metadata: entries.clone(),
+                })
+                .map_err(mcap_err)?;
+        }
+        Ok(McapFile {
+            path: path.to_owned(),
+            writer,
+            written,
+            channels,
+            messages: [0; TOPICS.len()],
+        })
+    }
+
+    fn mcap_err(&self, source: mcap::McapError) -> RecordingError {
+        RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Bytes handed to the operating system or the file buffer so far.
+    pub(crate) fn bytes(&self) -> u64 {
+        self.written.load(Ordering::Relaxed)
+    }
+
+    pub(crate) fn message_count(&self) -> u64 {
+        self.messages.iter().sum()
+    }
+
+    /// Writes one message on topic number `topic` (an index into [`TOPICS`]).
+    pub(crate) fn write(
+        &mut self,
+        topic: usize,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
+        let header = MessageHeader {
+            channel_id: self.channels[topic],
+            sequence,
+            log_time,
+            publish_time,
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.mcap_err(e))?;
+        self.messages[topic] += 1;
+        Ok(())
+    }
+
+    pub(crate) fn attach(
+        &mut self,
+        log_time: u64,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
+        self.writer
+            .attach(&mcap::Attachment {
+                log_time,
+                create_time: log_time,
+                name: name.to_string(),
+                media_type: media_type.to_string(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+            .map_err(|e| self.mcap_err(e))
+    }
+
+    pub(crate) fn write_metadata(
+        &mut self,
+        name: &str,
+        entries: &BTreeMap<String, String>,
+    ) -> Result<(), RecordingError> {
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata: entries.clone(),
+            })
+            .map_err(|e| self.mcap_err(e))
+    }
+
+    /// Closes the open chunk and hands everything to the operating system.
+    pub(crate) fn flush(&mut self) -> Result<(), RecordingError> {
+        self.writer.flush().map_err(|e| self.mcap_err(e))
+    }
+
+    /// Writes the summary and footer, flushes and syncs the file; returns its summary.
+    pub(crate) fn finish(mut self) -> Result<FileSummary, RecordingError> {
+        self.writer.finish().map_err(|e| self.mcap_err(e))?;
+        let messages = self.message_count();
+        let path = self.path.clone();
+        let sink = self.writer.into_inner();
+        let file = sink.inner.into_inner().map_err(|e| RecordingError::Io {
+            path: path.clone(),
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| RecordingError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        Ok(FileSummary {
+            path,
+            bytes: sink.written.load(Ordering::Relaxed),
+            messages,
+        })
+    }
+}
+
+/// Maps encoder edge numbers to times from the latest encoder block.
+#[derive(Debug, Clone, Copy, Default)]
+struct EdgeClock {
+    /// First and last edge of the latest non-empty block with their times.
+    span: Option<(u64, i64, u64, i64)>,
+}
+
+impl EdgeClock {
+    fn time_of(&self, edge: u64) -> Option<i64> {
+        let (e0, t0, e1, t1) = self.span?;
+        if e1 == e0 {
+            return Some(t0);
+        }
+        let t = t0 as i128
+            + (edge as i128 - e0 as i128) * (t1 as i128 - t0 as i128) / (e1 as i128 - e0 as i128);
+        Some(t.clamp(i64::MIN as i128, i64::MAX as i128) as i64)
+    }
+}
+
+/// Writes a recording: raw records in sequencer order, results, attachments.
+pub struct Recorder {
+    dir: PathBuf,
+    prefix: String,
+    options: RecorderOptions,
+    metadata: Metadata,
+    attachments: Vec<(String, String, Vec<u8>)>,
+    file: Option<McapFile>,
+    file_index: u32,
+    done: Vec<FileSummary>,
+    messages_per_topic: [u64; TOPICS.len()],
+    /// Record time of the first message of the current file.
+    file_first_ns: Option<i64>,
+    /// Oldest record time in the open chunk.
+    chunk_min_ns: Option<i64>,
+    last_ns: i64,
+    edges: EdgeClock,
+    buf: Vec<u8>,
+}
+
+fn log_time(t_ns: i64) -> u64 {
+    t_ns.max(0) as u64
+}
+
+impl Recorder {
+    /// Starts a recording in `dir` (created if missing) with its first file
+    /// `PREFIX-0001.mcap`, or the first number not yet taken.
+    pub fn create(
+        dir: &Path,
+        prefix: &str,
+        options: &RecorderOptions,
+        metadata: &Metadata,
+    ) -> Result<Recorder, RecordingError> {
+        std::fs::create_dir_all(dir).map_err(|source| RecordingError::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
+        let mut r = Recorder {
+            dir: dir.to_owned(),
+            prefix: prefix.to_string(),
+            options: options.clone(),
+            metadata: metadata.clone(),
+            attachments: Vec::new(),
+            file: None,
+            file_index: 0,
+            done: Vec::new(),
+            messages_per_topic: [0; TOPICS.len()],
+            file_first_ns: None,
+            chunk_min_ns: None,
+            last_ns: 0,
+            edges: EdgeClock::default(),
+            buf: Vec::new(),
+        };
+        r.open_next()?;
+        Ok(r)
+    }
+
+    /// The path of the file being written.
+    pub fn current_path(&self) -> Option<&Path> {
+        self.file.as_ref().map(|f| f.path.as_path())
+    }
+
+    /// The paths of the finished files so far.
+    pub fn finished_files(&self) -> impl Iterator<Item = &Path> {
+        self.done.iter().map(|f| f.path.as_path())
+    }
+
+    fn open_next(&mut self) -> Result<(), RecordingError> {
+        loop {
+            self.file_index += 1;
+            if self.file_index > 9999 {
+                return Err(RecordingError::TooManyFiles {
+                    dir: self.dir.clone(),
+                    prefix: self.prefix.clone(),
+                });
+            }
+            let path = self
+                .dir
+                .join(format!("{}-{:04}.mcap", self.prefix, self.file_index));
+            if path.exists() {
+                continue;
+            }
+            let mut metadata = self.metadata.clone();
+            metadata.insert(
+                "recording_file",
+                [
+                    ("prefix", self.prefix.clone()),
+                    ("file_index", self.file_index.to_string()),
+                ],
+            );
+            let mut file = McapFile::create(&path, &self.options, &metadata)?;
+            for (name, media_type, data) in &self.attachments {
+                file.attach(log_time(self.last_ns), name, media_type, data)?;
+            }
+            self.file = Some(file);
+            self.file_first_ns = None;
+            self.chunk_min_ns = None;
+            return Ok(());
+        }
+    }
+
+    /// Finishes the current file and starts the next one.
+    pub fn rotate(&mut self) -> Result<(), RecordingError> {
+        if let Some(file) = self.file.take() {
+            self.done.push(file.finish()?);
+        }
+        self.open_next()
+    }
+
+    /// Rotates and flushes as the options say before a message of record time `t_ns`.
+    fn before_write(&mut self, t_ns: i64) -> Result<&mut McapFile, RecordingError> {
+        let file = self.file.as_ref().ok_or(RecordingError::Closed)?;
+        let too_big = file.bytes() >= self.options.max_file_bytes;
+        let too_long = self
+            .file_first_ns
+            .is_some_and(|t0| t_ns.saturating_sub(t0) >= self.options.max_file_duration_ns);
+        if file.message_count() > 0 && (too_big || too_long) {
+            self.rotate()?;
+        } else if self
+            .chunk_min_ns
+            .is_some_and(|t0| t_ns.saturating_sub(t0) >= self.options.flush_interval_ns)
+        {
+            self.flush()?;
+        }
+        self.file_first_ns.get_or_insert(t_ns);
+        self.chunk_min_ns = Some(self.chunk_min_ns.map_or(t_ns, |t| t.min(t_ns)));
+        self.last_ns = t_ns;
+        self.file.as_mut().ok_or(RecordingError::Closed)
+    }
+
+    /// Writes one raw record with its sequence number.
+    pub fn write_raw(&mut self, seq: u64, record: &Record) -> Result<(), RecordingError> {
+        let t_ns = match record {
+            Record::Samples(b) => match b.clock {
+                SampleClock::Angle { first_edge } => self.edges.time_of(first_edge),
+                SampleClock::Time { t0_ns, .. } => Some(t0_ns),
+            },
+            other => codec::record_time_ns(other),
+        }
+        .unwrap_or(self.last_ns);
+        if let Record::Encoder(b) = record {
+            if let (Some(&t0), Some(&t1)) = (b.t_ns.first(), b.t_ns.last()) {
+                let last = b.first_edge.saturating_add(b.t_ns.len() as u64 - 1);
+                self.edges.span = Some((b.first_edge, t0, last, t1));
+            }
+        }
+        let mut buf = std::mem::take(&mut self.buf);
+        codec::encode_into(seq, record, &mut buf);
+        let index = codec::topic_index_of(record);
+        let result = self.write_message(index, seq as u32, t_ns, &buf);
+        self.buf = buf;
+        result
+    }
+
+    /// Writes one per-cycle result (record time `t_end_ns`).
+    pub fn write_result(&mut self, result: &CycleResult) -> Result<(), RecordingError> {
+        let data = codec::encode_result(result);
+        self.write_message(
+            codec::CYCLE_INDEX,
+            result.cycle as u32,
+            result.t_end_ns,
+            &data,
+        )
+    }
+
+    fn write_message(
+        &mut self,
+        index: usize,
+        sequence: u32,
+        t_ns: i64,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
+        let file = self.before_write(t_ns)?;
+        let t = log_time(t_ns);
+        file.write(index, sequence, t, t, data)?;
+        self.messages_per_topic[index] += 1;
+        Ok(())
+    }
+
+    /// Attaches a file (the config file, a DBC file) to the current file and to every later
+    /// file of the recording, so each file stays self-contained.
+    pub fn attach(
+        &mut self,
+        name: &str,
+        media_type: &str,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
+        let t = log_time(self.last_ns);
+        self.file
+            .as_mut()
+            .ok_or(RecordingError::Closed)?
+            .attach(t, name, media_type, data)?;
+        self.attachments
+            .push((name.to_string(), media_type.to_string(), data.to_vec()));
+        Ok(())
+    }
+
+    /// Closes the open chunk and hands everything written so far to the operating system.
+    pub fn flush(&mut self) -> Result<(), RecordingError> {
+        self.file.as_mut().ok_or(RecordingError::Closed)?.flush()?;
+        self.chunk_min_ns = None;
+        Ok(())
+    }
+
+    /// Finishes the last file (summary, indexes, footer) and reports the whole recording.
+    pub fn finish(mut self) -> Result<RecordingSummary, RecordingError> {
+        if let Some(file) = self.file.take() {
+            self.done.push(file.finish()?);
+        }
+        let files = std::mem::take(&mut self.done);
+        Ok(RecordingSummary {
+            bytes: files.iter().map(|f| f.bytes).sum(),
+            messages_per_topic: TOPICS
+                .iter()
+                .zip(self.messages_per_topic)
+                .map(|(t, n)| (t.topic.to_string(), n))
+                .collect(),
+            files,
+        })
+    }
+}
