@@ -525,13 +525,13 @@ pub fn decode_result(bytes: &[u8]) -> Result<CycleResult, CodecError> {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Decoded {
     Raw { seq: u64, record: Record },
-    Result(CycleResult),
+    Result(Box<CycleResult>),
 }
 
 /// Decodes the payload of a message on any of the recording's topics.
 pub fn decode_message(topic: &str, bytes: &[u8]) -> Result<Decoded, CodecError> {
     if topic == TOPIC_CYCLE {
-        return decode_result(bytes).map(Decoded::Result);
+        return decode_result(bytes).map(|r| Decoded::Result(Box::new(r)));
     }
     decode(topic, bytes).map(|(seq, record)| Decoded::Raw { seq, record })
 }
@@ -976,7 +976,7 @@ mod tests {
         let bytes = encode_result(&r);
         assert_eq!(
             decode_message(TOPIC_CYCLE, &bytes).unwrap(),
-            Decoded::Result(r)
+            Decoded::Result(Box::new(r))
         );
     }
 

@@ -42,8 +42,8 @@ const READ_PIECE: usize = 1 << 20;
 pub enum Item {
     /// A raw record with its sequence number.
     Raw { seq: u64, record: Record },
-    /// A per-cycle result.
-    Result(CycleResult),
+    /// A per-cycle result (boxed: it is much larger than a raw record's item).
+    Result(Box<CycleResult>),
     /// A metadata record (`config`, `engine_geometry`, ...; see `writer::Metadata`).
     Metadata {
         name: String,
@@ -154,6 +154,8 @@ struct OpenFile {
     file: File,
     reader: LinearReader,
     state: FileState,
+    /// The file has ended (cleanly or not); what it queued is still handed out.
+    ended: bool,
 }
 
 /// Reads the messages, metadata and attachments of files in order, undecoded.
@@ -195,6 +197,7 @@ impl Iterator for RawReader {
                                 after_data_end: false,
                                 out: VecDeque::new(),
                             },
+                            ended: false,
                         });
                         continue;
                     }
@@ -204,11 +207,11 @@ impl Iterator for RawReader {
             if let Some(item) = open.state.out.pop_front() {
                 return Some(item);
             }
-            if !step(open) {
-                // The file is done once what it queued has been handed out.
-                if open.state.out.is_empty() {
-                    self.current = None;
-                }
+            if open.ended {
+                // The file is done and what it queued has been handed out.
+                self.current = None;
+            } else if !step(open) {
+                open.ended = true;
             }
         }
     }

@@ -32,11 +32,11 @@ pub struct RecoverReport {
 /// Why recovery failed: only the output can make it fail; a broken input is what it is for.
 #[derive(Debug, Error)]
 pub enum RecoverError {
-    #[error("{input}: cannot be read: {source}")]
+    #[error("{input}: cannot be opened: {source}")]
     Input {
         input: PathBuf,
         #[source]
-        source: ReadError,
+        source: std::io::Error,
     },
     #[error("writing the recovered file: {0}")]
     Output(#[from] RecordingError),
@@ -49,10 +49,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
     if let Err(source) = std::fs::File::open(input) {
         return Err(RecoverError::Input {
             input: input.to_owned(),
-            source: ReadError::Open {
-                path: input.to_owned(),
-                source,
-            },
+            source,
         });
     }
     let mut out = McapFile::create(output, &RecorderOptions::default(), &Metadata::default())?;
