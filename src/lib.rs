@@ -24,8 +24,10 @@
 
 pub mod config;
 pub mod core;
+pub mod live;
 pub mod record;
 pub mod recording;
+pub mod replay;
 pub mod result;
 pub mod sequencer;
 pub mod sim;

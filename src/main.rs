@@ -2,7 +2,7 @@
 //!
 //! Exit codes: 0 success, 1 runtime failure, 2 bad invocation or invalid config/input.
 
-use std::io::{self, Write};
+use std::io::{self, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,7 +14,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use frictiond::config::{Config, TdcMethod};
 use frictiond::core::Core;
+use frictiond::live;
 use frictiond::record::Record;
+use frictiond::recording::writer::{Metadata, Recorder};
 use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
 use frictiond::sinks::{console, jsonl::JsonlSink};
@@ -71,6 +73,12 @@ enum Command {
         /// Run as fast as possible instead of at real time.
         #[arg(long)]
         fast: bool,
+        /// Record raw records and results into MCAP files in this folder.
+        #[arg(long, default_value = "recordings")]
+        record_dir: PathBuf,
+        /// Do not record.
+        #[arg(long)]
+        no_record: bool,
     },
     /// Checks a config and prints every problem with its key path; exit 0 when valid.
     Validate {
@@ -96,6 +104,54 @@ enum Command {
         /// Where the JSON Lines results go: a file, or `-` for stdout (the default).
         #[arg(long, default_value = "-")]
         results: String,
+    },
+    /// Re-processes recordings through the same core (several files: one campaign, in order).
+    Replay {
+        /// The recordings (MCAP).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Process with this config (the same rig) instead of the recording's own.
+        #[arg(long, short)]
+        config: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Where the JSON Lines results go: a file, or `-` for stdout.
+        #[arg(long)]
+        results: Option<String>,
+        /// Write the raw records and the new results into a new recording.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Pace at this multiple of the recorded speed (1.0 = as recorded); default: as fast
+        /// as possible.
+        #[arg(long)]
+        rate: Option<f64>,
+    },
+    /// Converts CSV traces or a candump log into an MCAP recording.
+    Import {
+        /// The config of the rig (for CSV: geometry, channels; written into the recording).
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        /// CSV traces (wide or long).
+        #[arg(long, conflicts_with = "candump")]
+        csv: Option<PathBuf>,
+        /// A `candump -l` log.
+        #[arg(long)]
+        candump: Option<PathBuf>,
+        #[arg(long, value_enum)]
+        layout: Option<LayoutArg>,
+        #[arg(long)]
+        speed_rpm: Option<f64>,
+        #[arg(long)]
+        torque_nm: Option<f64>,
+        /// The recording to write.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
+    /// Writes a readable, indexed file of everything recoverable from a damaged recording.
+    Recover {
+        input: PathBuf,
+        #[arg(long, short)]
+        out: PathBuf,
     },
     /// Determines the TDC offset of every cylinder from motored cycles and prints the config
     /// lines to use.
@@ -156,6 +212,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             sets,
             duration_s,
             fast,
+            record_dir,
+            no_record,
         } => {
             let config = match config {
                 Some(path) => Config::load(&path, &sets).map_err(usage)?,
@@ -164,7 +222,45 @@ fn run(cli: Cli) -> Result<(), Failure> {
                         .map_err(usage)?
                 }
             };
-            demo(&config, duration_s, fast)
+            let record = (!no_record).then_some(record_dir);
+            demo(&config, duration_s, fast, record)
+        }
+        Command::Replay {
+            files,
+            config,
+            sets,
+            results,
+            out,
+            rate,
+        } => replay(
+            &files,
+            config.as_deref(),
+            &sets,
+            results.as_deref(),
+            out,
+            rate,
+        ),
+        Command::Import {
+            cfg,
+            csv,
+            candump,
+            layout,
+            speed_rpm,
+            torque_nm,
+            out,
+        } => import(
+            &cfg,
+            csv.as_deref(),
+            candump.as_deref(),
+            layout,
+            speed_rpm,
+            torque_nm,
+            &out,
+        ),
+        Command::Recover { input, out } => {
+            let report = frictiond::recording::recover::recover(&input, &out).map_err(runtime)?;
+            eprintln!("{}: {report:?}", out.display());
+            Ok(())
         }
         Command::Validate { cfg } => {
             let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
@@ -375,7 +471,12 @@ fn calibrate_tdc(
     Ok(())
 }
 
-fn demo(config: &Config, duration_s: Option<f64>, fast: bool) -> Result<(), Failure> {
+fn demo(
+    config: &Config,
+    duration_s: Option<f64>,
+    fast: bool,
+    record_dir: Option<PathBuf>,
+) -> Result<(), Failure> {
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -383,54 +484,202 @@ fn demo(config: &Config, duration_s: Option<f64>, fast: bool) -> Result<(), Fail
             .context("cannot install the Ctrl-C handler")
             .map_err(runtime)?;
     }
-    let mut sim = Simulator::new(config).map_err(usage)?;
-    let mut core = Core::new(config).map_err(usage)?;
+    let record = record_dir.map(|dir| live::RecordTo {
+        dir,
+        prefix: "demo".into(),
+        options: Default::default(),
+        queue_capacity: 4096,
+    });
     eprintln!(
-        "frictiond demo: simulated {}-cylinder rig, {:.3} l, in-process (shared memory and CAN come with the live daemon); Ctrl-C ends with a summary",
+        "frictiond demo: simulated {}-cylinder rig, {:.3} l, in process (shared memory and CAN come with the live daemon); {}; Ctrl-C ends with a summary",
         config.engine.cylinders,
-        config.engine.displacement_total_m3() * 1e3
+        config.engine.displacement_total_m3() * 1e3,
+        match &record {
+            Some(r) => format!("recording into {}/", r.dir.display()),
+            None => "not recording".into(),
+        }
     );
-    let wall0 = Instant::now();
-    let mut last_print = Instant::now() - Duration::from_secs(2);
-    let mut records: Vec<Record> = Vec::new();
-    let mut out = Vec::new();
+    let options = live::LiveOptions {
+        realtime: !fast,
+        duration_s,
+        record,
+    };
     let mut all: Vec<CycleResult> = Vec::new();
-    let mut t0_ns: Option<i64> = None;
-    while !stop.load(Ordering::SeqCst) {
-        records.clear();
-        let truth = sim.next_cycle(&mut records);
-        for r in &records {
-            core.push(r, &mut out);
+    let mut last_print = Instant::now() - Duration::from_secs(2);
+    let summary = live::run_simulated(config, &options, &stop, |r| {
+        let due = if fast {
+            r.cycle % 50 == 0
+        } else {
+            last_print.elapsed() >= Duration::from_secs(1)
+        };
+        if due {
+            println!("{}", console::cycle_line(r));
+            last_print = Instant::now();
         }
-        let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
-        let sim_s = (truth.t_end_ns - t0) as f64 * 1e-9;
-        if !fast {
-            let ahead = sim_s - wall0.elapsed().as_secs_f64();
-            if ahead > 0.0 {
-                std::thread::sleep(Duration::from_secs_f64(ahead));
-            }
-        }
-        for r in out.drain(..) {
-            let due = if fast {
-                r.cycle % 50 == 0
-            } else {
-                last_print.elapsed() >= Duration::from_secs(1)
-            };
-            if due {
-                println!("{}", console::cycle_line(&r));
-                last_print = Instant::now();
-            }
-            all.push(r);
-        }
-        if duration_s.is_some_and(|d| sim_s >= d) {
-            break;
-        }
-    }
-    core.finish(&mut all);
+        all.push(r.clone());
+    })
+    .map_err(runtime)?;
     io::stdout().flush().map_err(runtime)?;
     eprint!("\nfrictiond demo summary: {}", console::summary(&all));
-    if let Some(line) = console::counters_line(&core.counters()) {
+    if let Some(line) = console::counters_line(&summary.counters) {
         eprintln!("  {line}");
+    }
+    if let Some(l) = &summary.logger {
+        eprintln!("  {}", console::logger_line(l));
+    }
+    Ok(())
+}
+
+fn replay(
+    files: &[PathBuf],
+    config_file: Option<&Path>,
+    sets: &[String],
+    results_to: Option<&str>,
+    out: Option<PathBuf>,
+    rate: Option<f64>,
+) -> Result<(), Failure> {
+    let started = Instant::now();
+    let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
+    let options = frictiond::replay::ReplayOptions { rate, out };
+    let mut sink: Option<JsonlSink<Box<dyn Write>>> = match results_to {
+        None => None,
+        Some("-") => Some(JsonlSink::new(Box::new(io::BufWriter::new(io::stdout())))),
+        Some(path) => Some(JsonlSink::new(Box::new(io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("{path}: cannot create the results file"))
+                .map_err(runtime)?,
+        )))),
+    };
+    let mut write_error: Option<io::Error> = None;
+    let mut all = Vec::new();
+    let progress = io::stderr().is_terminal();
+    let summary = frictiond::replay::replay(
+        files,
+        &config,
+        &options,
+        |r| {
+            if let Some(s) = &mut sink {
+                if write_error.is_none() {
+                    if let Err(e) = s.write(r) {
+                        write_error = Some(e);
+                    }
+                }
+            }
+            all.push(r.clone());
+        },
+        |p| {
+            if progress {
+                let dt = started.elapsed().as_secs_f64().max(1e-9);
+                eprint!(
+                    "\r  {:.1} s of record time, {} cycles, {:.0} cycles/s   ",
+                    p.record_s,
+                    p.cycles,
+                    p.cycles as f64 / dt
+                );
+            }
+        },
+    )
+    .map_err(runtime)?;
+    if progress {
+        eprintln!();
+    }
+    if let Some(s) = &mut sink {
+        if let Err(e) = s.flush() {
+            write_error.get_or_insert(e);
+        }
+    }
+    if let Some(e) = write_error {
+        if e.kind() != io::ErrorKind::BrokenPipe {
+            return Err(runtime(anyhow!("cannot write the results: {e}")));
+        }
+    }
+    let secs = started.elapsed().as_secs_f64();
+    eprint!("replay: {}", console::summary(&all));
+    eprintln!(
+        "  {} records, {} pressure samples in {:.2} s ({:.1} M samples/s)",
+        summary.records,
+        summary.pressure_samples,
+        secs,
+        summary.pressure_samples as f64 / secs / 1e6
+    );
+    if let Some(line) = console::counters_line(&summary.counters) {
+        eprintln!("  {line}");
+    }
+    for s in &summary.skipped {
+        eprintln!("  skipped: {s}");
+    }
+    for f in &summary.out_files {
+        eprintln!("  wrote {}", f.display());
+    }
+    match summary.stopped_by {
+        Some(e) => Err(runtime(anyhow!("{e}"))),
+        None => Ok(()),
+    }
+}
+
+fn import(
+    cfg: &ConfigArgs,
+    csv_path: Option<&Path>,
+    candump_path: Option<&Path>,
+    layout: Option<LayoutArg>,
+    speed_rpm: Option<f64>,
+    torque_nm: Option<f64>,
+    out: &Path,
+) -> Result<(), Failure> {
+    let (config, records) = match (csv_path, candump_path) {
+        (Some(path), None) => {
+            let (config, traces) = load_traces(cfg, path, layout, &[])?;
+            let speed = speed_rpm.or(config.raw.csv.speed_rpm).ok_or_else(|| {
+                usage(anyhow!(
+                    "{}: the file has no time base: give --speed-rpm or csv.speed_rpm",
+                    path.display()
+                ))
+            })?;
+            let torque = torque_nm.or(config.raw.csv.torque_nm);
+            let (records, _) =
+                traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
+            (config, records)
+        }
+        (None, Some(path)) => {
+            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
+            let frames = frictiond::sources::candump::read_file(path).map_err(usage)?;
+            (config, frames.into_iter().map(Record::Can).collect())
+        }
+        _ => return Err(usage(anyhow!("give exactly one of --csv and --candump"))),
+    };
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let prefix = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "import".into());
+    let mut recorder = Recorder::create(
+        dir,
+        &prefix,
+        &Default::default(),
+        &Metadata::from_config(&config),
+    )
+    .map_err(runtime)?;
+    let mut sequencer = frictiond::sequencer::Sequencer::new();
+    let n = records.len();
+    for r in records {
+        let s = sequencer.assign(r);
+        recorder.write_raw(s.seq, &s.record).map_err(runtime)?;
+    }
+    let summary = recorder.finish().map_err(runtime)?;
+    let files: Vec<PathBuf> = summary.files.iter().map(|f| f.path.clone()).collect();
+    let written = if let [only] = files.as_slice() {
+        std::fs::rename(only, out)
+            .with_context(|| format!("{}: cannot rename to {}", only.display(), out.display()))
+            .map_err(runtime)?;
+        vec![out.to_owned()]
+    } else {
+        files
+    };
+    for f in &written {
+        eprintln!("wrote {} ({n} records)", f.display());
     }
     Ok(())
 }

@@ -10,6 +10,10 @@ for f in ../shared/reference/butterworth/scipy_butter_cases.json \
     [ -r "$f" ] || { echo "error: $f is missing: the tests need ../shared beside the checkout" >&2; exit 1; }
 done
 
+# The independent MCAP reader test uses the PyPI `mcap` package.
+echo "== python packages"; python3 -m pip install -q mcap 2>&1 | grep -v "Running pip as the 'root' user" || true
+python3 -c "import mcap" || { echo "error: the Python mcap package could not be installed" >&2; exit 1; }
+
 echo "== format";  cargo fmt --all -- --check
 echo "== lint";    cargo clippy --release --all-targets -- -D warnings
 echo "== tests";   cargo test --release

@@ -194,7 +194,16 @@ fn analyze_bad_input_names_file_and_line() {
 
 #[test]
 fn demo_prints_live_lines_and_a_summary() {
-    let out = frictiond(&["demo", "--fast", "--duration-s", "10"]);
+    let dir = std::env::temp_dir().join(format!("frictiond-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = frictiond(&[
+        "demo",
+        "--fast",
+        "--duration-s",
+        "10",
+        "--record-dir",
+        dir.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<&str> = stdout.lines().collect();
@@ -210,6 +219,85 @@ fn demo_prints_live_lines_and_a_summary() {
     assert!(e.contains("frictiond demo summary:"), "{e}");
     assert!(e.contains("0 invalid"), "{e}");
     assert!(e.contains("FMEP "), "{e}");
+    assert!(e.contains("0 dropped (queue full)"), "{e}");
+
+    // The recording replays to the same number of cycles, with the same results.
+    let file = dir.join("demo-0001.mcap");
+    assert!(file.exists(), "{e}");
+    let replayed = frictiond(&["replay", file.to_str().unwrap(), "--results", "-"]);
+    assert!(replayed.status.success(), "{}", stderr(&replayed));
+    let rs = results(&replayed);
+    assert!(rs.len() >= 160, "{} cycles", rs.len());
+    let live_cycles: Vec<u64> = lines
+        .iter()
+        .map(|l| l.split_whitespace().nth(1).unwrap().parse().unwrap())
+        .collect();
+    for c in live_cycles {
+        assert_eq!(rs[c as usize]["cycle"], c);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A recording killed with SIGKILL loses at most the last second; `recover` gives an indexed
+/// file of the rest.
+#[test]
+fn kill_9_loses_at_most_the_last_second_and_recover_indexes_the_rest() {
+    use std::io::BufRead;
+    let dir = std::env::temp_dir().join(format!("frictiond-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args(["demo", "--record-dir", dir.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Read live lines for about four seconds, then kill right after one arrives.
+    let stdout = child.stdout.take().unwrap();
+    let mut last_cycle = 0u64;
+    for line in std::io::BufReader::new(stdout).lines().take(5) {
+        let line = line.unwrap();
+        last_cycle = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let file = dir.join("demo-0001.mcap");
+    let out = frictiond(&["replay", file.to_str().unwrap(), "--results", "-"]);
+    // The truncated file replays every complete chunk, then stops with exit 1 and the offset.
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let e = stderr(&out);
+    assert!(e.contains("truncated") && e.contains("byte"), "{e}");
+    let rs = results(&out);
+    // 2000 rpm is 16.7 cycles a second; the core emits a cycle about 2 cycles after its end.
+    let lost = last_cycle as i64 + 1 - rs.len() as i64;
+    assert!(
+        lost <= 17 + 2,
+        "lost {lost} cycles (last live cycle {last_cycle}, replayed {})",
+        rs.len()
+    );
+
+    let fixed = dir.join("fixed.mcap");
+    let out = frictiond(&[
+        "recover",
+        file.to_str().unwrap(),
+        "--out",
+        fixed.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = frictiond(&["replay", fixed.to_str().unwrap(), "--results", "-"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(results(&out).len(), rs.len());
+    let summary = mcap_summary_has_index(&fixed);
+    assert!(summary, "the recovered file has no chunk index");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Whether an MCAP file ends with a summary section that indexes its chunks.
+fn mcap_summary_has_index(path: &std::path::Path) -> bool {
+    let data = std::fs::read(path).unwrap();
+    matches!(
+        mcap::Summary::read(&data),
+        Ok(Some(s)) if !s.chunk_indexes.is_empty()
+    )
 }
 
 #[test]

@@ -149,3 +149,24 @@ pub fn counters_line(c: &crate::core::Counters) -> Option<String> {
     .collect();
     (!parts.is_empty()).then(|| format!("input: {}", parts.join(", ")))
 }
+
+/// What the MCAP logger did, in one line.
+pub fn logger_line(l: &crate::sinks::mcap_logger::LoggerReport) -> String {
+    let files: Vec<String> = l
+        .summary
+        .iter()
+        .flat_map(|s| s.files.iter())
+        .map(|f| format!("{} ({:.1} MB)", f.path.display(), f.bytes as f64 / 1e6))
+        .collect();
+    let mut s = format!(
+        "recording: {} messages written, {} dropped (queue full), {} not logged",
+        l.written, l.overflow, l.not_logged
+    );
+    if !files.is_empty() {
+        s += &format!(", files: {}", files.join(", "));
+    }
+    if let Some(e) = &l.error {
+        s += &format!("; RECORDING FAILED: {e}");
+    }
+    s
+}

@@ -2,3 +2,4 @@
 
 pub mod console;
 pub mod jsonl;
+pub mod mcap_logger;

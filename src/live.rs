@@ -1,0 +1,129 @@
+//! The live path with the simulated rig (the first form of `frictiond demo`): simulator →
+//! sequencer → MCAP logger and core → results.
+//!
+//! The shutdown signal is a parameter (as in mini-redis), so tests drive it; pacing to real
+//! time uses the wall clock here, in the driver, never in the core.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+
+use crate::config::Config;
+use crate::core::{Core, CoreError, Counters};
+use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
+use crate::result::CycleResult;
+use crate::sequencer::Sequencer;
+use crate::sim::{SimError, Simulator};
+use crate::sinks::mcap_logger::{Logger, LoggerReport};
+
+/// Where and how a live run records.
+#[derive(Debug, Clone)]
+pub struct RecordTo {
+    pub dir: PathBuf,
+    pub prefix: String,
+    pub options: RecorderOptions,
+    /// Items the logger queue holds before it overflows.
+    pub queue_capacity: usize,
+}
+
+/// How a live run goes.
+#[derive(Debug, Clone, Default)]
+pub struct LiveOptions {
+    /// Pace the simulator at real time (else as fast as possible).
+    pub realtime: bool,
+    /// Stop after this much simulated time (s); otherwise only the shutdown signal stops.
+    pub duration_s: Option<f64>,
+    pub record: Option<RecordTo>,
+}
+
+#[derive(Debug, Error)]
+pub enum LiveError {
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    #[error("core: {0}")]
+    Core(#[from] CoreError),
+    #[error("recording: {0}")]
+    Recording(#[from] RecordingError),
+}
+
+/// What a live run did.
+#[derive(Debug, Clone)]
+pub struct LiveSummary {
+    pub cycles: u64,
+    pub records: u64,
+    pub counters: Counters,
+    pub logger: Option<LoggerReport>,
+}
+
+/// Runs the simulated rig through the core until `shutdown` is set or the duration is over;
+/// calls `on_result` for every cycle.
+pub fn run_simulated(
+    config: &Config,
+    options: &LiveOptions,
+    shutdown: &AtomicBool,
+    mut on_result: impl FnMut(&CycleResult),
+) -> Result<LiveSummary, LiveError> {
+    let mut sim = Simulator::new(config)?;
+    let mut core = Core::new(config)?;
+    let logger = match &options.record {
+        Some(to) => {
+            let recorder = Recorder::create(
+                &to.dir,
+                &to.prefix,
+                &to.options,
+                &Metadata::from_config(config),
+            )?;
+            Some(Logger::spawn(recorder, to.queue_capacity))
+        }
+        None => None,
+    };
+    let mut sequencer = Sequencer::new();
+    let wall0 = Instant::now();
+    let mut t0_ns: Option<i64> = None;
+    let mut batch = Vec::new();
+    let mut results = Vec::new();
+    let mut cycles = 0u64;
+    let mut emit = |results: &mut Vec<CycleResult>, logger: &Option<Logger>| {
+        for r in results.drain(..) {
+            if let Some(l) = logger {
+                l.result(&r);
+            }
+            on_result(&r);
+            cycles += 1;
+        }
+    };
+    while !shutdown.load(Ordering::SeqCst) {
+        batch.clear();
+        let truth = sim.next_cycle(&mut batch);
+        for record in batch.drain(..) {
+            let s = sequencer.assign(record);
+            // Raw first: the log gets the record before the core processes it.
+            if let Some(l) = &logger {
+                l.raw(s.clone());
+            }
+            core.push(&s.record, &mut results);
+        }
+        emit(&mut results, &logger);
+        let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
+        let sim_s = (truth.t_end_ns - t0) as f64 * 1e-9;
+        if options.realtime {
+            let ahead = sim_s - wall0.elapsed().as_secs_f64();
+            if ahead > 0.0 {
+                std::thread::sleep(Duration::from_secs_f64(ahead));
+            }
+        }
+        if options.duration_s.is_some_and(|d| sim_s >= d) {
+            break;
+        }
+    }
+    core.finish(&mut results);
+    emit(&mut results, &logger);
+    Ok(LiveSummary {
+        cycles,
+        records: sequencer.next_seq(),
+        counters: core.counters(),
+        logger: logger.map(Logger::finish),
+    })
+}

@@ -1,0 +1,234 @@
+//! Replay: recorded raw records through the same core, in the order they were logged.
+//!
+//! The recording's own effective config (its `config` metadata record) is the default; a
+//! config file of the same rig and `--set` overrides change the processing, never the raw data.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use thiserror::Error;
+
+use crate::config::{Config, LoadError};
+use crate::core::{Core, CoreError, Counters};
+use crate::recording::codec;
+use crate::recording::reader::{Item, ReadError, Reader};
+use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
+use crate::result::CycleResult;
+
+#[derive(Debug, Error)]
+pub enum ReplayError {
+    #[error("{path}: no `config` metadata record: give --config")]
+    NoConfig { path: PathBuf },
+    #[error("{0}")]
+    Config(#[from] LoadError),
+    #[error("core: {0}")]
+    Core(#[from] CoreError),
+    #[error("{0}")]
+    Read(#[from] ReadError),
+    #[error("output recording: {0}")]
+    Recording(#[from] RecordingError),
+    #[error("no recording given")]
+    NoFiles,
+}
+
+/// The effective config a recording was made with (TOML text), from its first file.
+pub fn recorded_config_text(path: &Path) -> Result<String, ReplayError> {
+    for item in Reader::open(path) {
+        match item {
+            Ok(Item::Metadata { name, entries }) if name == "config" => {
+                if let Some(t) = entries.get("toml") {
+                    return Ok(t.clone());
+                }
+            }
+            // Metadata comes first: once messages start, there is none.
+            Ok(Item::Raw { .. } | Item::Result(_)) => break,
+            Ok(_) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Err(ReplayError::NoConfig {
+        path: path.to_owned(),
+    })
+}
+
+/// The config of a replay: `config_file` if given, else the recording's own; then `sets`.
+pub fn replay_config(
+    files: &[PathBuf],
+    config_file: Option<&Path>,
+    sets: &[String],
+) -> Result<Config, ReplayError> {
+    let first = files.first().ok_or(ReplayError::NoFiles)?;
+    Ok(match config_file {
+        Some(path) => Config::load(path, sets)?,
+        None => {
+            let text = recorded_config_text(first)?;
+            let name = PathBuf::from(format!("{}#config", first.display()));
+            Config::from_toml_str(&text, &name, sets)?
+        }
+    })
+}
+
+/// How a replay goes.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    /// Pace at this multiple of the recorded speed (1.0 = as recorded); `None`: as fast as
+    /// possible.
+    pub rate: Option<f64>,
+    /// Write the raw records and the new results into a new recording.
+    pub out: Option<PathBuf>,
+}
+
+/// What a replay did.
+#[derive(Debug, Default)]
+pub struct ReplaySummary {
+    pub records: u64,
+    pub cycles: u64,
+    /// Results that were in the recording (computed live), not used.
+    pub recorded_results: u64,
+    /// Problems the reader reported and skipped past (corrupt chunks, undecodable messages).
+    pub skipped: Vec<String>,
+    /// The error that ended the replay early (a truncated file), after every complete chunk
+    /// before it was replayed.
+    pub stopped_by: Option<ReadError>,
+    pub counters: Counters,
+    pub out_files: Vec<PathBuf>,
+    pub pressure_samples: u64,
+}
+
+/// Progress, for a progress line: record time covered (s) and cycles so far.
+pub struct Progress {
+    pub record_s: f64,
+    pub cycles: u64,
+}
+
+/// Replays `files` in order as one campaign through a core built from `config`.
+pub fn replay(
+    files: &[PathBuf],
+    config: &Config,
+    options: &ReplayOptions,
+    mut on_result: impl FnMut(&CycleResult),
+    mut on_progress: impl FnMut(&Progress),
+) -> Result<ReplaySummary, ReplayError> {
+    if files.is_empty() {
+        return Err(ReplayError::NoFiles);
+    }
+    let mut core = Core::new(config)?;
+    let mut out = match &options.out {
+        Some(path) => {
+            let dir = path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            let prefix = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "replay".into());
+            Some((
+                Recorder::create(
+                    dir,
+                    &prefix,
+                    &RecorderOptions::default(),
+                    &Metadata::from_config(config),
+                )?,
+                path.clone(),
+            ))
+        }
+        None => None,
+    };
+    let mut summary = ReplaySummary::default();
+    let mut results = Vec::new();
+    let wall0 = Instant::now();
+    let mut t0: Option<i64> = None;
+    let mut last_progress = Instant::now();
+    let mut record_s = 0.0;
+    let pressure_channels: Vec<u16> = config
+        .channels
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.kind == crate::config::ChannelKind::CylinderPressure)
+        .map(|(i, _)| i as u16)
+        .collect();
+    for item in Reader::new(files) {
+        let (seq, record) = match item {
+            Ok(Item::Raw { seq, record }) => (seq, record),
+            Ok(Item::Result(_)) => {
+                summary.recorded_results += 1;
+                continue;
+            }
+            Ok(_) => continue,
+            Err(e @ ReadError::Truncated { .. }) => {
+                summary.stopped_by = Some(e);
+                break;
+            }
+            Err(e) => {
+                summary.skipped.push(e.to_string());
+                continue;
+            }
+        };
+        summary.records += 1;
+        if let crate::record::Record::Samples(b) = &record {
+            let n = b
+                .channels
+                .iter()
+                .filter(|c| pressure_channels.contains(c))
+                .count();
+            summary.pressure_samples += (n * b.samples_per_channel) as u64;
+        }
+        if let Some(t) = codec::record_time_ns(&record) {
+            let t0 = *t0.get_or_insert(t);
+            record_s = (t - t0) as f64 * 1e-9;
+            if let Some(rate) = options.rate.filter(|r| *r > 0.0) {
+                let ahead = record_s / rate - wall0.elapsed().as_secs_f64();
+                if ahead > 0.0 {
+                    std::thread::sleep(Duration::from_secs_f64(ahead));
+                }
+            }
+        }
+        if let Some((rec, _)) = &mut out {
+            rec.write_raw(seq, &record)?;
+        }
+        core.push(&record, &mut results);
+        for r in results.drain(..) {
+            if let Some((rec, _)) = &mut out {
+                rec.write_result(&r)?;
+            }
+            on_result(&r);
+            summary.cycles += 1;
+        }
+        if last_progress.elapsed() >= Duration::from_millis(250) {
+            on_progress(&Progress {
+                record_s,
+                cycles: summary.cycles,
+            });
+            last_progress = Instant::now();
+        }
+    }
+    core.finish(&mut results);
+    for r in results.drain(..) {
+        if let Some((rec, _)) = &mut out {
+            rec.write_result(&r)?;
+        }
+        on_result(&r);
+        summary.cycles += 1;
+    }
+    on_progress(&Progress {
+        record_s,
+        cycles: summary.cycles,
+    });
+    summary.counters = core.counters();
+    if let Some((rec, wanted)) = out {
+        let s = rec.finish()?;
+        let files: Vec<PathBuf> = s.files.iter().map(|f| f.path.clone()).collect();
+        // One file: give it the name that was asked for.
+        if let [only] = files.as_slice() {
+            std::fs::rename(only, &wanted).map_err(|source| ReadError::Open {
+                path: wanted.clone(),
+                source,
+            })?;
+            summary.out_files = vec![wanted];
+        } else {
+            summary.out_files = files;
+        }
+    }
+    Ok(summary)
+}

@@ -1,0 +1,145 @@
+//! Determinism, as in copper-rs: run the simulated rig live into a recording, replay it, and
+//! compare the per-cycle results byte for byte with those computed (and logged) live.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use frictiond::config::Config;
+use frictiond::live::{self, LiveOptions, RecordTo};
+use frictiond::recording::reader::{Item, Reader};
+use frictiond::replay::{self, ReplayOptions};
+use frictiond::result::CycleResult;
+
+const DEMO: &str = include_str!("../config/demo.toml");
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("frictiond-det-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn json(results: &[CycleResult]) -> Vec<String> {
+    results
+        .iter()
+        .map(|r| serde_json::to_string(r).unwrap())
+        .collect()
+}
+
+/// Asserts two result streams are byte for byte equal; names the first cycle that differs.
+fn assert_same(a: &[String], b: &[String], what: &str) {
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "{what}: {} vs {} cycles",
+        a.len(),
+        b.len()
+    );
+    if let Some(i) = (0..a.len()).find(|&i| a[i] != b[i]) {
+        let at = a[i]
+            .bytes()
+            .zip(b[i].bytes())
+            .position(|(x, y)| x != y)
+            .unwrap_or(0);
+        let lo = at.saturating_sub(60);
+        panic!(
+            "{what}: cycle {i} differs at byte {at}:\n  {}\n  {}",
+            &a[i][lo..(at + 60).min(a[i].len())],
+            &b[i][lo..(at + 60).min(b[i].len())]
+        );
+    }
+}
+
+fn files_in(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn replay_all(files: &[PathBuf], sets: &[&str]) -> Vec<CycleResult> {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let config = replay::replay_config(files, None, &sets).unwrap();
+    let mut out = Vec::new();
+    let s = replay::replay(
+        files,
+        &config,
+        &ReplayOptions::default(),
+        |r| out.push(r.clone()),
+        |_| {},
+    )
+    .unwrap();
+    assert!(s.stopped_by.is_none(), "{:?}", s.stopped_by);
+    assert!(s.skipped.is_empty(), "{:?}", s.skipped);
+    out
+}
+
+#[test]
+fn record_replay_compare_bytes() {
+    let dir = tmp("live");
+    let config = Config::from_toml_str(DEMO, Path::new("demo.toml"), &[]).unwrap();
+    let options = LiveOptions {
+        realtime: false,
+        duration_s: Some(6.0),
+        record: Some(RecordTo {
+            dir: dir.clone(),
+            prefix: "det".into(),
+            // Small files so that the run spans several: rotation must not change anything.
+            options: frictiond::recording::writer::RecorderOptions {
+                max_file_duration_ns: 2_000_000_000,
+                ..Default::default()
+            },
+            queue_capacity: 1 << 16,
+        }),
+    };
+    let mut live_results = Vec::new();
+    let summary = live::run_simulated(&config, &options, &AtomicBool::new(false), |r| {
+        live_results.push(r.clone())
+    })
+    .unwrap();
+    let logger = summary.logger.unwrap();
+    assert_eq!(logger.overflow, 0);
+    assert!(logger.error.is_none(), "{:?}", logger.error);
+    assert!(live_results.len() >= 95, "{} cycles", live_results.len());
+    let files = files_in(&dir);
+    assert!(files.len() >= 3, "{files:?}");
+
+    // The results logged live are the live results.
+    let logged: Vec<CycleResult> = Reader::new(&files)
+        .filter_map(|i| match i.unwrap() {
+            Item::Result(r) => Some(*r),
+            _ => None,
+        })
+        .collect();
+    assert_same(&json(&logged), &json(&live_results), "logged vs live");
+
+    // Replay reproduces them byte for byte, twice.
+    let first = replay_all(&files, &[]);
+    assert_same(&json(&first), &json(&live_results), "replay vs live");
+    let second = replay_all(&files, &[]);
+    assert_same(&json(&second), &json(&first), "second replay vs first");
+
+    // A processing override changes only what depends on it.
+    let moved = replay_all(&files, &["tdc.offset_deg=1.03"]);
+    assert_eq!(moved.len(), first.len());
+    for (a, b) in first.iter().zip(&moved) {
+        assert_eq!(a.cycle, b.cycle);
+        assert_eq!(a.t_end_ns, b.t_end_ns);
+        assert_eq!(a.speed_rpm, b.speed_rpm);
+        assert_eq!(a.torque_nm, b.torque_nm);
+        assert_eq!(a.bmep_bar, b.bmep_bar);
+        assert_eq!(a.temperatures_c, b.temperatures_c);
+        assert_ne!(a.imep_net_bar, b.imep_net_bar);
+        assert_ne!(a.fmep_bar, b.fmep_bar);
+        for (ca, cb) in a.cylinders.iter().zip(&b.cylinders) {
+            assert!((cb.tdc_offset_deg - ca.tdc_offset_deg - 0.1).abs() < 1e-12);
+            let d = cb.imep_net_bar.unwrap() - ca.imep_net_bar.unwrap();
+            let predicted = ca.tdc_sensitivity_bar_per_deg.unwrap() * 0.1;
+            assert!((d - predicted).abs() < 0.01 * predicted.abs());
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
