@@ -26,6 +26,9 @@ pub struct RecordTo {
     pub options: RecorderOptions,
     /// Items the logger queue holds before it overflows.
     pub queue_capacity: usize,
+    /// Files attached to the recording (name, media type, content): the config file, DBC
+    /// files.
+    pub attachments: Vec<(String, String, Vec<u8>)>,
 }
 
 /// How a live run goes.
@@ -106,6 +109,11 @@ pub fn run_simulated(
             core.push(&s.record, &mut results);
         }
         emit(&mut results, &logger);
+        for t in core.drain_traces() {
+            if let Some(l) = &logger {
+                l.trace(t);
+            }
+        }
         let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
         let sim_s = (truth.t_end_ns - t0) as f64 * 1e-9;
         if options.realtime {

@@ -215,15 +215,18 @@ fn run(cli: Cli) -> Result<(), Failure> {
             record_dir,
             no_record,
         } => {
-            let config = match config {
-                Some(path) => Config::load(&path, &sets).map_err(usage)?,
-                None => {
-                    Config::from_toml_str(DEMO_CONFIG, Path::new("<embedded demo.toml>"), &sets)
-                        .map_err(usage)?
-                }
+            let (name, text) = match &config {
+                Some(path) => (
+                    path.display().to_string(),
+                    std::fs::read_to_string(path)
+                        .with_context(|| format!("{}: cannot read", path.display()))
+                        .map_err(usage)?,
+                ),
+                None => ("demo.toml".to_string(), DEMO_CONFIG.to_string()),
             };
+            let config = Config::from_toml_str(&text, Path::new(&name), &sets).map_err(usage)?;
             let record = (!no_record).then_some(record_dir);
-            demo(&config, duration_s, fast, record)
+            demo(&config, (&name, &text), duration_s, fast, record)
         }
         Command::Replay {
             files,
@@ -473,6 +476,7 @@ fn calibrate_tdc(
 
 fn demo(
     config: &Config,
+    (config_name, config_text): (&str, &str),
     duration_s: Option<f64>,
     fast: bool,
     record_dir: Option<PathBuf>,
@@ -489,6 +493,11 @@ fn demo(
         prefix: "demo".into(),
         options: Default::default(),
         queue_capacity: 4096,
+        attachments: vec![(
+            config_name.to_string(),
+            "application/toml".into(),
+            config_text.as_bytes().to_vec(),
+        )],
     });
     eprintln!(
         "frictiond demo: simulated {}-cylinder rig, {:.3} l, in process (shared memory and CAN come with the live daemon); {}; Ctrl-C ends with a summary",
@@ -506,6 +515,7 @@ fn demo(
     };
     let mut all: Vec<CycleResult> = Vec::new();
     let mut last_print = Instant::now() - Duration::from_secs(2);
+    let stop_on_pipe = stop.clone();
     let summary = live::run_simulated(config, &options, &stop, |r| {
         let due = if fast {
             r.cycle % 50 == 0
@@ -513,13 +523,16 @@ fn demo(
             last_print.elapsed() >= Duration::from_secs(1)
         };
         if due {
-            println!("{}", console::cycle_line(r));
+            // A closed stdout (`frictiond demo | head`) ends the run cleanly.
+            if writeln!(io::stdout(), "{}", console::cycle_line(r)).is_err() {
+                stop_on_pipe.store(true, Ordering::SeqCst);
+            }
             last_print = Instant::now();
         }
         all.push(r.clone());
     })
     .map_err(runtime)?;
-    io::stdout().flush().map_err(runtime)?;
+    let _ = io::stdout().flush();
     eprint!("\nfrictiond demo summary: {}", console::summary(&all));
     if let Some(line) = console::counters_line(&summary.counters) {
         eprintln!("  {line}");
@@ -539,6 +552,12 @@ fn replay(
     rate: Option<f64>,
 ) -> Result<(), Failure> {
     let started = Instant::now();
+    if let Some(o) = out.as_ref().filter(|o| o.exists()) {
+        return Err(usage(anyhow!(
+            "{}: exists; a recording is never overwritten, choose another name",
+            o.display()
+        )));
+    }
     let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
     let options = frictiond::replay::ReplayOptions { rate, out };
     let mut sink: Option<JsonlSink<Box<dyn Write>>> = match results_to {
@@ -647,6 +666,12 @@ fn import(
         }
         _ => return Err(usage(anyhow!("give exactly one of --csv and --candump"))),
     };
+    if out.exists() {
+        return Err(usage(anyhow!(
+            "{}: exists; a recording is never overwritten, choose another name",
+            out.display()
+        )));
+    }
     let dir = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())

@@ -195,6 +195,11 @@ pub fn replay(
             on_result(&r);
             summary.cycles += 1;
         }
+        for t in core.drain_traces() {
+            if let Some((rec, _)) = &mut out {
+                rec.write_trace(&t)?;
+            }
+        }
         if last_progress.elapsed() >= Duration::from_millis(250) {
             on_progress(&Progress {
                 record_s,

@@ -109,3 +109,20 @@ pub struct CycleResult {
     pub temperatures_c: BTreeMap<String, f64>,
     pub stats: Option<RollingStats>,
 }
+
+/// One cylinder's processed (filtered, TDC-aligned, pegged) pressure over one cycle, for the
+/// `/results/trace` topic; logged every `record.trace_every_cycles` cycles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProcessedTrace {
+    pub cycle: u64,
+    pub cylinder: u32,
+    pub t_end_ns: i64,
+    /// True crank angle of the first sample (deg, cylinder frame).
+    pub angle_start_deg: f64,
+    /// Angle between two samples after decimation (deg).
+    pub angle_step_deg: f64,
+    /// Absolute pressure (bar) at each sample.
+    pub pressure_bar: Vec<f32>,
+    /// Cylinder volume (cm^3) at each sample, for p-V and log p - log V plots.
+    pub volume_cm3: Vec<f32>,
+}

@@ -378,3 +378,67 @@ fn analyze_long_layout_equals_wide() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn analyze_equals_import_plus_replay() {
+    let dir = std::env::temp_dir().join(format!("frictiond-import-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mcap = dir.join("yanmar.mcap");
+    let cfg = "config/yanmar-l100v.toml";
+    let analyzed = frictiond(&["analyze", "--config", cfg, "--csv", &yanmar()]);
+    assert!(analyzed.status.success(), "{}", stderr(&analyzed));
+    let imported = frictiond(&[
+        "import",
+        "--config",
+        cfg,
+        "--csv",
+        &yanmar(),
+        "--out",
+        mcap.to_str().unwrap(),
+    ]);
+    assert!(imported.status.success(), "{}", stderr(&imported));
+    let replayed = frictiond(&["replay", mcap.to_str().unwrap(), "--results", "-"]);
+    assert!(replayed.status.success(), "{}", stderr(&replayed));
+    assert_eq!(results(&replayed).len(), 60);
+    assert!(
+        analyzed.stdout == replayed.stdout,
+        "analyze and import + replay differ"
+    );
+
+    // A candump log becomes a recording of CAN frames.
+    let log = dir.join("bus.log");
+    std::fs::write(
+        &log,
+        "(1700000000.000100) vcan0 123#0102\n(1700000000.000200) vcan0 1ABCDEF0#\n(1700000000.000300) vcan0 321##1AABB\n",
+    )
+    .unwrap();
+    let can = dir.join("bus.mcap");
+    let out = frictiond(&[
+        "import",
+        "--config",
+        "config/demo.toml",
+        "--candump",
+        log.to_str().unwrap(),
+        "--out",
+        can.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = frictiond(&["replay", can.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("3 records"), "{}", stderr(&out));
+    // A bad candump line is an error naming file and line.
+    std::fs::write(&log, "(1.0) vcan0 123#01\n(2.0) vcan0 XYZ#01\n").unwrap();
+    let out = frictiond(&[
+        "import",
+        "--config",
+        "config/demo.toml",
+        "--candump",
+        log.to_str().unwrap(),
+        "--out",
+        can.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("bus.log:2:"), "{}", stderr(&out));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

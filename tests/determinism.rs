@@ -93,6 +93,7 @@ fn record_replay_compare_bytes() {
                 ..Default::default()
             },
             queue_capacity: 1 << 16,
+            attachments: vec![("demo.toml".into(), "application/toml".into(), DEMO.into())],
         }),
     };
     let mut live_results = Vec::new();

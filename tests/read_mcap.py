@@ -67,6 +67,7 @@ DECODERS = {
     "/raw/can": json.loads,
     "/raw/event": json.loads,
     "/results/cycle": json.loads,
+    "/results/trace": json.loads,
 }
 
 

@@ -28,6 +28,7 @@ fn demo_config() -> Config {
 enum Written {
     Raw(u64, Record),
     Result(Box<CycleResult>),
+    Trace(Box<frictiond::result::ProcessedTrace>),
 }
 
 /// `cycles` simulated cycles through the core, in sequencer order, with a CAN frame and an
@@ -70,6 +71,7 @@ fn simulate(config: &Config, cycles: usize) -> Vec<Written> {
             out.push(Written::Raw(seq, r));
             seq += 1;
             out.extend(results.drain(..).map(|r| Written::Result(Box::new(r))));
+            out.extend(core.drain_traces().map(|t| Written::Trace(Box::new(t))));
         }
     }
     out
@@ -87,6 +89,7 @@ fn write_all(
         match w {
             Written::Raw(seq, r) => rec.write_raw(*seq, r).expect("write_raw"),
             Written::Result(r) => rec.write_result(r).expect("write_result"),
+            Written::Trace(t) => rec.write_trace(t).expect("write_trace"),
         }
     }
     rec.finish().expect("finish")
@@ -99,6 +102,7 @@ fn data_items(items: &[Item]) -> Vec<Written> {
         .filter_map(|i| match i {
             Item::Raw { seq, record } => Some(Written::Raw(*seq, record.clone())),
             Item::Result(r) => Some(Written::Result(r.clone())),
+            Item::Trace(t) => Some(Written::Trace(t.clone())),
             _ => None,
         })
         .collect()
@@ -109,6 +113,7 @@ fn label(w: &Written) -> String {
     match w {
         Written::Raw(seq, r) => format!("{} #{seq}", frictiond::recording::codec::topic_of(r)),
         Written::Result(r) => format!("/results/cycle {}", r.cycle),
+        Written::Trace(t) => format!("/results/trace {} {}", t.cycle, t.cylinder),
     }
 }
 
@@ -146,6 +151,7 @@ fn raw_bytes(items: &[Written]) -> u64 {
         .map(|w| match w {
             Written::Raw(_, r) => frictiond::recording::codec::encode(0, r).1.len() as u64,
             Written::Result(r) => frictiond::recording::codec::encode_result(r).len() as u64,
+            Written::Trace(t) => frictiond::recording::codec::encode_trace(t).len() as u64,
         })
         .sum()
 }
@@ -172,6 +178,7 @@ fn simulator_recording_reads_back_identically() {
         match w {
             Written::Raw(seq, r) => rec.write_raw(*seq, r).unwrap(),
             Written::Result(r) => rec.write_result(r).unwrap(),
+            Written::Trace(t) => rec.write_trace(t).unwrap(),
         }
     }
     let summary = rec.finish().unwrap();
@@ -302,6 +309,7 @@ fn record_times(items: &[Written]) -> Vec<i64> {
                 Written::Raw(_, Record::Can(f)) => f.t_ns,
                 Written::Raw(_, Record::Event(e)) => e.t_ns,
                 Written::Result(r) => r.t_end_ns,
+                Written::Trace(t) => t.t_end_ns,
             };
             last = t;
             t
@@ -329,6 +337,7 @@ fn a_copy_taken_mid_write_holds_everything_older_than_one_second() {
         match w {
             Written::Raw(seq, r) => rec.write_raw(*seq, r).unwrap(),
             Written::Result(r) => rec.write_result(r).unwrap(),
+            Written::Trace(t) => rec.write_trace(t).unwrap(),
         }
         if n % 23 != 0 {
             continue;
@@ -466,7 +475,7 @@ fn recover_writes_an_indexed_file_of_the_recoverable_prefix() {
         .expect("a summary section");
     assert!(!s.chunk_indexes.is_empty());
     assert_eq!(s.stats.unwrap().message_count, report.messages);
-    assert_eq!(s.channels.len(), 6);
+    assert_eq!(s.channels.len(), 7);
     let (read, errors) = Reader::read_all([&fixed]);
     assert!(errors.is_empty(), "{errors:?}");
     assert_items(&data_items(&read), &data_items(&prefix), "recovered");

@@ -816,6 +816,12 @@ impl Config {
         }
         p.positive("limits.speed_min_rpm", l.speed_min_rpm, "rpm");
 
+        if raw.record.trace_decimation == 0 {
+            p.push(
+                "record.trace_decimation",
+                "= 0: keep every n-th sample, n at least 1",
+            );
+        }
         if let Some(l) = &raw.csv.layout {
             if l != "wide" && l != "long" {
                 p.push(

@@ -25,6 +25,8 @@ pub struct RawConfig {
     #[serde(default)]
     pub limits: RawLimits,
     #[serde(default)]
+    pub record: RawRecord,
+    #[serde(default)]
     pub csv: RawCsv,
     #[serde(default)]
     pub sim: crate::sim::SimParams,
@@ -389,6 +391,31 @@ impl Default for RawLimits {
             pressure_min_bar: default_pmin(),
             pressure_max_bar: default_pmax(),
             speed_min_rpm: default_min_speed(),
+        }
+    }
+}
+
+/// What goes into a recording besides the raw records and the per-cycle results.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRecord {
+    /// Log the processed pressure trace of every cylinder every this many cycles (0: never).
+    #[serde(default = "default_trace_every")]
+    pub trace_every_cycles: u32,
+    /// Keep every n-th sample of a logged trace.
+    #[serde(default = "one")]
+    pub trace_decimation: u32,
+}
+
+fn default_trace_every() -> u32 {
+    10
+}
+
+impl Default for RawRecord {
+    fn default() -> Self {
+        RawRecord {
+            trace_every_cycles: default_trace_every(),
+            trace_decimation: 1,
         }
     }
 }

@@ -25,7 +25,7 @@ use thiserror::Error;
 
 use crate::config::{ChannelKind, Config, Cutoff, Pegging, TdcMethod};
 use crate::record::{Record, ScalarSample};
-use crate::result::{CycleResult, CylinderResult, Flag};
+use crate::result::{CycleResult, CylinderResult, Flag, ProcessedTrace};
 use angle::{AngleDomain, SLOT_DROPOUT, SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
 use butterworth::Sos;
 use kinematics::Geometry;
@@ -139,6 +139,8 @@ pub struct Core {
     last_scalar: Vec<Option<(i64, f64)>>,
     rolling: stats::Rolling,
     counters: Counters,
+    /// Processed traces waiting to be taken by the driver.
+    traces: Vec<ProcessedTrace>,
     // Scratch buffers per cylinder, reused from cycle to cycle.
     bufs: Vec<Vec<f64>>,
     filtered: Vec<Vec<f64>>,
@@ -243,6 +245,7 @@ impl Core {
                 },
             ),
             counters: Counters::default(),
+            traces: Vec::new(),
             bufs: vec![Vec::new(); config.engine.cylinders as usize],
             filtered: vec![Vec::new(); config.engine.cylinders as usize],
             scratch: Vec::new(),
@@ -259,6 +262,12 @@ impl Core {
 
     pub fn config(&self) -> &Config {
         &self.config
+    }
+
+    /// Takes the processed traces of the cycles emitted so far (every
+    /// `record.trace_every_cycles` cycles, one per cylinder).
+    pub fn drain_traces(&mut self) -> std::vec::Drain<'_, ProcessedTrace> {
+        self.traces.drain(..)
     }
 
     pub fn counters(&self) -> Counters {
@@ -469,7 +478,7 @@ impl Core {
                 Gather::Bad(flags) => {
                     (empty_cylinder(&self.cylinders[k], &self.config, flags), 0.0)
                 }
-                Gather::Ready(flags) => self.evaluate(k, s0, flags, &windows),
+                Gather::Ready(flags) => self.evaluate(k, s0, t_last, flags, &windows),
             };
             if let Some(s) = r.0.tdc_sensitivity_bar_per_deg {
                 sens_sum += s;
@@ -752,6 +761,7 @@ impl Core {
         &mut self,
         k: usize,
         s0: i64,
+        t_end_ns: i64,
         mut flags: Vec<Flag>,
         windows: &ExponentWindows,
     ) -> (CylinderResult, f64) {
@@ -854,6 +864,32 @@ impl Core {
             flags.push(Flag::OutOfRange);
         }
         let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
+        let every = self.config.raw.record.trace_every_cycles as u64;
+        if every > 0 && self.next_cycle % every == 0 {
+            // A driver that never takes the traces (analyze, tests) keeps only the latest.
+            if self.traces.len() >= 256 {
+                self.traces.remove(0);
+            }
+            let d = self.config.raw.record.trace_decimation.max(1) as usize;
+            self.traces.push(ProcessedTrace {
+                cycle: self.next_cycle,
+                cylinder: self.cylinders[k].number,
+                t_end_ns,
+                angle_start_deg: vol.theta0_true_deg,
+                angle_step_deg: vol.step_deg * d as f64,
+                pressure_bar: self.filtered[k]
+                    .iter()
+                    .step_by(d)
+                    .map(|&p| p as f32)
+                    .collect(),
+                volume_cm3: vol
+                    .v_m3
+                    .iter()
+                    .step_by(d)
+                    .map(|&v| (v * 1e6) as f32)
+                    .collect(),
+            });
+        }
         let finite = |x: f64| x.is_finite().then_some(x);
         flags.sort();
         flags.dedup();

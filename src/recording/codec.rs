@@ -83,6 +83,8 @@ pub const TOPIC_CAN: &str = "/raw/can";
 pub const TOPIC_EVENT: &str = "/raw/event";
 /// Topic of per-cycle results.
 pub const TOPIC_CYCLE: &str = "/results/cycle";
+/// Processed cycle traces (JSON), every `record.trace_every_cycles` cycles.
+pub const TOPIC_TRACE: &str = "/results/trace";
 
 /// The custom message encoding of the binary topics.
 pub const BINARY_ENCODING: &str = "x-frictiond-le";
@@ -250,7 +252,7 @@ pub struct TopicSpec {
 }
 
 /// Every topic a recording has, in channel order.
-pub const TOPICS: [TopicSpec; 6] = [
+pub const TOPICS: [TopicSpec; 7] = [
     TopicSpec {
         topic: TOPIC_ENCODER,
         schema_name: "frictiond.EncoderBlock",
@@ -293,7 +295,42 @@ pub const TOPICS: [TopicSpec; 6] = [
         schema_data: CYCLE_SCHEMA,
         message_encoding: "json",
     },
+    TopicSpec {
+        topic: TOPIC_TRACE,
+        schema_name: "frictiond.ProcessedTrace",
+        schema_encoding: "jsonschema",
+        schema_data: TRACE_SCHEMA,
+        message_encoding: "json",
+    },
 ];
+
+/// JSON schema of a processed cycle trace.
+pub const TRACE_SCHEMA: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "frictiond.ProcessedTrace",
+  "description": "One cylinder's filtered, TDC-aligned, pegged pressure over one cycle",
+  "type": "object",
+  "properties": {
+    "cycle": {"type": "integer"},
+    "cylinder": {"type": "integer"},
+    "t_end_ns": {"type": "integer"},
+    "angle_start_deg": {"type": "number"},
+    "angle_step_deg": {"type": "number"},
+    "pressure_bar": {"type": "array", "items": {"type": "number"}},
+    "volume_cm3": {"type": "array", "items": {"type": "number"}}
+  },
+  "required": ["cycle", "cylinder", "t_end_ns", "angle_start_deg", "angle_step_deg", "pressure_bar", "volume_cm3"]
+}"#;
+
+/// The position of [`TOPIC_TRACE`] in [`TOPICS`].
+pub const TRACE_INDEX: usize = 6;
+
+/// Encodes a processed trace (JSON); its topic is [`TOPIC_TRACE`].
+pub fn encode_trace(trace: &crate::result::ProcessedTrace) -> Vec<u8> {
+    let mut out = Vec::new();
+    json_into(trace, &mut out);
+    out
+}
 
 /// The position of `topic` in [`TOPICS`], if it is one of ours.
 pub fn topic_index(topic: &str) -> Option<usize> {
@@ -526,12 +563,16 @@ pub fn decode_result(bytes: &[u8]) -> Result<CycleResult, CodecError> {
 pub enum Decoded {
     Raw { seq: u64, record: Record },
     Result(Box<CycleResult>),
+    Trace(Box<crate::result::ProcessedTrace>),
 }
 
 /// Decodes the payload of a message on any of the recording's topics.
 pub fn decode_message(topic: &str, bytes: &[u8]) -> Result<Decoded, CodecError> {
     if topic == TOPIC_CYCLE {
         return decode_result(bytes).map(|r| Decoded::Result(Box::new(r)));
+    }
+    if topic == TOPIC_TRACE {
+        return json_from(TOPIC_TRACE, bytes).map(|t| Decoded::Trace(Box::new(t)));
     }
     decode(topic, bytes).map(|(seq, record)| Decoded::Raw { seq, record })
 }

@@ -44,6 +44,8 @@ pub enum Item {
     Raw { seq: u64, record: Record },
     /// A per-cycle result (boxed: it is much larger than a raw record's item).
     Result(Box<CycleResult>),
+    /// A processed cycle trace of one cylinder.
+    Trace(Box<crate::result::ProcessedTrace>),
     /// A metadata record (`config`, `engine_geometry`, ...; see `writer::Metadata`).
     Metadata {
         name: String,
@@ -74,7 +76,7 @@ pub enum ReadError {
         #[source]
         source: io::Error,
     },
-    #[error("{path}: truncated: the records end at byte {offset} without the file's end (was the writer killed? `frictiond` can recover the rest)")]
+    #[error("{path}: truncated: the records end at byte {offset} without the file's end (was the writer killed? `frictiond recover` writes an indexed file of the rest)")]
     Truncated { path: PathBuf, offset: u64 },
     #[error("{path}: chunk at byte {offset} is corrupt and was skipped: {reason}")]
     CorruptChunk {
@@ -451,6 +453,7 @@ impl Iterator for Reader {
             RawItem::Message(m) => match codec::decode_message(&m.topic, &m.data) {
                 Ok(Decoded::Raw { seq, record }) => Ok(Item::Raw { seq, record }),
                 Ok(Decoded::Result(r)) => Ok(Item::Result(r)),
+                Ok(Decoded::Trace(t)) => Ok(Item::Trace(t)),
                 Err(source) => Err(ReadError::Decode {
                     path: self.current_path.clone(),
                     offset: m.offset,

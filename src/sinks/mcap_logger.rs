@@ -13,12 +13,13 @@ use std::thread::JoinHandle;
 use crossbeam_channel::{bounded, Sender, TrySendError};
 
 use crate::recording::writer::{Recorder, RecordingSummary};
-use crate::result::CycleResult;
+use crate::result::{CycleResult, ProcessedTrace};
 use crate::sequencer::Sequenced;
 
 enum Item {
     Raw(Sequenced),
     Result(Box<CycleResult>),
+    Trace(Box<ProcessedTrace>),
     Flush,
 }
 
@@ -69,6 +70,7 @@ impl Logger {
                     let r = match &item {
                         Item::Raw(s) => recorder.write_raw(s.seq, &s.record),
                         Item::Result(r) => recorder.write_result(r),
+                        Item::Trace(t) => recorder.write_trace(t),
                         Item::Flush => recorder.flush(),
                     };
                     match r {
@@ -114,6 +116,11 @@ impl Logger {
     /// Queues a result.
     pub fn result(&self, result: &CycleResult) {
         self.send(Item::Result(Box::new(result.clone())));
+    }
+
+    /// Queues a processed cycle trace.
+    pub fn trace(&self, trace: ProcessedTrace) {
+        self.send(Item::Trace(Box::new(trace)));
     }
 
     /// Asks the logger to close the current chunk.
