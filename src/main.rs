@@ -491,7 +491,7 @@ fn demo(
     let record = record_dir.map(|dir| live::RecordTo {
         dir,
         prefix: "demo".into(),
-        options: Default::default(),
+        options: config.recorder_options(),
         queue_capacity: 4096,
         attachments: vec![(
             config_name.to_string(),
@@ -513,7 +513,7 @@ fn demo(
         duration_s,
         record,
     };
-    let mut all: Vec<CycleResult> = Vec::new();
+    let mut all = console::RunSummary::default();
     let mut last_print = Instant::now() - Duration::from_secs(2);
     let stop_on_pipe = stop.clone();
     let summary = live::run_simulated(config, &options, &stop, |r| {
@@ -529,11 +529,11 @@ fn demo(
             }
             last_print = Instant::now();
         }
-        all.push(r.clone());
+        all.add(r);
     })
     .map_err(runtime)?;
     let _ = io::stdout().flush();
-    eprint!("\nfrictiond demo summary: {}", console::summary(&all));
+    eprint!("\nfrictiond demo summary: {}", all.render());
     if let Some(line) = console::counters_line(&summary.counters) {
         eprintln!("  {line}");
     }
@@ -570,7 +570,7 @@ fn replay(
         )))),
     };
     let mut write_error: Option<io::Error> = None;
-    let mut all = Vec::new();
+    let mut all = console::RunSummary::default();
     let progress = io::stderr().is_terminal();
     let summary = frictiond::replay::replay(
         files,
@@ -584,7 +584,7 @@ fn replay(
                     }
                 }
             }
-            all.push(r.clone());
+            all.add(r);
         },
         |p| {
             if progress {
@@ -613,7 +613,7 @@ fn replay(
         }
     }
     let secs = started.elapsed().as_secs_f64();
-    eprint!("replay: {}", console::summary(&all));
+    eprint!("replay: {}", all.render());
     eprintln!(
         "  {} records, {} pressure samples in {:.2} s ({:.1} M samples/s)",
         summary.records,

@@ -816,6 +816,28 @@ impl Config {
         }
         p.positive("limits.speed_min_rpm", l.speed_min_rpm, "rpm");
 
+        let rc = &raw.record;
+        if rc.max_file_mb == 0 {
+            p.push("record.max_file_mb", "= 0: a file needs at least 1 MB");
+        }
+        if !(rc.max_file_duration_s.is_finite() && rc.max_file_duration_s >= 1.0) {
+            p.push(
+                "record.max_file_duration_s",
+                format!(
+                    "= {}: at least 1 s of record time per file",
+                    rc.max_file_duration_s
+                ),
+            );
+        }
+        if rc.zstd_level > 19 {
+            p.push(
+                "record.zstd_level",
+                format!(
+                    "= {}: zstd levels run from 0 (default) to 19",
+                    rc.zstd_level
+                ),
+            );
+        }
         if raw.record.trace_decimation == 0 {
             p.push(
                 "record.trace_decimation",
@@ -882,6 +904,17 @@ impl Config {
             sim: raw.sim.clone(),
             raw,
         })
+    }
+
+    /// The recorder settings of `[record]`.
+    pub fn recorder_options(&self) -> crate::recording::writer::RecorderOptions {
+        let r = &self.raw.record;
+        crate::recording::writer::RecorderOptions {
+            max_file_bytes: r.max_file_mb.saturating_mul(1 << 20),
+            max_file_duration_ns: (r.max_file_duration_s * 1e9) as i64,
+            zstd_level: r.zstd_level,
+            ..Default::default()
+        }
     }
 
     /// Index of the first channel of `kind` (for `cylinder`, when given).

@@ -405,6 +405,22 @@ pub struct RawRecord {
     /// Keep every n-th sample of a logged trace.
     #[serde(default = "one")]
     pub trace_decimation: u32,
+    /// A new file is started when the current one reaches this size (MB).
+    #[serde(default = "default_max_file_mb")]
+    pub max_file_mb: u64,
+    /// A new file is started after this much record time (s).
+    #[serde(default = "default_max_file_duration_s")]
+    pub max_file_duration_s: f64,
+    /// zstd level of the chunks (1: fast, about 73 % of raw; 3: about 59 %, half as fast).
+    #[serde(default = "one")]
+    pub zstd_level: u32,
+}
+
+fn default_max_file_mb() -> u64 {
+    1024
+}
+fn default_max_file_duration_s() -> f64 {
+    3600.0
 }
 
 fn default_trace_every() -> u32 {
@@ -416,6 +432,9 @@ impl Default for RawRecord {
         RawRecord {
             trace_every_cycles: default_trace_every(),
             trace_decimation: 1,
+            max_file_mb: default_max_file_mb(),
+            max_file_duration_s: default_max_file_duration_s(),
+            zstd_level: 1,
         }
     }
 }

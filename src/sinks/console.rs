@@ -75,54 +75,121 @@ pub fn mean_ci(values: &[f64]) -> Option<(f64, f64)> {
     Some((mean, ci))
 }
 
-/// The closing summary over a run's valid cycles.
-pub fn summary(results: &[CycleResult]) -> String {
-    let valid: Vec<&CycleResult> = results.iter().filter(|r| r.valid).collect();
-    let pick = |f: fn(&CycleResult) -> Option<f64>| -> Vec<f64> {
-        valid.iter().filter_map(|r| f(r)).collect()
-    };
-    let line = |name: &str, unit: &str, v: Vec<f64>, d: usize| match mean_ci(&v) {
-        Some((m, ci)) if ci.is_finite() => format!("  {name:<16} {m:>9.d$} ± {ci:.d$} {unit}\n"),
-        Some((m, _)) => format!("  {name:<16} {m:>9.d$} {unit}\n"),
-        None => format!("  {name:<16} {:>9} {unit}\n", "-"),
-    };
-    let mut s = format!(
-        "{} cycles, {} valid, {} invalid (mean ± 95 % confidence interval of the valid cycles)\n",
-        results.len(),
-        valid.len(),
-        results.len() - valid.len()
-    );
-    s += &line("speed", "rpm", pick(|r| r.speed_rpm), 1);
-    s += &line("IMEPn", "bar", pick(|r| r.imep_net_bar), 4);
-    s += &line("IMEPg", "bar", pick(|r| r.imep_gross_bar), 4);
-    s += &line("PMEP", "bar", pick(|r| r.pmep_bar), 4);
-    s += &line("BMEP", "bar", pick(|r| r.bmep_bar), 4);
-    s += &line("FMEP", "bar", pick(|r| r.fmep_bar), 4);
-    s += &line("friction torque", "N m", pick(|r| r.friction_torque_nm), 3);
-    s += &line("friction power", "kW", pick(|r| r.friction_power_kw), 3);
-    s += &line("pmax", "bar", pick(|r| r.pmax_bar), 2);
-    s += &line(
-        "dIMEPn/dtheta",
-        "bar/deg",
-        pick(|r| r.tdc_sensitivity_bar_per_deg),
-        4,
-    );
-    if let Some(st) = results.last().and_then(|r| r.stats.as_ref()) {
-        s += &format!(
-            "  FMEP uncertainty (k=2, last {} cycles: statistics, flange class, TDC) {:.4} bar = {:.3} N m\n",
-            st.cycles, st.fmep_uncertainty_bar, st.friction_torque_uncertainty_nm
+/// Mean and variance of a stream of values, one value at a time (Welford).
+#[derive(Debug, Clone, Copy, Default)]
+struct Running {
+    n: u64,
+    mean: f64,
+    m2: f64,
+}
+
+impl Running {
+    fn add(&mut self, x: f64) {
+        self.n += 1;
+        let d = x - self.mean;
+        self.mean += d / self.n as f64;
+        self.m2 += d * (x - self.mean);
+    }
+
+    fn line(&self, name: &str, unit: &str, d: usize) -> String {
+        if self.n == 0 {
+            return format!("  {name:<16} {:>9} {unit}\n", "-");
+        }
+        if self.n < 2 {
+            return format!("  {name:<16} {:>9.d$} {unit}\n", self.mean);
+        }
+        let var = self.m2 / (self.n - 1) as f64;
+        let ci =
+            crate::core::stats::student_t_975(self.n as usize - 1) * (var / self.n as f64).sqrt();
+        format!("  {name:<16} {:>9.d$} ± {ci:.d$} {unit}\n", self.mean)
+    }
+}
+
+/// The closing summary of a run, kept up to date cycle by cycle in constant memory.
+#[derive(Debug, Clone, Default)]
+pub struct RunSummary {
+    cycles: u64,
+    valid: u64,
+    fields: [Running; 10],
+    invalid: Vec<String>,
+    last_stats: Option<crate::result::RollingStats>,
+}
+
+impl RunSummary {
+    /// Adds one cycle.
+    pub fn add(&mut self, r: &CycleResult) {
+        self.cycles += 1;
+        self.last_stats.clone_from(&r.stats);
+        if !r.valid {
+            if self.invalid.len() < 10 {
+                self.invalid
+                    .push(format!("{} ({})", r.cycle, flag_names(&r.flags)));
+            }
+            return;
+        }
+        self.valid += 1;
+        let values = [
+            r.speed_rpm,
+            r.imep_net_bar,
+            r.imep_gross_bar,
+            r.pmep_bar,
+            r.bmep_bar,
+            r.fmep_bar,
+            r.friction_torque_nm,
+            r.friction_power_kw,
+            r.pmax_bar,
+            r.tdc_sensitivity_bar_per_deg,
+        ];
+        for (f, v) in self.fields.iter_mut().zip(values) {
+            if let Some(v) = v {
+                f.add(v);
+            }
+        }
+    }
+
+    /// The summary text, one value a line with its unit.
+    pub fn render(&self) -> String {
+        let mut s = format!(
+            "{} cycles, {} valid, {} invalid (mean ± 95 % confidence interval of the valid cycles)\n",
+            self.cycles,
+            self.valid,
+            self.cycles - self.valid
         );
+        let rows = [
+            ("speed", "rpm", 1),
+            ("IMEPn", "bar", 4),
+            ("IMEPg", "bar", 4),
+            ("PMEP", "bar", 4),
+            ("BMEP", "bar", 4),
+            ("FMEP", "bar", 4),
+            ("friction torque", "N m", 3),
+            ("friction power", "kW", 3),
+            ("pmax", "bar", 2),
+            ("dIMEPn/dtheta", "bar/deg", 4),
+        ];
+        for (f, (name, unit, d)) in self.fields.iter().zip(rows) {
+            s += &f.line(name, unit, d);
+        }
+        if let Some(st) = &self.last_stats {
+            s += &format!(
+                "  FMEP uncertainty (k=2, last {} cycles: statistics, flange class, TDC) {:.4} bar = {:.3} N m\n",
+                st.cycles, st.fmep_uncertainty_bar, st.friction_torque_uncertainty_nm
+            );
+        }
+        if !self.invalid.is_empty() {
+            s += &format!("  invalid cycles: {}\n", self.invalid.join(", "));
+        }
+        s
     }
-    let invalid: Vec<String> = results
-        .iter()
-        .filter(|r| !r.valid)
-        .take(10)
-        .map(|r| format!("{} ({})", r.cycle, flag_names(&r.flags)))
-        .collect();
-    if !invalid.is_empty() {
-        s += &format!("  invalid cycles: {}\n", invalid.join(", "));
+}
+
+/// The closing summary over a run's cycles.
+pub fn summary(results: &[CycleResult]) -> String {
+    let mut s = RunSummary::default();
+    for r in results {
+        s.add(r);
     }
-    s
+    s.render()
 }
 
 /// The core's input problems in one line, or `None` when there were none.
