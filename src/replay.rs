@@ -19,11 +19,11 @@ use crate::result::CycleResult;
 pub enum ReplayError {
     #[error("{path}: no `config` metadata record: give --config")]
     NoConfig { path: PathBuf },
-    #[error("{0}")]
+    #[error(transparent)]
     Config(#[from] LoadError),
     #[error("core: {0}")]
     Core(#[from] CoreError),
-    #[error("{0}")]
+    #[error(transparent)]
     Read(#[from] ReadError),
     #[error("output recording: {0}")]
     Recording(#[from] RecordingError),
