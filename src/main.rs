@@ -337,6 +337,28 @@ fn load_traces(
     Ok((config, traces))
 }
 
+/// Loads a trace file as records: the config adapted to the file, and the speed and torque
+/// the file lacks from the flags or the config's `[csv]` table.
+fn load_trace_records(
+    cfg: &ConfigArgs,
+    path: &Path,
+    layout: Option<LayoutArg>,
+    speed_rpm: Option<f64>,
+    torque_nm: Option<f64>,
+    extra_sets: &[String],
+) -> Result<(Config, csv::Traces, Vec<Record>, traces::Mapping), Failure> {
+    let (config, traces) = load_traces(cfg, path, layout, extra_sets)?;
+    let speed = speed_rpm.or(config.raw.csv.speed_rpm).ok_or_else(|| {
+        usage(anyhow!(
+            "{}: the file has no time base: give --speed-rpm or csv.speed_rpm",
+            path.display()
+        ))
+    })?;
+    let torque = torque_nm.or(config.raw.csv.torque_nm);
+    let (records, mapping) = traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
+    Ok((config, traces, records, mapping))
+}
+
 fn analyze(
     cfg: &ConfigArgs,
     path: &Path,
@@ -346,15 +368,8 @@ fn analyze(
     results_to: &str,
 ) -> Result<(), Failure> {
     let started = Instant::now();
-    let (config, traces) = load_traces(cfg, path, layout, &[])?;
-    let speed = speed_rpm.or(config.raw.csv.speed_rpm).ok_or_else(|| {
-        usage(anyhow!(
-            "{}: the file has no time base: give --speed-rpm or csv.speed_rpm",
-            path.display()
-        ))
-    })?;
-    let torque = torque_nm.or(config.raw.csv.torque_nm);
-    let (records, mapping) = traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
+    let (config, traces, records, mapping) =
+        load_trace_records(cfg, path, layout, speed_rpm, torque_nm, &[])?;
     if !mapping.ignored.is_empty() {
         eprintln!(
             "note: {}: columns without a channel of that name are ignored: {}",
@@ -430,11 +445,8 @@ fn calibrate_tdc(
     ];
     let (config, records) = match csv_path {
         Some(path) => {
-            let (config, traces) = load_traces(cfg, path, layout, &sets)?;
-            let speed = speed_rpm
-                .or(config.raw.csv.speed_rpm)
-                .ok_or_else(|| usage(anyhow!("give --speed-rpm or csv.speed_rpm")))?;
-            let (records, _) = traces::to_records(&traces, &config, speed, None).map_err(usage)?;
+            let (config, _, records, _) =
+                load_trace_records(cfg, path, layout, speed_rpm, None, &sets)?;
             (config, records)
         }
         None => {
@@ -661,16 +673,8 @@ fn import(
 ) -> Result<(), Failure> {
     let (config, records) = match (csv_path, candump_path) {
         (Some(path), None) => {
-            let (config, traces) = load_traces(cfg, path, layout, &[])?;
-            let speed = speed_rpm.or(config.raw.csv.speed_rpm).ok_or_else(|| {
-                usage(anyhow!(
-                    "{}: the file has no time base: give --speed-rpm or csv.speed_rpm",
-                    path.display()
-                ))
-            })?;
-            let torque = torque_nm.or(config.raw.csv.torque_nm);
-            let (records, _) =
-                traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
+            let (config, _, records, _) =
+                load_trace_records(cfg, path, layout, speed_rpm, torque_nm, &[])?;
             (config, records)
         }
         (None, Some(path)) => {
@@ -686,18 +690,9 @@ fn import(
             out.display()
         )));
     }
-    let dir = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let prefix = out
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "import".into());
-    let mut recorder = Recorder::create(
-        dir,
-        &prefix,
-        &Default::default(),
+    let mut recorder = Recorder::create_at(
+        out,
+        &config.recorder_options(),
         &Metadata::from_config(&config),
     )
     .map_err(runtime)?;
@@ -707,16 +702,7 @@ fn import(
         let s = sequencer.assign(r);
         recorder.write_raw(s.seq, &s.record).map_err(runtime)?;
     }
-    let summary = recorder.finish().map_err(runtime)?;
-    let files: Vec<PathBuf> = summary.files.iter().map(|f| f.path.clone()).collect();
-    let written = if let [only] = files.as_slice() {
-        std::fs::rename(only, out)
-            .with_context(|| format!("{}: cannot rename to {}", only.display(), out.display()))
-            .map_err(runtime)?;
-        vec![out.to_owned()]
-    } else {
-        files
-    };
+    let (_, written) = recorder.finish_as(out).map_err(runtime)?;
     for f in &written {
         eprintln!("wrote {} ({n} records)", f.display());
     }

@@ -12,7 +12,7 @@ use crate::config::{Config, LoadError};
 use crate::core::{Core, CoreError, Counters};
 use crate::recording::codec;
 use crate::recording::reader::{Item, ReadError, Reader};
-use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
+use crate::recording::writer::{Metadata, Recorder, RecordingError};
 use crate::result::CycleResult;
 
 #[derive(Debug, Error)]
@@ -114,25 +114,14 @@ pub fn replay(
     }
     let mut core = Core::new(config)?;
     let mut out = match &options.out {
-        Some(path) => {
-            let dir = path
-                .parent()
-                .filter(|p| !p.as_os_str().is_empty())
-                .unwrap_or(Path::new("."));
-            let prefix = path
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "replay".into());
-            Some((
-                Recorder::create(
-                    dir,
-                    &prefix,
-                    &RecorderOptions::default(),
-                    &Metadata::from_config(config),
-                )?,
-                path.clone(),
-            ))
-        }
+        Some(path) => Some((
+            Recorder::create_at(
+                path,
+                &config.recorder_options(),
+                &Metadata::from_config(config),
+            )?,
+            path.clone(),
+        )),
         None => None,
     };
     let mut summary = ReplaySummary::default();
@@ -222,18 +211,7 @@ pub fn replay(
     });
     summary.counters = core.counters();
     if let Some((rec, wanted)) = out {
-        let s = rec.finish()?;
-        let files: Vec<PathBuf> = s.files.iter().map(|f| f.path.clone()).collect();
-        // One file: give it the name that was asked for.
-        if let [only] = files.as_slice() {
-            std::fs::rename(only, &wanted).map_err(|source| ReadError::Open {
-                path: wanted.clone(),
-                source,
-            })?;
-            summary.out_files = vec![wanted];
-        } else {
-            summary.out_files = files;
-        }
+        summary.out_files = rec.finish_as(&wanted)?.1;
     }
     Ok(summary)
 }

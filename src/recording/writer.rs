@@ -450,6 +450,43 @@ impl Recorder {
         Ok(r)
     }
 
+    /// A recording meant to be the one file `path` (`import`, `replay --out`): its files are
+    /// named after it (`STEM-0001.mcap`, ...) and [`Recorder::finish_as`] gives a recording
+    /// that fits in one file the name `path`.
+    pub fn create_at(
+        path: &Path,
+        options: &RecorderOptions,
+        metadata: &Metadata,
+    ) -> Result<Recorder, RecordingError> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let prefix = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "recording".into());
+        Recorder::create(dir, &prefix, options, metadata)
+    }
+
+    /// Finishes a recording made with [`Recorder::create_at`]; returns the summary and the
+    /// files, which are just `path` when one file sufficed.
+    pub fn finish_as(
+        self,
+        path: &Path,
+    ) -> Result<(RecordingSummary, Vec<PathBuf>), RecordingError> {
+        let summary = self.finish()?;
+        let files: Vec<PathBuf> = summary.files.iter().map(|f| f.path.clone()).collect();
+        if let [only] = files.as_slice() {
+            std::fs::rename(only, path).map_err(|source| RecordingError::Io {
+                path: path.to_owned(),
+                source,
+            })?;
+            return Ok((summary, vec![path.to_owned()]));
+        }
+        Ok((summary, files))
+    }
+
     /// The path of the file being written.
     pub fn current_path(&self) -> Option<&Path> {
         self.file.as_ref().map(|f| f.path.as_path())
