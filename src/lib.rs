@@ -14,8 +14,15 @@
 //! - [`core`] is the pipeline core, a pure state machine from records to per-cycle results:
 //!   angle domain, cycle assembly, Butterworth filter, TDC, pegging, thermodynamics, friction
 //!   and rolling statistics. It does no I/O and reads no clock.
+//! - [`sequencer`] is the single merge point of a live run: every record gets its place in one
+//!   sequence, which the logger writes and the core consumes.
 //! - [`result`] is the per-cycle result, the JSON Lines contract of the design brief.
-//! - [`sinks`] write results: JSON Lines and console lines.
+//! - [`recording`] is MCAP: the sans-IO codec of topics and schemas, the `Recorder` (chunks,
+//!   flush, rotation) and the file-order `Reader`, and `recover`.
+//! - [`sinks`] write results: JSON Lines, console lines and summaries, and the MCAP logger
+//!   thread behind its bounded queue.
+//! - [`live`] drives the simulated rig through the sequencer, the logger and the core (the
+//!   `demo`); [`replay`] drives recordings through the same core.
 //! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
 //!   reporting every problem with its key path.
 //!
