@@ -6,7 +6,7 @@
 //!   once a second of record time and rotated by size and by duration.
 //! - [`reader`] reads one file or a campaign of files in the order they were written, which
 //!   is the order the core processed the records.
-//! - [`recover`] rewrites what can be read from a broken file into a complete, indexed one.
+//! - [`recover()`] rewrites what can be read from a broken file into a complete, indexed one.
 //!
 //! The recorder does no threading and reads no clock: every timestamp comes from the
 //! records. The caller runs it on its own thread and calls [`Recorder::finish`] itself, since
