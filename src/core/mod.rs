@@ -93,10 +93,13 @@ impl BaseVolumes {
         out.step_deg = self.table.step_deg;
         out.v_m3.clear();
         out.dv_m3_per_deg.clear();
+        out.ln_v.clear();
         for j in 0..self.table.len() {
             let (v, dv, d2) = (self.table.v_m3[j], self.table.dv_m3_per_deg[j], self.d2v[j]);
             out.v_m3.push(v + d * (dv + 0.5 * d * d2));
             out.dv_m3_per_deg.push(dv + d * d2);
+            // First order is plenty for a straight-line fit of log p over log V.
+            out.ln_v.push(self.table.ln_v[j] + d * dv / v);
         }
     }
 }
@@ -254,6 +257,7 @@ impl Core {
                 step_deg: step,
                 v_m3: Vec::new(),
                 dv_m3_per_deg: Vec::new(),
+                ln_v: Vec::new(),
             },
             reference_buf: Vec::new(),
             config: config.clone(),

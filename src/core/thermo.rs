@@ -181,7 +181,7 @@ pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -
         if p[j].is_nan() || p[j] <= 0.0 {
             return None;
         }
-        let x = vol.v_m3[j].ln();
+        let x = vol.ln_v[j];
         let y = p[j].ln();
         sx += x;
         sy += y;

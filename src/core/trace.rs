@@ -29,16 +29,20 @@ pub struct VolumeTable {
     pub v_m3: Vec<f64>,
     /// dV/dtheta (m^3/deg) at each sample.
     pub dv_m3_per_deg: Vec<f64>,
+    /// ln V (V in m^3) at each sample, for the polytropic exponents.
+    pub ln_v: Vec<f64>,
 }
 
 impl VolumeTable {
     /// Volumes at `len` samples starting at true angle `theta0_true_deg`.
     pub fn new(geometry: &Geometry, theta0_true_deg: f64, step_deg: f64, len: usize) -> Self {
         let angle = |j: usize| theta0_true_deg + j as f64 * step_deg;
+        let v_m3: Vec<f64> = (0..len).map(|j| geometry.volume_m3(angle(j))).collect();
         VolumeTable {
             theta0_true_deg,
             step_deg,
-            v_m3: (0..len).map(|j| geometry.volume_m3(angle(j))).collect(),
+            ln_v: v_m3.iter().map(|v| v.ln()).collect(),
+            v_m3,
             dv_m3_per_deg: (0..len)
                 .map(|j| geometry.dvolume_m3_per_deg(angle(j)))
                 .collect(),
