@@ -572,3 +572,50 @@ fn config_orders() -> Config {
         "filter.pressure.cutoff_orders=90.0",
     ])
 }
+
+#[test]
+fn a_lost_block_breaks_no_phase() {
+    // Drop the encoder and sample blocks of one revolution (position 720 + 1440 * 2 onwards):
+    // the publisher's edge numbers jump by 720. The cycles around the gap are flagged; the
+    // later ones keep the right phase (pmax at TDC, the known IMEP).
+    for lost_revs in [1usize, 2] {
+        let records = generate(&Gen {
+            cycles: 8,
+            ..Gen::default()
+        });
+        let first_lost = 1 + 2 * 2 + 1; // the block index of the revolution to drop
+        let lost: Vec<u64> = (0..lost_revs as u64)
+            .map(|k| (first_lost as u64 + k) * 720)
+            .collect();
+        let kept: Vec<Record> = records
+            .into_iter()
+            .filter(|r| match r {
+                Record::Encoder(b) => !lost.contains(&b.first_edge),
+                Record::Samples(b) => match b.clock {
+                    SampleClock::Angle { first_edge } => !lost.contains(&first_edge),
+                    SampleClock::Time { .. } => true,
+                },
+                _ => true,
+            })
+            .collect();
+        let out = run(&config(&[]), &kept);
+        let (net, _) = truth_imep();
+        let valid: Vec<&CycleResult> = out.iter().filter(|r| r.valid).collect();
+        assert!(out.iter().any(|r| r.flags.contains(&Flag::SequenceGap)));
+        assert!(
+            valid.len() >= 4,
+            "{lost_revs}: {} valid of {}",
+            valid.len(),
+            out.len()
+        );
+        for r in valid {
+            assert!(
+                r.cylinders[0].pmax_deg.unwrap().abs() < 1e-3,
+                "{lost_revs} lost: cycle {} pmax at {:?}",
+                r.cycle,
+                r.cylinders[0].pmax_deg
+            );
+            assert!((r.imep_net_bar.unwrap() - net).abs() < 1e-4);
+        }
+    }
+}

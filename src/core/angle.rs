@@ -37,6 +37,8 @@ pub struct AngleCounters {
     pub late_samples: u64,
     /// Revolutions committed with a channel missing (sensor dropout).
     pub dropouts: u64,
+    /// Empty revolutions inserted after a gap to keep the 720 deg phase.
+    pub padded_revolutions: u64,
 }
 
 /// Samples of one time-based channel.
@@ -252,10 +254,12 @@ impl AngleDomain {
                 first = next;
                 self.counters.sequence_gaps += 1;
             } else if first > next {
-                // Edges were lost between blocks (not on the wire): resynchronise.
+                // Edges were lost between blocks (not on the wire): resynchronise, and find the
+                // 720 deg phase again, since whole revolutions may be missing.
                 self.counters.sequence_gaps += 1;
                 self.counters.unsynced_edges += self.edge_t.len() as u64;
                 self.reset_pending(first);
+                self.next_rev_deg = None;
                 gap = true;
             }
         } else {
@@ -505,11 +509,41 @@ impl AngleDomain {
                 }
             }
         };
-        self.next_rev_deg = Some(chosen);
         if self.stream.end() == 0 {
             self.stream.origin_deg = chosen;
+        } else {
+            // After a gap: the stream continues at the next slot; when that slot's angle is a
+            // revolution off the phase just found, a revolution of empty slots keeps every
+            // later angle right (the cycles it touches are flagged).
+            let next = self.stream.origin_deg + self.stream.end() as f64 * self.step_deg;
+            let off = (chosen - next).rem_euclid(720.0);
+            if (off - 360.0).abs() < 1.0 {
+                self.pad_revolution();
+            }
         }
+        self.next_rev_deg = Some(chosen);
         true
+    }
+
+    /// Appends one revolution of empty slots (no samples, times interpolated to the next
+    /// pending edge), flagged as a sequence gap and a dropout.
+    fn pad_revolution(&mut self) {
+        let slots = self.edges_per_rev;
+        let stream = &mut self.stream;
+        let t0 = stream.t_ns.last().copied().unwrap_or(0);
+        let t1 = self.edge_t.front().copied().unwrap_or(t0);
+        for i in 0..slots {
+            let f = (i + 1) as f64 / (slots + 1) as f64;
+            stream.t_ns.push(t0 + ((t1 - t0) as f64 * f).round() as i64);
+            stream.faults.push(SLOT_SEQUENCE_GAP | SLOT_DROPOUT);
+        }
+        let len = stream.t_ns.len();
+        for v in &mut stream.values {
+            if !v.is_empty() {
+                v.resize(len, f64::NAN);
+            }
+        }
+        self.counters.padded_revolutions += 1;
     }
 
     fn pop_front_edges(&mut self, n: usize) {

@@ -206,6 +206,10 @@ pub fn counters_line(c: &crate::core::Counters) -> Option<String> {
         (a.late_samples, "late samples dropped"),
         (a.dropouts, "revolutions with a sensor dropout"),
         (
+            a.padded_revolutions,
+            "empty revolutions inserted after a gap",
+        ),
+        (
             c.scalars_unknown_channel,
             "scalar samples of unknown channels",
         ),
