@@ -619,3 +619,35 @@ fn a_lost_block_breaks_no_phase() {
         }
     }
 }
+
+#[test]
+fn a_dead_index_pulse_holds_no_memory_and_recovers() {
+    // Strip the index marks from ten revolutions after the start: the core drops what it cannot
+    // place, counts it, and evaluates the cycles after the index returns.
+    let mut records = generate(&Gen {
+        cycles: 12,
+        ..Gen::default()
+    });
+    for r in &mut records {
+        if let Record::Encoder(b) = r {
+            if (4 * 720..14 * 720).contains(&b.first_edge) {
+                b.marks.iter_mut().for_each(|m| *m &= !mark::INDEX);
+            }
+        }
+    }
+    let config = config(&[]);
+    let mut core = Core::new(&config).unwrap();
+    let mut out = Vec::new();
+    for r in &records {
+        core.push(r, &mut out);
+    }
+    core.finish(&mut out);
+    let (net, _) = truth_imep();
+    assert!(core.counters().angle.missing_index >= 1);
+    let valid: Vec<&CycleResult> = out.iter().filter(|r| r.valid).collect();
+    assert!(valid.len() >= 3, "{} valid", valid.len());
+    for r in valid {
+        assert!(r.cylinders[0].pmax_deg.unwrap().abs() < 1e-3);
+        assert!((r.imep_net_bar.unwrap() - net).abs() < 1e-4);
+    }
+}

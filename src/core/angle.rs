@@ -39,6 +39,8 @@ pub struct AngleCounters {
     pub dropouts: u64,
     /// Empty revolutions inserted after a gap to keep the 720 deg phase.
     pub padded_revolutions: u64,
+    /// Times the index pulse stayed away for more than eight revolutions of edges.
+    pub missing_index: u64,
 }
 
 /// Samples of one time-based channel.
@@ -357,6 +359,10 @@ impl AngleDomain {
                     }
                     self.time_active[ch] = true;
                     let ts = &mut self.time_series[ch];
+                    // Without encoder edges nothing consumes the samples: keep a bounded tail.
+                    while ts.samples.len() > 4_000_000 {
+                        ts.samples.pop_front();
+                    }
                     for (i, &raw) in data.iter().enumerate() {
                         let t = t0_ns + i as i64 * dt_ns;
                         if ts.latest_ns().is_some_and(|l| t <= l) {
@@ -407,6 +413,17 @@ impl AngleDomain {
                     self.commit(whole);
                     added = true;
                     continue;
+                }
+                if self.edge_t.len() > 8 * whole {
+                    // The index pulse has stopped: drop what waits for it and find the index
+                    // and the phase again, instead of holding edges without bound.
+                    self.counters.missing_index += 1;
+                    self.counters.unsynced_edges += self.edge_t.len() as u64;
+                    let n = self.edge_t.len();
+                    self.pop_front_edges(n);
+                    self.synced = false;
+                    self.next_rev_deg = None;
+                    self.pending_gap = true;
                 }
                 return added;
             };
