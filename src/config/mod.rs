@@ -791,6 +791,16 @@ impl Config {
             window_cycles: fr.window_cycles.max(2),
         };
 
+        // CAN signals: every mapping names an existing channel.
+        for (i, m) in raw.can.signals.iter().enumerate() {
+            if !channels.iter().any(|c| c.name == m.channel) {
+                p.push(
+                    format!("can.signals[{i}].channel"),
+                    format!("= {:?}: no channel of that name", m.channel),
+                );
+            }
+        }
+
         // Cycle windows and limits.
         let cy = &raw.cycle;
         if !cy.start_deg.is_finite() {

@@ -30,6 +30,32 @@ pub struct RawConfig {
     pub csv: RawCsv,
     #[serde(default)]
     pub sim: crate::sim::SimParams,
+    #[serde(default)]
+    pub can: RawCan,
+}
+
+/// CAN signals decoded through DBC files into config channels.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCan {
+    /// DBC files, relative to the config file's folder or absolute.
+    #[serde(default)]
+    pub dbc_files: Vec<String>,
+    /// Which DBC signal feeds which channel.
+    #[serde(default)]
+    pub signals: Vec<RawCanSignal>,
+}
+
+/// One DBC message/signal pair mapped to a config channel.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCanSignal {
+    /// The DBC message name (`BO_`).
+    pub message: String,
+    /// The DBC signal name (`SG_`) within that message.
+    pub signal: String,
+    /// The name of a channel in `channels`.
+    pub channel: String,
 }
 
 /// What a CSV trace file does not carry (`analyze`, `import`); flags override these.
