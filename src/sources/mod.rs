@@ -2,4 +2,5 @@
 
 pub mod candump;
 pub mod csv;
+pub mod dbc;
 pub mod traces;
