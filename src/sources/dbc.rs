@@ -41,7 +41,11 @@ pub enum DbcError {
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}: message id {id:#x} ({name}) is defined twice")]
-    DuplicateId { path: PathBuf, id: u32, name: String },
+    DuplicateId {
+        path: PathBuf,
+        id: u32,
+        name: String,
+    },
     #[error("{path}: message name {name} is defined twice")]
     DuplicateName { path: PathBuf, name: String },
     #[error("{key} = {name:?}: no message of that name in the DBC files")]
@@ -159,7 +163,11 @@ impl Dbc {
                 name: m.message.name,
             });
         }
-        if self.messages.iter().any(|o| o.message.name == m.message.name) {
+        if self
+            .messages
+            .iter()
+            .any(|o| o.message.name == m.message.name)
+        {
             return Err(DbcError::DuplicateName {
                 path: m.file,
                 name: m.message.name,
@@ -567,8 +575,12 @@ impl SignalMap {
             return DecodeOutcome::Rtr;
         }
         let extended = frame.flags & can_flag::EXTENDED != 0;
-        let id = frame.id & if extended { 0x1FFF_FFFF } else { 0x7FF };
-        let Some(p) = self.by_id.get(&(id, extended)).map(|&i| &self.plans[i]) else {
+        // An identifier wider than its format allows matches no message; it is not masked.
+        let Some(p) = self
+            .by_id
+            .get(&(frame.id, extended))
+            .map(|&i| &self.plans[i])
+        else {
             return DecodeOutcome::UnknownId {
                 id: frame.id,
                 extended,
@@ -652,10 +664,7 @@ impl SignalMap {
             if layout.need > p.size {
                 return Err(fail(
                     name,
-                    format!(
-                        "needs {} bytes; the message has {}",
-                        layout.need, p.size
-                    ),
+                    format!("needs {} bytes; the message has {}", layout.need, p.size),
                 ));
             }
             let raw = layout.to_raw(v).map_err(|r| fail(name, r))?;
