@@ -509,7 +509,10 @@ fn load_errors_name_the_file_and_line() {
     .unwrap();
     let e = Dbc::load(&bad).unwrap_err();
     let text = e.to_string();
-    assert!(text.starts_with(&format!("{}:7:", bad.display())), "{text}");
+    assert!(
+        text.starts_with(&format!("{}:7:5: expected", bad.display())),
+        "{text}"
+    );
     let e = Dbc::load(&dir.path().join("missing.dbc")).unwrap_err();
     assert!(matches!(e, DbcError::Io { .. }), "{e}");
     // The same file twice defines every id twice.

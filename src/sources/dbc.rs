@@ -32,10 +32,11 @@ pub enum DbcError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}:{line}: {message}")]
+    #[error("{path}:{line}:{column}: {message}")]
     Syntax {
         path: PathBuf,
         line: usize,
+        column: usize,
         message: String,
     },
     #[error("{path}: {message}")]
@@ -92,11 +93,32 @@ pub struct Dbc {
     messages: Vec<DbcMessage>,
 }
 
-/// Pulls the line number out of a pest error's text (" --> 12:5").
-fn pest_line(text: &str) -> Option<usize> {
-    let rest = &text[text.find("--> ")? + 4..];
-    let end = rest.find(':')?;
-    rest[..end].trim().parse().ok()
+/// The first two numbers of a text: a pest position's line and column, as its `Debug` form
+/// (`Pos((4, 5))` or `Span((4, 5), (4, 9))`) lists them.
+fn line_col(text: &str) -> Option<(usize, usize)> {
+    let mut numbers = text
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>().ok());
+    Some((numbers.next()??, numbers.next()??))
+}
+
+/// Turns a parser error into one that names the file, and the line where the parser gives it.
+fn parse_error(e: can_dbc::DbcError, path: &Path) -> DbcError {
+    if let can_dbc::DbcError::Pest(pe) = &e {
+        if let Some((line, column)) = line_col(&format!("{:?}", pe.line_col)) {
+            return DbcError::Syntax {
+                path: path.to_owned(),
+                line,
+                column,
+                message: format!("{} in `{}`", pe.variant.message(), pe.line().trim_end()),
+            };
+        }
+    }
+    DbcError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    }
 }
 
 impl Dbc {
@@ -120,20 +142,7 @@ impl Dbc {
 
     /// Parses DBC text; `path` is used in messages.
     pub fn parse(text: &str, path: &Path) -> Result<Dbc, DbcError> {
-        let parsed = can_dbc::Dbc::try_from(text).map_err(|e| {
-            let message = e.to_string();
-            match pest_line(&message) {
-                Some(line) => DbcError::Syntax {
-                    path: path.to_owned(),
-                    line,
-                    message: message.replace('\n', " "),
-                },
-                None => DbcError::Parse {
-                    path: path.to_owned(),
-                    message,
-                },
-            }
-        })?;
+        let parsed = can_dbc::Dbc::try_from(text).map_err(|e| parse_error(e, path))?;
         let mut dbc = Dbc::default();
         for message in &parsed.messages {
             let float_signals = parsed
@@ -382,7 +391,9 @@ impl Layout {
         }
         let (lo, hi) = self.raw_limits();
         let r = ((v - self.offset) / self.factor).round();
-        Ok(r.clamp(lo as f64, hi as f64) as i128)
+        // The float bounds of a 64-bit signal round up to 2^63 or 2^64, one beyond the largest
+        // raw value, so the integer is clamped once more.
+        Ok((r.clamp(lo as f64, hi as f64) as i128).clamp(lo, hi))
     }
 }
 
@@ -832,6 +843,12 @@ BO_ 1 LAYOUTS: 8 A
         assert_eq!(s.integer(s.raw(&data)), -1);
         let (lo, hi) = s.raw_limits();
         assert_eq!((lo, hi), (i128::from(i64::MIN), i128::from(i64::MAX)));
+        // Saturation keeps the sign of a huge value instead of wrapping.
+        assert_eq!(s.to_raw(1e30).unwrap(), hi);
+        assert_eq!(u.to_raw(1e30).unwrap(), i128::from(u64::MAX));
+        let mut back = [0u8; 8];
+        s.write_raw(&mut back, hi);
+        assert_eq!(back, [0x7F, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF]);
     }
 
     #[test]
@@ -848,8 +865,21 @@ BO_ 1 LAYOUTS: 8 A
     }
 
     #[test]
+    fn float_signals_are_refused_by_name() {
+        let text = "VERSION \"\"\n\nBU_: A\n\nBO_ 4 F: 4 A\n \
+                    SG_ X : 0|32@1+ (1,0) [0|0] \"\" A\n\nSIG_VALTYPE_ 4 X : 1;\n";
+        let dbc = Dbc::parse(text, Path::new("float.dbc")).unwrap();
+        assert_eq!(dbc.messages[0].float_signals, ["X"]);
+        let p = plan(&dbc.messages[0]);
+        assert!(p.signals[0].1.as_ref().unwrap_err().contains("IEEE float"));
+    }
+
+    #[test]
     fn the_line_is_read_from_a_parser_message() {
-        assert_eq!(pest_line(" --> 12:5\n   |"), Some(12));
-        assert_eq!(pest_line("no position"), None);
+        assert_eq!(line_col("Pos((12, 5))"), Some((12, 5)));
+        assert_eq!(line_col("Span((3, 1), (3, 9))"), Some((3, 1)));
+        assert_eq!(line_col("no position"), None);
+        let e = Dbc::parse("VERSION \"\"\n\nBU_: A\nBO_ x\n", Path::new("x.dbc")).unwrap_err();
+        assert_eq!(e.to_string(), "x.dbc:4:5: expected message_id in `BO_ x`");
     }
 }
