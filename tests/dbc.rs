@@ -145,6 +145,11 @@ fn the_shipped_dbc_loads_with_every_message() {
     ] {
         assert!(names.contains(&n), "{n} missing from {names:?}");
     }
+    // The file's text is kept for the recording's attachments.
+    let sources = dbc.sources();
+    assert_eq!(sources.len(), 1);
+    assert!(sources[0].0.ends_with("config/frictiond.dbc"));
+    assert!(sources[0].1.starts_with("VERSION \"frictiond 1\""));
     let results = dbc.signal_names("RESULTS_MEP").unwrap();
     assert_eq!(results, ["FMEP", "IMEPn", "BMEP", "CycleCounter"]);
     let (_, m) = map();

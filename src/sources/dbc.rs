@@ -91,6 +91,8 @@ struct DbcMessage {
 #[derive(Debug, Clone, Default)]
 pub struct Dbc {
     messages: Vec<DbcMessage>,
+    /// Each file's path and text, for attaching to a recording.
+    sources: Vec<(PathBuf, String)>,
 }
 
 /// The first two numbers of a text: a pest position's line and column, as its `Debug` form
@@ -143,7 +145,10 @@ impl Dbc {
     /// Parses DBC text; `path` is used in messages.
     pub fn parse(text: &str, path: &Path) -> Result<Dbc, DbcError> {
         let parsed = can_dbc::Dbc::try_from(text).map_err(|e| parse_error(e, path))?;
-        let mut dbc = Dbc::default();
+        let mut dbc = Dbc {
+            messages: Vec::new(),
+            sources: vec![(path.to_owned(), text.to_owned())],
+        };
         for message in &parsed.messages {
             let float_signals = parsed
                 .signal_extended_value_type_list
@@ -191,7 +196,13 @@ impl Dbc {
         for m in other.messages {
             self.push(m)?;
         }
+        self.sources.extend(other.sources);
         Ok(())
+    }
+
+    /// Each file's path and text, in load order, for attaching to a recording.
+    pub fn sources(&self) -> &[(PathBuf, String)] {
+        &self.sources
     }
 
     /// The names of all messages, in file order.
