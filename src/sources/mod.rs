@@ -2,4 +2,5 @@
 
 pub mod candump;
 pub mod csv;
+pub mod shm;
 pub mod traces;
