@@ -158,6 +158,8 @@ fn node(root: Option<&std::path::Path>) -> Result<(Node<Svc>, u64), ShmError> {
         })?;
         config.global.set_root_path(&path);
     }
+    // Dead nodes are cleaned up explicitly below, so that the number removed can be reported.
+    config.global.node.cleanup_dead_nodes_on_creation = false;
     let node = NodeBuilder::new()
         .config(&config)
         // The daemon handles SIGINT and SIGTERM itself.
