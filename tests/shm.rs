@@ -269,3 +269,70 @@ fn random_bytes_never_panic_the_decoder() {
     assert!(matches!(decode_block(&[]), Err(ShmError::Length { .. })));
     let _ = ShmCounters::default();
 }
+
+/// The environment variable that turns [`crash_helper`] into a crashing publisher.
+const CRASH_ROOT: &str = "FRICTIOND_SHM_CRASH_ROOT";
+
+/// A helper, not a test of its own: run by [`stale_resources_of_a_crashed_publisher_are_removed`]
+/// in a child process, it starts a publisher under the given root and aborts without cleanup.
+/// Without the environment variable it does nothing.
+#[test]
+fn crash_helper() {
+    if let Ok(root) = std::env::var(CRASH_ROOT) {
+        let mut publisher =
+            ShmPublisher::with_root(&service("crash"), MAX_BLOCK, Some(Path::new(&root))).unwrap();
+        publisher.publish(&sample_block(0)).unwrap();
+        std::process::abort();
+    }
+}
+
+/// Counts the nodes under `root` that iceoryx2 sees as dead.
+fn dead_nodes(root: &Path) -> usize {
+    use iceoryx2::prelude::*;
+    let mut config = Config::default();
+    let text = format!("{}/", root.display());
+    config
+        .global
+        .set_root_path(&iceoryx2::prelude::Path::new(text.as_bytes()).unwrap());
+    let mut dead = 0;
+    Node::<ipc_threadsafe::Service>::list(&config, |state| {
+        if matches!(state, NodeState::Dead(_)) {
+            dead += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .unwrap();
+    dead
+}
+
+#[test]
+fn stale_resources_of_a_crashed_publisher_are_removed() {
+    let root = tempfile::Builder::new()
+        .prefix("frictiond-iox2-crash")
+        .tempdir_in("/dev/shm")
+        .unwrap();
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "crash_helper", "--nocapture", "--test-threads=1"])
+        .env(CRASH_ROOT, root.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if start.elapsed() > TIMEOUT {
+            let _ = child.kill();
+            panic!("the crashing child did not exit within {TIMEOUT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(!status.success(), "the child was meant to abort");
+    assert_eq!(dead_nodes(root.path()), 1, "the aborted publisher's node");
+
+    let sub = ShmSubscriber::with_root(&service("crash"), Some(root.path())).unwrap();
+    assert_eq!(sub.counters().stale_nodes_removed, 1);
+    assert_eq!(dead_nodes(root.path()), 0);
+}
