@@ -3,4 +3,5 @@
 pub mod candump;
 pub mod csv;
 pub mod dbc;
+pub mod shm;
 pub mod traces;
