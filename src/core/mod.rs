@@ -290,8 +290,9 @@ impl Core {
                 self.push_scalar(s);
                 return;
             }
-            // CAN signals reach the core decoded, as scalars (DBC decoding sits in the source);
-            // raw frames and operator events are for the log.
+            // Raw CAN frames are counted for now; their DBC decode into scalars (the core's
+            // first stage, so that a replay decodes them the same way) comes with the CAN
+            // source. Operator events are for the log.
             Record::Can(_) => {
                 self.counters.can_frames += 1;
                 return;
