@@ -35,6 +35,9 @@ fn measure(config: &Config, records: &[Record], reps: usize) -> (f64, usize) {
         core.finish(&mut out);
         let dt = t.elapsed().as_secs_f64();
         cycles = out.len();
+        if std::env::var("FRICTIOND_BENCH_VERBOSE").is_ok() {
+            eprintln!("    counters: {:?}", core.counters());
+        }
         black_box(&out);
         best = best.min(dt);
     }

@@ -54,6 +54,9 @@ pub struct Counters {
     /// Raw CAN frames seen (not decoded by the core).
     pub can_frames: u64,
     pub filter_redesigns: u64,
+    /// Volume tables built (once per cylinder, and again when the TDC offset moves by more
+    /// than the Taylor step covers).
+    pub volume_tables: u64,
     pub angle: angle::AngleCounters,
 }
 
@@ -91,16 +94,31 @@ impl BaseVolumes {
         let d = offset - self.offset_deg;
         out.theta0_true_deg = self.table.theta0_true_deg + d;
         out.step_deg = self.table.step_deg;
+        let t = &self.table;
         out.v_m3.clear();
+        out.v_m3.extend(
+            t.v_m3
+                .iter()
+                .zip(&t.dv_m3_per_deg)
+                .zip(&self.d2v)
+                .map(|((v, dv), d2)| v + d * (dv + 0.5 * d * d2)),
+        );
         out.dv_m3_per_deg.clear();
+        out.dv_m3_per_deg.extend(
+            t.dv_m3_per_deg
+                .iter()
+                .zip(&self.d2v)
+                .map(|(dv, d2)| dv + d * d2),
+        );
+        // First order is plenty for a straight-line fit of log p over log V.
         out.ln_v.clear();
-        for j in 0..self.table.len() {
-            let (v, dv, d2) = (self.table.v_m3[j], self.table.dv_m3_per_deg[j], self.d2v[j]);
-            out.v_m3.push(v + d * (dv + 0.5 * d * d2));
-            out.dv_m3_per_deg.push(dv + d * d2);
-            // First order is plenty for a straight-line fit of log p over log V.
-            out.ln_v.push(self.table.ln_v[j] + d * dv / v);
-        }
+        out.ln_v.extend(
+            t.ln_v
+                .iter()
+                .zip(&t.dv_m3_per_deg)
+                .zip(&t.v_m3)
+                .map(|((l, dv), v)| l + d * dv / v),
+        );
     }
 }
 
@@ -813,6 +831,7 @@ impl Core {
             None => true,
         };
         if rebuild {
+            self.counters.volume_tables += 1;
             self.cylinders[k].base = Some(BaseVolumes::new(
                 &self.geometry,
                 self.theta0_deg,
@@ -857,13 +876,15 @@ impl Core {
             flags.push(Flag::PeggingFailed);
         }
         let c = peg.unwrap_or(0.0);
+        // Peg and find the extremes in one pass (no early exit, so it vectorises).
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for x in self.filtered[k].iter_mut() {
             *x += c;
+            lo = if *x < lo { *x } else { lo };
+            hi = if *x > hi { *x } else { hi };
         }
         let lim = &self.config.limits;
-        if self.filtered[k]
-            .iter()
-            .any(|&x| x < lim.pressure_min_bar || x > lim.pressure_max_bar)
+        if (lo < lim.pressure_min_bar || hi > lim.pressure_max_bar)
             && !flags.contains(&Flag::OutOfRange)
         {
             flags.push(Flag::OutOfRange);
