@@ -46,6 +46,20 @@ struct ConfigArgs {
     sets: Vec<String>,
 }
 
+/// What a trace file may lack, for `analyze`, `import` and `calibrate-tdc`.
+#[derive(clap::Args, Clone, Copy)]
+struct TraceArgs {
+    /// File layout (default: csv.layout of the config, else wide).
+    #[arg(long, value_enum)]
+    layout: Option<LayoutArg>,
+    /// Engine speed when the file has no time base (default: csv.speed_rpm).
+    #[arg(long)]
+    speed_rpm: Option<f64>,
+    /// Constant flange torque when the file has no torque column (default: csv.torque_nm).
+    #[arg(long)]
+    torque_nm: Option<f64>,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum LayoutArg {
     Wide,
@@ -92,15 +106,8 @@ enum Command {
         /// The trace file.
         #[arg(long)]
         csv: PathBuf,
-        /// File layout (default: csv.layout of the config, else wide).
-        #[arg(long, value_enum)]
-        layout: Option<LayoutArg>,
-        /// Engine speed when the file has no time base (default: csv.speed_rpm).
-        #[arg(long)]
-        speed_rpm: Option<f64>,
-        /// Constant flange torque when the file has no torque column (default: csv.torque_nm).
-        #[arg(long)]
-        torque_nm: Option<f64>,
+        #[command(flatten)]
+        trace: TraceArgs,
         /// Where the JSON Lines results go: a file, or `-` for stdout (the default).
         #[arg(long, default_value = "-")]
         results: String,
@@ -137,12 +144,8 @@ enum Command {
         /// A `candump -l` log.
         #[arg(long)]
         candump: Option<PathBuf>,
-        #[arg(long, value_enum)]
-        layout: Option<LayoutArg>,
-        #[arg(long)]
-        speed_rpm: Option<f64>,
-        #[arg(long)]
-        torque_nm: Option<f64>,
+        #[command(flatten)]
+        trace: TraceArgs,
         /// The recording to write.
         #[arg(long, short)]
         out: PathBuf,
@@ -161,10 +164,8 @@ enum Command {
         /// Motored traces (CSV); without it, the config's simulator provides the cycles.
         #[arg(long)]
         csv: Option<PathBuf>,
-        #[arg(long, value_enum)]
-        layout: Option<LayoutArg>,
-        #[arg(long)]
-        speed_rpm: Option<f64>,
+        #[command(flatten)]
+        trace: TraceArgs,
         /// The method: the loss-angle method (needs tdc.loss_angle_deg) or the model fit.
         #[arg(long, value_enum, default_value = "model-fit")]
         method: TdcMethodArg,
@@ -261,19 +262,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             cfg,
             csv,
             candump,
-            layout,
-            speed_rpm,
-            torque_nm,
+            trace,
             out,
-        } => import(
-            &cfg,
-            csv.as_deref(),
-            candump.as_deref(),
-            layout,
-            speed_rpm,
-            torque_nm,
-            &out,
-        ),
+        } => import(&cfg, csv.as_deref(), candump.as_deref(), &trace, &out),
         Command::Recover { input, out } => {
             let report = frictiond::recording::recover::recover(&input, &out).map_err(runtime)?;
             eprintln!("{}: {report:?}", out.display());
@@ -296,19 +287,16 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Analyze {
             cfg,
             csv,
-            layout,
-            speed_rpm,
-            torque_nm,
+            trace,
             results,
-        } => analyze(&cfg, &csv, layout, speed_rpm, torque_nm, &results),
+        } => analyze(&cfg, &csv, &trace, &results),
         Command::CalibrateTdc {
             cfg,
             csv,
-            layout,
-            speed_rpm,
+            trace,
             method,
             cycles,
-        } => calibrate_tdc(&cfg, csv.as_deref(), layout, speed_rpm, method, cycles),
+        } => calibrate_tdc(&cfg, csv.as_deref(), &trace, method, cycles),
     }
 }
 
@@ -342,19 +330,20 @@ fn load_traces(
 fn load_trace_records(
     cfg: &ConfigArgs,
     path: &Path,
-    layout: Option<LayoutArg>,
-    speed_rpm: Option<f64>,
-    torque_nm: Option<f64>,
+    trace: &TraceArgs,
     extra_sets: &[String],
 ) -> Result<(Config, csv::Traces, Vec<Record>, traces::Mapping), Failure> {
-    let (config, traces) = load_traces(cfg, path, layout, extra_sets)?;
-    let speed = speed_rpm.or(config.raw.csv.speed_rpm).ok_or_else(|| {
-        usage(anyhow!(
-            "{}: the file has no time base: give --speed-rpm or csv.speed_rpm",
-            path.display()
-        ))
-    })?;
-    let torque = torque_nm.or(config.raw.csv.torque_nm);
+    let (config, traces) = load_traces(cfg, path, trace.layout, extra_sets)?;
+    let speed = trace
+        .speed_rpm
+        .or(config.raw.csv.speed_rpm)
+        .ok_or_else(|| {
+            usage(anyhow!(
+                "{}: the file has no time base: give --speed-rpm or csv.speed_rpm",
+                path.display()
+            ))
+        })?;
+    let torque = trace.torque_nm.or(config.raw.csv.torque_nm);
     let (records, mapping) = traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
     Ok((config, traces, records, mapping))
 }
@@ -362,14 +351,11 @@ fn load_trace_records(
 fn analyze(
     cfg: &ConfigArgs,
     path: &Path,
-    layout: Option<LayoutArg>,
-    speed_rpm: Option<f64>,
-    torque_nm: Option<f64>,
+    trace: &TraceArgs,
     results_to: &str,
 ) -> Result<(), Failure> {
     let started = Instant::now();
-    let (config, traces, records, mapping) =
-        load_trace_records(cfg, path, layout, speed_rpm, torque_nm, &[])?;
+    let (config, traces, records, mapping) = load_trace_records(cfg, path, trace, &[])?;
     if !mapping.ignored.is_empty() {
         eprintln!(
             "note: {}: columns without a channel of that name are ignored: {}",
@@ -429,8 +415,7 @@ fn write_results(to: &str, results: &[CycleResult]) -> Result<(), Failure> {
 fn calibrate_tdc(
     cfg: &ConfigArgs,
     csv_path: Option<&Path>,
-    layout: Option<LayoutArg>,
-    speed_rpm: Option<f64>,
+    trace: &TraceArgs,
     method: TdcMethodArg,
     cycles: u64,
 ) -> Result<(), Failure> {
@@ -445,8 +430,7 @@ fn calibrate_tdc(
     ];
     let (config, records) = match csv_path {
         Some(path) => {
-            let (config, _, records, _) =
-                load_trace_records(cfg, path, layout, speed_rpm, None, &sets)?;
+            let (config, _, records, _) = load_trace_records(cfg, path, trace, &sets)?;
             (config, records)
         }
         None => {
@@ -666,15 +650,12 @@ fn import(
     cfg: &ConfigArgs,
     csv_path: Option<&Path>,
     candump_path: Option<&Path>,
-    layout: Option<LayoutArg>,
-    speed_rpm: Option<f64>,
-    torque_nm: Option<f64>,
+    trace: &TraceArgs,
     out: &Path,
 ) -> Result<(), Failure> {
     let (config, records) = match (csv_path, candump_path) {
         (Some(path), None) => {
-            let (config, _, records, _) =
-                load_trace_records(cfg, path, layout, speed_rpm, torque_nm, &[])?;
+            let (config, _, records, _) = load_trace_records(cfg, path, trace, &[])?;
             (config, records)
         }
         (None, Some(path)) => {

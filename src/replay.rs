@@ -177,18 +177,7 @@ pub fn replay(
             rec.write_raw(seq, &record)?;
         }
         core.push(&record, &mut results);
-        for r in results.drain(..) {
-            if let Some((rec, _)) = &mut out {
-                rec.write_result(&r)?;
-            }
-            on_result(&r);
-            summary.cycles += 1;
-        }
-        for t in core.drain_traces() {
-            if let Some((rec, _)) = &mut out {
-                rec.write_trace(&t)?;
-            }
-        }
+        summary.cycles += emit(&mut core, &mut results, &mut out, &mut on_result)?;
         if last_progress.elapsed() >= Duration::from_millis(250) {
             on_progress(&Progress {
                 record_s,
@@ -198,13 +187,7 @@ pub fn replay(
         }
     }
     core.finish(&mut results);
-    for r in results.drain(..) {
-        if let Some((rec, _)) = &mut out {
-            rec.write_result(&r)?;
-        }
-        on_result(&r);
-        summary.cycles += 1;
-    }
+    summary.cycles += emit(&mut core, &mut results, &mut out, &mut on_result)?;
     on_progress(&Progress {
         record_s,
         cycles: summary.cycles,
@@ -214,4 +197,28 @@ pub fn replay(
         summary.out_files = rec.finish_as(&wanted)?.1;
     }
     Ok(summary)
+}
+
+/// Hands new results to `on_result` and, with `--out`, writes them and the processed traces
+/// into the new recording. Returns the number of results.
+fn emit(
+    core: &mut Core,
+    results: &mut Vec<CycleResult>,
+    out: &mut Option<(Recorder, PathBuf)>,
+    on_result: &mut impl FnMut(&CycleResult),
+) -> Result<u64, ReplayError> {
+    let mut n = 0;
+    for r in results.drain(..) {
+        if let Some((rec, _)) = out.as_mut() {
+            rec.write_result(&r)?;
+        }
+        on_result(&r);
+        n += 1;
+    }
+    for t in core.drain_traces() {
+        if let Some((rec, _)) = out.as_mut() {
+            rec.write_trace(&t)?;
+        }
+    }
+    Ok(n)
 }

@@ -536,19 +536,11 @@ impl Core {
         // Torque: the angle mean over cylinder 1's window (work = integral of T dtheta), or
         // the time mean of the slow samples within the cycle.
         let t_end_window = t_close.unwrap_or(t_last);
-        let torque = self.config.friction.torque_channel.and_then(|ch| {
-            let ch = ch as usize;
-            let st = &self.angle.stream;
-            let v = &st.values[ch];
-            if !v.is_empty() {
-                let p0 = st.pos(s0)?;
-                let slice = v.get(p0..p0 + n)?;
-                let mean = slice.iter().sum::<f64>() / n as f64;
-                mean.is_finite().then_some(mean)
-            } else {
-                self.scalar_mean(ch, t_start, t_end_window)
-            }
-        });
+        let torque = self
+            .config
+            .friction
+            .torque_channel
+            .and_then(|ch| self.cycle_mean(ch as usize, s0, t_start, t_end_window));
         let torque = torque.map(|t| t * self.config.friction.flange_sign);
         if self.config.friction.torque_channel.is_some() && torque.is_none() {
             flags.push(Flag::TorqueMissing);
@@ -560,16 +552,7 @@ impl Core {
             if self.config.channels[ch].kind != ChannelKind::Temperature {
                 continue;
             }
-            let st = &self.angle.stream;
-            let value = if !st.values[ch].is_empty() {
-                st.pos(s0).and_then(|p0| {
-                    let s = st.values[ch].get(p0..p0 + n)?;
-                    let m = s.iter().sum::<f64>() / n as f64;
-                    m.is_finite().then_some(m)
-                })
-            } else {
-                self.scalar_mean(ch, t_start, t_end_window)
-            };
+            let value = self.cycle_mean(ch, s0, t_start, t_end_window);
             if let Some(v) = value {
                 temperatures_c.insert(self.config.channels[ch].name.clone(), v);
             }
@@ -628,6 +611,21 @@ impl Core {
             temperatures_c,
             stats: self.rolling.stats(),
         }
+    }
+
+    /// Cycle mean of a channel: the angle mean over cylinder 1's window starting at slot `s0`
+    /// when the channel is sampled per edge (work = integral of T dtheta), else the time mean of
+    /// its slow samples within `[t_start, t_end)`.
+    fn cycle_mean(&mut self, ch: usize, s0: i64, t_start: i64, t_end: i64) -> Option<f64> {
+        let n = self.n;
+        let st = &self.angle.stream;
+        let v = &st.values[ch];
+        if v.is_empty() {
+            return self.scalar_mean(ch, t_start, t_end);
+        }
+        let p0 = st.pos(s0)?;
+        let mean = v.get(p0..p0 + n)?.iter().sum::<f64>() / n as f64;
+        mean.is_finite().then_some(mean)
     }
 
     /// (Re)designs the pressure filter for the cycle's speed.

@@ -311,16 +311,16 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
             // bad CRC or zstd stream contributes nothing.
             let mut channels = Vec::new();
             let mut items = Vec::new();
+            let corrupt = |st: &mut FileState, e: mcap::McapError| {
+                st.out.push_back(Err(ReadError::CorruptChunk {
+                    path: st.path.clone(),
+                    offset,
+                    reason: e.to_string(),
+                }));
+            };
             let reader = match mcap::read::ChunkReader::new(header, &data) {
                 Ok(r) => r,
-                Err(e) => {
-                    st.out.push_back(Err(ReadError::CorruptChunk {
-                        path: st.path.clone(),
-                        offset,
-                        reason: e.to_string(),
-                    }));
-                    return;
-                }
+                Err(e) => return corrupt(st, e),
             };
             for r in reader {
                 match r {
@@ -329,14 +329,7 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
                         items.push((header, data.into_owned()))
                     }
                     Ok(_) => {}
-                    Err(e) => {
-                        st.out.push_back(Err(ReadError::CorruptChunk {
-                            path: st.path.clone(),
-                            offset,
-                            reason: e.to_string(),
-                        }));
-                        return;
-                    }
+                    Err(e) => return corrupt(st, e),
                 }
             }
             for c in channels {
