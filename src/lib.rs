@@ -31,6 +31,7 @@
 
 pub mod config;
 pub mod core;
+pub mod daemon;
 pub mod live;
 pub mod record;
 pub mod recording;

@@ -5,8 +5,6 @@
 use std::io::{self, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
@@ -14,12 +12,17 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use frictiond::config::{Config, TdcMethod};
 use frictiond::core::Core;
+use frictiond::daemon::emit::Emitter;
+use frictiond::daemon::rig::{self, RigOptions};
+use frictiond::daemon::{self, Shutdown};
 use frictiond::live;
 use frictiond::record::Record;
 use frictiond::recording::writer::{Metadata, Recorder};
 use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
 use frictiond::sinks::{console, jsonl::JsonlSink};
+use frictiond::sources::can::{self, CanPort};
+use frictiond::sources::shm::ShmPublisher;
 use frictiond::sources::{csv, traces};
 
 /// The embedded default config of `frictiond demo`.
@@ -84,15 +87,49 @@ enum Command {
         /// Stop after this many seconds of simulated time (default: until Ctrl-C).
         #[arg(long)]
         duration_s: Option<f64>,
-        /// Run as fast as possible instead of at real time.
-        #[arg(long)]
-        fast: bool,
         /// Record raw records and results into MCAP files in this folder.
         #[arg(long, default_value = "recordings")]
         record_dir: PathBuf,
         /// Do not record.
         #[arg(long)]
         no_record: bool,
+        /// Also write every result as JSON Lines here (`-`: stdout, instead of the lines).
+        #[arg(long)]
+        results: Option<String>,
+    },
+    /// The live daemon on the rig: sample blocks over iceoryx2 and signals over SocketCAN
+    /// through the core, recorded to MCAP, until SIGTERM or SIGINT.
+    Run {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        /// Record into this folder instead of `live.record_dir`.
+        #[arg(long)]
+        record_dir: Option<PathBuf>,
+        /// Do not record.
+        #[arg(long)]
+        no_record: bool,
+        /// Also write every result as JSON Lines here (`-`: stdout, instead of the lines).
+        #[arg(long)]
+        results: Option<String>,
+        /// Write the run's counters and latency as JSON to this file at the end.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+    },
+    /// A simulated rig with known ground truth: publishes pressure and encoder blocks over
+    /// iceoryx2 and flange torque and thermocouples as CAN frames, at real time.
+    Sim {
+        #[command(flatten)]
+        cfg: ConfigArgs,
+        /// The SocketCAN interface for the CAN frames (default: the first of
+        /// `live.can_interfaces`); without one, only the blocks are published.
+        #[arg(long)]
+        can: Option<String>,
+        /// Stop after this many seconds of simulated time (default: until Ctrl-C).
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Write the ground truth of every cycle as JSON Lines here.
+        #[arg(long)]
+        truth: Option<PathBuf>,
     },
     /// Checks a config and prints every problem with its key path; exit 0 when valid.
     Validate {
@@ -132,6 +169,14 @@ enum Command {
         /// as possible.
         #[arg(long)]
         rate: Option<f64>,
+        /// Re-emit the recorded CAN frames onto this SocketCAN interface at recorded pacing
+        /// (like canplayer) instead of processing the recording.
+        #[arg(long, value_name = "IFACE")]
+        to_can: Option<String>,
+        /// Re-emit the recorded sample and encoder blocks onto the config's iceoryx2 service
+        /// (`live.shm_service`) at recorded pacing, instead of processing the recording.
+        #[arg(long)]
+        to_shm: bool,
     },
     /// Converts CSV traces or a candump log into an MCAP recording.
     Import {
@@ -226,9 +271,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             config,
             sets,
             duration_s,
-            fast,
             record_dir,
             no_record,
+            results,
         } => {
             let (name, text) = match &config {
                 Some(path) => (
@@ -241,7 +286,34 @@ fn run(cli: Cli) -> Result<(), Failure> {
             };
             let config = Config::from_toml_str(&text, Path::new(&name), &sets).map_err(usage)?;
             let record = (!no_record).then_some(record_dir);
-            demo(&config, (&name, &text), duration_s, fast, record)
+            demo(
+                &config,
+                (&name, &text),
+                duration_s,
+                record,
+                results.as_deref(),
+            )
+        }
+        Command::Run {
+            cfg,
+            record_dir,
+            no_record,
+            results,
+            summary,
+        } => {
+            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
+            let dir = record_dir.unwrap_or_else(|| PathBuf::from(&config.raw.live.record_dir));
+            let record = (!no_record).then(|| record_to(&config, dir, "frictiond", &cfg.config));
+            run_daemon(&config, record, results.as_deref(), summary.as_deref())
+        }
+        Command::Sim {
+            cfg,
+            can,
+            duration_s,
+            truth,
+        } => {
+            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
+            sim(&config, can, duration_s, truth.as_deref())
         }
         Command::Replay {
             files,
@@ -250,14 +322,22 @@ fn run(cli: Cli) -> Result<(), Failure> {
             results,
             out,
             rate,
-        } => replay(
-            &files,
-            config.as_deref(),
-            &sets,
-            results.as_deref(),
-            out,
-            rate,
-        ),
+            to_can,
+            to_shm,
+        } => {
+            if to_can.is_some() || to_shm {
+                replay_to_live(&files, config.as_deref(), &sets, to_can, to_shm, rate)
+            } else {
+                replay(
+                    &files,
+                    config.as_deref(),
+                    &sets,
+                    results.as_deref(),
+                    out,
+                    rate,
+                )
+            }
+        }
         Command::Import {
             cfg,
             csv,
@@ -484,25 +564,301 @@ fn calibrate_tdc(
     Ok(())
 }
 
+/// Where a live run records: the folder, the config's recorder settings and the config file
+/// attached.
+fn record_to(config: &Config, dir: PathBuf, prefix: &str, config_path: &Path) -> live::RecordTo {
+    let text = std::fs::read(config_path).unwrap_or_default();
+    live::RecordTo {
+        dir,
+        prefix: prefix.into(),
+        options: config.recorder_options(),
+        queue_capacity: config.raw.live.logger_queue_items,
+        attachments: vec![(
+            config_path.display().to_string(),
+            "application/toml".into(),
+            text,
+        )],
+    }
+}
+
+/// A shutdown signal that SIGINT and SIGTERM trigger.
+fn shutdown_on_signals() -> Result<Shutdown, Failure> {
+    let shutdown = Shutdown::new();
+    let s = shutdown.clone();
+    ctrlc::set_handler(move || s.trigger())
+        .context("cannot install the SIGINT/SIGTERM handler")
+        .map_err(runtime)?;
+    Ok(shutdown)
+}
+
+/// Log lines (`tracing`) to stderr; `RUST_LOG` chooses the level (default: info).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(io::stderr)
+        .try_init();
+}
+
+/// A JSON Lines results file (`-`: stdout).
+fn results_sink(to: Option<&str>) -> Result<Option<JsonlSink<Box<dyn Write + Send>>>, Failure> {
+    Ok(match to {
+        None => None,
+        Some("-") => Some(JsonlSink::new(Box::new(io::BufWriter::new(io::stdout())))),
+        Some(path) => Some(JsonlSink::new(Box::new(io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("{path}: cannot create the results file"))
+                .map_err(runtime)?,
+        )))),
+    })
+}
+
+/// The console side of a live run: one line a second, the summary at the end, the JSON
+/// Lines results, and whatever runs when the sources are up.
+struct LiveConsole<F: FnMut()> {
+    summary: console::RunSummary,
+    last_print: Instant,
+    lines: bool,
+    jsonl: Option<JsonlSink<Box<dyn Write + Send>>>,
+    write_error: Option<io::Error>,
+    on_ready: F,
+}
+
+impl<F: FnMut()> LiveConsole<F> {
+    fn new(jsonl: Option<JsonlSink<Box<dyn Write + Send>>>, to_stdout: bool, on_ready: F) -> Self {
+        LiveConsole {
+            summary: console::RunSummary::default(),
+            last_print: Instant::now() - Duration::from_secs(2),
+            lines: !to_stdout,
+            jsonl,
+            write_error: None,
+            on_ready,
+        }
+    }
+
+    fn finish(mut self) -> Result<console::RunSummary, Failure> {
+        if let Some(s) = &mut self.jsonl {
+            if let Err(e) = s.flush() {
+                self.write_error.get_or_insert(e);
+            }
+        }
+        match self.write_error {
+            Some(e) if e.kind() != io::ErrorKind::BrokenPipe => {
+                Err(runtime(anyhow!("cannot write the results: {e}")))
+            }
+            _ => Ok(self.summary),
+        }
+    }
+}
+
+impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
+    fn ready(&mut self) {
+        (self.on_ready)();
+    }
+
+    fn result(&mut self, r: &CycleResult) {
+        self.summary.add(r);
+        if let Some(s) = &mut self.jsonl {
+            if self.write_error.is_none() {
+                if let Err(e) = s.write(r) {
+                    self.write_error = Some(e);
+                }
+            }
+        }
+        if self.lines && self.last_print.elapsed() >= Duration::from_secs(1) {
+            // A closed stdout (`frictiond demo | head`) only ends the lines.
+            if writeln!(io::stdout(), "{}", console::cycle_line(r)).is_err() {
+                self.lines = false;
+            }
+            self.last_print = Instant::now();
+        }
+    }
+}
+
+/// The CAN ports of `live.can_interfaces` (`inprocess` only in `demo`).
+fn can_ports(config: &Config) -> Result<Vec<CanPort>, Failure> {
+    let names = &config.raw.live.can_interfaces;
+    if names.is_empty() {
+        return Ok(Vec::new());
+    }
+    if names.iter().any(|n| n == "inprocess") {
+        return Err(usage(anyhow!(
+            "live.can_interfaces: \"inprocess\" is the bus inside `frictiond demo`; a separate daemon cannot share it"
+        )));
+    }
+    if !can::kernel_can_available() {
+        return Err(runtime(anyhow!(
+            "live.can_interfaces = {names:?}: this kernel has no SocketCAN (AF_CAN is refused); load the can and can-raw modules or leave live.can_interfaces empty"
+        )));
+    }
+    for n in names {
+        if !can::interface_exists(n) {
+            tracing::warn!(interface = %n, "no such CAN interface yet; waiting for it to appear");
+        }
+    }
+    Ok(names
+        .iter()
+        .map(|n| CanPort::Kernel {
+            interface: n.clone(),
+        })
+        .collect())
+}
+
+/// Prints the end-of-run report of a live run.
+fn print_run_summary(what: &str, all: &console::RunSummary, s: &frictiond::daemon::RunSummary) {
+    let _ = io::stdout().flush();
+    eprint!("\n{what} summary: {}", all.render());
+    if let Some(line) = console::counters_line(&s.counters) {
+        eprintln!("  {line}");
+    }
+    eprintln!(
+        "  {} records, {} dropped at the core's queue; latency last record to result: p50 {:.0} us, p99 {:.0} us, max {:.0} us ({} cycles)",
+        s.records, s.dropped, s.latency.p50_us, s.latency.p99_us, s.latency.max_us, s.latency.count
+    );
+    if let Some(shm) = &s.shm {
+        eprintln!(
+            "  shared memory: {} blocks, {} bad, {} version mismatches, {} gaps ({} blocks missed), {} resets, {} stale nodes removed",
+            shm.blocks, shm.bad_blocks, shm.version_mismatches, shm.seq_gaps, shm.missed_blocks, shm.seq_resets, shm.stale_nodes_removed
+        );
+    }
+    for c in &s.can {
+        eprintln!("  CAN {}: {:?}", c.interface, c.counters);
+    }
+    if let Some(l) = &s.logger {
+        eprintln!("  {}", console::logger_line(l));
+    }
+}
+
+fn write_summary_json(
+    path: Option<&Path>,
+    s: &frictiond::daemon::RunSummary,
+) -> Result<(), Failure> {
+    let Some(path) = path else { return Ok(()) };
+    let json = serde_json::to_string_pretty(s).map_err(runtime)?;
+    std::fs::write(path, json)
+        .with_context(|| format!("{}: cannot write the summary", path.display()))
+        .map_err(runtime)
+}
+
+fn run_daemon(
+    config: &Config,
+    record: Option<live::RecordTo>,
+    results: Option<&str>,
+    summary_to: Option<&Path>,
+) -> Result<(), Failure> {
+    init_logging();
+    let shutdown = shutdown_on_signals()?;
+    let inputs = daemon::Inputs {
+        shm: Some(daemon::ShmInput::from_config(config)),
+        can: can_ports(config)?,
+    };
+    let options = daemon::RunOptions::from_config(config, record);
+    let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {
+        tracing::info!("sources up; processing");
+    });
+    tracing::info!(
+        shm_service = %config.raw.live.shm_service,
+        can = ?config.raw.live.can_interfaces,
+        "frictiond run: starting"
+    );
+    let summary =
+        daemon::run(config, &inputs, &options, &shutdown, &mut console).map_err(runtime)?;
+    let all = console.finish()?;
+    print_run_summary("frictiond run", &all, &summary);
+    write_summary_json(summary_to, &summary)
+}
+
+fn sim(
+    config: &Config,
+    can_arg: Option<String>,
+    duration_s: Option<f64>,
+    truth: Option<&Path>,
+) -> Result<(), Failure> {
+    init_logging();
+    let shutdown = shutdown_on_signals()?;
+    let interface = can_arg.or_else(|| config.raw.live.can_interfaces.first().cloned());
+    let can = match interface {
+        Some(name) => {
+            if !can::kernel_can_available() {
+                return Err(runtime(anyhow!(
+                    "CAN interface {name}: this kernel has no SocketCAN (AF_CAN is refused); `frictiond demo` runs the rig and the daemon over an in-process bus instead"
+                )));
+            }
+            Some(CanPort::Kernel { interface: name })
+        }
+        None => None,
+    };
+    let options = RigOptions {
+        shm_service: config.raw.live.shm_service.clone(),
+        shm_root: config.raw.live.shm_root.as_ref().map(PathBuf::from),
+        can,
+        duration_s,
+    };
+    let mut truth_out = match truth {
+        Some(path) => Some(io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("{}: cannot create the truth file", path.display()))
+                .map_err(runtime)?,
+        )),
+        None => None,
+    };
+    tracing::info!(
+        shm_service = %options.shm_service,
+        can = ?options.can.as_ref().map(|c| c.interface().to_string()),
+        "frictiond sim: publishing at real time"
+    );
+    let mut to_can = frictiond::daemon::emit::NoCan;
+    let summary = rig::run_rig(config, &options, &mut to_can, &shutdown, |t| {
+        if let Some(w) = &mut truth_out {
+            let _ = serde_json::to_writer(&mut *w, t).map(|_| w.write_all(b"\n"));
+        }
+    })
+    .map_err(runtime)?;
+    if let Some(w) = &mut truth_out {
+        w.flush()
+            .context("cannot write the truth file")
+            .map_err(runtime)?;
+    }
+    eprintln!(
+        "frictiond sim: {} cycles; {:?}",
+        summary.cycles, summary.emitted
+    );
+    Ok(())
+}
+
 fn demo(
     config: &Config,
     (config_name, config_text): (&str, &str),
     duration_s: Option<f64>,
-    fast: bool,
     record_dir: Option<PathBuf>,
+    results: Option<&str>,
 ) -> Result<(), Failure> {
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("cannot install the Ctrl-C handler")
-            .map_err(runtime)?;
-    }
+    let shutdown = shutdown_on_signals()?;
+    // The demo's own iceoryx2 root and service, so that it never meets a daemon on this
+    // machine.
+    let pid = std::process::id();
+    let shm_root = std::env::temp_dir().join(format!("frictiond-demo-{pid}"));
+    std::fs::create_dir_all(&shm_root)
+        .with_context(|| format!("{}: cannot create the iceoryx2 root", shm_root.display()))
+        .map_err(runtime)?;
+    let shm = daemon::ShmInput {
+        service: format!("frictiond/demo-{pid}"),
+        root: Some(shm_root.clone()),
+    };
+    let vcan = can::kernel_can_available() && can::interface_exists("vcan0");
+    let port = if vcan {
+        CanPort::Kernel {
+            interface: "vcan0".into(),
+        }
+    } else {
+        CanPort::InProcess(can::InProcessBus::new("inprocess0"))
+    };
     let record = record_dir.map(|dir| live::RecordTo {
         dir,
         prefix: "demo".into(),
         options: config.recorder_options(),
-        queue_capacity: 4096,
+        queue_capacity: config.raw.live.logger_queue_items,
         attachments: vec![(
             config_name.to_string(),
             "application/toml".into(),
@@ -510,47 +866,114 @@ fn demo(
         )],
     });
     eprintln!(
-        "frictiond demo: simulated {}-cylinder rig, {:.3} l, in process (shared memory and CAN come with the live daemon); {}; Ctrl-C ends with a summary",
+        "frictiond demo: simulated {}-cylinder rig, {:.3} l, at real time; blocks over iceoryx2 shared memory ({}), CAN over {}; {}; Ctrl-C ends with a summary",
         config.engine.cylinders,
         config.engine.displacement_total_m3() * 1e3,
+        shm.service,
+        if vcan {
+            "SocketCAN vcan0".to_string()
+        } else {
+            "an in-process bus (this machine has no SocketCAN vcan0)".to_string()
+        },
         match &record {
             Some(r) => format!("recording into {}/", r.dir.display()),
             None => "not recording".into(),
         }
     );
-    let options = live::LiveOptions {
-        realtime: !fast,
-        duration_s,
-        record,
+    let inputs = daemon::Inputs {
+        shm: Some(shm.clone()),
+        can: vec![port.clone()],
     };
-    let mut all = console::RunSummary::default();
-    let mut last_print = Instant::now() - Duration::from_secs(2);
-    let stop_on_pipe = stop.clone();
-    let summary = live::run_simulated(config, &options, &stop, |r| {
-        let due = if fast {
-            r.cycle % 50 == 0
-        } else {
-            last_print.elapsed() >= Duration::from_secs(1)
-        };
-        if due {
-            // A closed stdout (`frictiond demo | head`) ends the run cleanly.
-            if writeln!(io::stdout(), "{}", console::cycle_line(r)).is_err() {
-                stop_on_pipe.store(true, Ordering::SeqCst);
-            }
-            last_print = Instant::now();
-        }
-        all.add(r);
-    })
-    .map_err(runtime)?;
-    let _ = io::stdout().flush();
-    eprint!("\nfrictiond demo summary: {}", all.render());
-    if let Some(line) = console::counters_line(&summary.counters) {
-        eprintln!("  {line}");
-    }
-    if let Some(l) = &summary.logger {
-        eprintln!("  {}", console::logger_line(l));
+    let options = daemon::RunOptions::from_config(config, record);
+    let rig_options = RigOptions {
+        shm_service: shm.service.clone(),
+        shm_root: shm.root.clone(),
+        can: Some(port),
+        duration_s,
+    };
+    let mut rig_thread = None;
+    let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {
+        // The rig starts once the daemon's sources are up, so nothing it sends is missed.
+        let config = config.clone();
+        let options = rig_options.clone();
+        let stop = shutdown.clone();
+        rig_thread = Some(std::thread::spawn(move || {
+            let mut to_can = frictiond::daemon::emit::NoCan;
+            let r = rig::run_rig(&config, &options, &mut to_can, &stop, |_| {});
+            // What the rig sent is still on its way through the transports.
+            std::thread::sleep(Duration::from_millis(300));
+            stop.trigger();
+            r
+        }));
+    });
+    let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
+    shutdown.trigger();
+    let all = console.finish();
+    let rig = rig_thread.take().map(|h| h.join());
+    let _ = std::fs::remove_dir_all(&shm_root);
+    let summary = summary.map_err(runtime)?;
+    let all = all?;
+    print_run_summary("frictiond demo", &all, &summary);
+    match rig {
+        Some(Ok(Ok(r))) => eprintln!("  rig: {} cycles simulated; {:?}", r.cycles, r.emitted),
+        Some(Ok(Err(e))) => return Err(runtime(anyhow!("the simulated rig failed: {e}"))),
+        Some(Err(_)) => return Err(runtime(anyhow!("the simulated rig panicked"))),
+        None => {}
     }
     Ok(())
+}
+
+fn replay_to_live(
+    files: &[PathBuf],
+    config_file: Option<&Path>,
+    sets: &[String],
+    to_can: Option<String>,
+    to_shm: bool,
+    rate: Option<f64>,
+) -> Result<(), Failure> {
+    init_logging();
+    if rate.is_some_and(|r| r != 1.0) {
+        return Err(usage(anyhow!(
+            "--rate: re-emitting onto live transports runs at the recorded pacing (1.0) only, since the receiver's CAN timestamps are the kernel's"
+        )));
+    }
+    let shutdown = shutdown_on_signals()?;
+    let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
+    let shm = if to_shm {
+        let input = daemon::ShmInput::from_config(&config);
+        Some(
+            ShmPublisher::with_root(&input.service, 1 << 18, input.root.as_deref())
+                .map_err(runtime)?,
+        )
+    } else {
+        None
+    };
+    let port = match to_can {
+        Some(name) => {
+            if !can::kernel_can_available() {
+                return Err(runtime(anyhow!(
+                    "--to-can {name}: this kernel has no SocketCAN (AF_CAN is refused)"
+                )));
+            }
+            Some(CanPort::Kernel { interface: name })
+        }
+        None => None,
+    };
+    let mut emitter = Emitter::new(shm, port.as_ref(), true).map_err(runtime)?;
+    let summary =
+        frictiond::replay::re_emit(files, &mut emitter, &shutdown, |_| {}).map_err(runtime)?;
+    eprintln!(
+        "replay: {} records re-emitted: {:?}",
+        summary.records,
+        emitter.counters()
+    );
+    for s in &summary.skipped {
+        eprintln!("  skipped: {s}");
+    }
+    match summary.stopped_by {
+        Some(e) => Err(runtime(anyhow!("{e}"))),
+        None => Ok(()),
+    }
 }
 
 fn replay(

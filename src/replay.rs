@@ -222,3 +222,54 @@ fn emit(
     }
     Ok(n)
 }
+
+/// Re-emits the raw records of `files` onto the live transports at their recorded pacing
+/// (`replay --to-can`): CAN frames onto the emitter's CAN port, sample and encoder blocks
+/// onto its iceoryx2 service. Stops early when `shutdown` is triggered.
+pub fn re_emit(
+    files: &[PathBuf],
+    emitter: &mut crate::daemon::emit::Emitter,
+    shutdown: &crate::daemon::Shutdown,
+    mut on_progress: impl FnMut(&Progress),
+) -> Result<ReplaySummary, ReplayError> {
+    if files.is_empty() {
+        return Err(ReplayError::NoFiles);
+    }
+    let mut summary = ReplaySummary::default();
+    let mut last_progress = Instant::now();
+    let mut record_s = 0.0;
+    for item in Reader::new(files) {
+        if shutdown.is_triggered() {
+            break;
+        }
+        let record = match item {
+            Ok(Item::Raw { record, .. }) => record,
+            Ok(Item::Result(_)) => {
+                summary.recorded_results += 1;
+                continue;
+            }
+            Ok(_) => continue,
+            Err(e @ ReadError::Truncated { .. }) => {
+                summary.stopped_by = Some(e);
+                break;
+            }
+            Err(e) => {
+                summary.skipped.push(e.to_string());
+                continue;
+            }
+        };
+        summary.records += 1;
+        emitter.emit(&record);
+        if let Some(s) = emitter.elapsed_record_s(&record) {
+            record_s = s;
+        }
+        if last_progress.elapsed() >= Duration::from_millis(250) {
+            on_progress(&Progress {
+                record_s,
+                cycles: 0,
+            });
+            last_progress = Instant::now();
+        }
+    }
+    Ok(summary)
+}

@@ -192,17 +192,22 @@ fn analyze_bad_input_names_file_and_line() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The demo runs the simulated rig and the daemon in one process over the real shared-memory
+/// path and a CAN path; its recording replays to the very same bytes of results.
 #[test]
-fn demo_prints_live_lines_and_a_summary() {
+fn demo_over_shared_memory_and_can_replays_exactly() {
     let dir = std::env::temp_dir().join(format!("frictiond-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let live = dir.join("live.jsonl");
     let out = frictiond(&[
         "demo",
-        "--fast",
         "--duration-s",
-        "10",
+        "4",
         "--record-dir",
         dir.to_str().unwrap(),
+        "--results",
+        live.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -216,25 +221,35 @@ fn demo_prints_live_lines_and_a_summary() {
         assert!(l.ends_with("valid"), "{l}");
     }
     let e = stderr(&out);
+    assert!(e.contains("over iceoryx2 shared memory"), "{e}");
+    assert!(
+        e.contains("CAN over SocketCAN vcan0") || e.contains("CAN over an in-process bus"),
+        "{e}"
+    );
     assert!(e.contains("frictiond demo summary:"), "{e}");
     assert!(e.contains("0 invalid"), "{e}");
     assert!(e.contains("FMEP "), "{e}");
+    assert!(e.contains("0 dropped at the core's queue"), "{e}");
+    assert!(e.contains("0 gaps"), "{e}");
     assert!(e.contains("0 dropped (queue full)"), "{e}");
 
-    // The recording replays to the same number of cycles, with the same results.
+    // The recording replays to the same results, byte for byte.
     let file = dir.join("demo-0001.mcap");
     assert!(file.exists(), "{e}");
-    let replayed = frictiond(&["replay", file.to_str().unwrap(), "--results", "-"]);
-    assert!(replayed.status.success(), "{}", stderr(&replayed));
-    let rs = results(&replayed);
-    assert!(rs.len() >= 160, "{} cycles", rs.len());
-    let live_cycles: Vec<u64> = lines
-        .iter()
-        .map(|l| l.split_whitespace().nth(1).unwrap().parse().unwrap())
-        .collect();
-    for c in live_cycles {
-        assert_eq!(rs[c as usize]["cycle"], c);
-    }
+    let replayed = dir.join("replayed.jsonl");
+    let out = frictiond(&[
+        "replay",
+        file.to_str().unwrap(),
+        "--results",
+        replayed.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let live = std::fs::read(&live).unwrap();
+    let replayed = std::fs::read(&replayed).unwrap();
+    let cycles = live.iter().filter(|&&b| b == b'\n').count();
+    // 2000 rpm is 16.7 cycles a second.
+    assert!(cycles >= 60, "{cycles} cycles");
+    assert!(live == replayed, "the replay differs from the live results");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -848,6 +848,48 @@ impl Config {
                 ),
             );
         }
+        let lv = &raw.live;
+        if lv.shm_service.is_empty() {
+            p.push("live.shm_service", "= \"\": needs a service name");
+        }
+        if lv.shm_root.as_deref() == Some("") {
+            p.push(
+                "live.shm_root",
+                "= \"\": leave it out for iceoryx2's default",
+            );
+        }
+        for (i, name) in lv.can_interfaces.iter().enumerate() {
+            // IFNAMSIZ is 16 bytes including the terminating zero.
+            if name.is_empty() || name.len() > 15 || name.contains(['/', ' ']) {
+                p.push(
+                    format!("live.can_interfaces[{i}]"),
+                    format!(
+                        "= {name:?}: not an interface name (1 to 15 characters, no '/' or space)"
+                    ),
+                );
+            }
+        }
+        if lv.queue_records == 0 {
+            p.push(
+                "live.queue_records",
+                "= 0: the queue needs room for one record",
+            );
+        }
+        if lv.logger_queue_items == 0 {
+            p.push(
+                "live.logger_queue_items",
+                "= 0: the queue needs room for one item",
+            );
+        }
+        if lv.realtime_priority > 99 {
+            p.push(
+                "live.realtime_priority",
+                format!(
+                    "= {}: SCHED_FIFO priorities are 1 to 99 (0: off)",
+                    lv.realtime_priority
+                ),
+            );
+        }
         if raw.record.trace_decimation == 0 {
             p.push(
                 "record.trace_decimation",

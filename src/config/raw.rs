@@ -32,6 +32,61 @@ pub struct RawConfig {
     pub sim: crate::sim::SimParams,
     #[serde(default)]
     pub can: RawCan,
+    #[serde(default)]
+    pub live: RawLive,
+}
+
+/// The live daemon's transports and threads (`frictiond run`, `frictiond sim`, `demo`).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLive {
+    /// The iceoryx2 publish-subscribe service that carries the sample and encoder blocks.
+    #[serde(default = "default_shm_service")]
+    pub shm_service: String,
+    /// iceoryx2's root folder, shared with the DAQ front end; it must exist and lie outside a
+    /// private `/tmp` (systemd `PrivateTmp=`). Unset: iceoryx2's default, `/tmp/iceoryx2`.
+    #[serde(default)]
+    pub shm_root: Option<String>,
+    /// SocketCAN interfaces to read (`can0`, `vcan0`); `"inprocess"` is the in-process bus
+    /// of `frictiond demo` on machines whose kernel has no CAN.
+    #[serde(default)]
+    pub can_interfaces: Vec<String>,
+    /// Folder of the recordings of `frictiond run`.
+    #[serde(default = "default_record_dir")]
+    pub record_dir: String,
+    /// Records the queue from the sources to the core holds; a full queue drops (counted).
+    #[serde(default = "default_queue_records")]
+    pub queue_records: usize,
+    /// Items the MCAP logger's queue holds; a full queue drops (counted).
+    #[serde(default = "default_queue_records")]
+    pub logger_queue_items: usize,
+    /// SCHED_FIFO priority of the core thread (1..99); 0 keeps normal scheduling.
+    #[serde(default)]
+    pub realtime_priority: u8,
+}
+
+fn default_shm_service() -> String {
+    "frictiond/blocks".into()
+}
+fn default_record_dir() -> String {
+    "recordings".into()
+}
+fn default_queue_records() -> usize {
+    65536
+}
+
+impl Default for RawLive {
+    fn default() -> Self {
+        RawLive {
+            shm_service: default_shm_service(),
+            shm_root: None,
+            can_interfaces: Vec::new(),
+            record_dir: default_record_dir(),
+            queue_records: default_queue_records(),
+            logger_queue_items: default_queue_records(),
+            realtime_priority: 0,
+        }
+    }
 }
 
 /// CAN signals decoded through DBC files into config channels.

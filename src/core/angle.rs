@@ -23,7 +23,7 @@ pub const SLOT_DROPOUT: u8 = 2;
 pub const SLOT_SEQUENCE_GAP: u8 = 4;
 
 /// Counters of the angle domain.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct AngleCounters {
     /// Edges dropped before the first index pulse or while the phase was unknown.
     pub unsynced_edges: u64,

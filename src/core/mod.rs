@@ -45,7 +45,7 @@ pub enum CoreError {
 }
 
 /// Counters of the whole core.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Counters {
     pub records: u64,
     pub cycles: u64,

@@ -151,7 +151,7 @@ pub enum RecordingError {
 }
 
 /// What a finished recording consists of.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct RecordingSummary {
     /// The files in order, each with its size (bytes) and message count.
     pub files: Vec<FileSummary>,
@@ -162,7 +162,7 @@ pub struct RecordingSummary {
 }
 
 /// One finished file.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct FileSummary {
     pub path: PathBuf,
     pub bytes: u64,

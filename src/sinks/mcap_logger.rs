@@ -32,7 +32,7 @@ struct Shared {
 }
 
 /// What the logger did, at the end.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct LoggerReport {
     /// Messages written (raw and results).
     pub written: u64,

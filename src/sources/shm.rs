@@ -124,7 +124,7 @@ fn ipc<E: std::fmt::Debug>(op: &'static str) -> impl FnOnce(E) -> ShmError {
 }
 
 /// Counts of what a subscriber saw; none of these is fatal.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ShmCounters {
     /// Valid blocks turned into records.
     pub blocks: u64,

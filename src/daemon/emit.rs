@@ -1,0 +1,259 @@
+//! Puts records back onto the live transports at their own pacing: sample and encoder blocks
+//! onto iceoryx2, CAN frames (and scalar samples turned into CAN frames) onto a CAN port.
+//! `frictiond sim` emits the simulator's records this way and `replay --to-can` a recording's.
+//!
+//! Each record is sent when the wall clock reaches its own time (the last sample of a block:
+//! a DAQ front end publishes a block once it has acquired it). The first timed record fixes
+//! the offset between record time and `CLOCK_REALTIME`; block timestamps are shifted by that
+//! offset, so that they share one time base with the kernel's receive timestamps of the CAN
+//! frames, as on a rig whose front end stamps with the host clock.
+
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use thiserror::Error;
+
+use crate::record::{CanFrame, Record, SampleClock, ScalarSample};
+use crate::sources::can::{CanError, CanPort, CanTx};
+use crate::sources::shm::{ShmError, ShmPublisher};
+
+/// Turns the scalar samples of one instant into CAN frames (through a DBC).
+pub trait ToCan {
+    fn frames(&mut self, scalars: &[ScalarSample], out: &mut Vec<CanFrame>);
+}
+
+/// A [`ToCan`] that sends no frames (the scalars are counted as not sent).
+pub struct NoCan;
+
+impl ToCan for NoCan {
+    fn frames(&mut self, _scalars: &[ScalarSample], _out: &mut Vec<CanFrame>) {}
+}
+
+#[derive(Debug, Error)]
+pub enum EmitError {
+    #[error("shared memory: {0}")]
+    Shm(#[from] ShmError),
+    #[error("CAN: {0}")]
+    Can(#[from] CanError),
+    #[error("cannot start the CAN runtime: {0}")]
+    Runtime(std::io::Error),
+}
+
+/// What an emitter sent.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct EmitCounters {
+    /// Blocks published on iceoryx2.
+    pub blocks: u64,
+    /// CAN frames sent.
+    pub frames: u64,
+    /// Blocks that could not be published (too large, iceoryx2 failure).
+    pub block_errors: u64,
+    /// Frames that could not be sent.
+    pub frame_errors: u64,
+    /// Records with no transport here (a block without shared memory, a scalar without a
+    /// CAN mapping, a frame without a CAN port, operator events).
+    pub not_sent: u64,
+    /// Records sent more than 5 ms after their time (the emitter fell behind).
+    pub late: u64,
+}
+
+/// The CAN half of an emitter: a port and a small runtime to drive its async sender.
+struct CanOut {
+    tx: CanTx,
+    runtime: tokio::runtime::Runtime,
+}
+
+/// Sends records onto iceoryx2 and CAN at their own pacing.
+pub struct Emitter {
+    shm: Option<ShmPublisher>,
+    can: Option<CanOut>,
+    /// Pace at real time; else as fast as the transports take it.
+    realtime: bool,
+    /// (wall instant, record time) of the first timed record.
+    origin: Option<(Instant, i64)>,
+    /// Added to block timestamps: `CLOCK_REALTIME` at the origin minus its record time.
+    restamp_ns: i64,
+    counters: EmitCounters,
+    scalars: Vec<ScalarSample>,
+    frames: Vec<CanFrame>,
+}
+
+/// The current `CLOCK_REALTIME` in ns.
+pub fn realtime_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0)
+}
+
+/// The time of a record: the last sample of a block, the frame's or sample's own time;
+/// `None` for angle-clocked samples (they follow the encoder block that times them).
+pub fn record_time(record: &Record) -> Option<i64> {
+    match record {
+        Record::Encoder(b) => b.t_ns.last().copied(),
+        Record::Samples(b) => match b.clock {
+            SampleClock::Time { t0_ns, dt_ns } => {
+                Some(t0_ns + dt_ns * b.samples_per_channel.saturating_sub(1) as i64)
+            }
+            SampleClock::Angle { .. } => None,
+        },
+        Record::Scalar(s) => Some(s.t_ns),
+        Record::Can(f) => Some(f.t_ns),
+        Record::Event(e) => Some(e.t_ns),
+    }
+}
+
+/// `record` with its block timestamps shifted by `offset_ns`.
+fn restamped(record: &Record, offset_ns: i64) -> Record {
+    let mut r = record.clone();
+    match &mut r {
+        Record::Encoder(b) => b.t_ns.iter_mut().for_each(|t| *t += offset_ns),
+        Record::Samples(b) => {
+            if let SampleClock::Time { t0_ns, .. } = &mut b.clock {
+                *t0_ns += offset_ns;
+            }
+        }
+        _ => {}
+    }
+    r
+}
+
+impl Emitter {
+    /// An emitter onto `shm` and `can` (either may be absent).
+    pub fn new(
+        shm: Option<ShmPublisher>,
+        can: Option<&CanPort>,
+        realtime: bool,
+    ) -> Result<Emitter, EmitError> {
+        let can = match can {
+            Some(port) => {
+                let runtime = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .map_err(EmitError::Runtime)?;
+                let tx = runtime.block_on(port.open_tx())?;
+                Some(CanOut { tx, runtime })
+            }
+            None => None,
+        };
+        Ok(Emitter {
+            shm,
+            can,
+            realtime,
+            origin: None,
+            restamp_ns: 0,
+            counters: EmitCounters::default(),
+            scalars: Vec::new(),
+            frames: Vec::new(),
+        })
+    }
+
+    pub fn counters(&self) -> EmitCounters {
+        self.counters
+    }
+
+    /// Seconds of record time emitted since the first timed record.
+    pub fn elapsed_record_s(&self, record: &Record) -> Option<f64> {
+        let (_, t0) = self.origin?;
+        record_time(record).map(|t| (t - t0) as f64 * 1e-9)
+    }
+
+    /// Emits `records` in order; consecutive scalar samples of one instant go through
+    /// `to_can` together, so signals of one message share a frame.
+    pub fn emit_all(&mut self, records: &[Record], to_can: &mut impl ToCan) {
+        for record in records {
+            if let Record::Scalar(s) = record {
+                if self.scalars.last().is_some_and(|l| l.t_ns != s.t_ns) {
+                    self.flush_scalars(to_can);
+                }
+                self.scalars.push(*s);
+                continue;
+            }
+            self.flush_scalars(to_can);
+            self.emit(record);
+        }
+        self.flush_scalars(to_can);
+    }
+
+    fn flush_scalars(&mut self, to_can: &mut impl ToCan) {
+        if self.scalars.is_empty() {
+            return;
+        }
+        let t = self.scalars[0].t_ns;
+        self.frames.clear();
+        to_can.frames(&self.scalars, &mut self.frames);
+        if self.frames.is_empty() || self.can.is_none() {
+            self.counters.not_sent += self.scalars.len() as u64;
+        } else {
+            self.wait_for(t);
+            let frames = std::mem::take(&mut self.frames);
+            for f in &frames {
+                self.send_frame(f);
+            }
+            self.frames = frames;
+        }
+        self.scalars.clear();
+    }
+
+    /// Emits one record when its time has come.
+    pub fn emit(&mut self, record: &Record) {
+        if let Some(t) = record_time(record) {
+            self.wait_for(t);
+        }
+        match record {
+            Record::Encoder(_) | Record::Samples(_) => {
+                let Some(shm) = &mut self.shm else {
+                    self.counters.not_sent += 1;
+                    return;
+                };
+                match shm.publish(&restamped(record, self.restamp_ns)) {
+                    Ok(()) => self.counters.blocks += 1,
+                    Err(e) => {
+                        if self.counters.block_errors == 0 {
+                            tracing::warn!(error = %e, "a block could not be published");
+                        }
+                        self.counters.block_errors += 1;
+                    }
+                }
+            }
+            Record::Can(f) => self.send_frame(f),
+            Record::Scalar(_) | Record::Event(_) => self.counters.not_sent += 1,
+        }
+    }
+
+    fn send_frame(&mut self, frame: &CanFrame) {
+        let Some(can) = &mut self.can else {
+            self.counters.not_sent += 1;
+            return;
+        };
+        match can.runtime.block_on(can.tx.send(frame)) {
+            Ok(()) => self.counters.frames += 1,
+            Err(e) => {
+                if self.counters.frame_errors == 0 {
+                    tracing::warn!(error = %e, "a CAN frame could not be sent");
+                }
+                self.counters.frame_errors += 1;
+            }
+        }
+    }
+
+    /// Sleeps until the wall clock reaches record time `t_ns` (real-time pacing).
+    fn wait_for(&mut self, t_ns: i64) {
+        let (wall0, t0) = match self.origin {
+            Some(origin) => origin,
+            None => {
+                self.restamp_ns = realtime_ns() - t_ns;
+                *self.origin.insert((Instant::now(), t_ns))
+            }
+        };
+        if !self.realtime || t_ns <= t0 {
+            return;
+        }
+        let due = wall0 + Duration::from_nanos((t_ns - t0) as u64);
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        } else if now - due > Duration::from_millis(5) {
+            self.counters.late += 1;
+        }
+    }
+}

@@ -1,0 +1,332 @@
+//! The live daemon (`frictiond run`): transports → sequencer → logger and core → results.
+//!
+//! ```text
+//!  iceoryx2 thread ─┐                      ┌─► MCAP logger thread (raw first, then results)
+//!                   ├─► bounded queue ─► core thread: sequencer → core ─► observer (console,
+//!  tokio: CAN tasks ┘   (crossbeam)                                        watchdog, sinks)
+//! ```
+//!
+//! The shared-memory subscriber polls on its own thread; the CAN sources are tasks on a small
+//! tokio runtime. Both hand raw records with their arrival instant to one bounded crossbeam
+//! queue. The core thread (the caller's) takes them in arrival order, gives each its place in
+//! the one sequence, hands it to the logger and then to the core: the log order is the
+//! processing order (architecture invariant 2), so a replay of the recording reproduces the
+//! live results bit for bit. Nothing here blocks on the logger: a full logger queue is
+//! counted, the live results go on.
+//!
+//! The shutdown signal is a parameter ([`Shutdown`]), so tests stop a run the way SIGTERM
+//! does. After it, the sources stop within about 50 ms, the core drains the queue, finishes
+//! the cycles that are complete and the logger closes the recording.
+
+pub mod emit;
+pub mod latency;
+pub mod rig;
+pub mod shutdown;
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{bounded, RecvTimeoutError, Sender, TrySendError};
+use thiserror::Error;
+
+use crate::config::Config;
+use crate::core::{Core, CoreError, Counters};
+use crate::live::RecordTo;
+use crate::record::Record;
+use crate::recording::writer::{Metadata, Recorder, RecordingError};
+use crate::result::CycleResult;
+use crate::sequencer::Sequencer;
+use crate::sinks::mcap_logger::{Logger, LoggerReport};
+use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
+use crate::sources::shm::{ShmCounters, ShmError, ShmSubscriber};
+
+pub use latency::{LatencyHistogram, LatencySummary};
+pub use shutdown::Shutdown;
+
+/// How long the shared-memory thread waits for a block before it looks at the shutdown
+/// signal again.
+const SHM_POLL: Duration = Duration::from_millis(20);
+/// How long the core thread waits for a record before it calls [`Observer::tick`].
+const CORE_POLL: Duration = Duration::from_millis(50);
+/// How long the core thread keeps draining after the shutdown signal before it stops
+/// waiting for sources that do not end.
+const DRAIN_LIMIT: Duration = Duration::from_millis(500);
+
+/// The shared-memory input of a run.
+#[derive(Debug, Clone)]
+pub struct ShmInput {
+    pub service: String,
+    /// iceoryx2's root folder (`None`: iceoryx2's default).
+    pub root: Option<PathBuf>,
+}
+
+impl ShmInput {
+    /// The `[live]` settings of a config.
+    pub fn from_config(config: &Config) -> ShmInput {
+        ShmInput {
+            service: config.raw.live.shm_service.clone(),
+            root: config.raw.live.shm_root.as_ref().map(PathBuf::from),
+        }
+    }
+
+    /// Opens the subscriber (and cleans up the resources of dead nodes).
+    pub fn subscribe(&self) -> Result<ShmSubscriber, ShmError> {
+        ShmSubscriber::with_root(&self.service, self.root.as_deref())
+    }
+}
+
+/// Where the records of a run come from.
+#[derive(Debug, Clone, Default)]
+pub struct Inputs {
+    pub shm: Option<ShmInput>,
+    pub can: Vec<CanPort>,
+}
+
+/// How a run goes.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub record: Option<RecordTo>,
+    /// Records the queue from the sources to the core holds.
+    pub queue_records: usize,
+}
+
+impl RunOptions {
+    /// The `[live]` settings of a config, recording as `record` says.
+    pub fn from_config(config: &Config, record: Option<RecordTo>) -> RunOptions {
+        RunOptions {
+            record,
+            queue_records: config.raw.live.queue_records,
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum DaemonError {
+    #[error("core: {0}")]
+    Core(#[from] CoreError),
+    #[error("recording: {0}")]
+    Recording(#[from] RecordingError),
+    #[error("shared memory: {0}")]
+    Shm(#[from] ShmError),
+    #[error("cannot start the {what}: {source}")]
+    Start {
+        what: &'static str,
+        source: std::io::Error,
+    },
+}
+
+/// What the core thread tells its caller while the run goes on. Every method runs on the
+/// core thread and must be quick (a slow observer delays the results, never the sources).
+pub trait Observer {
+    /// The sources are up (systemd `READY=1`).
+    fn ready(&mut self) {}
+    /// A cycle's result has left the core.
+    fn result(&mut self, _result: &CycleResult) {}
+    /// Called at least every 50 ms, also while no records come (systemd watchdog).
+    fn tick(&mut self, _now: Instant) {}
+}
+
+/// Counts of one CAN source, by interface.
+#[derive(Debug, Clone)]
+pub struct CanInputReport {
+    pub interface: String,
+    pub counters: Arc<CanSourceCounters>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunSummary {
+    pub cycles: u64,
+    pub records: u64,
+    /// Records the sources could not queue because the core's queue was full.
+    pub dropped: u64,
+    pub counters: Counters,
+    pub shm: Option<ShmCounters>,
+    #[serde(skip)]
+    pub can: Vec<CanInputReport>,
+    pub latency: LatencySummary,
+    pub logger: Option<LoggerReport>,
+}
+
+/// A raw record and the instant it arrived.
+type Arrival = (Record, Instant);
+
+/// Runs the live pipeline on the caller's thread until `shutdown` is triggered.
+pub fn run(
+    config: &Config,
+    inputs: &Inputs,
+    options: &RunOptions,
+    shutdown: &Shutdown,
+    observer: &mut impl Observer,
+) -> Result<RunSummary, DaemonError> {
+    let mut core = Core::new(config)?;
+    let logger = match &options.record {
+        Some(to) => Some(start_logger(config, to)?),
+        None => None,
+    };
+    let (tx, rx) = bounded::<Arrival>(options.queue_records.max(1));
+    let dropped = Arc::new(AtomicU64::new(0));
+
+    let shm_thread = match &inputs.shm {
+        Some(input) => Some(spawn_shm(input.subscribe()?, tx.clone(), shutdown.clone())?),
+        None => None,
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("frictiond-io")
+        .enable_all()
+        .build()
+        .map_err(|source| DaemonError::Start {
+            what: "I/O runtime",
+            source,
+        })?;
+    let mut can = Vec::new();
+    for port in &inputs.can {
+        let counters = Arc::new(CanSourceCounters::default());
+        can.push(CanInputReport {
+            interface: port.interface().to_string(),
+            counters: counters.clone(),
+        });
+        let tx = tx.clone();
+        let dropped = dropped.clone();
+        let stop = shutdown.clone();
+        let port = port.clone();
+        runtime.spawn(async move {
+            let interface = port.interface().to_string();
+            let out = move |record: Record| queue(&tx, &dropped, record);
+            if let Err(e) = run_can_source(port, counters, out, stop.wait()).await {
+                tracing::error!(interface, error = %e, "CAN source stopped");
+            }
+        });
+    }
+    drop(tx);
+    observer.ready();
+
+    let mut sequencer = Sequencer::new();
+    let mut results = Vec::new();
+    let mut latency = LatencyHistogram::default();
+    let mut cycles = 0u64;
+    let mut stopping_since: Option<Instant> = None;
+    loop {
+        match rx.recv_timeout(CORE_POLL) {
+            Ok((record, arrived)) => {
+                let s = sequencer.assign(record);
+                // Raw first: the log gets the record before the core processes it.
+                if let Some(l) = &logger {
+                    l.raw(s.clone());
+                }
+                core.push(&s.record, &mut results);
+                for r in results.drain(..) {
+                    latency.add(arrived.elapsed());
+                    emit(&r, &logger, observer);
+                    cycles += 1;
+                }
+                for t in core.drain_traces() {
+                    if let Some(l) = &logger {
+                        l.trace(t);
+                    }
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        let now = Instant::now();
+        observer.tick(now);
+        if shutdown.is_triggered() {
+            let since = *stopping_since.get_or_insert(now);
+            if now - since > DRAIN_LIMIT {
+                tracing::warn!("a source did not stop within 500 ms of the shutdown signal");
+                break;
+            }
+        }
+    }
+    core.finish(&mut results);
+    for r in results.drain(..) {
+        emit(&r, &logger, observer);
+        cycles += 1;
+    }
+    for t in core.drain_traces() {
+        if let Some(l) = &logger {
+            l.trace(t);
+        }
+    }
+    runtime.shutdown_timeout(Duration::from_millis(200));
+    let shm = shm_thread.and_then(|h| h.join().ok());
+    Ok(RunSummary {
+        cycles,
+        records: sequencer.next_seq(),
+        dropped: dropped.load(Ordering::Relaxed),
+        counters: core.counters(),
+        shm,
+        can,
+        latency: latency.summary(),
+        logger: logger.map(Logger::finish),
+    })
+}
+
+/// Creates the recording with the config, its attachments and metadata, on its own thread.
+fn start_logger(config: &Config, to: &RecordTo) -> Result<Logger, DaemonError> {
+    let mut recorder = Recorder::create(
+        &to.dir,
+        &to.prefix,
+        &to.options,
+        &Metadata::from_config(config),
+    )?;
+    for (name, media_type, data) in &to.attachments {
+        recorder.attach(name, media_type, data)?;
+    }
+    Ok(Logger::spawn(recorder, to.queue_capacity))
+}
+
+fn emit(r: &CycleResult, logger: &Option<Logger>, observer: &mut impl Observer) {
+    if let Some(l) = logger {
+        l.result(r);
+    }
+    observer.result(r);
+}
+
+/// Queues a record from an async source without blocking it; a full queue is counted.
+fn queue(tx: &Sender<Arrival>, dropped: &AtomicU64, record: Record) {
+    match tx.try_send((record, Instant::now())) {
+        Ok(()) => {}
+        Err(TrySendError::Full(_)) => {
+            dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        // The core has stopped: the run is ending.
+        Err(TrySendError::Disconnected(_)) => {}
+    }
+}
+
+/// The shared-memory thread: polls the subscriber and queues its records until shutdown.
+fn spawn_shm(
+    mut subscriber: ShmSubscriber,
+    tx: Sender<Arrival>,
+    shutdown: Shutdown,
+) -> Result<std::thread::JoinHandle<ShmCounters>, DaemonError> {
+    std::thread::Builder::new()
+        .name("frictiond-shm".into())
+        .spawn(move || {
+            let mut records = Vec::new();
+            while !shutdown.is_triggered() {
+                if let Err(e) = subscriber.recv_timeout(&mut records, SHM_POLL) {
+                    tracing::error!(error = %e, "shared-memory source failed");
+                    std::thread::sleep(SHM_POLL);
+                }
+                let arrived = Instant::now();
+                for record in records.drain(..) {
+                    // The shared-memory queue keeps its own history: blocking here holds the
+                    // blocks in iceoryx2's buffer, where an overrun shows as a counted gap.
+                    if tx.send((record, arrived)).is_err() {
+                        return subscriber.counters();
+                    }
+                }
+            }
+            subscriber.counters()
+        })
+        .map_err(|source| DaemonError::Start {
+            what: "shared-memory thread",
+            source,
+        })
+}
