@@ -25,6 +25,8 @@
 //!   `demo`); [`replay`] drives recordings through the same core.
 //! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
 //!   reporting every problem with its key path.
+//! - [`systemd`] is the daemon's systemd integration: readiness, status and watchdog
+//!   notifications, and the real-time scheduling and memory-locking helpers.
 //!
 //! The binary (`src/main.rs`) parses the command line and drives a source through a
 //! [`core::Core`] into sinks; pacing and signals live there, never in the core.
@@ -40,3 +42,4 @@ pub mod sequencer;
 pub mod sim;
 pub mod sinks;
 pub mod sources;
+pub mod systemd;
