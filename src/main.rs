@@ -24,6 +24,7 @@ use frictiond::sinks::{console, jsonl::JsonlSink};
 use frictiond::sources::can::{self, CanPort};
 use frictiond::sources::shm::ShmPublisher;
 use frictiond::sources::{csv, traces};
+use frictiond::systemd;
 
 /// The embedded default config of `frictiond demo`.
 const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
@@ -623,6 +624,8 @@ struct LiveConsole<F: FnMut()> {
     jsonl: Option<JsonlSink<Box<dyn Write + Send>>>,
     write_error: Option<io::Error>,
     on_ready: F,
+    /// systemd's watchdog, pinged from the core's loop.
+    watchdog: Option<frictiond::systemd::Watchdog>,
 }
 
 impl<F: FnMut()> LiveConsole<F> {
@@ -634,6 +637,7 @@ impl<F: FnMut()> LiveConsole<F> {
             jsonl,
             write_error: None,
             on_ready,
+            watchdog: None,
         }
     }
 
@@ -655,6 +659,14 @@ impl<F: FnMut()> LiveConsole<F> {
 impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
     fn ready(&mut self) {
         (self.on_ready)();
+    }
+
+    fn tick(&mut self, now: Instant) {
+        if let Some(w) = &mut self.watchdog {
+            if let Err(e) = w.tick(now) {
+                tracing::warn!(error = %e, "systemd watchdog ping failed");
+            }
+        }
     }
 
     fn result(&mut self, r: &CycleResult) {
@@ -754,17 +766,37 @@ fn run_daemon(
         can: can_ports(config)?,
     };
     let options = daemon::RunOptions::from_config(config, record);
+    let notifier = systemd::Notifier::from_env().map_err(usage)?;
+    let watchdog = systemd::Watchdog::new(
+        systemd::watchdog_interval().map_err(usage)?,
+        notifier.clone(),
+    );
+    let priority = config.raw.live.realtime_priority;
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {
+        // On the core thread, after the I/O and logger threads exist: only the core runs
+        // with real-time priority.
+        if priority > 0 {
+            match systemd::set_realtime(priority) {
+                Ok(()) => tracing::info!(priority, "core thread runs SCHED_FIFO"),
+                Err(e) => tracing::warn!(error = %e, "real-time scheduling refused"),
+            }
+        }
         tracing::info!("sources up; processing");
+        if let Err(e) = notifier.ready_with_status("sources up; processing") {
+            tracing::warn!(error = %e, "cannot tell systemd we are ready");
+        }
     });
+    console.watchdog = Some(watchdog);
     tracing::info!(
         shm_service = %config.raw.live.shm_service,
         can = ?config.raw.live.can_interfaces,
         "frictiond run: starting"
     );
-    let summary =
-        daemon::run(config, &inputs, &options, &shutdown, &mut console).map_err(runtime)?;
-    let all = console.finish()?;
+    let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
+    let all = console.finish();
+    let _ = systemd::Notifier::from_env().map(|n| n.stopping());
+    let summary = summary.map_err(runtime)?;
+    let all = all?;
     print_run_summary("frictiond run", &all, &summary);
     write_summary_json(summary_to, &summary)
 }

@@ -1,0 +1,150 @@
+//! `frictiond run` and `frictiond sim` as two processes over iceoryx2 shared memory: the
+//! daemon takes the rig's blocks, records them, finishes cleanly on SIGTERM, and its recording
+//! replays to the very same bytes of results.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_frictiond")
+}
+
+struct Dir(PathBuf);
+
+impl Drop for Dir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn temp_dir(name: &str) -> Dir {
+    let d = std::env::temp_dir().join(format!("frictiond-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    Dir(d)
+}
+
+/// Waits until the child's stderr has a line containing `needle`; returns the lines so far
+/// and a thread that collects the rest.
+fn wait_for_line(
+    child: &mut Child,
+    needle: &str,
+) -> (Vec<String>, std::thread::JoinHandle<Vec<String>>) {
+    let stderr = child.stderr.take().unwrap();
+    let mut reader = BufReader::new(stderr);
+    let mut seen = Vec::new();
+    loop {
+        let mut line = String::new();
+        let n = reader.read_line(&mut line).unwrap();
+        assert!(
+            n > 0,
+            "the daemon ended before {needle:?}:\n{}",
+            seen.join("")
+        );
+        seen.push(line.clone());
+        if line.contains(needle) {
+            break;
+        }
+    }
+    let rest = std::thread::spawn(move || reader.lines().map_while(Result::ok).collect());
+    (seen, rest)
+}
+
+fn sigterm(child: &Child) {
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+fn sets(root: &Path, service: &str) -> Vec<String> {
+    vec![
+        "--set".into(),
+        format!("live.shm_root={:?}", root.display().to_string()),
+        "--set".into(),
+        format!("live.shm_service={service:?}"),
+    ]
+}
+
+#[test]
+fn run_takes_sim_blocks_finishes_on_sigterm_and_replays_exactly() {
+    let dir = temp_dir("run-sim");
+    let root = dir.0.join("iceoryx2");
+    std::fs::create_dir_all(&root).unwrap();
+    let service = format!("frictiond/test-{}", std::process::id());
+    let live = dir.0.join("live.jsonl");
+    let summary = dir.0.join("summary.json");
+    let truth = dir.0.join("truth.jsonl");
+    let recordings = dir.0.join("rec");
+
+    let mut run = Command::new(bin())
+        .args(["run", "--config", "config/demo.toml"])
+        .args(sets(&root, &service))
+        .args(["--record-dir", recordings.to_str().unwrap()])
+        .args(["--results", live.to_str().unwrap()])
+        .args(["--summary", summary.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (_, rest) = wait_for_line(&mut run, "sources up");
+
+    let sim = Command::new(bin())
+        .args(["sim", "--config", "config/demo.toml"])
+        .args(sets(&root, &service))
+        .args(["--duration-s", "3", "--truth", truth.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    // Let the last blocks arrive, then stop the daemon as systemd does.
+    std::thread::sleep(Duration::from_millis(300));
+    let stop = Instant::now();
+    sigterm(&run);
+    let status = run.wait().unwrap();
+    let stopped_in = stop.elapsed();
+    let log = rest.join().unwrap().join("\n");
+    assert!(status.success(), "{log}");
+    eprintln!("frictiond run stopped {stopped_in:?} after SIGTERM");
+
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["dropped"], 0, "{s}");
+    assert_eq!(s["shm"]["seq_gaps"], 0, "{s}");
+    assert_eq!(s["shm"]["bad_blocks"], 0, "{s}");
+    assert_eq!(s["logger"]["overflow"], 0, "{s}");
+    let truth_cycles = std::fs::read_to_string(&truth).unwrap().lines().count();
+    let live_text = std::fs::read(&live).unwrap();
+    let live_cycles = live_text.iter().filter(|&&b| b == b'\n').count();
+    // The core emits a cycle once the next one has begun (filter look-ahead), and the first
+    // cycle starts at the first window start after the first block.
+    assert!(
+        live_cycles + 3 >= truth_cycles && live_cycles <= truth_cycles,
+        "{live_cycles} live cycles for {truth_cycles} simulated"
+    );
+    println!(
+        "latency p50 {} us, p99 {} us over {} cycles",
+        s["latency"]["p50_us"], s["latency"]["p99_us"], s["latency"]["count"]
+    );
+
+    let file = recordings.join("frictiond-0001.mcap");
+    let out = Command::new(bin())
+        .args(["replay", file.to_str().unwrap(), "--results", "-"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.stdout == live_text,
+        "the replay of the daemon's recording differs from its live results"
+    );
+}
