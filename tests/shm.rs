@@ -10,7 +10,7 @@ use frictiond::config::Config;
 use frictiond::record::{EncoderBlock, Record, SampleBlock, SampleClock};
 use frictiond::sim::Simulator;
 use frictiond::sources::shm::{
-    decode_block, encode_block, ShmCounters, ShmError, ShmPublisher, ShmSubscriber,
+    decode_block, encode_block, PublisherChange, ShmCounters, ShmError, ShmPublisher, ShmSubscriber,
 };
 
 /// Large enough for every block the demo simulator emits.
@@ -280,8 +280,15 @@ const CRASH_ROOT: &str = "FRICTIOND_SHM_CRASH_ROOT";
 fn crash_helper() {
     if let Ok(root) = std::env::var(CRASH_ROOT) {
         let mut publisher =
-            ShmPublisher::with_root(&service("crash"), MAX_BLOCK, Some(Path::new(&root))).unwrap();
+            ShmPublisher::with_root("frictiond/test/crash", MAX_BLOCK, Some(Path::new(&root)))
+                .unwrap();
         publisher.publish(&sample_block(0)).unwrap();
+        // Abort once the parent says so (the file `abort` appears), or after 10 s.
+        let go = Path::new(&root).join("abort");
+        let start = Instant::now();
+        while !go.exists() && start.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
         std::process::abort();
     }
 }
@@ -305,19 +312,19 @@ fn dead_nodes(root: &Path) -> usize {
     dead
 }
 
-#[test]
-fn stale_resources_of_a_crashed_publisher_are_removed() {
-    let root = tempfile::Builder::new()
-        .prefix("frictiond-iox2-crash")
-        .tempdir_in("/dev/shm")
-        .unwrap();
-    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+/// Starts [`crash_helper`] in a child process under `root`.
+fn crashing_publisher(root: &Path) -> std::process::Child {
+    std::process::Command::new(std::env::current_exe().unwrap())
         .args(["--exact", "crash_helper", "--nocapture", "--test-threads=1"])
-        .env(CRASH_ROOT, root.path())
+        .env(CRASH_ROOT, root)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// Waits for the child to exit and checks that it aborted.
+fn wait_aborted(child: &mut std::process::Child) {
     let start = Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -330,9 +337,50 @@ fn stale_resources_of_a_crashed_publisher_are_removed() {
         std::thread::sleep(Duration::from_millis(10));
     };
     assert!(!status.success(), "the child was meant to abort");
+}
+
+#[test]
+fn a_publisher_that_dies_is_reported_and_cleaned_up() {
+    let root = tempfile::Builder::new()
+        .prefix("frictiond-iox2-dies")
+        .tempdir_in("/dev/shm")
+        .unwrap();
+    // The root is the test's own, so the service name need not be.
+    let mut sub = ShmSubscriber::with_root("frictiond/test/crash", Some(root.path())).unwrap();
+    assert_eq!(sub.watch_publishers(), None);
+    let mut child = crashing_publisher(root.path());
+    let mut out = Vec::new();
+    recv_exactly(&mut sub, &mut out, 1);
+    assert_eq!(
+        sub.watch_publishers(),
+        Some(PublisherChange::Connected { publishers: 1 })
+    );
+    std::fs::write(root.path().join("abort"), b"").unwrap();
+    wait_aborted(&mut child);
+    assert_eq!(
+        sub.watch_publishers(),
+        Some(PublisherChange::Lost {
+            dead_nodes_removed: 1
+        })
+    );
+    assert_eq!(sub.counters().publisher_losses, 1);
+    assert_eq!(sub.counters().dead_nodes_removed, 1);
+    assert_eq!(dead_nodes(root.path()), 0);
+    assert_eq!(sub.watch_publishers(), None);
+}
+
+#[test]
+fn stale_resources_of_a_crashed_publisher_are_removed() {
+    let root = tempfile::Builder::new()
+        .prefix("frictiond-iox2-crash")
+        .tempdir_in("/dev/shm")
+        .unwrap();
+    std::fs::write(root.path().join("abort"), b"").unwrap();
+    let mut child = crashing_publisher(root.path());
+    wait_aborted(&mut child);
     assert_eq!(dead_nodes(root.path()), 1, "the aborted publisher's node");
 
-    let sub = ShmSubscriber::with_root(&service("crash"), Some(root.path())).unwrap();
+    let sub = ShmSubscriber::with_root("frictiond/test/crash", Some(root.path())).unwrap();
     assert_eq!(sub.counters().stale_nodes_removed, 1);
     assert_eq!(dead_nodes(root.path()), 0);
 }

@@ -34,13 +34,13 @@ use thiserror::Error;
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters};
 use crate::live::RecordTo;
-use crate::record::Record;
+use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::{Metadata, Recorder, RecordingError};
 use crate::result::CycleResult;
 use crate::sequencer::Sequencer;
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
-use crate::sources::shm::{ShmCounters, ShmError, ShmSubscriber};
+use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
 
 pub use latency::{LatencyHistogram, LatencySummary};
 pub use shutdown::Shutdown;
@@ -48,6 +48,8 @@ pub use shutdown::Shutdown;
 /// How long the shared-memory thread waits for a block before it looks at the shutdown
 /// signal again.
 const SHM_POLL: Duration = Duration::from_millis(20);
+/// How often the shared-memory thread looks for publishers that came or went.
+const PUBLISHER_WATCH: Duration = Duration::from_millis(500);
 /// How long the core thread waits for a record before it calls [`Observer::tick`].
 const CORE_POLL: Duration = Duration::from_millis(50);
 /// How long the core thread keeps draining after the shutdown signal before it stops
@@ -299,6 +301,34 @@ fn queue(tx: &Sender<Arrival>, dropped: &AtomicU64, record: Record) {
     }
 }
 
+/// Logs a change of the shared-memory publishers and turns it into an event for the log.
+fn publisher_event(change: PublisherChange) -> Record {
+    let (kind, text) = match change {
+        PublisherChange::Connected { publishers } => {
+            tracing::info!(publishers, "shared memory: DAQ front end connected");
+            (
+                "shm_publisher_connected",
+                format!("{publishers} publisher(s)"),
+            )
+        }
+        PublisherChange::Lost { dead_nodes_removed } => {
+            tracing::warn!(
+                dead_nodes_removed,
+                "shared memory: the DAQ front end went away; waiting for it to come back"
+            );
+            (
+                "shm_publisher_lost",
+                format!("{dead_nodes_removed} dead node(s) cleaned up"),
+            )
+        }
+    };
+    Record::Event(OperatorEvent {
+        t_ns: emit::realtime_ns(),
+        kind: kind.into(),
+        text,
+    })
+}
+
 /// The shared-memory thread: polls the subscriber and queues its records until shutdown.
 fn spawn_shm(
     mut subscriber: ShmSubscriber,
@@ -309,7 +339,14 @@ fn spawn_shm(
         .name("frictiond-shm".into())
         .spawn(move || {
             let mut records = Vec::new();
+            let mut last_watch = Instant::now() - PUBLISHER_WATCH;
             while !shutdown.is_triggered() {
+                if last_watch.elapsed() >= PUBLISHER_WATCH {
+                    last_watch = Instant::now();
+                    if let Some(change) = subscriber.watch_publishers() {
+                        records.push(publisher_event(change));
+                    }
+                }
                 if let Err(e) = subscriber.recv_timeout(&mut records, SHM_POLL) {
                     tracing::error!(error = %e, "shared-memory source failed");
                     std::thread::sleep(SHM_POLL);

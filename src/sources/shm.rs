@@ -140,6 +140,19 @@ pub struct ShmCounters {
     pub seq_resets: u64,
     /// Dead iceoryx2 nodes whose resources were removed at start.
     pub stale_nodes_removed: u64,
+    /// Times the last publisher went away (a DAQ front end that stopped or died).
+    pub publisher_losses: u64,
+    /// Dead nodes removed while running (publishers that died).
+    pub dead_nodes_removed: u64,
+}
+
+/// A change in the publishers a subscriber sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PublisherChange {
+    /// A publisher is connected where there was none.
+    Connected { publishers: usize },
+    /// The last publisher went away; `dead_nodes_removed` of them had died without cleanup.
+    Lost { dead_nodes_removed: u64 },
 }
 
 /// The iceoryx2 node configuration with an optional root directory.
@@ -298,7 +311,10 @@ pub struct ShmSubscriber {
     subscriber: Subscriber<Svc, [u8], ()>,
     counters: ShmCounters,
     last: SeqTracker,
-    _node: Node<Svc>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], ()>,
+    /// Publishers connected at the last [`ShmSubscriber::watch_publishers`].
+    publishers: usize,
+    node: Node<Svc>,
 }
 
 impl std::fmt::Debug for ShmSubscriber {
@@ -334,8 +350,31 @@ impl ShmSubscriber {
                 ..ShmCounters::default()
             },
             last: SeqTracker::default(),
-            _node: node,
+            service,
+            publishers: 0,
+            node,
         })
+    }
+
+    /// Looks at the publishers of the service: removes the resources of publishers whose
+    /// process died (so a restarted front end finds a clean service) and reports when the
+    /// last publisher went away or a first one came. Call it now and then (every second).
+    pub fn watch_publishers(&mut self) -> Option<PublisherChange> {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        let cleaned = self.node.try_cleanup_dead_nodes().cleanups;
+        self.counters.dead_nodes_removed += cleaned;
+        let now = self.service.dynamic_config().number_of_publishers();
+        let before = std::mem::replace(&mut self.publishers, now);
+        match (before, now) {
+            (0, n) if n > 0 => Some(PublisherChange::Connected { publishers: n }),
+            (b, 0) if b > 0 => {
+                self.counters.publisher_losses += 1;
+                Some(PublisherChange::Lost {
+                    dead_nodes_removed: cleaned,
+                })
+            }
+            _ => None,
+        }
     }
 
     /// What this subscriber has seen so far.
