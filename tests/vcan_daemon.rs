@@ -1,0 +1,197 @@
+//! The live daemon on a real kernel SocketCAN, in a qemu guest (`tests/vcan/guest.sh`; this
+//! machine's own kernel refuses `AF_CAN`): `frictiond run` on vcan0 with the iceoryx2 source,
+//! fed a demo recording by `replay --to-can vcan0 --to-shm`, and once by can-utils'
+//! `canplayer` from a candump log; then error frames and vcan0 going down and up.
+//!
+//! What must hold:
+//! - byte for byte: each live run's recording replays to exactly its live results (log order
+//!   is processing order, across the real kernel path);
+//! - against a direct `replay` of the fed recording: the same cycles, and every value that
+//!   comes from the shared-memory blocks (pressure, speed, IMEP, pmax, TDC, pegging) bit for
+//!   bit, with block timestamps shifted by one constant. Values from CAN signals (torque,
+//!   BMEP, FMEP, temperatures) carry the receiving kernel's timestamps, which differ from the
+//!   recorded ones by the transport's latency: a frame close to a cycle boundary may fall into
+//!   the neighbouring cycle. They must agree within the tolerance stated below.
+//!
+//! The test fails (never skips) when the guest cannot boot or vcan is missing.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_frictiond")
+}
+
+/// The cargo target folder (the guest sees it through its 9p share; not under /tmp, which is
+/// a tmpfs in the guest).
+fn target_dir() -> PathBuf {
+    Path::new(bin())
+        .parent()
+        .and_then(Path::parent)
+        .unwrap()
+        .to_path_buf()
+}
+
+fn results(text: &[u8]) -> Vec<Value> {
+    std::str::from_utf8(text)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn replay_results(file: &Path) -> Vec<u8> {
+    let out = Command::new(bin())
+        .args(["replay", file.to_str().unwrap(), "--results", "-"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "replay {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+/// Fields that come from the shared-memory blocks alone.
+const DAQ_FIELDS: [&str; 4] = ["speed_rpm", "imep_net_bar", "imep_gross_bar", "pmep_bar"];
+const DAQ_CYLINDER_FIELDS: [&str; 8] = [
+    "imep_net_bar",
+    "imep_gross_bar",
+    "pmep_bar",
+    "pmax_bar",
+    "pmax_deg",
+    "n_comp",
+    "tdc_offset_deg",
+    "peg_offset_bar",
+];
+
+/// Compares a live run with the direct replay; returns the largest difference of each CAN
+/// derived field.
+fn compare(name: &str, live: &[Value], direct: &[Value]) -> Vec<(&'static str, f64)> {
+    assert_eq!(live.len(), direct.len(), "{name}: number of cycles");
+    let shift = live[0]["t_end_ns"].as_i64().unwrap() - direct[0]["t_end_ns"].as_i64().unwrap();
+    let mut worst = vec![
+        ("torque_nm", 0.0f64),
+        ("bmep_bar", 0.0),
+        ("fmep_bar", 0.0),
+        ("friction_torque_nm", 0.0),
+    ];
+    for (l, d) in live.iter().zip(direct) {
+        let c = &d["cycle"];
+        assert_eq!(l["cycle"], *c, "{name}");
+        assert_eq!(l["valid"], d["valid"], "{name} cycle {c}");
+        let t = l["t_end_ns"].as_i64().unwrap() - d["t_end_ns"].as_i64().unwrap();
+        assert_eq!(t, shift, "{name} cycle {c}: block timestamps shifted by one constant");
+        for f in DAQ_FIELDS {
+            assert_eq!(l[f], d[f], "{name} cycle {c}: {f}");
+        }
+        for (lc, dc) in l["cylinders"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(d["cylinders"].as_array().unwrap())
+        {
+            for f in DAQ_CYLINDER_FIELDS {
+                assert_eq!(lc[f], dc[f], "{name} cycle {c} cylinder {}: {f}", dc["cylinder"]);
+            }
+        }
+        for (f, w) in worst.iter_mut() {
+            let (a, b) = (l[*f].as_f64(), d[*f].as_f64());
+            assert_eq!(a.is_some(), b.is_some(), "{name} cycle {c}: {f} null in one");
+            if let (Some(a), Some(b)) = (a, b) {
+                *w = w.max((a - b).abs());
+            }
+        }
+    }
+    worst
+}
+
+fn summary(out: &Path, name: &str) -> Value {
+    let path = out.join(format!("{name}.summary.json"));
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+}
+
+#[test]
+fn the_daemon_on_a_real_vcan_reproduces_a_direct_replay() {
+    let work = target_dir().join("vcan-daemon");
+    let _ = std::fs::remove_dir_all(&work);
+    std::fs::create_dir_all(&work).unwrap();
+    let repo = env!("CARGO_MANIFEST_DIR");
+
+    // A demo recording (made here, over the in-process CAN bus) is what the guest replays.
+    let rec_dir = work.join("rec");
+    let out = Command::new(bin())
+        .current_dir(repo)
+        .args(["demo", "--duration-s", "6", "--record-dir"])
+        .arg(&rec_dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let recording = rec_dir.join("demo-0001.mcap");
+
+    let guest_out = work.join("out");
+    std::fs::create_dir_all(&guest_out).unwrap();
+    let status = Command::new("bash")
+        .current_dir(repo)
+        .arg("tests/vcan/guest.sh")
+        .arg("tests/vcan/daemon.sh")
+        .arg(&recording)
+        .arg(Path::new(repo).join("config/demo.toml"))
+        .env("CARGO_TARGET_DIR", target_dir())
+        .env("VCAN_GUEST_OUT", &guest_out)
+        .status()
+        .unwrap();
+    assert!(
+        status.success(),
+        "the guest scenario failed ({status}); see {}",
+        guest_out.join("guest.log").display()
+    );
+
+    let direct = results(&replay_results(&recording));
+    assert!(direct.len() >= 90, "{} cycles in the recording", direct.len());
+    for name in ["live1", "live2"] {
+        let live_text = std::fs::read(guest_out.join(format!("{name}.jsonl"))).unwrap();
+        // Byte for byte: the live run's own recording replays to its live results.
+        let own = guest_out.join(name).join("frictiond-0001.mcap");
+        assert!(
+            replay_results(&own) == live_text,
+            "{name}: the replay of the guest's recording differs from its live results"
+        );
+        let s = summary(&guest_out, name);
+        assert_eq!(s["dropped"], 0, "{name}: {s}");
+        assert_eq!(s["shm"]["seq_gaps"], 0, "{name}: {s}");
+        assert_eq!(s["logger"]["overflow"], 0, "{name}: {s}");
+        let stop_ms: u64 = std::fs::read_to_string(guest_out.join(format!("{name}.stop_ms")))
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap();
+        println!("{name}: stopped {stop_ms} ms after SIGTERM (TCG guest)");
+
+        let worst = compare(name, &results(&live_text), &direct);
+        println!("{name}: largest differences of the CAN-derived values: {worst:?}");
+        for (f, w) in worst {
+            // A torque frame at 1 kHz moved across a cycle boundary changes the cycle mean of
+            // about 60 frames by (its value - the mean) / 60; the motored torque swings by
+            // roughly +-100 N m within a cycle.
+            let limit = if f.ends_with("_nm") { 5.0 } else { 0.3 };
+            assert!(w <= limit, "{name}: {f} differs by {w} (limit {limit})");
+        }
+    }
+
+    // Error frames and the interface going down and up, counted by the CAN source.
+    let s = summary(&guest_out, "faults");
+    let can = &s["can"][0];
+    assert_eq!(can["interface"], "vcan0", "{s}");
+    let counters = &can["counters"];
+    assert!(counters["error_frames"].as_u64() >= Some(2), "{s}");
+    assert!(counters["bus_off"].as_u64() >= Some(1), "{s}");
+    assert!(counters["error_passive"].as_u64() >= Some(1), "{s}");
+    assert!(counters["link_down"].as_u64() >= Some(1), "{s}");
+    assert!(counters["link_up"].as_u64() >= Some(1), "{s}");
+    assert!(counters["frames"].as_u64() >= Some(3), "{s}");
+}
