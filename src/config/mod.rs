@@ -11,10 +11,12 @@ pub mod raw;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use thiserror::Error;
 
 use crate::core::kinematics::Geometry;
+use crate::sources::dbc::{Dbc, DbcError, SignalMap};
 use raw::{RawConfig, ScalarOrList};
 
 /// One problem in a config, named by its key path.
@@ -80,6 +82,36 @@ pub enum LoadError {
         path: PathBuf,
         problems: ConfigProblems,
     },
+}
+
+/// One DBC file's text as the config carries it, so that the core decodes CAN frames without
+/// reading a file, and a replay decodes them with the text the recording was made with.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DbcSource {
+    /// The `can.dbc_files` entry it stands for, as written there; also the name of its
+    /// attachment in a recording.
+    pub name: String,
+    /// Where the text came from, for messages: the file read, or `RECORDING#NAME`.
+    pub origin: PathBuf,
+    pub text: String,
+}
+
+/// A `[can]` mapping error as a problem of its key.
+fn mapping_problem(e: DbcError) -> ConfigProblem {
+    let text = e.to_string();
+    let key = match &e {
+        DbcError::UnknownMessage { key, .. }
+        | DbcError::UnknownSignal { key, .. }
+        | DbcError::UnknownChannel { key, .. }
+        | DbcError::Unsupported { key, .. } => key.clone(),
+        _ => "can".to_string(),
+    };
+    // The error's text starts with its key; the problem names the key once.
+    let message = text
+        .strip_prefix(key.as_str())
+        .map(|m| m.trim_start_matches(':').trim_start().to_string())
+        .unwrap_or(text);
+    ConfigProblem { key, message }
 }
 
 /// What a channel measures.
@@ -229,6 +261,9 @@ pub struct CycleSpec {
     pub start_deg: f64,
     pub n_comp_window_deg: [f64; 2],
     pub n_exp_window_deg: [f64; 2],
+    /// How long a completed cycle waits for its slow channels (ns of record time past its
+    /// end); `cycle.scalar_wait_ms`.
+    pub scalar_wait_ns: i64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -253,6 +288,13 @@ pub struct Config {
     pub cycle: CycleSpec,
     pub limits: Limits,
     pub sim: crate::sim::SimParams,
+    /// The texts of the `can.dbc_files`, one per entry and in its order. Empty when the
+    /// config was compiled without them ([`Config::from_toml_str`]).
+    pub dbc: Vec<DbcSource>,
+    /// The `[can]` signal mapping compiled against [`Config::dbc`]; the core decodes CAN
+    /// frames through it. `None` when no DBC file is named or the texts were not supplied,
+    /// and the core then only counts CAN frames (`can.undecoded`).
+    pub signal_map: Option<Arc<SignalMap>>,
 }
 
 struct Problems(Vec<ConfigProblem>);
@@ -272,16 +314,36 @@ impl Problems {
 }
 
 impl Config {
-    /// Reads, overrides and compiles a config file.
+    /// Reads, overrides and compiles a config file, with the DBC files of `can.dbc_files`
+    /// (relative to the config file's folder, or absolute).
     pub fn load(path: &Path, sets: &[String]) -> Result<Config, LoadError> {
         let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
             path: path.to_owned(),
             source,
         })?;
-        Self::from_toml_str(&text, path, sets)
+        let raw = overrides::parse_with_overrides(&text, path, sets)?;
+        let files = crate::sources::dbc::dbc_paths(path, &raw.can);
+        let mut dbc = Vec::with_capacity(files.len());
+        for (name, file) in raw.can.dbc_files.iter().zip(files) {
+            let text = std::fs::read_to_string(&file).map_err(|source| LoadError::Io {
+                path: file.clone(),
+                source,
+            })?;
+            dbc.push(DbcSource {
+                name: name.clone(),
+                origin: file,
+                text,
+            });
+        }
+        Config::compile_with_dbc(raw, Some(&dbc)).map_err(|problems| LoadError::Invalid {
+            path: path.to_owned(),
+            problems,
+        })
     }
 
-    /// Parses, overrides and compiles config text; `path` is used in messages.
+    /// Parses, overrides and compiles config text; `path` is used in messages. No file is
+    /// read: the DBC files are left unresolved ([`Config::dbc`] empty, no signal map), so
+    /// CAN frames are only counted. [`Config::from_toml_str_with_dbc`] supplies their texts.
     pub fn from_toml_str(text: &str, path: &Path, sets: &[String]) -> Result<Config, LoadError> {
         let raw = overrides::parse_with_overrides(text, path, sets)?;
         Config::compile(raw).map_err(|problems| LoadError::Invalid {
@@ -290,8 +352,34 @@ impl Config {
         })
     }
 
-    /// Checks every value of a raw config and reports all problems at once.
+    /// Like [`Config::from_toml_str`], with the texts of the DBC files given: every
+    /// `can.dbc_files` entry needs the source of that name.
+    pub fn from_toml_str_with_dbc(
+        text: &str,
+        path: &Path,
+        sets: &[String],
+        dbc: &[DbcSource],
+    ) -> Result<Config, LoadError> {
+        let raw = overrides::parse_with_overrides(text, path, sets)?;
+        Config::compile_with_dbc(raw, Some(dbc)).map_err(|problems| LoadError::Invalid {
+            path: path.to_owned(),
+            problems,
+        })
+    }
+
+    /// Checks every value of a raw config and reports all problems at once; the DBC files
+    /// stay unresolved.
     pub fn compile(raw: RawConfig) -> Result<Config, ConfigProblems> {
+        Config::compile_with_dbc(raw, None)
+    }
+
+    /// Checks every value of a raw config and reports all problems at once. With `dbc`, each
+    /// `can.dbc_files` entry is taken from the source of that name, parsed, and the `[can]`
+    /// mapping compiled against the messages; `None` leaves the DBC files unresolved.
+    pub fn compile_with_dbc(
+        raw: RawConfig,
+        dbc: Option<&[DbcSource]>,
+    ) -> Result<Config, ConfigProblems> {
         let mut p = Problems(Vec::new());
 
         // Engine.
@@ -791,7 +879,7 @@ impl Config {
             window_cycles: fr.window_cycles.max(2),
         };
 
-        // CAN signals: every mapping names an existing channel.
+        // CAN signals: every mapping names an existing channel, and the DBC files parse.
         for (i, m) in raw.can.signals.iter().enumerate() {
             if !channels.iter().any(|c| c.name == m.channel) {
                 p.push(
@@ -800,11 +888,53 @@ impl Config {
                 );
             }
         }
+        if !raw.can.signals.is_empty() && raw.can.dbc_files.is_empty() {
+            p.push(
+                "can.signals",
+                "maps DBC signals, but can.dbc_files names no DBC file",
+            );
+        }
+        let mut dbc_sources = Vec::new();
+        let mut parsed: Option<Dbc> = None;
+        if let Some(given) = dbc {
+            let mut all = Dbc::default();
+            let mut ok = true;
+            for (i, name) in raw.can.dbc_files.iter().enumerate() {
+                let key = format!("can.dbc_files[{i}]");
+                let Some(src) = given.iter().find(|s| &s.name == name) else {
+                    p.push(
+                        key,
+                        format!("= {name:?}: no text of this DBC file was supplied"),
+                    );
+                    ok = false;
+                    continue;
+                };
+                match Dbc::parse(&src.text, &src.origin).and_then(|d| all.merge(d)) {
+                    Ok(()) => dbc_sources.push(src.clone()),
+                    Err(e) => {
+                        p.push(key, e.to_string());
+                        ok = false;
+                    }
+                }
+            }
+            if ok && !raw.can.dbc_files.is_empty() {
+                parsed = Some(all);
+            }
+        }
 
         // Cycle windows and limits.
         let cy = &raw.cycle;
         if !cy.start_deg.is_finite() {
             p.push("cycle.start_deg", "must be a finite angle in deg");
+        }
+        if !(cy.scalar_wait_ms.is_finite() && (0.0..=60_000.0).contains(&cy.scalar_wait_ms)) {
+            p.push(
+                "cycle.scalar_wait_ms",
+                format!(
+                    "= {}: must be between 0 and 60000 ms of record time",
+                    cy.scalar_wait_ms
+                ),
+            );
         }
         for (k, w) in [
             ("cycle.n_comp_window_deg", cy.n_comp_window_deg),
@@ -893,7 +1023,7 @@ impl Config {
             firing_order,
             tdc_phase_deg,
         };
-        Ok(Config {
+        let mut config = Config {
             engine,
             encoder,
             channels,
@@ -905,6 +1035,7 @@ impl Config {
                 start_deg: cy.start_deg,
                 n_comp_window_deg: cy.n_comp_window_deg,
                 n_exp_window_deg: cy.n_exp_window_deg,
+                scalar_wait_ns: (cy.scalar_wait_ms * 1e6).round() as i64,
             },
             limits: Limits {
                 pressure_min_bar: l.pressure_min_bar,
@@ -913,7 +1044,16 @@ impl Config {
             },
             sim: raw.sim.clone(),
             raw,
-        })
+            dbc: dbc_sources,
+            signal_map: None,
+        };
+        if let Some(parsed) = parsed {
+            match SignalMap::new(&parsed, &config) {
+                Ok(map) => config.signal_map = Some(Arc::new(map)),
+                Err(e) => return Err(ConfigProblems(vec![mapping_problem(e)])),
+            }
+        }
+        Ok(config)
     }
 
     /// The recorder settings of `[record]`.

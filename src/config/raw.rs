@@ -366,6 +366,16 @@ pub struct RawCycle {
     pub n_comp_window_deg: [f64; 2],
     #[serde(default = "default_nexp")]
     pub n_exp_window_deg: [f64; 2],
+    /// How long a completed cycle waits for its slow (scalar or CAN) channels (ms of record
+    /// time past the cycle's end): it is emitted once every such channel has delivered a
+    /// sample at or after the cycle's end, or once the encoder stream is this far past it.
+    /// 0 emits at once.
+    #[serde(default = "default_scalar_wait")]
+    pub scalar_wait_ms: f64,
+}
+
+fn default_scalar_wait() -> f64 {
+    100.0
 }
 
 fn default_start() -> f64 {
@@ -384,6 +394,7 @@ impl Default for RawCycle {
             start_deg: default_start(),
             n_comp_window_deg: default_ncomp(),
             n_exp_window_deg: default_nexp(),
+            scalar_wait_ms: default_scalar_wait(),
         }
     }
 }

@@ -411,6 +411,8 @@ impl Layout {
 /// A mapped signal: where it is and which channel it feeds.
 #[derive(Debug, Clone)]
 struct Mapped {
+    /// The DBC signal's name.
+    signal: String,
     layout: Layout,
     channel: u16,
     /// The multiplexer value the signal is sent under, for a multiplexed signal.
@@ -504,6 +506,15 @@ impl DecodeCounters {
     }
 }
 
+/// Where a mapped signal is sent ([`SignalMap::signal_of`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MappedSignal<'a> {
+    pub message: &'a str,
+    pub signal: &'a str,
+    /// The multiplexer switch's name and the value the signal is sent under.
+    pub mux: Option<(&'a str, u64)>,
+}
+
 /// The DBC messages joined with the config's signal-to-channel mapping.
 #[derive(Debug, Clone)]
 pub struct SignalMap {
@@ -561,6 +572,7 @@ impl SignalMap {
                 .max(layout.need)
                 .max(p.mux.as_ref().map_or(0, |l| l.need));
             p.mapped.push(Mapped {
+                signal: m.signal.clone(),
                 layout,
                 channel: channel as u16,
                 mux_value: *mux_value,
@@ -588,8 +600,50 @@ impl SignalMap {
         self.plans.iter().map(|p| p.mapped.len()).sum()
     }
 
+    /// The channels fed by mapped signals, in mapping order (a channel mapped twice twice).
+    pub fn channels(&self) -> impl Iterator<Item = u16> + '_ {
+        self.plans
+            .iter()
+            .flat_map(|p| p.mapped.iter().map(|m| m.channel))
+    }
+
+    /// Where the signal feeding `channel` is sent: the message name, the signal name, and
+    /// the multiplexer switch's name and value for a multiplexed signal. The first mapping
+    /// of the channel counts when there are several.
+    pub fn signal_of(&self, channel: u16) -> Option<MappedSignal<'_>> {
+        self.plans.iter().find_map(|p| {
+            let m = p.mapped.iter().find(|m| m.channel == channel)?;
+            Some(MappedSignal {
+                message: &p.name,
+                signal: &m.signal,
+                mux: match (&p.mux_name, m.mux_value) {
+                    (Some(name), Some(v)) => Some((name.as_str(), v)),
+                    _ => None,
+                },
+            })
+        })
+    }
+
     /// Decodes one frame, appending a sample per mapped signal it carries to `out`.
     pub fn decode(&self, frame: &CanFrame, out: &mut Vec<ScalarSample>) -> DecodeOutcome {
+        self.decode_each(frame, |s, _| out.push(s))
+    }
+
+    /// Decodes one frame like [`SignalMap::decode`], appending each sample together with
+    /// whether its value lies outside the signal's DBC range.
+    pub fn decode_flagged(
+        &self,
+        frame: &CanFrame,
+        out: &mut Vec<(ScalarSample, bool)>,
+    ) -> DecodeOutcome {
+        self.decode_each(frame, |s, bad| out.push((s, bad)))
+    }
+
+    fn decode_each(
+        &self,
+        frame: &CanFrame,
+        mut emit: impl FnMut(ScalarSample, bool),
+    ) -> DecodeOutcome {
         if frame.flags & can_flag::ERROR != 0 {
             return DecodeOutcome::ErrorFrame;
         }
@@ -637,12 +691,16 @@ impl SignalMap {
                 continue;
             }
             let value = m.layout.physical(&frame.data);
-            out_of_range |= m.layout.out_of_range(value);
-            out.push(ScalarSample {
-                t_ns: frame.t_ns,
-                channel: m.channel,
-                value,
-            });
+            let bad = m.layout.out_of_range(value);
+            out_of_range |= bad;
+            emit(
+                ScalarSample {
+                    t_ns: frame.t_ns,
+                    channel: m.channel,
+                    value,
+                },
+                bad,
+            );
             samples += 1;
         }
         DecodeOutcome::Decoded {
