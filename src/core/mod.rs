@@ -11,6 +11,7 @@
 
 pub mod angle;
 pub mod butterworth;
+pub mod can;
 pub mod friction;
 pub mod kinematics;
 pub mod pegging;
@@ -20,14 +21,17 @@ pub mod thermo;
 pub mod trace;
 
 use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
 
 use thiserror::Error;
 
 use crate::config::{ChannelKind, Config, Cutoff, Pegging, TdcMethod};
-use crate::record::{Record, ScalarSample};
+use crate::record::{can_flag, CanFrame, Record, ScalarSample};
 use crate::result::{CycleResult, CylinderResult, Flag, ProcessedTrace};
+use crate::sources::dbc::{DecodeOutcome, SignalMap};
 use angle::{AngleDomain, SLOT_DROPOUT, SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
 use butterworth::Sos;
+pub use can::{CanCounters, CanErrorKind, Notice};
 use kinematics::Geometry;
 use tdc::TdcEstimator;
 use thermo::ExponentWindows;
@@ -51,8 +55,12 @@ pub struct Counters {
     pub cycles: u64,
     pub invalid_cycles: u64,
     pub scalars_unknown_channel: u64,
-    /// Raw CAN frames seen (not decoded by the core).
+    /// Raw CAN frames seen; what became of them is in `can`.
     pub can_frames: u64,
+    pub can: CanCounters,
+    /// Cycles emitted when `cycle.scalar_wait_ms` ran out while a slow channel had not yet
+    /// delivered a sample at or after the cycle's end.
+    pub scalar_wait_timeouts: u64,
     pub filter_redesigns: u64,
     /// Volume tables built (once per cylinder, and again when the TDC offset moves by more
     /// than the Taylor step covers).
@@ -156,8 +164,21 @@ pub struct Core {
     theta0_deg: f64,
     next_cycle: u64,
     filter: Option<FilterState>,
-    scalars: Vec<VecDeque<(i64, f64)>>,
+    /// Slow samples per channel: time, value (engineering unit), and whether the value lay
+    /// outside its DBC range.
+    scalars: Vec<VecDeque<(i64, f64, bool)>>,
     last_scalar: Vec<Option<(i64, f64)>>,
+    /// The latest time of any slow sample per channel: the channel's watermark.
+    scalar_latest: Vec<Option<i64>>,
+    /// The latest encoder edge time: how far the sample stream has come.
+    stream_t_ns: Option<i64>,
+    /// Completed cycles waiting for their slow channels, oldest first.
+    pending: VecDeque<Pending>,
+    /// The processed traces of the cycle being evaluated.
+    cycle_traces: Vec<ProcessedTrace>,
+    signal_map: Option<Arc<SignalMap>>,
+    can: can::CanState,
+    decoded: Vec<(ScalarSample, bool)>,
     rolling: stats::Rolling,
     counters: Counters,
     /// Processed traces waiting to be taken by the driver.
@@ -169,6 +190,41 @@ pub struct Core {
     vol: VolumeTable,
     reference_buf: Vec<f64>,
 }
+
+/// How a slow channel's cycle mean is taken.
+#[derive(Debug, Clone, Copy)]
+enum SlowMean {
+    /// Sampled per edge: the angle mean, taken while the stream held the cycle.
+    Edge(Option<f64>),
+    /// Slow samples: the time mean over the cycle, taken when the cycle is released.
+    Scalar,
+}
+
+/// A cycle whose angle-domain part is evaluated and whose slow channels (torque,
+/// temperatures) may still be arriving.
+struct Pending {
+    cycle: u64,
+    t_start: i64,
+    t_last: i64,
+    /// The end of the slow channels' window `[t_start, t_end)`.
+    t_end: i64,
+    speed: (f64, f64, f64),
+    flags: Vec<Flag>,
+    cylinders: Vec<CylinderResult>,
+    n_ind: usize,
+    imep_net: Option<f64>,
+    imep_gross: Option<f64>,
+    pmax: Option<f64>,
+    sensitivity: Option<f64>,
+    tdc_u_bar: f64,
+    /// The torque channel's and each temperature channel's mean, by channel.
+    means: Vec<(usize, SlowMean)>,
+    traces: Vec<ProcessedTrace>,
+}
+
+/// A cycle is released regardless of its slow channels when this many wait (a stream whose
+/// encoder time stands still while a slow channel has stopped).
+const MAX_PENDING: usize = 64;
 
 /// One cylinder's window, gathered for evaluation.
 enum Gather {
@@ -258,6 +314,13 @@ impl Core {
             filter: None,
             scalars: vec![VecDeque::new(); config.channels.len()],
             last_scalar: vec![None; config.channels.len()],
+            scalar_latest: vec![None; config.channels.len()],
+            stream_t_ns: None,
+            pending: VecDeque::new(),
+            cycle_traces: Vec::new(),
+            signal_map: config.signal_map.clone(),
+            can: can::CanState::default(),
+            decoded: Vec::new(),
             rolling: stats::Rolling::new(
                 config.friction.window_cycles as usize,
                 stats::Systematics {
@@ -295,59 +358,116 @@ impl Core {
     pub fn counters(&self) -> Counters {
         let mut c = self.counters.clone();
         c.angle = self.angle.counters.clone();
+        c.can = self.can.counters.clone();
         c
     }
 
+    /// Takes the notices so far (an unknown CAN identifier the first time it is seen, each
+    /// change of a CAN controller's error state), for the driver to log. A driver that never
+    /// takes them keeps only the latest 1024.
+    pub fn drain_notices(&mut self) -> std::vec::Drain<'_, Notice> {
+        self.can.notices.drain(..)
+    }
+
     /// Consumes one record; appends the results of every cycle it completes.
+    ///
+    /// A completed cycle is held until every slow channel it averages (scalar or CAN-decoded
+    /// torque and temperatures) has delivered a sample at or after the cycle's end, or until
+    /// the encoder stream is `cycle.scalar_wait_ms` past that end; so the results do not
+    /// depend on how the transports interleaved slow samples with sample blocks within that
+    /// wait. A channel that never delivered a sample holds nothing.
     pub fn push(&mut self, record: &Record, out: &mut Vec<CycleResult>) {
         self.counters.records += 1;
         match record {
-            Record::Encoder(b) => self.angle.push_edges(b),
+            Record::Encoder(b) => {
+                if let Some(&t) = b.t_ns.iter().max() {
+                    self.stream_t_ns = Some(self.stream_t_ns.map_or(t, |s| s.max(t)));
+                }
+                self.angle.push_edges(b)
+            }
             Record::Samples(b) => self.angle.push_samples(b),
-            Record::Scalar(s) => {
-                self.push_scalar(s);
-                return;
-            }
-            // Raw CAN frames are counted for now; their DBC decode into scalars (the core's
-            // first stage, so that a replay decodes them the same way) comes with the CAN
-            // source. Operator events are for the log.
-            Record::Can(_) => {
+            Record::Scalar(s) => self.push_scalar(s, false),
+            // Decode is the core's first stage, so that a replay decodes the recorded frames
+            // exactly as live did.
+            Record::Can(f) => {
                 self.counters.can_frames += 1;
-                return;
+                self.push_can(f);
             }
+            // Operator events are for the log.
             Record::Event(_) => return,
         }
-        if self.angle.advance(false) {
-            self.emit_ready(out, false);
+        if matches!(record, Record::Encoder(_) | Record::Samples(_)) && self.angle.advance(false) {
+            self.emit_ready(false);
         }
+        self.release(out, false);
     }
 
     /// Ends the stream: commits what is pending and emits the cycles that are complete, with
-    /// the filter's look-ahead taken from a reflection of the signal at the end.
+    /// the filter's look-ahead taken from a reflection of the signal at the end, and every
+    /// cycle still waiting for slow samples.
     pub fn finish(&mut self, out: &mut Vec<CycleResult>) {
         self.angle.advance(true);
-        self.emit_ready(out, true);
+        self.emit_ready(true);
+        self.release(out, true);
     }
 
-    fn push_scalar(&mut self, s: &ScalarSample) {
+    /// Decodes a CAN frame through the config's DBC mapping into slow samples.
+    fn push_can(&mut self, frame: &CanFrame) {
+        if frame.flags & can_flag::ERROR != 0 {
+            self.can.error_frame(frame);
+            return;
+        }
+        let Some(map) = self.signal_map.as_deref() else {
+            self.can.counters.undecoded += 1;
+            return;
+        };
+        let mut decoded = std::mem::take(&mut self.decoded);
+        decoded.clear();
+        let c = &mut self.can.counters;
+        match map.decode_flagged(frame, &mut decoded) {
+            DecodeOutcome::Decoded {
+                samples,
+                out_of_range,
+            } => {
+                c.decoded += 1;
+                c.samples += samples as u64;
+                if out_of_range {
+                    c.out_of_range += 1;
+                }
+            }
+            DecodeOutcome::UnknownId { id, extended } => self.can.unknown_id(frame, id, extended),
+            DecodeOutcome::WrongLength { .. } => c.wrong_length += 1,
+            DecodeOutcome::MuxWithoutSignals { .. } => c.mux_without_signals += 1,
+            DecodeOutcome::ErrorFrame => self.can.error_frame(frame),
+            DecodeOutcome::Rtr => c.rtr += 1,
+        }
+        for (s, bad) in decoded.drain(..) {
+            self.push_scalar(&s, bad);
+        }
+        self.decoded = decoded;
+    }
+
+    fn push_scalar(&mut self, s: &ScalarSample, out_of_range: bool) {
         let ch = s.channel as usize;
         let Some(c) = self.config.channels.get(ch) else {
             self.counters.scalars_unknown_channel += 1;
             return;
         };
         let v = s.value * c.gain + c.offset;
-        self.scalars[ch].push_back((s.t_ns, v));
+        self.scalars[ch].push_back((s.t_ns, v, out_of_range));
+        self.scalar_latest[ch] = Some(self.scalar_latest[ch].map_or(s.t_ns, |t| t.max(s.t_ns)));
         // Bound the memory when no cycles complete (e.g. no encoder).
         if self.scalars[ch].len() > 100_000 {
             self.scalars[ch].pop_front();
         }
     }
 
-    /// Mean of a slow channel over [t0, t1); holds the last value for a while.
-    fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> Option<f64> {
+    /// Mean of a slow channel over [t0, t1), and whether a sample in it lay outside its DBC
+    /// range; holds the last value for a while.
+    fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> (Option<f64>, bool) {
         let q = &mut self.scalars[ch];
-        let (mut sum, mut n) = (0.0, 0usize);
-        while let Some(&(t, v)) = q.front() {
+        let (mut sum, mut n, mut bad) = (0.0, 0usize, false);
+        while let Some(&(t, v, out_of_range)) = q.front() {
             if t >= t1 {
                 break;
             }
@@ -355,19 +475,42 @@ impl Core {
             if t >= t0 {
                 sum += v;
                 n += 1;
+                bad |= out_of_range;
             }
             self.last_scalar[ch] = Some((t, v));
         }
         if n > 0 {
-            return Some(sum / n as f64);
+            return (Some(sum / n as f64), bad);
         }
         match self.last_scalar[ch] {
-            Some((t, v)) if t1 - t <= HOLD_NS => Some(v),
-            _ => None,
+            Some((t, v)) if t1 - t <= HOLD_NS => (Some(v), false),
+            _ => (None, false),
         }
     }
 
-    fn emit_ready(&mut self, out: &mut Vec<CycleResult>, at_end: bool) {
+    /// Emits the waiting cycles, oldest first, whose slow channels are complete or whose
+    /// wait is over; with `all`, every waiting cycle.
+    fn release(&mut self, out: &mut Vec<CycleResult>, all: bool) {
+        while let Some(p) = self.pending.front() {
+            let behind = p.means.iter().any(|&(ch, m)| {
+                matches!(m, SlowMean::Scalar) && self.scalar_latest[ch].is_some_and(|t| t < p.t_end)
+            });
+            if behind && !all && self.pending.len() <= MAX_PENDING {
+                let waited_out = self
+                    .stream_t_ns
+                    .is_some_and(|t| t > p.t_end.saturating_add(self.config.cycle.scalar_wait_ns));
+                if !waited_out {
+                    break;
+                }
+                self.counters.scalar_wait_timeouts += 1;
+            }
+            let p = self.pending.pop_front().expect("the front exists");
+            let r = self.finalize(p);
+            out.push(r);
+        }
+    }
+
+    fn emit_ready(&mut self, at_end: bool) {
         if !self.angle.started() {
             return;
         }
@@ -410,16 +553,17 @@ impl Core {
             if !complete {
                 break;
             }
-            let result = self.cycle(start);
-            out.push(result);
+            let pending = self.cycle(start);
+            self.pending.push_back(pending);
             self.next_start = Some(start + n);
             self.next_cycle += 1;
             self.angle.stream.drain_before(start + n - margin.max(1));
         }
     }
 
-    /// Evaluates the engine cycle whose cylinder-1 window starts at absolute slot `s0`.
-    fn cycle(&mut self, s0: i64) -> CycleResult {
+    /// Evaluates the angle-domain part of the engine cycle whose cylinder-1 window starts at
+    /// absolute slot `s0`; [`Core::finalize`] adds the slow channels.
+    fn cycle(&mut self, s0: i64) -> Pending {
         let n = self.n;
         let step = self.angle.step_deg();
         let mut flags = Vec::new();
@@ -533,14 +677,72 @@ impl Core {
             0.0
         };
 
-        // Torque: the angle mean over cylinder 1's window (work = integral of T dtheta), or
-        // the time mean of the slow samples within the cycle.
-        let t_end_window = t_close.unwrap_or(t_last);
+        // Torque and temperatures: the angle mean over cylinder 1's window when sampled per
+        // edge (work = integral of T dtheta), taken now while the stream holds the window;
+        // the time mean of the slow samples within the cycle when the cycle is released.
+        let t_end = t_close.unwrap_or(t_last);
+        let slow = self
+            .config
+            .friction
+            .torque_channel
+            .map(usize::from)
+            .into_iter()
+            .chain(
+                (0..self.config.channels.len())
+                    .filter(|&ch| self.config.channels[ch].kind == ChannelKind::Temperature),
+            );
+        let mut means = Vec::new();
+        for ch in slow {
+            let m = if self.angle.stream.values[ch].is_empty() {
+                SlowMean::Scalar
+            } else {
+                SlowMean::Edge(self.edge_mean(ch, s0))
+            };
+            means.push((ch, m));
+        }
+        Pending {
+            cycle: self.next_cycle,
+            t_start,
+            t_last,
+            t_end,
+            speed: (speed_rpm, speed_min, speed_max),
+            flags,
+            cylinders: cyl_results,
+            n_ind,
+            imep_net,
+            imep_gross,
+            pmax,
+            sensitivity,
+            tdc_u_bar,
+            means,
+            traces: std::mem::take(&mut self.cycle_traces),
+        }
+    }
+
+    /// A slow channel's cycle mean; flags a value outside its DBC range.
+    fn slow_mean(&mut self, p: &Pending, ch: usize, flags: &mut Vec<Flag>) -> Option<f64> {
+        match p.means.iter().find(|m| m.0 == ch).map(|m| m.1) {
+            Some(SlowMean::Edge(m)) => m,
+            Some(SlowMean::Scalar) | None => {
+                let (m, out_of_range) = self.scalar_mean(ch, p.t_start, p.t_end);
+                if out_of_range {
+                    flags.push(Flag::OutOfRange);
+                }
+                m
+            }
+        }
+    }
+
+    /// Completes a cycle with its slow channels: torque, friction, temperatures, validity
+    /// and the rolling statistics.
+    fn finalize(&mut self, p: Pending) -> CycleResult {
+        let mut flags = p.flags.clone();
+        let (speed_rpm, speed_min, speed_max) = p.speed;
         let torque = self
             .config
             .friction
             .torque_channel
-            .and_then(|ch| self.cycle_mean(ch as usize, s0, t_start, t_end_window));
+            .and_then(|ch| self.slow_mean(&p, ch as usize, &mut flags));
         let torque = torque.map(|t| t * self.config.friction.flange_sign);
         if self.config.friction.torque_channel.is_some() && torque.is_none() {
             flags.push(Flag::TorqueMissing);
@@ -552,12 +754,13 @@ impl Core {
             if self.config.channels[ch].kind != ChannelKind::Temperature {
                 continue;
             }
-            let value = self.cycle_mean(ch, s0, t_start, t_end_window);
+            let value = self.slow_mean(&p, ch, &mut flags);
             if let Some(v) = value {
                 temperatures_c.insert(self.config.channels[ch].name.clone(), v);
             }
         }
 
+        let (imep_net, n_ind, cyl_results) = (p.imep_net, p.n_ind, p.cylinders);
         let vd_total = self.config.engine.displacement_total_m3();
         let fr = match (imep_net, torque) {
             (Some(i), Some(t)) if speed_rpm.is_finite() => {
@@ -582,47 +785,50 @@ impl Core {
                 .all(|c| c.valid || c.imep_net_bar.is_none());
         if valid {
             if let (Some(f), Some(i)) = (fr, imep_net) {
-                self.rolling.push(f.fmep_bar, i, f.bmep_bar, tdc_u_bar);
+                self.rolling.push(f.fmep_bar, i, f.bmep_bar, p.tdc_u_bar);
             }
         } else {
             self.counters.invalid_cycles += 1;
         }
         self.counters.cycles += 1;
+        for t in p.traces {
+            // A driver that never takes the traces (analyze, tests) keeps only the latest.
+            if self.traces.len() >= 256 {
+                self.traces.remove(0);
+            }
+            self.traces.push(t);
+        }
         let finite = |x: f64| x.is_finite().then_some(x);
         CycleResult {
-            cycle: self.next_cycle,
-            t_end_ns: t_last,
+            cycle: p.cycle,
+            t_end_ns: p.t_last,
             speed_rpm: finite(speed_rpm),
             speed_min_rpm: finite(speed_min),
             speed_max_rpm: finite(speed_max),
             valid,
             flags,
             imep_net_bar: imep_net,
-            imep_gross_bar: imep_gross,
-            pmep_bar: imep_net.zip(imep_gross).map(|(a, b)| a - b),
+            imep_gross_bar: p.imep_gross,
+            pmep_bar: imep_net.zip(p.imep_gross).map(|(a, b)| a - b),
             bmep_bar: fr.map(|f| f.bmep_bar),
             fmep_bar: fr.map(|f| f.fmep_bar),
             torque_nm: torque,
             friction_torque_nm: fr.map(|f| f.friction_torque_nm),
             friction_power_kw: fr.map(|f| f.friction_power_kw),
-            pmax_bar: pmax,
-            tdc_sensitivity_bar_per_deg: sensitivity,
+            pmax_bar: p.pmax,
+            tdc_sensitivity_bar_per_deg: p.sensitivity,
             cylinders: cyl_results,
             temperatures_c,
             stats: self.rolling.stats(),
         }
     }
 
-    /// Cycle mean of a channel: the angle mean over cylinder 1's window starting at slot `s0`
-    /// when the channel is sampled per edge (work = integral of T dtheta), else the time mean of
-    /// its slow samples within `[t_start, t_end)`.
-    fn cycle_mean(&mut self, ch: usize, s0: i64, t_start: i64, t_end: i64) -> Option<f64> {
+    /// The angle mean of a channel sampled per edge over cylinder 1's window starting at slot
+    /// `s0` (work = integral of T dtheta).
+    fn edge_mean(&self, ch: usize, s0: i64) -> Option<f64> {
         let n = self.n;
         let st = &self.angle.stream;
         let v = &st.values[ch];
-        if v.is_empty() {
-            return self.scalar_mean(ch, t_start, t_end);
-        }
         let p0 = st.pos(s0)?;
         let mean = v.get(p0..p0 + n)?.iter().sum::<f64>() / n as f64;
         mean.is_finite().then_some(mean)
@@ -890,12 +1096,8 @@ impl Core {
         let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
         let every = self.config.raw.record.trace_every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {
-            // A driver that never takes the traces (analyze, tests) keeps only the latest.
-            if self.traces.len() >= 256 {
-                self.traces.remove(0);
-            }
             let d = self.config.raw.record.trace_decimation.max(1) as usize;
-            self.traces.push(ProcessedTrace {
+            self.cycle_traces.push(ProcessedTrace {
                 cycle: self.next_cycle,
                 cylinder: self.cylinders[k].number,
                 t_end_ns,

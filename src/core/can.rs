@@ -1,0 +1,303 @@
+//! The core's first stage for CAN: raw frames → DBC decode → scalar samples, with counters of
+//! every outcome, the controller's error state from error frames, and notices for the driver
+//! to log (an unknown identifier once, each change of a bus's error state).
+//!
+//! Pure: the decoder is the config's [`SignalMap`](crate::sources::dbc::SignalMap), built
+//! from DBC texts the config carries.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+
+use crate::record::CanFrame;
+
+/// Error class bits of an error frame's identifier (linux/can/error.h).
+pub mod err {
+    /// Controller problems; the details are in data byte 1.
+    pub const CRTL: u32 = 0x0000_0004;
+    /// The controller went bus-off.
+    pub const BUSOFF: u32 = 0x0000_0040;
+    /// The controller restarted after bus-off.
+    pub const RESTARTED: u32 = 0x0000_0100;
+    /// Data byte 1 of a controller error: warning level reached on receive.
+    pub const CRTL_RX_WARNING: u8 = 0x04;
+    /// Data byte 1: warning level reached on transmit.
+    pub const CRTL_TX_WARNING: u8 = 0x08;
+    /// Data byte 1: error-passive on receive.
+    pub const CRTL_RX_PASSIVE: u8 = 0x10;
+    /// Data byte 1: error-passive on transmit.
+    pub const CRTL_TX_PASSIVE: u8 = 0x20;
+    /// Data byte 1: the controller is back to error-active.
+    pub const CRTL_ACTIVE: u8 = 0x40;
+}
+
+/// What an error frame says about its controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum CanErrorKind {
+    /// Back to normal: restarted after bus-off, or error-active again.
+    Active,
+    /// An error counter reached the warning level.
+    Warning,
+    /// The controller is error-passive.
+    Passive,
+    /// The controller is bus-off: it neither sends nor receives.
+    BusOff,
+    /// Another error (protocol, arbitration, transceiver, ACK): no change of state.
+    Other,
+}
+
+/// Classifies an error frame by its identifier's class bits and, for controller errors, data
+/// byte 1; the most severe state wins.
+pub fn classify_error(frame: &CanFrame) -> CanErrorKind {
+    let id = frame.id & 0x1FFF_FFFF;
+    let ctrl = if id & err::CRTL != 0 {
+        frame.data.get(1).copied().unwrap_or(0)
+    } else {
+        0
+    };
+    if id & err::BUSOFF != 0 {
+        CanErrorKind::BusOff
+    } else if ctrl & (err::CRTL_RX_PASSIVE | err::CRTL_TX_PASSIVE) != 0 {
+        CanErrorKind::Passive
+    } else if ctrl & (err::CRTL_RX_WARNING | err::CRTL_TX_WARNING) != 0 {
+        CanErrorKind::Warning
+    } else if id & err::RESTARTED != 0 || ctrl & err::CRTL_ACTIVE != 0 {
+        CanErrorKind::Active
+    } else {
+        CanErrorKind::Other
+    }
+}
+
+/// Counts of what became of the CAN frames the core saw.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CanCounters {
+    /// Frames decoded through a DBC message (mapped signals or not).
+    pub decoded: u64,
+    /// Samples the decoded frames gave.
+    pub samples: u64,
+    /// Decoded frames with a value outside its DBC range (the cycle is flagged).
+    pub out_of_range: u64,
+    /// Frames whose identifier no DBC message has.
+    pub unknown_id: u64,
+    /// Frames shorter than their mapped signals need.
+    pub wrong_length: u64,
+    /// Frames whose multiplexer value selects no signal.
+    pub mux_without_signals: u64,
+    /// Remote transmission requests (no data).
+    pub rtr: u64,
+    /// Error frames of every kind.
+    pub error_frames: u64,
+    pub bus_off: u64,
+    pub error_passive: u64,
+    pub error_warning: u64,
+    /// Frames seen while the config had no DBC texts, so nothing could be decoded.
+    pub undecoded: u64,
+    /// Notices dropped because the driver did not drain them.
+    pub notices_dropped: u64,
+}
+
+/// Something the driver should log once, not per frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Notice {
+    /// The first frame of an identifier that no DBC message has, on this interface.
+    UnknownCanId {
+        interface: String,
+        id: u32,
+        extended: bool,
+        t_ns: i64,
+    },
+    /// A bus's controller changed its error state (from error frames).
+    CanErrorState {
+        interface: String,
+        state: CanErrorKind,
+        t_ns: i64,
+    },
+}
+
+impl fmt::Display for Notice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Notice::UnknownCanId {
+                interface,
+                id,
+                extended,
+                t_ns,
+            } => {
+                let width = if *extended { 8 } else { 3 };
+                write!(
+                    f,
+                    "{interface}: CAN id {id:#0w$x} is in no DBC file (first at t = {t_ns} ns); its frames are counted, not decoded",
+                    w = width + 2
+                )
+            }
+            Notice::CanErrorState {
+                interface,
+                state,
+                t_ns,
+            } => {
+                let what = match state {
+                    CanErrorKind::Active => "error-active again",
+                    CanErrorKind::Warning => "at the error warning level",
+                    CanErrorKind::Passive => "error-passive",
+                    CanErrorKind::BusOff => "BUS-OFF",
+                    CanErrorKind::Other => "reporting errors",
+                };
+                write!(f, "{interface}: CAN controller {what} (t = {t_ns} ns)")
+            }
+        }
+    }
+}
+
+/// At most this many distinct unknown identifiers are remembered (and noticed).
+const MAX_UNKNOWN_IDS: usize = 4096;
+/// At most this many notices wait for the driver; older ones are dropped and counted.
+const MAX_NOTICES: usize = 1024;
+
+/// The CAN state of the core besides the decoder: counters, notices, error states.
+#[derive(Debug, Default)]
+pub(crate) struct CanState {
+    pub counters: CanCounters,
+    unknown: BTreeSet<(String, u32, bool)>,
+    error_state: BTreeMap<String, CanErrorKind>,
+    pub notices: Vec<Notice>,
+}
+
+impl CanState {
+    fn notice(&mut self, n: Notice) {
+        if self.notices.len() >= MAX_NOTICES {
+            self.notices.remove(0);
+            self.counters.notices_dropped += 1;
+        }
+        self.notices.push(n);
+    }
+
+    /// Counts an unknown identifier; notices it the first time on its interface.
+    pub fn unknown_id(&mut self, frame: &CanFrame, id: u32, extended: bool) {
+        self.counters.unknown_id += 1;
+        if self.unknown.len() >= MAX_UNKNOWN_IDS {
+            return;
+        }
+        if self.unknown.insert((frame.interface.clone(), id, extended)) {
+            self.notice(Notice::UnknownCanId {
+                interface: frame.interface.clone(),
+                id,
+                extended,
+                t_ns: frame.t_ns,
+            });
+        }
+    }
+
+    /// Counts an error frame; notices a change of the controller's state.
+    pub fn error_frame(&mut self, frame: &CanFrame) {
+        self.counters.error_frames += 1;
+        let kind = classify_error(frame);
+        match kind {
+            CanErrorKind::BusOff => self.counters.bus_off += 1,
+            CanErrorKind::Passive => self.counters.error_passive += 1,
+            CanErrorKind::Warning => self.counters.error_warning += 1,
+            CanErrorKind::Active | CanErrorKind::Other => {}
+        }
+        if kind == CanErrorKind::Other {
+            return;
+        }
+        let before = self
+            .error_state
+            .get(&frame.interface)
+            .copied()
+            .unwrap_or(CanErrorKind::Active);
+        if before != kind {
+            self.error_state.insert(frame.interface.clone(), kind);
+            self.notice(Notice::CanErrorState {
+                interface: frame.interface.clone(),
+                state: kind,
+                t_ns: frame.t_ns,
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::can_flag;
+
+    fn error(id: u32, data1: u8) -> CanFrame {
+        CanFrame {
+            interface: "can0".into(),
+            id,
+            flags: can_flag::ERROR,
+            data: vec![0, data1, 0, 0, 0, 0, 0, 0],
+            t_ns: 5,
+            hw_t_ns: None,
+        }
+    }
+
+    #[test]
+    fn error_frames_are_classified_by_class_and_controller_byte() {
+        assert_eq!(classify_error(&error(err::BUSOFF, 0)), CanErrorKind::BusOff);
+        assert_eq!(
+            classify_error(&error(err::BUSOFF | err::CRTL, err::CRTL_RX_PASSIVE)),
+            CanErrorKind::BusOff
+        );
+        for b in [err::CRTL_RX_PASSIVE, err::CRTL_TX_PASSIVE] {
+            assert_eq!(classify_error(&error(err::CRTL, b)), CanErrorKind::Passive);
+        }
+        for b in [err::CRTL_RX_WARNING, err::CRTL_TX_WARNING] {
+            assert_eq!(classify_error(&error(err::CRTL, b)), CanErrorKind::Warning);
+        }
+        // The controller byte only counts for a controller error.
+        assert_eq!(
+            classify_error(&error(0x08, err::CRTL_TX_PASSIVE)),
+            CanErrorKind::Other
+        );
+        assert_eq!(
+            classify_error(&error(err::RESTARTED, 0)),
+            CanErrorKind::Active
+        );
+        // A short error frame is no panic.
+        let mut f = error(err::CRTL, 0);
+        f.data.clear();
+        assert_eq!(classify_error(&f), CanErrorKind::Other);
+    }
+
+    #[test]
+    fn a_state_change_is_noticed_once_and_unknown_ids_once_per_interface() {
+        let mut s = CanState::default();
+        s.error_frame(&error(err::CRTL, err::CRTL_RX_PASSIVE));
+        s.error_frame(&error(err::CRTL, err::CRTL_RX_PASSIVE));
+        s.error_frame(&error(err::BUSOFF, 0));
+        s.error_frame(&error(0x08, 0));
+        s.error_frame(&error(err::RESTARTED, 0));
+        let states: Vec<CanErrorKind> = s
+            .notices
+            .iter()
+            .map(|n| match n {
+                Notice::CanErrorState { state, .. } => *state,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(
+            states,
+            [
+                CanErrorKind::Passive,
+                CanErrorKind::BusOff,
+                CanErrorKind::Active
+            ]
+        );
+        assert_eq!(s.counters.error_frames, 5);
+        assert_eq!(s.counters.error_passive, 2);
+        assert_eq!(s.counters.bus_off, 1);
+        s.notices.clear();
+        let f = error(0x123, 0);
+        s.unknown_id(&f, 0x123, false);
+        s.unknown_id(&f, 0x123, false);
+        let mut g = f.clone();
+        g.interface = "can1".into();
+        s.unknown_id(&g, 0x123, false);
+        assert_eq!(s.counters.unknown_id, 3);
+        assert_eq!(s.notices.len(), 2);
+        assert_eq!(
+            s.notices[0].to_string(),
+            "can0: CAN id 0x123 is in no DBC file (first at t = 5 ns); its frames are counted, not decoded"
+        );
+    }
+}
