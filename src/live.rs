@@ -11,12 +11,19 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 
 use crate::config::Config;
-use crate::core::{Core, CoreError, Counters};
+use crate::core::{Core, CoreError, Counters, Notice};
 use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
 use crate::result::CycleResult;
 use crate::sequencer::Sequencer;
+use crate::sim::can_out::ScalarToCan;
 use crate::sim::{SimError, Simulator};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
+
+/// The media type of a DBC file attached to a recording.
+pub const DBC_MEDIA_TYPE: &str = "application/x-dbc";
+
+/// The interface name of the simulated rig's CAN frames.
+pub const SIM_CAN_INTERFACE: &str = "sim0";
 
 /// Where and how a live run records.
 #[derive(Debug, Clone)]
@@ -26,8 +33,9 @@ pub struct RecordTo {
     pub options: RecorderOptions,
     /// Items the logger queue holds before it overflows.
     pub queue_capacity: usize,
-    /// Files attached to the recording (name, media type, content): the config file, DBC
-    /// files.
+    /// Files attached to the recording (name, media type, content): the config file. The
+    /// config's DBC files ([`Config::dbc`]) are attached as well, under their
+    /// `can.dbc_files` names.
     pub attachments: Vec<(String, String, Vec<u8>)>,
 }
 
@@ -58,6 +66,8 @@ pub struct LiveSummary {
     pub records: u64,
     pub counters: Counters,
     pub logger: Option<LoggerReport>,
+    /// The core's notices (unknown CAN ids, CAN error states), the first 100.
+    pub notices: Vec<Notice>,
 }
 
 /// Runs the simulated rig through the core until `shutdown` is set or the duration is over;
@@ -72,22 +82,36 @@ pub fn run_simulated(
     let mut core = Core::new(config)?;
     let logger = match &options.record {
         Some(to) => {
-            let recorder = Recorder::create(
+            let mut recorder = Recorder::create(
                 &to.dir,
                 &to.prefix,
                 &to.options,
                 &Metadata::from_config(config),
             )?;
+            for (name, media_type, data) in &to.attachments {
+                recorder.attach(name, media_type, data)?;
+            }
+            // The DBC files travel with the recording, so that a replay decodes its CAN
+            // frames with the same texts.
+            for d in &config.dbc {
+                if !to.attachments.iter().any(|a| a.0 == d.name) {
+                    recorder.attach(&d.name, DBC_MEDIA_TYPE, d.text.as_bytes())?;
+                }
+            }
             Some(Logger::spawn(recorder, to.queue_capacity))
         }
         None => None,
     };
+    // With a DBC mapping, the simulated rig sends its `[can]`-mapped channels as CAN frames,
+    // so that the core's decode stage runs as on the rig.
+    let mut to_can = config.signal_map.as_deref().map(ScalarToCan::new);
     let mut sequencer = Sequencer::new();
     let wall0 = Instant::now();
     let mut t0_ns: Option<i64> = None;
     let mut batch = Vec::new();
     let mut results = Vec::new();
     let mut cycles = 0u64;
+    let mut notices = Vec::new();
     let mut emit = |results: &mut Vec<CycleResult>, logger: &Option<Logger>| {
         for r in results.drain(..) {
             if let Some(l) = logger {
@@ -100,6 +124,9 @@ pub fn run_simulated(
     while !shutdown.load(Ordering::SeqCst) {
         batch.clear();
         let truth = sim.next_cycle(&mut batch);
+        if let Some(c) = &mut to_can {
+            c.convert_records(&mut batch, SIM_CAN_INTERFACE);
+        }
         for record in batch.drain(..) {
             let s = sequencer.assign(record);
             // Raw first: the log gets the record before the core processes it.
@@ -112,6 +139,11 @@ pub fn run_simulated(
         for t in core.drain_traces() {
             if let Some(l) = &logger {
                 l.trace(t);
+            }
+        }
+        for n in core.drain_notices() {
+            if notices.len() < 100 {
+                notices.push(n);
             }
         }
         let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
@@ -133,5 +165,6 @@ pub fn run_simulated(
         records: sequencer.next_seq(),
         counters: core.counters(),
         logger: logger.map(Logger::finish),
+        notices,
     })
 }

@@ -24,6 +24,8 @@ use frictiond::sources::{csv, traces};
 
 /// The embedded default config of `frictiond demo`.
 const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
+/// The DBC file the embedded demo config names.
+const DEMO_DBC: &str = include_str!("../config/frictiond.dbc");
 
 #[derive(Parser)]
 #[command(
@@ -230,16 +232,30 @@ fn run(cli: Cli) -> Result<(), Failure> {
             record_dir,
             no_record,
         } => {
-            let (name, text) = match &config {
+            let (name, text, config) = match &config {
                 Some(path) => (
                     path.display().to_string(),
                     std::fs::read_to_string(path)
                         .with_context(|| format!("{}: cannot read", path.display()))
                         .map_err(usage)?,
+                    Config::load(path, &sets).map_err(usage)?,
                 ),
-                None => ("demo.toml".to_string(), DEMO_CONFIG.to_string()),
+                None => {
+                    let dbc = [frictiond::config::DbcSource {
+                        name: "frictiond.dbc".into(),
+                        origin: "frictiond.dbc".into(),
+                        text: DEMO_DBC.into(),
+                    }];
+                    let config = Config::from_toml_str_with_dbc(
+                        DEMO_CONFIG,
+                        Path::new("demo.toml"),
+                        &sets,
+                        &dbc,
+                    )
+                    .map_err(usage)?;
+                    ("demo.toml".to_string(), DEMO_CONFIG.to_string(), config)
+                }
             };
-            let config = Config::from_toml_str(&text, Path::new(&name), &sets).map_err(usage)?;
             let record = (!no_record).then_some(record_dir);
             demo(&config, (&name, &text), duration_s, fast, record)
         }
@@ -282,6 +298,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 config.channels.len(),
                 config.encoder.edges_per_rev
             );
+            if let Some(map) = &config.signal_map {
+                println!(
+                    "  can: {} signal(s) mapped from {} DBC file(s)",
+                    map.mapped_signals(),
+                    config.dbc.len()
+                );
+            }
             Ok(())
         }
         Command::Analyze {
@@ -547,6 +570,9 @@ fn demo(
     if let Some(line) = console::counters_line(&summary.counters) {
         eprintln!("  {line}");
     }
+    for n in &summary.notices {
+        eprintln!("  {n}");
+    }
     if let Some(l) = &summary.logger {
         eprintln!("  {}", console::logger_line(l));
     }
@@ -677,6 +703,11 @@ fn import(
         &Metadata::from_config(&config),
     )
     .map_err(runtime)?;
+    for d in &config.dbc {
+        recorder
+            .attach(&d.name, live::DBC_MEDIA_TYPE, d.text.as_bytes())
+            .map_err(runtime)?;
+    }
     let mut sequencer = frictiond::sequencer::Sequencer::new();
     let n = records.len();
     for r in records {

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::config::{Config, LoadError};
+use crate::config::{overrides, Config, DbcSource, LoadError};
 use crate::core::{Core, CoreError, Counters};
 use crate::recording::codec;
 use crate::recording::reader::{Item, ReadError, Reader};
@@ -29,29 +29,52 @@ pub enum ReplayError {
     Recording(#[from] RecordingError),
     #[error("no recording given")]
     NoFiles,
+    #[error("{path}: the recorded config names the DBC file {name:?}, but the recording has no attachment of that name: give --config")]
+    NoDbc { path: PathBuf, name: String },
 }
 
 /// The effective config a recording was made with (TOML text), from its first file.
 pub fn recorded_config_text(path: &Path) -> Result<String, ReplayError> {
+    recorded_config(path).map(|(text, _)| text)
+}
+
+/// The effective config a recording was made with (TOML text) and the texts of its attached
+/// files (candidates for the DBC files the config names), from its first file.
+pub fn recorded_config(path: &Path) -> Result<(String, Vec<DbcSource>), ReplayError> {
+    let mut text = None;
+    let mut attached = Vec::new();
     for item in Reader::open(path) {
         match item {
             Ok(Item::Metadata { name, entries }) if name == "config" => {
                 if let Some(t) = entries.get("toml") {
-                    return Ok(t.clone());
+                    text.get_or_insert_with(|| t.clone());
                 }
             }
-            // Metadata comes first: once messages start, there is none.
+            Ok(Item::Attachment { name, data, .. }) => {
+                if let Ok(t) = String::from_utf8(data) {
+                    attached.push(DbcSource {
+                        origin: PathBuf::from(format!("{}#{name}", path.display())),
+                        name,
+                        text: t,
+                    });
+                }
+            }
+            // Metadata and attachments come first: once messages start, there are none.
             Ok(Item::Raw { .. } | Item::Result(_)) => break,
             Ok(_) => {}
             Err(e) => return Err(e.into()),
         }
     }
-    Err(ReplayError::NoConfig {
-        path: path.to_owned(),
-    })
+    match text {
+        Some(t) => Ok((t, attached)),
+        None => Err(ReplayError::NoConfig {
+            path: path.to_owned(),
+        }),
+    }
 }
 
-/// The config of a replay: `config_file` if given, else the recording's own; then `sets`.
+/// The config of a replay: `config_file` if given (with its DBC files from disk), else the
+/// recording's own with the DBC files attached to it; then `sets`.
 pub fn replay_config(
     files: &[PathBuf],
     config_file: Option<&Path>,
@@ -61,9 +84,21 @@ pub fn replay_config(
     Ok(match config_file {
         Some(path) => Config::load(path, sets)?,
         None => {
-            let text = recorded_config_text(first)?;
+            let (text, attached) = recorded_config(first)?;
             let name = PathBuf::from(format!("{}#config", first.display()));
-            Config::from_toml_str(&text, &name, sets)?
+            let raw = overrides::parse_with_overrides(&text, &name, sets)?;
+            if let Some(missing) = raw
+                .can
+                .dbc_files
+                .iter()
+                .find(|f| !attached.iter().any(|a| &a.name == *f))
+            {
+                return Err(ReplayError::NoDbc {
+                    path: first.clone(),
+                    name: missing.clone(),
+                });
+            }
+            Config::from_toml_str_with_dbc(&text, &name, sets, &attached)?
         }
     })
 }
@@ -114,14 +149,17 @@ pub fn replay(
     }
     let mut core = Core::new(config)?;
     let mut out = match &options.out {
-        Some(path) => Some((
-            Recorder::create_at(
+        Some(path) => {
+            let mut rec = Recorder::create_at(
                 path,
                 &config.recorder_options(),
                 &Metadata::from_config(config),
-            )?,
-            path.clone(),
-        )),
+            )?;
+            for d in &config.dbc {
+                rec.attach(&d.name, crate::live::DBC_MEDIA_TYPE, d.text.as_bytes())?;
+            }
+            Some((rec, path.clone()))
+        }
         None => None,
     };
     let mut summary = ReplaySummary::default();

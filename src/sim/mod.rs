@@ -21,6 +21,7 @@
 //!   `speed_rpm`; a drifting speed interpolates linearly between the two neighbouring nodes,
 //!   and the truth is computed from exactly that interpolated trace.
 
+pub mod can_out;
 mod params;
 mod rng;
 mod thermo;

@@ -213,6 +213,16 @@ pub fn counters_line(c: &crate::core::Counters) -> Option<String> {
             c.scalars_unknown_channel,
             "scalar samples of unknown channels",
         ),
+        (c.can.unknown_id, "CAN frames of unknown ids"),
+        (c.can.wrong_length, "CAN frames too short"),
+        (
+            c.can.mux_without_signals,
+            "CAN frames with an unknown multiplexer value",
+        ),
+        (c.can.out_of_range, "CAN frames with a value out of range"),
+        (c.can.error_frames, "CAN error frames"),
+        (c.can.bus_off, "CAN bus-off reports"),
+        (c.can.undecoded, "CAN frames not decoded (no DBC)"),
     ]
     .iter()
     .filter(|(n, _)| *n > 0)
