@@ -11,6 +11,19 @@ use proptest::prelude::*;
 
 const DEMO: &str = include_str!("../config/demo.toml");
 
+/// The demo config with its own `[can]` table replaced by [`CAN`].
+fn demo_with_can() -> String {
+    let start = DEMO
+        .find("\n[can]\n")
+        .expect("the demo config has a [can] table");
+    let end = start
+        + DEMO[start + 1..]
+            .find("\n[")
+            .expect("a table follows [can]")
+        + 1;
+    format!("{}{}{CAN}", &DEMO[..start + 1], &DEMO[end..])
+}
+
 /// Channels for the signals the demo config has none for, and the mapping of every decoded
 /// signal of the shipped DBC.
 const CAN: &str = r#"
@@ -74,7 +87,7 @@ fn load(text: &str) -> Result<Config, LoadError> {
 }
 
 fn config() -> Config {
-    load(&format!("{DEMO}{CAN}")).unwrap()
+    load(&demo_with_can()).unwrap()
 }
 
 fn shipped() -> Dbc {
@@ -451,7 +464,7 @@ fn bad_frames_are_counted_and_never_panic() {
 
 #[test]
 fn a_mapping_to_a_missing_channel_names_its_key_path() {
-    let text = format!("{DEMO}{CAN}").replace("channel = \"bearing2\"", "channel = \"bearing9\"");
+    let text = demo_with_can().replace("channel = \"bearing2\"", "channel = \"bearing9\"");
     let err = load(&text).unwrap_err().to_string();
     assert!(
         err.contains("can.signals[8].channel = \"bearing9\": no channel of that name"),
@@ -462,7 +475,7 @@ fn a_mapping_to_a_missing_channel_names_its_key_path() {
 #[test]
 fn a_mapping_to_a_missing_message_or_signal_names_its_key_path() {
     let dbc = shipped();
-    let c = load(&format!("{DEMO}{CAN}").replace(
+    let c = load(&demo_with_can().replace(
         "\"ENGINE_SPEED\", signal = \"Speed\"",
         "\"ENGINE_SPD\", signal = \"Speed\"",
     ))
@@ -474,8 +487,7 @@ fn a_mapping_to_a_missing_message_or_signal_names_its_key_path() {
             .contains("can.signals[3].message = \"ENGINE_SPD\""),
         "{e}"
     );
-    let c = load(&format!("{DEMO}{CAN}").replace("signal = \"OilSump\"", "signal = \"OilPan\""))
-        .unwrap();
+    let c = load(&demo_with_can().replace("signal = \"OilSump\"", "signal = \"OilPan\"")).unwrap();
     let e = SignalMap::new(&dbc, &c).unwrap_err().to_string();
     assert!(
         e.contains("can.signals[6].signal = \"OilPan\": message TEMP_MUX"),
@@ -485,7 +497,7 @@ fn a_mapping_to_a_missing_message_or_signal_names_its_key_path() {
 
 #[test]
 fn an_unknown_can_key_is_rejected() {
-    let text = format!("{DEMO}{CAN}").replace("dbc_files =", "dbc_file =");
+    let text = demo_with_can().replace("dbc_files =", "dbc_file =");
     let err = load(&text).unwrap_err().to_string();
     assert!(err.contains("dbc_file"), "{err}");
 }

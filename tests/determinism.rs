@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use frictiond::config::Config;
+use frictiond::config::{Config, DbcSource};
 use frictiond::live::{self, LiveOptions, RecordTo};
 use frictiond::recording::reader::{Item, Reader};
 use frictiond::replay::{self, ReplayOptions};
@@ -73,6 +73,10 @@ fn replay_all(files: &[PathBuf], sets: &[&str]) -> Vec<CycleResult> {
     )
     .unwrap();
     assert!(s.stopped_by.is_none(), "{:?}", s.stopped_by);
+    // The recording's own DBC attachment decoded its CAN frames.
+    assert!(config.signal_map.is_some());
+    assert!(s.counters.can.decoded > 0, "{:?}", s.counters.can);
+    assert_eq!(s.counters.can.undecoded, 0);
     assert!(s.skipped.is_empty(), "{:?}", s.skipped);
     out
 }
@@ -80,7 +84,20 @@ fn replay_all(files: &[PathBuf], sets: &[&str]) -> Vec<CycleResult> {
 #[test]
 fn record_replay_compare_bytes() {
     let dir = tmp("live");
-    let config = Config::from_toml_str(DEMO, Path::new("demo.toml"), &[]).unwrap();
+    // With the DBC, the simulated rig sends torque (1 kHz) and temperatures as CAN frames, and the
+    // replay decodes them with the DBC text attached to the recording.
+    let dbc = [DbcSource {
+        name: "frictiond.dbc".into(),
+        origin: "frictiond.dbc".into(),
+        text: include_str!("../config/frictiond.dbc").into(),
+    }];
+    let config = Config::from_toml_str_with_dbc(
+        DEMO,
+        Path::new("demo.toml"),
+        &["sim.torque_over_can=true".into()],
+        &dbc,
+    )
+    .unwrap();
     let options = LiveOptions {
         realtime: false,
         duration_s: Some(6.0),
@@ -101,6 +118,11 @@ fn record_replay_compare_bytes() {
         live_results.push(r.clone())
     })
     .unwrap();
+    assert!(
+        summary.counters.can.decoded > 5_000,
+        "{:?}",
+        summary.counters.can
+    );
     let logger = summary.logger.unwrap();
     assert_eq!(logger.overflow, 0);
     assert!(logger.error.is_none(), "{:?}", logger.error);
