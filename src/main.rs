@@ -28,6 +28,8 @@ use frictiond::systemd;
 
 /// The embedded default config of `frictiond demo`.
 const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
+/// The DBC file the embedded demo config names.
+const DEMO_DBC: &str = include_str!("../config/frictiond.dbc");
 
 #[derive(Parser)]
 #[command(
@@ -276,16 +278,30 @@ fn run(cli: Cli) -> Result<(), Failure> {
             no_record,
             results,
         } => {
-            let (name, text) = match &config {
+            let (name, text, config) = match &config {
                 Some(path) => (
                     path.display().to_string(),
                     std::fs::read_to_string(path)
                         .with_context(|| format!("{}: cannot read", path.display()))
                         .map_err(usage)?,
+                    Config::load(path, &sets).map_err(usage)?,
                 ),
-                None => ("demo.toml".to_string(), DEMO_CONFIG.to_string()),
+                None => {
+                    let dbc = [frictiond::config::DbcSource {
+                        name: "frictiond.dbc".into(),
+                        origin: "frictiond.dbc".into(),
+                        text: DEMO_DBC.into(),
+                    }];
+                    let config = Config::from_toml_str_with_dbc(
+                        DEMO_CONFIG,
+                        Path::new("demo.toml"),
+                        &sets,
+                        &dbc,
+                    )
+                    .map_err(usage)?;
+                    ("demo.toml".to_string(), DEMO_CONFIG.to_string(), config)
+                }
             };
-            let config = Config::from_toml_str(&text, Path::new(&name), &sets).map_err(usage)?;
             let record = (!no_record).then_some(record_dir);
             demo(
                 &config,
@@ -363,6 +379,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 config.channels.len(),
                 config.encoder.edges_per_rev
             );
+            if let Some(map) = &config.signal_map {
+                println!(
+                    "  can: {} signal(s) mapped from {} DBC file(s)",
+                    map.mapped_signals(),
+                    config.dbc.len()
+                );
+            }
             Ok(())
         }
         Command::Analyze {
@@ -737,6 +760,9 @@ fn print_run_summary(what: &str, all: &console::RunSummary, s: &frictiond::daemo
     for c in &s.can {
         eprintln!("  CAN {}: {:?}", c.interface, c.counters);
     }
+    for n in &s.notices {
+        eprintln!("  {n}");
+    }
     if let Some(l) = &s.logger {
         eprintln!("  {}", console::logger_line(l));
     }
@@ -840,8 +866,7 @@ fn sim(
         can = ?options.can.as_ref().map(|c| c.interface().to_string()),
         "frictiond sim: publishing at real time"
     );
-    let mut to_can = frictiond::daemon::emit::NoCan;
-    let summary = rig::run_rig(config, &options, &mut to_can, &shutdown, |t| {
+    let summary = rig::run_rig(config, &options, &shutdown, |t| {
         if let Some(w) = &mut truth_out {
             let _ = serde_json::to_writer(&mut *w, t).map(|_| w.write_all(b"\n"));
         }
@@ -930,8 +955,7 @@ fn demo(
         let options = rig_options.clone();
         let stop = shutdown.clone();
         rig_thread = Some(std::thread::spawn(move || {
-            let mut to_can = frictiond::daemon::emit::NoCan;
-            let r = rig::run_rig(&config, &options, &mut to_can, &stop, |_| {});
+            let r = rig::run_rig(&config, &options, &stop, |_| {});
             // What the rig sent is still on its way through the transports.
             std::thread::sleep(Duration::from_millis(300));
             stop.trigger();
@@ -991,7 +1015,7 @@ fn replay_to_live(
         }
         None => None,
     };
-    let mut emitter = Emitter::new(shm, port.as_ref(), true).map_err(runtime)?;
+    let mut emitter = Emitter::new(shm, port.as_ref(), None, true).map_err(runtime)?;
     let summary =
         frictiond::replay::re_emit(files, &mut emitter, &shutdown, |_| {}).map_err(runtime)?;
     eprintln!(
@@ -1132,6 +1156,11 @@ fn import(
         &Metadata::from_config(&config),
     )
     .map_err(runtime)?;
+    for d in &config.dbc {
+        recorder
+            .attach(&d.name, live::DBC_MEDIA_TYPE, d.text.as_bytes())
+            .map_err(runtime)?;
+    }
     let mut sequencer = frictiond::sequencer::Sequencer::new();
     let n = records.len();
     for r in records {

@@ -13,20 +13,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use thiserror::Error;
 
 use crate::record::{CanFrame, Record, SampleClock, ScalarSample};
+use crate::sim::can_out::ScalarToCan;
+use crate::sources::dbc::SignalMap;
 use crate::sources::can::{CanError, CanPort, CanTx};
 use crate::sources::shm::{ShmError, ShmPublisher};
-
-/// Turns the scalar samples of one instant into CAN frames (through a DBC).
-pub trait ToCan {
-    fn frames(&mut self, scalars: &[ScalarSample], out: &mut Vec<CanFrame>);
-}
-
-/// A [`ToCan`] that sends no frames (the scalars are counted as not sent).
-pub struct NoCan;
-
-impl ToCan for NoCan {
-    fn frames(&mut self, _scalars: &[ScalarSample], _out: &mut Vec<CanFrame>) {}
-}
 
 #[derive(Debug, Error)]
 pub enum EmitError {
@@ -56,10 +46,13 @@ pub struct EmitCounters {
     pub late: u64,
 }
 
-/// The CAN half of an emitter: a port and a small runtime to drive its async sender.
+/// The CAN half of an emitter: a port, a small runtime to drive its async sender, and the
+/// DBC encoder of the scalar samples.
 struct CanOut {
     tx: CanTx,
+    interface: String,
     runtime: tokio::runtime::Runtime,
+    to_can: Option<ScalarToCan>,
 }
 
 /// Sends records onto iceoryx2 and CAN at their own pacing.
@@ -118,10 +111,12 @@ fn restamped(record: &Record, offset_ns: i64) -> Record {
 }
 
 impl Emitter {
-    /// An emitter onto `shm` and `can` (either may be absent).
+    /// An emitter onto `shm` and `can` (either may be absent); scalar samples of the channels
+    /// that `signals` maps become CAN frames.
     pub fn new(
         shm: Option<ShmPublisher>,
         can: Option<&CanPort>,
+        signals: Option<&SignalMap>,
         realtime: bool,
     ) -> Result<Emitter, EmitError> {
         let can = match can {
@@ -131,7 +126,12 @@ impl Emitter {
                     .build()
                     .map_err(EmitError::Runtime)?;
                 let tx = runtime.block_on(port.open_tx())?;
-                Some(CanOut { tx, runtime })
+                Some(CanOut {
+                    tx,
+                    interface: port.interface().to_string(),
+                    runtime,
+                    to_can: signals.map(ScalarToCan::new),
+                })
             }
             None => None,
         };
@@ -157,31 +157,38 @@ impl Emitter {
         record_time(record).map(|t| (t - t0) as f64 * 1e-9)
     }
 
-    /// Emits `records` in order; consecutive scalar samples of one instant go through
-    /// `to_can` together, so signals of one message share a frame.
-    pub fn emit_all(&mut self, records: &[Record], to_can: &mut impl ToCan) {
+    /// Emits `records` in order; consecutive scalar samples of one instant are encoded
+    /// together, so signals of one message share a frame.
+    pub fn emit_all(&mut self, records: &[Record]) {
         for record in records {
             if let Record::Scalar(s) = record {
                 if self.scalars.last().is_some_and(|l| l.t_ns != s.t_ns) {
-                    self.flush_scalars(to_can);
+                    self.flush_scalars();
                 }
                 self.scalars.push(*s);
                 continue;
             }
-            self.flush_scalars(to_can);
+            self.flush_scalars();
             self.emit(record);
         }
-        self.flush_scalars(to_can);
+        self.flush_scalars();
     }
 
-    fn flush_scalars(&mut self, to_can: &mut impl ToCan) {
+    fn flush_scalars(&mut self) {
         if self.scalars.is_empty() {
             return;
         }
         let t = self.scalars[0].t_ns;
         self.frames.clear();
-        to_can.frames(&self.scalars, &mut self.frames);
-        if self.frames.is_empty() || self.can.is_none() {
+        if let Some(CanOut {
+            to_can: Some(to_can),
+            interface,
+            ..
+        }) = &mut self.can
+        {
+            to_can.frames(&self.scalars, interface, &mut self.frames);
+        }
+        if self.frames.is_empty() {
             self.counters.not_sent += self.scalars.len() as u64;
         } else {
             self.wait_for(t);

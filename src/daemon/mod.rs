@@ -32,10 +32,10 @@ use crossbeam_channel::{bounded, RecvTimeoutError, Sender, TrySendError};
 use thiserror::Error;
 
 use crate::config::Config;
-use crate::core::{Core, CoreError, Counters};
+use crate::core::{Core, CoreError, Counters, Notice};
 use crate::live::RecordTo;
 use crate::record::{OperatorEvent, Record};
-use crate::recording::writer::{Metadata, Recorder, RecordingError};
+use crate::recording::writer::RecordingError;
 use crate::result::CycleResult;
 use crate::sequencer::Sequencer;
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
@@ -55,6 +55,8 @@ const CORE_POLL: Duration = Duration::from_millis(50);
 /// How long the core thread keeps draining after the shutdown signal before it stops
 /// waiting for sources that do not end.
 const DRAIN_LIMIT: Duration = Duration::from_millis(500);
+/// Notices kept for the summary (all are logged).
+const MAX_NOTICES: usize = 100;
 
 /// The shared-memory input of a run.
 #[derive(Debug, Clone)]
@@ -149,7 +151,14 @@ pub struct RunSummary {
     #[serde(skip)]
     pub can: Vec<CanInputReport>,
     pub latency: LatencySummary,
+    /// The core's notices (unknown CAN ids, CAN error states), the first 100.
+    #[serde(serialize_with = "as_strings")]
+    pub notices: Vec<Notice>,
     pub logger: Option<LoggerReport>,
+}
+
+fn as_strings<S: serde::Serializer>(notices: &[Notice], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(notices.iter().map(|n| n.to_string()))
 }
 
 /// A raw record and the instant it arrived.
@@ -165,7 +174,7 @@ pub fn run(
 ) -> Result<RunSummary, DaemonError> {
     let mut core = Core::new(config)?;
     let logger = match &options.record {
-        Some(to) => Some(start_logger(config, to)?),
+        Some(to) => Some(to.start_logger(config)?),
         None => None,
     };
     let (tx, rx) = bounded::<Arrival>(options.queue_records.max(1));
@@ -211,6 +220,7 @@ pub fn run(
     let mut latency = LatencyHistogram::default();
     let mut cycles = 0u64;
     let mut stopping_since: Option<Instant> = None;
+    let mut notices = Vec::new();
     loop {
         match rx.recv_timeout(CORE_POLL) {
             Ok((record, arrived)) => {
@@ -228,6 +238,12 @@ pub fn run(
                 for t in core.drain_traces() {
                     if let Some(l) = &logger {
                         l.trace(t);
+                    }
+                }
+                for n in core.drain_notices() {
+                    tracing::warn!("{n}");
+                    if notices.len() < MAX_NOTICES {
+                        notices.push(n);
                     }
                 }
             }
@@ -264,22 +280,9 @@ pub fn run(
         shm,
         can,
         latency: latency.summary(),
+        notices,
         logger: logger.map(Logger::finish),
     })
-}
-
-/// Creates the recording with the config, its attachments and metadata, on its own thread.
-fn start_logger(config: &Config, to: &RecordTo) -> Result<Logger, DaemonError> {
-    let mut recorder = Recorder::create(
-        &to.dir,
-        &to.prefix,
-        &to.options,
-        &Metadata::from_config(config),
-    )?;
-    for (name, media_type, data) in &to.attachments {
-        recorder.attach(name, media_type, data)?;
-    }
-    Ok(Logger::spawn(recorder, to.queue_capacity))
 }
 
 fn emit(r: &CycleResult, logger: &Option<Logger>, observer: &mut impl Observer) {

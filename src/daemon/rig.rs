@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use thiserror::Error;
 
-use super::emit::{EmitCounters, EmitError, Emitter, ToCan};
+use super::emit::{EmitCounters, EmitError, Emitter};
 use super::Shutdown;
 use crate::config::Config;
 use crate::record::Record;
@@ -55,7 +55,6 @@ fn max_block_bytes(config: &Config) -> usize {
 pub fn run_rig(
     config: &Config,
     options: &RigOptions,
-    to_can: &mut impl ToCan,
     shutdown: &Shutdown,
     mut on_cycle: impl FnMut(&CycleTruth),
 ) -> Result<RigSummary, RigError> {
@@ -66,13 +65,18 @@ pub fn run_rig(
         options.shm_root.as_deref(),
     )?;
     let stale_nodes_removed = publisher.stale_nodes_removed();
-    let mut emitter = Emitter::new(Some(publisher), options.can.as_ref(), true)?;
+    let mut emitter = Emitter::new(
+        Some(publisher),
+        options.can.as_ref(),
+        config.signal_map.as_deref(),
+        true,
+    )?;
     let mut batch: Vec<Record> = Vec::new();
     let mut cycles = 0;
     while !shutdown.is_triggered() {
         batch.clear();
         let truth = sim.next_cycle(&mut batch);
-        emitter.emit_all(&batch, to_can);
+        emitter.emit_all(&batch);
         on_cycle(&truth);
         cycles += 1;
         let done = batch
