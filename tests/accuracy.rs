@@ -17,8 +17,14 @@ const DEMO: &str = include_str!("../config/demo.toml");
 /// The encoder offset the accuracy tests give the simulated rig (deg).
 const ENCODER_OFFSET: f64 = 0.93;
 
+/// The demo rig with the flange torque sampled at every encoder edge (the DAQ's analogue
+/// torque input): the accuracy of the computation itself. The CAN path (1 kHz frames through
+/// the DBC) is checked against this one in `tests/can_decode.rs`.
 fn config(sets: &[String]) -> Config {
-    let mut all = vec![format!("sim.encoder_offset_deg={ENCODER_OFFSET}")];
+    let mut all = vec![
+        format!("sim.encoder_offset_deg={ENCODER_OFFSET}"),
+        "sim.torque_over_can=false".to_string(),
+    ];
     all.extend_from_slice(sets);
     Config::from_toml_str(DEMO, Path::new("demo.toml"), &all).unwrap()
 }
