@@ -1,0 +1,947 @@
+//! The live path end to end (`daemon::run`): `cargo bench --bench live [-- NAME...]`.
+//!
+//! Every run starts the daemon on this thread (the core thread, as `frictiond run` does) with
+//! its iceoryx2 thread, its CAN runtime and its MCAP logger (zstd), and feeds it from another
+//! thread of this process once the sources are up. The machine's cores are shared by all of
+//! them: the publisher, the daemon's shared-memory thread, the core thread and the logger
+//! thread. CPU time is that of the whole process (publisher included) and per thread, over
+//! the time the feed runs; peak RSS is `VmHWM`, reset before each run.
+//!
+//! The runs (all by default, or those named on the command line):
+//! - `realtime`: the demo rig (`run_rig`, 0.5 deg, 2000 rpm) at real time for 20 s: the
+//!   latency at the normal rate.
+//! - `ingest`: a 0.1 deg, 6000 rpm rig (six sampled channels: four cylinder pressures, the
+//!   intake manifold pressure, the flange torque) republished from a few hundred
+//!   pre-simulated cycles, with continued edge numbers, timestamps and block sequence numbers,
+//!   paced to 10 M samples per second (the samples of all six channels) for 60 s. Record time
+//!   then runs about 4.6 times faster than the wall clock; it stays consistent.
+//! - `push`: the same at twice the target rate for 20 s, to show where the path gives way.
+//! - `can`: 20,000 CAN frames per second (built with the shipped DBC) through the in-process
+//!   bus for 10 s, while the demo rig's blocks flow at real time.
+//!
+//! `FRICTIOND_BENCH_SECONDS=N` sets the length of the ingest run and caps the others (a quick
+//! check); `FRICTIOND_BENCH_RATE_M` sets the ingest target (M samples/s, default 10);
+//! `FRICTIOND_BENCH_PUSH` the factor of the push run (default 2); `FRICTIOND_BENCH_FIFO=N` runs
+//! the core thread SCHED_FIFO at priority N (as `live.realtime_priority`);
+//! `FRICTIOND_BENCH_NO_RECORD=1` runs without the logger; `FRICTIOND_BENCH_CAN_SETTLE_MS` is
+//! the wait between `ready` and the first CAN frame (default 200 ms).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use frictiond::config::{ChannelKind, Config};
+use frictiond::daemon::emit::NoCan;
+use frictiond::daemon::rig::{run_rig, RigOptions};
+use frictiond::daemon::{self, Inputs, Observer, RunOptions, RunSummary, ShmInput, Shutdown};
+use frictiond::live::RecordTo;
+use frictiond::record::{CanFrame, Record, SampleClock};
+use frictiond::result::CycleResult;
+use frictiond::sim::Simulator;
+use frictiond::sources::can::{CanPort, InProcessBus};
+use frictiond::sources::dbc::{dbc_paths, Dbc, SignalMap};
+use frictiond::sources::shm::{ShmPublisher, HEADER_LEN};
+
+const DEMO: &str = include_str!("../config/demo.toml");
+
+/// The CAN mapping of the `can` run: every decoded signal of the shipped DBC, with channels
+/// for those the demo config has none for (as `tests/dbc.rs` maps them).
+const CAN: &str = r#"
+[[channels]]
+name = "oil_gallery"
+kind = "temperature"
+unit = "c"
+
+[[channels]]
+name = "oil_sump"
+kind = "temperature"
+unit = "c"
+
+[[channels]]
+name = "bearing1"
+kind = "temperature"
+unit = "c"
+
+[[channels]]
+name = "bearing2"
+kind = "temperature"
+unit = "c"
+
+[[channels]]
+name = "dyno_speed"
+kind = "speed"
+unit = "rpm"
+
+[[channels]]
+name = "ambient"
+kind = "temperature"
+unit = "c"
+
+[can]
+dbc_files = ["frictiond.dbc"]
+signals = [
+    { message = "FLANGE_TORQUE", signal = "Torque", channel = "torque" },
+    { message = "TEMPERATURES", signal = "OilSupply", channel = "oil_supply" },
+    { message = "TEMPERATURES", signal = "CoolantOut", channel = "coolant_out" },
+    { message = "ENGINE_SPEED", signal = "Speed", channel = "dyno_speed" },
+    { message = "TEMP_MUX", signal = "OilGallery", channel = "oil_gallery" },
+    { message = "TEMP_MUX", signal = "OilSump", channel = "oil_sump" },
+    { message = "TEMP_MUX", signal = "MainBearing1", channel = "bearing1" },
+    { message = "TEMP_MUX", signal = "MainBearing2", channel = "bearing2" },
+    { message = "AMBIENT", signal = "AmbientTemperature", channel = "ambient" },
+]
+"#;
+
+/// The config file the demo text stands for (the DBC path is relative to it).
+fn config_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("config/demo.toml")
+}
+
+fn config(text: &str, sets: &[&str]) -> Config {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    Config::from_toml_str(text, &config_path(), &sets).expect("bench config")
+}
+
+fn env_f64(name: &str) -> Option<f64> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
+/// The temporary folder of the bench (iceoryx2 root, recordings), removed at the end.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// CPU time (s) of every thread of this process, by thread id, with the thread's name.
+fn thread_cpu() -> HashMap<u32, (String, f64)> {
+    let mut out = HashMap::new();
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return out;
+    };
+    let pid = std::process::id();
+    for entry in dir.flatten() {
+        let Some(tid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let name = if tid == pid {
+            "core (main)".to_string()
+        } else {
+            stat[open + 1..close].to_string()
+        };
+        let f: Vec<&str> = stat[close + 1..].split_whitespace().collect();
+        let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+        // Fields 14 and 15 of stat (utime, stime) are 11 and 12 after the command name.
+        out.insert(tid, (name, (ticks(11) + ticks(12)) / clock_ticks()));
+    }
+    out
+}
+
+fn clock_ticks() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 {
+        t as f64
+    } else {
+        100.0
+    }
+}
+
+/// User plus system CPU time of the whole process (s), threads that ended included.
+fn process_cpu() -> f64 {
+    // SAFETY: getrusage writes into the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Resets the process's peak RSS (`VmHWM`) to its current RSS.
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// Peak resident set size (MB) since the last reset, from /proc.
+fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// What the feed thread sees of the run.
+#[derive(Default)]
+struct Progress {
+    ready: AtomicBool,
+    failed: AtomicBool,
+    results: AtomicU64,
+}
+
+struct Watch(Arc<Progress>);
+
+/// `FRICTIOND_BENCH_FIFO=N`: the core thread runs SCHED_FIFO at priority N.
+fn fifo_priority() -> Option<u8> {
+    std::env::var("FRICTIOND_BENCH_FIFO")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&p| p > 0)
+}
+
+/// Puts the calling thread back on normal scheduling, so that the next run's threads do not
+/// inherit SCHED_FIFO.
+fn normal_scheduling() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: the parameter outlives the call; 0 is the calling thread.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+}
+
+impl Observer for Watch {
+    fn ready(&mut self) {
+        // As `frictiond run` with `live.realtime_priority`: only the core thread runs
+        // SCHED_FIFO, switched on once the other threads exist.
+        if let Some(priority) = fifo_priority() {
+            if let Err(e) = frictiond::systemd::set_realtime(priority) {
+                eprintln!("SCHED_FIFO refused: {e}");
+            }
+        }
+        self.0.ready.store(true, Ordering::SeqCst);
+    }
+    fn result(&mut self, _result: &CycleResult) {
+        self.0.results.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// CPU and wall time over the time the feed ran.
+struct Window {
+    wall_s: f64,
+    process_cpu_s: f64,
+    /// CPU time by thread name, largest first.
+    threads: Vec<(String, f64)>,
+}
+
+impl Window {
+    fn one_core_pct(&self) -> f64 {
+        100.0 * self.process_cpu_s / self.wall_s
+    }
+    fn machine_pct(&self) -> f64 {
+        self.one_core_pct() / cores() as f64
+    }
+    fn thread_line(&self) -> String {
+        self.threads
+            .iter()
+            .filter(|(_, s)| *s >= 0.005 * self.wall_s)
+            .map(|(n, s)| format!("{n} {:.0} %", 100.0 * s / self.wall_s))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// What a feed sent.
+#[derive(Debug, Default, Clone, Copy)]
+struct Fed {
+    blocks: u64,
+    block_errors: u64,
+    /// Samples of all sampled channels in the sample blocks.
+    samples: u64,
+    /// Of those, cylinder-pressure samples.
+    pressure_samples: u64,
+    frames: u64,
+    /// Blocks the feed sent more than 5 ms after they were due.
+    late: u64,
+    /// Frames the feed sent more than 5 ms after they were due.
+    late_frames: u64,
+}
+
+/// One run of the daemon with a recording, fed by `feed` on another thread once the sources
+/// are up. After the feed, the run goes on until no result has come for a second (the core
+/// drains its queue), then the shutdown signal ends it.
+fn drive(
+    config: &Config,
+    inputs: &Inputs,
+    record_dir: &Path,
+    name: &str,
+    feed: impl FnOnce() -> Fed + Send,
+) -> (RunSummary, Fed, Window) {
+    reset_peak_rss();
+    let record = RecordTo {
+        dir: record_dir.join(name),
+        prefix: name.into(),
+        options: config.recorder_options(),
+        queue_capacity: config.raw.live.logger_queue_items,
+        attachments: vec![(
+            "demo.toml".into(),
+            "application/toml".into(),
+            DEMO.as_bytes().to_vec(),
+        )],
+    };
+    // FRICTIOND_BENCH_NO_RECORD=1 runs without the logger (to see what the recording costs).
+    let record = std::env::var_os("FRICTIOND_BENCH_NO_RECORD")
+        .is_none()
+        .then_some(record);
+    let options = RunOptions::from_config(config, record);
+    let shutdown = Shutdown::new();
+    let progress = Arc::new(Progress::default());
+    let mut watch = Watch(progress.clone());
+    std::thread::scope(|s| {
+        let feeder = std::thread::Builder::new()
+            .name("bench-feed".into())
+            .spawn_scoped(s, || {
+                while !progress.ready.load(Ordering::SeqCst) {
+                    if progress.failed.load(Ordering::SeqCst) {
+                        return None;
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                let before = thread_cpu();
+                let cpu0 = process_cpu();
+                let t0 = Instant::now();
+                let fed = feed();
+                let wall_s = t0.elapsed().as_secs_f64();
+                let process_cpu_s = process_cpu() - cpu0;
+                let mut by_name: HashMap<String, f64> = HashMap::new();
+                for (tid, (n, cpu)) in thread_cpu() {
+                    let start = before.get(&tid).map_or(0.0, |b| b.1);
+                    *by_name.entry(n).or_default() += cpu - start;
+                }
+                let mut threads: Vec<_> = by_name.into_iter().collect();
+                threads.sort_by(|a, b| b.1.total_cmp(&a.1));
+                // The core drains what is queued; then the run ends.
+                let mut last = progress.results.load(Ordering::Relaxed);
+                let mut quiet_since = Instant::now();
+                while quiet_since.elapsed() < Duration::from_secs(1) {
+                    std::thread::sleep(Duration::from_millis(50));
+                    let now = progress.results.load(Ordering::Relaxed);
+                    if now != last {
+                        last = now;
+                        quiet_since = Instant::now();
+                    }
+                }
+                shutdown.trigger();
+                Some((
+                    fed,
+                    Window {
+                        wall_s,
+                        process_cpu_s,
+                        threads,
+                    },
+                ))
+            })
+            .expect("feed thread");
+        let summary = daemon::run(config, inputs, &options, &shutdown, &mut watch);
+        normal_scheduling();
+        if summary.is_err() {
+            progress.failed.store(true, Ordering::SeqCst);
+        }
+        let fed = feeder.join().expect("feed thread panicked");
+        let summary = summary.expect("daemon run");
+        let (fed, window) = fed.expect("feed");
+        (summary, fed, window)
+    })
+}
+
+/// The largest block of `config` (one revolution of every channel), with room to spare, as
+/// `frictiond sim` sizes it.
+fn max_block_bytes(config: &Config) -> usize {
+    let samples = config.encoder.edges_per_rev as usize * config.channels.len().max(1);
+    2 * (HEADER_LEN + 4 * config.channels.len() + 9 * samples + 4 * samples)
+}
+
+/// Pre-simulated blocks that repeat seamlessly: the lead-in and cycle 0 once, then the body
+/// of `cycles` whole cycles again and again, shifted each time by the body's edges, record
+/// time and sample block numbers.
+struct Loop {
+    prelude: Vec<Record>,
+    body: Vec<Record>,
+    edges: u64,
+    duration_ns: i64,
+    sample_blocks: u64,
+    /// Of the channels in the sample blocks, how many are cylinder pressures.
+    pressure_channels: usize,
+}
+
+fn blocks_only(records: Vec<Record>) -> Vec<Record> {
+    records
+        .into_iter()
+        .filter(|r| matches!(r, Record::Encoder(_) | Record::Samples(_)))
+        .collect()
+}
+
+fn last_edge_time(records: &[Record]) -> i64 {
+    records
+        .iter()
+        .rev()
+        .find_map(|r| match r {
+            Record::Encoder(b) => b.t_ns.last().copied(),
+            _ => None,
+        })
+        .expect("an encoder block")
+}
+
+impl Loop {
+    fn new(config: &Config, cycles: usize) -> Loop {
+        let mut sim = Simulator::new(config).expect("simulator");
+        let mut prelude = Vec::new();
+        sim.next_cycle(&mut prelude);
+        let mut body = Vec::new();
+        for _ in 0..cycles {
+            sim.next_cycle(&mut body);
+        }
+        let prelude = blocks_only(prelude);
+        let body = blocks_only(body);
+        let edges = body
+            .iter()
+            .map(|r| match r {
+                Record::Encoder(b) => b.t_ns.len() as u64,
+                _ => 0,
+            })
+            .sum();
+        let sample_blocks = body
+            .iter()
+            .filter(|r| matches!(r, Record::Samples(_)))
+            .count() as u64;
+        let pressure_channels = body
+            .iter()
+            .find_map(|r| match r {
+                Record::Samples(b) => Some(
+                    b.channels
+                        .iter()
+                        .filter(|&&c| {
+                            config.channels[c as usize].kind == ChannelKind::CylinderPressure
+                        })
+                        .count(),
+                ),
+                _ => None,
+            })
+            .unwrap_or(0);
+        Loop {
+            duration_ns: last_edge_time(&body) - last_edge_time(&prelude),
+            prelude,
+            body,
+            edges,
+            sample_blocks,
+            pressure_channels,
+        }
+    }
+
+    fn bytes(&self) -> usize {
+        self.prelude
+            .iter()
+            .chain(&self.body)
+            .map(|r| match r {
+                Record::Encoder(b) => 9 * b.t_ns.len(),
+                Record::Samples(b) => 4 * b.data.len(),
+                _ => 0,
+            })
+            .sum()
+    }
+
+    /// Publishes the blocks, paced to `rate` samples per second, for `seconds`.
+    fn publish(mut self, publisher: &mut ShmPublisher, rate: f64, seconds: f64) -> Fed {
+        let mut fed = Fed::default();
+        let t0 = Instant::now();
+        let end = Duration::from_secs_f64(seconds);
+        let mut send = |r: &Record, fed: &mut Fed| {
+            // The block is due when the samples before it have taken their share of time.
+            let due = Duration::from_secs_f64(fed.samples as f64 / rate);
+            let now = t0.elapsed();
+            if due > now {
+                std::thread::sleep(due - now);
+            } else if now - due > Duration::from_millis(5) {
+                fed.late += 1;
+            }
+            match publisher.publish(r) {
+                Ok(()) => fed.blocks += 1,
+                Err(_) => fed.block_errors += 1,
+            }
+            if let Record::Samples(b) = r {
+                fed.samples += b.data.len() as u64;
+                fed.pressure_samples += (b.samples_per_channel * self.pressure_channels) as u64;
+            }
+        };
+        for r in &self.prelude {
+            send(r, &mut fed);
+        }
+        while t0.elapsed() < end {
+            for r in &self.body {
+                send(r, &mut fed);
+            }
+            // The next pass continues where this one ended.
+            for r in &mut self.body {
+                match r {
+                    Record::Encoder(b) => {
+                        b.first_edge += self.edges;
+                        b.t_ns.iter_mut().for_each(|t| *t += self.duration_ns);
+                    }
+                    Record::Samples(b) => {
+                        b.seq += self.sample_blocks;
+                        match &mut b.clock {
+                            SampleClock::Angle { first_edge } => *first_edge += self.edges,
+                            SampleClock::Time { t0_ns, .. } => *t0_ns += self.duration_ns,
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        }
+        fed
+    }
+}
+
+/// One line of the final table.
+struct Row {
+    name: String,
+    seconds: f64,
+    target: String,
+    reached: String,
+    lost: String,
+    cpu: String,
+    latency: String,
+    rss_mb: f64,
+}
+
+/// The losses of a run: queue drops, sequence gaps, logger overflow, and what was sent but
+/// never arrived.
+fn losses(s: &RunSummary, sent_blocks: u64, sent_frames: u64) -> (u64, String) {
+    let shm = s.shm.unwrap_or_default();
+    let overflow = s.logger.as_ref().map_or(0, |l| l.overflow);
+    let can_records = s.records.saturating_sub(shm.blocks);
+    let missing_blocks = sent_blocks.saturating_sub(shm.blocks);
+    let missing_frames = sent_frames.saturating_sub(can_records);
+    let total = s.dropped + shm.seq_gaps + overflow + missing_blocks + missing_frames;
+    (
+        total,
+        format!(
+            "dropped {} / gaps {} ({} blocks) / overflow {} / not arrived {}",
+            s.dropped,
+            shm.seq_gaps,
+            shm.missed_blocks,
+            overflow,
+            missing_blocks + missing_frames
+        ),
+    )
+}
+
+fn latency(s: &RunSummary) -> String {
+    format!(
+        "{:.0} / {:.0} / {:.0}",
+        s.latency.p50_us, s.latency.p99_us, s.latency.max_us
+    )
+}
+
+fn print_run(name: &str, s: &RunSummary, fed: &Fed, w: &Window) {
+    let (_, lost) = losses(s, fed.blocks, fed.frames);
+    println!("{name}:");
+    println!(
+        "  fed {:.1} s: {} blocks ({} errors, {} late > 5 ms), {:.1} M samples ({:.1} M cylinder pressure), {} CAN frames ({} late > 5 ms)",
+        w.wall_s,
+        fed.blocks,
+        fed.block_errors,
+        fed.late,
+        fed.samples as f64 / 1e6,
+        fed.pressure_samples as f64 / 1e6,
+        fed.frames,
+        fed.late_frames
+    );
+    println!(
+        "  daemon: {} records, {} cycles ({} invalid); {lost}",
+        s.records, s.cycles, s.counters.invalid_cycles
+    );
+    println!(
+        "  latency (record that completes a cycle -> result): p50 {:.0} us, p99 {:.0} us, max {:.0} us over {} cycles",
+        s.latency.p50_us, s.latency.p99_us, s.latency.max_us, s.latency.count
+    );
+    if let Some(l) = &s.logger {
+        let bytes = l.summary.as_ref().map_or(0, |x| x.bytes);
+        println!(
+            "  recording: {} messages, {:.1} MB ({:.1} MB/s){}",
+            l.written,
+            bytes as f64 / 1e6,
+            bytes as f64 / 1e6 / w.wall_s,
+            l.error
+                .as_ref()
+                .map_or(String::new(), |e| format!(", error: {e}"))
+        );
+    }
+    println!(
+        "  CPU {:.0} % of one core, {:.0} % of the machine ({} cores); by thread: {}",
+        w.one_core_pct(),
+        w.machine_pct(),
+        cores(),
+        w.thread_line()
+    );
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "  peak RSS {:.0} MB; load average after the run {}",
+        peak_rss_mb(),
+        load.split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+}
+
+fn row(name: &str, s: &RunSummary, fed: &Fed, w: &Window, target: String, reached: String) -> Row {
+    let (total, _) = losses(s, fed.blocks, fed.frames);
+    Row {
+        name: name.into(),
+        seconds: w.wall_s,
+        target,
+        reached,
+        lost: total.to_string(),
+        cpu: format!("{:.0} % / {:.0} %", w.one_core_pct(), w.machine_pct()),
+        latency: latency(s),
+        rss_mb: peak_rss_mb(),
+    }
+}
+
+/// A unique service name and the shared-memory input of a run.
+fn shm_input(root: &Path, name: &str) -> ShmInput {
+    ShmInput {
+        service: format!("frictiond/bench-{}-{name}", std::process::id()),
+        root: Some(root.to_path_buf()),
+    }
+}
+
+/// The demo rig at real time for `seconds`.
+fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
+    let config = config(DEMO, &[]);
+    let shm = shm_input(root, "realtime");
+    let inputs = Inputs {
+        shm: Some(shm.clone()),
+        can: Vec::new(),
+    };
+    let (s, fed, w) = drive(&config, &inputs, rec, "realtime", || {
+        run_demo_rig(&config, &shm, seconds)
+    });
+    print_run(
+        "realtime: demo rig (0.5 deg, 2000 rpm, 6 sampled channels) at real time",
+        &s,
+        &fed,
+        &w,
+    );
+    let rate = fed.samples as f64 / w.wall_s / 1e6;
+    row(
+        "realtime demo rig",
+        &s,
+        &fed,
+        &w,
+        "real time".into(),
+        format!("{rate:.2} M samples/s"),
+    )
+}
+
+/// Runs the demo rig at real time; counts what it published.
+fn run_demo_rig(config: &Config, shm: &ShmInput, seconds: f64) -> Fed {
+    let options = RigOptions {
+        shm_service: shm.service.clone(),
+        shm_root: shm.root.clone(),
+        can: None,
+        duration_s: Some(seconds),
+    };
+    let sampled = config
+        .channels
+        .iter()
+        .filter(|c| match c.kind {
+            ChannelKind::Temperature | ChannelKind::Speed => false,
+            ChannelKind::Torque => !config.sim.torque_over_can,
+            _ => true,
+        })
+        .count() as u64;
+    let pressure = config.engine.cylinders as u64;
+    let mut edges = 0u64;
+    let summary = run_rig(config, &options, &mut NoCan, &Shutdown::new(), |t| {
+        edges += t.edges_emitted
+    })
+    .expect("rig");
+    Fed {
+        blocks: summary.emitted.blocks,
+        block_errors: summary.emitted.block_errors,
+        samples: edges * sampled,
+        pressure_samples: edges * pressure,
+        late: summary.emitted.late,
+        ..Fed::default()
+    }
+}
+
+/// The 0.1 deg, 6000 rpm rig republished at `rate_m` M samples/s for `seconds`.
+fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &Loop) -> Row {
+    let config = ingest_config();
+    let shm = shm_input(root, name);
+    let inputs = Inputs {
+        shm: Some(shm.clone()),
+        can: Vec::new(),
+    };
+    let mut publisher = ShmPublisher::with_root(&shm.service, max_block_bytes(&config), Some(root))
+        .expect("publisher");
+    let body = Loop {
+        prelude: sim.prelude.clone(),
+        body: sim.body.clone(),
+        ..*sim
+    };
+    let (s, fed, w) = drive(&config, &inputs, rec, name, || {
+        body.publish(&mut publisher, rate_m * 1e6, seconds)
+    });
+    print_run(
+        &format!("{name}: 0.1 deg, 6000 rpm, 6 sampled channels, paced at {rate_m} M samples/s"),
+        &s,
+        &fed,
+        &w,
+    );
+    let rate = fed.samples as f64 / w.wall_s / 1e6;
+    let record_s = fed.samples as f64 / (7200.0 * 6.0 * 50.0);
+    println!(
+        "  reached {rate:.2} M samples/s ({:.2} M cylinder-pressure samples/s), {:.1} s of record time in {:.1} s",
+        fed.pressure_samples as f64 / w.wall_s / 1e6,
+        record_s,
+        w.wall_s
+    );
+    row(
+        name,
+        &s,
+        &fed,
+        &w,
+        format!("{rate_m} M samples/s"),
+        format!("{rate:.2} M samples/s"),
+    )
+}
+
+fn ingest_config() -> Config {
+    config(DEMO, &["encoder.ppr=3600", "sim.speed_rpm=6000.0"])
+}
+
+/// 20,000 CAN frames per second for `seconds` with the demo rig's blocks at real time.
+fn can(root: &Path, rec: &Path, seconds: f64, rate: f64) -> Row {
+    let text = format!("{DEMO}{CAN}");
+    let config = config(&text, &["sim.torque_over_can=true"]);
+    let dbc = Dbc::load_all(&dbc_paths(&config_path(), &config.raw.can)).expect("DBC");
+    let map = SignalMap::new(&dbc, &config).expect("signal map");
+    let frames = frame_mix(&map);
+    let shm = shm_input(root, "can");
+    let bus = CanPort::InProcess(InProcessBus::new("inprocess0"));
+    let inputs = Inputs {
+        shm: Some(shm.clone()),
+        can: vec![bus.clone()],
+    };
+    let (s, fed, w) = drive(&config, &inputs, rec, "can", || {
+        std::thread::scope(|sc| {
+            let rig = sc.spawn(|| run_demo_rig(&config, &shm, seconds));
+            // The CAN sources subscribe on their own task, which may run only after `ready`;
+            // frames sent before are lost. The bench waits FRICTIOND_BENCH_CAN_SETTLE_MS
+            // (default 200) before the first frame; 0 shows that start-up race.
+            let settle = env_f64("FRICTIOND_BENCH_CAN_SETTLE_MS").unwrap_or(200.0);
+            std::thread::sleep(Duration::from_secs_f64(settle / 1e3));
+            let can = send_frames(&bus, &frames, rate, seconds);
+            let rig = rig.join().expect("rig");
+            Fed {
+                frames: can.frames,
+                late_frames: can.late_frames,
+                ..rig
+            }
+        })
+    });
+    print_run(
+        &format!("can: {rate:.0} frames/s over the in-process bus, demo rig blocks at real time"),
+        &s,
+        &fed,
+        &w,
+    );
+    let can_records = s.records.saturating_sub(s.shm.unwrap_or_default().blocks);
+    let counters = serde_json::to_value(&s.counters).unwrap_or_default();
+    let mut can_counters = Vec::new();
+    collect_can_counters("", &counters, &mut can_counters);
+    println!(
+        "  CAN: {} frames sent, {} arrived at the core ({:.0} frames/s); core counters: {}",
+        fed.frames,
+        can_records,
+        can_records as f64 / w.wall_s,
+        can_counters.join(", ")
+    );
+    for c in &s.can {
+        println!("  source {}: {:?}", c.interface, c.counters);
+    }
+    row(
+        "can + realtime rig",
+        &s,
+        &fed,
+        &w,
+        format!("{rate:.0} frames/s"),
+        format!("{:.0} frames/s", can_records as f64 / w.wall_s),
+    )
+}
+
+/// The core's counters about CAN and decoding, whatever their names become.
+fn collect_can_counters(prefix: &str, v: &serde_json::Value, out: &mut Vec<String>) {
+    if let serde_json::Value::Object(m) = v {
+        for (k, v) in m {
+            let key = format!("{prefix}{k}");
+            if v.is_object() {
+                collect_can_counters(&format!("{key}."), v, out);
+            } else if ["can", "dbc", "decode", "frame", "scalar", "signal"]
+                .iter()
+                .any(|w| key.contains(w))
+            {
+                out.push(format!("{key} {v}"));
+            }
+        }
+    }
+}
+
+/// Twenty frames that repeat: sixteen flange torque frames, one of each of the others.
+fn frame_mix(map: &SignalMap) -> Vec<CanFrame> {
+    let mut frames = Vec::new();
+    for i in 0..16 {
+        let torque = -42.0 + 0.5 * (i as f64 * 0.4).sin();
+        frames.push(
+            map.encode(
+                "FLANGE_TORQUE",
+                &[("Torque", torque), ("TorqueCounter", i as f64)],
+            )
+            .expect("torque frame"),
+        );
+    }
+    let others: [(&str, &[(&str, f64)]); 4] = [
+        ("TEMPERATURES", &[("OilSupply", 90.1), ("CoolantOut", 89.7)]),
+        (
+            "ENGINE_SPEED",
+            &[("Speed", 2000.25), ("SpeedDemand", 2000.0)],
+        ),
+        (
+            "TEMP_MUX",
+            &[
+                ("SensorGroup", 0.0),
+                ("OilGallery", 92.0),
+                ("OilSump", 95.5),
+            ],
+        ),
+        ("AMBIENT", &[("AmbientTemperature", 21.5)]),
+    ];
+    for (message, values) in others {
+        frames.push(map.encode(message, values).expect("frame"));
+    }
+    frames
+}
+
+/// Sends `frames` round and round at `rate` frames per second for `seconds`.
+fn send_frames(port: &CanPort, frames: &[CanFrame], rate: f64, seconds: f64) -> Fed {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let mut tx = runtime.block_on(port.open_tx()).expect("CAN tx");
+    let mut fed = Fed::default();
+    let t0 = Instant::now();
+    let total = (rate * seconds) as u64;
+    while fed.frames < total {
+        let due = Duration::from_secs_f64(fed.frames as f64 / rate);
+        let now = t0.elapsed();
+        if due > now {
+            std::thread::sleep(due - now);
+        } else if now - due > Duration::from_millis(5) {
+            fed.late_frames += 1;
+        }
+        let f = &frames[(fed.frames % frames.len() as u64) as usize];
+        if runtime.block_on(tx.send(f)).is_ok() {
+            fed.frames += 1;
+        } else {
+            fed.block_errors += 1;
+            fed.frames += 1;
+        }
+    }
+    fed
+}
+
+fn main() {
+    let names: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let wanted = |n: &str| names.is_empty() || names.iter().any(|a| a == n);
+    let quick = env_f64("FRICTIOND_BENCH_SECONDS");
+    let ingest_s = quick.unwrap_or(60.0);
+    let cap = |s: f64| quick.map_or(s, |q| q.min(s));
+    let rate_m = env_f64("FRICTIOND_BENCH_RATE_M").unwrap_or(10.0);
+    let push = env_f64("FRICTIOND_BENCH_PUSH").unwrap_or(2.0);
+
+    let dir =
+        TempDir(std::env::temp_dir().join(format!("frictiond-bench-live-{}", std::process::id())));
+    let _ = std::fs::remove_dir_all(&dir.0);
+    let root = dir.0.join("iceoryx2");
+    let rec = dir.0.join("rec");
+    std::fs::create_dir_all(&root).expect("iceoryx2 root");
+    std::fs::create_dir_all(&rec).expect("recording folder");
+    println!(
+        "live path, {} cores shared by the feed, the shared-memory thread, the core and the logger; recording zstd MCAP; core thread {}",
+        cores(),
+        fifo_priority().map_or("normal scheduling".to_string(), |p| format!("SCHED_FIFO {p}"))
+    );
+    // The load of other processes on the machine skews every number here: print it.
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!("load average before the runs: {}", load.trim());
+
+    let mut rows = Vec::new();
+    if wanted("realtime") {
+        rows.push(realtime(&root, &rec, cap(20.0)));
+        let _ = std::fs::remove_dir_all(rec.join("realtime"));
+    }
+    if wanted("ingest") || wanted("push") {
+        let t = Instant::now();
+        let sim = Loop::new(&ingest_config(), 200);
+        println!(
+            "pre-simulated 201 cycles of the 0.1 deg, 6000 rpm rig in {:.1} s: {} blocks, {:.0} MB in memory, {:.2} s of record time per loop",
+            t.elapsed().as_secs_f64(),
+            sim.prelude.len() + sim.body.len(),
+            sim.bytes() as f64 / 1e6,
+            sim.duration_ns as f64 * 1e-9
+        );
+        if wanted("ingest") {
+            rows.push(ingest(&root, &rec, "ingest", rate_m, ingest_s, &sim));
+            let _ = std::fs::remove_dir_all(rec.join("ingest"));
+        }
+        if wanted("push") {
+            let name = format!("push x{push}");
+            rows.push(ingest(&root, &rec, &name, rate_m * push, cap(20.0), &sim));
+            let _ = std::fs::remove_dir_all(rec.join(&name));
+        }
+    }
+    if wanted("can") {
+        rows.push(can(&root, &rec, cap(10.0), 20_000.0));
+        let _ = std::fs::remove_dir_all(rec.join("can"));
+    }
+
+    println!();
+    println!(
+        "{:<20} {:>6} {:>18} {:>18} {:>6} {:>17} {:>20} {:>8}",
+        "run",
+        "s",
+        "target",
+        "reached",
+        "lost",
+        "CPU core/machine",
+        "latency p50/p99/max",
+        "peak RSS"
+    );
+    for r in &rows {
+        println!(
+            "{:<20} {:>6.1} {:>18} {:>18} {:>6} {:>17} {:>17} us {:>5.0} MB",
+            r.name, r.seconds, r.target, r.reached, r.lost, r.cpu, r.latency, r.rss_mb
+        );
+    }
+}
