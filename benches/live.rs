@@ -33,7 +33,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use frictiond::config::{ChannelKind, Config};
-use frictiond::daemon::emit::NoCan;
 use frictiond::daemon::rig::{run_rig, RigOptions};
 use frictiond::daemon::{self, Inputs, Observer, RunOptions, RunSummary, ShmInput, Shutdown};
 use frictiond::live::RecordTo;
@@ -79,20 +78,10 @@ name = "ambient"
 kind = "temperature"
 unit = "c"
 
-[can]
-dbc_files = ["frictiond.dbc"]
-signals = [
-    { message = "FLANGE_TORQUE", signal = "Torque", channel = "torque" },
-    { message = "TEMPERATURES", signal = "OilSupply", channel = "oil_supply" },
-    { message = "TEMPERATURES", signal = "CoolantOut", channel = "coolant_out" },
-    { message = "ENGINE_SPEED", signal = "Speed", channel = "dyno_speed" },
-    { message = "TEMP_MUX", signal = "OilGallery", channel = "oil_gallery" },
-    { message = "TEMP_MUX", signal = "OilSump", channel = "oil_sump" },
-    { message = "TEMP_MUX", signal = "MainBearing1", channel = "bearing1" },
-    { message = "TEMP_MUX", signal = "MainBearing2", channel = "bearing2" },
-    { message = "AMBIENT", signal = "AmbientTemperature", channel = "ambient" },
-]
 "#;
+
+/// The mapping of every decoded signal of the shipped DBC (replaces the demo's `can.signals`).
+const CAN_SIGNALS: &str = r#"can.signals=[{ message = "FLANGE_TORQUE", signal = "Torque", channel = "torque" }, { message = "TEMPERATURES", signal = "OilSupply", channel = "oil_supply" }, { message = "TEMPERATURES", signal = "CoolantOut", channel = "coolant_out" }, { message = "ENGINE_SPEED", signal = "Speed", channel = "dyno_speed" }, { message = "TEMP_MUX", signal = "OilGallery", channel = "oil_gallery" }, { message = "TEMP_MUX", signal = "OilSump", channel = "oil_sump" }, { message = "TEMP_MUX", signal = "MainBearing1", channel = "bearing1" }, { message = "TEMP_MUX", signal = "MainBearing2", channel = "bearing2" }, { message = "AMBIENT", signal = "AmbientTemperature", channel = "ambient" },]"#;
 
 /// The config file the demo text stands for (the DBC path is relative to it).
 fn config_path() -> PathBuf {
@@ -101,7 +90,13 @@ fn config_path() -> PathBuf {
 
 fn config(text: &str, sets: &[&str]) -> Config {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    Config::from_toml_str(text, &config_path(), &sets).expect("bench config")
+    let dbc = [frictiond::config::DbcSource {
+        name: "frictiond.dbc".into(),
+        origin: config_path().with_file_name("frictiond.dbc"),
+        text: std::fs::read_to_string(config_path().with_file_name("frictiond.dbc"))
+            .expect("config/frictiond.dbc"),
+    }];
+    Config::from_toml_str_with_dbc(text, &config_path(), &sets, &dbc).expect("bench config")
 }
 
 fn env_f64(name: &str) -> Option<f64> {
@@ -667,7 +662,7 @@ fn run_demo_rig(config: &Config, shm: &ShmInput, seconds: f64) -> Fed {
         .count() as u64;
     let pressure = config.engine.cylinders as u64;
     let mut edges = 0u64;
-    let summary = run_rig(config, &options, &mut NoCan, &Shutdown::new(), |t| {
+    let summary = run_rig(config, &options, &Shutdown::new(), |t| {
         edges += t.edges_emitted
     })
     .expect("rig");
@@ -730,7 +725,7 @@ fn ingest_config() -> Config {
 /// 20,000 CAN frames per second for `seconds` with the demo rig's blocks at real time.
 fn can(root: &Path, rec: &Path, seconds: f64, rate: f64) -> Row {
     let text = format!("{DEMO}{CAN}");
-    let config = config(&text, &["sim.torque_over_can=true"]);
+    let config = config(&text, &["sim.torque_over_can=true", CAN_SIGNALS]);
     let dbc = Dbc::load_all(&dbc_paths(&config_path(), &config.raw.can)).expect("DBC");
     let map = SignalMap::new(&dbc, &config).expect("signal map");
     let frames = frame_mix(&map);

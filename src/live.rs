@@ -105,9 +105,7 @@ pub fn run_simulated(
     let mut sim = Simulator::new(config)?;
     let mut core = Core::new(config)?;
     let logger = match &options.record {
-        Some(to) => {
-            Some(to.start_logger(config)?)
-        }
+        Some(to) => Some(to.start_logger(config)?),
         None => None,
     };
     // With a DBC mapping, the simulated rig sends its `[can]`-mapped channels as CAN frames,

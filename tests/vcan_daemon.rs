@@ -85,7 +85,10 @@ fn compare(name: &str, live: &[Value], direct: &[Value]) -> Vec<(&'static str, f
         assert_eq!(l["cycle"], *c, "{name}");
         assert_eq!(l["valid"], d["valid"], "{name} cycle {c}");
         let t = l["t_end_ns"].as_i64().unwrap() - d["t_end_ns"].as_i64().unwrap();
-        assert_eq!(t, shift, "{name} cycle {c}: block timestamps shifted by one constant");
+        assert_eq!(
+            t, shift,
+            "{name} cycle {c}: block timestamps shifted by one constant"
+        );
         for f in DAQ_FIELDS {
             assert_eq!(l[f], d[f], "{name} cycle {c}: {f}");
         }
@@ -96,12 +99,20 @@ fn compare(name: &str, live: &[Value], direct: &[Value]) -> Vec<(&'static str, f
             .zip(d["cylinders"].as_array().unwrap())
         {
             for f in DAQ_CYLINDER_FIELDS {
-                assert_eq!(lc[f], dc[f], "{name} cycle {c} cylinder {}: {f}", dc["cylinder"]);
+                assert_eq!(
+                    lc[f], dc[f],
+                    "{name} cycle {c} cylinder {}: {f}",
+                    dc["cylinder"]
+                );
             }
         }
         for (f, w) in worst.iter_mut() {
             let (a, b) = (l[*f].as_f64(), d[*f].as_f64());
-            assert_eq!(a.is_some(), b.is_some(), "{name} cycle {c}: {f} null in one");
+            assert_eq!(
+                a.is_some(),
+                b.is_some(),
+                "{name} cycle {c}: {f} null in one"
+            );
             if let (Some(a), Some(b)) = (a, b) {
                 *w = w.max((a - b).abs());
             }
@@ -130,7 +141,11 @@ fn the_daemon_on_a_real_vcan_reproduces_a_direct_replay() {
         .arg(&rec_dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let recording = rec_dir.join("demo-0001.mcap");
 
     let guest_out = work.join("out");
@@ -152,7 +167,11 @@ fn the_daemon_on_a_real_vcan_reproduces_a_direct_replay() {
     );
 
     let direct = results(&replay_results(&recording));
-    assert!(direct.len() >= 90, "{} cycles in the recording", direct.len());
+    assert!(
+        direct.len() >= 90,
+        "{} cycles in the recording",
+        direct.len()
+    );
     for name in ["live1", "live2"] {
         let live_text = std::fs::read(guest_out.join(format!("{name}.jsonl"))).unwrap();
         // Byte for byte: the live run's own recording replays to its live results.

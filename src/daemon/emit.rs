@@ -14,8 +14,8 @@ use thiserror::Error;
 
 use crate::record::{CanFrame, Record, SampleClock, ScalarSample};
 use crate::sim::can_out::ScalarToCan;
-use crate::sources::dbc::SignalMap;
 use crate::sources::can::{CanError, CanPort, CanTx};
+use crate::sources::dbc::SignalMap;
 use crate::sources::shm::{ShmError, ShmPublisher};
 
 #[derive(Debug, Error)]
