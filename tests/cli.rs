@@ -41,6 +41,9 @@ fn mean(rs: &[serde_json::Value], key: &str) -> f64 {
 fn validate_exit_codes_and_messages() {
     let ok = frictiond(&["validate", "--config", "config/demo.toml"]);
     assert!(ok.status.success(), "{}", stderr(&ok));
+    let ok = frictiond(&["validate", "--config", "config/rig.toml"]);
+    assert!(ok.status.success(), "{}", stderr(&ok));
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("3 signal(s) mapped"));
     let ok = frictiond(&["validate", "--config", "config/yanmar-l100v.toml"]);
     assert!(ok.status.success(), "{}", stderr(&ok));
     let bad = frictiond(&[
