@@ -10,6 +10,21 @@ for f in ../shared/reference/butterworth/scipy_butter_cases.json \
     [ -r "$f" ] || { echo "error: $f is missing: the tests need ../shared beside the checkout" >&2; exit 1; }
 done
 
+# The SocketCAN tests boot a Debian kernel under qemu (tests/vcan/guest.sh, which also installs
+# these when run alone); the systemd tests use systemd's own tools.
+echo "== system packages"
+need=()
+command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
+dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
+command -v cansend >/dev/null || need+=(can-utils)
+{ command -v systemd-analyze >/dev/null && [ -x /lib/systemd/systemd-networkd ]; } || need+=(systemd)
+command -v unshare >/dev/null || need+=(util-linux)
+if [ ${#need[@]} -gt 0 ]; then
+    echo "installing ${need[*]}"
+    apt-get update -q >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${need[@]}" >/dev/null
+fi
+
 # The independent MCAP reader test uses the PyPI `mcap` package.
 echo "== python packages"; python3 -m pip install -q mcap 2>&1 | grep -v "Running pip as the 'root' user" || true
 python3 -c "import mcap" || { echo "error: the Python mcap package could not be installed" >&2; exit 1; }
