@@ -1,5 +1,6 @@
 //! Sources: where raw records come from.
 
+pub mod can;
 pub mod candump;
 pub mod csv;
 pub mod dbc;
