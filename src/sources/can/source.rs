@@ -5,7 +5,9 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::{classify_error, realtime_now_ns, CanError, CanPort, CanRx, CanSourceCounters};
+use super::{
+    classify_error, interface_exists, realtime_now_ns, CanError, CanPort, CanRx, CanSourceCounters,
+};
 use crate::record::{can_flag, OperatorEvent, Record};
 
 /// The first wait before reopening a lost link.
@@ -63,7 +65,7 @@ pub async fn run_can_source(
             }
             Err(e) => {
                 if lost.is_none() {
-                    report_down(&interface, &counters, &mut out, &e);
+                    report_down(&port, &counters, &mut out, &e);
                     lost = Some((Instant::now(), 0));
                     backoff = BACKOFF_START;
                 } else {
@@ -88,7 +90,7 @@ pub async fn run_can_source(
             None => return Ok(()),
             Some(e) if e.is_fatal() => return Err(e),
             Some(e) => {
-                report_down(&interface, &counters, &mut out, &e);
+                report_down(&port, &counters, &mut out, &e);
                 lost = Some((Instant::now(), 0));
             }
         }
@@ -142,15 +144,24 @@ async fn receive<F: Future<Output = ()>>(
 }
 
 fn report_down(
-    interface: &str,
+    port: &CanPort,
     counters: &CanSourceCounters,
     out: &mut (impl FnMut(Record) + Send),
     error: &CanError,
 ) {
-    let reason = match error {
+    let interface = port.interface();
+    let mut reason = match error {
         CanError::LinkDown { reason, .. } => reason.clone(),
         other => other.to_string(),
     };
+    // Deleting an interface first takes it down, so the socket reports ENETDOWN before
+    // ENODEV; say whether it is gone altogether.
+    if matches!(port, CanPort::Kernel { .. })
+        && !reason.contains("ENODEV")
+        && !interface_exists(interface)
+    {
+        reason.push_str("; the interface no longer exists");
+    }
     tracing::warn!(interface = %interface, reason = %reason, "CAN link lost; waiting for it to come back");
     counters.link_down.fetch_add(1, Ordering::Relaxed);
     out(event(EVENT_LINK_DOWN, format!("{interface}: {reason}")));
