@@ -97,7 +97,8 @@ MODDIR="$KDIR/lib/modules/$KREL"
 
 # 3. The initramfs: busybox, the modules in dependency order, and /init.
 WANTED="can can-raw can-dev vcan virtio_pci 9pnet_virtio 9p"
-INITRD="$CACHE/initrd-$KREL-$(sha256sum "${BASH_SOURCE[0]}" | cut -c1-12).cpio.gz"
+# Keyed by the kernel and by this script and /init, so a change to either rebuilds it.
+INITRD="$CACHE/initrd-$KREL-$(cat "${BASH_SOURCE[0]}" "$REPO/tests/vcan/init" | sha256sum | cut -c1-12).cpio.gz"
 if [ ! -f "$INITRD" ]; then
     echo "vcan-guest: building the initramfs for $KREL" >&2
     IR="$(mktemp -d "$CACHE/initramfs.XXXXXX")"
@@ -198,7 +199,8 @@ timeout -k 10 "$TIMEOUT" qemu-system-x86_64 \
     -append "console=ttyS0 panic=-1 quiet loglevel=3 vcan_out=$OUT" \
     -nic none -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \
     -virtfs "local,path=$OUT,mount_tag=out,security_model=none" \
-    </dev/null 2>&1 | tee "$OUT/console.log"
+    </dev/null 2>&1 | tee "$OUT/console.log" \
+    | sed -u -e 's/\x1b\[[0-9;?]*[A-Za-z]//g' -e 's/\x1bc//g'
 qemu_rc=${PIPESTATUS[0]}
 set -e
 elapsed=$(( $(date +%s) - start ))

@@ -75,6 +75,11 @@ impl InProcessBus {
         self.inner.up.load(Ordering::SeqCst)
     }
 
+    /// How many receivers are open on the bus.
+    pub fn receiver_count(&self) -> usize {
+        self.inner.tx.receiver_count()
+    }
+
     /// Takes the bus down or brings it up again.
     pub fn set_up(&self, up: bool) {
         let was = self.inner.up.swap(up, Ordering::SeqCst);

@@ -428,3 +428,64 @@ fn this_host_has_no_kernel_can() {
     // guest test asserts the opposite inside qemu.
     assert!(!kernel_can_available());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn source_loop_counts_what_a_lagging_in_process_receiver_missed() {
+    let port = CanPort::InProcess(InProcessBus::with_capacity("sim2", 4));
+    let counters = Arc::new(CanSourceCounters::default());
+    // The sink blocks on the first frame until the test has sent ten more, so the source's
+    // receiver falls behind the bus by six frames.
+    let (first_tx, mut first_rx) = mpsc::unbounded_channel::<()>();
+    let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+    let (rec_tx, mut records) = mpsc::unbounded_channel();
+    let mut blocked = false;
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let source = tokio::spawn(run_can_source(
+        port.clone(),
+        counters.clone(),
+        move |r| {
+            if !blocked {
+                blocked = true;
+                first_tx.send(()).unwrap();
+                go_rx.recv().unwrap();
+            }
+            rec_tx.send(r).unwrap();
+        },
+        async move {
+            let _ = stop_rx.await;
+        },
+    ));
+    let mut tx = port.open_tx().await.unwrap();
+    // Send the first frame once the source's receiver is subscribed.
+    while port_receivers(&port) == 0 {
+        tokio::task::yield_now().await;
+    }
+    tx.send(&frame(0x100, 0, &[0])).await.unwrap();
+    tokio::time::timeout(PATIENCE, first_rx.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    for i in 1..=10u8 {
+        tx.send(&frame(0x100, 0, &[i])).await.unwrap();
+    }
+    go_tx.send(()).unwrap();
+    let mut got = Vec::new();
+    while got.len() < 5 {
+        match next(&mut records).await {
+            Record::Can(f) => got.push(f.data[0]),
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    assert_eq!(got, [0, 7, 8, 9, 10]);
+    let c = counters.snapshot();
+    assert_eq!((c.frames, c.lagged), (5, 6));
+    stop_tx.send(()).unwrap();
+    source.await.unwrap().unwrap();
+}
+
+fn port_receivers(port: &CanPort) -> usize {
+    match port {
+        CanPort::InProcess(bus) => bus.receiver_count(),
+        CanPort::Kernel { .. } => unreachable!("an in-process port"),
+    }
+}
