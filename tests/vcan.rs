@@ -287,6 +287,11 @@ mod host {
             "{down}"
         );
         assert_eq!(down["tx_after_up"], json!("ok"), "{down}");
+        assert_eq!(
+            down["queued_before_down"],
+            json!(["7FC#00", "7FC#01", "7FC#02", "7FC#03"]),
+            "frames queued when the link went down: {down}"
+        );
         // Deleting an interface takes it down first: the socket sees ENETDOWN, then ENODEV;
         // the source says whether the interface is gone by the time it reports.
         let removed = &r["link"]["removed"];
@@ -323,7 +328,7 @@ mod host {
 mod guest {
     use super::*;
     use std::process::{Command, Stdio};
-    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     use std::sync::Arc;
     use std::time::{Duration, Instant};
 
@@ -537,6 +542,10 @@ mod guest {
     /// A source loop on `iface` with its records on a channel.
     struct Source {
         counters: Arc<CanSourceCounters>,
+        /// While set, the source's sink blocks (after setting `blocked`), so frames queue up
+        /// in its socket.
+        gate: Arc<AtomicBool>,
+        blocked: Arc<AtomicBool>,
         records: mpsc::UnboundedReceiver<Record>,
         stop: tokio::sync::oneshot::Sender<()>,
         task: tokio::task::JoinHandle<Result<(), frictiond::sources::can::CanError>>,
@@ -547,10 +556,17 @@ mod guest {
             let counters = Arc::new(CanSourceCounters::default());
             let (tx, records) = mpsc::unbounded_channel();
             let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+            let gate = Arc::new(AtomicBool::new(false));
+            let blocked = Arc::new(AtomicBool::new(false));
+            let (g, b) = (gate.clone(), blocked.clone());
             let task = tokio::spawn(run_can_source(
                 CanPort::kernel(iface),
                 counters.clone(),
                 move |r| {
+                    while g.load(Ordering::Acquire) {
+                        b.store(true, Ordering::Release);
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
                     let _ = tx.send(r);
                 },
                 async move {
@@ -559,6 +575,8 @@ mod guest {
             ));
             Source {
                 counters,
+                gate,
+                blocked,
                 records,
                 stop,
                 task,
@@ -591,6 +609,18 @@ mod guest {
                     Record::Can(f) => frames.push(f),
                     Record::Event(e) => events.push(json!({"kind": e.kind, "text": e.text})),
                     other => panic!("unexpected {other:?}"),
+                }
+            }
+        }
+
+        /// Receives until an event, returning it and the frames before it.
+        async fn until_event(&mut self) -> (Value, Vec<CanFrame>) {
+            let mut frames = Vec::new();
+            loop {
+                match next(&mut self.records, "a link event").await {
+                    Record::Event(e) => return (json!({"kind": e.kind, "text": e.text}), frames),
+                    Record::Can(f) => frames.push(f),
+                    other => panic!("unexpected record while waiting for an event: {other:?}"),
                 }
             }
         }
@@ -631,10 +661,24 @@ mod guest {
         let errors = json!({"error_frames": c.error_frames, "bus_off": c.bus_off,
             "error_passive": c.error_passive, "error_warning": c.error_warning});
 
-        // The interface goes down and comes back.
+        // The interface goes down with frames still queued in the source's socket (its sink
+        // is held), and comes back.
         let mut tx = CanPort::kernel("vcan0").open_tx().await.unwrap();
+        source.gate.store(true, Ordering::Release);
+        sh(&["cansend", "vcan0", "7FC#00"]).await;
+        while !source.blocked.load(Ordering::Acquire) {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        for i in 1..=3u8 {
+            tx.send(&frame(0x7FC, 0, &[i])).await.unwrap();
+        }
         sh(&["ip", "link", "set", "vcan0", "down"]).await;
-        let down = source.next_event().await;
+        source.gate.store(false, Ordering::Release);
+        let (down, queued) = source.until_event().await;
+        let queued_before_down: Vec<String> = queued
+            .iter()
+            .map(|f| format!("{:03X}#{}", f.id, hex(&f.data)))
+            .collect();
         let tx_while_down = tx
             .send(&frame(0x1, 0, &[]))
             .await
@@ -651,6 +695,7 @@ mod guest {
         };
         let counters = source.stop().await.snapshot();
         let link = json!({"events": [down, up], "frame_after_up": true, "tx_while_down": tx_while_down,
+            "queued_before_down": queued_before_down,
             "tx_after_up": tx_after_up, "link_down": counters.link_down, "link_up": counters.link_up,
             "reopen_attempts": counters.reopen_attempts});
         (errors, link)

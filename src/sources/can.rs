@@ -207,6 +207,16 @@ impl CanRx {
         }
     }
 
+    /// A frame already received, without waiting; `None` when none is queued. After a link
+    /// loss, the frames that arrived before it are still queued behind the error: this takes
+    /// them out.
+    pub fn try_recv(&mut self) -> Option<Result<CanFrame, CanError>> {
+        match &mut self.inner {
+            RxInner::Kernel(rx) => rx.try_recv(),
+            RxInner::InProcess(rx) => rx.try_recv(),
+        }
+    }
+
     /// The interface this receiver is bound to.
     pub fn interface(&self) -> &str {
         match &self.inner {

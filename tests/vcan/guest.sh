@@ -167,6 +167,8 @@ if [ -n "${VCAN_GUEST_OUT:-}" ]; then
     rm -f "$OUT"/{qemu-started,booted,vcan-ok,setup-error,rc,guest.log,console.log,run.sh}
 else
     mkdir -p "$CACHE/runs"
+    # Keeps the ten latest runs' folders.
+    ls -dt "$CACHE"/runs/run.* 2>/dev/null | tail -n +10 | xargs -r rm -rf
     OUT="$(mktemp -d "$CACHE/runs/run.XXXXXX")"
 fi
 {
@@ -207,6 +209,7 @@ elapsed=$(( $(date +%s) - start ))
 echo "vcan-guest: qemu exited with $qemu_rc after ${elapsed}s" >&2
 
 if [ "$qemu_rc" = 124 ] || [ "$qemu_rc" = 137 ]; then
+    [ -f "$OUT/booted" ] || die "the guest did not boot within ${TIMEOUT}s (VCAN_GUEST_TIMEOUT); console log: $OUT/console.log"
     die "the guest hung and was killed after ${TIMEOUT}s (VCAN_GUEST_TIMEOUT); console log: $OUT/console.log"
 fi
 [ -f "$OUT/booted" ] || die "the guest did not boot (qemu exit $qemu_rc); console log: $OUT/console.log"

@@ -104,6 +104,7 @@ impl InProcessBus {
             bus: self.clone(),
             rx: self.inner.tx.subscribe(),
             lagged: 0,
+            lost: false,
         })
     }
 
@@ -131,6 +132,8 @@ pub(super) struct BusRx {
     bus: InProcessBus,
     rx: broadcast::Receiver<BusMsg>,
     lagged: u64,
+    /// The link loss was reported: frames queued behind it belong to the bus's next life.
+    lost: bool,
 }
 
 impl BusRx {
@@ -138,12 +141,35 @@ impl BusRx {
         loop {
             match self.rx.recv().await {
                 Ok(BusMsg::Frame(frame)) => return Ok(frame),
-                Ok(BusMsg::Down) => return Err(self.bus.down_error("receive")),
+                Ok(BusMsg::Down) => {
+                    self.lost = true;
+                    return Err(self.bus.down_error("receive"));
+                }
                 Err(broadcast::error::RecvError::Lagged(n)) => self.lagged += n,
                 Err(broadcast::error::RecvError::Closed) => {
                     // The receiver holds the bus, so its sender outlives it; should it close
                     // all the same, it is a lost link, not a reason to panic.
                     return Err(self.bus.down_error("receive (bus closed)"));
+                }
+            }
+        }
+    }
+
+    pub(super) fn try_recv(&mut self) -> Option<Result<CanFrame, CanError>> {
+        if self.lost {
+            return None;
+        }
+        loop {
+            match self.rx.try_recv() {
+                Ok(BusMsg::Frame(frame)) => return Some(Ok(frame)),
+                Ok(BusMsg::Down) => {
+                    self.lost = true;
+                    return Some(Err(self.bus.down_error("receive")));
+                }
+                Err(broadcast::error::TryRecvError::Empty) => return None,
+                Err(broadcast::error::TryRecvError::Lagged(n)) => self.lagged += n,
+                Err(broadcast::error::TryRecvError::Closed) => {
+                    return Some(Err(self.bus.down_error("receive (bus closed)")))
                 }
             }
         }

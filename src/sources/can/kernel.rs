@@ -285,6 +285,23 @@ impl KernelRx {
             }
         }
     }
+
+    /// A frame already queued, without waiting; `None` when the queue is empty.
+    pub(super) fn try_recv(&mut self) -> Option<Result<CanFrame, CanError>> {
+        loop {
+            match recv_one(self.fd.get_ref().as_raw_fd()) {
+                Ok(raw) => {
+                    if let Some(drops) = raw.drops {
+                        self.overflow = self.overflow.max(drops);
+                    }
+                    return Some(raw.into_frame(&self.interface));
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return None,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => return Some(Err(map_io(&self.interface, "receive", e))),
+            }
+        }
+    }
 }
 
 /// One datagram as `recvmsg` gave it.

@@ -105,42 +105,80 @@ async fn receive<F: Future<Output = ()>>(
     shutdown: &mut std::pin::Pin<&mut F>,
 ) -> Option<CanError> {
     // Drop counts are cumulative per receiver; the counters are cumulative over reopens.
-    let (mut overflow_seen, mut lag_seen) = (0, 0);
+    let mut drops = DropCounts::default();
     loop {
         let result = tokio::select! {
             biased;
             _ = shutdown.as_mut() => return None,
             result = rx.recv() => result,
         };
-        let (overflow, lag) = (rx.rx_overflow(), rx.lagged());
-        if overflow > overflow_seen {
-            counters
-                .rx_overflow
-                .fetch_add(overflow - overflow_seen, Ordering::Relaxed);
-            tracing::warn!(interface = %rx.interface(), dropped = overflow - overflow_seen,
-                "the kernel dropped CAN frames: the receive queue was full");
-            overflow_seen = overflow;
-        }
-        if lag > lag_seen {
-            counters.lagged.fetch_add(lag - lag_seen, Ordering::Relaxed);
-            lag_seen = lag;
-        }
+        drops.update(&rx, counters);
         match result {
-            Ok(frame) => {
-                counters.count_frame(&frame);
-                if frame.flags & can_flag::ERROR != 0 {
-                    let class = classify_error(&frame);
-                    tracing::debug!(interface = %frame.interface, class = ?class.names(), "CAN error frame");
-                }
-                out(Record::Can(frame));
-            }
+            Ok(frame) => pass_on(frame, counters, out),
             Err(CanError::InvalidFrame { interface, reason }) => {
                 counters.malformed.fetch_add(1, Ordering::Relaxed);
                 tracing::warn!(interface = %interface, reason = %reason, "malformed CAN frame dropped");
             }
-            Err(e) => return Some(e),
+            Err(e) => {
+                // The kernel reports a downed interface before the frames still queued: pass
+                // those on before the socket is closed. Deleting an interface reports twice
+                // (ENETDOWN, then ENODEV), so a few more errors are read past.
+                let mut errors = 0;
+                while let Some(next) = rx.try_recv() {
+                    match next {
+                        Ok(frame) => pass_on(frame, counters, out),
+                        Err(CanError::InvalidFrame { .. }) => {
+                            counters.malformed.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(_) if errors < 4 => errors += 1,
+                        Err(_) => break,
+                    }
+                }
+                drops.update(&rx, counters);
+                return Some(e);
+            }
         }
     }
+}
+
+/// The drop counts of one receiver already added to the counters.
+#[derive(Default)]
+struct DropCounts {
+    overflow: u64,
+    lagged: u64,
+}
+
+impl DropCounts {
+    fn update(&mut self, rx: &CanRx, counters: &CanSourceCounters) {
+        let (overflow, lagged) = (rx.rx_overflow(), rx.lagged());
+        if overflow > self.overflow {
+            counters
+                .rx_overflow
+                .fetch_add(overflow - self.overflow, Ordering::Relaxed);
+            tracing::warn!(interface = %rx.interface(), dropped = overflow - self.overflow,
+                "the kernel dropped CAN frames: the receive queue was full");
+            self.overflow = overflow;
+        }
+        if lagged > self.lagged {
+            counters
+                .lagged
+                .fetch_add(lagged - self.lagged, Ordering::Relaxed);
+            self.lagged = lagged;
+        }
+    }
+}
+
+fn pass_on(
+    frame: crate::record::CanFrame,
+    counters: &CanSourceCounters,
+    out: &mut (impl FnMut(Record) + Send),
+) {
+    counters.count_frame(&frame);
+    if frame.flags & can_flag::ERROR != 0 {
+        let class = classify_error(&frame);
+        tracing::debug!(interface = %frame.interface, class = ?class.names(), "CAN error frame");
+    }
+    out(Record::Can(frame));
 }
 
 fn report_down(
