@@ -164,7 +164,7 @@ if [ -n "${VCAN_GUEST_OUT:-}" ]; then
     OUT="$VCAN_GUEST_OUT"
     mkdir -p "$OUT"
     OUT="$(cd "$OUT" && pwd)"
-    rm -f "$OUT"/{qemu-started,booted,vcan-ok,setup-error,rc,guest.log,console.log,run.sh}
+    rm -f "$OUT"/{host-path,qemu-started,booted,vcan-ok,setup-error,rc,guest.log,console.log,run.sh}
 else
     mkdir -p "$CACHE/runs"
     # Keeps the ten latest runs' folders.
@@ -190,6 +190,7 @@ fi
     echo
 } >"$OUT/run.sh"
 chmod +x "$OUT/run.sh"
+printf '%s' "$OUT" >"$OUT/host-path"
 
 echo "vcan-guest: booting $KREL under qemu (TCG), output in $OUT" >&2
 start=$(date +%s)
@@ -198,7 +199,7 @@ set +e
 timeout -k 10 "$TIMEOUT" qemu-system-x86_64 \
     -accel tcg -cpu max -smp 2 -m 1024 -nographic -no-reboot -monitor none \
     -kernel "$VMLINUZ" -initrd "$INITRD" \
-    -append "console=ttyS0 panic=-1 quiet loglevel=3 vcan_out=$OUT" \
+    -append "console=ttyS0 panic=-1 quiet loglevel=3" \
     -nic none -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \
     -virtfs "local,path=$OUT,mount_tag=out,security_model=none" \
     </dev/null 2>&1 | tee "$OUT/console.log" \

@@ -68,7 +68,7 @@ pub fn interface_exists(name: &str) -> bool {
 }
 
 /// Whether a kernel network interface of this name exists and is administratively up
-/// (`IFF_UP`, by `SIOCGIFFLAGS`). vcan reports no carrier (`operstate` stays `unknown`), so
+/// (`IFF_UP`, by `SIOCGIFFLAGS` on a CAN, UNIX or INET socket, else from sysfs). vcan reports no carrier (`operstate` stays `unknown`), so
 /// the administrative flag is what tells a downed vcan from a live one.
 pub fn interface_is_up(name: &str) -> bool {
     interface_flags(name).is_some_and(|flags| flags & libc::IFF_UP != 0)
@@ -78,25 +78,40 @@ fn interface_flags(name: &str) -> Option<libc::c_int> {
     if name.is_empty() || name.len() >= libc::IFNAMSIZ || name.contains('\0') {
         return None;
     }
-    // SAFETY: an AF_INET datagram socket only to issue the ioctl; closed below.
-    let fd = unsafe { libc::socket(libc::AF_INET, libc::SOCK_DGRAM | libc::SOCK_CLOEXEC, 0) };
-    if fd < 0 {
-        return None;
+    // Any socket can ask: a hardened unit may allow only some address families
+    // (RestrictAddressFamilies=), so try CAN, then UNIX, then INET, then sysfs.
+    let families = [
+        (libc::AF_CAN, libc::SOCK_RAW, libc::CAN_RAW),
+        (libc::AF_UNIX, libc::SOCK_DGRAM, 0),
+        (libc::AF_INET, libc::SOCK_DGRAM, 0),
+    ];
+    for (family, kind, protocol) in families {
+        // SAFETY: a socket only to issue the ioctl; closed below.
+        let fd = unsafe { libc::socket(family, kind | libc::SOCK_CLOEXEC, protocol) };
+        if fd < 0 {
+            continue;
+        }
+        // SAFETY: `ifreq` is plain data; the name fits (checked above) and stays
+        // NUL-terminated.
+        let mut req: libc::ifreq = unsafe { zeroed() };
+        for (dst, src) in req.ifr_name.iter_mut().zip(name.bytes()) {
+            *dst = src as libc::c_char;
+        }
+        // SAFETY: SIOCGIFFLAGS reads the name and writes the flags into `req`.
+        let rc = unsafe { libc::ioctl(fd, libc::SIOCGIFFLAGS, &mut req) };
+        let errno = io::Error::last_os_error().raw_os_error();
+        // SAFETY: `fd` is ours and open.
+        unsafe { libc::close(fd) };
+        if rc == 0 {
+            // SAFETY: SIOCGIFFLAGS filled the flags member of the union.
+            return Some(libc::c_int::from(unsafe { req.ifr_ifru.ifru_flags }));
+        }
+        if errno == Some(libc::ENODEV) {
+            return None;
+        }
     }
-    // SAFETY: `ifreq` is plain data; the name fits (checked above) and stays NUL-terminated.
-    let mut req: libc::ifreq = unsafe { zeroed() };
-    for (dst, src) in req.ifr_name.iter_mut().zip(name.bytes()) {
-        *dst = src as libc::c_char;
-    }
-    // SAFETY: SIOCGIFFLAGS reads the name and writes the flags into `req`.
-    let rc = unsafe { libc::ioctl(fd, libc::SIOCGIFFLAGS, &mut req) };
-    // SAFETY: `fd` is ours and open.
-    unsafe { libc::close(fd) };
-    if rc != 0 {
-        return None;
-    }
-    // SAFETY: SIOCGIFFLAGS filled the flags member of the union.
-    Some(libc::c_int::from(unsafe { req.ifr_ifru.ifru_flags }))
+    let text = std::fs::read_to_string(format!("/sys/class/net/{name}/flags")).ok()?;
+    libc::c_int::from_str_radix(text.trim().trim_start_matches("0x"), 16).ok()
 }
 
 /// Maps an error of opening or using a socket on `interface` to a [`CanError`].
