@@ -38,7 +38,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use thiserror::Error;
 
 pub use error_class::{classify_error, err, ErrorClass};
-pub use inprocess::InProcessBus;
+pub use inprocess::{InProcessBus, DEFAULT_BUS_CAPACITY};
 pub use kernel::{
     interface_exists, interface_is_up, kernel_can_available, DEFAULT_RECV_BUFFER_BYTES,
 };
@@ -322,23 +322,25 @@ pub fn wire_id(interface: &str, frame: &CanFrame) -> Result<u32, CanError> {
             ));
         }
     }
-    let mut id = frame.id;
-    if frame.flags & can_flag::ERROR != 0 {
-        if id > EXTENDED_ID_MAX {
-            return Err(invalid(format!("error class 0x{id:X} exceeds 29 bits")));
-        }
-        id |= libc::CAN_ERR_FLAG;
-    } else if frame.flags & can_flag::EXTENDED != 0 {
-        if id > EXTENDED_ID_MAX {
-            return Err(invalid(format!("extended id 0x{id:X} exceeds 29 bits")));
-        }
-        id |= libc::CAN_EFF_FLAG;
-    } else if id > STANDARD_ID_MAX {
-        return Err(invalid(format!(
-            "standard id 0x{id:X} exceeds 11 bits (set the extended flag)"
-        )));
+    let id = frame.id;
+    let extended = frame.flags & can_flag::EXTENDED != 0;
+    // An error frame's id holds its 29 class bits, whatever the extended flag says.
+    let (max, what) = if frame.flags & can_flag::ERROR != 0 {
+        (EXTENDED_ID_MAX, "error class")
+    } else if extended {
+        (EXTENDED_ID_MAX, "extended id")
+    } else {
+        (STANDARD_ID_MAX, "standard id")
+    };
+    if id > max {
+        let bits = if max == STANDARD_ID_MAX { 11 } else { 29 };
+        return Err(invalid(format!("{what} 0x{id:X} exceeds {bits} bits")));
     }
-    if frame.flags & can_flag::EXTENDED != 0 && frame.flags & can_flag::ERROR != 0 {
+    let mut id = id;
+    if frame.flags & can_flag::ERROR != 0 {
+        id |= libc::CAN_ERR_FLAG;
+    }
+    if extended {
         id |= libc::CAN_EFF_FLAG;
     }
     if frame.flags & can_flag::RTR != 0 {

@@ -38,6 +38,11 @@ const TX_QUEUE_WAIT_MAX: Duration = Duration::from_secs(5);
 
 /// Whether this kernel offers AF_CAN at all: `socket(PF_CAN, SOCK_RAW, CAN_RAW)` succeeds.
 pub fn kernel_can_available() -> bool {
+    probe_can().is_ok()
+}
+
+/// Opens and closes a CAN_RAW socket; the error is the kernel's reason when it cannot.
+fn probe_can() -> io::Result<()> {
     // SAFETY: plain socket(2); the descriptor is closed right away.
     let fd = unsafe {
         libc::socket(
@@ -47,11 +52,11 @@ pub fn kernel_can_available() -> bool {
         )
     };
     if fd < 0 {
-        return false;
+        return Err(io::Error::last_os_error());
     }
     // SAFETY: `fd` is ours and open.
     unsafe { libc::close(fd) };
-    true
+    Ok(())
 }
 
 /// The kernel's index of a network interface, if it exists.
@@ -163,26 +168,30 @@ fn set_int_option(
     }
 }
 
+fn get_int_option(fd: RawFd, level: libc::c_int, name: libc::c_int) -> io::Result<libc::c_int> {
+    let mut value: libc::c_int = 0;
+    let mut len = size_of::<libc::c_int>() as libc::socklen_t;
+    // SAFETY: `value` and `len` are valid for writes of the sizes given.
+    let rc = unsafe {
+        libc::getsockopt(
+            fd,
+            level,
+            name,
+            (&mut value as *mut libc::c_int).cast(),
+            &mut len,
+        )
+    };
+    if rc == 0 {
+        Ok(value)
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
 /// Opens a bound, non-blocking CAN_RAW socket with FD frames enabled.
 fn open_socket(interface: &str) -> Result<CanFdSocket, CanError> {
-    if !kernel_can_available() {
-        // Ask once more to report the kernel's own reason.
-        // SAFETY: plain socket(2); closed right away if it unexpectedly succeeds.
-        let fd = unsafe {
-            libc::socket(
-                libc::PF_CAN,
-                libc::SOCK_RAW | libc::SOCK_CLOEXEC,
-                libc::CAN_RAW,
-            )
-        };
-        let source = io::Error::last_os_error();
-        if fd >= 0 {
-            // SAFETY: `fd` is ours and open.
-            unsafe { libc::close(fd) };
-        } else {
-            return Err(CanError::Unsupported { source });
-        }
-    }
+    // Probed first, so a kernel without CAN says so even for an absent interface.
+    probe_can().map_err(|e| map_io(interface, "open a CAN socket", e))?;
     if if_index(interface).is_none() {
         return Err(CanError::LinkDown {
             interface: interface.to_string(),
@@ -252,6 +261,17 @@ impl KernelRx {
                 "set the receive buffer",
                 set_int_option(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, size),
             )?;
+        }
+        let granted = get_int_option(fd, libc::SOL_SOCKET, libc::SO_RCVBUF).unwrap_or(0);
+        // The kernel reports twice what was set (its bookkeeping share included).
+        if (granted as usize) < options.recv_buffer_bytes.min(libc::c_int::MAX as usize) {
+            tracing::warn!(
+                interface = %interface,
+                asked = options.recv_buffer_bytes,
+                granted,
+                "CAN receive buffer capped by net.core.rmem_max (SO_RCVBUFFORCE needs \
+                 CAP_NET_ADMIN): frames may be dropped under load; raise the sysctl"
+            );
         }
         // The interface may be down while bound: that is a lost link, not a working receiver.
         // Checked after binding, so a later down still reaches the socket as ENETDOWN.
