@@ -85,6 +85,13 @@ if [ ! -f "$KDIR/.complete" ]; then
     (cd "$KDIR.tmp" && apt-get download -q "$KPKG=$KVERSION" >/dev/null 2>apt-download.log) \
         || { cat "$KDIR.tmp/apt-download.log" >&2; die "apt-get download $KPKG=$KVERSION failed"; }
     dpkg -x "$KDIR.tmp"/*.deb "$KDIR.tmp/root" || die "dpkg -x of $KPKG failed"
+    # Only CAN, virtio, 9p and what they may depend on are needed: drop the other drivers
+    # and sound (some 300 MB of the 400 MB tree).
+    for m in "$KDIR.tmp"/root/lib/modules/*/kernel; do
+        find "$m/drivers" -mindepth 1 -maxdepth 1 ! -name virtio ! -name net -exec rm -rf {} +
+        find "$m/drivers/net" -mindepth 1 -maxdepth 1 ! -name can -exec rm -rf {} + 2>/dev/null || true
+        rm -rf "$m/sound"
+    done
     mv "$KDIR.tmp/root" "$KDIR"
     rm -rf "$KDIR.tmp"
     touch "$KDIR/.complete"
