@@ -23,8 +23,7 @@
 //! check); `FRICTIOND_BENCH_RATE_M` sets the ingest target (M samples/s, default 10);
 //! `FRICTIOND_BENCH_PUSH` the factor of the push run (default 2); `FRICTIOND_BENCH_FIFO=N` runs
 //! the core thread SCHED_FIFO at priority N (as `live.realtime_priority`);
-//! `FRICTIOND_BENCH_NO_RECORD=1` runs without the logger; `FRICTIOND_BENCH_CAN_SETTLE_MS` is
-//! the wait between `ready` and the first CAN frame (default 200 ms).
+//! `FRICTIOND_BENCH_NO_RECORD=1` runs without the logger.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -738,11 +737,7 @@ fn can(root: &Path, rec: &Path, seconds: f64, rate: f64) -> Row {
     let (s, fed, w) = drive(&config, &inputs, rec, "can", || {
         std::thread::scope(|sc| {
             let rig = sc.spawn(|| run_demo_rig(&config, &shm, seconds));
-            // The CAN sources subscribe on their own task, which may run only after `ready`;
-            // frames sent before are lost. The bench waits FRICTIOND_BENCH_CAN_SETTLE_MS
-            // (default 200) before the first frame; 0 shows that start-up race.
-            let settle = env_f64("FRICTIOND_BENCH_CAN_SETTLE_MS").unwrap_or(200.0);
-            std::thread::sleep(Duration::from_secs_f64(settle / 1e3));
+            // `ready` comes once the CAN source has its receiver open: the first frame counts.
             let can = send_frames(&bus, &frames, rate, seconds);
             let rig = rig.join().expect("rig");
             Fed {

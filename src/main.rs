@@ -758,7 +758,12 @@ fn print_run_summary(what: &str, all: &console::RunSummary, s: &frictiond::daemo
         );
     }
     for c in &s.can {
-        eprintln!("  CAN {}: {:?}", c.interface, c.counters);
+        let n = c.counters.snapshot();
+        eprintln!(
+            "  CAN {}: {} frames ({} FD), {} error frames (bus-off {}, error-passive {}, warning {}), link down {} / up {}, {} dropped by the kernel, {} lagged, {} malformed",
+            c.interface, n.frames, n.fd_frames, n.error_frames, n.bus_off, n.error_passive,
+            n.error_warning, n.link_down, n.link_up, n.rx_overflow, n.lagged, n.malformed
+        );
     }
     for n in &s.notices {
         eprintln!("  {n}");

@@ -55,6 +55,8 @@ const CORE_POLL: Duration = Duration::from_millis(50);
 /// How long the core thread keeps draining after the shutdown signal before it stops
 /// waiting for sources that do not end.
 const DRAIN_LIMIT: Duration = Duration::from_millis(500);
+/// How long the start waits for the CAN sources to open their receivers.
+const OPEN_LIMIT: Duration = Duration::from_secs(2);
 /// Notices kept for the summary (all are logged).
 const MAX_NOTICES: usize = 100;
 
@@ -148,13 +150,25 @@ pub struct RunSummary {
     pub dropped: u64,
     pub counters: Counters,
     pub shm: Option<ShmCounters>,
-    #[serde(skip)]
+    #[serde(serialize_with = "can_snapshots")]
     pub can: Vec<CanInputReport>,
     pub latency: LatencySummary,
     /// The core's notices (unknown CAN ids, CAN error states), the first 100.
     #[serde(serialize_with = "as_strings")]
     pub notices: Vec<Notice>,
     pub logger: Option<LoggerReport>,
+}
+
+fn can_snapshots<S: serde::Serializer>(can: &[CanInputReport], s: S) -> Result<S::Ok, S::Error> {
+    #[derive(serde::Serialize)]
+    struct Entry<'a> {
+        interface: &'a str,
+        counters: crate::sources::can::CanCountsSnapshot,
+    }
+    s.collect_seq(can.iter().map(|c| Entry {
+        interface: &c.interface,
+        counters: c.counters.snapshot(),
+    }))
 }
 
 fn as_strings<S: serde::Serializer>(notices: &[Notice], s: S) -> Result<S::Ok, S::Error> {
@@ -194,6 +208,7 @@ pub fn run(
             source,
         })?;
     let mut can = Vec::new();
+    let mut can_tasks = Vec::new();
     for port in &inputs.can {
         let counters = Arc::new(CanSourceCounters::default());
         can.push(CanInputReport {
@@ -204,15 +219,16 @@ pub fn run(
         let dropped = dropped.clone();
         let stop = shutdown.clone();
         let port = port.clone();
-        runtime.spawn(async move {
+        can_tasks.push(runtime.spawn(async move {
             let interface = port.interface().to_string();
             let out = move |record: Record| queue(&tx, &dropped, record);
             if let Err(e) = run_can_source(port, counters, out, stop.wait()).await {
                 tracing::error!(interface, error = %e, "CAN source stopped");
             }
-        });
+        }));
     }
     drop(tx);
+    wait_until_open(&can, &can_tasks);
     observer.ready();
 
     let mut sequencer = Sequencer::new();
@@ -290,6 +306,22 @@ fn emit(r: &CycleResult, logger: &Option<Logger>, observer: &mut impl Observer) 
         l.result(r);
     }
     observer.result(r);
+}
+
+/// Waits (up to [`OPEN_LIMIT`]) until every CAN source has its receiver open, has reported its
+/// link down (it waits for the interface then), or has ended, so that nothing sent after
+/// "ready" is missed.
+fn wait_until_open(can: &[CanInputReport], tasks: &[tokio::task::JoinHandle<()>]) {
+    let start = Instant::now();
+    let pending = || {
+        can.iter().zip(tasks).any(|(c, t)| {
+            let s = c.counters.snapshot();
+            s.opens == 0 && s.link_down == 0 && !t.is_finished()
+        })
+    };
+    while pending() && start.elapsed() < OPEN_LIMIT {
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 /// Queues a record from an async source without blocking it; a full queue is counted.

@@ -416,10 +416,12 @@ pub struct CanSourceCounters {
     pub lagged: AtomicU64,
     /// Malformed frames received (neither classic nor FD size) and dropped.
     pub malformed: AtomicU64,
+    /// Times a receiver was opened (the first open, then one per link that came back).
+    pub opens: AtomicU64,
 }
 
 /// A plain copy of [`CanSourceCounters`] at one moment.
-#[derive(Default, Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Default, Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct CanCountsSnapshot {
     pub frames: u64,
     pub fd_frames: u64,
@@ -434,6 +436,7 @@ pub struct CanCountsSnapshot {
     pub rx_overflow: u64,
     pub lagged: u64,
     pub malformed: u64,
+    pub opens: u64,
 }
 
 impl CanSourceCounters {
@@ -454,6 +457,7 @@ impl CanSourceCounters {
             rx_overflow: r(&self.rx_overflow),
             lagged: r(&self.lagged),
             malformed: r(&self.malformed),
+            opens: r(&self.opens),
         }
     }
 

@@ -58,7 +58,10 @@ pub async fn run_can_source(
             }
         }
         let rx = match port.open_rx().await {
-            Ok(rx) => rx,
+            Ok(rx) => {
+                counters.opens.fetch_add(1, Ordering::Relaxed);
+                rx
+            }
             Err(e) if e.is_fatal() => {
                 tracing::error!(interface = %interface, error = %e, "CAN source cannot open");
                 return Err(e);
