@@ -368,3 +368,46 @@ fn imep_properties_through_the_core() {
         }
     }
 }
+
+/// The flange torque as 1 kHz CAN-rate samples (each the box mean over its interval, as a
+/// measuring amplifier sends it) instead of at every encoder edge: the cycle-mean torque must
+/// still match the truth, cycle by cycle and on average, with the amplifier noise only.
+#[test]
+fn torque_at_can_rate_matches_the_truth() {
+    let rig = config(&sets(&[
+        "sim.torque_over_can=true",
+        "sim.torque_noise_nm=0.0",
+        "sim.friction_step_nm=0.1",
+        "sim.friction_step_cycle=100",
+    ]));
+    let core = config(&sets(&[&format!("tdc.offset_deg={ENCODER_OFFSET}")]));
+    let pairs = run(&rig, &core, 200);
+    let errors: Vec<f64> = pairs
+        .iter()
+        .map(|(r, t)| r.torque_nm.unwrap() - t.torque_nm)
+        .collect();
+    let (bias, sd, n) = mean(errors.iter().copied());
+    let worst = errors.iter().fold(0.0f64, |w, e| w.max(e.abs()));
+    eprintln!(
+        "1 kHz torque, noise-free: cycle-mean error {bias:+.4} N m mean, {sd:.4} N m standard deviation, {worst:.4} N m worst ({n} cycles)"
+    );
+    // The sample mean of the frames inside the window (the first form) gave 0.73 N m and a
+    // worst 4.0 N m: a whole 1 ms sample of a torque that swings by +-100 N m within a cycle
+    // jumped across the window's edge. The time mean of the step signal gives 0.11 N m.
+    assert!(bias.abs() < 0.01, "{bias}");
+    assert!(sd < 0.2, "{sd}");
+    let (a, _, _) = mean(
+        pairs
+            .iter()
+            .filter(|(_, t)| t.cycle < 100)
+            .map(|(r, _)| r.friction_torque_nm.unwrap()),
+    );
+    let (b, _, _) = mean(
+        pairs
+            .iter()
+            .filter(|(_, t)| t.cycle >= 100)
+            .map(|(r, _)| r.friction_torque_nm.unwrap()),
+    );
+    eprintln!("1 kHz torque: friction torque step {:.4} N m (set 0.1)", b - a);
+    assert!((b - a - 0.1).abs() < 0.02, "{}", b - a);
+}

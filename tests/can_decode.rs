@@ -166,7 +166,8 @@ fn delayed_scalars_give_byte_identical_results() {
         assert!(in_order.iter().filter(|r| r.valid).count() >= 30);
         let slow = records.iter().filter(|r| slow_of(r).is_some()).count();
         // The wait holds as long as a delay plus the span of one encoder block (a
-        // revolution, 30 ms at 2000 rpm) stays within cycle.scalar_wait_ms (100 ms).
+        // revolution, 30 ms at 2000 rpm) and the gap to a channel's next sample (up to 100 ms
+        // for the 10 Hz temperatures) stays within cycle.scalar_wait_ms (250 ms).
         for delay_ms in [30, 80] {
             let (delayed, moved) = delay_slow(&records, delay_ms * 1_000_000);
             assert!(moved > slow / 3, "{moved} of {slow} moved");

@@ -423,14 +423,14 @@ pub struct RawCycle {
     pub n_exp_window_deg: [f64; 2],
     /// How long a completed cycle waits for its slow (scalar or CAN) channels (ms of record
     /// time past the cycle's end): it is emitted once every such channel has delivered a
-    /// sample at or after the cycle's end, or once the encoder stream is this far past it.
-    /// 0 emits at once.
+    /// sample at or after the cycle's end (whose interval covers the end of the window), or
+    /// once the encoder stream is this far past it. 0 emits at once.
     #[serde(default = "default_scalar_wait")]
     pub scalar_wait_ms: f64,
 }
 
 fn default_scalar_wait() -> f64 {
-    100.0
+    250.0
 }
 
 fn default_start() -> f64 {

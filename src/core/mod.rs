@@ -462,30 +462,54 @@ impl Core {
         }
     }
 
-    /// Mean of a slow channel over [t0, t1), and whether a sample in it lay outside its DBC
-    /// range; holds the last value for a while.
+    /// Time mean of a slow channel over [t0, t1), and whether a sample in it lay outside its
+    /// DBC range.
+    ///
+    /// A slow sample stands for the interval since the channel's previous sample (a measuring
+    /// amplifier sends the mean over its interval; a thermocouple reading holds until the
+    /// next), so the mean is the integral of that step signal over the window divided by its
+    /// length: each sample weighs with the part of its interval inside the window. Unlike a
+    /// plain mean of the samples inside the window, this does not jump by a whole sample when
+    /// a timestamp moves across the window's edge. The first sample of a channel stands for
+    /// everything before it; past the last sample the last value holds (up to 2 s).
     fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> (Option<f64>, bool) {
         let q = &mut self.scalars[ch];
-        let (mut sum, mut n, mut bad) = (0.0, 0usize, false);
+        let mut prev = self.last_scalar[ch].map_or(i64::MIN, |(t, _)| t);
+        let (mut sum, mut covered, mut bad) = (0.0, 0i64, false);
+        let mut straddles = false;
         while let Some(&(t, v, out_of_range)) = q.front() {
-            if t >= t1 {
+            let (start, end) = (prev.max(t0), t.min(t1));
+            if end > start {
+                sum += v * (end - start) as f64;
+                covered += end - start;
+                bad |= out_of_range;
+            }
+            if t > t1 {
+                // This sample's interval reaches into the next window: keep it for that one.
+                straddles = true;
                 break;
             }
             q.pop_front();
-            if t >= t0 {
-                sum += v;
-                n += 1;
-                bad |= out_of_range;
-            }
             self.last_scalar[ch] = Some((t, v));
+            prev = t;
         }
-        if n > 0 {
-            return (Some(sum / n as f64), bad);
+        if !straddles {
+            // No sample after the window (yet): the last value holds over the rest of it.
+            match self.last_scalar[ch] {
+                Some((t, v)) if t1 - t <= HOLD_NS => {
+                    let from = t.max(t0);
+                    if t1 > from {
+                        sum += v * (t1 - from) as f64;
+                        covered += t1 - from;
+                    }
+                }
+                _ => {}
+            }
         }
-        match self.last_scalar[ch] {
-            Some((t, v)) if t1 - t <= HOLD_NS => (Some(v), false),
-            _ => (None, false),
+        if covered == 0 {
+            return (None, false);
         }
+        (Some(sum / covered as f64), bad)
     }
 
     /// Emits the waiting cycles, oldest first, whose slow channels are complete or whose
