@@ -9,6 +9,7 @@ use std::path::Path;
 
 use frictiond::config::{ChannelKind, Config};
 use frictiond::core::Core;
+use frictiond::record::Record;
 use frictiond::result::CycleResult;
 use frictiond::sim::{CycleTruth, Simulator};
 
@@ -408,6 +409,58 @@ fn torque_at_can_rate_matches_the_truth() {
             .filter(|(_, t)| t.cycle >= 100)
             .map(|(r, _)| r.friction_torque_nm.unwrap()),
     );
-    eprintln!("1 kHz torque: friction torque step {:.4} N m (set 0.1)", b - a);
+    eprintln!(
+        "1 kHz torque: friction torque step {:.4} N m (set 0.1)",
+        b - a
+    );
     assert!((b - a - 0.1).abs() < 0.02, "{}", b - a);
+}
+
+/// The same with every torque sample's timestamp jittered by up to +-0.3 ms (the receive
+/// timestamps of a CAN adapter without hardware stamps): inside a cycle, jitter moves no
+/// weight; only the samples at the cycle's edges shift their fractions.
+#[test]
+fn torque_at_can_rate_tolerates_timestamp_jitter() {
+    let rig = config(&sets(&[
+        "sim.torque_over_can=true",
+        "sim.torque_noise_nm=0.0",
+    ]));
+    let core_config = config(&sets(&[&format!("tdc.offset_deg={ENCODER_OFFSET}")]));
+    let torque = rig.friction.torque_channel.unwrap();
+    let mut sim = Simulator::new(&rig).unwrap();
+    let mut core = Core::new(&core_config).unwrap();
+    let mut truths = HashMap::new();
+    let (mut results, mut records) = (Vec::new(), Vec::new());
+    let mut x = 0x9E37_79B9_7F4A_7C15u64;
+    for _ in 0..200 {
+        records.clear();
+        let t = sim.next_cycle(&mut records);
+        truths.insert(t.t_end_ns, t);
+        for r in &mut records {
+            if let Record::Scalar(s) = r {
+                if s.channel == torque {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    s.t_ns += (x % 600_001) as i64 - 300_000;
+                }
+            }
+            core.push(r, &mut results);
+        }
+    }
+    core.finish(&mut results);
+    let errors: Vec<f64> = results
+        .iter()
+        .filter_map(|r| {
+            let t = truths.get(&r.t_end_ns)?;
+            Some(r.torque_nm? - t.torque_nm)
+        })
+        .collect();
+    let (bias, sd, n) = mean(errors.iter().copied());
+    eprintln!("1 kHz torque, +-0.3 ms jitter: cycle-mean error {bias:+.4} N m mean, {sd:.4} N m standard deviation ({n} cycles)");
+    assert!(n >= 195, "{n}");
+    assert!(bias.abs() < 0.02, "{bias}");
+    // 0.44 N m here: a 0.3 ms shift of an edge sample, where the torque moves by up to
+    // 100 N m within a few ms, moves up to 30 % of that sample's weight.
+    assert!(sd < 0.6, "{sd}");
 }

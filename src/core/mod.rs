@@ -462,26 +462,35 @@ impl Core {
         }
     }
 
-    /// Time mean of a slow channel over [t0, t1), and whether a sample in it lay outside its
-    /// DBC range.
+    /// Mean of a slow channel over [t0, t1), and whether a sample in it lay outside its DBC
+    /// range.
     ///
     /// A slow sample stands for the interval since the channel's previous sample (a measuring
     /// amplifier sends the mean over its interval; a thermocouple reading holds until the
-    /// next), so the mean is the integral of that step signal over the window divided by its
-    /// length: each sample weighs with the part of its interval inside the window. Unlike a
-    /// plain mean of the samples inside the window, this does not jump by a whole sample when
-    /// a timestamp moves across the window's edge. The first sample of a channel stands for
-    /// everything before it; past the last sample the last value holds (up to 2 s).
+    /// next). A sample whose interval lies inside the window weighs 1; one whose interval
+    /// straddles an edge of the window weighs with the fraction of its interval inside. So a
+    /// timestamp that moves across the window's edge shifts weight smoothly instead of a whole
+    /// sample, and jitter of the timestamps inside the window changes nothing. The first
+    /// sample of a channel weighs 1 if it lies in the window; past the last sample, the last
+    /// value holds (up to 2 s) with the fraction of an interval the rest of the window spans.
     fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> (Option<f64>, bool) {
         let q = &mut self.scalars[ch];
-        let mut prev = self.last_scalar[ch].map_or(i64::MIN, |(t, _)| t);
-        let (mut sum, mut covered, mut bad) = (0.0, 0i64, false);
+        let mut prev = self.last_scalar[ch].map(|(t, _)| t);
+        let (mut sum, mut weight, mut bad) = (0.0, 0.0, false);
+        let mut interval = None;
         let mut straddles = false;
         while let Some(&(t, v, out_of_range)) = q.front() {
-            let (start, end) = (prev.max(t0), t.min(t1));
-            if end > start {
-                sum += v * (end - start) as f64;
-                covered += end - start;
+            let w = match prev {
+                Some(p) if t > p => {
+                    interval = Some(t - p);
+                    (t.min(t1) - p.max(t0)).max(0) as f64 / (t - p) as f64
+                }
+                // The first sample (or one with the time of its predecessor) is a point.
+                _ => f64::from(u8::from(t >= t0 && t < t1)),
+            };
+            if w > 0.0 {
+                sum += w * v;
+                weight += w;
                 bad |= out_of_range;
             }
             if t > t1 {
@@ -491,25 +500,24 @@ impl Core {
             }
             q.pop_front();
             self.last_scalar[ch] = Some((t, v));
-            prev = t;
+            prev = Some(t);
         }
         if !straddles {
             // No sample after the window (yet): the last value holds over the rest of it.
-            match self.last_scalar[ch] {
-                Some((t, v)) if t1 - t <= HOLD_NS => {
-                    let from = t.max(t0);
-                    if t1 > from {
-                        sum += v * (t1 - from) as f64;
-                        covered += t1 - from;
-                    }
+            if let (Some((t, v)), Some(i)) = (self.last_scalar[ch], interval) {
+                if t1 - t <= HOLD_NS && t1 > t.max(t0) {
+                    sum += v * (t1 - t.max(t0)) as f64 / i as f64;
+                    weight += (t1 - t.max(t0)) as f64 / i as f64;
                 }
-                _ => {}
             }
         }
-        if covered == 0 {
-            return (None, false);
+        if weight > 0.0 {
+            return (Some(sum / weight), bad);
         }
-        (Some(sum / covered as f64), bad)
+        match self.last_scalar[ch] {
+            Some((t, v)) if t1 - t <= HOLD_NS => (Some(v), false),
+            _ => (None, false),
+        }
     }
 
     /// Emits the waiting cycles, oldest first, whose slow channels are complete or whose
