@@ -5,7 +5,6 @@
 //! time uses the wall clock here, in the driver, never in the core.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use thiserror::Error;
@@ -99,7 +98,7 @@ pub struct LiveSummary {
 pub fn run_simulated(
     config: &Config,
     options: &LiveOptions,
-    shutdown: &AtomicBool,
+    shutdown: &crate::daemon::Shutdown,
     mut on_result: impl FnMut(&CycleResult),
 ) -> Result<LiveSummary, LiveError> {
     let mut sim = Simulator::new(config)?;
@@ -127,7 +126,7 @@ pub fn run_simulated(
             cycles += 1;
         }
     };
-    while !shutdown.load(Ordering::SeqCst) {
+    while !shutdown.is_triggered() {
         batch.clear();
         let truth = sim.next_cycle(&mut batch);
         if let Some(c) = &mut to_can {

@@ -99,6 +99,10 @@ enum Command {
         /// Also write every result as JSON Lines here (`-`: stdout, instead of the lines).
         #[arg(long)]
         results: Option<String>,
+        /// Skip the transports: the simulator feeds the core in process, as fast as it can
+        /// (soak tests: an hour of the rig in half a minute).
+        #[arg(long)]
+        fast: bool,
     },
     /// The live daemon on the rig: sample blocks over iceoryx2 and signals over SocketCAN
     /// through the core, recorded to MCAP, until SIGTERM or SIGINT.
@@ -277,6 +281,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             record_dir,
             no_record,
             results,
+            fast,
         } => {
             let (name, text, config) = match &config {
                 Some(path) => (
@@ -303,13 +308,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 }
             };
             let record = (!no_record).then_some(record_dir);
-            demo(
-                &config,
-                (&name, &text),
-                duration_s,
-                record,
-                results.as_deref(),
-            )
+            let attachment = (name.as_str(), text.as_str());
+            if fast {
+                demo_fast(&config, attachment, duration_s, record, results.as_deref())
+            } else {
+                demo(&config, attachment, duration_s, record, results.as_deref())
+            }
         }
         Command::Run {
             cfg,
@@ -889,6 +893,60 @@ fn sim(
     Ok(())
 }
 
+/// `demo --fast`: the simulator straight into the core, without pacing or transports.
+fn demo_fast(
+    config: &Config,
+    (config_name, config_text): (&str, &str),
+    duration_s: Option<f64>,
+    record_dir: Option<PathBuf>,
+    results: Option<&str>,
+) -> Result<(), Failure> {
+    let shutdown = shutdown_on_signals()?;
+    let record = record_dir.map(|dir| demo_record_to(config, dir, config_name, config_text));
+    eprintln!(
+        "frictiond demo --fast: simulated rig straight into the core, in process and as fast as it runs (no shared memory, no CAN); {}",
+        match &record {
+            Some(r) => format!("recording into {}/", r.dir.display()),
+            None => "not recording".into(),
+        }
+    );
+    let options = live::LiveOptions {
+        realtime: false,
+        duration_s,
+        record,
+    };
+    let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
+    let summary = live::run_simulated(config, &options, &shutdown, |r| {
+        frictiond::daemon::Observer::result(&mut console, r)
+    })
+    .map_err(runtime)?;
+    let all = console.finish()?;
+    let _ = io::stdout().flush();
+    eprint!("\nfrictiond demo summary: {}", all.render());
+    if let Some(line) = console::counters_line(&summary.counters) {
+        eprintln!("  {line}");
+    }
+    if let Some(l) = &summary.logger {
+        eprintln!("  {}", console::logger_line(l));
+    }
+    Ok(())
+}
+
+/// Where the demo records: the config and the DBC files attached.
+fn demo_record_to(config: &Config, dir: PathBuf, name: &str, text: &str) -> live::RecordTo {
+    live::RecordTo {
+        dir,
+        prefix: "demo".into(),
+        options: config.recorder_options(),
+        queue_capacity: config.raw.live.logger_queue_items,
+        attachments: vec![(
+            name.to_string(),
+            "application/toml".into(),
+            text.as_bytes().to_vec(),
+        )],
+    }
+}
+
 fn demo(
     config: &Config,
     (config_name, config_text): (&str, &str),
@@ -916,17 +974,7 @@ fn demo(
     } else {
         CanPort::InProcess(can::InProcessBus::new("inprocess0"))
     };
-    let record = record_dir.map(|dir| live::RecordTo {
-        dir,
-        prefix: "demo".into(),
-        options: config.recorder_options(),
-        queue_capacity: config.raw.live.logger_queue_items,
-        attachments: vec![(
-            config_name.to_string(),
-            "application/toml".into(),
-            config_text.as_bytes().to_vec(),
-        )],
-    });
+    let record = record_dir.map(|dir| demo_record_to(config, dir, config_name, config_text));
     eprintln!(
         "frictiond demo: simulated {}-cylinder rig, {:.3} l, at real time; blocks over iceoryx2 shared memory ({}), CAN over {}; {}; Ctrl-C ends with a summary",
         config.engine.cylinders,

@@ -2,7 +2,6 @@
 //! compare the per-cycle results byte for byte with those computed (and logged) live.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 
 use frictiond::config::{Config, DbcSource};
 use frictiond::live::{self, LiveOptions, RecordTo};
@@ -114,9 +113,12 @@ fn record_replay_compare_bytes() {
         }),
     };
     let mut live_results = Vec::new();
-    let summary = live::run_simulated(&config, &options, &AtomicBool::new(false), |r| {
-        live_results.push(r.clone())
-    })
+    let summary = live::run_simulated(
+        &config,
+        &options,
+        &frictiond::daemon::Shutdown::new(),
+        |r| live_results.push(r.clone()),
+    )
     .unwrap();
     assert!(
         summary.counters.can.decoded > 5_000,
