@@ -616,7 +616,8 @@ fn shm_input(root: &Path, name: &str) -> ShmInput {
 
 /// The demo rig at real time for `seconds`.
 fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
-    let config = config(DEMO, &[]);
+    // Torque sampled at every edge (a sample-block channel): this run has no CAN.
+    let config = config(DEMO, &["sim.torque_over_can=false"]);
     let shm = shm_input(root, "realtime");
     let inputs = Inputs {
         shm: Some(shm.clone()),
@@ -718,7 +719,16 @@ fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &
 }
 
 fn ingest_config() -> Config {
-    config(DEMO, &["encoder.ppr=3600", "sim.speed_rpm=6000.0"])
+    // Six sampled channels: four cylinder pressures, intake pressure and the torque at every
+    // edge.
+    config(
+        DEMO,
+        &[
+            "encoder.ppr=3600",
+            "sim.speed_rpm=6000.0",
+            "sim.torque_over_can=false",
+        ],
+    )
 }
 
 /// 20,000 CAN frames per second for `seconds` with the demo rig's blocks at real time.
