@@ -726,22 +726,26 @@ fn can_ports(config: &Config) -> Result<Vec<CanPort>, Failure> {
             "live.can_interfaces: \"inprocess\" is the bus inside `frictiond demo`; a separate daemon cannot share it"
         )));
     }
+    names
+        .iter()
+        .map(|n| {
+            let port = kernel_port(&format!("live.can_interfaces = {names:?}"), n.clone())?;
+            if !can::interface_exists(n) {
+                tracing::warn!(interface = %n, "no such CAN interface yet; waiting for it to appear");
+            }
+            Ok(port)
+        })
+        .collect()
+}
+
+/// A SocketCAN port, or the error that this kernel has none (`what` names the setting).
+fn kernel_port(what: &str, interface: String) -> Result<CanPort, Failure> {
     if !can::kernel_can_available() {
         return Err(runtime(anyhow!(
-            "live.can_interfaces = {names:?}: this kernel has no SocketCAN (AF_CAN is refused); load the can and can-raw modules or leave live.can_interfaces empty"
+            "{what}: this kernel has no SocketCAN (AF_CAN is refused); load the can and can-raw modules (`frictiond demo` runs over an in-process bus instead)"
         )));
     }
-    for n in names {
-        if !can::interface_exists(n) {
-            tracing::warn!(interface = %n, "no such CAN interface yet; waiting for it to appear");
-        }
-    }
-    Ok(names
-        .iter()
-        .map(|n| CanPort::Kernel {
-            interface: n.clone(),
-        })
-        .collect())
+    Ok(CanPort::Kernel { interface })
 }
 
 /// Prints the end-of-run report of a live run.
@@ -845,17 +849,9 @@ fn sim(
     init_logging();
     let shutdown = shutdown_on_signals()?;
     let interface = can_arg.or_else(|| config.raw.live.can_interfaces.first().cloned());
-    let can = match interface {
-        Some(name) => {
-            if !can::kernel_can_available() {
-                return Err(runtime(anyhow!(
-                    "CAN interface {name}: this kernel has no SocketCAN (AF_CAN is refused); `frictiond demo` runs the rig and the daemon over an in-process bus instead"
-                )));
-            }
-            Some(CanPort::Kernel { interface: name })
-        }
-        None => None,
-    };
+    let can = interface
+        .map(|name| kernel_port(&format!("CAN interface {name}"), name))
+        .transpose()?;
     let options = RigOptions {
         shm_service: config.raw.live.shm_service.clone(),
         shm_root: config.raw.live.shm_root.as_ref().map(PathBuf::from),
@@ -1057,17 +1053,9 @@ fn replay_to_live(
     } else {
         None
     };
-    let port = match to_can {
-        Some(name) => {
-            if !can::kernel_can_available() {
-                return Err(runtime(anyhow!(
-                    "--to-can {name}: this kernel has no SocketCAN (AF_CAN is refused)"
-                )));
-            }
-            Some(CanPort::Kernel { interface: name })
-        }
-        None => None,
-    };
+    let port = to_can
+        .map(|name| kernel_port(&format!("--to-can {name}"), name))
+        .transpose()?;
     let mut emitter = Emitter::new(shm, port.as_ref(), None, true).map_err(runtime)?;
     let summary =
         frictiond::replay::re_emit(files, &mut emitter, &shutdown, |_| {}).map_err(runtime)?;

@@ -175,24 +175,8 @@ pub fn replay(
         .filter(|(_, c)| c.kind == crate::config::ChannelKind::CylinderPressure)
         .map(|(i, _)| i as u16)
         .collect();
-    for item in Reader::new(files) {
-        let (seq, record) = match item {
-            Ok(Item::Raw { seq, record }) => (seq, record),
-            Ok(Item::Result(_)) => {
-                summary.recorded_results += 1;
-                continue;
-            }
-            Ok(_) => continue,
-            Err(e @ ReadError::Truncated { .. }) => {
-                summary.stopped_by = Some(e);
-                break;
-            }
-            Err(e) => {
-                summary.skipped.push(e.to_string());
-                continue;
-            }
-        };
-        summary.records += 1;
+    let mut tally = Tally::default();
+    for (seq, record) in raw_records(files, &mut tally) {
         if let crate::record::Record::Samples(b) = &record {
             let n = b
                 .channels
@@ -224,6 +208,7 @@ pub fn replay(
             last_progress = Instant::now();
         }
     }
+    tally.into_summary(&mut summary);
     core.finish(&mut results);
     summary.cycles += emit(&mut core, &mut results, &mut out, &mut on_result)?;
     on_progress(&Progress {
@@ -276,27 +261,11 @@ pub fn re_emit(
     let mut summary = ReplaySummary::default();
     let mut last_progress = Instant::now();
     let mut record_s = 0.0;
-    for item in Reader::new(files) {
+    let mut tally = Tally::default();
+    for (_, record) in raw_records(files, &mut tally) {
         if shutdown.is_triggered() {
             break;
         }
-        let record = match item {
-            Ok(Item::Raw { record, .. }) => record,
-            Ok(Item::Result(_)) => {
-                summary.recorded_results += 1;
-                continue;
-            }
-            Ok(_) => continue,
-            Err(e @ ReadError::Truncated { .. }) => {
-                summary.stopped_by = Some(e);
-                break;
-            }
-            Err(e) => {
-                summary.skipped.push(e.to_string());
-                continue;
-            }
-        };
-        summary.records += 1;
         emitter.emit(&record);
         if let Some(s) = emitter.elapsed_record_s(&record) {
             record_s = s;
@@ -309,5 +278,54 @@ pub fn re_emit(
             last_progress = Instant::now();
         }
     }
+    tally.into_summary(&mut summary);
     Ok(summary)
+}
+
+/// What reading the recordings gave besides the raw records.
+#[derive(Default)]
+struct Tally {
+    records: u64,
+    recorded_results: u64,
+    skipped: Vec<String>,
+    stopped_by: Option<ReadError>,
+}
+
+impl Tally {
+    fn into_summary(self, summary: &mut ReplaySummary) {
+        summary.records = self.records;
+        summary.recorded_results = self.recorded_results;
+        summary.skipped = self.skipped;
+        summary.stopped_by = self.stopped_by;
+    }
+}
+
+/// The raw records of `files` in file order, with their sequence numbers. Results recorded
+/// live are counted, problems the reader skipped past are kept, and a truncated file ends the
+/// records (every complete chunk before it was read).
+fn raw_records<'a>(
+    files: &'a [PathBuf],
+    tally: &'a mut Tally,
+) -> impl Iterator<Item = (u64, crate::record::Record)> + 'a {
+    Reader::new(files)
+        .map_while(move |item| match item {
+            Ok(Item::Raw { seq, record }) => {
+                tally.records += 1;
+                Some(Some((seq, record)))
+            }
+            Ok(Item::Result(_)) => {
+                tally.recorded_results += 1;
+                Some(None)
+            }
+            Ok(_) => Some(None),
+            Err(e @ ReadError::Truncated { .. }) => {
+                tally.stopped_by = Some(e);
+                None
+            }
+            Err(e) => {
+                tally.skipped.push(e.to_string());
+                Some(None)
+            }
+        })
+        .flatten()
 }

@@ -10,26 +10,6 @@ use std::fmt;
 
 use crate::record::CanFrame;
 
-/// Error class bits of an error frame's identifier (linux/can/error.h).
-pub mod err {
-    /// Controller problems; the details are in data byte 1.
-    pub const CRTL: u32 = 0x0000_0004;
-    /// The controller went bus-off.
-    pub const BUSOFF: u32 = 0x0000_0040;
-    /// The controller restarted after bus-off.
-    pub const RESTARTED: u32 = 0x0000_0100;
-    /// Data byte 1 of a controller error: warning level reached on receive.
-    pub const CRTL_RX_WARNING: u8 = 0x04;
-    /// Data byte 1: warning level reached on transmit.
-    pub const CRTL_TX_WARNING: u8 = 0x08;
-    /// Data byte 1: error-passive on receive.
-    pub const CRTL_RX_PASSIVE: u8 = 0x10;
-    /// Data byte 1: error-passive on transmit.
-    pub const CRTL_TX_PASSIVE: u8 = 0x20;
-    /// Data byte 1: the controller is back to error-active.
-    pub const CRTL_ACTIVE: u8 = 0x40;
-}
-
 /// What an error frame says about its controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum CanErrorKind {
@@ -45,22 +25,17 @@ pub enum CanErrorKind {
     Other,
 }
 
-/// Classifies an error frame by its identifier's class bits and, for controller errors, data
-/// byte 1; the most severe state wins.
+/// The controller state an error frame reports ([`crate::sources::can::classify_error`]
+/// reads its bits); the most severe state wins.
 pub fn classify_error(frame: &CanFrame) -> CanErrorKind {
-    let id = frame.id & 0x1FFF_FFFF;
-    let ctrl = if id & err::CRTL != 0 {
-        frame.data.get(1).copied().unwrap_or(0)
-    } else {
-        0
-    };
-    if id & err::BUSOFF != 0 {
+    let class = crate::sources::can::classify_error(frame);
+    if class.is_bus_off() {
         CanErrorKind::BusOff
-    } else if ctrl & (err::CRTL_RX_PASSIVE | err::CRTL_TX_PASSIVE) != 0 {
+    } else if class.is_error_passive() {
         CanErrorKind::Passive
-    } else if ctrl & (err::CRTL_RX_WARNING | err::CRTL_TX_WARNING) != 0 {
+    } else if class.is_error_warning() {
         CanErrorKind::Warning
-    } else if id & err::RESTARTED != 0 || ctrl & err::CRTL_ACTIVE != 0 {
+    } else if class.is_restarted() || class.is_error_active() {
         CanErrorKind::Active
     } else {
         CanErrorKind::Other
@@ -219,6 +194,7 @@ impl CanState {
 mod tests {
     use super::*;
     use crate::record::can_flag;
+    use crate::sources::can::err;
 
     fn error(id: u32, data1: u8) -> CanFrame {
         CanFrame {
