@@ -198,6 +198,11 @@ fi
 } >"$OUT/run.sh"
 chmod +x "$OUT/run.sh"
 printf '%s' "$OUT" >"$OUT/host-path"
+# The guest covers /tmp and /run with tmpfs; folders of this run below them (a checkout or
+# target folder in /tmp, as a CI clone may be) are bound back from the host's view.
+for p in "$REPO" "$CARGO_TARGET_DIR" "$(dirname "$GUEST_SCRIPT")" "$@"; do
+    case "$p" in /tmp/* | /run/*) if [ -d "$p" ]; then printf '%s\n' "$p"; fi ;; esac
+done >"$OUT/keep-paths"
 
 echo "vcan-guest: booting $KREL under qemu (TCG), output in $OUT" >&2
 start=$(date +%s)
