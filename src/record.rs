@@ -118,3 +118,36 @@ pub enum Record {
     Can(CanFrame),
     Event(OperatorEvent),
 }
+
+impl Record {
+    /// The record's own start time (ns): the first edge, the first sample, or its `t_ns`.
+    /// `None` for an angle-clocked sample block, whose time is that of its first edge, and for
+    /// an empty encoder block.
+    pub fn start_ns(&self) -> Option<i64> {
+        match self {
+            Record::Encoder(b) => b.t_ns.first().copied(),
+            Record::Samples(b) => match b.clock {
+                SampleClock::Angle { .. } => None,
+                SampleClock::Time { t0_ns, .. } => Some(t0_ns),
+            },
+            Record::Scalar(s) => Some(s.t_ns),
+            Record::Can(f) => Some(f.t_ns),
+            Record::Event(e) => Some(e.t_ns),
+        }
+    }
+
+    /// The time at which the record was complete (ns): the last edge or sample of a block,
+    /// else its `t_ns`. `None` where [`Record::start_ns`] is.
+    pub fn end_ns(&self) -> Option<i64> {
+        match self {
+            Record::Encoder(b) => b.t_ns.last().copied(),
+            Record::Samples(b) => match b.clock {
+                SampleClock::Angle { .. } => None,
+                SampleClock::Time { t0_ns, dt_ns } => {
+                    Some(t0_ns + dt_ns * b.samples_per_channel.saturating_sub(1) as i64)
+                }
+            },
+            _ => self.start_ns(),
+        }
+    }
+}

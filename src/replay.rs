@@ -10,7 +10,6 @@ use thiserror::Error;
 
 use crate::config::{overrides, Config, DbcSource, LoadError};
 use crate::core::{Core, CoreError, Counters};
-use crate::recording::codec;
 use crate::recording::reader::{Item, ReadError, Reader};
 use crate::recording::writer::{Metadata, Recorder, RecordingError};
 use crate::result::CycleResult;
@@ -185,7 +184,7 @@ pub fn replay(
                 .count();
             summary.pressure_samples += (n * b.samples_per_channel) as u64;
         }
-        if let Some(t) = codec::record_time_ns(&record) {
+        if let Some(t) = record.start_ns() {
             let t0 = *t0.get_or_insert(t);
             record_s = (t - t0) as f64 * 1e-9;
             if let Some(rate) = options.rate.filter(|r| *r > 0.0) {

@@ -78,23 +78,6 @@ pub fn realtime_ns() -> i64 {
         .unwrap_or(0)
 }
 
-/// The time of a record: the last sample of a block, the frame's or sample's own time;
-/// `None` for angle-clocked samples (they follow the encoder block that times them).
-pub fn record_time(record: &Record) -> Option<i64> {
-    match record {
-        Record::Encoder(b) => b.t_ns.last().copied(),
-        Record::Samples(b) => match b.clock {
-            SampleClock::Time { t0_ns, dt_ns } => {
-                Some(t0_ns + dt_ns * b.samples_per_channel.saturating_sub(1) as i64)
-            }
-            SampleClock::Angle { .. } => None,
-        },
-        Record::Scalar(s) => Some(s.t_ns),
-        Record::Can(f) => Some(f.t_ns),
-        Record::Event(e) => Some(e.t_ns),
-    }
-}
-
 /// `record` with its block timestamps shifted by `offset_ns`.
 fn restamped(record: &Record, offset_ns: i64) -> Record {
     let mut r = record.clone();
@@ -154,7 +137,7 @@ impl Emitter {
     /// Seconds of record time emitted since the first timed record.
     pub fn elapsed_record_s(&self, record: &Record) -> Option<f64> {
         let (_, t0) = self.origin?;
-        record_time(record).map(|t| (t - t0) as f64 * 1e-9)
+        record.end_ns().map(|t| (t - t0) as f64 * 1e-9)
     }
 
     /// Emits `records` in order; consecutive scalar samples of one instant are encoded
@@ -203,7 +186,7 @@ impl Emitter {
 
     /// Emits one record when its time has come.
     pub fn emit(&mut self, record: &Record) {
-        if let Some(t) = record_time(record) {
+        if let Some(t) = record.end_ns() {
             self.wait_for(t);
         }
         match record {

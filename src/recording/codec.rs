@@ -428,22 +428,6 @@ pub fn topic_index_of(record: &Record) -> usize {
 /// The position of [`TOPIC_CYCLE`] in [`TOPICS`].
 pub const CYCLE_INDEX: usize = 5;
 
-/// The record's own timestamp (ns): the first edge, the first sample, or its `t_ns`. `None`
-/// for an angle-clocked sample block, whose time is that of its first edge (the writer looks
-/// it up in the encoder blocks it has seen), and for an empty encoder block.
-pub fn record_time_ns(record: &Record) -> Option<i64> {
-    match record {
-        Record::Encoder(b) => b.t_ns.first().copied(),
-        Record::Samples(b) => match b.clock {
-            SampleClock::Angle { .. } => None,
-            SampleClock::Time { t0_ns, .. } => Some(t0_ns),
-        },
-        Record::Scalar(s) => Some(s.t_ns),
-        Record::Can(f) => Some(f.t_ns),
-        Record::Event(e) => Some(e.t_ns),
-    }
-}
-
 /// Encodes a raw record with its sequence number; returns its topic and payload.
 pub fn encode(seq: u64, record: &Record) -> (&'static str, Vec<u8>) {
     let mut out = Vec::new();

@@ -567,7 +567,7 @@ impl Recorder {
                 SampleClock::Angle { first_edge } => self.edges.time_of(first_edge),
                 SampleClock::Time { t0_ns, .. } => Some(t0_ns),
             },
-            other => codec::record_time_ns(other),
+            other => other.start_ns(),
         }
         .unwrap_or(self.last_ns);
         if let Record::Encoder(b) = record {
