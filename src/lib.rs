@@ -8,11 +8,13 @@
 //!
 //! - [`record`] is the raw record model: what arrived from a source, before any processing
 //!   (encoder edge blocks, angle- or time-clocked sample blocks, slow scalar samples).
-//! - [`sources`] turn inputs into records: [`sources::csv`] reads angle-resolved traces and
+//! - [`sources`] turn inputs into records: [`sources::shm`] takes sample blocks over iceoryx2,
+//!   [`sources::can`] CAN frames over SocketCAN (or the in-process bus), [`sources::dbc`]
+//!   decodes them through DBC files; [`sources::csv`] reads angle-resolved traces and
 //!   [`sources::traces`] turns them into records with a synthetic encoder; the simulated rig in
 //!   [`sim`] emits the records of a running engine together with its ground truth.
 //! - [`core`] is the pipeline core, a pure state machine from records to per-cycle results:
-//!   angle domain, cycle assembly, Butterworth filter, TDC, pegging, thermodynamics, friction
+//!   CAN decode, angle domain, cycle assembly, Butterworth filter, TDC, pegging, thermodynamics, friction
 //!   and rolling statistics. It does no I/O and reads no clock.
 //! - [`sequencer`] is the single merge point of a live run: every record gets its place in one
 //!   sequence, which the logger writes and the core consumes.
@@ -21,8 +23,14 @@
 //!   flush, rotation) and the file-order `Reader`, and `recover`.
 //! - [`sinks`] write results: JSON Lines, console lines and summaries, and the MCAP logger
 //!   thread behind its bounded queue.
-//! - [`live`] drives the simulated rig through the sequencer, the logger and the core (the
-//!   `demo`); [`replay`] drives recordings through the same core.
+//! - [`daemon`] is the live daemon (`frictiond run`): the iceoryx2 thread and the CAN tasks
+//!   (tokio) feed one bounded queue; the core thread sequences, logs and processes; the
+//!   [`daemon::Shutdown`] signal is a parameter. [`daemon::emit`] puts records back onto the
+//!   transports at their pacing (`frictiond sim` in [`daemon::rig`], `replay --to-can`).
+//! - [`live`] drives the simulated rig straight into the core (`demo --fast`, the determinism
+//!   test); [`replay`] drives recordings through the same core.
+//! - [`systemd`] speaks the notify protocol (READY, WATCHDOG, STOPPING) and sets real-time
+//!   scheduling.
 //! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
 //!   reporting every problem with its key path.
 //! - [`systemd`] is the daemon's systemd integration: readiness, status and watchdog
