@@ -51,7 +51,8 @@ stop_run() {
 
 echo "== 1. replay --to-can vcan0 --to-shm"
 start_run live1
-candump -L vcan0 >"$W/vcan0.candump" &
+# A large receive buffer, so that candump keeps up when the emulated guest is slow.
+candump -r 8388608 -L vcan0 >"$W/vcan0.candump" &
 DUMP_PID=$!
 sleep 0.2
 "$BIN" replay "$REC" --to-can vcan0 --to-shm "${SETS[@]}" 2>"$W/replay1.log" || { cat "$W/replay1.log"; exit 1; }
