@@ -1056,7 +1056,7 @@ fn replay_to_live(
     let port = to_can
         .map(|name| kernel_port(&format!("--to-can {name}"), name))
         .transpose()?;
-    let mut emitter = Emitter::new(shm, port.as_ref(), None, true).map_err(runtime)?;
+    let mut emitter = Emitter::new(shm, port.as_ref(), None).map_err(runtime)?;
     let summary =
         frictiond::replay::re_emit(files, &mut emitter, &shutdown, |_| {}).map_err(runtime)?;
     eprintln!(

@@ -59,8 +59,6 @@ struct CanOut {
 pub struct Emitter {
     shm: Option<ShmPublisher>,
     can: Option<CanOut>,
-    /// Pace at real time; else as fast as the transports take it.
-    realtime: bool,
     /// (wall instant, record time) of the first timed record.
     origin: Option<(Instant, i64)>,
     /// Added to block timestamps: `CLOCK_REALTIME` at the origin minus its record time.
@@ -100,7 +98,6 @@ impl Emitter {
         shm: Option<ShmPublisher>,
         can: Option<&CanPort>,
         signals: Option<&SignalMap>,
-        realtime: bool,
     ) -> Result<Emitter, EmitError> {
         let can = match can {
             Some(port) => {
@@ -121,7 +118,6 @@ impl Emitter {
         Ok(Emitter {
             shm,
             can,
-            realtime,
             origin: None,
             restamp_ns: 0,
             counters: EmitCounters::default(),
@@ -235,7 +231,7 @@ impl Emitter {
                 *self.origin.insert((Instant::now(), t_ns))
             }
         };
-        if !self.realtime || t_ns <= t0 {
+        if t_ns <= t0 {
             return;
         }
         let due = wall0 + Duration::from_nanos((t_ns - t0) as u64);

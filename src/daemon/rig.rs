@@ -69,7 +69,6 @@ pub fn run_rig(
         Some(publisher),
         options.can.as_ref(),
         config.signal_map.as_deref(),
-        true,
     )?;
     let mut batch: Vec<Record> = Vec::new();
     let mut cycles = 0;
