@@ -852,6 +852,11 @@ fn sim(
     let can = interface
         .map(|name| kernel_port(&format!("CAN interface {name}"), name))
         .transpose()?;
+    if can.is_none() && config.signal_map.is_some() {
+        tracing::warn!(
+            "no CAN interface (--can or live.can_interfaces): the [can]-mapped channels (torque, temperatures) are not sent"
+        );
+    }
     let options = RigOptions {
         shm_service: config.raw.live.shm_service.clone(),
         shm_root: config.raw.live.shm_root.as_ref().map(PathBuf::from),
