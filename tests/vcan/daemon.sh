@@ -51,21 +51,23 @@ stop_run() {
 
 echo "== 1. replay --to-can vcan0 --to-shm"
 start_run live1
-# A large receive buffer, so that candump keeps up when the emulated guest is slow.
-candump -r 8388608 -L vcan0 >"$W/vcan0.candump" &
+# A large receive buffer and a log on the guest's tmpfs (not the 9p share), so that candump
+# keeps up when the emulated guest is slow.
+candump -r 8388608 -L vcan0 >/tmp/vcan0.candump &
 DUMP_PID=$!
 sleep 0.2
 "$BIN" replay "$REC" --to-can vcan0 --to-shm "${SETS[@]}" 2>"$W/replay1.log" || { cat "$W/replay1.log"; exit 1; }
 cat "$W/replay1.log"
 stop_run live1
 kill "$DUMP_PID"; wait "$DUMP_PID" 2>/dev/null || true
+cp /tmp/vcan0.candump "$W/vcan0.candump"
 echo "candump logged $(wc -l <"$W/vcan0.candump") frames"
 
 echo "== 2. canplayer from the candump log, blocks by replay --to-shm"
 start_run live2
 "$BIN" replay "$REC" --to-shm "${SETS[@]}" 2>"$W/replay2.log" &
 SHM_PID=$!
-canplayer -I "$W/vcan0.candump" vcan0=vcan0
+canplayer -I /tmp/vcan0.candump vcan0=vcan0
 wait "$SHM_PID" || { cat "$W/replay2.log"; exit 1; }
 stop_run live2
 
