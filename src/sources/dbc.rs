@@ -215,6 +215,50 @@ impl Dbc {
         let m = self.messages.iter().find(|m| m.message.name == message)?;
         Some(m.message.signals.iter().map(|s| s.name.as_str()).collect())
     }
+
+    /// How a signal of a message is scaled and how wide it is, as the DBC defines it.
+    pub fn signal_spec(&self, message: &str, signal: &str) -> Option<SignalSpec> {
+        let m = self.messages.iter().find(|m| m.message.name == message)?;
+        let s = m.message.signals.iter().find(|s| s.name == signal)?;
+        Some(SignalSpec {
+            size: s.size,
+            signed: s.value_type == can_dbc::ValueType::Signed,
+            factor: s.factor,
+            offset: s.offset,
+            min: numeric(s.min),
+            max: numeric(s.max),
+        })
+    }
+}
+
+/// A signal's width, scaling and range ([`Dbc::signal_spec`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignalSpec {
+    /// Width in bits.
+    pub size: u64,
+    pub signed: bool,
+    pub factor: f64,
+    pub offset: f64,
+    /// The DBC's range of physical values; [0, 0] when none was given.
+    pub min: f64,
+    pub max: f64,
+}
+
+impl SignalSpec {
+    /// The physical value of a raw integer.
+    pub fn physical(&self, raw: i128) -> f64 {
+        raw as f64 * self.factor + self.offset
+    }
+
+    /// The smallest and largest raw integers the signal's width holds.
+    pub fn raw_limits(&self) -> (i128, i128) {
+        let n = self.size.clamp(1, 64) as u32;
+        if self.signed {
+            (-(1i128 << (n - 1)), (1i128 << (n - 1)) - 1)
+        } else {
+            (0, (1i128 << n) - 1)
+        }
+    }
 }
 
 /// The DBC files a `[can]` table names, resolved against the config file's folder.
@@ -593,6 +637,27 @@ impl SignalMap {
             by_id,
             by_name,
         })
+    }
+
+    /// A map with no signal-to-channel mapping: it encodes every message of the DBC files
+    /// (and decodes none of their signals).
+    pub fn encoder(dbc: &Dbc) -> SignalMap {
+        let plans: Vec<Plan> = dbc.messages.iter().map(plan).collect();
+        let by_id = plans
+            .iter()
+            .enumerate()
+            .map(|(i, p)| ((p.id, p.extended), i))
+            .collect();
+        let by_name = plans
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (p.name.clone(), i))
+            .collect();
+        SignalMap {
+            plans,
+            by_id,
+            by_name,
+        }
     }
 
     /// Number of signal-to-channel mappings.
