@@ -921,6 +921,14 @@ impl Config {
                 parsed = Some(all);
             }
         }
+        // Results out over CAN: the interface, the period, and the results messages.
+        for (key, message) in crate::sinks::can_results::can_out_problems(
+            &raw.can_out,
+            raw.can.dbc_files.len(),
+            parsed.as_ref(),
+        ) {
+            p.push(key, message);
+        }
 
         // Cycle windows and limits.
         let cy = &raw.cycle;

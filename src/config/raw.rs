@@ -34,6 +34,9 @@ pub struct RawConfig {
     pub can: RawCan,
     #[serde(default)]
     pub live: RawLive,
+    /// Results to the test-bed automation as CAN frames.
+    #[serde(default)]
+    pub can_out: crate::sinks::can_results::RawCanOut,
 }
 
 /// The live daemon's transports and threads (`frictiond run`, `frictiond sim`, `demo`).

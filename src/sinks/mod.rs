@@ -1,5 +1,6 @@
 //! Sinks: where results go.
 
+pub mod can_results;
 pub mod console;
 pub mod jsonl;
 pub mod mcap_logger;
