@@ -21,8 +21,9 @@
 //! - [`result`] is the per-cycle result, the JSON Lines contract of the design brief.
 //! - [`recording`] is MCAP: the sans-IO codec of topics and schemas, the `Recorder` (chunks,
 //!   flush, rotation) and the file-order `Reader`, and `recover`.
-//! - [`sinks`] write results: JSON Lines, console lines and summaries, and the MCAP logger
-//!   thread behind its bounded queue.
+//! - [`sinks`] write results: JSON Lines, console lines and summaries, the MCAP logger
+//!   thread behind its bounded queue, and the `RESULTS_*` CAN frames for the test-bed
+//!   automation ([`sinks::can_results`]).
 //! - [`daemon`] is the live daemon (`frictiond run`): the iceoryx2 thread and the CAN tasks
 //!   (tokio) feed one bounded queue; the core thread sequences, logs and processes; the
 //!   [`daemon::Shutdown`] signal is a parameter. [`daemon::emit`] puts records back onto the

@@ -155,6 +155,9 @@ fn the_shipped_dbc_loads_with_every_message() {
         "AMBIENT",
         "RESULTS_MEP",
         "RESULTS_STATE",
+        "RESULTS_FMEP_STATS",
+        "RESULTS_TORQUE_STATS",
+        "RESULTS_MEP_STATS",
     ] {
         assert!(names.contains(&n), "{n} missing from {names:?}");
     }
