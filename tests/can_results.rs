@@ -404,10 +404,10 @@ fn the_can_out_table_is_validated_with_its_keys() {
 }
 
 /// A result numbered `cycle`, from a simulated one.
-fn numbered(base: &CycleResult, cycle: u64) -> CycleResult {
+fn numbered(base: &CycleResult, cycle: u64) -> Arc<CycleResult> {
     let mut r = base.clone();
     r.cycle = cycle;
-    r
+    Arc::new(r)
 }
 
 /// The cycle counter of a RESULTS_MEP frame.

@@ -12,9 +12,9 @@
 //! the nearest limit of the range, so that it never collides with the reserved raw value.
 //!
 //! [`run_result_sender`] is the async task that puts the frames on a [`CanPort`]. The core
-//! side publishes each result with a non-blocking `watch::Sender::send_replace`; the task
-//! sends the latest result, at most once per `[can_out] period_ms`, and counts frames and
-//! errors in [`ResultSenderCounters`].
+//! side publishes each result with a non-blocking `watch::Sender::send_replace` of an
+//! `Arc<CycleResult>`; the task sends the latest result, at most once per `[can_out]
+//! period_ms`, and counts frames and errors in [`ResultSenderCounters`].
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -420,11 +420,12 @@ async fn sleep_or_shutdown(d: Duration, shutdown: &Shutdown) -> bool {
 /// once per period (every result when `period` is zero and the port keeps up; a result
 /// replaced before the task took it is skipped, never queued). The publisher never waits: it
 /// calls `send_replace`. A port that fails is reopened after [`REOPEN_WAIT`]; a fatal error
-/// (no CAN in the kernel, no permission) ends the task.
+/// (no CAN in the kernel, no permission) ends the task. A result that arrives while the port
+/// cannot be opened is dropped (the next one is sent once the port opens).
 pub async fn run_result_sender(
     port: CanPort,
     encoder: ResultFrames,
-    mut rx: watch::Receiver<Option<CycleResult>>,
+    mut rx: watch::Receiver<Option<Arc<CycleResult>>>,
     period: Duration,
     shutdown: Shutdown,
     counters: Arc<ResultSenderCounters>,
@@ -440,9 +441,12 @@ pub async fn run_result_sender(
             }
             _ = shutdown.wait() => return Ok(()),
         }
+        // Only the `Arc` is cloned under the channel's lock, so the publisher's
+        // `send_replace` never waits behind the encoding.
+        let latest = rx.borrow_and_update().clone();
         frames.clear();
-        if let Some(r) = rx.borrow_and_update().as_ref() {
-            encoder.frames(r, &mut frames);
+        if let Some(r) = latest {
+            encoder.frames(&r, &mut frames);
         }
         if frames.is_empty() {
             continue;
