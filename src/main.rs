@@ -20,6 +20,7 @@ use frictiond::record::Record;
 use frictiond::recording::writer::{Metadata, Recorder};
 use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
+use frictiond::sinks::can_results::{CanOut, ResultFrames};
 use frictiond::sinks::{console, jsonl::JsonlSink};
 use frictiond::sources::can::{self, CanPort};
 use frictiond::sources::shm::ShmPublisher;
@@ -773,6 +774,16 @@ fn print_run_summary(what: &str, all: &console::RunSummary, s: &frictiond::daemo
             n.error_warning, n.link_down, n.link_up, n.rx_overflow, n.lagged, n.malformed
         );
     }
+    if let Some(c) = &s.results_to_can {
+        let n = |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
+        eprintln!(
+            "  results to CAN: {} results, {} frames sent, {} send errors, {} failed opens",
+            n(&c.results),
+            n(&c.frames_sent),
+            n(&c.send_errors),
+            n(&c.open_errors)
+        );
+    }
     for n in &s.notices {
         eprintln!("  {n}");
     }
@@ -804,7 +815,14 @@ fn run_daemon(
         shm: Some(daemon::ShmInput::from_config(config)),
         can: can_ports(config)?,
     };
-    let options = daemon::RunOptions::from_config(config, record);
+    let mut options = daemon::RunOptions::from_config(config, record);
+    if let Some(out) = CanOut::from_config(config) {
+        options.results_to_can = Some(daemon::ResultsToCan {
+            port: kernel_port("can_out.interface", out.interface)?,
+            encoder: ResultFrames::from_config(config).map_err(usage)?,
+            period: out.period,
+        });
+    }
     let notifier = systemd::Notifier::from_env().map_err(usage)?;
     let watchdog = systemd::Watchdog::new(
         systemd::watchdog_interval().map_err(usage)?,

@@ -241,6 +241,45 @@ fn the_daemon_on_a_real_vcan_reproduces_a_direct_replay() {
         );
     }
 
+    // The results of live1 went out on vcanfd0 as the RESULTS_* frames of the shipped DBC:
+    // every frame there is one that the results encoder makes of a live result.
+    let config =
+        frictiond::config::Config::load(&Path::new(repo).join("config/demo.toml"), &[]).unwrap();
+    let encoder = frictiond::sinks::can_results::ResultFrames::from_config(&config).unwrap();
+    let live1: Vec<frictiond::result::CycleResult> =
+        std::fs::read_to_string(guest_out.join("live1.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+    let mut expected = std::collections::HashSet::new();
+    let mut frames = Vec::new();
+    for r in &live1 {
+        frames.clear();
+        encoder.frames(r, &mut frames);
+        expected.extend(frames.iter().map(|f| (f.id, f.data.clone())));
+    }
+    let sent = frictiond::sources::candump::read_file(&guest_out.join("results.candump")).unwrap();
+    let mep = sent.iter().filter(|f| f.id == 0x500).count();
+    println!(
+        "results to CAN: {} frames on vcanfd0, {mep} RESULTS_MEP for {} cycles",
+        sent.len(),
+        live1.len()
+    );
+    assert!(
+        mep * 2 >= live1.len(),
+        "{mep} RESULTS_MEP frames for {} cycles",
+        live1.len()
+    );
+    for f in &sent {
+        assert!(
+            expected.contains(&(f.id, f.data.clone())),
+            "{:#x} {:02x?} is no frame of a live result",
+            f.id,
+            f.data
+        );
+    }
+
     // Error frames and the interface going down and up, counted by the CAN source.
     let s = summary(&guest_out, "faults");
     let can = &s["can"][0];

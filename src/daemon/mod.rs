@@ -38,6 +38,7 @@ use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
 use crate::result::CycleResult;
 use crate::sequencer::Sequencer;
+use crate::sinks::can_results::{run_result_sender, ResultFrames, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
 use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
@@ -90,12 +91,22 @@ pub struct Inputs {
     pub can: Vec<CanPort>,
 }
 
+/// Where the results go as CAN frames for the test-bed automation (`[can_out]`).
+#[derive(Debug, Clone)]
+pub struct ResultsToCan {
+    pub port: CanPort,
+    pub encoder: ResultFrames,
+    /// The latest result at most this often; zero: every cycle.
+    pub period: Duration,
+}
+
 /// How a run goes.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub record: Option<RecordTo>,
     /// Records the queue from the sources to the core holds.
     pub queue_records: usize,
+    pub results_to_can: Option<ResultsToCan>,
 }
 
 impl RunOptions {
@@ -104,6 +115,7 @@ impl RunOptions {
         RunOptions {
             record,
             queue_records: config.raw.live.queue_records,
+            results_to_can: None,
         }
     }
 }
@@ -153,6 +165,8 @@ pub struct RunSummary {
     #[serde(serialize_with = "can_snapshots")]
     pub can: Vec<CanInputReport>,
     pub latency: LatencySummary,
+    /// What the results sender did (`[can_out]`).
+    pub results_to_can: Option<Arc<ResultSenderCounters>>,
     /// The core's notices (unknown CAN ids, CAN error states), the first 100.
     #[serde(serialize_with = "as_strings")]
     pub notices: Vec<Notice>,
@@ -228,6 +242,27 @@ pub fn run(
         }));
     }
     drop(tx);
+    // The results sender takes the latest result from a watch channel: the core only swaps a
+    // pointer, a slow or failing bus never holds it up.
+    let results_out = options.results_to_can.clone().map(|out| {
+        let (results_tx, results_rx) = tokio::sync::watch::channel(None);
+        let counters = Arc::new(ResultSenderCounters::default());
+        let interface = out.port.interface().to_string();
+        let task = run_result_sender(
+            out.port,
+            out.encoder,
+            results_rx,
+            out.period,
+            shutdown.clone(),
+            counters.clone(),
+        );
+        runtime.spawn(async move {
+            if let Err(e) = task.await {
+                tracing::error!(interface, error = %e, "results to CAN stopped");
+            }
+        });
+        (results_tx, counters)
+    });
     wait_until_open(&can, &can_tasks);
     observer.ready();
 
@@ -249,6 +284,9 @@ pub fn run(
                 for r in results.drain(..) {
                     latency.add(arrived.elapsed());
                     emit(&r, &logger, observer);
+                    if let Some((tx, _)) = &results_out {
+                        tx.send_replace(Some(Arc::new(r)));
+                    }
                     cycles += 1;
                 }
                 for t in core.drain_traces() {
@@ -296,6 +334,7 @@ pub fn run(
         shm,
         can,
         latency: latency.summary(),
+        results_to_can: results_out.map(|(_, c)| c),
         notices,
         logger: logger.map(Logger::finish),
     })

@@ -377,7 +377,7 @@ pub fn can_out_problems(
 }
 
 /// What the result sender did. Read with `Ordering::Relaxed`; each counter only grows.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, serde::Serialize)]
 pub struct ResultSenderCounters {
     /// Results taken from the channel and encoded.
     pub results: AtomicU64,

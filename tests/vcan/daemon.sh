@@ -20,10 +20,12 @@ mkdir -p /tmp/iceoryx2
 SETS=(--set 'live.can_interfaces=["vcan0"]' --set 'live.shm_root="/tmp/iceoryx2"'
       --set 'live.shm_service="frictiond/vcan"')
 
-# Starts `frictiond run` as run NAME and waits until its sources are up.
+# Starts `frictiond run` as run NAME (more arguments go to it) and waits until its sources are
+# up.
 start_run() {
     local name="$1"
-    "$BIN" run --config "$CONFIG" "${SETS[@]}" --record-dir "$W/$name" \
+    shift
+    "$BIN" run --config "$CONFIG" "${SETS[@]}" "$@" --record-dir "$W/$name" \
         --results "$W/$name.jsonl" --summary "$W/$name.summary.json" \
         >/dev/null 2>"$W/$name.log" &
     RUN_PID=$!
@@ -49,18 +51,21 @@ stop_run() {
     echo "$(( (t1 - t0) / 1000000 ))" >"$W/$name.stop_ms"
 }
 
-echo "== 1. replay --to-can vcan0 --to-shm"
-start_run live1
+echo "== 1. replay --to-can vcan0 --to-shm; the results go out as CAN frames on vcanfd0"
+start_run live1 --set 'can_out.interface="vcanfd0"'
 # A large receive buffer and a log on the guest's tmpfs (not the 9p share), so that candump
 # keeps up when the emulated guest is slow.
 candump -r 8388608 -L vcan0 >/tmp/vcan0.candump &
 DUMP_PID=$!
+candump -r 8388608 -L vcanfd0 >/tmp/results.candump &
+RESULTS_PID=$!
 sleep 0.2
 "$BIN" replay "$REC" --to-can vcan0 --to-shm "${SETS[@]}" 2>"$W/replay1.log" || { cat "$W/replay1.log"; exit 1; }
 cat "$W/replay1.log"
 stop_run live1
-kill "$DUMP_PID"; wait "$DUMP_PID" 2>/dev/null || true
+kill "$DUMP_PID" "$RESULTS_PID"; wait "$DUMP_PID" "$RESULTS_PID" 2>/dev/null || true
 cp /tmp/vcan0.candump "$W/vcan0.candump"
+cp /tmp/results.candump "$W/results.candump"
 echo "candump logged $(wc -l <"$W/vcan0.candump") frames"
 
 echo "== 2. canplayer from the candump log, blocks by replay --to-shm"
