@@ -20,7 +20,7 @@ use frictiond::record::Record;
 use frictiond::recording::writer::{Metadata, Recorder};
 use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
-use frictiond::sinks::{console, jsonl::JsonlSink};
+use frictiond::sinks::{console, http, jsonl::JsonlSink};
 use frictiond::sources::can::{self, CanPort};
 use frictiond::sources::shm::ShmPublisher;
 use frictiond::sources::{csv, traces};
@@ -653,6 +653,8 @@ struct LiveConsole<F: FnMut()> {
     on_ready: F,
     /// systemd's watchdog, pinged from the core's loop.
     watchdog: Option<frictiond::systemd::Watchdog>,
+    /// The HTTP server's feed, when it runs.
+    http: Option<http::HttpFeed>,
 }
 
 impl<F: FnMut()> LiveConsole<F> {
@@ -665,6 +667,7 @@ impl<F: FnMut()> LiveConsole<F> {
             write_error: None,
             on_ready,
             watchdog: None,
+            http: None,
         }
     }
 
@@ -696,8 +699,17 @@ impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
         }
     }
 
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        if let Some(h) = &self.http {
+            h.status(status);
+        }
+    }
+
     fn result(&mut self, r: &CycleResult) {
         self.summary.add(r);
+        if let Some(h) = &self.http {
+            h.result(r);
+        }
         if let Some(s) = &mut self.jsonl {
             if self.write_error.is_none() {
                 if let Err(e) = s.write(r) {
@@ -746,6 +758,37 @@ fn kernel_port(what: &str, interface: String) -> Result<CanPort, Failure> {
         )));
     }
     Ok(CanPort::Kernel { interface })
+}
+
+/// Starts the HTTP server of `[http]` (unless it is off) and prints its address; the
+/// feed goes to the console, which hands it the results and the status.
+fn start_http<F: FnMut()>(
+    config: &Config,
+    sources: Vec<String>,
+    console: &mut LiveConsole<F>,
+) -> Result<Option<http::HttpServer>, Failure> {
+    let spec = &config.http;
+    if !spec.enabled {
+        eprintln!("http: off (http.enabled = false)");
+        return Ok(None);
+    }
+    if let Some(w) = spec.exposure_warning() {
+        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
+    }
+    let (server, feed) = match http::start(&http::HttpOptions::from_spec(spec, sources)) {
+        Ok(x) => x,
+        // The measurement and the recording matter more than the page: the run goes on.
+        Err(e @ http::HttpError::Bind { .. }) => {
+            eprintln!("warning: {e}; running without the HTTP server");
+            tracing::warn!("{e}; running without the HTTP server");
+            return Ok(None);
+        }
+        Err(e) => return Err(runtime(e)),
+    };
+    eprintln!("http: listening on {}", server.page_url());
+    console.http = Some(feed);
+    Ok(Some(server))
 }
 
 /// Prints the end-of-run report of a live run.
@@ -826,12 +869,25 @@ fn run_daemon(
         }
     });
     console.watchdog = Some(watchdog);
+    let mut sources = vec![format!("shm {}", config.raw.live.shm_service)];
+    sources.extend(
+        config
+            .raw
+            .live
+            .can_interfaces
+            .iter()
+            .map(|c| format!("can {c}")),
+    );
+    let server = start_http(config, sources, &mut console)?;
     tracing::info!(
         shm_service = %config.raw.live.shm_service,
         can = ?config.raw.live.can_interfaces,
         "frictiond run: starting"
     );
     let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
+    if let Some(s) = server {
+        s.stop();
+    }
     let all = console.finish();
     let _ = systemd::Notifier::from_env().map(|n| n.stopping());
     let summary = summary.map_err(runtime)?;
@@ -912,10 +968,14 @@ fn demo_fast(
         record,
     };
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
+    let server = start_http(config, vec!["simulator in process".into()], &mut console)?;
     let summary = live::run_simulated(config, &options, &shutdown, |r| {
         frictiond::daemon::Observer::result(&mut console, r)
     })
     .map_err(runtime)?;
+    if let Some(s) = server {
+        s.stop();
+    }
     let all = console.finish()?;
     let _ = io::stdout().flush();
     eprint!("\nfrictiond demo summary: {}", all.render());
@@ -1011,8 +1071,16 @@ fn demo(
             r
         }));
     });
+    let sources = vec![
+        format!("shm {}", shm.service),
+        format!("can {}", inputs.can[0].interface()),
+    ];
+    let server = start_http(config, sources, &mut console)?;
     let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
     shutdown.trigger();
+    if let Some(s) = server {
+        s.stop();
+    }
     let all = console.finish();
     let rig = rig_thread.take().map(|h| h.join());
     let _ = std::fs::remove_dir_all(&shm_root);

@@ -288,6 +288,7 @@ pub struct Config {
     pub cycle: CycleSpec,
     pub limits: Limits,
     pub sim: crate::sim::SimParams,
+    pub http: HttpSpec,
     /// The texts of the `can.dbc_files`, one per entry and in its order. Empty when the
     /// config was compiled without them ([`Config::from_toml_str`]).
     pub dbc: Vec<DbcSource>,
@@ -295,6 +296,62 @@ pub struct Config {
     /// frames through it. `None` when no DBC file is named or the texts were not supplied,
     /// and the core then only counts CAN frames (`can.undecoded`).
     pub signal_map: Option<Arc<SignalMap>>,
+}
+
+/// The validated `[http]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HttpSpec {
+    pub enabled: bool,
+    pub listen: std::net::SocketAddr,
+    pub max_updates_hz: f64,
+}
+
+impl HttpSpec {
+    /// Whether only this machine can reach the server.
+    pub fn is_loopback(&self) -> bool {
+        self.listen.ip().is_loopback()
+    }
+
+    /// A warning for a listen address other machines can reach, if it is one.
+    pub fn exposure_warning(&self) -> Option<String> {
+        (self.enabled && !self.is_loopback()).then(|| {
+            format!(
+                "http.listen = \"{}\" is not a loopback address: the read-only endpoints are open to the network, without a token",
+                self.listen
+            )
+        })
+    }
+}
+
+/// Checks the `[http]` table; a bad address is a problem and the default stands in for it.
+fn compile_http(h: &raw::RawHttp, p: &mut Problems) -> HttpSpec {
+    let listen = match h.listen.parse::<std::net::SocketAddr>() {
+        Ok(a) => a,
+        Err(_) => {
+            p.push(
+                "http.listen",
+                format!(
+                    "= {:?}: not a socket address; write IP:PORT, e.g. \"127.0.0.1:8080\" (port 0 picks a free one)",
+                    h.listen
+                ),
+            );
+            std::net::SocketAddr::from(([127, 0, 0, 1], 8080))
+        }
+    };
+    if !(h.max_updates_hz.is_finite() && h.max_updates_hz > 0.0 && h.max_updates_hz <= 1000.0) {
+        p.push(
+            "http.max_updates_hz",
+            format!(
+                "= {}: must be a rate above 0 and at most 1000 updates a second",
+                h.max_updates_hz
+            ),
+        );
+    }
+    HttpSpec {
+        enabled: h.enabled,
+        listen,
+        max_updates_hz: h.max_updates_hz,
+    }
 }
 
 struct Problems(Vec<ConfigProblem>);
@@ -1048,6 +1105,7 @@ impl Config {
         for problem in crate::sim::validate(&raw.sim) {
             p.push(format!("sim.{}", problem.key), problem.message);
         }
+        let http = compile_http(&raw.http, &mut p);
 
         let geometry = match geometry {
             Ok(g) if p.0.is_empty() => g,
@@ -1085,6 +1143,7 @@ impl Config {
                 speed_min_rpm: l.speed_min_rpm,
             },
             sim: raw.sim.clone(),
+            http,
             raw,
             dbc: dbc_sources,
             signal_map: None,

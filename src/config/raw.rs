@@ -34,6 +34,45 @@ pub struct RawConfig {
     pub can: RawCan,
     #[serde(default)]
     pub live: RawLive,
+    #[serde(default)]
+    pub http: RawHttp,
+}
+
+/// The HTTP server of `frictiond run` and `frictiond demo`: the operator page, the JSON API,
+/// the result stream and the Prometheus metrics.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHttp {
+    /// Whether the daemon serves HTTP at all.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// The socket address to listen on (`IP:PORT`; port 0 picks a free port). The read-only
+    /// endpoints need no token, so anything but a loopback address shows them to the network.
+    #[serde(default = "default_http_listen")]
+    pub listen: String,
+    /// Most results a second sent to each WebSocket client; the others are skipped.
+    #[serde(default = "default_max_updates_hz")]
+    pub max_updates_hz: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_http_listen() -> String {
+    "127.0.0.1:8080".into()
+}
+fn default_max_updates_hz() -> f64 {
+    10.0
+}
+
+impl Default for RawHttp {
+    fn default() -> Self {
+        RawHttp {
+            enabled: true,
+            listen: default_http_listen(),
+            max_updates_hz: default_max_updates_hz(),
+        }
+    }
 }
 
 /// The live daemon's transports and threads (`frictiond run`, `frictiond sim`, `demo`).

@@ -57,6 +57,8 @@ const CORE_POLL: Duration = Duration::from_millis(50);
 const DRAIN_LIMIT: Duration = Duration::from_millis(500);
 /// How long the start waits for the CAN sources to open their receivers.
 const OPEN_LIMIT: Duration = Duration::from_secs(2);
+/// How often the core thread hands [`LiveStatus`] to [`Observer::status`].
+const STATUS_EVERY: Duration = Duration::from_millis(100);
 /// Notices kept for the summary (all are logged).
 const MAX_NOTICES: usize = 100;
 
@@ -132,6 +134,40 @@ pub trait Observer {
     fn result(&mut self, _result: &CycleResult) {}
     /// Called at least every 50 ms, also while no records come (systemd watchdog).
     fn tick(&mut self, _now: Instant) {}
+    /// The run's counters so far, at most every 100 ms (for the HTTP status and metrics).
+    fn status(&mut self, _status: &LiveStatus) {}
+}
+
+/// The counters of a running daemon, as the core thread sees them now. Each count is read
+/// on its own (relaxed), so the set is not one atomic snapshot.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct LiveStatus {
+    pub cycles: u64,
+    pub records: u64,
+    /// Records the sources could not queue because the core's queue was full.
+    pub dropped: u64,
+    pub counters: Counters,
+    /// The shared-memory subscriber's counts, as of its last update (every 100 ms).
+    pub shm: Option<ShmCounters>,
+    pub can: Vec<CanStatus>,
+    pub logger: Option<LoggerStatus>,
+    /// The folder the run records into, if it records.
+    pub record_dir: Option<PathBuf>,
+}
+
+/// One CAN source's counts, by interface.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CanStatus {
+    pub interface: String,
+    pub counters: crate::sources::can::CanCountsSnapshot,
+}
+
+/// The MCAP logger's counts so far.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct LoggerStatus {
+    pub written: u64,
+    pub overflow: u64,
+    pub not_logged: u64,
 }
 
 /// Counts of one CAN source, by interface.
@@ -194,8 +230,14 @@ pub fn run(
     let (tx, rx) = bounded::<Arrival>(options.queue_records.max(1));
     let dropped = Arc::new(AtomicU64::new(0));
 
+    let shm_live = Arc::new(std::sync::Mutex::new(ShmCounters::default()));
     let shm_thread = match &inputs.shm {
-        Some(input) => Some(spawn_shm(input.subscribe()?, tx.clone(), shutdown.clone())?),
+        Some(input) => Some(spawn_shm(
+            input.subscribe()?,
+            tx.clone(),
+            shutdown.clone(),
+            shm_live.clone(),
+        )?),
         None => None,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -237,6 +279,7 @@ pub fn run(
     let mut cycles = 0u64;
     let mut stopping_since: Option<Instant> = None;
     let mut notices = Vec::new();
+    let mut last_status: Option<Instant> = None;
     loop {
         match rx.recv_timeout(CORE_POLL) {
             Ok((record, arrived)) => {
@@ -268,6 +311,28 @@ pub fn run(
         }
         let now = Instant::now();
         observer.tick(now);
+        if last_status.is_none_or(|t| now - t >= STATUS_EVERY) {
+            last_status = Some(now);
+            observer.status(&LiveStatus {
+                cycles,
+                records: sequencer.next_seq(),
+                dropped: dropped.load(Ordering::Relaxed),
+                counters: core.counters(),
+                shm: inputs
+                    .shm
+                    .as_ref()
+                    .map(|_| *shm_live.lock().unwrap_or_else(|e| e.into_inner())),
+                can: can
+                    .iter()
+                    .map(|c| CanStatus {
+                        interface: c.interface.clone(),
+                        counters: c.counters.snapshot(),
+                    })
+                    .collect(),
+                logger: logger.as_ref().map(Logger::status),
+                record_dir: options.record.as_ref().map(|r| r.dir.clone()),
+            });
+        }
         if shutdown.is_triggered() {
             let since = *stopping_since.get_or_insert(now);
             if now - since > DRAIN_LIMIT {
@@ -369,13 +434,19 @@ fn spawn_shm(
     mut subscriber: ShmSubscriber,
     tx: Sender<Arrival>,
     shutdown: Shutdown,
+    live: Arc<std::sync::Mutex<ShmCounters>>,
 ) -> Result<std::thread::JoinHandle<ShmCounters>, DaemonError> {
     std::thread::Builder::new()
         .name("frictiond-shm".into())
         .spawn(move || {
             let mut records = Vec::new();
             let mut last_watch = Instant::now() - PUBLISHER_WATCH;
+            let mut last_share = Instant::now() - STATUS_EVERY;
             while !shutdown.is_triggered() {
+                if last_share.elapsed() >= STATUS_EVERY {
+                    last_share = Instant::now();
+                    *live.lock().unwrap_or_else(|e| e.into_inner()) = subscriber.counters();
+                }
                 if last_watch.elapsed() >= PUBLISHER_WATCH {
                     last_watch = Instant::now();
                     if let Some(change) = subscriber.watch_publishers() {

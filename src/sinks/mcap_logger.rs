@@ -133,6 +133,15 @@ impl Logger {
         self.shared.overflow.load(Ordering::Relaxed)
     }
 
+    /// The counts so far (for the live status).
+    pub fn status(&self) -> crate::daemon::LoggerStatus {
+        crate::daemon::LoggerStatus {
+            written: self.shared.written.load(Ordering::Relaxed),
+            overflow: self.shared.overflow.load(Ordering::Relaxed),
+            not_logged: self.shared.not_logged.load(Ordering::Relaxed),
+        }
+    }
+
     /// Ends the recording: drains the queue, finishes the files and reports.
     pub fn finish(mut self) -> LoggerReport {
         self.tx = None;

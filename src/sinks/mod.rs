@@ -1,5 +1,6 @@
 //! Sinks: where results go.
 
 pub mod console;
+pub mod http;
 pub mod jsonl;
 pub mod mcap_logger;

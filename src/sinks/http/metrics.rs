@@ -1,0 +1,242 @@
+//! `/metrics` in the Prometheus text format (version 0.0.4). Units are in the names; a value
+//! whose input is missing (a `null` in the result) is left out rather than written as 0.
+
+use std::fmt::Write;
+
+use super::StreamCounts;
+use crate::daemon::LiveStatus;
+use crate::result::CycleResult;
+
+/// What the metrics are made of.
+pub(super) struct Inputs<'a> {
+    pub uptime_s: f64,
+    pub latest: Option<&'a CycleResult>,
+    pub run: Option<&'a LiveStatus>,
+    pub stream: StreamCounts,
+}
+
+/// One metric family being written.
+struct Out(String);
+
+impl Out {
+    fn family(&mut self, name: &str, kind: &str, help: &str) {
+        let _ = writeln!(self.0, "# HELP {name} {help}");
+        let _ = writeln!(self.0, "# TYPE {name} {kind}");
+    }
+
+    fn sample(&mut self, name: &str, labels: &str, value: f64) {
+        if labels.is_empty() {
+            let _ = writeln!(self.0, "{name} {value}");
+        } else {
+            let _ = writeln!(self.0, "{name}{{{labels}}} {value}");
+        }
+    }
+
+    fn one(&mut self, name: &str, kind: &str, help: &str, value: Option<f64>) {
+        self.family(name, kind, help);
+        if let Some(v) = value.filter(|v| v.is_finite()) {
+            self.sample(name, "", v);
+        }
+    }
+}
+
+/// Escapes a label value (backslash, quote and newline).
+fn label(value: &str) -> String {
+    value
+        .replace('\\', "\\\\")
+        .replace('"', "\\\"")
+        .replace('\n', "\\n")
+}
+
+pub(super) fn render(i: &Inputs) -> String {
+    let mut o = Out(String::with_capacity(4096));
+    let run = i.run;
+    let c = |f: fn(&LiveStatus) -> u64| run.map(|r| f(r) as f64);
+    o.one(
+        "frictiond_uptime_seconds",
+        "gauge",
+        "Seconds since the HTTP server started.",
+        Some(i.uptime_s),
+    );
+    o.one(
+        "frictiond_cycles_total",
+        "counter",
+        "Engine cycles whose result has left the core.",
+        c(|r| r.cycles),
+    );
+    o.one(
+        "frictiond_invalid_cycles_total",
+        "counter",
+        "Engine cycles flagged as not valid.",
+        c(|r| r.counters.invalid_cycles),
+    );
+    o.one(
+        "frictiond_records_total",
+        "counter",
+        "Raw records the core has taken in.",
+        c(|r| r.records),
+    );
+    o.one(
+        "frictiond_dropped_records_total",
+        "counter",
+        "Records the sources could not queue because the core's queue was full.",
+        c(|r| r.dropped),
+    );
+    let shm = run.and_then(|r| r.shm);
+    o.one(
+        "frictiond_shm_blocks_total",
+        "counter",
+        "Valid shared-memory blocks received.",
+        shm.map(|s| s.blocks as f64),
+    );
+    o.one(
+        "frictiond_shm_seq_gaps_total",
+        "counter",
+        "Times a shared-memory stream's sequence number jumped forward by more than one.",
+        shm.map(|s| s.seq_gaps as f64),
+    );
+    o.one(
+        "frictiond_shm_missed_blocks_total",
+        "counter",
+        "Shared-memory blocks missing in those gaps.",
+        shm.map(|s| s.missed_blocks as f64),
+    );
+    let can: &[crate::daemon::CanStatus] = run.map(|r| r.can.as_slice()).unwrap_or(&[]);
+    type CanField = fn(&crate::sources::can::CanCountsSnapshot) -> u64;
+    let can_families: [(&str, &str, CanField); 4] = [
+        (
+            "frictiond_can_frames_total",
+            "CAN frames received, by interface.",
+            |n| n.frames,
+        ),
+        (
+            "frictiond_can_error_frames_total",
+            "CAN error frames received, by interface.",
+            |n| n.error_frames,
+        ),
+        (
+            "frictiond_can_bus_off_total",
+            "Times the CAN controller went bus-off, by interface.",
+            |n| n.bus_off,
+        ),
+        (
+            "frictiond_can_rx_overflow_total",
+            "CAN frames the kernel dropped, by interface.",
+            |n| n.rx_overflow,
+        ),
+    ];
+    for (name, help, field) in can_families {
+        o.family(name, "counter", help);
+        for s in can {
+            let labels = format!("interface=\"{}\"", label(&s.interface));
+            o.sample(name, &labels, field(&s.counters) as f64);
+        }
+    }
+    let logger = run.and_then(|r| r.logger);
+    o.one(
+        "frictiond_logger_written_total",
+        "counter",
+        "Messages the MCAP logger has written.",
+        logger.map(|l| l.written as f64),
+    );
+    o.one(
+        "frictiond_logger_overflow_total",
+        "counter",
+        "Items the MCAP logger dropped because its queue was full.",
+        logger.map(|l| l.overflow as f64),
+    );
+    o.one(
+        "frictiond_logger_not_logged_total",
+        "counter",
+        "Items not written because the recording had failed.",
+        logger.map(|l| l.not_logged as f64),
+    );
+    let s = &i.stream;
+    o.one(
+        "frictiond_results_published_total",
+        "counter",
+        "Results handed to the HTTP server.",
+        Some(s.published as f64),
+    );
+    o.one(
+        "frictiond_stream_clients",
+        "gauge",
+        "WebSocket stream clients connected now.",
+        Some(s.clients_connected as f64),
+    );
+    o.one(
+        "frictiond_stream_updates_skipped_total",
+        "counter",
+        "Results a stream client did not get because a newer one came first.",
+        Some(s.updates_skipped as f64),
+    );
+    o.one(
+        "frictiond_stream_clients_dropped_total",
+        "counter",
+        "Stream clients dropped because a send took longer than the send timeout.",
+        Some(s.clients_dropped_slow as f64),
+    );
+    let l = i.latest;
+    let stats = l.and_then(|r| r.stats.as_ref());
+    o.one(
+        "frictiond_latest_cycle",
+        "gauge",
+        "Number of the latest cycle.",
+        l.map(|r| r.cycle as f64),
+    );
+    o.one(
+        "frictiond_latest_valid",
+        "gauge",
+        "1 when the latest cycle is valid, else 0.",
+        l.map(|r| if r.valid { 1.0 } else { 0.0 }),
+    );
+    o.one(
+        "frictiond_latest_speed_rpm",
+        "gauge",
+        "Mean speed over the latest cycle (rpm).",
+        l.and_then(|r| r.speed_rpm),
+    );
+    o.one(
+        "frictiond_latest_fmep_bar",
+        "gauge",
+        "FMEP of the latest cycle (bar).",
+        l.and_then(|r| r.fmep_bar),
+    );
+    o.one(
+        "frictiond_latest_imep_net_bar",
+        "gauge",
+        "Net IMEP of the latest cycle (bar).",
+        l.and_then(|r| r.imep_net_bar),
+    );
+    o.one(
+        "frictiond_latest_bmep_bar",
+        "gauge",
+        "BMEP of the latest cycle (bar).",
+        l.and_then(|r| r.bmep_bar),
+    );
+    o.one(
+        "frictiond_latest_friction_torque_newton_metres",
+        "gauge",
+        "Friction torque of the latest cycle (N m).",
+        l.and_then(|r| r.friction_torque_nm),
+    );
+    o.one(
+        "frictiond_fmep_mean_bar",
+        "gauge",
+        "Rolling mean FMEP over the valid cycles of the window (bar).",
+        stats.map(|s| s.fmep_mean_bar),
+    );
+    o.one(
+        "frictiond_fmep_ci95_bar",
+        "gauge",
+        "Half-width of the 95 % confidence interval of the rolling mean FMEP (bar).",
+        stats.map(|s| s.fmep_ci95_bar),
+    );
+    o.one(
+        "frictiond_friction_torque_mean_newton_metres",
+        "gauge",
+        "Rolling mean friction torque (N m).",
+        stats.map(|s| s.friction_torque_mean_nm),
+    );
+    o.0
+}

@@ -1,0 +1,396 @@
+//! The HTTP server of the daemon: the operator page, the JSON API, the result stream over
+//! WebSocket and the Prometheus metrics.
+//!
+//! ```text
+//!  core thread ── HttpFeed::result ──► watch channel (latest result) ──► WebSocket tasks
+//!              └─ HttpFeed::status ──► Mutex<LiveStatus> (every 100 ms)  ──► /api/v1/status
+//! ```
+//!
+//! The server runs on its own small tokio runtime (`frictiond-http`, one worker), so neither
+//! the core thread nor the CAN tasks wait for it. The core thread's hand-off never waits for
+//! a client: a result replaces the latest one in a `watch` channel (a short lock, held by no
+//! reader across a send), and the status is copied under a mutex that readers hold only to
+//! clone it. Each WebSocket client sends the newest result at most `max_updates_hz` times a
+//! second and skips the ones in between (counted); a client whose socket takes longer than
+//! the send timeout is dropped (counted), one that went away ends its task (counted).
+
+mod metrics;
+
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::http::{header, StatusCode};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::get;
+use axum::{Json, Router};
+use thiserror::Error;
+use tokio::sync::{oneshot, watch};
+
+use crate::config::HttpSpec;
+use crate::daemon::LiveStatus;
+use crate::result::CycleResult;
+
+/// The placeholder operator page, embedded in the binary.
+const INDEX_HTML: &str = include_str!("index.html");
+/// How long a send to one WebSocket client may take before the client is dropped.
+pub const DEFAULT_SEND_TIMEOUT: Duration = Duration::from_secs(2);
+
+#[derive(Debug, Error)]
+pub enum HttpError {
+    #[error("http.listen = \"{addr}\": cannot listen: {source}")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("cannot start the HTTP runtime: {0}")]
+    Runtime(std::io::Error),
+}
+
+/// How the server runs.
+#[derive(Debug, Clone)]
+pub struct HttpOptions {
+    pub listen: SocketAddr,
+    /// Most results a second each WebSocket client gets.
+    pub max_updates_hz: f64,
+    /// How long one send to a WebSocket client may take before it is dropped.
+    pub send_timeout: Duration,
+    /// The run's sources in words (`shm frictiond/blocks`, `can vcan0`), for the status.
+    pub sources: Vec<String>,
+}
+
+impl HttpOptions {
+    /// The `[http]` settings of a config.
+    pub fn from_spec(spec: &HttpSpec, sources: Vec<String>) -> HttpOptions {
+        HttpOptions {
+            listen: spec.listen,
+            max_updates_hz: spec.max_updates_hz,
+            send_timeout: DEFAULT_SEND_TIMEOUT,
+            sources,
+        }
+    }
+}
+
+/// The counts of the result stream.
+#[derive(Debug, Default)]
+struct StreamCounters {
+    /// Results the core thread handed over.
+    published: AtomicU64,
+    connected: AtomicU64,
+    accepted: AtomicU64,
+    sent: AtomicU64,
+    /// Results a client did not get because a newer one came before its next send.
+    skipped: AtomicU64,
+    /// Clients dropped because a send took longer than the send timeout.
+    dropped_slow: AtomicU64,
+    /// Clients that closed or whose connection broke.
+    closed: AtomicU64,
+}
+
+/// The counts of the result stream at one moment (each read relaxed).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct StreamCounts {
+    pub published: u64,
+    pub clients_connected: u64,
+    pub clients_accepted: u64,
+    pub updates_sent: u64,
+    pub updates_skipped: u64,
+    pub clients_dropped_slow: u64,
+    pub clients_closed: u64,
+}
+
+impl StreamCounters {
+    fn snapshot(&self) -> StreamCounts {
+        let r = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        StreamCounts {
+            published: r(&self.published),
+            clients_connected: r(&self.connected),
+            clients_accepted: r(&self.accepted),
+            updates_sent: r(&self.sent),
+            updates_skipped: r(&self.skipped),
+            clients_dropped_slow: r(&self.dropped_slow),
+            clients_closed: r(&self.closed),
+        }
+    }
+}
+
+/// The latest result with its place in the order of hand-overs (1 for the first).
+type Latest = Option<(u64, Arc<CycleResult>)>;
+
+/// What the handlers share.
+struct Shared {
+    started: Instant,
+    sources: Vec<String>,
+    status: Mutex<Option<LiveStatus>>,
+    stream: StreamCounters,
+    period: Duration,
+    send_timeout: Duration,
+}
+
+#[derive(Clone)]
+struct AppState {
+    shared: Arc<Shared>,
+    latest: watch::Receiver<Latest>,
+}
+
+/// The core thread's end: hands results and the status to the server without waiting.
+pub struct HttpFeed {
+    tx: watch::Sender<Latest>,
+    shared: Arc<Shared>,
+}
+
+impl HttpFeed {
+    /// Makes `result` the latest one. Never waits for a client.
+    pub fn result(&self, result: &CycleResult) {
+        let n = self.shared.stream.published.fetch_add(1, Ordering::Relaxed) + 1;
+        self.tx.send_replace(Some((n, Arc::new(result.clone()))));
+    }
+
+    /// Makes `status` the one `/api/v1/status` and `/metrics` show.
+    pub fn status(&self, status: &LiveStatus) {
+        *lock(&self.shared.status) = Some(status.clone());
+    }
+
+    /// The counts of the result stream now.
+    pub fn stream_counts(&self) -> StreamCounts {
+        self.shared.stream.snapshot()
+    }
+}
+
+/// A running server; [`HttpServer::stop`] (or dropping it) ends it.
+pub struct HttpServer {
+    addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    runtime: Option<tokio::runtime::Runtime>,
+}
+
+impl HttpServer {
+    /// The address the server listens on (with the port chosen for port 0).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The operator page's address.
+    pub fn page_url(&self) -> String {
+        format!("http://{}/", self.addr)
+    }
+
+    /// Stops accepting, ends the open connections and the runtime.
+    pub fn stop(mut self) {
+        self.shut_down();
+    }
+
+    fn shut_down(&mut self) {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_millis(200));
+        }
+    }
+}
+
+impl Drop for HttpServer {
+    fn drop(&mut self) {
+        self.shut_down();
+    }
+}
+
+/// Binds the listen address and starts the server on its own runtime.
+pub fn start(options: &HttpOptions) -> Result<(HttpServer, HttpFeed), HttpError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("frictiond-http")
+        .enable_all()
+        .build()
+        .map_err(HttpError::Runtime)?;
+    let bind = |source| HttpError::Bind {
+        addr: options.listen,
+        source,
+    };
+    let std_listener = std::net::TcpListener::bind(options.listen).map_err(bind)?;
+    std_listener.set_nonblocking(true).map_err(bind)?;
+    let addr = std_listener.local_addr().map_err(bind)?;
+    let listener = {
+        let _guard = runtime.enter();
+        tokio::net::TcpListener::from_std(std_listener).map_err(bind)?
+    };
+    let (tx, latest) = watch::channel(None);
+    let shared = Arc::new(Shared {
+        started: Instant::now(),
+        sources: options.sources.clone(),
+        status: Mutex::new(None),
+        stream: StreamCounters::default(),
+        period: Duration::from_secs_f64(1.0 / options.max_updates_hz.clamp(1e-3, 1e3)),
+        send_timeout: options.send_timeout,
+    });
+    let app = router(AppState {
+        shared: shared.clone(),
+        latest,
+    });
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    runtime.spawn(async move {
+        let serve = axum::serve(listener, app).with_graceful_shutdown(async {
+            let _ = stop_rx.await;
+        });
+        if let Err(e) = serve.await {
+            tracing::error!(error = %e, "HTTP server stopped");
+        }
+    });
+    Ok((
+        HttpServer {
+            addr,
+            stop: Some(stop_tx),
+            runtime: Some(runtime),
+        },
+        HttpFeed { tx, shared },
+    ))
+}
+
+fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/", get(index))
+        .route("/healthz", get(healthz))
+        .route("/api/v1/latest", get(latest))
+        .route("/api/v1/status", get(status))
+        .route("/api/v1/stream", get(stream))
+        .route("/metrics", get(metrics_text))
+        .with_state(state)
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+async fn index() -> Html<&'static str> {
+    Html(INDEX_HTML)
+}
+
+async fn healthz() -> &'static str {
+    "ok\n"
+}
+
+async fn latest(State(s): State<AppState>) -> Response {
+    let latest = s.latest.borrow().clone();
+    match latest {
+        Some((_, r)) => Json(&*r).into_response(),
+        None => (
+            StatusCode::SERVICE_UNAVAILABLE,
+            Json(serde_json::json!({ "error": "no cycle has finished yet" })),
+        )
+            .into_response(),
+    }
+}
+
+/// The body of `/api/v1/status`.
+#[derive(Debug, serde::Serialize)]
+struct StatusBody<'a> {
+    uptime_s: f64,
+    sources: &'a [String],
+    /// The latest cycle's number, if there is one.
+    latest_cycle: Option<u64>,
+    stream: StreamCounts,
+    /// The daemon's counters (`null` until the core thread's first status, and always in
+    /// `demo --fast`).
+    run: Option<LiveStatus>,
+}
+
+async fn status(State(s): State<AppState>) -> Response {
+    let latest_cycle = s.latest.borrow().as_ref().map(|(_, r)| r.cycle);
+    let run = lock(&s.shared.status).clone();
+    Json(StatusBody {
+        uptime_s: s.shared.started.elapsed().as_secs_f64(),
+        sources: &s.shared.sources,
+        latest_cycle,
+        stream: s.shared.stream.snapshot(),
+        run,
+    })
+    .into_response()
+}
+
+async fn metrics_text(State(s): State<AppState>) -> Response {
+    let latest = s.latest.borrow().as_ref().map(|(_, r)| r.clone());
+    let run = lock(&s.shared.status).clone();
+    let text = metrics::render(&metrics::Inputs {
+        uptime_s: s.shared.started.elapsed().as_secs_f64(),
+        latest: latest.as_deref(),
+        run: run.as_ref(),
+        stream: s.shared.stream.snapshot(),
+    });
+    (
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        text,
+    )
+        .into_response()
+}
+
+async fn stream(ws: WebSocketUpgrade, State(s): State<AppState>) -> Response {
+    ws.on_upgrade(move |socket| stream_to(socket, s))
+}
+
+/// Why a client's stream ended.
+enum End {
+    Closed,
+    Slow,
+    ServerStopping,
+}
+
+/// Sends the newest result to one client, at most once a period, until it goes away.
+async fn stream_to(mut socket: WebSocket, s: AppState) {
+    let counters = &s.shared.stream;
+    counters.accepted.fetch_add(1, Ordering::Relaxed);
+    counters.connected.fetch_add(1, Ordering::Relaxed);
+    let mut rx = s.latest.clone();
+    // A new client gets the latest result at once, if there is one.
+    rx.mark_changed();
+    let mut last_sent = None::<u64>;
+    let end = loop {
+        tokio::select! {
+            changed = rx.changed() => {
+                if changed.is_err() {
+                    break End::ServerStopping;
+                }
+                let Some((n, result)) = rx.borrow_and_update().clone() else {
+                    continue;
+                };
+                if let Some(prev) = last_sent {
+                    counters.skipped.fetch_add(n.saturating_sub(prev + 1), Ordering::Relaxed);
+                }
+                last_sent = Some(n);
+                let text = match serde_json::to_string(&*result) {
+                    Ok(t) => t,
+                    Err(e) => {
+                        tracing::error!(error = %e, "cannot serialize a result for the stream");
+                        continue;
+                    }
+                };
+                match tokio::time::timeout(s.shared.send_timeout, socket.send(Message::Text(text.into()))).await {
+                    Ok(Ok(())) => {
+                        counters.sent.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Ok(Err(_)) => break End::Closed,
+                    Err(_) => break End::Slow,
+                }
+                // The pace: the next result goes out a period later at the earliest, and
+                // the ones that come in between are skipped.
+                tokio::time::sleep(s.shared.period).await;
+            }
+            incoming = socket.recv() => match incoming {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break End::Closed,
+                Some(Ok(_)) => {}
+            },
+        }
+    };
+    match end {
+        End::Closed => counters.closed.fetch_add(1, Ordering::Relaxed),
+        End::Slow => counters.dropped_slow.fetch_add(1, Ordering::Relaxed),
+        End::ServerStopping => 0,
+    };
+    counters.connected.fetch_sub(1, Ordering::Relaxed);
+}
