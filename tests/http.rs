@@ -1,0 +1,418 @@
+//! The HTTP server: the JSON endpoints, the Prometheus metrics through a real parser, the
+//! WebSocket stream with a slow and a vanished client, the `[http]` config and `frictiond
+//! demo` serving live results. Everything listens on 127.0.0.1 with a port the kernel picks.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use frictiond::config::Config;
+use frictiond::daemon::{CanStatus, LiveStatus, LoggerStatus};
+use frictiond::result::{CycleResult, Flag, RollingStats};
+use frictiond::sinks::http::{self, HttpFeed, HttpOptions, HttpServer, StreamCounts};
+use futures_util::StreamExt;
+
+const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
+
+fn options(max_updates_hz: f64, send_timeout: Duration) -> HttpOptions {
+    HttpOptions {
+        listen: "127.0.0.1:0".parse().unwrap(),
+        max_updates_hz,
+        send_timeout,
+        sources: vec!["test".into()],
+    }
+}
+
+fn result(cycle: u64, temperatures: usize) -> CycleResult {
+    let temperatures_c: BTreeMap<String, f64> = (0..temperatures)
+        .map(|i| (format!("thermocouple_{i:05}"), 80.0 + i as f64 * 1e-3))
+        .collect();
+    CycleResult {
+        cycle,
+        t_end_ns: 1_000_000_000 + cycle as i64 * 60_000_000,
+        speed_rpm: Some(2000.5),
+        speed_min_rpm: Some(1990.25),
+        speed_max_rpm: Some(2010.125),
+        valid: cycle % 7 != 3,
+        flags: if cycle % 7 == 3 {
+            vec![Flag::SensorDropout]
+        } else {
+            vec![]
+        },
+        imep_net_bar: Some(-1.1875 + cycle as f64 * 1e-6),
+        imep_gross_bar: Some(-1.125),
+        pmep_bar: Some(-0.0625),
+        bmep_bar: Some(-2.734_745_871_517_671),
+        fmep_bar: Some(1.548_307_842_971_23),
+        torque_nm: Some(-43.5),
+        friction_torque_nm: Some(24.620_262_334_222_726),
+        friction_power_kw: Some(5.15625),
+        pmax_bar: Some(31.5),
+        tdc_sensitivity_bar_per_deg: None,
+        cylinders: vec![],
+        temperatures_c,
+        stats: Some(RollingStats {
+            cycles: 50,
+            fmep_mean_bar: 1.5366,
+            fmep_std_bar: 0.04,
+            fmep_cov_pct: 2.6,
+            fmep_ci95_bar: 0.0112,
+            friction_torque_mean_nm: 24.4,
+            friction_torque_std_nm: 0.6,
+            friction_torque_ci95_nm: 0.18,
+            imep_net_mean_bar: -1.1885,
+            bmep_mean_bar: -2.7255,
+            fmep_uncertainty_bar: 0.05,
+            friction_torque_uncertainty_nm: 0.8,
+        }),
+    }
+}
+
+/// A GET over HTTP/1.0 (the whole body, no chunks): the status code and the body.
+fn get(addr: SocketAddr, path: &str) -> (u16, String) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(s, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut response = String::new();
+    s.read_to_string(&mut response).unwrap();
+    let (head, body) = response.split_once("\r\n\r\n").unwrap();
+    let code = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+    (code, body.to_string())
+}
+
+fn start(options: &HttpOptions) -> (HttpServer, HttpFeed) {
+    http::start(options).unwrap()
+}
+
+/// Waits until `done` holds, checking every 10 ms; panics with `what` after 20 s.
+fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
+    for _ in 0..2000 {
+        if done() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("gave up waiting: {what}");
+}
+
+#[test]
+fn json_endpoints_health_and_metrics() {
+    let (server, feed) = start(&options(10.0, http::DEFAULT_SEND_TIMEOUT));
+    let addr = server.local_addr();
+    assert!(addr.ip().is_loopback() && addr.port() != 0);
+
+    assert_eq!(get(addr, "/healthz").0, 200);
+    let (code, page) = get(addr, "/");
+    assert_eq!(code, 200);
+    assert!(page.contains("/api/v1/latest"));
+    assert_eq!(
+        get(addr, "/api/v1/latest").0,
+        503,
+        "before the first result"
+    );
+
+    let first = result(41, 3);
+    let last = result(42, 3);
+    feed.result(&first);
+    feed.result(&last);
+    let (code, body) = get(addr, "/api/v1/latest");
+    assert_eq!(code, 200);
+    let served: CycleResult = serde_json::from_str(&body).unwrap();
+    assert_eq!(served, last, "the latest result, bit for bit");
+
+    let mut counters = frictiond::core::Counters {
+        cycles: 42,
+        invalid_cycles: 6,
+        ..Default::default()
+    };
+    counters.records = 9000;
+    let can_counts = frictiond::sources::can::CanSourceCounters::default().snapshot();
+    let status = LiveStatus {
+        cycles: 43,
+        records: 9001,
+        dropped: 5,
+        counters,
+        shm: Some(Default::default()),
+        can: vec![CanStatus {
+            interface: "vcan0".into(),
+            counters: can_counts,
+        }],
+        logger: Some(LoggerStatus {
+            written: 100,
+            overflow: 2,
+            not_logged: 0,
+        }),
+        record_dir: Some("recordings".into()),
+    };
+    feed.status(&status);
+
+    let (code, body) = get(addr, "/api/v1/status");
+    assert_eq!(code, 200);
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(v["latest_cycle"], 42);
+    assert_eq!(v["sources"][0], "test");
+    assert_eq!(v["run"]["cycles"], 43);
+    assert_eq!(v["run"]["dropped"], 5);
+    assert_eq!(v["run"]["logger"]["overflow"], 2);
+    assert_eq!(v["stream"]["published"], 2);
+
+    let (code, text) = get(addr, "/metrics");
+    assert_eq!(code, 200);
+    let scrape = prometheus_parse::Scrape::parse(text.lines().map(|l| Ok(l.to_string()))).unwrap();
+    let value = |name: &str| -> f64 {
+        let s = scrape
+            .samples
+            .iter()
+            .find(|s| s.metric == name)
+            .unwrap_or_else(|| panic!("no sample {name}"));
+        match s.value {
+            prometheus_parse::Value::Counter(v)
+            | prometheus_parse::Value::Gauge(v)
+            | prometheus_parse::Value::Untyped(v) => v,
+            _ => panic!("{name}: not a plain value"),
+        }
+    };
+    assert_eq!(value("frictiond_cycles_total"), 43.0);
+    assert_eq!(value("frictiond_invalid_cycles_total"), 6.0);
+    assert_eq!(value("frictiond_dropped_records_total"), 5.0);
+    assert_eq!(value("frictiond_logger_overflow_total"), 2.0);
+    assert_eq!(value("frictiond_shm_seq_gaps_total"), 0.0);
+    assert_eq!(value("frictiond_latest_fmep_bar"), last.fmep_bar.unwrap());
+    assert_eq!(
+        value("frictiond_latest_imep_net_bar"),
+        last.imep_net_bar.unwrap()
+    );
+    assert_eq!(value("frictiond_latest_bmep_bar"), last.bmep_bar.unwrap());
+    assert_eq!(
+        value("frictiond_latest_friction_torque_newton_metres"),
+        last.friction_torque_nm.unwrap()
+    );
+    assert_eq!(value("frictiond_fmep_ci95_bar"), 0.0112);
+    let can = scrape
+        .samples
+        .iter()
+        .find(|s| s.metric == "frictiond_can_frames_total")
+        .unwrap();
+    assert_eq!(can.labels.get("interface"), Some("vcan0"));
+    let types: Vec<_> = scrape.docs.keys().collect();
+    assert!(types.len() > 20, "every family has its help: {types:?}");
+    server.stop();
+}
+
+/// A stream client that reads every message: how many, and the last cycle it saw.
+#[derive(Default)]
+struct Reader {
+    messages: AtomicU64,
+    last_cycle: AtomicU64,
+    out_of_order: AtomicU64,
+}
+
+#[test]
+fn stream_keeps_pace_with_a_slow_and_a_vanished_client() {
+    // Large results fill the slow client's socket buffers after some hundred sends.
+    let (server, feed) = start(&options(1000.0, Duration::from_millis(200)));
+    let url = format!("ws://{}/api/v1/stream", server.local_addr());
+    let client_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+
+    let reader = Arc::new(Reader::default());
+    let (good, _) = client_rt
+        .block_on(tokio_tungstenite::connect_async(&url))
+        .unwrap();
+    let r = reader.clone();
+    client_rt.spawn(async move {
+        let mut good = good;
+        while let Some(Ok(m)) = good.next().await {
+            if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+                let v: CycleResult = serde_json::from_str(&t).unwrap();
+                if v.cycle < r.last_cycle.load(Ordering::Relaxed) {
+                    r.out_of_order.fetch_add(1, Ordering::Relaxed);
+                }
+                r.last_cycle.store(v.cycle, Ordering::Relaxed);
+                r.messages.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    });
+    // The slow client is connected and never reads; the vanished one goes away at once.
+    let (slow, _) = client_rt
+        .block_on(tokio_tungstenite::connect_async(&url))
+        .unwrap();
+    let (vanished, _) = client_rt
+        .block_on(tokio_tungstenite::connect_async(&url))
+        .unwrap();
+    drop(vanished);
+    wait_for("three clients accepted", || {
+        feed.stream_counts().clients_accepted == 3
+    });
+
+    let mut pushed = 0u64;
+    let counts = |f: &HttpFeed| -> StreamCounts { f.stream_counts() };
+    while counts(&feed).clients_dropped_slow == 0 && pushed < 20_000 {
+        feed.result(&result(pushed, 4000));
+        pushed += 1;
+        // The core's pace, roughly: every push returns at once whatever the clients do.
+        assert_eq!(counts(&feed).published, pushed, "the hand-off never waits");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let last = pushed - 1;
+    // One more after the drop: the good client still gets the newest result.
+    feed.result(&result(pushed, 4000));
+    wait_for("the good client got the last result", || {
+        reader.last_cycle.load(Ordering::Relaxed) == pushed
+    });
+    wait_for("the vanished client counted as closed", || {
+        counts(&feed).clients_closed >= 1
+    });
+    let c = counts(&feed);
+    assert_eq!(c.published, pushed + 1);
+    assert_eq!(
+        c.clients_dropped_slow, 1,
+        "the slow client is dropped: {c:?}"
+    );
+    assert_eq!(
+        c.clients_connected, 1,
+        "only the good client is left: {c:?}"
+    );
+    assert!(c.updates_sent >= reader.messages.load(Ordering::Relaxed));
+    assert_eq!(reader.out_of_order.load(Ordering::Relaxed), 0);
+    assert!(last > 0);
+
+    // The status shows the stream's counts too.
+    let (_, body) = get(server.local_addr(), "/api/v1/status");
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(v["stream"]["clients_dropped_slow"], 1);
+    drop(slow);
+    server.stop();
+    client_rt.shutdown_timeout(Duration::from_millis(200));
+}
+
+#[test]
+fn stream_paces_a_client_to_max_updates_hz() {
+    // At 1 update a second and 200 results pushed in a burst, the client gets the first
+    // and skips nearly all the others: the skipped ones are counted.
+    let (server, feed) = start(&options(1.0, http::DEFAULT_SEND_TIMEOUT));
+    let url = format!("ws://{}/api/v1/stream", server.local_addr());
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let (mut client, _) = rt.block_on(tokio_tungstenite::connect_async(&url)).unwrap();
+    wait_for("the client accepted", || {
+        feed.stream_counts().clients_accepted == 1
+    });
+    for cycle in 0..200 {
+        feed.result(&result(cycle, 0));
+    }
+    let first = rt.block_on(client.next()).unwrap().unwrap();
+    let first: CycleResult = serde_json::from_str(first.to_text().unwrap()).unwrap();
+    // The client now waits out its period; a second burst comes meanwhile.
+    for cycle in 200..400 {
+        feed.result(&result(cycle, 0));
+    }
+    let second = rt.block_on(client.next()).unwrap().unwrap();
+    let second: CycleResult = serde_json::from_str(second.to_text().unwrap()).unwrap();
+    assert!(second.cycle >= 200, "the second burst: {}", second.cycle);
+    wait_for("the second send counted", || {
+        feed.stream_counts().updates_sent == 2
+    });
+    let c = feed.stream_counts();
+    assert_eq!(c.updates_skipped, second.cycle - first.cycle - 1);
+    drop(client);
+    server.stop();
+}
+
+#[test]
+fn http_config_defaults_and_problems() {
+    let load = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Config::from_toml_str(DEMO_CONFIG, Path::new("demo.toml"), &sets)
+    };
+    let c = load(&[]).unwrap();
+    assert!(c.http.enabled);
+    assert_eq!(
+        c.http.listen,
+        "127.0.0.1:8080".parse::<SocketAddr>().unwrap()
+    );
+    assert_eq!(c.http.max_updates_hz, 10.0);
+    assert!(c.http.is_loopback() && c.http.exposure_warning().is_none());
+
+    let open = load(&["http.listen=0.0.0.0:8080"]).unwrap();
+    let warning = open.http.exposure_warning().unwrap();
+    assert!(warning.contains("not a loopback address"), "{warning}");
+    assert!(load(&["http.listen=[::1]:0"]).unwrap().http.is_loopback());
+
+    let bad = load(&["http.listen=localhost"]).unwrap_err().to_string();
+    assert!(
+        bad.contains("http.listen") && bad.contains("not a socket address"),
+        "{bad}"
+    );
+    let bad = load(&["http.max_updates_hz=0"]).unwrap_err().to_string();
+    assert!(bad.contains("http.max_updates_hz"), "{bad}");
+    let bad = load(&["http.port=1"]).unwrap_err().to_string();
+    assert!(bad.contains("port"), "{bad}");
+}
+
+#[test]
+fn demo_serves_live_results() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args([
+            "demo",
+            "--duration-s",
+            "3",
+            "--no-record",
+            "--set",
+            "http.listen=127.0.0.1:0",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let lines = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(url) = line.strip_prefix("http: listening on ") {
+                let _ = tx.send(url.to_string());
+            }
+            all.push(line);
+        }
+        all
+    });
+    let url = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("demo prints its address");
+    let addr: SocketAddr = url
+        .strip_prefix("http://")
+        .and_then(|u| u.strip_suffix('/'))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(addr.ip().is_loopback());
+    let mut latest = None;
+    // The first cycles come before the rolling window has any; wait for one that has.
+    wait_for("a result with statistics on /api/v1/latest", || {
+        let (code, body) = get(addr, "/api/v1/latest");
+        if code == 200 {
+            latest = Some(serde_json::from_str::<CycleResult>(&body).unwrap());
+        }
+        latest.as_ref().is_some_and(|l| l.stats.is_some())
+    });
+    let latest = latest.unwrap();
+    assert!(latest.fmep_bar.is_some() && latest.stats.is_some());
+    wait_for("the status has the run's counters", || {
+        let (_, body) = get(addr, "/api/v1/status");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        v["run"]["cycles"].as_u64().is_some_and(|c| c > 0)
+    });
+    let status = child.wait().unwrap();
+    let lines = lines.join().unwrap();
+    assert!(status.success(), "{}", lines.join("\n"));
+}
