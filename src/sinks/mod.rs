@@ -2,5 +2,6 @@
 
 pub mod can_results;
 pub mod console;
+pub mod http;
 pub mod jsonl;
 pub mod mcap_logger;
