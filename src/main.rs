@@ -981,10 +981,7 @@ fn demo_fast(
     let record = record_dir.map(|dir| demo_record_to(config, dir, config_name, config_text));
     eprintln!(
         "frictiond demo --fast: simulated rig straight into the core, in process and as fast as it runs (no shared memory, no CAN); {}",
-        match &record {
-            Some(r) => format!("recording into {}/", r.dir.display()),
-            None => "not recording".into(),
-        }
+        recording_line(&record)
     );
     let options = live::LiveOptions {
         realtime: false,
@@ -1010,6 +1007,14 @@ fn demo_fast(
         eprintln!("  {}", console::logger_line(l));
     }
     Ok(())
+}
+
+/// Where a live run records, for its first line.
+fn recording_line(record: &Option<live::RecordTo>) -> String {
+    match record {
+        Some(r) => format!("recording into {}/", r.dir.display()),
+        None => "not recording".into(),
+    }
 }
 
 /// Where the demo records: the config and the DBC files attached.
@@ -1065,10 +1070,7 @@ fn demo(
         } else {
             "an in-process bus (this machine has no SocketCAN vcan0)".to_string()
         },
-        match &record {
-            Some(r) => format!("recording into {}/", r.dir.display()),
-            None => "not recording".into(),
-        }
+        recording_line(&record)
     );
     let inputs = daemon::Inputs {
         shm: Some(shm.clone()),

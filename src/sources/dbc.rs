@@ -622,27 +622,11 @@ impl SignalMap {
                 mux_value: *mux_value,
             });
         }
-        let by_id = plans
-            .iter()
-            .enumerate()
-            .map(|(i, p)| ((p.id, p.extended), i))
-            .collect();
-        let by_name = plans
-            .iter()
-            .enumerate()
-            .map(|(i, p)| (p.name.clone(), i))
-            .collect();
-        Ok(SignalMap {
-            plans,
-            by_id,
-            by_name,
-        })
+        Ok(SignalMap::from_plans(plans))
     }
 
-    /// A map with no signal-to-channel mapping: it encodes every message of the DBC files
-    /// (and decodes none of their signals).
-    pub fn encoder(dbc: &Dbc) -> SignalMap {
-        let plans: Vec<Plan> = dbc.messages.iter().map(plan).collect();
+    /// The map over `plans`, indexed by identifier and by message name.
+    fn from_plans(plans: Vec<Plan>) -> SignalMap {
         let by_id = plans
             .iter()
             .enumerate()
@@ -658,6 +642,12 @@ impl SignalMap {
             by_id,
             by_name,
         }
+    }
+
+    /// A map with no signal-to-channel mapping: it encodes every message of the DBC files
+    /// (and decodes none of their signals).
+    pub fn encoder(dbc: &Dbc) -> SignalMap {
+        SignalMap::from_plans(dbc.messages.iter().map(plan).collect())
     }
 
     /// Number of signal-to-channel mappings.
