@@ -498,9 +498,14 @@ async fn with_a_period_the_latest_result_is_sent_at_most_once_per_period() {
         .map(counter)
         .collect();
     assert_eq!(counters_sent[0], 0);
-    for w in counters_sent.windows(2) {
+    // Ten cycles apart, except that the last one may be the result waiting when the shutdown
+    // came (the timer and the shutdown race in virtual time).
+    let (last, steady) = counters_sent.split_last().unwrap();
+    for w in steady.windows(2) {
         assert_eq!(w[1] - w[0], 10, "{counters_sent:?}");
     }
+    let gap = last - steady.last().unwrap();
+    assert!((1..=10).contains(&gap), "{counters_sent:?}");
 }
 
 #[tokio::test(start_paused = true)]
