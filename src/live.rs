@@ -4,8 +4,8 @@
 //! The shutdown signal is a parameter (as in mini-redis), so tests drive it; pacing to real
 //! time uses the wall clock here, in the driver, never in the core.
 
+use crate::daemon::drain_traces_and_notices;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
@@ -65,8 +65,6 @@ impl RecordTo {
 /// How a live run goes.
 #[derive(Debug, Clone, Default)]
 pub struct LiveOptions {
-    /// Pace the simulator at real time (else as fast as possible).
-    pub realtime: bool,
     /// Stop after this much simulated time (s); otherwise only the shutdown signal stops.
     pub duration_s: Option<f64>,
     pub record: Option<RecordTo>,
@@ -111,7 +109,6 @@ pub fn run_simulated(
     // so that the core's decode stage runs as on the rig.
     let mut to_can = config.signal_map.as_deref().map(ScalarToCan::new);
     let mut sequencer = Sequencer::new();
-    let wall0 = Instant::now();
     let mut t0_ns: Option<i64> = None;
     let mut batch = Vec::new();
     let mut results = Vec::new();
@@ -141,30 +138,16 @@ pub fn run_simulated(
             core.push(&s.record, &mut results);
         }
         emit(&mut results, &logger);
-        for t in core.drain_traces() {
-            if let Some(l) = &logger {
-                l.trace(t);
-            }
-        }
-        for n in core.drain_notices() {
-            if notices.len() < 100 {
-                notices.push(n);
-            }
-        }
+        drain_traces_and_notices(&mut core, &logger, &mut notices);
         let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
         let sim_s = (truth.t_end_ns - t0) as f64 * 1e-9;
-        if options.realtime {
-            let ahead = sim_s - wall0.elapsed().as_secs_f64();
-            if ahead > 0.0 {
-                std::thread::sleep(Duration::from_secs_f64(ahead));
-            }
-        }
         if options.duration_s.is_some_and(|d| sim_s >= d) {
             break;
         }
     }
     core.finish(&mut results);
     emit(&mut results, &logger);
+    drain_traces_and_notices(&mut core, &logger, &mut notices);
     Ok(LiveSummary {
         cycles,
         records: sequencer.next_seq(),

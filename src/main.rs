@@ -983,11 +983,7 @@ fn demo_fast(
         "frictiond demo --fast: simulated rig straight into the core, in process and as fast as it runs (no shared memory, no CAN); {}",
         recording_line(&record)
     );
-    let options = live::LiveOptions {
-        realtime: false,
-        duration_s,
-        record,
-    };
+    let options = live::LiveOptions { duration_s, record };
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
     let server = start_http(config, vec!["simulator in process".into()], &mut console)?;
     let summary = live::run_simulated(config, &options, &shutdown, |r| {

@@ -98,7 +98,6 @@ fn record_replay_compare_bytes() {
     )
     .unwrap();
     let options = LiveOptions {
-        realtime: false,
         duration_s: Some(6.0),
         record: Some(RecordTo {
             dir: dir.clone(),

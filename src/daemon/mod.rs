@@ -326,23 +326,10 @@ pub fn run(
                 core.push(&s.record, &mut results);
                 for r in results.drain(..) {
                     latency.add(arrived.elapsed());
-                    emit(&r, &logger, observer);
-                    if let Some((tx, _)) = &results_out {
-                        tx.send_replace(Some(Arc::new(r)));
-                    }
+                    emit(r, &logger, observer, &results_out);
                     cycles += 1;
                 }
-                for t in core.drain_traces() {
-                    if let Some(l) = &logger {
-                        l.trace(t);
-                    }
-                }
-                for n in core.drain_notices() {
-                    tracing::warn!("{n}");
-                    if notices.len() < MAX_NOTICES {
-                        notices.push(n);
-                    }
-                }
+                drain_traces_and_notices(&mut core, &logger, &mut notices);
             }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
@@ -381,14 +368,10 @@ pub fn run(
     }
     core.finish(&mut results);
     for r in results.drain(..) {
-        emit(&r, &logger, observer);
+        emit(r, &logger, observer, &results_out);
         cycles += 1;
     }
-    for t in core.drain_traces() {
-        if let Some(l) = &logger {
-            l.trace(t);
-        }
-    }
+    drain_traces_and_notices(&mut core, &logger, &mut notices);
     runtime.shutdown_timeout(Duration::from_millis(200));
     let shm = shm_thread.and_then(|h| h.join().ok());
     Ok(RunSummary {
@@ -405,11 +388,46 @@ pub fn run(
     })
 }
 
-fn emit(r: &CycleResult, logger: &Option<Logger>, observer: &mut impl Observer) {
+/// The latest result for the CAN results sender, and what the sender did.
+type ResultsOut = (
+    tokio::sync::watch::Sender<Option<Arc<CycleResult>>>,
+    Arc<ResultSenderCounters>,
+);
+
+/// Hands a result that left the core to the log, the observer and the CAN results sender.
+fn emit(
+    r: CycleResult,
+    logger: &Option<Logger>,
+    observer: &mut impl Observer,
+    results_out: &Option<ResultsOut>,
+) {
     if let Some(l) = logger {
-        l.result(r);
+        l.result(&r);
     }
-    observer.result(r);
+    observer.result(&r);
+    if let Some((tx, _)) = results_out {
+        tx.send_replace(Some(Arc::new(r)));
+    }
+}
+
+/// Hands the core's processed traces to the log; logs its notices and keeps the first
+/// [`MAX_NOTICES`] for the summary.
+pub(crate) fn drain_traces_and_notices(
+    core: &mut Core,
+    logger: &Option<Logger>,
+    notices: &mut Vec<Notice>,
+) {
+    for t in core.drain_traces() {
+        if let Some(l) = logger {
+            l.trace(t);
+        }
+    }
+    for n in core.drain_notices() {
+        tracing::warn!("{n}");
+        if notices.len() < MAX_NOTICES {
+            notices.push(n);
+        }
+    }
 }
 
 /// Waits (up to [`OPEN_LIMIT`]) until every CAN source has its receiver open, has reported its
