@@ -218,7 +218,7 @@ impl Observer for Watch {
         }
         self.0.ready.store(true, Ordering::SeqCst);
     }
-    fn result(&mut self, _result: &CycleResult) {
+    fn result(&mut self, _result: &CycleResult, _completed: Instant) {
         self.0.results.fetch_add(1, Ordering::Relaxed);
     }
 }

@@ -4,13 +4,14 @@
 //! The shutdown signal is a parameter (as in mini-redis), so tests drive it; pacing to real
 //! time uses the wall clock here, in the driver, never in the core.
 
-use crate::daemon::drain_traces_and_notices;
 use std::path::PathBuf;
+use std::time::Instant;
 
 use thiserror::Error;
 
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
+use crate::daemon::{drain_traces_and_notices, Observer};
 use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
 use crate::result::CycleResult;
 use crate::sequencer::Sequencer;
@@ -91,13 +92,30 @@ pub struct LiveSummary {
     pub notices: Vec<Notice>,
 }
 
+/// Hands the finished cycles to the log and the observer; returns how many there were.
+fn emit(
+    results: &mut Vec<CycleResult>,
+    logger: &Option<Logger>,
+    observer: &mut impl Observer,
+) -> u64 {
+    let now = Instant::now();
+    let n = results.len() as u64;
+    for r in results.drain(..) {
+        if let Some(l) = logger {
+            l.result(&r);
+        }
+        observer.result(&r, now);
+    }
+    n
+}
+
 /// Runs the simulated rig through the core until `shutdown` is set or the duration is over;
-/// calls `on_result` for every cycle.
+/// tells `observer` of every record, result and trace.
 pub fn run_simulated(
     config: &Config,
     options: &LiveOptions,
     shutdown: &crate::daemon::Shutdown,
-    mut on_result: impl FnMut(&CycleResult),
+    observer: &mut impl Observer,
 ) -> Result<LiveSummary, LiveError> {
     let mut sim = Simulator::new(config)?;
     let mut core = Core::new(config)?;
@@ -114,15 +132,6 @@ pub fn run_simulated(
     let mut results = Vec::new();
     let mut cycles = 0u64;
     let mut notices = Vec::new();
-    let mut emit = |results: &mut Vec<CycleResult>, logger: &Option<Logger>| {
-        for r in results.drain(..) {
-            if let Some(l) = logger {
-                l.result(&r);
-            }
-            on_result(&r);
-            cycles += 1;
-        }
-    };
     while !shutdown.is_triggered() {
         batch.clear();
         let truth = sim.next_cycle(&mut batch);
@@ -131,14 +140,15 @@ pub fn run_simulated(
         }
         for record in batch.drain(..) {
             let s = sequencer.assign(record);
+            observer.record(&s);
             // Raw first: the log gets the record before the core processes it.
             if let Some(l) = &logger {
                 l.raw(s.clone());
             }
             core.push(&s.record, &mut results);
         }
-        emit(&mut results, &logger);
-        drain_traces_and_notices(&mut core, &logger, &mut notices);
+        cycles += emit(&mut results, &logger, observer);
+        drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
         let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
         let sim_s = (truth.t_end_ns - t0) as f64 * 1e-9;
         if options.duration_s.is_some_and(|d| sim_s >= d) {
@@ -146,8 +156,8 @@ pub fn run_simulated(
         }
     }
     core.finish(&mut results);
-    emit(&mut results, &logger);
-    drain_traces_and_notices(&mut core, &logger, &mut notices);
+    cycles += emit(&mut results, &logger, observer);
+    drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
     Ok(LiveSummary {
         cycles,
         records: sequencer.next_seq(),

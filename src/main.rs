@@ -707,7 +707,7 @@ impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
         }
     }
 
-    fn result(&mut self, r: &CycleResult) {
+    fn result(&mut self, r: &CycleResult, _completed: Instant) {
         self.summary.add(r);
         if let Some(h) = &self.http {
             h.result(r);
@@ -986,10 +986,8 @@ fn demo_fast(
     let options = live::LiveOptions { duration_s, record };
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
     let server = start_http(config, vec!["simulator in process".into()], &mut console)?;
-    let summary = live::run_simulated(config, &options, &shutdown, |r| {
-        frictiond::daemon::Observer::result(&mut console, r)
-    })
-    .map_err(runtime)?;
+    let summary =
+        live::run_simulated(config, &options, &shutdown, &mut console).map_err(runtime)?;
     if let Some(s) = server {
         s.stop();
     }

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use frictiond::config::{Config, DbcSource, LoadError};
-use frictiond::daemon::Shutdown;
+use frictiond::daemon::{OnResult, Shutdown};
 use frictiond::live::{run_simulated, LiveOptions};
 use frictiond::record::{CanFrame, ScalarSample};
 use frictiond::result::{CycleResult, Flag};
@@ -155,9 +155,12 @@ fn simulated() -> (Config, Vec<CycleResult>) {
         duration_s: Some(1.5),
         ..Default::default()
     };
-    run_simulated(&config, &options, &Shutdown::new(), |r| {
-        results.push(r.clone())
-    })
+    run_simulated(
+        &config,
+        &options,
+        &Shutdown::new(),
+        &mut OnResult(|r: &CycleResult| results.push(r.clone())),
+    )
     .unwrap();
     assert!(results.len() >= 8, "{} cycles", results.len());
     (config, results)

@@ -116,7 +116,9 @@ fn record_replay_compare_bytes() {
         &config,
         &options,
         &frictiond::daemon::Shutdown::new(),
-        |r| live_results.push(r.clone()),
+        &mut frictiond::daemon::OnResult(|r: &frictiond::result::CycleResult| {
+            live_results.push(r.clone())
+        }),
     )
     .unwrap();
     assert!(

@@ -36,8 +36,8 @@ use crate::core::{Core, CoreError, Counters, Notice};
 use crate::live::RecordTo;
 use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
-use crate::result::CycleResult;
-use crate::sequencer::Sequencer;
+use crate::result::{CycleResult, ProcessedTrace};
+use crate::sequencer::{Sequenced, Sequencer};
 use crate::sinks::can_results::{run_result_sender, ResultFrames, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
@@ -142,12 +142,26 @@ pub enum DaemonError {
 pub trait Observer {
     /// The sources are up (systemd `READY=1`).
     fn ready(&mut self) {}
-    /// A cycle's result has left the core.
-    fn result(&mut self, _result: &CycleResult) {}
+    /// A cycle's result has left the core; `completed` is when the record that completed the
+    /// cycle arrived (the end of the run for the cycles finished at shutdown).
+    fn result(&mut self, _result: &CycleResult, _completed: Instant) {}
+    /// A raw record has its sequence number and goes into the core.
+    fn record(&mut self, _record: &Sequenced) {}
+    /// A processed trace (`record.trace_every_cycles`) has left the core.
+    fn trace(&mut self, _trace: &ProcessedTrace) {}
     /// Called at least every 50 ms, also while no records come (systemd watchdog).
     fn tick(&mut self, _now: Instant) {}
     /// The run's counters so far, at most every 100 ms (for the HTTP status and metrics).
     fn status(&mut self, _status: &LiveStatus) {}
+}
+
+/// An observer that only takes the results.
+pub struct OnResult<F>(pub F);
+
+impl<F: FnMut(&CycleResult)> Observer for OnResult<F> {
+    fn result(&mut self, result: &CycleResult, _completed: Instant) {
+        (self.0)(result)
+    }
 }
 
 /// The counters of a running daemon, as the core thread sees them now. Each count is read
@@ -320,16 +334,17 @@ pub fn run(
             Ok((record, arrived)) => {
                 let s = sequencer.assign(record);
                 // Raw first: the log gets the record before the core processes it.
+                observer.record(&s);
                 if let Some(l) = &logger {
                     l.raw(s.clone());
                 }
                 core.push(&s.record, &mut results);
                 for r in results.drain(..) {
                     latency.add(arrived.elapsed());
-                    emit(r, &logger, observer, &results_out);
+                    emit(r, arrived, &logger, observer, &results_out);
                     cycles += 1;
                 }
-                drain_traces_and_notices(&mut core, &logger, &mut notices);
+                drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
             }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
@@ -367,11 +382,12 @@ pub fn run(
         }
     }
     core.finish(&mut results);
+    let end = Instant::now();
     for r in results.drain(..) {
-        emit(r, &logger, observer, &results_out);
+        emit(r, end, &logger, observer, &results_out);
         cycles += 1;
     }
-    drain_traces_and_notices(&mut core, &logger, &mut notices);
+    drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
     runtime.shutdown_timeout(Duration::from_millis(200));
     let shm = shm_thread.and_then(|h| h.join().ok());
     Ok(RunSummary {
@@ -397,6 +413,7 @@ type ResultsOut = (
 /// Hands a result that left the core to the log, the observer and the CAN results sender.
 fn emit(
     r: CycleResult,
+    completed: Instant,
     logger: &Option<Logger>,
     observer: &mut impl Observer,
     results_out: &Option<ResultsOut>,
@@ -404,20 +421,22 @@ fn emit(
     if let Some(l) = logger {
         l.result(&r);
     }
-    observer.result(&r);
+    observer.result(&r, completed);
     if let Some((tx, _)) = results_out {
         tx.send_replace(Some(Arc::new(r)));
     }
 }
 
-/// Hands the core's processed traces to the log; logs its notices and keeps the first
+/// Hands the core's processed traces to the observer and the log; logs its notices and keeps the first
 /// [`MAX_NOTICES`] for the summary.
 pub(crate) fn drain_traces_and_notices(
     core: &mut Core,
     logger: &Option<Logger>,
+    observer: &mut impl Observer,
     notices: &mut Vec<Notice>,
 ) {
     for t in core.drain_traces() {
+        observer.trace(&t);
         if let Some(l) = logger {
             l.trace(t);
         }
