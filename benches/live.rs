@@ -622,6 +622,7 @@ fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
     let inputs = Inputs {
         shm: Some(shm.clone()),
         can: Vec::new(),
+        control: None,
     };
     let (s, fed, w) = drive(&config, &inputs, rec, "realtime", || {
         run_demo_rig(&config, &shm, seconds)
@@ -683,6 +684,7 @@ fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &
     let inputs = Inputs {
         shm: Some(shm.clone()),
         can: Vec::new(),
+        control: None,
     };
     let mut publisher = ShmPublisher::with_root(&shm.service, max_block_bytes(&config), Some(root))
         .expect("publisher");
@@ -743,6 +745,7 @@ fn can(root: &Path, rec: &Path, seconds: f64, rate: f64) -> Row {
     let inputs = Inputs {
         shm: Some(shm.clone()),
         can: vec![bus.clone()],
+        control: None,
     };
     let (s, fed, w) = drive(&config, &inputs, rec, "can", || {
         std::thread::scope(|sc| {

@@ -707,6 +707,12 @@ impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
         }
     }
 
+    fn trace(&mut self, trace: &frictiond::result::ProcessedTrace) {
+        if let Some(h) = &self.http {
+            h.trace(trace);
+        }
+    }
+
     fn result(&mut self, r: &CycleResult, _completed: Instant) {
         self.summary.add(r);
         if let Some(h) = &self.http {
@@ -763,34 +769,55 @@ fn kernel_port(what: &str, interface: String) -> Result<CanPort, Failure> {
 }
 
 /// Starts the HTTP server of `[http]` (unless it is off) and prints its address; the
-/// feed goes to the console, which hands it the results and the status.
+/// feed goes to the console, which hands it the results and the status. With `control`
+/// (a run whose core takes commands) and `[http.control]` on, the control endpoints send
+/// their commands to the returned receiver.
 fn start_http<F: FnMut()>(
     config: &Config,
     sources: Vec<String>,
     console: &mut LiveConsole<F>,
-) -> Result<Option<http::HttpServer>, Failure> {
+    control: bool,
+) -> Result<
+    (
+        Option<http::HttpServer>,
+        Option<daemon::control::ControlReceiver>,
+    ),
+    Failure,
+> {
     let spec = &config.http;
     if !spec.enabled {
         eprintln!("http: off (http.enabled = false)");
-        return Ok(None);
+        return Ok((None, None));
+    }
+    let mut options = http::HttpOptions::from_config(config, sources);
+    let mut receiver = None;
+    match (&spec.control_token, control) {
+        (Some(token), true) => {
+            let (tx, rx) = daemon::control::channel();
+            options.control = Some((token.clone(), tx));
+            receiver = Some(rx);
+            eprintln!("http: control endpoints on (token from http.control.token_file)");
+        }
+        (Some(_), false) => eprintln!("http: control endpoints off: this mode takes no commands"),
+        (None, _) => {}
     }
     if let Some(w) = spec.exposure_warning() {
         eprintln!("warning: {w}");
         tracing::warn!("{w}");
     }
-    let (server, feed) = match http::start(&http::HttpOptions::from_spec(spec, sources)) {
+    let (server, feed) = match http::start(&options) {
         Ok(x) => x,
         // The measurement and the recording matter more than the page: the run goes on.
         Err(e @ http::HttpError::Bind { .. }) => {
             eprintln!("warning: {e}; running without the HTTP server");
             tracing::warn!("{e}; running without the HTTP server");
-            return Ok(None);
+            return Ok((None, None));
         }
         Err(e) => return Err(runtime(e)),
     };
     eprintln!("http: listening on {}", server.page_url());
     console.http = Some(feed);
-    Ok(Some(server))
+    Ok((Some(server), receiver))
 }
 
 /// Prints the end-of-run report of a live run.
@@ -855,9 +882,10 @@ fn run_daemon(
 ) -> Result<(), Failure> {
     init_logging();
     let shutdown = shutdown_on_signals()?;
-    let inputs = daemon::Inputs {
+    let mut inputs = daemon::Inputs {
         shm: Some(daemon::ShmInput::from_config(config)),
         can: can_ports(config)?,
+        control: None,
     };
     let mut options = daemon::RunOptions::from_config(config, record);
     if let Some(out) = CanOut::from_config(config) {
@@ -897,7 +925,8 @@ fn run_daemon(
             .iter()
             .map(|c| format!("can {c}")),
     );
-    let server = start_http(config, sources, &mut console)?;
+    let (server, control) = start_http(config, sources, &mut console, true)?;
+    inputs.control = control;
     tracing::info!(
         shm_service = %config.raw.live.shm_service,
         can = ?config.raw.live.can_interfaces,
@@ -985,7 +1014,12 @@ fn demo_fast(
     );
     let options = live::LiveOptions { duration_s, record };
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
-    let server = start_http(config, vec!["simulator in process".into()], &mut console)?;
+    let (server, _) = start_http(
+        config,
+        vec!["simulator in process".into()],
+        &mut console,
+        false,
+    )?;
     let summary =
         live::run_simulated(config, &options, &shutdown, &mut console).map_err(runtime)?;
     if let Some(s) = server {
@@ -1066,9 +1100,10 @@ fn demo(
         },
         recording_line(&record)
     );
-    let inputs = daemon::Inputs {
+    let mut inputs = daemon::Inputs {
         shm: Some(shm.clone()),
         can: vec![port.clone()],
+        control: None,
     };
     let options = daemon::RunOptions::from_config(config, record);
     let rig_options = RigOptions {
@@ -1095,7 +1130,8 @@ fn demo(
         format!("shm {}", shm.service),
         format!("can {}", inputs.can[0].interface()),
     ];
-    let server = start_http(config, sources, &mut console)?;
+    let (server, control) = start_http(config, sources, &mut console, true)?;
+    inputs.control = control;
     let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
     shutdown.trigger();
     if let Some(s) = server {

@@ -19,6 +19,8 @@ dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
 command -v cansend >/dev/null || need+=(can-utils)
 { command -v systemd-analyze >/dev/null && [ -x /lib/systemd/systemd-networkd ]; } || need+=(systemd)
 command -v unshare >/dev/null || need+=(util-linux)
+[ -x /usr/bin/chromium ] || need+=(chromium)
+dpkg -s fonts-dejavu-core >/dev/null 2>&1 || need+=(fonts-dejavu-core)
 if [ ${#need[@]} -gt 0 ]; then
     echo "installing ${need[*]}"
     apt-get update -q >/dev/null

@@ -25,6 +25,7 @@ fn options(max_updates_hz: f64, send_timeout: Duration) -> HttpOptions {
         max_updates_hz,
         send_timeout,
         sources: vec!["test".into()],
+        ..HttpOptions::default()
     }
 }
 
@@ -145,6 +146,7 @@ fn json_endpoints_health_and_metrics() {
             written: 100,
             overflow: 2,
             not_logged: 0,
+            ..LoggerStatus::default()
         }),
         record_dir: Some("recordings".into()),
     };

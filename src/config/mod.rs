@@ -304,7 +304,32 @@ pub struct HttpSpec {
     pub enabled: bool,
     pub listen: std::net::SocketAddr,
     pub max_updates_hz: f64,
+    /// Free space below which "disk low" is raised (bytes).
+    pub disk_low_bytes: u64,
+    /// The token of the control endpoints; `None` when they are off.
+    pub control_token: Option<ControlToken>,
 }
+
+/// The secret of the control endpoints. Its `Debug` does not show it.
+#[derive(Clone, PartialEq, Eq)]
+pub struct ControlToken(String);
+
+impl ControlToken {
+    /// Whether `offered` is the token, compared in time independent of where they differ.
+    pub fn matches(&self, offered: &str) -> bool {
+        let (a, b) = (self.0.as_bytes(), offered.as_bytes());
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+}
+
+impl std::fmt::Debug for ControlToken {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ControlToken(..)")
+    }
+}
+
+/// The shortest control token accepted.
+pub const MIN_TOKEN_LEN: usize = 16;
 
 impl HttpSpec {
     /// Whether only this machine can reach the server.
@@ -347,10 +372,61 @@ fn compile_http(h: &raw::RawHttp, p: &mut Problems) -> HttpSpec {
             ),
         );
     }
+    let control_token = match (&h.control.enabled, &h.control.token_file) {
+        (false, _) => None,
+        (true, None) => {
+            p.push(
+                "http.control.token_file",
+                "missing: the control endpoints are enabled, so they need a token file",
+            );
+            None
+        }
+        (true, Some(path)) => match std::fs::read_to_string(path) {
+            Ok(t) if t.trim().chars().count() >= MIN_TOKEN_LEN => {
+                Some(ControlToken(t.trim().to_string()))
+            }
+            Ok(t) => {
+                p.push(
+                    "http.control.token_file",
+                    format!(
+                        "= {:?}: the token has {} characters; use at least {MIN_TOKEN_LEN} (e.g. `openssl rand -hex 16`)",
+                        path.display().to_string(),
+                        t.trim().chars().count()
+                    ),
+                );
+                None
+            }
+            Err(e) => {
+                p.push(
+                    "http.control.token_file",
+                    format!("= {:?}: cannot read it: {e}", path.display().to_string()),
+                );
+                None
+            }
+        },
+    };
     HttpSpec {
         enabled: h.enabled,
         listen,
         max_updates_hz: h.max_updates_hz,
+        disk_low_bytes: h.disk_low_mb.saturating_mul(1 << 20),
+        control_token,
+    }
+}
+
+/// Checks `[steady]`.
+fn check_steady(s: &crate::core::steady::SteadyBands, p: &mut Problems) {
+    if s.cycles == 0 {
+        p.push("steady.cycles", "= 0: the window needs at least one cycle");
+    }
+    for (key, v) in [
+        ("steady.speed_band_rpm", s.speed_band_rpm),
+        ("steady.pmax_band_bar", s.pmax_band_bar),
+        ("steady.temperature_band_c", s.temperature_band_c),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            p.push(key, format!("= {v}: must be a width of 0 or more"));
+        }
     }
 }
 
@@ -378,7 +454,17 @@ impl Config {
             path: path.to_owned(),
             source,
         })?;
-        let raw = overrides::parse_with_overrides(&text, path, sets)?;
+        let mut raw = overrides::parse_with_overrides(&text, path, sets)?;
+        // Like the DBC files, a relative token file is relative to the config's folder.
+        if let Some(t) = raw
+            .http
+            .control
+            .token_file
+            .as_mut()
+            .filter(|t| t.is_relative())
+        {
+            *t = path.parent().unwrap_or(Path::new("")).join(&*t);
+        }
         let files = crate::sources::dbc::dbc_paths(path, &raw.can);
         let mut dbc = Vec::with_capacity(files.len());
         for (name, file) in raw.can.dbc_files.iter().zip(files) {
@@ -1114,6 +1200,7 @@ impl Config {
             p.push(format!("sim.{}", problem.key), problem.message);
         }
         let http = compile_http(&raw.http, &mut p);
+        check_steady(&raw.steady, &mut p);
 
         let geometry = match geometry {
             Ok(g) if p.0.is_empty() => g,

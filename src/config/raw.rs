@@ -39,6 +39,9 @@ pub struct RawConfig {
     pub can_out: crate::sinks::can_results::RawCanOut,
     #[serde(default)]
     pub http: RawHttp,
+    /// When the operating point counts as steady.
+    #[serde(default)]
+    pub steady: crate::core::steady::SteadyBands,
 }
 
 /// The HTTP server of `frictiond run` and `frictiond demo`: the operator page, the JSON API,
@@ -56,6 +59,29 @@ pub struct RawHttp {
     /// Most results a second sent to each WebSocket client; the others are skipped.
     #[serde(default = "default_max_updates_hz")]
     pub max_updates_hz: f64,
+    /// Free space on the recording's file system below which the page raises "disk low" (MB).
+    #[serde(default = "default_disk_low_mb")]
+    pub disk_low_mb: u64,
+    /// The control endpoints (mark an operating point, start and stop the recording).
+    #[serde(default)]
+    pub control: RawHttpControl,
+}
+
+/// `[http.control]`: off unless enabled, and then every request needs the token.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHttpControl {
+    #[serde(default)]
+    pub enabled: bool,
+    /// A file that holds the token (at least 16 characters; surrounding white space is
+    /// ignored). The token lives in its own file, readable only by the daemon, because the
+    /// effective config is written into every recording.
+    #[serde(default)]
+    pub token_file: Option<std::path::PathBuf>,
+}
+
+fn default_disk_low_mb() -> u64 {
+    2048
 }
 
 fn yes() -> bool {
@@ -74,6 +100,8 @@ impl Default for RawHttp {
             enabled: true,
             listen: default_http_listen(),
             max_updates_hz: default_max_updates_hz(),
+            disk_low_mb: default_disk_low_mb(),
+            control: RawHttpControl::default(),
         }
     }
 }

@@ -16,6 +16,7 @@ pub mod friction;
 pub mod kinematics;
 pub mod pegging;
 pub mod stats;
+pub mod steady;
 pub mod tdc;
 pub mod thermo;
 pub mod trace;

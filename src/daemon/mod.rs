@@ -18,6 +18,7 @@
 //! does. After it, the sources stop within about 50 ms, the core drains the queue, finishes
 //! the cycles that are complete and the logger closes the recording.
 
+pub mod control;
 pub mod emit;
 pub mod latency;
 pub mod rig;
@@ -91,6 +92,8 @@ impl ShmInput {
 pub struct Inputs {
     pub shm: Option<ShmInput>,
     pub can: Vec<CanPort>,
+    /// Operator commands (the HTTP control endpoints).
+    pub control: Option<control::ControlReceiver>,
 }
 
 /// Where the results go as CAN frames for the test-bed automation (`[can_out]`).
@@ -189,8 +192,12 @@ pub struct CanStatus {
 }
 
 /// The MCAP logger's counts so far.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct LoggerStatus {
+    /// The file being written, as of the logger's last flush (at least once a second).
+    pub file: Option<PathBuf>,
+    /// Why the recording stopped, if it did.
+    pub error: Option<String>,
     pub written: u64,
     pub overflow: u64,
     pub not_logged: u64,
@@ -251,7 +258,7 @@ pub fn run(
     observer: &mut impl Observer,
 ) -> Result<RunSummary, DaemonError> {
     let mut core = Core::new(config)?;
-    let logger = match &options.record {
+    let mut logger = match &options.record {
         Some(to) => Some(to.start_logger(config)?),
         None => None,
     };
@@ -329,9 +336,16 @@ pub fn run(
     let mut stopping_since: Option<Instant> = None;
     let mut notices = Vec::new();
     let mut last_status: Option<Instant> = None;
+    // Recordings the operator stopped, still closing.
+    let mut closing = Vec::new();
+    // The latest record time seen: the time of an operator's mark.
+    let mut last_t_ns = i64::MIN;
     loop {
         match rx.recv_timeout(CORE_POLL) {
             Ok((record, arrived)) => {
+                if let Some(t) = record.end_ns() {
+                    last_t_ns = last_t_ns.max(t);
+                }
                 let s = sequencer.assign(record);
                 // Raw first: the log gets the record before the core processes it.
                 observer.record(&s);
@@ -348,6 +362,49 @@ pub fn run(
             }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if let Some(c) = &inputs.control {
+            while let Ok(req) = c.0.try_recv() {
+                let answer = match req.command {
+                    control::Command::Mark { text } => {
+                        let t_ns = if last_t_ns == i64::MIN { 0 } else { last_t_ns };
+                        let s = sequencer.assign(Record::Event(OperatorEvent {
+                            t_ns,
+                            kind: "mark".into(),
+                            text,
+                        }));
+                        observer.record(&s);
+                        if let Some(l) = &logger {
+                            l.raw(s.clone());
+                        }
+                        core.push(&s.record, &mut results);
+                        Ok(control::Done::Marked { seq: s.seq, t_ns })
+                    }
+                    control::Command::StopRecording => Ok(match logger.take() {
+                        Some(l) => {
+                            let file = l.status().file;
+                            closing.extend(finish_in_background(l));
+                            control::Done::RecordingStopped { file }
+                        }
+                        None => control::Done::Unchanged { recording: false },
+                    }),
+                    control::Command::StartRecording => match (&logger, &options.record) {
+                        (Some(_), _) => Ok(control::Done::Unchanged { recording: true }),
+                        (None, None) => Err(control::Refused::NotRecording),
+                        (None, Some(to)) => match to.start_logger(config) {
+                            Ok(l) => {
+                                logger = Some(l);
+                                Ok(control::Done::RecordingStarted {
+                                    dir: to.dir.clone(),
+                                })
+                            }
+                            Err(e) => Err(control::Refused::Start(e.to_string())),
+                        },
+                    },
+                };
+                tracing::info!(?answer, "operator command");
+                let _ = req.reply.send(answer);
+            }
         }
         let now = Instant::now();
         observer.tick(now);
@@ -389,6 +446,9 @@ pub fn run(
     }
     drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
     runtime.shutdown_timeout(Duration::from_millis(200));
+    for h in closing {
+        let _ = h.join();
+    }
     let shm = shm_thread.and_then(|h| h.join().ok());
     Ok(RunSummary {
         cycles,
@@ -447,6 +507,28 @@ pub(crate) fn drain_traces_and_notices(
             notices.push(n);
         }
     }
+}
+
+/// Finishes a recording that an operator stopped on a thread of its own, so that the core
+/// goes on while the logger drains its queue and closes the file.
+fn finish_in_background(logger: Logger) -> Option<std::thread::JoinHandle<()>> {
+    let spawned = std::thread::Builder::new()
+        .name("frictiond-logger-finish".into())
+        .spawn(move || {
+            let report = logger.finish();
+            match &report.error {
+                None => tracing::info!(
+                    written = report.written,
+                    "recording stopped by the operator"
+                ),
+                Some(e) => tracing::error!(error = %e, "the stopped recording failed"),
+            }
+        });
+    spawned
+        .map_err(
+            |e| tracing::error!(error = %e, "cannot start the thread that closes the recording"),
+        )
+        .ok()
 }
 
 /// Waits (up to [`OPEN_LIMIT`]) until every CAN source has its receiver open, has reported its

@@ -6,8 +6,9 @@
 //! recording, not the results: the error is kept and reported, later items are counted as not
 //! logged.
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
 use crossbeam_channel::{bounded, Sender, TrySendError};
@@ -29,6 +30,14 @@ struct Shared {
     overflow: AtomicU64,
     written: AtomicU64,
     not_logged: AtomicU64,
+    /// The file being written and the first error, as the logger thread last saw them.
+    state: Mutex<FileState>,
+}
+
+#[derive(Debug, Default, Clone)]
+struct FileState {
+    file: Option<PathBuf>,
+    error: Option<String>,
 }
 
 /// What the logger did, at the end.
@@ -62,6 +71,8 @@ impl Logger {
             .name("frictiond-logger".into())
             .spawn(move || {
                 let mut error: Option<String> = None;
+                // The file being written, as last published to the status.
+                let mut file: Option<PathBuf> = None;
                 for item in rx {
                     if error.is_some() {
                         counters.not_logged.fetch_add(1, Ordering::Relaxed);
@@ -79,7 +90,14 @@ impl Logger {
                                 counters.written.fetch_add(1, Ordering::Relaxed);
                             }
                         }
-                        Err(e) => error = Some(e.to_string()),
+                        Err(e) => {
+                            error = Some(e.to_string());
+                            lock(&counters.state).error = error.clone();
+                        }
+                    }
+                    if recorder.current_path() != file.as_deref() {
+                        file = recorder.current_path().map(Path::to_owned);
+                        lock(&counters.state).file = file.clone();
                     }
                 }
                 match recorder.finish() {
@@ -135,7 +153,10 @@ impl Logger {
 
     /// The counts so far (for the live status).
     pub fn status(&self) -> crate::daemon::LoggerStatus {
+        let state = lock(&self.shared.state).clone();
         crate::daemon::LoggerStatus {
+            file: state.file,
+            error: state.error,
             written: self.shared.written.load(Ordering::Relaxed),
             overflow: self.shared.overflow.load(Ordering::Relaxed),
             not_logged: self.shared.not_logged.load(Ordering::Relaxed),
@@ -158,4 +179,8 @@ impl Logger {
             summary,
         }
     }
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }

@@ -132,7 +132,7 @@ pub(super) fn render(i: &Inputs) -> String {
             o.sample(name, &labels, field(&s.counters) as f64);
         }
     }
-    let logger = run.and_then(|r| r.logger);
+    let logger = run.and_then(|r| r.logger.as_ref());
     o.one(
         "frictiond_logger_written_total",
         "counter",

@@ -14,6 +14,9 @@
 //! second and skips the ones in between (counted); a client whose socket takes longer than
 //! the send timeout is dropped (counted), one that went away ends its task (counted).
 
+pub mod alarms;
+pub mod board;
+mod control;
 mod metrics;
 
 use std::net::SocketAddr;
@@ -30,11 +33,15 @@ use axum::{Json, Router};
 use thiserror::Error;
 use tokio::sync::{oneshot, watch};
 
-use crate::config::HttpSpec;
+use crate::config::{Config, ControlToken};
+use crate::core::steady::SteadyBands;
+use crate::daemon::control::ControlSender;
 use crate::daemon::LiveStatus;
-use crate::result::CycleResult;
+use crate::result::{CycleResult, ProcessedTrace};
+use alarms::AlarmTracker;
+use board::Board;
 
-/// The placeholder operator page, embedded in the binary.
+/// The operator page, embedded in the binary.
 const INDEX_HTML: &str = include_str!("index.html");
 /// How long a send to one WebSocket client may take before the client is dropped.
 pub const DEFAULT_SEND_TIMEOUT: Duration = Duration::from_secs(2);
@@ -60,16 +67,41 @@ pub struct HttpOptions {
     pub send_timeout: Duration,
     /// The run's sources in words (`shm frictiond/blocks`, `can vcan0`), for the status.
     pub sources: Vec<String>,
+    /// Free space on the recording's file system below which "disk low" is raised (bytes).
+    pub disk_low_bytes: u64,
+    /// When the operating point counts as steady.
+    pub steady: SteadyBands,
+    /// The control endpoints' token and where their commands go; `None`: control is off.
+    pub control: Option<(ControlToken, ControlSender)>,
+}
+
+impl Default for HttpOptions {
+    fn default() -> Self {
+        HttpOptions {
+            listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+            max_updates_hz: 10.0,
+            send_timeout: DEFAULT_SEND_TIMEOUT,
+            sources: Vec::new(),
+            disk_low_bytes: 2048 << 20,
+            steady: SteadyBands::default(),
+            control: None,
+        }
+    }
 }
 
 impl HttpOptions {
-    /// The `[http]` settings of a config.
-    pub fn from_spec(spec: &HttpSpec, sources: Vec<String>) -> HttpOptions {
+    /// The `[http]` and `[steady]` settings of a config; control stays off until the caller
+    /// connects it to a run.
+    pub fn from_config(config: &Config, sources: Vec<String>) -> HttpOptions {
+        let spec = &config.http;
         HttpOptions {
             listen: spec.listen,
             max_updates_hz: spec.max_updates_hz,
             send_timeout: DEFAULT_SEND_TIMEOUT,
             sources,
+            disk_low_bytes: spec.disk_low_bytes,
+            steady: config.raw.steady.clone(),
+            control: None,
         }
     }
 }
@@ -125,6 +157,10 @@ struct Shared {
     started: Instant,
     sources: Vec<String>,
     status: Mutex<Option<LiveStatus>>,
+    board: Mutex<Board>,
+    alarms: Mutex<AlarmTracker>,
+    disk_low_bytes: u64,
+    control: Option<(ControlToken, ControlSender)>,
     stream: StreamCounters,
     period: Duration,
     send_timeout: Duration,
@@ -147,11 +183,19 @@ impl HttpFeed {
     pub fn result(&self, result: &CycleResult) {
         let n = self.shared.stream.published.fetch_add(1, Ordering::Relaxed) + 1;
         self.tx.send_replace(Some((n, Arc::new(result.clone()))));
+        lock(&self.shared.board).result(result);
+        lock(&self.shared.alarms).result(result, Instant::now());
+    }
+
+    /// Makes `trace` its cylinder's latest one on the page.
+    pub fn trace(&self, trace: &ProcessedTrace) {
+        lock(&self.shared.board).trace(trace);
     }
 
     /// Makes `status` the one `/api/v1/status` and `/metrics` show.
     pub fn status(&self, status: &LiveStatus) {
         *lock(&self.shared.status) = Some(status.clone());
+        lock(&self.shared.alarms).status(status, Instant::now());
     }
 
     /// The counts of the result stream now.
@@ -223,6 +267,10 @@ pub fn start(options: &HttpOptions) -> Result<(HttpServer, HttpFeed), HttpError>
         started: Instant::now(),
         sources: options.sources.clone(),
         status: Mutex::new(None),
+        board: Mutex::new(Board::new(options.steady.clone())),
+        alarms: Mutex::new(AlarmTracker::default()),
+        disk_low_bytes: options.disk_low_bytes,
+        control: options.control.clone(),
         stream: StreamCounters::default(),
         period: Duration::from_secs_f64(1.0 / options.max_updates_hz.clamp(1e-3, 1e3)),
         send_timeout: options.send_timeout,
@@ -257,7 +305,10 @@ fn router(state: AppState) -> Router {
         .route("/api/v1/latest", get(latest))
         .route("/api/v1/status", get(status))
         .route("/api/v1/stream", get(stream))
+        .route("/api/v1/trend", get(trend))
+        .route("/api/v1/traces", get(traces))
         .route("/metrics", get(metrics_text))
+        .merge(control::routes())
         .with_state(state)
 }
 
@@ -292,6 +343,14 @@ struct StatusBody<'a> {
     sources: &'a [String],
     /// The latest cycle's number, if there is one.
     latest_cycle: Option<u64>,
+    /// The alarms on now, the more severe first.
+    alarms: Vec<alarms::Alarm>,
+    /// Whether the operating point is steady, and why not.
+    steady: crate::core::steady::Steadiness,
+    /// Free space for the recording (`null` when the run does not record).
+    disk: Option<alarms::DiskSpace>,
+    /// Whether the control endpoints are on.
+    control: bool,
     stream: StreamCounts,
     /// The daemon's counters (`null` until the core thread's first status, and always in
     /// `demo --fast`).
@@ -301,14 +360,34 @@ struct StatusBody<'a> {
 async fn status(State(s): State<AppState>) -> Response {
     let latest_cycle = s.latest.borrow().as_ref().map(|(_, r)| r.cycle);
     let run = lock(&s.shared.status).clone();
+    let disk = run
+        .as_ref()
+        .and_then(|r| r.record_dir.as_deref())
+        .and_then(alarms::disk_space);
+    let alarms =
+        lock(&s.shared.alarms).alarms(Instant::now(), disk.as_ref(), s.shared.disk_low_bytes);
     Json(StatusBody {
         uptime_s: s.shared.started.elapsed().as_secs_f64(),
         sources: &s.shared.sources,
         latest_cycle,
+        alarms,
+        steady: lock(&s.shared.board).steadiness(),
+        disk,
+        control: s.shared.control.is_some(),
         stream: s.shared.stream.snapshot(),
         run,
     })
     .into_response()
+}
+
+async fn trend(State(s): State<AppState>) -> Response {
+    let trend = lock(&s.shared.board).trend();
+    Json(trend).into_response()
+}
+
+async fn traces(State(s): State<AppState>) -> Response {
+    let traces = lock(&s.shared.board).traces();
+    Json(traces).into_response()
 }
 
 async fn metrics_text(State(s): State<AppState>) -> Response {

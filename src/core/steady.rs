@@ -1,0 +1,248 @@
+//! Whether the operating point is steady: speed, peak pressure and the temperatures have
+//! each stayed within a band over the last cycles.
+//!
+//! A band is the full width (highest minus lowest) that a quantity may span over the window
+//! of `steady.cycles` cycles. A cycle without a value for a quantity (no speed, no pmax, a
+//! temperature channel missing) makes the window unsteady until it has left the window, so a
+//! sensor dropout never passes for a steady point.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use crate::result::CycleResult;
+
+/// The bands of `[steady]`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SteadyBands {
+    /// Cycles in the window.
+    #[serde(default = "default_cycles")]
+    pub cycles: u32,
+    /// Widest span of the cycle-mean speed over the window (rpm).
+    #[serde(default = "default_speed_band")]
+    pub speed_band_rpm: f64,
+    /// Widest span of the cycle's peak pressure over the window (bar).
+    #[serde(default = "default_pmax_band")]
+    pub pmax_band_bar: f64,
+    /// Widest span of each temperature channel over the window (C).
+    #[serde(default = "default_temperature_band")]
+    pub temperature_band_c: f64,
+}
+
+fn default_cycles() -> u32 {
+    50
+}
+fn default_speed_band() -> f64 {
+    10.0
+}
+fn default_pmax_band() -> f64 {
+    2.0
+}
+fn default_temperature_band() -> f64 {
+    1.0
+}
+
+impl Default for SteadyBands {
+    fn default() -> Self {
+        SteadyBands {
+            cycles: default_cycles(),
+            speed_band_rpm: default_speed_band(),
+            pmax_band_bar: default_pmax_band(),
+            temperature_band_c: default_temperature_band(),
+        }
+    }
+}
+
+/// The verdict over the current window.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Steadiness {
+    pub steady: bool,
+    /// Cycles in the window so far (at most `steady.cycles`).
+    pub cycles: u32,
+    /// Span of each quantity over the window; `null` when a cycle lacked it.
+    pub speed_span_rpm: Option<f64>,
+    pub pmax_span_bar: Option<f64>,
+    /// The widest span over the temperature channels (C).
+    pub temperature_span_c: Option<f64>,
+    /// Why the point is not steady, in words; empty when it is.
+    pub reasons: Vec<String>,
+}
+
+/// The quantities of one cycle that steadiness looks at.
+#[derive(Debug, Clone)]
+struct Point {
+    speed_rpm: Option<f64>,
+    pmax_bar: Option<f64>,
+    temperatures_c: BTreeMap<String, f64>,
+}
+
+/// The window of the last cycles and the verdict over it.
+#[derive(Debug, Clone)]
+pub struct SteadyDetector {
+    bands: SteadyBands,
+    window: VecDeque<Point>,
+}
+
+impl SteadyDetector {
+    pub fn new(bands: SteadyBands) -> Self {
+        SteadyDetector {
+            window: VecDeque::with_capacity(bands.cycles as usize + 1),
+            bands,
+        }
+    }
+
+    /// Adds a cycle; the oldest leaves the window once it is full.
+    pub fn push(&mut self, r: &CycleResult) {
+        self.window.push_back(Point {
+            speed_rpm: r.speed_rpm,
+            pmax_bar: r.pmax_bar,
+            temperatures_c: r.temperatures_c.clone(),
+        });
+        while self.window.len() > self.bands.cycles.max(1) as usize {
+            self.window.pop_front();
+        }
+    }
+
+    /// The verdict over the window now.
+    pub fn steadiness(&self) -> Steadiness {
+        let b = &self.bands;
+        let n = self.window.len() as u32;
+        let speed = span(self.window.iter().map(|p| p.speed_rpm));
+        let pmax = span(self.window.iter().map(|p| p.pmax_bar));
+        let names: std::collections::BTreeSet<&String> = self
+            .window
+            .iter()
+            .flat_map(|p| p.temperatures_c.keys())
+            .collect();
+        let mut temperature: Option<f64> = Some(0.0);
+        let mut widest = "";
+        for name in names {
+            let s = span(
+                self.window
+                    .iter()
+                    .map(|p| p.temperatures_c.get(name).copied()),
+            );
+            temperature = match (temperature, s) {
+                (Some(t), Some(s)) if s > t => {
+                    widest = name;
+                    Some(s)
+                }
+                (Some(t), Some(_)) => Some(t),
+                _ => None,
+            };
+        }
+        let mut reasons = Vec::new();
+        if n < b.cycles {
+            reasons.push(format!("{n} of {} cycles seen", b.cycles));
+        }
+        check(&mut reasons, "speed", speed, b.speed_band_rpm, "rpm");
+        check(&mut reasons, "peak pressure", pmax, b.pmax_band_bar, "bar");
+        let what = if widest.is_empty() {
+            "temperature".to_string()
+        } else {
+            format!("temperature {widest}")
+        };
+        check(&mut reasons, &what, temperature, b.temperature_band_c, "C");
+        Steadiness {
+            steady: reasons.is_empty(),
+            cycles: n,
+            speed_span_rpm: speed,
+            pmax_span_bar: pmax,
+            temperature_span_c: temperature,
+            reasons,
+        }
+    }
+}
+
+/// Highest minus lowest; `None` if any value is missing or there are none.
+fn span(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let (mut lo, mut hi, mut any) = (f64::INFINITY, f64::NEG_INFINITY, false);
+    for v in values {
+        let v = v.filter(|v| v.is_finite())?;
+        lo = lo.min(v);
+        hi = hi.max(v);
+        any = true;
+    }
+    any.then_some(hi - lo)
+}
+
+fn check(reasons: &mut Vec<String>, what: &str, span: Option<f64>, band: f64, unit: &str) {
+    match span {
+        None => reasons.push(format!("{what} missing in the window")),
+        Some(s) if s > band => reasons.push(format!(
+            "{what} moved {s:.2} {unit} (band {band:.2} {unit})"
+        )),
+        Some(_) => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cycle(speed: f64, pmax: Option<f64>, oil: f64) -> CycleResult {
+        let mut r: CycleResult = serde_json::from_str(
+            r#"{"cycle":0,"t_end_ns":0,"speed_rpm":null,"speed_min_rpm":null,"speed_max_rpm":null,
+            "valid":true,"flags":[],"imep_net_bar":null,"imep_gross_bar":null,"pmep_bar":null,
+            "bmep_bar":null,"fmep_bar":null,"torque_nm":null,"friction_torque_nm":null,
+            "friction_power_kw":null,"pmax_bar":null,"tdc_sensitivity_bar_per_deg":null,
+            "cylinders":[],"temperatures_c":{},"stats":null}"#,
+        )
+        .unwrap();
+        r.speed_rpm = Some(speed);
+        r.pmax_bar = pmax;
+        r.temperatures_c.insert("oil_supply".into(), oil);
+        r
+    }
+
+    fn bands() -> SteadyBands {
+        SteadyBands {
+            cycles: 10,
+            ..SteadyBands::default()
+        }
+    }
+
+    #[test]
+    fn steady_after_a_full_window_inside_the_bands() {
+        let mut d = SteadyDetector::new(bands());
+        for i in 0..9 {
+            d.push(&cycle(2000.0 + (i % 3) as f64, Some(40.0), 90.0));
+            assert!(!d.steadiness().steady, "only {} cycles", i + 1);
+        }
+        d.push(&cycle(2000.0, Some(40.5), 90.2));
+        let s = d.steadiness();
+        assert!(s.steady, "{s:?}");
+        assert_eq!(s.cycles, 10);
+        assert_eq!(s.speed_span_rpm, Some(2.0));
+        assert!((s.temperature_span_c.unwrap() - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_ramp_or_a_missing_value_is_unsteady_until_it_leaves_the_window() {
+        let mut d = SteadyDetector::new(bands());
+        for i in 0..10 {
+            d.push(&cycle(1500.0 + 5.0 * i as f64, Some(40.0), 90.0));
+        }
+        let s = d.steadiness();
+        assert!(!s.steady);
+        assert_eq!(s.reasons, vec!["speed moved 45.00 rpm (band 10.00 rpm)"]);
+        d.push(&cycle(1545.0, None, 90.0));
+        for _ in 0..9 {
+            d.push(&cycle(1545.0, Some(40.0), 90.0));
+        }
+        assert!(d
+            .steadiness()
+            .reasons
+            .contains(&"peak pressure missing in the window".to_string()));
+        d.push(&cycle(1545.0, Some(40.0), 90.0));
+        assert!(d.steadiness().steady, "{:?}", d.steadiness());
+        // The oil warms up by 3 C over the window: unsteady, and the reason names it.
+        for i in 0..10 {
+            d.push(&cycle(1545.0, Some(40.0), 90.0 + 0.3 * i as f64));
+        }
+        let s = d.steadiness();
+        assert_eq!(
+            s.reasons,
+            vec!["temperature oil_supply moved 2.70 C (band 1.00 C)"]
+        );
+    }
+}

@@ -1,0 +1,405 @@
+//! The operator page in a real browser: headless Chromium (Debian's `chromium`, driven over
+//! the DevTools protocol) loads the page of `frictiond demo`, waits until FMEP updates, checks
+//! that every number on the page equals `/api/v1/latest` and the run's results, that the three
+//! charts have drawn, and saves a screenshot to `target/browser/operator-page.png`.
+//!
+//! Chromium is required: `tests/all.sh` installs it. Without it this test fails and says so.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use frictiond::result::CycleResult;
+use serde_json::{json, Value};
+use tokio_tungstenite::tungstenite::{self, Message};
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// A GET with `Connection: close`: the status code and the body (by `Content-Length` when
+/// the server gives one, as Chromium's DevTools server does, else up to the close).
+fn get(addr: SocketAddr, path: &str) -> (u16, String) {
+    let mut s = BufReader::new(TcpStream::connect(addr).unwrap());
+    write!(
+        s.get_mut(),
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut status = String::new();
+    s.read_line(&mut status).unwrap();
+    let code = status.split_whitespace().nth(1).unwrap().parse().unwrap();
+    let mut length = None;
+    loop {
+        let mut line = String::new();
+        s.read_line(&mut line).unwrap();
+        if line.trim().is_empty() {
+            break;
+        }
+        if let Some((k, v)) = line.split_once(':') {
+            if k.eq_ignore_ascii_case("content-length") {
+                length = v.trim().parse::<usize>().ok();
+            }
+        }
+    }
+    let mut body = Vec::new();
+    match length {
+        Some(n) => {
+            body.resize(n, 0);
+            s.read_exact(&mut body).unwrap();
+        }
+        None => {
+            s.read_to_end(&mut body).unwrap();
+        }
+    }
+    (code, String::from_utf8(body).unwrap())
+}
+
+/// A child process that is killed when the test ends, however it ends.
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Reads a child's stderr on a thread; the first line starting with `prefix` (without it)
+/// comes back on the channel, every line into the joined vector.
+fn watch_stderr(
+    child: &mut Child,
+    prefix: &'static str,
+) -> (
+    std::sync::mpsc::Receiver<String>,
+    std::thread::JoinHandle<Vec<String>>,
+) {
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let lines = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(rest) = line.find(prefix).map(|i| &line[i + prefix.len()..]) {
+                let _ = tx.send(rest.to_string());
+            }
+            all.push(line);
+        }
+        all
+    });
+    (rx, lines)
+}
+
+/// One DevTools session with a page.
+struct Page {
+    ws: tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>,
+    next_id: u64,
+}
+
+impl Page {
+    fn call(&mut self, method: &str, params: Value) -> Value {
+        self.next_id += 1;
+        let id = self.next_id;
+        let text = json!({ "id": id, "method": method, "params": params }).to_string();
+        self.ws.send(Message::Text(text.into())).unwrap();
+        loop {
+            let m = self.ws.read().unwrap();
+            let Message::Text(t) = m else { continue };
+            let v: Value = serde_json::from_str(&t).unwrap();
+            if v["id"].as_u64() == Some(id) {
+                assert!(v.get("error").is_none(), "{method}: {v}");
+                return v["result"].clone();
+            }
+        }
+    }
+
+    /// Evaluates `expression` in the page (awaiting a promise) and returns its JSON value.
+    fn eval(&mut self, expression: &str) -> Value {
+        let r = self.call(
+            "Runtime.evaluate",
+            json!({ "expression": expression, "awaitPromise": true, "returnByValue": true }),
+        );
+        assert!(r.get("exceptionDetails").is_none(), "{expression}: {r}");
+        r["result"]["value"].clone()
+    }
+}
+
+/// What the page shows now: the cycle, each number with its field and decimals, and how
+/// much of each chart is drawn.
+const SNAPSHOT: &str = r#"(() => {
+  const fields = [...document.querySelectorAll("[data-field]")]
+    .filter((e) => e.dataset.field)
+    .map((e) => ({ field: e.dataset.field, text: e.textContent, decimals: Number(e.dataset.decimals) }));
+  const charts = {};
+  for (const c of document.querySelectorAll("canvas")) {
+    const ctx = c.getContext("2d");
+    const d = ctx.getImageData(0, 0, c.width, c.height).data;
+    let inked = 0;
+    for (let i = 3; i < d.length; i += 4) if (d[i] > 0) inked++;
+    charts[c.id] = { drawn: Number(c.dataset.drawn), inked, pixels: c.width * c.height };
+  }
+  const alarms = [...document.querySelectorAll(".alarm")].map((a) => a.textContent);
+  return { cycle: document.body.dataset.cycle, fields, charts, alarms,
+           state: document.getElementById("state").textContent,
+           steady: document.getElementById("steady").textContent };
+})()"#;
+
+fn lookup(r: &Value, path: &str) -> Option<f64> {
+    path.split('.')
+        .try_fold(r, |v, k| v.get(k))
+        .and_then(Value::as_f64)
+}
+
+/// Checks that every number of a snapshot is the value of `result` at that field, as shown
+/// with its decimals; returns how many numbers were compared.
+fn check_numbers(snapshot: &Value, result: &Value) -> usize {
+    let mut n = 0;
+    for f in snapshot["fields"].as_array().unwrap() {
+        let field = f["field"].as_str().unwrap();
+        let text = f["text"].as_str().unwrap();
+        let decimals = f["decimals"].as_u64().unwrap() as usize;
+        match lookup(result, field) {
+            Some(v) => {
+                let shown: f64 = text
+                    .parse()
+                    .unwrap_or_else(|_| panic!("{field}: {text:?} is not a number"));
+                let step = 10f64.powi(-(decimals as i32));
+                assert!(
+                    (shown - v).abs() <= 0.5 * step + 1e-9 * v.abs(),
+                    "cycle {}: {field} shows {text}, the result has {v} ({decimals} decimals)",
+                    result["cycle"]
+                );
+                n += 1;
+            }
+            None => assert_eq!(
+                text, "—",
+                "{field} has no value but the page shows {text:?}"
+            ),
+        }
+    }
+    n
+}
+
+fn target_dir() -> PathBuf {
+    // The test binary is target/<profile>/deps/browser-HASH.
+    let exe = std::env::current_exe().unwrap();
+    exe.ancestors().nth(3).unwrap().to_owned()
+}
+
+#[test]
+fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results.jsonl");
+    let mut demo = Killed(
+        Command::new(env!("CARGO_BIN_EXE_frictiond"))
+            .args(["demo", "--duration-s", "60", "--no-record", "--results"])
+            .arg(&results)
+            .args(["--set", "http.listen=127.0.0.1:0"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let (url_rx, demo_lines) = watch_stderr(&mut demo.0, "http: listening on ");
+    let url = url_rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("demo prints the page's address");
+    let addr: SocketAddr = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .parse()
+        .unwrap();
+
+    let profile = dir.path().join("chromium-profile");
+    let mut chromium = Killed(
+        Command::new(CHROMIUM)
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--hide-scrollbars",
+                "--window-size=1920,1080",
+                "--remote-debugging-port=0",
+            ])
+            .arg(format!("--user-data-dir={}", profile.display()))
+            .arg("about:blank")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let (devtools_rx, chromium_lines) = watch_stderr(&mut chromium.0, "DevTools listening on ");
+    let browser_ws = devtools_rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("chromium prints its DevTools address");
+    let devtools: SocketAddr = browser_ws
+        .trim_start_matches("ws://")
+        .split('/')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let (_, list) = get(devtools, "/json/list");
+    let targets: Vec<Value> = serde_json::from_str(&list).unwrap();
+    let page_ws = targets
+        .iter()
+        .find(|t| t["type"] == "page")
+        .and_then(|t| t["webSocketDebuggerUrl"].as_str())
+        .expect("a page target")
+        .to_string();
+    let (ws, _) = tungstenite::connect(page_ws.as_str()).unwrap();
+    let mut page = Page { ws, next_id: 0 };
+    page.call(
+        "Emulation.setDeviceMetricsOverride",
+        json!({ "width": 1920, "height": 1080, "deviceScaleFactor": 1, "mobile": false }),
+    );
+    page.call("Performance.enable", json!({}));
+    page.call("Page.navigate", json!({ "url": url }));
+
+    // Wait until FMEP has updated: two different cycles shown, the second with statistics,
+    // and every chart drawn.
+    let start = Instant::now();
+    let mut first_cycle = None;
+    let snapshot = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the page did not update within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+        let s = page.eval(SNAPSHOT);
+        let cycle = s["cycle"].as_str().unwrap_or("").to_string();
+        if cycle.is_empty() {
+            continue;
+        }
+        let first = first_cycle.get_or_insert(cycle.clone());
+        let has_stats = s["fields"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f["field"] == "stats.fmep_mean_bar" && f["text"] != "—");
+        let charts_drawn = ["trend", "ptheta", "logpv"]
+            .iter()
+            .all(|c| s["charts"][c]["drawn"].as_u64().unwrap_or(0) > 0);
+        if *first != cycle && has_stats && charts_drawn {
+            break s;
+        }
+    };
+    for c in ["trend", "ptheta", "logpv"] {
+        let chart = &snapshot["charts"][c];
+        let inked = chart["inked"].as_u64().unwrap();
+        let pixels = chart["pixels"].as_u64().unwrap();
+        assert!(
+            inked * 100 > pixels,
+            "chart {c}: only {inked} of {pixels} pixels drawn"
+        );
+        eprintln!(
+            "chart {c}: {} series, {:.1} % of its pixels inked",
+            chart["drawn"],
+            100.0 * inked as f64 / pixels as f64
+        );
+    }
+    assert_eq!(snapshot["state"], "LIVE");
+
+    // The page against /api/v1/latest: read the page, the endpoint, and the page again; when
+    // all three are one cycle, the numbers must be those of the endpoint.
+    let mut snapshots = Vec::new();
+    let mut matched = 0;
+    for _ in 0..300 {
+        let before = page.eval(SNAPSHOT);
+        let (code, body) = get(addr, "/api/v1/latest");
+        assert_eq!(code, 200);
+        let latest: Value = serde_json::from_str(&body).unwrap();
+        let after = page.eval(SNAPSHOT);
+        let cycle = latest["cycle"].as_u64().unwrap().to_string();
+        if before["cycle"] == cycle && after["cycle"] == cycle {
+            let n = check_numbers(&before, &latest);
+            assert!(n >= 12, "only {n} numbers compared");
+            matched += 1;
+        }
+        snapshots.push(before);
+        if matched >= 3 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(37));
+    }
+    assert!(
+        matched >= 3,
+        "the page and /api/v1/latest never showed the same cycle"
+    );
+
+    // The page's own CPU use at the stream's 10 updates a second, over 10 s.
+    let metrics = |page: &mut Page| -> BTreeMap<String, f64> {
+        page.call("Performance.getMetrics", json!({}))["metrics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| {
+                (
+                    m["name"].as_str().unwrap().to_string(),
+                    m["value"].as_f64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let m0 = metrics(&mut page);
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(10));
+    let m1 = metrics(&mut page);
+    let wall = t0.elapsed().as_secs_f64();
+    let busy = |k: &str| (m1[k] - m0[k]) / wall * 100.0;
+    eprintln!(
+        "page CPU over {wall:.1} s: tasks {:.2} % of one core (script {:.2} %, layout {:.2} %, style {:.2} %), JS heap {:.1} MB",
+        busy("TaskDuration"),
+        busy("ScriptDuration"),
+        busy("LayoutDuration"),
+        busy("RecalcStyleDuration"),
+        m1["JSHeapUsedSize"] / 1e6
+    );
+
+    let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(shot["data"].as_str().unwrap())
+        .unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let out = target_dir().join("browser");
+    std::fs::create_dir_all(&out).unwrap();
+    let path = out.join("operator-page.png");
+    std::fs::write(&path, &png).unwrap();
+    eprintln!("screenshot: {} ({} bytes)", path.display(), png.len());
+
+    // Every page snapshot against the run's results of the same cycle.
+    drop(chromium);
+    let _ = chromium_lines.join();
+    // SIGINT ends the demo cleanly, so the results file is complete.
+    unsafe { libc::kill(demo.0.id() as i32, libc::SIGINT) };
+    let status = demo.0.wait().unwrap();
+    let lines = demo_lines.join().unwrap();
+    assert!(status.success(), "{}", lines.join("\n"));
+    let by_cycle: BTreeMap<u64, Value> = std::fs::read_to_string(&results)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let r: CycleResult = serde_json::from_str(l).unwrap();
+            (r.cycle, serde_json::to_value(&r).unwrap())
+        })
+        .collect();
+    let mut compared = 0;
+    for s in &snapshots {
+        let cycle: u64 = s["cycle"].as_str().unwrap().parse().unwrap();
+        compared += check_numbers(s, &by_cycle[&cycle]);
+    }
+    eprintln!(
+        "{} page snapshots, {compared} numbers equal to the results of their cycle; {matched} equal to /api/v1/latest",
+        snapshots.len()
+    );
+}
