@@ -374,6 +374,61 @@ impl McapFile {
     }
 }
 
+/// The record time of every message of a recording, as the [`Recorder`] stamps it (module
+/// docs): the recorder and the live Foxglove server (`sinks::foxglove`) share it, so a message
+/// has the same time in both.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MessageClock {
+    edges: EdgeClock,
+    last_ns: i64,
+}
+
+impl MessageClock {
+    /// The record time of a raw record, noted as the latest message's (and an encoder block's
+    /// edge times are kept for the angle-clocked sample blocks that follow).
+    pub fn raw(&mut self, record: &Record) -> i64 {
+        let t_ns = self.raw_time(record);
+        self.note(t_ns)
+    }
+
+    /// [`MessageClock::raw`] without noting the time as the latest (the recorder notes it
+    /// only after a rotation, whose attachments take the previous message's time).
+    fn raw_time(&mut self, record: &Record) -> i64 {
+        let t_ns = match record {
+            Record::Samples(b) => match b.clock {
+                SampleClock::Angle { first_edge } => self.edges.time_of(first_edge),
+                SampleClock::Time { t0_ns, .. } => Some(t0_ns),
+            },
+            other => other.start_ns(),
+        }
+        .unwrap_or(self.last_ns);
+        if let Record::Encoder(b) = record {
+            if let (Some(&t0), Some(&t1)) = (b.t_ns.first(), b.t_ns.last()) {
+                let last = b.first_edge.saturating_add(b.t_ns.len() as u64 - 1);
+                self.edges.span = Some((b.first_edge, t0, last, t1));
+            }
+        }
+        t_ns
+    }
+
+    /// Notes a message of record time `t_ns` (a result's or a trace's `t_end_ns`); returns it.
+    pub fn note(&mut self, t_ns: i64) -> i64 {
+        self.last_ns = t_ns;
+        t_ns
+    }
+
+    /// The record time of the latest message (0 before any).
+    pub fn last_ns(&self) -> i64 {
+        self.last_ns
+    }
+}
+
+/// MCAP's `log_time` and `publish_time` of a message of record time `t_ns` (negative times
+/// are 0; the payload keeps the exact value).
+pub fn log_time(t_ns: i64) -> u64 {
+    t_ns.max(0) as u64
+}
+
 /// Maps encoder edge numbers to times from the latest encoder block.
 #[derive(Debug, Clone, Copy, Default)]
 struct EdgeClock {
@@ -408,13 +463,8 @@ pub struct Recorder {
     file_first_ns: Option<i64>,
     /// Oldest record time in the open chunk.
     chunk_min_ns: Option<i64>,
-    last_ns: i64,
-    edges: EdgeClock,
+    clock: MessageClock,
     buf: Vec<u8>,
-}
-
-fn log_time(t_ns: i64) -> u64 {
-    t_ns.max(0) as u64
 }
 
 impl Recorder {
@@ -442,8 +492,7 @@ impl Recorder {
             messages_per_topic: [0; TOPICS.len()],
             file_first_ns: None,
             chunk_min_ns: None,
-            last_ns: 0,
-            edges: EdgeClock::default(),
+            clock: MessageClock::default(),
             buf: Vec::new(),
         };
         r.open_next()?;
@@ -522,7 +571,7 @@ impl Recorder {
             );
             let mut file = McapFile::create(&path, &self.options, &metadata)?;
             for (name, media_type, data) in &self.attachments {
-                file.attach(log_time(self.last_ns), name, media_type, data)?;
+                file.attach(log_time(self.clock.last_ns()), name, media_type, data)?;
             }
             self.file = Some(file);
             self.file_first_ns = None;
@@ -556,26 +605,13 @@ impl Recorder {
         }
         self.file_first_ns.get_or_insert(t_ns);
         self.chunk_min_ns = Some(self.chunk_min_ns.map_or(t_ns, |t| t.min(t_ns)));
-        self.last_ns = t_ns;
+        self.clock.note(t_ns);
         self.file.as_mut().ok_or(RecordingError::Closed)
     }
 
     /// Writes one raw record with its sequence number.
     pub fn write_raw(&mut self, seq: u64, record: &Record) -> Result<(), RecordingError> {
-        let t_ns = match record {
-            Record::Samples(b) => match b.clock {
-                SampleClock::Angle { first_edge } => self.edges.time_of(first_edge),
-                SampleClock::Time { t0_ns, .. } => Some(t0_ns),
-            },
-            other => other.start_ns(),
-        }
-        .unwrap_or(self.last_ns);
-        if let Record::Encoder(b) = record {
-            if let (Some(&t0), Some(&t1)) = (b.t_ns.first(), b.t_ns.last()) {
-                let last = b.first_edge.saturating_add(b.t_ns.len() as u64 - 1);
-                self.edges.span = Some((b.first_edge, t0, last, t1));
-            }
-        }
+        let t_ns = self.clock.raw_time(record);
         let mut buf = std::mem::take(&mut self.buf);
         codec::encode_into(seq, record, &mut buf);
         let index = codec::topic_index_of(record);
@@ -631,7 +667,7 @@ impl Recorder {
         media_type: &str,
         data: &[u8],
     ) -> Result<(), RecordingError> {
-        let t = log_time(self.last_ns);
+        let t = log_time(self.clock.last_ns());
         self.file
             .as_mut()
             .ok_or(RecordingError::Closed)?
