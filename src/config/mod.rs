@@ -289,6 +289,7 @@ pub struct Config {
     pub limits: Limits,
     pub sim: crate::sim::SimParams,
     pub http: HttpSpec,
+    pub foxglove: FoxgloveSpec,
     /// The texts of the `can.dbc_files`, one per entry and in its order. Empty when the
     /// config was compiled without them ([`Config::from_toml_str`]).
     pub dbc: Vec<DbcSource>,
@@ -351,6 +352,51 @@ fn compile_http(h: &raw::RawHttp, p: &mut Problems) -> HttpSpec {
         enabled: h.enabled,
         listen,
         max_updates_hz: h.max_updates_hz,
+    }
+}
+
+/// The validated `[foxglove]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoxgloveSpec {
+    pub enabled: bool,
+    pub listen: std::net::SocketAddr,
+}
+
+impl FoxgloveSpec {
+    /// Whether only this machine can reach the server.
+    pub fn is_loopback(&self) -> bool {
+        self.listen.ip().is_loopback()
+    }
+
+    /// A warning for a listen address other machines can reach, if it is one.
+    pub fn exposure_warning(&self) -> Option<String> {
+        (self.enabled && !self.is_loopback()).then(|| {
+            format!(
+                "foxglove.listen = \"{}\" is not a loopback address: every topic, raw data included, is open to the network, without authentication",
+                self.listen
+            )
+        })
+    }
+}
+
+/// Checks the `[foxglove]` table; a bad address is a problem and the default stands in for it.
+fn compile_foxglove(f: &raw::RawFoxglove, p: &mut Problems) -> FoxgloveSpec {
+    let listen = match f.listen.parse::<std::net::SocketAddr>() {
+        Ok(a) => a,
+        Err(_) => {
+            p.push(
+                "foxglove.listen",
+                format!(
+                    "= {:?}: not a socket address; write IP:PORT, e.g. \"127.0.0.1:8765\" (port 0 picks a free one)",
+                    f.listen
+                ),
+            );
+            std::net::SocketAddr::from(([127, 0, 0, 1], 8765))
+        }
+    };
+    FoxgloveSpec {
+        enabled: f.enabled,
+        listen,
     }
 }
 
@@ -1114,6 +1160,7 @@ impl Config {
             p.push(format!("sim.{}", problem.key), problem.message);
         }
         let http = compile_http(&raw.http, &mut p);
+        let foxglove = compile_foxglove(&raw.foxglove, &mut p);
 
         let geometry = match geometry {
             Ok(g) if p.0.is_empty() => g,
@@ -1152,6 +1199,7 @@ impl Config {
             },
             sim: raw.sim.clone(),
             http,
+            foxglove,
             raw,
             dbc: dbc_sources,
             signal_map: None,

@@ -39,6 +39,35 @@ pub struct RawConfig {
     pub can_out: crate::sinks::can_results::RawCanOut,
     #[serde(default)]
     pub http: RawHttp,
+    #[serde(default)]
+    pub foxglove: RawFoxglove,
+}
+
+/// The Foxglove WebSocket server of `frictiond run` and `frictiond demo`: the recording's
+/// topics live, for the Foxglove app.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFoxglove {
+    /// Whether the daemon runs the Foxglove server (off unless asked for).
+    #[serde(default)]
+    pub enabled: bool,
+    /// The socket address to listen on (`IP:PORT`; port 0 picks a free port). The server has
+    /// no authentication, so anything but a loopback address shows the raw data to the network.
+    #[serde(default = "default_foxglove_listen")]
+    pub listen: String,
+}
+
+fn default_foxglove_listen() -> String {
+    "127.0.0.1:8765".into()
+}
+
+impl Default for RawFoxglove {
+    fn default() -> Self {
+        RawFoxglove {
+            enabled: false,
+            listen: default_foxglove_listen(),
+        }
+    }
 }
 
 /// The HTTP server of `frictiond run` and `frictiond demo`: the operator page, the JSON API,
