@@ -2,6 +2,7 @@
 
 pub mod can_results;
 pub mod console;
+pub mod foxglove;
 pub mod http;
 pub mod jsonl;
 pub mod mcap_logger;
