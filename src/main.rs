@@ -22,7 +22,7 @@ use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
 use frictiond::sinks::can_results::{CanOut, ResultFrames};
 
-use frictiond::sinks::{console, http, jsonl::JsonlSink};
+use frictiond::sinks::{console, foxglove, http, jsonl::JsonlSink};
 use frictiond::sources::can::{self, CanPort};
 use frictiond::sources::shm::ShmPublisher;
 use frictiond::sources::{csv, traces};
@@ -657,6 +657,8 @@ struct LiveConsole<F: FnMut()> {
     watchdog: Option<frictiond::systemd::Watchdog>,
     /// The HTTP server's feed, when it runs.
     http: Option<http::HttpFeed>,
+    /// The Foxglove server's feed, when it runs.
+    foxglove: Option<foxglove::FoxgloveFeed>,
 }
 
 impl<F: FnMut()> LiveConsole<F> {
@@ -670,6 +672,7 @@ impl<F: FnMut()> LiveConsole<F> {
             on_ready,
             watchdog: None,
             http: None,
+            foxglove: None,
         }
     }
 
@@ -707,8 +710,23 @@ impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
         }
     }
 
+    fn record(&mut self, s: &frictiond::sequencer::Sequenced) {
+        if let Some(f) = &mut self.foxglove {
+            f.record(s);
+        }
+    }
+
+    fn trace(&mut self, t: &frictiond::result::ProcessedTrace) {
+        if let Some(f) = &mut self.foxglove {
+            f.trace(t);
+        }
+    }
+
     fn result(&mut self, r: &CycleResult, _completed: Instant) {
         self.summary.add(r);
+        if let Some(f) = &mut self.foxglove {
+            f.result(r);
+        }
         if let Some(h) = &self.http {
             h.result(r);
         }
@@ -790,6 +808,36 @@ fn start_http<F: FnMut()>(
     };
     eprintln!("http: listening on {}", server.page_url());
     console.http = Some(feed);
+    Ok(Some(server))
+}
+
+/// Starts the Foxglove server of `[foxglove]` (unless it is off) and prints its address; the
+/// feed goes to the console, which hands it the records, results and traces.
+fn start_foxglove<F: FnMut()>(
+    config: &Config,
+    console: &mut LiveConsole<F>,
+) -> Result<Option<foxglove::FoxgloveServer>, Failure> {
+    let spec = &config.foxglove;
+    if !spec.enabled {
+        eprintln!("foxglove: off (foxglove.enabled = false)");
+        return Ok(None);
+    }
+    if let Some(w) = spec.exposure_warning() {
+        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
+    }
+    let (server, feed) = match foxglove::start(&foxglove::FoxgloveOptions::from_spec(spec)) {
+        Ok(x) => x,
+        // As with HTTP: the measurement and the recording go on without the live view.
+        Err(e @ foxglove::FoxgloveError::Bind { .. }) => {
+            eprintln!("warning: {e}; running without the Foxglove server");
+            tracing::warn!("{e}; running without the Foxglove server");
+            return Ok(None);
+        }
+        Err(e) => return Err(runtime(e)),
+    };
+    eprintln!("foxglove: {}", server.url());
+    console.foxglove = Some(feed);
     Ok(Some(server))
 }
 
@@ -898,6 +946,7 @@ fn run_daemon(
             .map(|c| format!("can {c}")),
     );
     let server = start_http(config, sources, &mut console)?;
+    let fox = start_foxglove(config, &mut console)?;
     tracing::info!(
         shm_service = %config.raw.live.shm_service,
         can = ?config.raw.live.can_interfaces,
@@ -906,6 +955,9 @@ fn run_daemon(
     let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
     if let Some(s) = server {
         s.stop();
+    }
+    if let Some(f) = fox {
+        f.stop();
     }
     let all = console.finish();
     let _ = systemd::Notifier::from_env().map(|n| n.stopping());
@@ -986,10 +1038,14 @@ fn demo_fast(
     let options = live::LiveOptions { duration_s, record };
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
     let server = start_http(config, vec!["simulator in process".into()], &mut console)?;
+    let fox = start_foxglove(config, &mut console)?;
     let summary =
         live::run_simulated(config, &options, &shutdown, &mut console).map_err(runtime)?;
     if let Some(s) = server {
         s.stop();
+    }
+    if let Some(f) = fox {
+        f.stop();
     }
     let all = console.finish()?;
     let _ = io::stdout().flush();
@@ -1096,10 +1152,14 @@ fn demo(
         format!("can {}", inputs.can[0].interface()),
     ];
     let server = start_http(config, sources, &mut console)?;
+    let fox = start_foxglove(config, &mut console)?;
     let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
     shutdown.trigger();
     if let Some(s) = server {
         s.stop();
+    }
+    if let Some(f) = fox {
+        f.stop();
     }
     let all = console.finish();
     let rig = rig_thread.take().map(|h| h.join());
