@@ -311,6 +311,29 @@ fn advertises_the_recording_topics_and_streams_results_and_traces() {
 }
 
 #[test]
+fn the_old_ws_protocol_subprotocol_is_refused() {
+    // The SDK's server speaks foxglove.sdk.v1 (and v1.1) only; a client that offers just the
+    // ws-protocol name `foxglove.websocket.v1` gets HTTP 400.
+    let (server, _feed) = start();
+    let addr = server.local_addr();
+    runtime().block_on(async {
+        let mut request = format!("ws://{addr}/").into_client_request().unwrap();
+        request.headers_mut().insert(
+            "sec-websocket-protocol",
+            HeaderValue::from_static("foxglove.websocket.v1"),
+        );
+        match tokio_tungstenite::connect_async(request).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
+                assert_eq!(r.status(), 400)
+            }
+            Err(e) => panic!("expected HTTP 400, got {e}"),
+            Ok(_) => panic!("the server accepted foxglove.websocket.v1"),
+        }
+    });
+    server.stop();
+}
+
+#[test]
 fn nothing_is_encoded_without_a_subscriber() {
     let (server, mut feed) = start();
     let encoder = Sequenced {
@@ -428,6 +451,8 @@ fn live_messages_are_the_recordings_messages_with_its_times() {
         }
     }
     let total: usize = recorded.values().map(Vec::len).sum();
+    // More would overflow the client's queue, whose oldest messages the SDK then drops.
+    assert!(total < 1024, "{total} messages: shorten the run");
     assert_eq!(feed.counts().total_encoded(), total as u64);
     assert!(!recorded[TOPIC_CYCLE].is_empty() && !recorded[TOPIC_TRACE].is_empty());
     assert!(!recorded["/raw/samples"].is_empty() && !recorded["/raw/encoder"].is_empty());
