@@ -32,9 +32,13 @@
 //!
 //! Each client has a bounded data queue of `message_backlog_size` messages (the SDK's default,
 //! 1024, which this module keeps). When it is full, the SDK drops the *oldest* queued message
-//! to make room (up to 10 at a time, logging "outbox for client … full" at most every 30 s),
-//! so a slow client gets the newest data with gaps and the server's memory stays bounded; the
-//! client is not disconnected for it. Only if its separate control queue (advertisements,
+//! to make room (it tries 10 times, and drops the new message if the queue is still full; it
+//! logs "outbox for client … full" at most every 30 s, and counts nothing we could read), so a
+//! slow client gets the newest data with gaps and the server's memory stays bounded (1024
+//! messages a client, whatever their size: the raw blocks come to about 17 kB a revolution,
+//! one undecimated trace to some 30 kB); the client is not
+//! disconnected for it. `demo --fast` produces far faster than real time, so a client of it
+//! sees such gaps. Only if its separate control queue (advertisements,
 //! status, same size) overflows is the client disconnected. There is no send timeout: a
 //! client that stops reading just keeps a full queue until it goes away.
 
