@@ -567,19 +567,15 @@ fn foxglove_config_defaults_and_errors_name_the_key() {
 
 #[test]
 fn an_ipv6_loopback_listen_address_works() {
-    let Ok((server, _feed)) = foxglove::start(&FoxgloveOptions {
-        listen: "[::1]:0".parse().unwrap(),
-    }) else {
-        // A machine without IPv6 on loopback cannot bind it; the address form is what counts
-        // here, and the bind error names the key.
-        let e = foxglove::start(&FoxgloveOptions {
-            listen: "[::1]:0".parse().unwrap(),
-        })
-        .err()
-        .unwrap();
-        assert!(e.to_string().contains("foxglove.listen"), "{e}");
+    // The SDK binds "HOST:PORT" as text, so the module must bracket an IPv6 host.
+    if std::net::TcpListener::bind("[::1]:0").is_err() {
+        eprintln!("this machine cannot bind [::1]: nothing to check");
         return;
-    };
+    }
+    let (server, _feed) = foxglove::start(&FoxgloveOptions {
+        listen: "[::1]:0".parse().unwrap(),
+    })
+    .expect("the server binds [::1]");
     assert!(server.local_addr().is_ipv6());
     assert!(server.url().starts_with("ws://[::1]:"), "{}", server.url());
     server.stop();
@@ -688,4 +684,40 @@ fn demo_says_foxglove_is_off_by_default() {
         "{}",
         lines.join("\n")
     );
+}
+
+#[test]
+fn demo_goes_on_when_the_foxglove_port_is_taken() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let listen = format!("foxglove.listen={}", taken.local_addr().unwrap());
+    let (mut child, _rx, lines) = spawn_frictiond(&[
+        "demo",
+        "--fast",
+        "--duration-s",
+        "0.2",
+        "--no-record",
+        "--set",
+        "http.enabled=false",
+        "--set",
+        "foxglove.enabled=true",
+        "--set",
+        &listen,
+    ]);
+    let status = child.wait().unwrap();
+    let lines = lines.join().unwrap();
+    assert!(status.success(), "{}", lines.join("\n"));
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("warning: foxglove.listen = ")
+                && l.ends_with("running without the Foxglove server")),
+        "{}",
+        lines.join("\n")
+    );
+    assert!(
+        lines.iter().any(|l| l.contains("demo summary")),
+        "{}",
+        lines.join("\n")
+    );
+    drop(taken);
 }
