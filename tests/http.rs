@@ -9,12 +9,12 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use frictiond::config::Config;
 use frictiond::daemon::{CanStatus, LiveStatus, LoggerStatus};
 use frictiond::result::{CycleResult, Flag, RollingStats};
-use frictiond::sinks::http::{self, HttpFeed, HttpOptions, HttpServer, StreamCounts};
+use frictiond::sinks::http::{self, HttpFeed, HttpOptions, HttpServer, Pace, Pacer, StreamCounts};
 use futures_util::StreamExt;
 
 const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
@@ -295,8 +295,9 @@ fn stream_keeps_pace_with_a_slow_and_a_vanished_client() {
 
 #[test]
 fn stream_paces_a_client_to_max_updates_hz() {
-    // At 1 update a second and 200 results pushed in a burst, the client gets the first
-    // and skips nearly all the others: the skipped ones are counted.
+    // At 1 update a second and 200 results pushed in a burst, the client gets the first one
+    // it sees and skips the others; a second burst within its period is skipped too, but its
+    // newest result goes out once the stream has been quiet for a period.
     let (server, feed) = start(&options(1.0, http::DEFAULT_SEND_TIMEOUT));
     let url = format!("ws://{}/api/v1/stream", server.local_addr());
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -312,13 +313,18 @@ fn stream_paces_a_client_to_max_updates_hz() {
     }
     let first = rt.block_on(client.next()).unwrap().unwrap();
     let first: CycleResult = serde_json::from_str(first.to_text().unwrap()).unwrap();
-    // The client now waits out its period; a second burst comes meanwhile.
+    let burst = Instant::now();
     for cycle in 200..400 {
         feed.result(&result(cycle, 0));
     }
     let second = rt.block_on(client.next()).unwrap().unwrap();
+    let quiet = burst.elapsed();
     let second: CycleResult = serde_json::from_str(second.to_text().unwrap()).unwrap();
-    assert!(second.cycle >= 200, "the second burst: {}", second.cycle);
+    assert_eq!(second.cycle, 399, "the newest result of the second burst");
+    assert!(
+        quiet >= Duration::from_millis(900),
+        "sent once the stream was quiet for a period: after {quiet:?}"
+    );
     wait_for("the second send counted", || {
         feed.stream_counts().updates_sent == 2
     });
@@ -326,6 +332,215 @@ fn stream_paces_a_client_to_max_updates_hz() {
     assert_eq!(c.updates_skipped, second.cycle - first.cycle - 1);
     drop(client);
     server.stop();
+}
+
+/// Runs the pacer over results arriving at `arrivals` (offsets from a start) as a stream
+/// task does: the held result goes out when it is due unless a newer one comes first.
+/// Returns, for each send, the index of the result and when it went out.
+fn pace(period: Duration, arrivals: &[Duration]) -> Vec<(usize, Duration)> {
+    let t0 = Instant::now();
+    let mut pacer = Pacer::new(period);
+    let mut held = None;
+    let mut sends = Vec::new();
+    let fire_due = |pacer: &mut Pacer,
+                    held: &mut Option<usize>,
+                    sends: &mut Vec<(usize, Duration)>,
+                    until: Option<Instant>| {
+        if let Some(due) = pacer.due() {
+            if until.is_none_or(|u| due <= u) {
+                pacer.sent(due);
+                sends.push((held.take().unwrap(), due - t0));
+            }
+        }
+    };
+    for (i, &at) in arrivals.iter().enumerate() {
+        let now = t0 + at;
+        fire_due(&mut pacer, &mut held, &mut sends, Some(now));
+        match pacer.arrived(now) {
+            Pace::Send => {
+                pacer.sent(now);
+                held = None;
+                sends.push((i, at));
+            }
+            Pace::Skip => held = Some(i),
+        }
+    }
+    fire_due(&mut pacer, &mut held, &mut sends, None);
+    sends
+}
+
+/// Checks the pacing rule's three promises on one arrival pattern.
+fn check_pacing(what: &str, period: Duration, arrivals: &[Duration]) -> Vec<(usize, Duration)> {
+    let sends = pace(period, arrivals);
+    // At most one send a period: sends at least a period apart.
+    for w in sends.windows(2) {
+        assert!(
+            w[1].1 - w[0].1 >= period,
+            "{what}: sends {:?} and {:?} closer than a period",
+            w[0],
+            w[1]
+        );
+    }
+    // No send waits behind the pacing: a result that arrives a period or more after the
+    // last send goes out at its arrival.
+    for (i, &at) in arrivals.iter().enumerate() {
+        let last = sends
+            .iter()
+            .filter(|s| s.0 < i && s.1 <= at)
+            .map(|s| s.1)
+            .max();
+        if last.is_none_or(|l| at - l >= period) {
+            assert!(
+                sends.contains(&(i, at)),
+                "{what}: result {i} at {at:?} not sent at once"
+            );
+        }
+    }
+    // The last result is always delivered, a period after it came at the latest.
+    let (i, at) = *sends.last().unwrap();
+    assert_eq!(i, arrivals.len() - 1, "{what}: the last result is sent");
+    assert!(at <= *arrivals.last().unwrap() + period, "{what}");
+    sends
+}
+
+#[test]
+fn pacing_drops_never_delays_and_ends_with_the_latest() {
+    let ms = Duration::from_millis;
+    let period = ms(100); // 10 Hz
+                          // The demo engine: a cycle every 60 ms for 30 s. Every other result goes out, each at
+                          // its arrival; none waits.
+    let engine: Vec<Duration> = (0..=500).map(|i| ms(60 * i)).collect();
+    let sends = check_pacing("60 ms cycles", period, &engine);
+    assert!(
+        sends.iter().all(|&(i, at)| at == engine[i]),
+        "no send delayed"
+    );
+    assert!(
+        sends.len() as u64 <= 30 * 10 + 1,
+        "{} sends in 30 s",
+        sends.len()
+    );
+    assert_eq!(sends.len(), 251);
+
+    // Faster than the pace (every 7 ms for 10 s): at most 10 a second, all at arrival
+    // except the last, which comes a period after it.
+    let fast: Vec<Duration> = (0..1430).map(|i| ms(7 * i)).collect();
+    let sends = check_pacing("7 ms cycles", period, &fast);
+    let span = fast.last().unwrap().as_secs_f64() + 0.1;
+    assert!(
+        sends.len() as f64 <= span * 10.0 + 1.0,
+        "{} sends in {span} s",
+        sends.len()
+    );
+    assert!(sends[..sends.len() - 1]
+        .iter()
+        .all(|&(i, at)| at == fast[i]));
+
+    // Slower than the pace: every result goes out at once.
+    let slow: Vec<Duration> = (0..50).map(|i| ms(150 * i)).collect();
+    let sends = check_pacing("150 ms cycles", period, &slow);
+    assert_eq!(sends.len(), slow.len());
+
+    // A burst and then silence (the run's end): the first at once, the newest a period
+    // after it came; a result that comes just after a send waits only for the quiet.
+    let burst: Vec<Duration> = (0..100).map(|i| Duration::from_micros(10 * i)).collect();
+    let sends = check_pacing("burst", period, &burst);
+    assert_eq!(sends, vec![(0, ms(0)), (99, burst[99] + period)]);
+    let sends = check_pacing("one late", period, &[ms(0), ms(30)]);
+    assert_eq!(sends, vec![(0, ms(0)), (1, ms(130))]);
+
+    // Irregular arrivals (a slow engine with jitter): the three promises hold.
+    let mut t = 0u64;
+    let jitter: Vec<Duration> = (0..2000u64)
+        .map(|i| {
+            t += (i * 7919 % 173) + 5;
+            ms(t)
+        })
+        .collect();
+    check_pacing("jittered", period, &jitter);
+}
+
+#[test]
+fn stream_sends_at_once_and_ends_with_the_latest() {
+    // The demo engine's pace (a result every 60 ms) against 10 updates a second: the results
+    // that go out leave at once, not after a pacing sleep, and the last one arrives.
+    let hz = 10.0;
+    let (server, feed) = start(&options(hz, http::DEFAULT_SEND_TIMEOUT));
+    let url = format!("ws://{}/api/v1/stream", server.local_addr());
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (mut client, _) = rt.block_on(tokio_tungstenite::connect_async(&url)).unwrap();
+    wait_for("the client accepted", || {
+        feed.stream_counts().clients_accepted == 1
+    });
+    let pushed = 40u64;
+    let push_at = Arc::new(std::sync::Mutex::new(vec![
+        None::<Instant>;
+        pushed as usize
+    ]));
+    let receiver = {
+        let push_at = push_at.clone();
+        rt.spawn(async move {
+            let mut got = Vec::new();
+            while let Some(Ok(m)) = client.next().await {
+                let at = Instant::now();
+                if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+                    let v: CycleResult = serde_json::from_str(&t).unwrap();
+                    let pushed_at = push_at.lock().unwrap()[v.cycle as usize].unwrap();
+                    got.push((v.cycle, at, at - pushed_at));
+                    if v.cycle == pushed - 1 {
+                        break;
+                    }
+                }
+            }
+            got
+        })
+    };
+    let t0 = Instant::now();
+    for cycle in 0..pushed {
+        let due = t0 + Duration::from_millis(60 * cycle);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        push_at.lock().unwrap()[cycle as usize] = Some(Instant::now());
+        feed.result(&result(cycle, 0));
+    }
+    let got = rt
+        .block_on(async { tokio::time::timeout(Duration::from_secs(10), receiver).await })
+        .expect("the last result arrives")
+        .unwrap();
+    let span = got.last().unwrap().1 - got[0].1;
+    assert_eq!(got.last().unwrap().0, pushed - 1, "the last result arrives");
+    assert!(
+        got.len() as f64 <= span.as_secs_f64() * hz + 1.0,
+        "{} updates in {span:?}",
+        got.len()
+    );
+    // With a sleep after each send, a result came on average 50 ms late.
+    let mut delays: Vec<Duration> = got.iter().map(|g| g.2).collect();
+    delays.sort();
+    let median = delays[delays.len() / 2];
+    let within = delays
+        .iter()
+        .filter(|d| **d < Duration::from_millis(30))
+        .count();
+    assert!(
+        median < Duration::from_millis(10) && within * 5 >= delays.len() * 4,
+        "delays from the hand-over to the client: {delays:?}"
+    );
+    wait_for("the sends counted", || {
+        feed.stream_counts().updates_sent == got.len() as u64
+    });
+    let c = feed.stream_counts();
+    let first = got[0].0;
+    assert_eq!(
+        c.updates_skipped,
+        pushed - first - got.len() as u64,
+        "{c:?}"
+    );
+    server.stop();
+    rt.shutdown_timeout(Duration::from_millis(200));
 }
 
 #[test]

@@ -341,7 +341,107 @@ enum End {
     ServerStopping,
 }
 
-/// Sends the newest result to one client, at most once a period, until it goes away.
+/// The pacing rule of the result stream for one client: drop, never delay.
+///
+/// A result goes out at once when at least one period has passed since the client's last
+/// send; otherwise it is skipped. When the newest result has been skipped and no newer one
+/// has come for one period (the stream went quiet: a slow engine, the run's end), that one
+/// goes out then, so a client always ends up with the latest value. Sends are therefore at
+/// least one period apart, and none waits behind the pacing once the period has passed.
+#[derive(Debug, Clone)]
+pub struct Pacer {
+    period: Duration,
+    last_send: Option<Instant>,
+    /// When the newest result arrived, while it is skipped and not sent yet.
+    held_since: Option<Instant>,
+}
+
+/// What to do with a result that has just arrived.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// Send it now (and tell the pacer with [`Pacer::sent`]).
+    Send,
+    /// Skip it; it is held and goes out at [`Pacer::due`] unless a newer one comes first.
+    Skip,
+}
+
+impl Pacer {
+    pub fn new(period: Duration) -> Pacer {
+        Pacer {
+            period,
+            last_send: None,
+            held_since: None,
+        }
+    }
+
+    /// A result arrived at `now`.
+    pub fn arrived(&mut self, now: Instant) -> Pace {
+        let free = self
+            .last_send
+            .is_none_or(|t| now.saturating_duration_since(t) >= self.period);
+        if free {
+            self.held_since = None;
+            Pace::Send
+        } else {
+            self.held_since = Some(now);
+            Pace::Skip
+        }
+    }
+
+    /// When the held (skipped, newest) result is to go out if no newer one comes first.
+    pub fn due(&self) -> Option<Instant> {
+        self.held_since.map(|t| t + self.period)
+    }
+
+    /// A result went out at `now`; nothing is held any more.
+    pub fn sent(&mut self, now: Instant) {
+        self.last_send = Some(now);
+        self.held_since = None;
+    }
+}
+
+/// The clock of the stream tasks (tokio's, so that paused time holds for them too).
+fn stream_now() -> Instant {
+    tokio::time::Instant::now().into_std()
+}
+
+/// Sends one result to the client; `None` when it went out, or how the stream ends.
+async fn send_result(
+    socket: &mut WebSocket,
+    s: &AppState,
+    last_sent: &mut Option<u64>,
+    (n, result): (u64, Arc<CycleResult>),
+) -> Option<End> {
+    let counters = &s.shared.stream;
+    if let Some(prev) = *last_sent {
+        counters
+            .skipped
+            .fetch_add(n.saturating_sub(prev + 1), Ordering::Relaxed);
+    }
+    *last_sent = Some(n);
+    let text = match serde_json::to_string(&*result) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot serialize a result for the stream");
+            return None;
+        }
+    };
+    match tokio::time::timeout(
+        s.shared.send_timeout,
+        socket.send(Message::Text(text.into())),
+    )
+    .await
+    {
+        Ok(Ok(())) => {
+            counters.sent.fetch_add(1, Ordering::Relaxed);
+            None
+        }
+        Ok(Err(_)) => Some(End::Closed),
+        Err(_) => Some(End::Slow),
+    }
+}
+
+/// Sends the newest results to one client under the [`Pacer`]'s rule until it goes away.
 async fn stream_to(mut socket: WebSocket, s: AppState) {
     let counters = &s.shared.stream;
     counters.accepted.fetch_add(1, Ordering::Relaxed);
@@ -349,37 +449,47 @@ async fn stream_to(mut socket: WebSocket, s: AppState) {
     let mut rx = s.latest.clone();
     // A new client gets the latest result at once, if there is one.
     rx.mark_changed();
+    let mut pacer = Pacer::new(s.shared.period);
     let mut last_sent = None::<u64>;
+    // The newest result, while it is skipped and not sent yet.
+    let mut held = None::<(u64, Arc<CycleResult>)>;
     let end = loop {
+        let due = pacer.due().map(tokio::time::Instant::from_std);
         tokio::select! {
             changed = rx.changed() => {
                 if changed.is_err() {
+                    // No newer result can come: the held one still goes out when due.
+                    if let (Some(latest), Some(due)) = (held.take(), due) {
+                        tokio::time::sleep_until(due).await;
+                        if let Some(end) = send_result(&mut socket, &s, &mut last_sent, latest).await {
+                            break end;
+                        }
+                    }
                     break End::ServerStopping;
                 }
-                let Some((n, result)) = rx.borrow_and_update().clone() else {
+                let Some(latest) = rx.borrow_and_update().clone() else {
                     continue;
                 };
-                if let Some(prev) = last_sent {
-                    counters.skipped.fetch_add(n.saturating_sub(prev + 1), Ordering::Relaxed);
-                }
-                last_sent = Some(n);
-                let text = match serde_json::to_string(&*result) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        tracing::error!(error = %e, "cannot serialize a result for the stream");
-                        continue;
+                let now = stream_now();
+                match pacer.arrived(now) {
+                    Pace::Skip => held = Some(latest),
+                    Pace::Send => {
+                        held = None;
+                        pacer.sent(now);
+                        if let Some(end) = send_result(&mut socket, &s, &mut last_sent, latest).await {
+                            break end;
+                        }
                     }
-                };
-                match tokio::time::timeout(s.shared.send_timeout, socket.send(Message::Text(text.into()))).await {
-                    Ok(Ok(())) => {
-                        counters.sent.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Ok(Err(_)) => break End::Closed,
-                    Err(_) => break End::Slow,
                 }
-                // The pace: the next result goes out a period later at the earliest, and
-                // the ones that come in between are skipped.
-                tokio::time::sleep(s.shared.period).await;
+            }
+            _ = tokio::time::sleep_until(due.unwrap_or_else(tokio::time::Instant::now)), if due.is_some() => {
+                // The stream went quiet: the newest result goes out now.
+                pacer.sent(stream_now());
+                if let Some(latest) = held.take() {
+                    if let Some(end) = send_result(&mut socket, &s, &mut last_sent, latest).await {
+                        break end;
+                    }
+                }
             }
             incoming = socket.recv() => match incoming {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break End::Closed,
