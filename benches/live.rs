@@ -18,6 +18,10 @@
 //! - `push`: the same at twice the target rate for 20 s, to show where the path gives way.
 //! - `can`: 20,000 CAN frames per second (built with the shipped DBC) through the in-process
 //!   bus for 10 s, while the demo rig's blocks flow at real time.
+//! - `websocket`: the demo rig at real time for 30 s, every result handed to the HTTP server
+//!   (`sinks::http::start` on 127.0.0.1:0) and 10 WebSocket clients on `/api/v1/stream` in
+//!   this process (their own runtime): from the arrival of the record that completes a cycle
+//!   to its result on each client, p50 / p99 / max over all clients' updates.
 //!
 //! `FRICTIOND_BENCH_SECONDS=N` sets the length of the ingest run and caps the others (a quick
 //! check); `FRICTIOND_BENCH_RATE_M` sets the ingest target (M samples/s, default 10);
@@ -28,7 +32,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use frictiond::config::{ChannelKind, Config};
@@ -38,9 +42,11 @@ use frictiond::live::RecordTo;
 use frictiond::record::{CanFrame, Record, SampleClock};
 use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
+use frictiond::sinks::http::{HttpFeed, HttpOptions};
 use frictiond::sources::can::{CanPort, InProcessBus};
 use frictiond::sources::dbc::{dbc_paths, Dbc, SignalMap};
 use frictiond::sources::shm::{ShmPublisher, HEADER_LEN};
+use futures_util::StreamExt;
 
 const DEMO: &str = include_str!("../config/demo.toml");
 
@@ -189,7 +195,14 @@ struct Progress {
     results: AtomicU64,
 }
 
-struct Watch(Arc<Progress>);
+/// The bench's observer: counts the results for the feed thread and hands everything on to
+/// the run's own observer (the `websocket` run's HTTP feed; nothing for the others).
+struct Watch<'a>(Arc<Progress>, &'a mut dyn Observer);
+
+/// An observer that does nothing.
+struct Nothing;
+
+impl Observer for Nothing {}
 
 /// `FRICTIOND_BENCH_FIFO=N`: the core thread runs SCHED_FIFO at priority N.
 fn fifo_priority() -> Option<u8> {
@@ -207,7 +220,7 @@ fn normal_scheduling() {
     unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
 }
 
-impl Observer for Watch {
+impl Observer for Watch<'_> {
     fn ready(&mut self) {
         // As `frictiond run` with `live.realtime_priority`: only the core thread runs
         // SCHED_FIFO, switched on once the other threads exist.
@@ -218,8 +231,12 @@ impl Observer for Watch {
         }
         self.0.ready.store(true, Ordering::SeqCst);
     }
-    fn result(&mut self, _result: &CycleResult, _completed: Instant) {
+    fn result(&mut self, result: &CycleResult, completed: Instant) {
+        self.1.result(result, completed);
         self.0.results.fetch_add(1, Ordering::Relaxed);
+    }
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        self.1.status(status);
     }
 }
 
@@ -274,6 +291,18 @@ fn drive(
     name: &str,
     feed: impl FnOnce() -> Fed + Send,
 ) -> (RunSummary, Fed, Window) {
+    drive_observed(config, inputs, record_dir, name, &mut Nothing, feed)
+}
+
+/// [`drive`] with `observer` seeing the run's results and status too.
+fn drive_observed(
+    config: &Config,
+    inputs: &Inputs,
+    record_dir: &Path,
+    name: &str,
+    observer: &mut dyn Observer,
+    feed: impl FnOnce() -> Fed + Send,
+) -> (RunSummary, Fed, Window) {
     reset_peak_rss();
     let record = RecordTo {
         dir: record_dir.join(name),
@@ -293,7 +322,7 @@ fn drive(
     let options = RunOptions::from_config(config, record);
     let shutdown = Shutdown::new();
     let progress = Arc::new(Progress::default());
-    let mut watch = Watch(progress.clone());
+    let mut watch = Watch(progress.clone(), observer);
     std::thread::scope(|s| {
         let feeder = std::thread::Builder::new()
             .name("bench-feed".into())
@@ -643,6 +672,195 @@ fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
     )
 }
 
+/// The `websocket` run's observer: stores when each cycle was completed (the arrival of its
+/// completing record), then hands the result and the status to the HTTP server, as
+/// `frictiond run` does.
+struct ToHttp {
+    feed: HttpFeed,
+    completed: Arc<Mutex<HashMap<u64, Instant>>>,
+}
+
+impl Observer for ToHttp {
+    fn result(&mut self, result: &CycleResult, completed: Instant) {
+        lock(&self.completed).insert(result.cycle, completed);
+        self.feed.result(result);
+    }
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        self.feed.status(status);
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// What one WebSocket client received: the cycle and when, for every message.
+type Received = Vec<(u64, Instant)>;
+
+/// The numbers of the `websocket` run.
+struct WsRow {
+    seconds: f64,
+    clients: usize,
+    max_updates_hz: f64,
+    updates: usize,
+    per_client_per_s: f64,
+    p50_ms: f64,
+    p99_ms: f64,
+    max_ms: f64,
+    skipped: u64,
+    dropped_slow: u64,
+    /// Clients whose last update was not the run's last result.
+    missed_last: usize,
+    /// Updates that came a period or more after their cycle: the held newest result sent once
+    /// the stream was quiet for a period (the pacing rule), the run's last one included.
+    quiet: usize,
+    core_latency: String,
+}
+
+/// The demo rig at real time into `daemon::run`, every result handed to the HTTP server,
+/// and `clients` WebSocket clients on /api/v1/stream in this process (their own runtime):
+/// from the arrival of the record that completes a cycle to its result on each client.
+fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsRow) {
+    let config = config(DEMO, &["sim.torque_over_can=false"]);
+    let shm = shm_input(root, "websocket");
+    let inputs = Inputs {
+        shm: Some(shm.clone()),
+        can: Vec::new(),
+    };
+    let options = HttpOptions {
+        listen: "127.0.0.1:0".parse().expect("address"),
+        max_updates_hz: config.http.max_updates_hz,
+        send_timeout: frictiond::sinks::http::DEFAULT_SEND_TIMEOUT,
+        sources: vec![format!("shm {}", shm.service)],
+    };
+    let (server, feed) = frictiond::sinks::http::start(&options).expect("HTTP server");
+    let url = format!("ws://{}/api/v1/stream", server.local_addr());
+    let client_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("bench-ws-client")
+        .enable_all()
+        .build()
+        .expect("client runtime");
+    let tasks: Vec<_> = (0..clients)
+        .map(|_| {
+            let (mut ws, _) = client_rt
+                .block_on(tokio_tungstenite::connect_async(&url))
+                .expect("WebSocket connect");
+            client_rt.spawn(async move {
+                let mut got = Received::new();
+                while let Some(Ok(m)) = ws.next().await {
+                    let at = Instant::now();
+                    if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+                        // Only the cycle number: the rest of the JSON is not looked at.
+                        let cycle = serde_json::from_str::<serde_json::Value>(&t)
+                            .ok()
+                            .and_then(|v| v["cycle"].as_u64())
+                            .expect("a result with its cycle");
+                        got.push((cycle, at));
+                    }
+                }
+                got
+            })
+        })
+        .collect();
+    let t0 = Instant::now();
+    while feed.stream_counts().clients_accepted < clients as u64 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "clients not accepted"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let completed = Arc::new(Mutex::new(HashMap::new()));
+    let mut observer = ToHttp {
+        feed,
+        completed: completed.clone(),
+    };
+    let (s, fed, w) = drive_observed(&config, &inputs, rec, "websocket", &mut observer, || {
+        run_demo_rig(&config, &shm, seconds)
+    });
+    // The last result goes out once the stream has been quiet for a period; then the server
+    // stops and the clients' streams end.
+    std::thread::sleep(Duration::from_secs_f64(2.0 / options.max_updates_hz + 0.5));
+    let counts = observer.feed.stream_counts();
+    server.stop();
+    let received: Vec<Received> = tasks
+        .into_iter()
+        .map(|t| client_rt.block_on(t).expect("client task"))
+        .collect();
+    client_rt.shutdown_timeout(Duration::from_millis(200));
+
+    let completed = lock(&completed);
+    let last_cycle = completed.keys().max().copied();
+    let mut delays: Vec<f64> = received
+        .iter()
+        .flatten()
+        .filter_map(|(cycle, at)| {
+            completed
+                .get(cycle)
+                .map(|c| at.saturating_duration_since(*c).as_secs_f64() * 1e3)
+        })
+        .collect();
+    delays.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        delays
+            .get(((delays.len() as f64 * p).ceil() as usize).saturating_sub(1))
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let period_ms = 1e3 / options.max_updates_hz;
+    let quiet = delays.iter().filter(|&&d| d >= period_ms).count();
+    let missed_last = received
+        .iter()
+        .filter(|r| r.last().map(|l| l.0) != last_cycle)
+        .count();
+    let stream_s = received
+        .iter()
+        .filter_map(|r| Some(r.last()?.1 - r.first()?.1))
+        .max()
+        .unwrap_or_default()
+        .as_secs_f64()
+        .max(1e-9);
+    let ws = WsRow {
+        seconds: w.wall_s,
+        clients,
+        max_updates_hz: options.max_updates_hz,
+        updates: delays.len(),
+        per_client_per_s: delays.len() as f64 / clients as f64 / stream_s,
+        p50_ms: q(0.50),
+        p99_ms: q(0.99),
+        max_ms: delays.last().copied().unwrap_or(f64::NAN),
+        skipped: counts.updates_skipped,
+        dropped_slow: counts.clients_dropped_slow,
+        missed_last,
+        quiet,
+        core_latency: latency(&s),
+    };
+    print_run(
+        &format!(
+            "websocket: demo rig at real time, {clients} WebSocket clients at most {} updates/s",
+            options.max_updates_hz
+        ),
+        &s,
+        &fed,
+        &w,
+    );
+    println!(
+        "  WebSocket (record that completes a cycle -> result on a client): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} updates; {:.2} updates per client per second; {} published, {} sent, {} skipped, {} clients dropped slow; {} clients without the last result; {} updates sent after a quiet period (a period or more late)",
+        ws.p50_ms, ws.p99_ms, ws.max_ms, ws.updates, ws.per_client_per_s, counts.published, counts.updates_sent, ws.skipped, ws.dropped_slow, ws.missed_last, ws.quiet
+    );
+    let rate = fed.samples as f64 / w.wall_s / 1e6;
+    let row = row(
+        "websocket demo rig",
+        &s,
+        &fed,
+        &w,
+        "real time".into(),
+        format!("{rate:.2} M samples/s"),
+    );
+    (row, ws)
+}
+
 /// Runs the demo rig at real time; counts what it published.
 fn run_demo_rig(config: &Config, shm: &ShmInput, seconds: f64) -> Fed {
     let options = RigOptions {
@@ -925,6 +1143,13 @@ fn main() {
         rows.push(can(&root, &rec, cap(10.0), 20_000.0));
         let _ = std::fs::remove_dir_all(rec.join("can"));
     }
+    let mut ws = None;
+    if wanted("websocket") {
+        let (row, w) = websocket(&root, &rec, cap(30.0), 10);
+        rows.push(row);
+        ws = Some(w);
+        let _ = std::fs::remove_dir_all(rec.join("websocket"));
+    }
 
     println!();
     println!(
@@ -942,6 +1167,39 @@ fn main() {
         println!(
             "{:<20} {:>6.1} {:>18} {:>18} {:>6} {:>17} {:>17} us {:>5.0} MB",
             r.name, r.seconds, r.target, r.reached, r.lost, r.cpu, r.latency, r.rss_mb
+        );
+    }
+    if let Some(w) = ws {
+        println!();
+        println!(
+            "websocket: last record of a cycle -> result on a WebSocket client ({} clients, max_updates_hz {}, {:.1} s)",
+            w.clients, w.max_updates_hz, w.seconds
+        );
+        println!(
+            "{:>9} {:>9} {:>9} {:>8} {:>16} {:>8} {:>13} {:>12} {:>7} {:>24}",
+            "p50 ms",
+            "p99 ms",
+            "max ms",
+            "updates",
+            "updates/client/s",
+            "skipped",
+            "dropped slow",
+            "missed last",
+            "quiet",
+            "core p50/p99/max us"
+        );
+        println!(
+            "{:>9.2} {:>9.2} {:>9.2} {:>8} {:>16.2} {:>8} {:>13} {:>12} {:>7} {:>24}",
+            w.p50_ms,
+            w.p99_ms,
+            w.max_ms,
+            w.updates,
+            w.per_client_per_s,
+            w.skipped,
+            w.dropped_slow,
+            w.missed_last,
+            w.quiet,
+            w.core_latency
         );
     }
 }
