@@ -677,12 +677,13 @@ fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
 /// `frictiond run` does.
 struct ToHttp {
     feed: HttpFeed,
-    completed: Arc<Mutex<HashMap<u64, Instant>>>,
+    /// By cycle: when its completing record arrived, and when the result reached the feed.
+    completed: Arc<Mutex<HashMap<u64, (Instant, Instant)>>>,
 }
 
 impl Observer for ToHttp {
     fn result(&mut self, result: &CycleResult, completed: Instant) {
-        lock(&self.completed).insert(result.cycle, completed);
+        lock(&self.completed).insert(result.cycle, (completed, Instant::now()));
         self.feed.result(result);
     }
     fn status(&mut self, status: &daemon::LiveStatus) {
@@ -792,24 +793,31 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
 
     let completed = lock(&completed);
     let last_cycle = completed.keys().max().copied();
-    let mut delays: Vec<f64> = received
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let (mut delays, mut from_feed): (Vec<f64>, Vec<f64>) = received
         .iter()
         .flatten()
         .filter_map(|(cycle, at)| {
-            completed
-                .get(cycle)
-                .map(|c| at.saturating_duration_since(*c).as_secs_f64() * 1e3)
+            completed.get(cycle).map(|(c, h)| {
+                (
+                    ms(at.saturating_duration_since(*c)),
+                    ms(at.saturating_duration_since(*h)),
+                )
+            })
         })
-        .collect();
+        .unzip();
     delays.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        delays
-            .get(((delays.len() as f64 * p).ceil() as usize).saturating_sub(1))
+    from_feed.sort_by(f64::total_cmp);
+    let quantile = |v: &[f64], p: f64| {
+        v.get(((v.len() as f64 * p).ceil() as usize).saturating_sub(1))
             .copied()
             .unwrap_or(f64::NAN)
     };
+    let q = |p: f64| quantile(&delays, p);
     let period_ms = 1e3 / options.max_updates_hz;
     let quiet = delays.iter().filter(|&&d| d >= period_ms).count();
+    // The updates that went out at their arrival (not held for a quiet period).
+    let at_once: Vec<f64> = delays.iter().copied().filter(|&d| d < period_ms).collect();
     let missed_last = received
         .iter()
         .filter(|r| r.last().map(|l| l.0) != last_cycle)
@@ -846,8 +854,9 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
         &w,
     );
     println!(
-        "  WebSocket (record that completes a cycle -> result on a client): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} updates; {:.2} updates per client per second; {} published, {} sent, {} skipped, {} clients dropped slow; {} clients without the last result; {} updates sent after a quiet period (a period or more late)",
-        ws.p50_ms, ws.p99_ms, ws.max_ms, ws.updates, ws.per_client_per_s, counts.published, counts.updates_sent, ws.skipped, ws.dropped_slow, ws.missed_last, ws.quiet
+        "  WebSocket (record that completes a cycle -> result on a client): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} updates; {:.2} updates per client per second; {} published, {} sent, {} skipped, {} clients dropped slow; {} clients without the last result; {} updates sent after a quiet period (a period or more late); from the hand-over to the HTTP feed to the client: p50 {:.2} ms, p99 {:.2} ms; the {} updates sent at once: p99 {:.2} ms, max {:.2} ms",
+        ws.p50_ms, ws.p99_ms, ws.max_ms, ws.updates, ws.per_client_per_s, counts.published, counts.updates_sent, ws.skipped, ws.dropped_slow, ws.missed_last, ws.quiet, quantile(&from_feed, 0.5), quantile(&from_feed, 0.99),
+        at_once.len(), quantile(&at_once, 0.99), at_once.last().copied().unwrap_or(f64::NAN)
     );
     let rate = fed.samples as f64 / w.wall_s / 1e6;
     let row = row(
