@@ -728,13 +728,10 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
     let inputs = Inputs {
         shm: Some(shm.clone()),
         can: Vec::new(),
+        control: None,
     };
-    let options = HttpOptions {
-        listen: "127.0.0.1:0".parse().expect("address"),
-        max_updates_hz: config.http.max_updates_hz,
-        send_timeout: frictiond::sinks::http::DEFAULT_SEND_TIMEOUT,
-        sources: vec![format!("shm {}", shm.service)],
-    };
+    let mut options = HttpOptions::from_config(&config, vec![format!("shm {}", shm.service)]);
+    options.listen = "127.0.0.1:0".parse().expect("address");
     let (server, feed) = frictiond::sinks::http::start(&options).expect("HTTP server");
     let url = format!("ws://{}/api/v1/stream", server.local_addr());
     let client_rt = tokio::runtime::Builder::new_multi_thread()
