@@ -150,7 +150,29 @@ impl StreamCounters {
 }
 
 /// The latest result with its place in the order of hand-overs (1 for the first).
-type Latest = Option<(u64, Arc<CycleResult>)>;
+type Latest = Option<(u64, Arc<Published>)>;
+
+/// A result as handed over, with its JSON text made once for all the stream's clients.
+#[derive(Debug)]
+struct Published {
+    result: CycleResult,
+    json: std::sync::OnceLock<Option<axum::extract::ws::Utf8Bytes>>,
+}
+
+impl Published {
+    /// The result as JSON text (`None`, logged once, if it cannot be serialized).
+    fn json(&self) -> Option<axum::extract::ws::Utf8Bytes> {
+        self.json
+            .get_or_init(|| match serde_json::to_string(&self.result) {
+                Ok(t) => Some(t.into()),
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot serialize a result for the stream");
+                    None
+                }
+            })
+            .clone()
+    }
+}
 
 /// What the handlers share.
 struct Shared {
@@ -182,7 +204,13 @@ impl HttpFeed {
     /// Makes `result` the latest one. Never waits for a client.
     pub fn result(&self, result: &CycleResult) {
         let n = self.shared.stream.published.fetch_add(1, Ordering::Relaxed) + 1;
-        self.tx.send_replace(Some((n, Arc::new(result.clone()))));
+        self.tx.send_replace(Some((
+            n,
+            Arc::new(Published {
+                result: result.clone(),
+                json: std::sync::OnceLock::new(),
+            }),
+        )));
         lock(&self.shared.board).result(result);
         lock(&self.shared.alarms).result(result, Instant::now());
     }
@@ -327,7 +355,7 @@ async fn healthz() -> &'static str {
 async fn latest(State(s): State<AppState>) -> Response {
     let latest = s.latest.borrow().clone();
     match latest {
-        Some((_, r)) => Json(&*r).into_response(),
+        Some((_, r)) => Json(&r.result).into_response(),
         None => (
             StatusCode::SERVICE_UNAVAILABLE,
             Json(serde_json::json!({ "error": "no cycle has finished yet" })),
@@ -358,7 +386,7 @@ struct StatusBody<'a> {
 }
 
 async fn status(State(s): State<AppState>) -> Response {
-    let latest_cycle = s.latest.borrow().as_ref().map(|(_, r)| r.cycle);
+    let latest_cycle = s.latest.borrow().as_ref().map(|(_, r)| r.result.cycle);
     let run = lock(&s.shared.status).clone();
     let disk = run
         .as_ref()
@@ -395,7 +423,7 @@ async fn metrics_text(State(s): State<AppState>) -> Response {
     let run = lock(&s.shared.status).clone();
     let text = metrics::render(&metrics::Inputs {
         uptime_s: s.shared.started.elapsed().as_secs_f64(),
-        latest: latest.as_deref(),
+        latest: latest.as_deref().map(|p| &p.result),
         run: run.as_ref(),
         stream: s.shared.stream.snapshot(),
     });
@@ -489,7 +517,7 @@ async fn send_result(
     socket: &mut WebSocket,
     s: &AppState,
     last_sent: &mut Option<u64>,
-    (n, result): (u64, Arc<CycleResult>),
+    (n, result): (u64, Arc<Published>),
 ) -> Option<End> {
     let counters = &s.shared.stream;
     if let Some(prev) = *last_sent {
@@ -498,19 +526,8 @@ async fn send_result(
             .fetch_add(n.saturating_sub(prev + 1), Ordering::Relaxed);
     }
     *last_sent = Some(n);
-    let text = match serde_json::to_string(&*result) {
-        Ok(t) => t,
-        Err(e) => {
-            tracing::error!(error = %e, "cannot serialize a result for the stream");
-            return None;
-        }
-    };
-    match tokio::time::timeout(
-        s.shared.send_timeout,
-        socket.send(Message::Text(text.into())),
-    )
-    .await
-    {
+    let text = result.json()?;
+    match tokio::time::timeout(s.shared.send_timeout, socket.send(Message::Text(text))).await {
         Ok(Ok(())) => {
             counters.sent.fetch_add(1, Ordering::Relaxed);
             None
@@ -531,7 +548,7 @@ async fn stream_to(mut socket: WebSocket, s: AppState) {
     let mut pacer = Pacer::new(s.shared.period);
     let mut last_sent = None::<u64>;
     // The newest result, while it is skipped and not sent yet.
-    let mut held = None::<(u64, Arc<CycleResult>)>;
+    let mut held = None::<(u64, Arc<Published>)>;
     let end = loop {
         let due = pacer.due().map(tokio::time::Instant::from_std);
         tokio::select! {
