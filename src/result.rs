@@ -126,3 +126,58 @@ pub struct ProcessedTrace {
     /// Cylinder volume (cm^3) at each sample, for p-V and log p - log V plots.
     pub volume_cm3: Vec<f32>,
 }
+
+/// Mean, standard deviation and 95 % confidence half-width of one quantity over the cycles
+/// of an operating point.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeanCi {
+    pub mean: f64,
+    pub std: f64,
+    /// Half-width of the 95 % confidence interval of the mean (Student t).
+    pub ci95: f64,
+    /// Cycles that had a value.
+    pub n: u32,
+}
+
+/// What started an operating point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointTrigger {
+    /// Speed, peak pressure and temperatures held within their bands (`[steady]`).
+    Steady,
+    /// An operator marked it.
+    Mark,
+}
+
+/// A steady (or marked) stretch of cycles averaged into one record: the unit of a friction
+/// map. Logged on `/results/operating_point`. Units are in the names; `null` where no cycle
+/// had the quantity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OperatingPoint {
+    /// The point's number in its run, from 0.
+    pub point: u32,
+    pub trigger: PointTrigger,
+    /// The operator's text for a marked point.
+    pub label: Option<String>,
+    /// The strip-down stage (`points.stage`), e.g. "full", "no_pistons".
+    pub stage: Option<String>,
+    pub first_cycle: u64,
+    pub last_cycle: u64,
+    pub t_start_ns: i64,
+    pub t_end_ns: i64,
+    /// Cycles averaged, and how many of them were invalid (left out of the means).
+    pub cycles: u32,
+    pub invalid_cycles: u32,
+    pub speed_rpm: Option<MeanCi>,
+    pub fmep_bar: Option<MeanCi>,
+    /// Expanded (k = 2) uncertainty of the mean FMEP: its 95 % interval combined with the
+    /// systematic part (flange class, TDC) of the rolling statistics (bar).
+    pub fmep_uncertainty_bar: Option<f64>,
+    pub friction_torque_nm: Option<MeanCi>,
+    pub friction_power_kw: Option<MeanCi>,
+    pub imep_net_bar: Option<MeanCi>,
+    pub bmep_bar: Option<MeanCi>,
+    pub torque_nm: Option<MeanCi>,
+    pub pmax_bar: Option<MeanCi>,
+    pub temperatures_c: BTreeMap<String, MeanCi>,
+}

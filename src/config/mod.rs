@@ -1247,6 +1247,9 @@ impl Config {
         }
         let http = compile_http(&raw.http, &mut p);
         check_steady(&raw.steady, &mut p);
+        if raw.points.cycles == 0 {
+            p.push("points.cycles", "= 0: a point averages at least one cycle");
+        }
         let foxglove = compile_foxglove(&raw.foxglove, &mut p);
 
         let geometry = match geometry {

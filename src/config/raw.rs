@@ -42,6 +42,9 @@ pub struct RawConfig {
     /// When the operating point counts as steady.
     #[serde(default)]
     pub steady: crate::core::steady::SteadyBands,
+    /// How operating points are taken and averaged.
+    #[serde(default)]
+    pub points: crate::core::operating_point::PointSpec,
     #[serde(default)]
     pub foxglove: RawFoxglove,
 }

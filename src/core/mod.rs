@@ -14,6 +14,7 @@ pub mod butterworth;
 pub mod can;
 pub mod friction;
 pub mod kinematics;
+pub mod operating_point;
 pub mod pegging;
 pub mod stats;
 pub mod steady;
