@@ -31,7 +31,8 @@ fi
 echo "== python packages"; python3 -m pip install -q mcap 2>&1 | grep -v "Running pip as the 'root' user" || true
 python3 -c "import mcap" || { echo "error: the Python mcap package could not be installed" >&2; exit 1; }
 
-echo "== format";  cargo fmt --all -- --check
+echo "== format";  cargo fmt --all -- --check && cargo fmt --manifest-path tests/fuzz/Cargo.toml -- --check
 echo "== lint";    cargo clippy --release --all-targets -- -D warnings
 echo "== tests";   cargo test --release
 echo "== bench builds"; cargo bench --no-run
+echo "== fuzz, a minute each"; bash tests/fuzz/run.sh 60

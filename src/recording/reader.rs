@@ -318,12 +318,31 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
                     reason: e.to_string(),
                 }));
             };
-            let reader = match mcap::read::ChunkReader::new(header, &data) {
-                Ok(r) => r,
-                Err(e) => return corrupt(st, e),
+            let body = match chunk_records(&header, &data) {
+                Ok(b) => b,
+                Err(reason) => {
+                    st.out.push_back(Err(ReadError::CorruptChunk {
+                        path: st.path.clone(),
+                        offset,
+                        reason,
+                    }));
+                    return;
+                }
             };
-            for r in reader {
-                match r {
+            let mut at = 0;
+            while at < body.len() {
+                let (op, record) = match next_record(&body, &mut at) {
+                    Ok(x) => x,
+                    Err(reason) => {
+                        st.out.push_back(Err(ReadError::CorruptChunk {
+                            path: st.path.clone(),
+                            offset,
+                            reason,
+                        }));
+                        return;
+                    }
+                };
+                match mcap::parse_record(op, record) {
                     Ok(mcap::records::Record::Channel(c)) => channels.push(c),
                     Ok(mcap::records::Record::Message { header, data }) => {
                         items.push((header, data.into_owned()))
@@ -391,6 +410,76 @@ fn push_message(st: &mut FileState, header: mcap::records::MessageHeader, data: 
         data,
         offset: st.offset,
     })));
+}
+
+/// The records of a chunk, decompressed and checked against the chunk's CRC.
+///
+/// The `mcap` crate's own chunk reader reserves as much memory as a record's length field
+/// says, so one corrupt length aborts the process (found by the `mcap_replay` fuzz target).
+/// Here the output can never outgrow the chunk's stated uncompressed size (itself at most
+/// [`MAX_CHUNK_BYTES`]), and grows only as data really decompresses.
+fn chunk_records(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+    let limit = header.uncompressed_size;
+    let mut out = Vec::new();
+    match header.compression.as_str() {
+        "" => {
+            if data.len() as u64 != limit {
+                return Err(format!(
+                    "uncompressed chunk of {} bytes, its header says {limit}",
+                    data.len()
+                ));
+            }
+            out.extend_from_slice(data);
+        }
+        "zstd" => {
+            let decoder = zstd::stream::read::Decoder::new(data).map_err(|e| e.to_string())?;
+            decoder
+                .take(limit + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("zstd: {e}"))?;
+            if out.len() as u64 != limit {
+                return Err(format!(
+                    "chunk decompressed to {} bytes, its header says {limit}",
+                    out.len()
+                ));
+            }
+        }
+        other => return Err(format!("compression {other:?}, expected \"zstd\" or none")),
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(&out);
+        if crc != header.uncompressed_crc {
+            return Err(format!(
+                "CRC {crc:#010x} of the data, its header says {:#010x}",
+                header.uncompressed_crc
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// The next record in a chunk's data: its opcode and body; `at` moves past it.
+fn next_record<'a>(body: &'a [u8], at: &mut usize) -> Result<(u8, &'a [u8]), String> {
+    let rest = &body[*at..];
+    if rest.len() < 9 {
+        return Err(format!(
+            "{} bytes left at {}, a record needs at least 9",
+            rest.len(),
+            *at
+        ));
+    }
+    let op = rest[0];
+    let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+    if len > (rest.len() - 9) as u64 {
+        return Err(format!(
+            "record of {len} bytes at {}, only {} left in the chunk",
+            *at,
+            rest.len() - 9
+        ));
+    }
+    let len = len as usize;
+    *at += 9 + len;
+    Ok((op, &rest[9..9 + len]))
 }
 
 /// Reads one file or the files of a campaign in order, decoding every message.
@@ -466,5 +555,53 @@ impl Iterator for Reader {
                 data,
             }),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_record_longer_than_its_chunk_is_refused_without_allocating() {
+        let mut body = vec![op::MESSAGE];
+        body.extend_from_slice(&u64::MAX.to_le_bytes());
+        body.extend_from_slice(b"short");
+        let mut at = 0;
+        let e = next_record(&body, &mut at).unwrap_err();
+        assert_eq!(
+            e,
+            format!(
+                "record of {} bytes at 0, only 5 left in the chunk",
+                u64::MAX
+            )
+        );
+        let mut ok = vec![op::MESSAGE];
+        ok.extend_from_slice(&3u64.to_le_bytes());
+        ok.extend_from_slice(b"abc");
+        let mut at = 0;
+        assert_eq!(
+            next_record(&ok, &mut at).unwrap(),
+            (op::MESSAGE, &b"abc"[..])
+        );
+        assert_eq!(at, 12);
+        assert!(next_record(&ok[..5], &mut 0).is_err());
+    }
+
+    #[test]
+    fn a_chunk_that_decompresses_past_its_stated_size_is_corrupt() {
+        let data = zstd::bulk::compress(&[7u8; 10_000], 1).unwrap();
+        let header = mcap::records::ChunkHeader {
+            message_start_time: 0,
+            message_end_time: 0,
+            uncompressed_size: 100,
+            uncompressed_crc: 0,
+            compression: "zstd".into(),
+            compressed_size: data.len() as u64,
+        };
+        assert_eq!(
+            chunk_records(&header, &data).unwrap_err(),
+            "chunk decompressed to 101 bytes, its header says 100"
+        );
     }
 }

@@ -1,0 +1,26 @@
+//! Inputs the fuzz targets (`tests/fuzz/`) once crashed on, kept in `tests/fuzz/regressions/`
+//! and run through the same code as their target, so a fix stays fixed.
+
+use std::path::Path;
+
+use frictiond::recording::reader::{ReadError, Reader};
+
+fn regression(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fuzz/regressions")
+        .join(name)
+}
+
+/// A recording whose first chunk holds a record with a huge length field: the `mcap` crate's
+/// chunk reader reserved that much memory and aborted; now the chunk is reported corrupt (its
+/// data no longer matches its CRC, which is checked before any record is read; the bounded
+/// record walk is tested in `recording::reader`) and the rest of the file is still read.
+#[test]
+fn mcap_chunk_with_a_huge_record_length_is_a_corrupt_chunk() {
+    let (items, errors) = Reader::read_all([regression("mcap_replay-huge-record-length.mcap")]);
+    assert!(
+        matches!(&errors[0], ReadError::CorruptChunk { offset: 40, .. }),
+        "{errors:?}"
+    );
+    eprintln!("{} items read, errors: {errors:?}", items.len());
+}
