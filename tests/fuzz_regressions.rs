@@ -24,3 +24,16 @@ fn mcap_chunk_with_a_huge_record_length_is_a_corrupt_chunk() {
     );
     eprintln!("{} items read, errors: {errors:?}", items.len());
 }
+
+/// A recording with a metadata record whose string length field says almost 4 GiB: the
+/// `mcap` crate allocated that much before reading; now the record is reported malformed.
+#[test]
+fn mcap_record_with_a_huge_string_length_is_malformed() {
+    let (_, errors) = Reader::read_all([regression("mcap_replay-huge-string-length.mcap")]);
+    assert!(
+        errors
+            .iter()
+            .any(|e| matches!(e, ReadError::Malformed { reason, .. } if reason.contains("needs"))),
+        "{errors:?}"
+    );
+}

@@ -273,6 +273,25 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
         return;
     }
     let offset = st.offset;
+    if let Err(reason) = fields_fit(opcode, data) {
+        st.out.push_back(Err(if opcode == op::CHUNK {
+            ReadError::CorruptChunk {
+                path: st.path.clone(),
+                offset,
+                reason,
+            }
+        } else {
+            ReadError::Malformed {
+                path: st.path.clone(),
+                offset,
+                reason,
+            }
+        }));
+        return;
+    }
+    if !USED.contains(&opcode) {
+        return;
+    }
     let record = match mcap::parse_record(opcode, data) {
         Ok(r) => r,
         Err(e) => {
@@ -342,6 +361,17 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
                         return;
                     }
                 };
+                if !USED.contains(&op) {
+                    continue;
+                }
+                if let Err(reason) = fields_fit(op, record) {
+                    st.out.push_back(Err(ReadError::CorruptChunk {
+                        path: st.path.clone(),
+                        offset,
+                        reason,
+                    }));
+                    return;
+                }
                 match mcap::parse_record(op, record) {
                     Ok(mcap::records::Record::Channel(c)) => channels.push(c),
                     Ok(mcap::records::Record::Message { header, data }) => {
@@ -410,6 +440,88 @@ fn push_message(st: &mut FileState, header: mcap::records::MessageHeader, data: 
         data,
         offset: st.offset,
     })));
+}
+
+/// The records the reader uses; the others (indexes, statistics, schemas, the summary) are
+/// skipped without being parsed.
+const USED: [u8; 6] = [
+    op::CHANNEL,
+    op::MESSAGE,
+    op::CHUNK,
+    op::METADATA,
+    op::ATTACHMENT,
+    op::DATA_END,
+];
+
+/// Checks that every length-prefixed field of a used record lies inside its body, before the
+/// `mcap` crate parses it: the crate allocates what a string's or a map's length field says
+/// (up to 4 GiB) before it reads (found by the `mcap_replay` fuzz target).
+fn fields_fit(opcode: u8, body: &[u8]) -> Result<(), String> {
+    // The layout of each record in the MCAP specification: H u16, I u32, Q u64, s string
+    // (u32 length), m map (u32 byte length), B bytes (u64 length), r the rest.
+    let shape = match opcode {
+        op::CHANNEL => "HHssm",
+        op::MESSAGE => "HIQQr",
+        op::CHUNK => "QQQIsB",
+        op::METADATA => "sm",
+        op::ATTACHMENT => "QQssBI",
+        op::DATA_END => "I",
+        _ => return Ok(()),
+    };
+    let mut at = 0usize;
+    let need = |at: usize, n: u64, what: char| -> Result<usize, String> {
+        let end = (at as u64)
+            .checked_add(n)
+            .filter(|&e| e <= body.len() as u64);
+        end.map(|e| e as usize).ok_or_else(|| {
+            format!(
+                "record {opcode:#04x}: field '{what}' at {at} needs {n} bytes, the record has {}",
+                body.len()
+            )
+        })
+    };
+    let u32_at = |at: usize| u32::from_le_bytes(body[at..at + 4].try_into().expect("4 bytes"));
+    for c in shape.chars() {
+        at = match c {
+            'H' => need(at, 2, c)?,
+            'I' => need(at, 4, c)?,
+            'Q' => need(at, 8, c)?,
+            's' => {
+                let len_end = need(at, 4, c)?;
+                need(len_end, u32_at(at) as u64, c)?
+            }
+            'm' => {
+                // A map is its byte length, then key and value strings within it.
+                let len_end = need(at, 4, c)?;
+                let end = need(len_end, u32_at(at) as u64, c)?;
+                let mut e = len_end;
+                while e < end {
+                    for _ in 0..2 {
+                        if e + 4 > end {
+                            return Err(format!(
+                                "record {opcode:#04x}: a map entry at {e} runs past the map's end {end}"
+                            ));
+                        }
+                        let n = u32_at(e) as u64;
+                        e = need(e + 4, n, c)?;
+                        if e > end {
+                            return Err(format!(
+                                "record {opcode:#04x}: a map string ends at {e}, past the map's end {end}"
+                            ));
+                        }
+                    }
+                }
+                end
+            }
+            'B' => {
+                let len_end = need(at, 8, c)?;
+                let n = u64::from_le_bytes(body[at..len_end].try_into().expect("8 bytes"));
+                need(len_end, n, c)?
+            }
+            _ => body.len(),
+        };
+    }
+    Ok(())
 }
 
 /// The records of a chunk, decompressed and checked against the chunk's CRC.

@@ -47,7 +47,7 @@ printf 'FRSB\x01\x00' > "$corpus/shm_block/magic"
 
 for t in "${targets[@]}"; do
     echo "== fuzz $t for ${seconds} s"
-    mkdir -p "$out/artifacts/$t"
+    rm -rf "$out/artifacts/$t" && mkdir -p "$out/artifacts/$t"
     log=$out/$t.log
     status=0
     "${fuzz[@]}" run --fuzz-dir tests/fuzz --release --target-dir "$out/build" "$t" "$corpus/$t" -- \
