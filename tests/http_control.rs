@@ -272,10 +272,11 @@ fn control_needs_the_token_and_marks_stops_and_starts_the_recording() {
             Item::Raw {
                 record: Record::Event(e),
                 ..
-            } => Some(e),
+            } if e.kind == "mark" => Some(e),
             _ => None,
         })
         .collect();
+    // Other events (a shared-memory publisher connecting, say) are no concern here.
     assert_eq!(events.len(), 1, "{events:?}");
     assert_eq!(events[0].kind, "mark");
     assert_eq!(events[0].text, "point 7: 2000 rpm, oil 90 C");
