@@ -135,6 +135,7 @@ pub fn run_simulated(
     while !shutdown.is_triggered() {
         batch.clear();
         let truth = sim.next_cycle(&mut batch);
+        observer.truth(&truth);
         if let Some(c) = &mut to_can {
             c.convert_records(&mut batch, SIM_CAN_INTERFACE);
         }

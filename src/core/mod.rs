@@ -21,6 +21,7 @@ pub mod steady;
 pub mod tdc;
 pub mod thermo;
 pub mod trace;
+pub mod turbo;
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;

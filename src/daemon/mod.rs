@@ -156,6 +156,8 @@ pub trait Observer {
     fn tick(&mut self, _now: Instant) {}
     /// The run's counters so far, at most every 100 ms (for the HTTP status and metrics).
     fn status(&mut self, _status: &LiveStatus) {}
+    /// The simulator's ground truth of a cycle it has just generated (simulated runs only).
+    fn truth(&mut self, _truth: &crate::sim::CycleTruth) {}
 }
 
 /// An observer that only takes the results.

@@ -21,10 +21,12 @@
 //!   `speed_rpm`; a drifting speed interpolates linearly between the two neighbouring nodes,
 //!   and the truth is computed from exactly that interpolated trace.
 
+pub mod bearings;
 pub mod can_out;
 mod params;
 mod rng;
 mod thermo;
+pub mod turbo;
 
 #[cfg(test)]
 mod tests;
@@ -40,7 +42,7 @@ use crate::config::{ChannelKind, Config};
 use crate::core::kinematics::Geometry;
 use crate::record::{mark, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample};
 
-pub use params::{validate, Sampling, SimParams, SimProblem};
+pub use params::{validate, Component, Sampling, ScheduleStep, SimParams, SimProblem, Stage};
 use rng::Rng;
 use thermo::{Conditions, Layout, Solution};
 
@@ -114,8 +116,24 @@ pub struct CycleTruth {
     pub torque_nm: f64,
     pub friction_torque_nm: f64,
     pub friction_power_kw: f64,
-    /// The FMEP of the friction model (before the torque step), for reference (bar).
+    /// The FMEP of the friction model (before the torque step), for reference (bar): the sum
+    /// of the three components below.
     pub model_fmep_bar: f64,
+    /// The strip-down stage (`sim.stage`).
+    pub stage: Stage,
+    /// The friction model's components (bar; 0 for a component the stage has removed).
+    pub fmep_piston_bar: f64,
+    pub fmep_valvetrain_bar: f64,
+    pub fmep_bearing_bar: f64,
+    /// The same as friction torques (N m).
+    pub friction_torque_piston_nm: f64,
+    pub friction_torque_valvetrain_nm: f64,
+    pub friction_torque_bearing_nm: f64,
+    /// The `sim.schedule` step this cycle belongs to (from 0; `None` without a schedule) and
+    /// whether the schedule holds its point (`false` while it ramps towards it). After the
+    /// last step the last hold goes on.
+    pub schedule_step: Option<u32>,
+    pub holding: bool,
     /// The `tdc.offset_deg` that makes the recorded angles true.
     pub tdc_offset_deg: f64,
     pub oil_temperature_c: f64,
@@ -218,10 +236,28 @@ struct CycleState {
     /// Friction torque (N m) including the step.
     friction_nm: f64,
     model_fmep_bar: f64,
+    /// Piston group, valve train, bearings (bar).
+    components_bar: [f64; 3],
+    op: OpPoint,
     /// Sensor offset of each cylinder's window of this cycle (bar).
     offsets_bar: Vec<f64>,
     cylinders: Vec<CylinderTruth>,
 }
+
+/// The operating point of one cycle: the set point of the schedule (or of `[sim]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OpPoint {
+    speed_rpm: f64,
+    intake_bar: f64,
+    oil_c: f64,
+    coolant_c: f64,
+    step: Option<u32>,
+    holding: bool,
+}
+
+/// The key of the cylinder conditions apart from speed: intake pressure (mbar), oil and
+/// coolant temperature (0.1 C); with a schedule they are rounded to these steps.
+type CondKey = (i64, i64, i64);
 
 /// What a fast (angle- or time-sampled) channel carries.
 #[derive(Debug, Clone, Copy)]
@@ -293,7 +329,7 @@ pub struct Simulator {
     layouts: Vec<Layout>,
     cyls: Vec<CylLayout>,
     base: Conditions,
-    cache: BTreeMap<i64, SolutionSet>,
+    cache: BTreeMap<(i64, CondKey), SolutionSet>,
     /// The solution at the set point speed, kept whatever the cache evicts.
     home: SolutionSet,
     gains: Vec<f64>,
@@ -534,8 +570,73 @@ impl Simulator {
             can_prev: None,
             p,
         };
-        sim.home = sim.node(0)?;
+        let op = sim.op_at(0.0);
+        let (key, cond) = sim.conditions(&op);
+        sim.home = sim.node(0, key, cond)?;
         Ok(sim)
+    }
+
+    /// The set point at schedule time `t_s` (s from the start).
+    fn op_at(&self, t_s: f64) -> OpPoint {
+        let p = &self.p;
+        let mut prev = OpPoint {
+            speed_rpm: p.speed_rpm,
+            intake_bar: p.intake_pressure_bar,
+            oil_c: p.oil_temperature_c,
+            coolant_c: p.coolant_temperature_c,
+            step: None,
+            holding: true,
+        };
+        let mut t0 = 0.0;
+        for (i, st) in p.schedule.iter().enumerate() {
+            let to = OpPoint {
+                speed_rpm: st.speed_rpm,
+                intake_bar: st.intake_pressure_bar,
+                oil_c: st.oil_temperature_c,
+                coolant_c: st.coolant_temperature_c,
+                step: Some(i as u32),
+                holding: true,
+            };
+            let ramp_end = t0 + st.ramp_s;
+            if t_s < ramp_end {
+                let x = ((t_s - t0) / st.ramp_s).clamp(0.0, 1.0);
+                let lerp = |a: f64, b: f64| a + x * (b - a);
+                return OpPoint {
+                    speed_rpm: lerp(prev.speed_rpm, to.speed_rpm),
+                    intake_bar: lerp(prev.intake_bar, to.intake_bar),
+                    oil_c: lerp(prev.oil_c, to.oil_c),
+                    coolant_c: lerp(prev.coolant_c, to.coolant_c),
+                    step: to.step,
+                    holding: false,
+                };
+            }
+            prev = to;
+            t0 = ramp_end + st.hold_s;
+            if t_s < t0 {
+                return prev;
+            }
+        }
+        prev
+    }
+
+    /// The cylinder conditions of a set point (speed: the grid origin) and their cache key.
+    /// Without a schedule they are exactly the `[sim]` values.
+    fn conditions(&self, op: &OpPoint) -> (CondKey, Conditions) {
+        if self.p.schedule.is_empty() {
+            return ((0, 0, 0), self.base);
+        }
+        let key = (
+            (op.intake_bar * 1000.0).round() as i64,
+            (op.oil_c * 10.0).round() as i64,
+            (op.coolant_c * 10.0).round() as i64,
+        );
+        let cond = Conditions {
+            intake_pa: key.0 as f64 * 100.0,
+            oil_k: key.1 as f64 * 0.1 + 273.15,
+            coolant_k: key.2 as f64 * 0.1 + 273.15,
+            ..self.base
+        };
+        (key, cond)
     }
 
     /// The effective simulator parameters (after the `noise` switch).
@@ -549,20 +650,28 @@ impl Simulator {
     }
 
     /// The solutions at speed node `j` (speed `speed_rpm + j * 2 rpm`), solved on demand.
-    fn node(&mut self, j: i64) -> Result<SolutionSet, SimError> {
-        if let Some(s) = self.cache.get(&j) {
+    fn node(&mut self, j: i64, key: CondKey, base: Conditions) -> Result<SolutionSet, SimError> {
+        if let Some(s) = self.cache.get(&(j, key)) {
             return Ok(s.clone());
         }
         let speed = self.p.speed_rpm + j as f64 * SPEED_GRID_RPM;
         let cond = Conditions {
             speed_rpm: speed,
-            ..self.base
+            ..base
+        };
+        // Nodes of other conditions are the farthest.
+        let dist = |k: &(i64, CondKey)| {
+            if k.1 == key {
+                (k.0 - j).abs()
+            } else {
+                i64::MAX
+            }
         };
         // Warm-start from the nearest cached node.
         let warm = self
             .cache
             .iter()
-            .min_by_key(|(k, _)| (**k - j).abs())
+            .min_by_key(|(k, _)| dist(k))
             .map(|(_, s)| s.clone());
         let mut set = Vec::with_capacity(self.layouts.len());
         for (c, l) in self.layouts.iter().enumerate() {
@@ -579,27 +688,28 @@ impl Simulator {
                 .cache
                 .keys()
                 .copied()
-                .max_by_key(|k| (k - j).abs())
-                .unwrap_or(j);
+                .max_by_key(dist)
+                .unwrap_or((j, key));
             self.cache.remove(&far);
         }
-        self.cache.insert(j, set.clone());
+        self.cache.insert((j, key), set.clone());
         Ok(set)
     }
 
     /// The blend of solutions for a cycle speed.
-    fn blend(&mut self, speed: f64) -> Blend {
+    fn blend(&mut self, speed: f64, op: &OpPoint) -> Blend {
+        let (key, cond) = self.conditions(op);
         let x = (speed - self.p.speed_rpm) / SPEED_GRID_RPM;
         let ja = x.floor() as i64;
         let lam = x - ja as f64;
-        let a = match self.node(ja) {
+        let a = match self.node(ja, key, cond) {
             Ok(a) => a,
             // A node that cannot be solved (far off the set point) falls back to the set
             // point's solution, which is always kept.
             Err(_) => self.home.clone(),
         };
         let b = if lam > 0.0 {
-            self.node(ja + 1).ok()
+            self.node(ja + 1, key, cond).ok()
         } else {
             None
         };
@@ -617,10 +727,25 @@ impl Simulator {
             self.speed_dev_rpm =
                 0.98 * self.speed_dev_rpm + p.speed_drift_rpm * self.rng_speed.normal();
         }
+        let t_s = match &self.prev {
+            None => 0.0,
+            Some(prev) => prev.time.t0_s + prev.time.period_s(),
+        };
+        let op = self.op_at(t_s);
         // The speed stays within +/-50 % of the set point whatever the drift.
-        let speed = (self.p.speed_rpm + self.speed_dev_rpm)
-            .clamp(0.5 * self.p.speed_rpm, 1.5 * self.p.speed_rpm);
-        let blend = self.blend(speed);
+        let speed =
+            (op.speed_rpm + self.speed_dev_rpm).clamp(0.5 * op.speed_rpm, 1.5 * op.speed_rpm);
+        let pistons = self.p.stage.pistons();
+        // Without pistons there is no cylinder to solve.
+        let blend = if pistons {
+            self.blend(speed, &op)
+        } else {
+            Blend {
+                a: self.home.clone(),
+                b: None,
+                lam: 0.0,
+            }
+        };
         let p = &self.p;
         let offsets_bar: Vec<f64> = match &self.prev {
             None => vec![p.pressure_offset_bar; self.cyls.len()],
@@ -648,6 +773,21 @@ impl Simulator {
             } else {
                 (blend.a[c].pmax_bar, blend.a[c].pmax_deg)
             };
+            if !pistons {
+                // No pistons: no compression; the sensor reads the crankcase pressure.
+                cylinders.push(CylinderTruth {
+                    cylinder: k as u32 + 1,
+                    imep_net_bar: 0.0,
+                    imep_gross_bar: 0.0,
+                    pmep_bar: 0.0,
+                    pmax_bar: p.crankcase_pressure_bar,
+                    pmax_deg: 0.0,
+                    loss_angle_deg: 0.0,
+                    sensor_offset_bar: offsets_bar[k],
+                    gain: self.gains[k],
+                });
+                continue;
+            }
             cylinders.push(CylinderTruth {
                 cylinder: k as u32 + 1,
                 imep_net_bar: imep_net,
@@ -663,12 +803,22 @@ impl Simulator {
         let n_cyl = cylinders.len().max(1) as f64;
         let pmax_mean = cylinders.iter().map(|c| c.pmax_bar).sum::<f64>() / n_cyl;
         let krpm = speed / 1000.0;
-        let model_fmep_bar = (p.fmep_base_bar
-            + p.fmep_speed_bar_per_krpm * krpm
-            + p.fmep_speed2_bar_per_krpm2 * krpm * krpm
-            + p.fmep_pmax_bar_per_bar * pmax_mean)
-            * (p.fmep_viscosity_per_k * (p.fmep_reference_temperature_c - p.oil_temperature_c))
-                .exp();
+        // Without pistons no gas force loads the crank train.
+        let load = if pistons { pmax_mean } else { 0.0 };
+        let r = p.fmep_reference_temperature_c;
+        let part = |name: &str, present: bool| {
+            if present {
+                p.component(name).fmep_bar(krpm, load, op.oil_c, r)
+            } else {
+                0.0
+            }
+        };
+        let components_bar = [
+            part("piston", pistons),
+            part("valvetrain", p.stage.valvetrain()),
+            part("bearing", true),
+        ];
+        let model_fmep_bar = components_bar[0] + components_bar[1] + components_bar[2];
         let mut friction_nm = model_fmep_bar * 1e5 * self.vd_total_m3 / (4.0 * PI);
         if n >= p.friction_step_cycle {
             friction_nm += p.friction_step_nm;
@@ -682,6 +832,8 @@ impl Simulator {
             blend,
             friction_nm,
             model_fmep_bar,
+            components_bar,
+            op,
             offsets_bar,
             cylinders,
         }
@@ -696,9 +848,13 @@ impl Simulator {
             .map(|x| {
                 let i = first + x as u64;
                 let ic = (i % (2 * e)) as usize;
-                (0..self.cyls.len())
-                    .map(|k| self.pressure_at_edge(cur, k, i).0 * self.cyls[k].dv_per_rad[ic])
-                    .sum::<f64>()
+                if self.p.stage.pistons() {
+                    (0..self.cyls.len())
+                        .map(|k| self.pressure_at_edge(cur, k, i).0 * self.cyls[k].dv_per_rad[ic])
+                        .sum::<f64>()
+                } else {
+                    0.0
+                }
             })
             .collect();
         let mean = torque.iter().sum::<f64>() / edges as f64;
@@ -780,10 +936,20 @@ impl Simulator {
             friction_torque_nm: friction_torque,
             friction_power_kw: 2.0 * PI * speed_rpm / 60.0 * friction_torque / 1000.0,
             model_fmep_bar: cur.model_fmep_bar,
+            stage: self.p.stage,
+            fmep_piston_bar: cur.components_bar[0],
+            fmep_valvetrain_bar: cur.components_bar[1],
+            fmep_bearing_bar: cur.components_bar[2],
+            friction_torque_piston_nm: cur.components_bar[0] * 1e5 * self.vd_total_m3 / (4.0 * PI),
+            friction_torque_valvetrain_nm: cur.components_bar[1] * 1e5 * self.vd_total_m3
+                / (4.0 * PI),
+            friction_torque_bearing_nm: cur.components_bar[2] * 1e5 * self.vd_total_m3 / (4.0 * PI),
+            schedule_step: cur.op.step,
+            holding: cur.op.holding,
             tdc_offset_deg: self.p.encoder_offset_deg,
-            oil_temperature_c: self.p.oil_temperature_c,
-            coolant_temperature_c: self.p.coolant_temperature_c,
-            manifold_pressure_bar: self.p.intake_pressure_bar,
+            oil_temperature_c: cur.op.oil_c,
+            coolant_temperature_c: cur.op.coolant_c,
+            manifold_pressure_bar: cur.op.intake_bar,
             cylinders: cur.cylinders.clone(),
             edges_emitted: stats.emitted,
             edges_lost: stats.lost,
@@ -808,6 +974,9 @@ impl Simulator {
         let cyl = &self.cyls[k];
         let window = (i as i64 - cyl.window0_edge).div_euclid(2 * self.e as i64);
         let st = self.state_of(cur, window);
+        if !self.p.stage.pistons() {
+            return (self.base.crankcase_pa, window);
+        }
         let n = self.layouts[cyl.class].n;
         let j = (cyl.j0 + (i as usize % (2 * self.e as usize)) * self.fine_m) % n;
         (st.blend.p(cyl.class, j), window)
@@ -819,6 +988,9 @@ impl Simulator {
         let rec_own = theta - self.p.encoder_offset_deg - cyl.phase_deg;
         let window = ((rec_own - self.start_deg) / 720.0).floor() as i64;
         let st = self.state_of(cur, window);
+        if !self.p.stage.pistons() {
+            return (self.base.crankcase_pa, window);
+        }
         let l = &self.layouts[cyl.class];
         let own = theta - cyl.phase_deg;
         let x = (own - l.theta0_deg).rem_euclid(720.0) / l.h_deg;
@@ -865,8 +1037,7 @@ impl Simulator {
                     self.measured_pressure_bar(cur, k, pp, w)
                 }
                 Fast::Manifold => {
-                    self.p.intake_pressure_bar
-                        + self.p.manifold_noise_bar * self.noise_or_zero_manifold()
+                    cur.op.intake_bar + self.p.manifold_noise_bar * self.noise_or_zero_manifold()
                 }
                 Fast::Reference(k) => {
                     pressures[k].0 * 1e-5
@@ -910,8 +1081,8 @@ impl Simulator {
                 };
                 for si in 0..self.slow.len() {
                     let (truth, noisy) = match self.slow[si].what {
-                        Slow::Oil => (self.p.oil_temperature_c, true),
-                        Slow::Coolant => (self.p.coolant_temperature_c, true),
+                        Slow::Oil => (cur.op.oil_c, true),
+                        Slow::Coolant => (cur.op.coolant_c, true),
                         Slow::Speed => (cur.speed_rpm, false),
                     };
                     let ch = &mut self.slow[si];
@@ -1036,7 +1207,9 @@ impl Simulator {
             let ic = (i % (2 * e)) as usize;
             for (k, pr) in pressures.iter_mut().enumerate() {
                 *pr = self.pressure_at_edge(cur, k, i);
-                torque_ind += pr.0 * self.cyls[k].dv_per_rad[ic];
+                if self.p.stage.pistons() {
+                    torque_ind += pr.0 * self.cyls[k].dv_per_rad[ic];
+                }
             }
             let cycle_of_edge = if i < e { 0 } else { (i - e) / (2 * e) };
             let friction = self.state_of(cur, cycle_of_edge as i64).friction_nm;
@@ -1141,8 +1314,10 @@ impl Simulator {
             let mut torque_ind = 0.0;
             for (k, pr) in pressures.iter_mut().enumerate() {
                 *pr = self.pressure_at_angle(cur, k, theta);
-                let own = theta - self.cyls[k].phase_deg;
-                torque_ind += pr.0 * self.geometry.dvolume_m3_per_deg(own) * 180.0 / PI;
+                if self.p.stage.pistons() {
+                    let own = theta - self.cyls[k].phase_deg;
+                    torque_ind += pr.0 * self.geometry.dvolume_m3_per_deg(own) * 180.0 / PI;
+                }
             }
             let rec = theta - self.p.encoder_offset_deg;
             let c = ((rec - self.start_deg) / 720.0).floor() as i64;

@@ -14,6 +14,73 @@ pub enum Sampling {
     Time,
 }
 
+/// The strip-down stage of the simulated engine.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// The complete engine: piston group, valve train and bearings, with compression.
+    #[default]
+    Full,
+    /// Stage 0: without pistons and conrods: valve train and bearings, no compression.
+    NoPistons,
+    /// The crankshaft alone: bearings only, no compression.
+    NoValvetrain,
+}
+
+impl Stage {
+    /// The config spelling (`points.stage` of a campaign uses the same words).
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Full => "full",
+            Stage::NoPistons => "no_pistons",
+            Stage::NoValvetrain => "no_valvetrain",
+        }
+    }
+    /// Whether the pistons are in (compression, piston-group friction, gas loads).
+    pub fn pistons(self) -> bool {
+        self == Stage::Full
+    }
+    /// Whether the valve train is in.
+    pub fn valvetrain(self) -> bool {
+        self != Stage::NoValvetrain
+    }
+}
+
+/// One step of `sim.schedule`: a ramp of `ramp_s` to this point, then a hold of `hold_s`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleStep {
+    pub speed_rpm: f64,
+    pub intake_pressure_bar: f64,
+    pub oil_temperature_c: f64,
+    pub coolant_temperature_c: f64,
+    pub hold_s: f64,
+    #[serde(default)]
+    pub ramp_s: f64,
+}
+
+/// The coefficients of one friction component.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Component {
+    pub base_bar: f64,
+    pub speed_bar_per_krpm: f64,
+    pub speed2_bar_per_krpm2: f64,
+    pub pmax_bar_per_bar: f64,
+    pub viscosity_per_k: f64,
+}
+
+impl Component {
+    /// FMEP (bar) at `krpm` (1000 rpm), gas load `pmax_bar` and oil temperature `oil_c`,
+    /// with the viscosity factor 1 at `ref_c`.
+    pub fn fmep_bar(&self, krpm: f64, pmax_bar: f64, oil_c: f64, ref_c: f64) -> f64 {
+        (self.base_bar
+            + self.speed_bar_per_krpm * krpm
+            + self.speed2_bar_per_krpm2 * krpm * krpm
+            + self.pmax_bar_per_bar * pmax_bar)
+            * (self.viscosity_per_k * (ref_c - oil_c)).exp()
+    }
+}
+
 /// Simulator settings, the `[sim]` table of the config.
 ///
 /// Every key carries its unit in its name; every key may be left out. The defaults describe a
@@ -64,17 +131,43 @@ pub struct SimParams {
     /// divided by the smallest integer that brings it to this value or below.
     pub fine_grid_deg: f64,
 
-    // Friction model: FMEP = (base + speed * n + speed2 * n^2 + pmax_coeff * pmax)
-    //   * exp(viscosity * (ref - oil)), with n in 1000 rpm.
-    pub fmep_base_bar: f64,
-    pub fmep_speed_bar_per_krpm: f64,
-    pub fmep_speed2_bar_per_krpm2: f64,
-    /// Dependence of the friction on the mean peak cylinder pressure (bar per bar).
-    pub fmep_pmax_bar_per_bar: f64,
+    // Friction model: three components, each
+    //   FMEP_c = (base + speed * n + speed2 * n^2 + pmax * p_load) * exp(viscosity * (ref - oil)),
+    // with n in 1000 rpm and p_load the mean peak cylinder pressure (bar; 0 in the stages
+    // without pistons, where no gas force reaches the crank train). The defaults split the
+    // demo engine's motored FMEP at 2000 rpm, 100 bar, 90 C (1.54 bar) into piston group
+    // 0.69 bar (45 %), crankshaft bearings 0.47 bar (30 %) and valve train 0.38 bar (25 %);
+    // the sums of the coefficients are those of the former single model.
+    /// Piston group (rings, skirt, pin: the part removed with pistons and conrods) (bar).
+    pub fmep_piston_base_bar: f64,
+    pub fmep_piston_speed_bar_per_krpm: f64,
+    pub fmep_piston_speed2_bar_per_krpm2: f64,
+    /// Dependence on the mean peak cylinder pressure (bar per bar).
+    pub fmep_piston_pmax_bar_per_bar: f64,
     /// Exponential oil-temperature (viscosity) coefficient (1/K).
-    pub fmep_viscosity_per_k: f64,
-    /// Oil temperature at which the viscosity factor is 1 (C).
+    pub fmep_piston_viscosity_per_k: f64,
+    /// Valve train (camshafts, followers, drive) (bar).
+    pub fmep_valvetrain_base_bar: f64,
+    pub fmep_valvetrain_speed_bar_per_krpm: f64,
+    pub fmep_valvetrain_speed2_bar_per_krpm2: f64,
+    pub fmep_valvetrain_pmax_bar_per_bar: f64,
+    pub fmep_valvetrain_viscosity_per_k: f64,
+    /// Crankshaft main and conrod bearings and seals (bar).
+    pub fmep_bearing_base_bar: f64,
+    pub fmep_bearing_speed_bar_per_krpm: f64,
+    pub fmep_bearing_speed2_bar_per_krpm2: f64,
+    pub fmep_bearing_pmax_bar_per_bar: f64,
+    pub fmep_bearing_viscosity_per_k: f64,
+    /// Oil temperature at which every viscosity factor is 1 (C).
     pub fmep_reference_temperature_c: f64,
+    /// The strip-down stage: `"full"`, `"no_pistons"` (no piston-group friction and no
+    /// compression: the pressure sensors read the crankcase pressure) or `"no_valvetrain"`
+    /// (the crankshaft alone: bearings only).
+    pub stage: Stage,
+    /// Operating points driven in turn: linear ramps of `ramp_s` from the previous point (the
+    /// first from the values above), then holds of `hold_s`; after the last step its values
+    /// stay. Empty: the values above, constant.
+    pub schedule: Vec<ScheduleStep>,
     /// Step added to the friction torque from `friction_step_cycle` on (N m).
     pub friction_step_nm: f64,
     /// First engine cycle with the friction step.
@@ -146,12 +239,24 @@ impl Default for SimParams {
             heat_transfer_factor: 2.0,
             gamma: None,
             fine_grid_deg: 0.05,
-            fmep_base_bar: 0.4,
-            fmep_speed_bar_per_krpm: 0.25,
-            fmep_speed2_bar_per_krpm2: 0.06,
-            fmep_pmax_bar_per_bar: 0.004,
-            fmep_viscosity_per_k: 0.01,
+            fmep_piston_base_bar: 0.10,
+            fmep_piston_speed_bar_per_krpm: 0.15,
+            fmep_piston_speed2_bar_per_krpm2: 0.01,
+            fmep_piston_pmax_bar_per_bar: 0.0025,
+            fmep_piston_viscosity_per_k: 0.012,
+            fmep_valvetrain_base_bar: 0.25,
+            fmep_valvetrain_speed_bar_per_krpm: 0.0,
+            fmep_valvetrain_speed2_bar_per_krpm2: 0.02,
+            fmep_valvetrain_pmax_bar_per_bar: 0.0005,
+            fmep_valvetrain_viscosity_per_k: 0.006,
+            fmep_bearing_base_bar: 0.05,
+            fmep_bearing_speed_bar_per_krpm: 0.10,
+            fmep_bearing_speed2_bar_per_krpm2: 0.03,
+            fmep_bearing_pmax_bar_per_bar: 0.001,
+            fmep_bearing_viscosity_per_k: 0.010,
             fmep_reference_temperature_c: 90.0,
+            stage: Stage::Full,
+            schedule: Vec::new(),
             friction_step_nm: 0.0,
             friction_step_cycle: 0,
             torque_noise_nm: 0.5,
@@ -177,6 +282,33 @@ impl Default for SimParams {
 }
 
 impl SimParams {
+    /// The coefficients of the friction component `"piston"`, `"valvetrain"` or `"bearing"`.
+    pub fn component(&self, name: &str) -> Component {
+        match name {
+            "piston" => Component {
+                base_bar: self.fmep_piston_base_bar,
+                speed_bar_per_krpm: self.fmep_piston_speed_bar_per_krpm,
+                speed2_bar_per_krpm2: self.fmep_piston_speed2_bar_per_krpm2,
+                pmax_bar_per_bar: self.fmep_piston_pmax_bar_per_bar,
+                viscosity_per_k: self.fmep_piston_viscosity_per_k,
+            },
+            "valvetrain" => Component {
+                base_bar: self.fmep_valvetrain_base_bar,
+                speed_bar_per_krpm: self.fmep_valvetrain_speed_bar_per_krpm,
+                speed2_bar_per_krpm2: self.fmep_valvetrain_speed2_bar_per_krpm2,
+                pmax_bar_per_bar: self.fmep_valvetrain_pmax_bar_per_bar,
+                viscosity_per_k: self.fmep_valvetrain_viscosity_per_k,
+            },
+            _ => Component {
+                base_bar: self.fmep_bearing_base_bar,
+                speed_bar_per_krpm: self.fmep_bearing_speed_bar_per_krpm,
+                speed2_bar_per_krpm2: self.fmep_bearing_speed2_bar_per_krpm2,
+                pmax_bar_per_bar: self.fmep_bearing_pmax_bar_per_bar,
+                viscosity_per_k: self.fmep_bearing_viscosity_per_k,
+            },
+        }
+    }
+
     /// The default operating point with every random element off (`noise = false`, and every
     /// noise, drift, gain error, quantisation and edge-loss probability set to zero). The
     /// deterministic sensor offset, speed ripple and encoder offset keep their values.
@@ -299,35 +431,71 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
         }
     }
     c.range("fine_grid_deg", p.fine_grid_deg, 0.005, 0.05, "deg");
-    c.range("fmep_base_bar", p.fmep_base_bar, -5.0, 10.0, "bar");
-    c.range(
-        "fmep_speed_bar_per_krpm",
-        p.fmep_speed_bar_per_krpm,
-        -5.0,
-        5.0,
-        "bar/krpm",
-    );
-    c.range(
-        "fmep_speed2_bar_per_krpm2",
-        p.fmep_speed2_bar_per_krpm2,
-        -5.0,
-        5.0,
-        "bar/krpm^2",
-    );
-    c.range(
-        "fmep_pmax_bar_per_bar",
-        p.fmep_pmax_bar_per_bar,
-        -0.1,
-        0.1,
-        "bar/bar",
-    );
-    c.range(
-        "fmep_viscosity_per_k",
-        p.fmep_viscosity_per_k,
-        0.0,
-        0.1,
-        "1/K",
-    );
+    for comp in ["piston", "valvetrain", "bearing"] {
+        let f = p.component(comp);
+        c.range(
+            &format!("fmep_{comp}_base_bar"),
+            f.base_bar,
+            -5.0,
+            10.0,
+            "bar",
+        );
+        c.range(
+            &format!("fmep_{comp}_speed_bar_per_krpm"),
+            f.speed_bar_per_krpm,
+            -5.0,
+            5.0,
+            "bar/krpm",
+        );
+        c.range(
+            &format!("fmep_{comp}_speed2_bar_per_krpm2"),
+            f.speed2_bar_per_krpm2,
+            -5.0,
+            5.0,
+            "bar/krpm^2",
+        );
+        c.range(
+            &format!("fmep_{comp}_pmax_bar_per_bar"),
+            f.pmax_bar_per_bar,
+            -0.1,
+            0.1,
+            "bar/bar",
+        );
+        c.range(
+            &format!("fmep_{comp}_viscosity_per_k"),
+            f.viscosity_per_k,
+            0.0,
+            0.1,
+            "1/K",
+        );
+    }
+    for (i, st) in p.schedule.iter().enumerate() {
+        let k = |name: &str| format!("schedule[{i}].{name}");
+        c.range(&k("speed_rpm"), st.speed_rpm, 500.0, 8000.0, "rpm");
+        c.range(
+            &k("intake_pressure_bar"),
+            st.intake_pressure_bar,
+            0.3,
+            6.0,
+            "bar",
+        );
+        c.range(
+            &k("oil_temperature_c"),
+            st.oil_temperature_c,
+            -30.0,
+            160.0,
+            "C",
+        );
+        c.range(
+            &k("coolant_temperature_c"),
+            st.coolant_temperature_c,
+            -30.0,
+            130.0,
+            "C",
+        );
+        c.range(&k("hold_s"), st.hold_s, 0.0, 1e6, "s");
+        c.range(&k("ramp_s"), st.ramp_s, 0.0, 1e6, "s");
+    }
     c.range(
         "fmep_reference_temperature_c",
         p.fmep_reference_temperature_c,

@@ -757,3 +757,71 @@ fn params_round_trip_through_toml() {
         assert_eq!(back, p);
     }
 }
+
+#[test]
+fn stages_remove_their_friction_components_and_compression() {
+    let k = |c: &Config| c.engine.displacement_total_m3() * 1e5 / (4.0 * PI);
+    let c = noise_free("");
+    let (_, full) = run(&mut sim(&c), 2);
+    let f = &full[1];
+    assert!(f.fmep_piston_bar > 0.0 && f.fmep_valvetrain_bar > 0.0 && f.fmep_bearing_bar > 0.0);
+    // The default split at 2000 rpm, 90 C: piston group ~45 %, bearings ~30 %, valve train ~25 %.
+    let total = f.model_fmep_bar;
+    assert!((f.fmep_piston_bar / total - 0.45).abs() < 0.03, "{f:?}");
+    assert!((f.fmep_bearing_bar / total - 0.30).abs() < 0.03, "{f:?}");
+    assert!((f.fmep_valvetrain_bar / total - 0.25).abs() < 0.03, "{f:?}");
+    assert!((f.friction_torque_piston_nm - f.fmep_piston_bar * k(&c)).abs() < 1e-9);
+    for (stage, vt) in [("no_pistons", true), ("no_valvetrain", false)] {
+        let c = noise_free(&format!("stage = \"{stage}\""));
+        let (_, truth) = run(&mut sim(&c), 3);
+        for t in &truth {
+            assert_eq!(t.fmep_piston_bar, 0.0);
+            assert_eq!(t.fmep_valvetrain_bar > 0.0, vt);
+            assert_eq!(t.imep_net_bar, 0.0);
+            assert!((t.pmax_bar - c.sim.crankcase_pressure_bar).abs() < 1e-12);
+            // The flange sees exactly the remaining friction.
+            assert!(
+                (t.fmep_bar - t.model_fmep_bar).abs() < 1e-6,
+                "{stage}: {} vs {}",
+                t.fmep_bar,
+                t.model_fmep_bar
+            );
+            // No gas load on the bearings.
+            let b = c.sim.component("bearing");
+            let want = b.fmep_bar(t.model_speed_rpm / 1000.0, 0.0, 90.0, 90.0);
+            assert!((t.fmep_bearing_bar - want).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn a_schedule_ramps_and_holds() {
+    let c = noise_free(
+        "schedule = [{speed_rpm = 2000.0, intake_pressure_bar = 2.3, oil_temperature_c = 90.0, coolant_temperature_c = 90.0, hold_s = 0.3, ramp_s = 0.0},
+                     {speed_rpm = 2100.0, intake_pressure_bar = 2.0, oil_temperature_c = 80.0, coolant_temperature_c = 85.0, hold_s = 1.0, ramp_s = 0.5}]",
+    );
+    let (_, truth) = run(&mut sim(&c), 40);
+    let first = &truth[0];
+    assert_eq!((first.schedule_step, first.holding), (Some(0), true));
+    let ramp: Vec<_> = truth.iter().filter(|t| !t.holding).collect();
+    assert!(!ramp.is_empty());
+    for t in &ramp {
+        assert_eq!(t.schedule_step, Some(1));
+        assert!(t.model_speed_rpm > 2000.0 && t.model_speed_rpm < 2100.0);
+        assert!(t.oil_temperature_c > 80.0 && t.oil_temperature_c < 90.0);
+    }
+    let last = truth.last().unwrap();
+    assert_eq!((last.schedule_step, last.holding), (Some(1), true));
+    assert!((last.model_speed_rpm - 2100.0).abs() < 1e-9);
+    assert_eq!(
+        (
+            last.manifold_pressure_bar,
+            last.oil_temperature_c,
+            last.coolant_temperature_c
+        ),
+        (2.0, 80.0, 85.0)
+    );
+    // Colder oil, more friction than at 90 C and 2000 rpm.
+    assert!(last.model_fmep_bar > first.model_fmep_bar);
+    assert!((last.fmep_bar - last.model_fmep_bar).abs() < 1e-3);
+}
