@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use clap::{Parser, Subcommand, ValueEnum};
 
+use frictiond::config::turbo::TurboConfig;
 use frictiond::config::{Config, TdcMethod};
 use frictiond::core::Core;
 use frictiond::daemon::emit::Emitter;
@@ -19,6 +20,7 @@ use frictiond::live;
 use frictiond::record::Record;
 use frictiond::recording::writer::{Metadata, Recorder};
 use frictiond::result::CycleResult;
+use frictiond::sim::bearings::BearingTable;
 use frictiond::sim::Simulator;
 use frictiond::sinks::can_results::{CanOut, ResultFrames};
 
@@ -105,6 +107,39 @@ enum Command {
         /// (soak tests: an hour of the rig in half a minute).
         #[arg(long)]
         fast: bool,
+        /// With `--fast`: write the simulated journal-bearing friction of every schedule
+        /// hold as CSV here (one row per hold; see README "Friction campaigns").
+        #[arg(long, requires = "fast")]
+        bearings_csv: Option<PathBuf>,
+    },
+    /// The simulated turbocharger bearing-friction bench of a turbo config: writes its
+    /// time-stamped samples (JSON Lines) and the truth of every hold.
+    TurboSim {
+        /// The turbo bench config (`[turbo]`, `[turbo_sim]`).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// The recording to write (JSON Lines: t_ns, channel, value).
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Write the truth of every hold as JSON Lines here.
+        #[arg(long)]
+        truth: Option<PathBuf>,
+    },
+    /// Turbocharger bearing friction: steady speed steps of bench recordings averaged into
+    /// points; P_f over speed per oil temperature as CSV.
+    Turbo {
+        /// The recordings (JSON Lines of `turbo-sim` or of the bench).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The turbo bench config (`[turbo]`).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Where the table goes (`-`: stdout).
+        #[arg(long, default_value = "-")]
+        table: String,
+        /// Also write every point as JSON Lines here.
+        #[arg(long)]
+        points: Option<PathBuf>,
     },
     /// The live daemon on the rig: sample blocks over iceoryx2 and signals over SocketCAN
     /// through the core, recorded to MCAP, until SIGTERM or SIGINT.
@@ -284,6 +319,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             no_record,
             results,
             fast,
+            bearings_csv,
         } => {
             let (name, text, config) = match &config {
                 Some(path) => (
@@ -312,7 +348,14 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let record = (!no_record).then_some(record_dir);
             let attachment = (name.as_str(), text.as_str());
             if fast {
-                demo_fast(&config, attachment, duration_s, record, results.as_deref())
+                demo_fast(
+                    &config,
+                    attachment,
+                    duration_s,
+                    record,
+                    results.as_deref(),
+                    bearings_csv.as_deref(),
+                )
             } else {
                 demo(&config, attachment, duration_s, record, results.as_deref())
             }
@@ -373,7 +416,26 @@ fn run(cli: Cli) -> Result<(), Failure> {
             eprintln!("{}: {report:?}", out.display());
             Ok(())
         }
+        Command::TurboSim { config, out, truth } => turbo_sim(&config, &out, truth.as_deref()),
+        Command::Turbo {
+            files,
+            config,
+            table,
+            points,
+        } => turbo(&files, &config, &table, points.as_deref()),
         Command::Validate { cfg } => {
+            let text = std::fs::read_to_string(&cfg.config).unwrap_or_default();
+            if frictiond::config::turbo::is_turbo_config(&text) {
+                let t = TurboConfig::from_toml_str(&text, &cfg.config.display().to_string())
+                    .map_err(|e| usage(anyhow!(e)))?;
+                println!(
+                    "{}: valid turbo bench config ({} speed steps, {:.0} s)",
+                    cfg.config.display(),
+                    t.turbo_sim.steps.len(),
+                    t.turbo_sim.duration_s()
+                );
+                return Ok(());
+            }
             let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
             let e = &config.engine;
             println!(
@@ -1054,6 +1116,7 @@ fn demo_fast(
     duration_s: Option<f64>,
     record_dir: Option<PathBuf>,
     results: Option<&str>,
+    bearings_csv: Option<&Path>,
 ) -> Result<(), Failure> {
     let shutdown = shutdown_on_signals()?;
     let record = record_dir.map(|dir| demo_record_to(config, dir, config_name, config_text));
@@ -1070,8 +1133,17 @@ fn demo_fast(
         false,
     )?;
     let fox = start_foxglove(config, &mut console)?;
+    let mut observed = WithTruth {
+        inner: &mut console,
+        bearings: BearingTable::new(),
+    };
     let summary =
-        live::run_simulated(config, &options, &shutdown, &mut console).map_err(runtime)?;
+        live::run_simulated(config, &options, &shutdown, &mut observed).map_err(runtime)?;
+    if let Some(path) = bearings_csv {
+        std::fs::write(path, observed.bearings.csv())
+            .with_context(|| format!("{}: cannot write the bearing table", path.display()))
+            .map_err(runtime)?;
+    }
     if let Some(s) = server {
         s.stop();
     }
@@ -1393,5 +1465,148 @@ fn import(
     for f in &written {
         eprintln!("wrote {} ({n} records)", f.display());
     }
+    Ok(())
+}
+
+/// An observer that hands everything on and collects the simulator's truth into the
+/// bearing table.
+struct WithTruth<'a, O> {
+    inner: &'a mut O,
+    bearings: BearingTable,
+}
+
+impl<O: daemon::Observer> daemon::Observer for WithTruth<'_, O> {
+    fn ready(&mut self) {
+        self.inner.ready()
+    }
+    fn result(&mut self, result: &CycleResult, completed: Instant) {
+        self.inner.result(result, completed)
+    }
+    fn record(&mut self, record: &frictiond::sequencer::Sequenced) {
+        self.inner.record(record)
+    }
+    fn trace(&mut self, trace: &frictiond::result::ProcessedTrace) {
+        self.inner.trace(trace)
+    }
+    fn tick(&mut self, now: Instant) {
+        self.inner.tick(now)
+    }
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        self.inner.status(status)
+    }
+    fn truth(&mut self, truth: &frictiond::sim::CycleTruth) {
+        self.bearings.push(truth);
+        self.inner.truth(truth)
+    }
+}
+
+/// One sample of a turbo bench recording (JSON Lines).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct TurboLine {
+    t_ns: i64,
+    channel: String,
+    value: f64,
+}
+
+/// `frictiond turbo-sim`: the simulated bench into a recording, and its truth.
+fn turbo_sim(config: &Path, out: &Path, truth: Option<&Path>) -> Result<(), Failure> {
+    let c = TurboConfig::load(config).map_err(|e| usage(anyhow!(e)))?;
+    let samples = c.turbo_sim.samples();
+    let file = std::fs::File::create(out)
+        .with_context(|| format!("{}: cannot create", out.display()))
+        .map_err(runtime)?;
+    let mut w = io::BufWriter::new(file);
+    for s in &samples {
+        let line = TurboLine {
+            t_ns: s.t_ns,
+            channel: frictiond::core::turbo::CHANNELS[s.channel as usize].to_string(),
+            value: s.value,
+        };
+        serde_json::to_writer(&mut w, &line)
+            .map_err(io::Error::from)
+            .and_then(|_| w.write_all(b"\n"))
+            .with_context(|| format!("{}: cannot write", out.display()))
+            .map_err(runtime)?;
+    }
+    w.flush()
+        .with_context(|| format!("{}: cannot write", out.display()))
+        .map_err(runtime)?;
+    if let Some(path) = truth {
+        let mut text = String::new();
+        for h in c.turbo_sim.holds() {
+            text.push_str(&serde_json::to_string(&h).map_err(runtime)?);
+            text.push('\n');
+        }
+        std::fs::write(path, text)
+            .with_context(|| format!("{}: cannot write", path.display()))
+            .map_err(runtime)?;
+    }
+    eprintln!(
+        "frictiond turbo-sim: {} samples, {} steps, {:.0} s into {}",
+        samples.len(),
+        c.turbo_sim.steps.len(),
+        c.turbo_sim.duration_s(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// `frictiond turbo`: recordings → points → the P_f table.
+fn turbo(
+    files: &[PathBuf],
+    config: &Path,
+    table: &str,
+    points: Option<&Path>,
+) -> Result<(), Failure> {
+    let c = TurboConfig::load(config).map_err(|e| usage(anyhow!(e)))?;
+    let mut samples = Vec::new();
+    for f in files {
+        let text = std::fs::read_to_string(f)
+            .with_context(|| format!("{}: cannot read", f.display()))
+            .map_err(usage)?;
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let l: TurboLine = serde_json::from_str(line)
+                .with_context(|| format!("{}:{}: not a turbo sample", f.display(), i + 1))
+                .map_err(usage)?;
+            let channel = frictiond::core::turbo::channel_index(&l.channel)
+                .with_context(|| {
+                    format!("{}:{}: unknown channel {:?}", f.display(), i + 1, l.channel)
+                })
+                .map_err(usage)?;
+            samples.push(frictiond::record::ScalarSample {
+                t_ns: l.t_ns,
+                channel,
+                value: l.value,
+            });
+        }
+    }
+    let a = frictiond::core::turbo::analyze(&samples, &c.turbo);
+    let csv = frictiond::core::turbo::table_csv(&a.points);
+    if table == "-" {
+        print!("{csv}");
+    } else {
+        std::fs::write(table, &csv)
+            .with_context(|| format!("{table}: cannot write"))
+            .map_err(runtime)?;
+    }
+    if let Some(path) = points {
+        let mut text = String::new();
+        for p in &a.points {
+            text.push_str(&serde_json::to_string(p).map_err(runtime)?);
+            text.push('\n');
+        }
+        std::fs::write(path, text)
+            .with_context(|| format!("{}: cannot write", path.display()))
+            .map_err(runtime)?;
+    }
+    eprintln!(
+        "frictiond turbo: {} samples, {} windows, {} points",
+        samples.len(),
+        a.windows.len(),
+        a.points.len()
+    );
     Ok(())
 }

@@ -8,6 +8,7 @@
 
 pub mod overrides;
 pub mod raw;
+pub mod turbo;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
