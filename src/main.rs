@@ -426,6 +426,12 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Validate { cfg } => {
             let text = std::fs::read_to_string(&cfg.config).unwrap_or_default();
             if frictiond::config::turbo::is_turbo_config(&text) {
+                if !cfg.sets.is_empty() {
+                    return Err(usage(anyhow!(
+                        "{}: --set does not apply to a turbo bench config",
+                        cfg.config.display()
+                    )));
+                }
                 let t = TurboConfig::from_toml_str(&text, &cfg.config.display().to_string())
                     .map_err(|e| usage(anyhow!(e)))?;
                 println!(
