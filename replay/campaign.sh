@@ -7,7 +7,7 @@
 #
 #   replay/campaign.sh OUTDIR
 #
-# OUTDIR/full/demo-0000.mcap, OUTDIR/no_pistons/demo-0000.mcap   the stage recordings
+# OUTDIR/full/demo-NNNN.mcap, OUTDIR/no_pistons/demo-NNNN.mcap   the stage recordings
 # OUTDIR/bearings-full.csv, OUTDIR/bearings-no_pistons.csv        one row per hold
 # OUTDIR/turbo-sweep.jsonl, OUTDIR/turbo-truth.jsonl              turbo bench samples, truth
 # OUTDIR/turbo-table.csv                                          P_f over speed per oil T
