@@ -29,7 +29,7 @@ use thiserror::Error;
 
 use crate::config::{ChannelKind, Config, Cutoff, Pegging, TdcMethod};
 use crate::record::{can_flag, CanFrame, Record, ScalarSample};
-use crate::result::{CycleResult, CylinderResult, Flag, ProcessedTrace};
+use crate::result::{CycleResult, CylinderResult, Flag, OperatingPoint, ProcessedTrace};
 use crate::sources::dbc::{DecodeOutcome, SignalMap};
 use angle::{AngleDomain, SLOT_DROPOUT, SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
 use butterworth::Sos;
@@ -185,6 +185,10 @@ pub struct Core {
     counters: Counters,
     /// Processed traces waiting to be taken by the driver.
     traces: Vec<ProcessedTrace>,
+    /// Steady holds and operator marks → operating points (`[points]`, `[steady]`).
+    points: operating_point::PointDetector,
+    /// Operating points waiting to be taken by the driver.
+    point_out: Vec<OperatingPoint>,
     // Scratch buffers per cylinder, reused from cycle to cycle.
     bufs: Vec<Vec<f64>>,
     filtered: Vec<Vec<f64>>,
@@ -332,6 +336,11 @@ impl Core {
             ),
             counters: Counters::default(),
             traces: Vec::new(),
+            points: operating_point::PointDetector::new(
+                config.raw.points.clone(),
+                config.raw.steady.clone(),
+            ),
+            point_out: Vec::new(),
             bufs: vec![Vec::new(); config.engine.cylinders as usize],
             filtered: vec![Vec::new(); config.engine.cylinders as usize],
             scratch: Vec::new(),
@@ -355,6 +364,13 @@ impl Core {
     /// `record.trace_every_cycles` cycles, one per cylinder).
     pub fn drain_traces(&mut self) -> std::vec::Drain<'_, ProcessedTrace> {
         self.traces.drain(..)
+    }
+
+    /// Takes the operating points completed so far, in order: a steady hold or an operator's
+    /// mark averaged over `points.cycles` cycles (see [`operating_point`]). Every result the
+    /// core emits has passed the detector before it leaves [`Core::push`] or [`Core::finish`].
+    pub fn drain_points(&mut self) -> std::vec::Drain<'_, OperatingPoint> {
+        self.point_out.drain(..)
     }
 
     pub fn counters(&self) -> Counters {
@@ -395,8 +411,14 @@ impl Core {
                 self.counters.can_frames += 1;
                 self.push_can(f);
             }
-            // Operator events are for the log.
-            Record::Event(_) => return,
+            // Operator events are for the log; a mark starts an operating point with the next
+            // cycle the core emits.
+            Record::Event(e) => {
+                if e.kind == "mark" {
+                    self.points.mark(&e.text);
+                }
+                return;
+            }
         }
         if matches!(record, Record::Encoder(_) | Record::Samples(_)) && self.angle.advance(false) {
             self.emit_ready(false);
@@ -540,6 +562,9 @@ impl Core {
             }
             let p = self.pending.pop_front().expect("the front exists");
             let r = self.finalize(p);
+            if let Some(point) = self.points.push(&r) {
+                self.point_out.push(point);
+            }
             out.push(r);
         }
     }
