@@ -68,6 +68,7 @@ DECODERS = {
     "/raw/event": json.loads,
     "/results/cycle": json.loads,
     "/results/trace": json.loads,
+    "/results/operating_point": json.loads,
 }
 
 

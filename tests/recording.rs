@@ -14,11 +14,13 @@ use frictiond::recording::{
 };
 use frictiond::result::CycleResult;
 
+/// The demo config with short operating points, so that the operator's marks in
+/// [`simulate`] give points on `/results/operating_point`.
 fn demo_config() -> Config {
     Config::from_toml_str(
         include_str!("../config/demo.toml"),
         Path::new("demo.toml"),
-        &[],
+        &["points.cycles=4".to_string()],
     )
     .expect("the demo config is valid")
 }
@@ -29,6 +31,7 @@ enum Written {
     Raw(u64, Record),
     Result(Box<CycleResult>),
     Trace(Box<frictiond::result::ProcessedTrace>),
+    Point(Box<frictiond::result::OperatingPoint>),
 }
 
 /// `cycles` simulated cycles through the core, in sequencer order, with a CAN frame and an
@@ -72,6 +75,7 @@ fn simulate(config: &Config, cycles: usize) -> Vec<Written> {
             seq += 1;
             out.extend(results.drain(..).map(|r| Written::Result(Box::new(r))));
             out.extend(core.drain_traces().map(|t| Written::Trace(Box::new(t))));
+            out.extend(core.drain_points().map(|p| Written::Point(Box::new(p))));
         }
     }
     out
@@ -90,6 +94,7 @@ fn write_all(
             Written::Raw(seq, r) => rec.write_raw(*seq, r).expect("write_raw"),
             Written::Result(r) => rec.write_result(r).expect("write_result"),
             Written::Trace(t) => rec.write_trace(t).expect("write_trace"),
+            Written::Point(p) => rec.write_point(p).expect("write_point"),
         }
     }
     rec.finish().expect("finish")
@@ -103,6 +108,7 @@ fn data_items(items: &[Item]) -> Vec<Written> {
             Item::Raw { seq, record } => Some(Written::Raw(*seq, record.clone())),
             Item::Result(r) => Some(Written::Result(r.clone())),
             Item::Trace(t) => Some(Written::Trace(t.clone())),
+            Item::Point(p) => Some(Written::Point(p.clone())),
             _ => None,
         })
         .collect()
@@ -114,6 +120,7 @@ fn label(w: &Written) -> String {
         Written::Raw(seq, r) => format!("{} #{seq}", frictiond::recording::codec::topic_of(r)),
         Written::Result(r) => format!("/results/cycle {}", r.cycle),
         Written::Trace(t) => format!("/results/trace {} {}", t.cycle, t.cylinder),
+        Written::Point(p) => format!("/results/operating_point {}", p.point),
     }
 }
 
@@ -152,6 +159,7 @@ fn raw_bytes(items: &[Written]) -> u64 {
             Written::Raw(_, r) => frictiond::recording::codec::encode(0, r).1.len() as u64,
             Written::Result(r) => frictiond::recording::codec::encode_result(r).len() as u64,
             Written::Trace(t) => frictiond::recording::codec::encode_trace(t).len() as u64,
+            Written::Point(p) => frictiond::recording::codec::encode_point(p).len() as u64,
         })
         .sum()
 }
@@ -179,6 +187,7 @@ fn simulator_recording_reads_back_identically() {
             Written::Raw(seq, r) => rec.write_raw(*seq, r).unwrap(),
             Written::Result(r) => rec.write_result(r).unwrap(),
             Written::Trace(t) => rec.write_trace(t).unwrap(),
+            Written::Point(p) => rec.write_point(p).unwrap(),
         }
     }
     let summary = rec.finish().unwrap();
@@ -310,6 +319,7 @@ fn record_times(items: &[Written]) -> Vec<i64> {
                 Written::Raw(_, Record::Event(e)) => e.t_ns,
                 Written::Result(r) => r.t_end_ns,
                 Written::Trace(t) => t.t_end_ns,
+                Written::Point(p) => p.t_end_ns,
             };
             last = t;
             t
@@ -338,6 +348,7 @@ fn a_copy_taken_mid_write_holds_everything_older_than_one_second() {
             Written::Raw(seq, r) => rec.write_raw(*seq, r).unwrap(),
             Written::Result(r) => rec.write_result(r).unwrap(),
             Written::Trace(t) => rec.write_trace(t).unwrap(),
+            Written::Point(p) => rec.write_point(p).unwrap(),
         }
         if n % 23 != 0 {
             continue;
@@ -475,7 +486,7 @@ fn recover_writes_an_indexed_file_of_the_recoverable_prefix() {
         .expect("a summary section");
     assert!(!s.chunk_indexes.is_empty());
     assert_eq!(s.stats.unwrap().message_count, report.messages);
-    assert_eq!(s.channels.len(), 7);
+    assert_eq!(s.channels.len(), frictiond::recording::codec::TOPICS.len());
     let (read, errors) = Reader::read_all([&fixed]);
     assert!(errors.is_empty(), "{errors:?}");
     assert_items(&data_items(&read), &data_items(&prefix), "recovered");
@@ -503,6 +514,10 @@ fn recover_writes_an_indexed_file_of_the_recoverable_prefix() {
 fn an_independent_python_reader_decodes_every_topic() {
     let config = demo_config();
     let items = simulate(&config, 12);
+    assert!(
+        items.iter().any(|w| matches!(w, Written::Point(_))),
+        "the mark gave no operating point"
+    );
     let dir = tempfile::tempdir().unwrap();
     let summary = write_all(
         dir.path(),

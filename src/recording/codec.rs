@@ -69,7 +69,7 @@ use thiserror::Error;
 use crate::record::{
     CanFrame, EncoderBlock, OperatorEvent, Record, SampleBlock, SampleClock, ScalarSample,
 };
-use crate::result::CycleResult;
+use crate::result::{CycleResult, OperatingPoint};
 
 /// Topic of encoder edge blocks.
 pub const TOPIC_ENCODER: &str = "/raw/encoder";
@@ -85,6 +85,8 @@ pub const TOPIC_EVENT: &str = "/raw/event";
 pub const TOPIC_CYCLE: &str = "/results/cycle";
 /// Processed cycle traces (JSON), every `record.trace_every_cycles` cycles.
 pub const TOPIC_TRACE: &str = "/results/trace";
+/// Operating points (JSON): steady holds and operator marks averaged (`[points]`).
+pub const TOPIC_POINT: &str = "/results/operating_point";
 
 /// The custom message encoding of the binary topics.
 pub const BINARY_ENCODING: &str = "x-frictiond-le";
@@ -252,7 +254,7 @@ pub struct TopicSpec {
 }
 
 /// Every topic a recording has, in channel order.
-pub const TOPICS: [TopicSpec; 7] = [
+pub const TOPICS: [TopicSpec; 8] = [
     TopicSpec {
         topic: TOPIC_ENCODER,
         schema_name: "frictiond.EncoderBlock",
@@ -302,6 +304,13 @@ pub const TOPICS: [TopicSpec; 7] = [
         schema_data: TRACE_SCHEMA,
         message_encoding: "json",
     },
+    TopicSpec {
+        topic: TOPIC_POINT,
+        schema_name: "frictiond.OperatingPoint",
+        schema_encoding: "jsonschema",
+        schema_data: POINT_SCHEMA,
+        message_encoding: "json",
+    },
 ];
 
 /// JSON schema of a processed cycle trace.
@@ -325,6 +334,69 @@ pub const TRACE_SCHEMA: &str = r#"{
 /// The position of [`TOPIC_TRACE`] in [`TOPICS`].
 pub const TRACE_INDEX: usize = 6;
 
+/// JSON schema of an operating point.
+pub const POINT_SCHEMA: &str = r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "frictiond.OperatingPoint",
+  "description": "A steady (or operator-marked) stretch of cycles averaged: means, standard deviations and 95 % intervals over the valid cycles. Null where no cycle had the quantity.",
+  "type": "object",
+  "$defs": {
+    "mean_ci": {
+      "oneOf": [
+        {"type": "null"},
+        {
+          "type": "object",
+          "properties": {
+            "mean": {"type": "number"},
+            "std": {"type": "number"},
+            "ci95": {"type": "number", "description": "Half-width of the 95 % confidence interval of the mean (Student t)."},
+            "n": {"type": "integer", "minimum": 0, "description": "Cycles that had a value."}
+          },
+          "required": ["mean", "std", "ci95", "n"]
+        }
+      ]
+    }
+  },
+  "properties": {
+    "point": {"type": "integer", "minimum": 0, "description": "The point's number in its run, from 0."},
+    "trigger": {"type": "string", "enum": ["steady", "mark"]},
+    "label": {"type": ["string", "null"], "description": "The operator's text for a marked point."},
+    "stage": {"type": ["string", "null"], "description": "The strip-down stage (points.stage)."},
+    "first_cycle": {"type": "integer", "minimum": 0},
+    "last_cycle": {"type": "integer", "minimum": 0},
+    "t_start_ns": {"type": "integer"},
+    "t_end_ns": {"type": "integer"},
+    "cycles": {"type": "integer", "minimum": 0},
+    "invalid_cycles": {"type": "integer", "minimum": 0},
+    "speed_rpm": {"$ref": "#/$defs/mean_ci"},
+    "fmep_bar": {"$ref": "#/$defs/mean_ci"},
+    "fmep_uncertainty_bar": {"type": ["number", "null"], "description": "Expanded (k = 2) uncertainty of the mean FMEP (bar)."},
+    "friction_torque_nm": {"$ref": "#/$defs/mean_ci"},
+    "friction_power_kw": {"$ref": "#/$defs/mean_ci"},
+    "imep_net_bar": {"$ref": "#/$defs/mean_ci"},
+    "bmep_bar": {"$ref": "#/$defs/mean_ci"},
+    "torque_nm": {"$ref": "#/$defs/mean_ci"},
+    "pmax_bar": {"$ref": "#/$defs/mean_ci"},
+    "temperatures_c": {"type": "object", "additionalProperties": {"$ref": "#/$defs/mean_ci"}}
+  },
+  "required": ["point", "trigger", "first_cycle", "last_cycle", "t_start_ns", "t_end_ns", "cycles", "invalid_cycles", "temperatures_c"]
+}"##;
+
+/// The position of [`TOPIC_POINT`] in [`TOPICS`].
+pub const POINT_INDEX: usize = 7;
+
+/// Encodes an operating point (JSON); its topic is [`TOPIC_POINT`].
+pub fn encode_point(point: &OperatingPoint) -> Vec<u8> {
+    let mut out = Vec::new();
+    json_into(point, &mut out);
+    out
+}
+
+/// Decodes an operating point.
+pub fn decode_point(bytes: &[u8]) -> Result<OperatingPoint, CodecError> {
+    json_from(TOPIC_POINT, bytes)
+}
+
 /// Encodes a processed trace (JSON); its topic is [`TOPIC_TRACE`].
 pub fn encode_trace(trace: &crate::result::ProcessedTrace) -> Vec<u8> {
     let mut out = Vec::new();
@@ -341,7 +413,7 @@ pub fn topic_index(topic: &str) -> Option<usize> {
 /// what was found.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum CodecError {
-    #[error("unknown topic {topic:?}; expected one of /raw/encoder, /raw/samples, /raw/scalar, /raw/can, /raw/event, /results/cycle")]
+    #[error("unknown topic {topic:?}; expected one of /raw/encoder, /raw/samples, /raw/scalar, /raw/can, /raw/event, /results/cycle, /results/trace, /results/operating_point")]
     UnknownTopic { topic: String },
     #[error("{topic}: payload of {actual} bytes, expected {expected} bytes")]
     WrongLength {
@@ -548,6 +620,7 @@ pub enum Decoded {
     Raw { seq: u64, record: Record },
     Result(Box<CycleResult>),
     Trace(Box<crate::result::ProcessedTrace>),
+    Point(Box<OperatingPoint>),
 }
 
 /// Decodes the payload of a message on any of the recording's topics.
@@ -557,6 +630,9 @@ pub fn decode_message(topic: &str, bytes: &[u8]) -> Result<Decoded, CodecError> 
     }
     if topic == TOPIC_TRACE {
         return json_from(TOPIC_TRACE, bytes).map(|t| Decoded::Trace(Box::new(t)));
+    }
+    if topic == TOPIC_POINT {
+        return decode_point(bytes).map(|p| Decoded::Point(Box::new(p)));
     }
     decode(topic, bytes).map(|(seq, record)| Decoded::Raw { seq, record })
 }
@@ -1003,6 +1079,47 @@ mod tests {
             decode_message(TOPIC_CYCLE, &bytes).unwrap(),
             Decoded::Result(Box::new(r))
         );
+    }
+
+    #[test]
+    fn operating_points_round_trip() {
+        use crate::result::{MeanCi, PointTrigger};
+        let m = |mean: f64| MeanCi {
+            mean,
+            std: 0.1 / 3.0,
+            ci95: 0.0123,
+            n: 20,
+        };
+        let p = OperatingPoint {
+            point: 3,
+            trigger: PointTrigger::Mark,
+            label: Some("oil 90 C, \"2000\" rpm".into()),
+            stage: Some("full".into()),
+            first_cycle: 100,
+            last_cycle: 119,
+            t_start_ns: 1_765_000_000_123,
+            t_end_ns: 1_765_001_200_123,
+            cycles: 20,
+            invalid_cycles: 0,
+            speed_rpm: Some(m(2000.4)),
+            fmep_bar: Some(m(1.42)),
+            fmep_uncertainty_bar: Some(0.031),
+            friction_torque_nm: Some(m(22.6)),
+            friction_power_kw: Some(m(4.73)),
+            imep_net_bar: Some(m(-0.61)),
+            bmep_bar: Some(m(-2.03)),
+            torque_nm: None,
+            pmax_bar: Some(m(41.0)),
+            temperatures_c: [("oil_supply".to_string(), m(90.1))].into_iter().collect(),
+        };
+        assert_eq!(TOPICS[POINT_INDEX].topic, TOPIC_POINT);
+        assert_eq!(topic_index(TOPIC_POINT), Some(POINT_INDEX));
+        let bytes = encode_point(&p);
+        assert_eq!(
+            decode_message(TOPIC_POINT, &bytes).unwrap(),
+            Decoded::Point(Box::new(p))
+        );
+        assert!(serde_json::from_str::<serde_json::Value>(POINT_SCHEMA).is_ok());
     }
 
     #[test]

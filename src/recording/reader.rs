@@ -46,6 +46,8 @@ pub enum Item {
     Result(Box<CycleResult>),
     /// A processed cycle trace of one cylinder.
     Trace(Box<crate::result::ProcessedTrace>),
+    /// An operating point (`/results/operating_point`).
+    Point(Box<crate::result::OperatingPoint>),
     /// A metadata record (`config`, `engine_geometry`, ...; see `writer::Metadata`).
     Metadata {
         name: String,
@@ -447,6 +449,7 @@ impl Iterator for Reader {
                 Ok(Decoded::Raw { seq, record }) => Ok(Item::Raw { seq, record }),
                 Ok(Decoded::Result(r)) => Ok(Item::Result(r)),
                 Ok(Decoded::Trace(t)) => Ok(Item::Trace(t)),
+                Ok(Decoded::Point(p)) => Ok(Item::Point(p)),
                 Err(source) => Err(ReadError::Decode {
                     path: self.current_path.clone(),
                     offset: m.offset,

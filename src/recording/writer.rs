@@ -645,6 +645,15 @@ impl Recorder {
         )
     }
 
+    /// Writes one operating point (record time `t_end_ns`, its last cycle's).
+    pub fn write_point(
+        &mut self,
+        point: &crate::result::OperatingPoint,
+    ) -> Result<(), RecordingError> {
+        let data = codec::encode_point(point);
+        self.write_message(codec::POINT_INDEX, point.point, point.t_end_ns, &data)
+    }
+
     fn write_message(
         &mut self,
         index: usize,
