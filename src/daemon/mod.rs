@@ -37,7 +37,7 @@ use crate::core::{Core, CoreError, Counters, Notice};
 use crate::live::RecordTo;
 use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
-use crate::result::{CycleResult, ProcessedTrace};
+use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::{Sequenced, Sequencer};
 use crate::sinks::can_results::{run_result_sender, ResultFrames, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
@@ -152,6 +152,8 @@ pub trait Observer {
     fn record(&mut self, _record: &Sequenced) {}
     /// A processed trace (`record.trace_every_cycles`) has left the core.
     fn trace(&mut self, _trace: &ProcessedTrace) {}
+    /// An operating point (a steady hold or an operator's mark, averaged) has left the core.
+    fn point(&mut self, _point: &OperatingPoint) {}
     /// Called at least every 50 ms, also while no records come (systemd watchdog).
     fn tick(&mut self, _now: Instant) {}
     /// The run's counters so far, at most every 100 ms (for the HTTP status and metrics).
@@ -487,8 +489,8 @@ fn emit(
     }
 }
 
-/// Hands the core's processed traces to the observer and the log; logs its notices and keeps the first
-/// [`MAX_NOTICES`] for the summary.
+/// Hands the core's processed traces and operating points to the observer and the log; logs
+/// its notices and keeps the first [`MAX_NOTICES`] for the summary.
 pub(crate) fn drain_traces_and_notices(
     core: &mut Core,
     logger: &Option<Logger>,
@@ -499,6 +501,12 @@ pub(crate) fn drain_traces_and_notices(
         observer.trace(&t);
         if let Some(l) = logger {
             l.trace(t);
+        }
+    }
+    for p in core.drain_points() {
+        observer.point(&p);
+        if let Some(l) = logger {
+            l.point(&p);
         }
     }
     for n in core.drain_notices() {

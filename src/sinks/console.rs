@@ -60,6 +60,35 @@ pub fn cycle_line(r: &CycleResult) -> String {
     )
 }
 
+/// One line per operating point: number, trigger (and the operator's text), cycles, FMEP
+/// mean ± 95 % interval, speed and oil temperature (the first temperature channel whose name
+/// starts with `oil`).
+pub fn point_line(p: &crate::result::OperatingPoint) -> String {
+    let trigger = match (p.trigger, &p.label) {
+        (crate::result::PointTrigger::Steady, _) => "steady".to_string(),
+        (crate::result::PointTrigger::Mark, Some(l)) => format!("mark {l:?}"),
+        (crate::result::PointTrigger::Mark, None) => "mark".to_string(),
+    };
+    let oil = p
+        .temperatures_c
+        .iter()
+        .find(|(k, _)| k.starts_with("oil"))
+        .map(|(_, m)| m.mean);
+    format!(
+        "point {:>3}  {}  cycles {}-{} ({} cycles, {} invalid)  FMEP {} ± {} bar  {} rpm  oil {} C",
+        p.point,
+        trigger,
+        p.first_cycle,
+        p.last_cycle,
+        p.cycles,
+        p.invalid_cycles,
+        num(p.fmep_bar.map(|m| m.mean), 3),
+        num(p.fmep_bar.map(|m| m.ci95), 3),
+        num(p.speed_rpm.map(|m| m.mean), 1),
+        num(oil, 1),
+    )
+}
+
 /// Mean and 95 % confidence half-width of a sample.
 pub fn mean_ci(values: &[f64]) -> Option<(f64, f64)> {
     let n = values.len();

@@ -52,7 +52,7 @@ use thiserror::Error;
 use crate::config::FoxgloveSpec;
 use crate::recording::codec::{self, TOPICS};
 use crate::recording::writer::{log_time, MessageClock};
-use crate::result::{CycleResult, ProcessedTrace};
+use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::Sequenced;
 
 /// The name the server gives itself in `serverInfo`.
@@ -264,6 +264,14 @@ impl FoxgloveFeed {
         let t_ns = self.clock.note(t.t_end_ns);
         if self.subscribed(codec::TRACE_INDEX) {
             self.log(codec::TRACE_INDEX, t_ns, &codec::encode_trace(t));
+        }
+    }
+
+    /// An operating point, on `/results/operating_point` at its `t_end_ns`.
+    pub fn point(&mut self, p: &OperatingPoint) {
+        let t_ns = self.clock.note(p.t_end_ns);
+        if self.subscribed(codec::POINT_INDEX) {
+            self.log(codec::POINT_INDEX, t_ns, &codec::encode_point(p));
         }
     }
 

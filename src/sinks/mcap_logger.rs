@@ -14,13 +14,14 @@ use std::thread::JoinHandle;
 use crossbeam_channel::{bounded, Sender, TrySendError};
 
 use crate::recording::writer::{Recorder, RecordingSummary};
-use crate::result::{CycleResult, ProcessedTrace};
+use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::Sequenced;
 
 enum Item {
     Raw(Sequenced),
     Result(Box<CycleResult>),
     Trace(Box<ProcessedTrace>),
+    Point(Box<OperatingPoint>),
     Flush,
 }
 
@@ -82,6 +83,7 @@ impl Logger {
                         Item::Raw(s) => recorder.write_raw(s.seq, &s.record),
                         Item::Result(r) => recorder.write_result(r),
                         Item::Trace(t) => recorder.write_trace(t),
+                        Item::Point(p) => recorder.write_point(p),
                         Item::Flush => recorder.flush(),
                     };
                     match r {
@@ -139,6 +141,11 @@ impl Logger {
     /// Queues a processed cycle trace.
     pub fn trace(&self, trace: ProcessedTrace) {
         self.send(Item::Trace(Box::new(trace)));
+    }
+
+    /// Queues an operating point.
+    pub fn point(&self, point: &OperatingPoint) {
+        self.send(Item::Point(Box::new(point.clone())));
     }
 
     /// Asks the logger to close the current chunk.

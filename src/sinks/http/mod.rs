@@ -37,7 +37,7 @@ use crate::config::{Config, ControlToken};
 use crate::core::steady::SteadyBands;
 use crate::daemon::control::ControlSender;
 use crate::daemon::LiveStatus;
-use crate::result::{CycleResult, ProcessedTrace};
+use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use alarms::AlarmTracker;
 use board::Board;
 
@@ -45,6 +45,8 @@ use board::Board;
 const INDEX_HTML: &str = include_str!("index.html");
 /// How long a send to one WebSocket client may take before the client is dropped.
 pub const DEFAULT_SEND_TIMEOUT: Duration = Duration::from_secs(2);
+/// Operating points `/api/v1/points` keeps.
+pub const MAX_POINTS: usize = 200;
 
 #[derive(Debug, Error)]
 pub enum HttpError {
@@ -180,6 +182,8 @@ struct Shared {
     sources: Vec<String>,
     status: Mutex<Option<LiveStatus>>,
     board: Mutex<Board>,
+    /// The latest [`MAX_POINTS`] operating points, oldest first (`/api/v1/points`).
+    points: Mutex<std::collections::VecDeque<OperatingPoint>>,
     alarms: Mutex<AlarmTracker>,
     disk_low_bytes: u64,
     control: Option<(ControlToken, ControlSender)>,
@@ -218,6 +222,15 @@ impl HttpFeed {
     /// Makes `trace` its cylinder's latest one on the page.
     pub fn trace(&self, trace: &ProcessedTrace) {
         lock(&self.shared.board).trace(trace);
+    }
+
+    /// Adds an operating point to `/api/v1/points` (the latest [`MAX_POINTS`] are kept).
+    pub fn point(&self, point: &OperatingPoint) {
+        let mut points = lock(&self.shared.points);
+        if points.len() >= MAX_POINTS {
+            points.pop_front();
+        }
+        points.push_back(point.clone());
     }
 
     /// Makes `status` the one `/api/v1/status` and `/metrics` show.
@@ -296,6 +309,7 @@ pub fn start(options: &HttpOptions) -> Result<(HttpServer, HttpFeed), HttpError>
         sources: options.sources.clone(),
         status: Mutex::new(None),
         board: Mutex::new(Board::new(options.steady.clone())),
+        points: Mutex::new(std::collections::VecDeque::new()),
         alarms: Mutex::new(AlarmTracker::default()),
         disk_low_bytes: options.disk_low_bytes,
         control: options.control.clone(),
@@ -335,6 +349,7 @@ fn router(state: AppState) -> Router {
         .route("/api/v1/stream", get(stream))
         .route("/api/v1/trend", get(trend))
         .route("/api/v1/traces", get(traces))
+        .route("/api/v1/points", get(points))
         .route("/metrics", get(metrics_text))
         .merge(control::routes())
         .with_state(state)
@@ -411,6 +426,13 @@ async fn status(State(s): State<AppState>) -> Response {
 async fn trend(State(s): State<AppState>) -> Response {
     let trend = lock(&s.shared.board).trend();
     Json(trend).into_response()
+}
+
+/// The latest operating points, oldest first: a JSON array of `/results/operating_point`
+/// objects (empty before the first).
+async fn points(State(s): State<AppState>) -> Response {
+    let points: Vec<OperatingPoint> = lock(&s.shared.points).iter().cloned().collect();
+    Json(points).into_response()
 }
 
 async fn traces(State(s): State<AppState>) -> Response {
