@@ -12,7 +12,7 @@ use crate::config::{overrides, Config, DbcSource, LoadError};
 use crate::core::{Core, CoreError, Counters};
 use crate::recording::reader::{Item, ReadError, Reader};
 use crate::recording::writer::{Metadata, Recorder, RecordingError};
-use crate::result::CycleResult;
+use crate::result::{CycleResult, OperatingPoint};
 
 #[derive(Debug, Error)]
 pub enum ReplayError {
@@ -127,6 +127,9 @@ pub struct ReplaySummary {
     pub counters: Counters,
     pub out_files: Vec<PathBuf>,
     pub pressure_samples: u64,
+    /// The operating points the core found in the replayed cycles, in order (the live run's
+    /// `/results/operating_point` when the settings are the recording's).
+    pub points: Vec<OperatingPoint>,
 }
 
 /// Progress, for a progress line: record time covered (s) and cycles so far.
@@ -198,7 +201,13 @@ pub fn replay(
             rec.write_raw(seq, &record)?;
         }
         core.push(&record, &mut results);
-        summary.cycles += emit(&mut core, &mut results, &mut out, &mut on_result)?;
+        summary.cycles += emit(
+            &mut core,
+            &mut results,
+            &mut out,
+            &mut on_result,
+            &mut summary.points,
+        )?;
         if last_progress.elapsed() >= Duration::from_millis(250) {
             on_progress(&Progress {
                 record_s,
@@ -209,7 +218,13 @@ pub fn replay(
     }
     tally.into_summary(&mut summary);
     core.finish(&mut results);
-    summary.cycles += emit(&mut core, &mut results, &mut out, &mut on_result)?;
+    summary.cycles += emit(
+        &mut core,
+        &mut results,
+        &mut out,
+        &mut on_result,
+        &mut summary.points,
+    )?;
     on_progress(&Progress {
         record_s,
         cycles: summary.cycles,
@@ -221,13 +236,15 @@ pub fn replay(
     Ok(summary)
 }
 
-/// Hands new results to `on_result` and, with `--out`, writes them and the processed traces
-/// into the new recording. Returns the number of results.
+/// Hands new results to `on_result`, keeps the new operating points and, with `--out`,
+/// writes them and the processed traces into the new recording. Returns the number of
+/// results.
 fn emit(
     core: &mut Core,
     results: &mut Vec<CycleResult>,
     out: &mut Option<(Recorder, PathBuf)>,
     on_result: &mut impl FnMut(&CycleResult),
+    points: &mut Vec<OperatingPoint>,
 ) -> Result<u64, ReplayError> {
     let mut n = 0;
     for r in results.drain(..) {
@@ -242,7 +259,33 @@ fn emit(
             rec.write_trace(&t)?;
         }
     }
+    for p in core.drain_points() {
+        if let Some((rec, _)) = out.as_mut() {
+            rec.write_point(&p)?;
+        }
+        points.push(p);
+    }
     Ok(n)
+}
+
+/// The operating points logged in recordings (`/results/operating_point`, as the live run
+/// computed them), in file order over `paths` taken as one campaign. A truncated file ends
+/// the reading (the points before it are kept, as a replay keeps its records); any other
+/// read or decode error is returned, naming the file and offset.
+pub fn operating_points(paths: &[PathBuf]) -> Result<Vec<OperatingPoint>, ReplayError> {
+    if paths.is_empty() {
+        return Err(ReplayError::NoFiles);
+    }
+    let mut points = Vec::new();
+    for item in Reader::new(paths) {
+        match item {
+            Ok(Item::Point(p)) => points.push(*p),
+            Ok(_) => {}
+            Err(ReadError::Truncated { .. }) => break,
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok(points)
 }
 
 /// Re-emits the raw records of `files` onto the live transports at their recorded pacing

@@ -1,5 +1,6 @@
 //! Determinism, as in copper-rs: run the simulated rig live into a recording, replay it, and
-//! compare the per-cycle results byte for byte with those computed (and logged) live.
+//! compare the per-cycle results byte for byte with those computed (and logged) live; and the
+//! operating points likewise.
 
 use std::path::{Path, PathBuf};
 
@@ -7,7 +8,7 @@ use frictiond::config::{Config, DbcSource};
 use frictiond::live::{self, LiveOptions, RecordTo};
 use frictiond::recording::reader::{Item, Reader};
 use frictiond::replay::{self, ReplayOptions};
-use frictiond::result::CycleResult;
+use frictiond::result::{CycleResult, OperatingPoint};
 
 const DEMO: &str = include_str!("../config/demo.toml");
 
@@ -18,7 +19,7 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-fn json(results: &[CycleResult]) -> Vec<String> {
+fn json<T: serde::Serialize>(results: &[T]) -> Vec<String> {
     results
         .iter()
         .map(|r| serde_json::to_string(r).unwrap())
@@ -59,7 +60,27 @@ fn files_in(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// Takes the live run's results and operating points.
+#[derive(Default)]
+struct Collect {
+    results: Vec<CycleResult>,
+    points: Vec<OperatingPoint>,
+}
+
+impl frictiond::daemon::Observer for Collect {
+    fn result(&mut self, r: &CycleResult, _completed: std::time::Instant) {
+        self.results.push(r.clone());
+    }
+    fn point(&mut self, p: &OperatingPoint) {
+        self.points.push(p.clone());
+    }
+}
+
 fn replay_all(files: &[PathBuf], sets: &[&str]) -> Vec<CycleResult> {
+    replay_with_points(files, sets).0
+}
+
+fn replay_with_points(files: &[PathBuf], sets: &[&str]) -> (Vec<CycleResult>, Vec<OperatingPoint>) {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     let config = replay::replay_config(files, None, &sets).unwrap();
     let mut out = Vec::new();
@@ -77,7 +98,7 @@ fn replay_all(files: &[PathBuf], sets: &[&str]) -> Vec<CycleResult> {
     assert!(s.counters.can.decoded > 0, "{:?}", s.counters.can);
     assert_eq!(s.counters.can.undecoded, 0);
     assert!(s.skipped.is_empty(), "{:?}", s.skipped);
-    out
+    (out, s.points)
 }
 
 #[test]
@@ -93,7 +114,12 @@ fn record_replay_compare_bytes() {
     let config = Config::from_toml_str_with_dbc(
         DEMO,
         Path::new("demo.toml"),
-        &["sim.torque_over_can=true".into()],
+        // Short steady windows and points, so that the 6 s run (about 100 cycles) has one.
+        &[
+            "sim.torque_over_can=true".into(),
+            "steady.cycles=10".into(),
+            "points.cycles=20".into(),
+        ],
         &dbc,
     )
     .unwrap();
@@ -111,16 +137,18 @@ fn record_replay_compare_bytes() {
             attachments: vec![("demo.toml".into(), "application/toml".into(), DEMO.into())],
         }),
     };
-    let mut live_results = Vec::new();
+    let mut live = Collect::default();
     let summary = live::run_simulated(
         &config,
         &options,
         &frictiond::daemon::Shutdown::new(),
-        &mut frictiond::daemon::OnResult(|r: &frictiond::result::CycleResult| {
-            live_results.push(r.clone())
-        }),
+        &mut live,
     )
     .unwrap();
+    let Collect {
+        results: live_results,
+        points: live_points,
+    } = live;
     assert!(
         summary.counters.can.decoded > 5_000,
         "{:?}",
@@ -142,9 +170,28 @@ fn record_replay_compare_bytes() {
         .collect();
     assert_same(&json(&logged), &json(&live_results), "logged vs live");
 
+    // The operating points: the observer's are the logged ones, and a replay finds the same.
+    // The demo rig holds one operating point: one steady point (a hold gives one).
+    assert!(
+        !live_points.is_empty(),
+        "no operating point in {} cycles",
+        live_results.len()
+    );
+    let logged_points = replay::operating_points(&files).unwrap();
+    assert_same(
+        &json(&logged_points),
+        &json(&live_points),
+        "logged vs live points",
+    );
+
     // Replay reproduces them byte for byte, twice.
-    let first = replay_all(&files, &[]);
+    let (first, replayed_points) = replay_with_points(&files, &[]);
     assert_same(&json(&first), &json(&live_results), "replay vs live");
+    assert_same(
+        &json(&replayed_points),
+        &json(&logged_points),
+        "replayed vs logged points",
+    );
     let second = replay_all(&files, &[]);
     assert_same(&json(&second), &json(&first), "second replay vs first");
 
