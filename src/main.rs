@@ -171,6 +171,10 @@ enum Command {
         /// Where the JSON Lines results go: a file, or `-` for stdout.
         #[arg(long)]
         results: Option<String>,
+        /// Where the operating points go as JSON Lines (one object per point, as on
+        /// `/results/operating_point`): a file, or `-` for stdout.
+        #[arg(long)]
+        points: Option<String>,
         /// Write the raw records and the new results into a new recording.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -186,6 +190,29 @@ enum Command {
         /// (`live.shm_service`) at recorded pacing, instead of processing the recording.
         #[arg(long)]
         to_shm: bool,
+    },
+    /// Exports recordings as flat tables (CSV or Parquet, by the file name): the per-cycle
+    /// results of replaying them through the core, and the operating points.
+    Export {
+        /// The recordings (MCAP; several files: one campaign, in order).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Process with this config (the same rig) instead of the recording's own.
+        #[arg(long, short)]
+        config: Option<PathBuf>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// The per-cycle table (`.csv` or `.parquet`).
+        #[arg(long)]
+        cycles: Option<PathBuf>,
+        /// The operating-point table (`.csv` or `.parquet`).
+        #[arg(long)]
+        points: Option<PathBuf>,
+        /// Export the points the live run logged (`/results/operating_point`) instead of
+        /// those of the replay (which equal them unless --config or --set change the
+        /// processing).
+        #[arg(long)]
+        recorded_points: bool,
     },
     /// Converts CSV traces or a candump log into an MCAP recording.
     Import {
@@ -343,6 +370,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             config,
             sets,
             results,
+            points,
             out,
             rate,
             to_can,
@@ -356,11 +384,27 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     config.as_deref(),
                     &sets,
                     results.as_deref(),
+                    points.as_deref(),
                     out,
                     rate,
                 )
             }
         }
+        Command::Export {
+            files,
+            config,
+            sets,
+            cycles,
+            points,
+            recorded_points,
+        } => export(
+            &files,
+            config.as_deref(),
+            &sets,
+            cycles.as_deref(),
+            points.as_deref(),
+            recorded_points,
+        ),
         Command::Import {
             cfg,
             csv,
@@ -722,6 +766,19 @@ impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
         }
         if let Some(f) = &mut self.foxglove {
             f.trace(t);
+        }
+    }
+
+    fn point(&mut self, p: &frictiond::result::OperatingPoint) {
+        if let Some(f) = &mut self.foxglove {
+            f.point(p);
+        }
+        if let Some(h) = &self.http {
+            h.point(p);
+        }
+        // Every point gets its line (they come minutes apart); a closed stdout ends them.
+        if self.lines && writeln!(io::stdout(), "{}", console::point_line(p)).is_err() {
+            self.lines = false;
         }
     }
 
@@ -1259,10 +1316,16 @@ fn replay(
     config_file: Option<&Path>,
     sets: &[String],
     results_to: Option<&str>,
+    points_to: Option<&str>,
     out: Option<PathBuf>,
     rate: Option<f64>,
 ) -> Result<(), Failure> {
     let started = Instant::now();
+    if results_to == Some("-") && points_to == Some("-") {
+        return Err(usage(anyhow!(
+            "--results - and --points - would share stdout: send one of them to a file"
+        )));
+    }
     if let Some(o) = out.as_ref().filter(|o| o.exists()) {
         return Err(usage(anyhow!(
             "{}: exists; a recording is never overwritten, choose another name",
@@ -1313,6 +1376,9 @@ fn replay(
     if progress {
         eprintln!();
     }
+    if let Some(to) = points_to {
+        write_points_jsonl(to, &summary.points)?;
+    }
     if let Some(s) = &mut sink {
         if let Err(e) = s.flush() {
             write_error.get_or_insert(e);
@@ -1338,12 +1404,128 @@ fn replay(
     for s in &summary.skipped {
         eprintln!("  skipped: {s}");
     }
+    eprintln!("  {} operating points", summary.points.len());
     for f in &summary.out_files {
         eprintln!("  wrote {}", f.display());
     }
     match summary.stopped_by {
         Some(e) => Err(runtime(anyhow!("{e}"))),
         None => Ok(()),
+    }
+}
+
+/// `frictiond export`: the cycles of a replay and the operating points (the replay's, or
+/// with `recorded_points` the logged ones) as CSV or Parquet tables.
+fn export(
+    files: &[PathBuf],
+    config_file: Option<&Path>,
+    sets: &[String],
+    cycles_to: Option<&Path>,
+    points_to: Option<&Path>,
+    recorded_points: bool,
+) -> Result<(), Failure> {
+    use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
+    if cycles_to.is_none() && points_to.is_none() {
+        return Err(usage(anyhow!(
+            "nothing to export: give --cycles OUT and/or --points OUT"
+        )));
+    }
+    for to in [cycles_to, points_to].into_iter().flatten() {
+        TableFormat::from_path(to).map_err(usage)?;
+    }
+    let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
+    let cycle_table = CycleTable::from_config(&config);
+    let mut cycles_out = match cycles_to {
+        Some(path) => Some(TableWriter::create(path, cycle_table.columns()).map_err(runtime)?),
+        None => None,
+    };
+    let mut write_error = None;
+    let mut replayed_points = Vec::new();
+    let mut summary = None;
+    if cycles_out.is_some() || !recorded_points {
+        let mut s = frictiond::replay::replay(
+            files,
+            &config,
+            &frictiond::replay::ReplayOptions::default(),
+            |r| {
+                if let Some(w) = &mut cycles_out {
+                    if write_error.is_none() {
+                        if let Err(e) = w.write_row(&cycle_table.row(r)) {
+                            write_error = Some(e);
+                        }
+                    }
+                }
+            },
+            |_| {},
+        )
+        .map_err(runtime)?;
+        if let Some(e) = write_error {
+            return Err(runtime(e));
+        }
+        replayed_points = std::mem::take(&mut s.points);
+        summary = Some(s);
+    }
+    if let Some(w) = cycles_out {
+        let rows = w.finish().map_err(runtime)?;
+        if let Some(path) = cycles_to {
+            eprintln!("export: {rows} cycles to {}", path.display());
+        }
+    }
+    if let Some(path) = points_to {
+        let points = if recorded_points {
+            frictiond::replay::operating_points(files).map_err(runtime)?
+        } else {
+            replayed_points
+        };
+        let table = PointTable::for_points(&config, &points);
+        let mut w = TableWriter::create(path, table.columns()).map_err(runtime)?;
+        for p in &points {
+            w.write_row(&table.row(p)).map_err(runtime)?;
+        }
+        let rows = w.finish().map_err(runtime)?;
+        eprintln!(
+            "export: {rows} operating points ({}) to {}",
+            if recorded_points {
+                "as logged"
+            } else {
+                "replayed"
+            },
+            path.display()
+        );
+    }
+    if let Some(s) = summary {
+        for k in &s.skipped {
+            eprintln!("  skipped: {k}");
+        }
+        if let Some(e) = s.stopped_by {
+            return Err(runtime(anyhow!("{e}")));
+        }
+    }
+    Ok(())
+}
+
+/// Writes operating points as JSON Lines to a file or (`-`) stdout.
+fn write_points_jsonl(
+    to: &str,
+    points: &[frictiond::result::OperatingPoint],
+) -> Result<(), Failure> {
+    let mut out: Box<dyn Write> = match to {
+        "-" => Box::new(io::BufWriter::new(io::stdout())),
+        path => Box::new(io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("{path}: cannot create the points file"))
+                .map_err(runtime)?,
+        )),
+    };
+    let written = points.iter().try_for_each(|p| {
+        let line = serde_json::to_string(p).map_err(io::Error::other)?;
+        writeln!(out, "{line}")
+    });
+    match written.and_then(|()| out.flush()) {
+        Err(e) if e.kind() != io::ErrorKind::BrokenPipe => Err(runtime(
+            anyhow!(e).context(format!("{to}: cannot write the operating points")),
+        )),
+        _ => Ok(()),
     }
 }
 

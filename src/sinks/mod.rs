@@ -6,3 +6,4 @@ pub mod foxglove;
 pub mod http;
 pub mod jsonl;
 pub mod mcap_logger;
+pub mod table;

@@ -1,0 +1,209 @@
+//! `frictiond export` end to end: a recording with a steady hold and an operator's mark is
+//! exported as CSV and Parquet, and an independent reader (DuckDB, `tests/read_tables.py`)
+//! checks the column names, the row counts and values against the JSON results of
+//! `frictiond replay --results --points`. Needs python3 with the duckdb package (tests/all.sh
+//! installs it); without them the test fails and says so.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use frictiond::config::Config;
+use frictiond::core::Core;
+use frictiond::record::{OperatorEvent, Record};
+use frictiond::recording::{Metadata, Recorder, RecorderOptions};
+use frictiond::sinks::table::{CycleTable, PointTable};
+
+const MARK: &str = "oil 90 C, \"point 7\"";
+
+const DBC: &str = include_str!("../config/frictiond.dbc");
+
+fn config() -> Config {
+    Config::from_toml_str_with_dbc(
+        include_str!("../config/demo.toml"),
+        Path::new("demo.toml"),
+        &[
+            "steady.cycles=10".to_string(),
+            "points.cycles=20".to_string(),
+            "points.stage=\"full\"".to_string(),
+        ],
+        &[frictiond::config::DbcSource {
+            name: "frictiond.dbc".into(),
+            origin: "frictiond.dbc".into(),
+            text: DBC.into(),
+        }],
+    )
+    .expect("the demo config is valid")
+}
+
+/// `cycles` simulated cycles written like the live logger does (raw first, then results,
+/// traces and points), with an operator's mark after cycle 40.
+fn record(config: &Config, dir: &Path, cycles: usize) -> (PathBuf, usize) {
+    let mut sim = frictiond::sim::Simulator::new(config).unwrap();
+    let mut core = Core::new(config).unwrap();
+    let mut rec = Recorder::create(
+        dir,
+        "exp",
+        &RecorderOptions::default(),
+        &Metadata::from_config(config),
+    )
+    .unwrap();
+    rec.attach(
+        "frictiond.dbc",
+        frictiond::live::DBC_MEDIA_TYPE,
+        DBC.as_bytes(),
+    )
+    .unwrap();
+    let (mut records, mut results, mut seq, mut points) = (Vec::new(), Vec::new(), 0u64, 0);
+    for c in 0..cycles {
+        records.clear();
+        sim.next_cycle(&mut records);
+        if c == 40 {
+            let t_ns = records.iter().find_map(Record::end_ns).unwrap_or(0);
+            records.push(Record::Event(OperatorEvent {
+                t_ns,
+                kind: "mark".into(),
+                text: MARK.into(),
+            }));
+        }
+        for r in records.drain(..) {
+            rec.write_raw(seq, &r).unwrap();
+            seq += 1;
+            core.push(&r, &mut results);
+            for r in results.drain(..) {
+                rec.write_result(&r).unwrap();
+            }
+            for p in core.drain_points() {
+                rec.write_point(&p).unwrap();
+                points += 1;
+            }
+        }
+    }
+    let summary = rec.finish().unwrap();
+    (summary.files[0].path.clone(), points)
+}
+
+fn frictiond(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args(args)
+        .output()
+        .expect("the frictiond binary runs");
+    assert!(
+        out.status.success(),
+        "frictiond {args:?}: {:?}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+#[test]
+fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
+    let config = config();
+    let dir = tempfile::tempdir().unwrap();
+    let (file, logged_points) = record(&config, dir.path(), 120);
+    assert!(logged_points >= 2, "{logged_points} operating points");
+    let d = dir.path();
+    let p = |name: &str| d.join(name).display().to_string();
+    let rec = file.display().to_string();
+    for ext in ["csv", "parquet"] {
+        let out = frictiond(&[
+            "export",
+            &rec,
+            "--cycles",
+            &p(&format!("cycles.{ext}")),
+            "--points",
+            &p(&format!("points.{ext}")),
+        ]);
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(e.contains("120 cycles") || e.contains(" cycles to "), "{e}");
+    }
+    frictiond(&[
+        "replay",
+        &rec,
+        "--results",
+        &p("results.jsonl"),
+        "--points",
+        &p("points.jsonl"),
+    ]);
+    // The replayed points are the logged ones (same settings), so export's choice of the
+    // replay's points loses nothing; the mark's text survives with its comma and quotes.
+    let jsonl = std::fs::read_to_string(d.join("points.jsonl")).unwrap();
+    let replayed: Vec<frictiond::result::OperatingPoint> = jsonl
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        replayed,
+        frictiond::replay::operating_points(std::slice::from_ref(&file)).unwrap()
+    );
+    assert!(
+        replayed.iter().any(|p| p.label.as_deref() == Some(MARK)),
+        "{replayed:#?}"
+    );
+    assert!(replayed.iter().all(|p| p.stage.as_deref() == Some("full")));
+    // `--recorded-points` gives the same table here.
+    frictiond(&[
+        "export",
+        &rec,
+        "--points",
+        &p("points-logged.csv"),
+        "--recorded-points",
+    ]);
+    assert_eq!(
+        std::fs::read(d.join("points-logged.csv")).unwrap(),
+        std::fs::read(d.join("points.csv")).unwrap()
+    );
+
+    let names = |c: Vec<frictiond::sinks::table::Column>| -> Vec<String> {
+        c.into_iter().map(|c| c.name).collect()
+    };
+    let columns = serde_json::json!({
+        "cycles": names(CycleTable::from_config(&config).columns()),
+        "points": names(PointTable::for_points(&config, &replayed).columns()),
+    });
+    std::fs::write(d.join("columns.json"), columns.to_string()).unwrap();
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_tables.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(d)
+        .output()
+        .unwrap_or_else(|e| {
+            panic!("cannot run python3 ({e}): the export test needs python3 with duckdb (`pip install duckdb`)")
+        });
+    assert!(
+        out.status.success(),
+        "tests/read_tables.py failed (status {:?}; if duckdb is missing: `pip install duckdb`)\n\
+         stdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("all checks passed"), "{stdout}");
+}
+
+#[test]
+fn export_refuses_an_unknown_format_and_nothing_to_do() {
+    let config = config();
+    let dir = tempfile::tempdir().unwrap();
+    let (file, _) = record(&config, dir.path(), 12);
+    let rec = file.display().to_string();
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_frictiond"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let xlsx = dir.path().join("c.xlsx").display().to_string();
+    let bad = run(&["export", &rec, "--cycles", &xlsx]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("must end in .csv or .parquet"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+    assert!(!dir.path().join("c.xlsx").exists());
+    let none = run(&["export", &rec]);
+    assert_eq!(none.status.code(), Some(2));
+}
