@@ -16,7 +16,7 @@ use frictiond::config::Config;
 use frictiond::daemon::{Observer, Shutdown};
 use frictiond::live::{self, LiveOptions, RecordTo};
 use frictiond::record::{EncoderBlock, Record, SampleBlock, SampleClock};
-use frictiond::recording::codec::{self, Decoded, TOPICS, TOPIC_CYCLE, TOPIC_TRACE};
+use frictiond::recording::codec::{self, Decoded, TOPICS, TOPIC_CYCLE, TOPIC_POINT, TOPIC_TRACE};
 use frictiond::recording::reader::{RawItem, RawReader};
 use frictiond::result::{CycleResult, CylinderResult, Flag, ProcessedTrace, RollingStats};
 use frictiond::sequencer::Sequenced;
@@ -229,6 +229,22 @@ fn result(cycle: u64) -> CycleResult {
     }
 }
 
+/// An operating point ending with cycle 2.
+fn point() -> frictiond::result::OperatingPoint {
+    serde_json::from_value(serde_json::json!({
+        "point": 0, "trigger": "mark", "label": "point 7", "stage": null,
+        "first_cycle": 0, "last_cycle": 2,
+        "t_start_ns": 1_765_000_000_123i64, "t_end_ns": 1_765_120_000_123i64,
+        "cycles": 3, "invalid_cycles": 0,
+        "speed_rpm": {"mean": 2000.4, "std": 0.5, "ci95": 1.2, "n": 3},
+        "fmep_bar": {"mean": 1.42, "std": 0.01, "ci95": 0.025, "n": 3},
+        "fmep_uncertainty_bar": 0.03, "friction_torque_nm": null, "friction_power_kw": null,
+        "imep_net_bar": null, "bmep_bar": null, "torque_nm": null, "pmax_bar": null,
+        "temperatures_c": {"oil_supply": {"mean": 90.1, "std": 0.0, "ci95": 0.0, "n": 3}}
+    }))
+    .unwrap()
+}
+
 fn trace(cycle: u64) -> ProcessedTrace {
     ProcessedTrace {
         cycle,
@@ -272,17 +288,22 @@ fn advertises_the_recording_topics_and_streams_results_and_traces() {
             codec::BINARY_ENCODING
         );
 
-        client.subscribe(&[TOPIC_CYCLE, TOPIC_TRACE]).await;
-        until_subscribed(&feed, &[TOPIC_CYCLE, TOPIC_TRACE]).await;
+        client
+            .subscribe(&[TOPIC_CYCLE, TOPIC_TRACE, TOPIC_POINT])
+            .await;
+        until_subscribed(&feed, &[TOPIC_CYCLE, TOPIC_TRACE, TOPIC_POINT]).await;
         let results: Vec<CycleResult> = (0..3).map(result).collect();
         feed.result(&results[0]);
         feed.trace(&trace(0));
         feed.result(&results[1]);
         feed.result(&results[2]);
+        let p = point();
+        feed.point(&p);
 
         let mut got_results = Vec::new();
         let mut got_traces = Vec::new();
-        for _ in 0..4 {
+        let mut got_points = Vec::new();
+        for _ in 0..5 {
             let d = client.next_data().await;
             match client.subscriptions[&d.subscription].as_str() {
                 TOPIC_CYCLE => {
@@ -297,16 +318,23 @@ fn advertises_the_recording_topics_and_streams_results_and_traces() {
                     }
                     other => panic!("a trace payload, got {other:?}"),
                 },
+                TOPIC_POINT => {
+                    let p = codec::decode_point(&d.payload).expect("a point payload");
+                    assert_eq!(d.timestamp, p.t_end_ns as u64);
+                    got_points.push(p);
+                }
                 other => panic!("a message on {other}, which was not subscribed"),
             }
         }
         assert_eq!(got_results, results);
         assert_eq!(got_traces, vec![trace(0)]);
+        assert_eq!(got_points, vec![p]);
     });
     let counts = feed.counts();
     assert_eq!(counts.encoded_on(TOPIC_CYCLE), 3);
     assert_eq!(counts.encoded_on(TOPIC_TRACE), 1);
-    assert_eq!(counts.total_encoded(), 4);
+    assert_eq!(counts.encoded_on(TOPIC_POINT), 1);
+    assert_eq!(counts.total_encoded(), 5);
     server.stop();
 }
 

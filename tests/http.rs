@@ -205,6 +205,51 @@ fn json_endpoints_health_and_metrics() {
     server.stop();
 }
 
+#[test]
+fn points_endpoint_keeps_the_latest_200_oldest_first() {
+    use frictiond::result::{OperatingPoint, PointTrigger};
+    let (server, feed) = start(&options(10.0, http::DEFAULT_SEND_TIMEOUT));
+    let (code, body) = get(server.local_addr(), "/api/v1/points");
+    assert_eq!(code, 200);
+    assert_eq!(body, "[]");
+    let point = |n: u32| OperatingPoint {
+        point: n,
+        trigger: if n % 2 == 0 {
+            PointTrigger::Steady
+        } else {
+            PointTrigger::Mark
+        },
+        label: (n % 2 == 1).then(|| format!("point {n}")),
+        stage: Some("full".into()),
+        first_cycle: u64::from(n) * 100,
+        last_cycle: u64::from(n) * 100 + 19,
+        t_start_ns: 0,
+        t_end_ns: 1,
+        cycles: 20,
+        invalid_cycles: 0,
+        speed_rpm: None,
+        fmep_bar: None,
+        fmep_uncertainty_bar: None,
+        friction_torque_nm: None,
+        friction_power_kw: None,
+        imep_net_bar: None,
+        bmep_bar: None,
+        torque_nm: None,
+        pmax_bar: None,
+        temperatures_c: BTreeMap::new(),
+    };
+    for n in 0..250 {
+        feed.point(&point(n));
+    }
+    let (code, body) = get(server.local_addr(), "/api/v1/points");
+    assert_eq!(code, 200);
+    let got: Vec<OperatingPoint> = serde_json::from_str(&body).unwrap();
+    assert_eq!(got.len(), http::MAX_POINTS);
+    assert_eq!(got[0], point(50));
+    assert_eq!(got.last(), Some(&point(249)));
+    server.stop();
+}
+
 /// A stream client that reads every message: how many, and the last cycle it saw.
 #[derive(Default)]
 struct Reader {

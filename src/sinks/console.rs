@@ -280,3 +280,30 @@ pub fn logger_line(l: &crate::sinks::mcap_logger::LoggerReport) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_line_names_trigger_cycles_fmep_speed_and_oil() {
+        let p: crate::result::OperatingPoint = serde_json::from_value(serde_json::json!({
+            "point": 3, "trigger": "mark", "label": "oil 90", "stage": null,
+            "first_cycle": 120, "last_cycle": 139, "t_start_ns": 0, "t_end_ns": 1,
+            "cycles": 20, "invalid_cycles": 1,
+            "speed_rpm": {"mean": 2000.06, "std": 0.5, "ci95": 0.2, "n": 19},
+            "fmep_bar": {"mean": 1.4213, "std": 0.01, "ci95": 0.0042, "n": 19},
+            "fmep_uncertainty_bar": null, "friction_torque_nm": null, "friction_power_kw": null,
+            "imep_net_bar": null, "bmep_bar": null, "torque_nm": null, "pmax_bar": null,
+            "temperatures_c": {
+                "coolant_out": {"mean": 85.0, "std": 0.0, "ci95": 0.0, "n": 19},
+                "oil_supply": {"mean": 90.04, "std": 0.0, "ci95": 0.0, "n": 19}
+            }
+        }))
+        .unwrap();
+        assert_eq!(
+            point_line(&p),
+            "point   3  mark \"oil 90\"  cycles 120-139 (20 cycles, 1 invalid)  FMEP 1.421 ± 0.004 bar  2000.1 rpm  oil 90.0 C"
+        );
+    }
+}
