@@ -18,12 +18,13 @@
 //!   and rolling statistics. It does no I/O and reads no clock.
 //! - [`sequencer`] is the single merge point of a live run: every record gets its place in one
 //!   sequence, which the logger writes and the core consumes.
-//! - [`result`] is the per-cycle result, the JSON Lines contract of the design brief.
+//! - [`result`] is the per-cycle result, the JSON Lines contract of the design brief, and the
+//!   operating point (a steady hold or an operator's mark averaged).
 //! - [`recording`] is MCAP: the sans-IO codec of topics and schemas, the `Recorder` (chunks,
 //!   flush, rotation) and the file-order `Reader`, and `recover`.
 //! - [`sinks`] write results: JSON Lines, console lines and summaries, the MCAP logger
 //!   thread behind its bounded queue, and the `RESULTS_*` CAN frames for the test-bed
-//!   automation ([`sinks::can_results`]).
+//!   automation ([`sinks::can_results`]); CSV and Parquet tables ([`sinks::table`]).
 //! - [`daemon`] is the live daemon (`frictiond run`): the iceoryx2 thread and the CAN tasks
 //!   (tokio) feed one bounded queue; the core thread sequences, logs and processes; the
 //!   [`daemon::Shutdown`] signal is a parameter. [`daemon::emit`] puts records back onto the
