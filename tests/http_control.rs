@@ -121,6 +121,9 @@ fn control_needs_the_token_and_marks_stops_and_starts_the_recording() {
         "http.control.enabled=true",
         "--set",
         &format!("http.control.token_file=\"{}\"", token_file.display()),
+        // Short operating points, so that the mark's point is there within a second.
+        "--set",
+        "points.cycles=10",
     ]);
     wait_for("a first cycle", || {
         request(addr, "GET", "/api/v1/latest", None, "").0 == 200
@@ -178,6 +181,18 @@ fn control_needs_the_token_and_marks_stops_and_starts_the_recording() {
     let marked = json(&body);
     assert_eq!(marked["done"], "marked");
     assert!(marked["t_ns"].as_i64().unwrap() > 0);
+    // The mark went through the core: its operating point is on /api/v1/points.
+    wait_for("the marked operating point", || {
+        json(&request(addr, "GET", "/api/v1/points", None, "").1)
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| {
+                p["trigger"] == "mark"
+                    && p["label"] == "point 7: 2000 rpm, oil 90 C"
+                    && p["cycles"] == 10
+            })
+    });
 
     // Stop: the alarm says so and the file is closed; start: a new file.
     wait_for("the logger names its file", || {
@@ -269,10 +284,11 @@ fn control_needs_the_token_and_marks_stops_and_starts_the_recording() {
         .iter()
         .flat_map(|f| Reader::open(f))
         .filter_map(|item| match item.unwrap() {
+            // The daemon's own events (a DAQ publisher connecting) come whenever they happen.
             Item::Raw {
                 record: Record::Event(e),
                 ..
-            } => Some(e),
+            } if !e.kind.starts_with("shm_publisher_") => Some(e),
             _ => None,
         })
         .collect();
