@@ -60,6 +60,35 @@ pub fn cycle_line(r: &CycleResult) -> String {
     )
 }
 
+/// One line per operating point: number, trigger (and the operator's text), cycles, FMEP
+/// mean ± 95 % interval, speed and oil temperature (the first temperature channel whose name
+/// starts with `oil`).
+pub fn point_line(p: &crate::result::OperatingPoint) -> String {
+    let trigger = match (p.trigger, &p.label) {
+        (crate::result::PointTrigger::Steady, _) => "steady".to_string(),
+        (crate::result::PointTrigger::Mark, Some(l)) => format!("mark {l:?}"),
+        (crate::result::PointTrigger::Mark, None) => "mark".to_string(),
+    };
+    let oil = p
+        .temperatures_c
+        .iter()
+        .find(|(k, _)| k.starts_with("oil"))
+        .map(|(_, m)| m.mean);
+    format!(
+        "point {:>3}  {}  cycles {}-{} ({} cycles, {} invalid)  FMEP {} ± {} bar  {} rpm  oil {} C",
+        p.point,
+        trigger,
+        p.first_cycle,
+        p.last_cycle,
+        p.cycles,
+        p.invalid_cycles,
+        num(p.fmep_bar.map(|m| m.mean), 3),
+        num(p.fmep_bar.map(|m| m.ci95), 3),
+        num(p.speed_rpm.map(|m| m.mean), 1),
+        num(oil, 1),
+    )
+}
+
 /// Mean and 95 % confidence half-width of a sample.
 pub fn mean_ci(values: &[f64]) -> Option<(f64, f64)> {
     let n = values.len();
@@ -250,4 +279,31 @@ pub fn logger_line(l: &crate::sinks::mcap_logger::LoggerReport) -> String {
         s += &format!("; RECORDING FAILED: {e}");
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_line_names_trigger_cycles_fmep_speed_and_oil() {
+        let p: crate::result::OperatingPoint = serde_json::from_value(serde_json::json!({
+            "point": 3, "trigger": "mark", "label": "oil 90", "stage": null,
+            "first_cycle": 120, "last_cycle": 139, "t_start_ns": 0, "t_end_ns": 1,
+            "cycles": 20, "invalid_cycles": 1,
+            "speed_rpm": {"mean": 2000.06, "std": 0.5, "ci95": 0.2, "n": 19},
+            "fmep_bar": {"mean": 1.4213, "std": 0.01, "ci95": 0.0042, "n": 19},
+            "fmep_uncertainty_bar": null, "friction_torque_nm": null, "friction_power_kw": null,
+            "imep_net_bar": null, "bmep_bar": null, "torque_nm": null, "pmax_bar": null,
+            "temperatures_c": {
+                "coolant_out": {"mean": 85.0, "std": 0.0, "ci95": 0.0, "n": 19},
+                "oil_supply": {"mean": 90.04, "std": 0.0, "ci95": 0.0, "n": 19}
+            }
+        }))
+        .unwrap();
+        assert_eq!(
+            point_line(&p),
+            "point   3  mark \"oil 90\"  cycles 120-139 (20 cycles, 1 invalid)  FMEP 1.421 ± 0.004 bar  2000.1 rpm  oil 90.0 C"
+        );
+    }
 }
