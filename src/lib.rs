@@ -30,6 +30,9 @@
 //!   transports at their pacing (`frictiond sim` in [`daemon::rig`], `replay --to-can`).
 //! - [`live`] drives the simulated rig straight into the core (`demo --fast`, the determinism
 //!   test); [`replay`] drives recordings through the same core.
+//! - [`campaign`] turns recordings into friction campaigns: operating points, the friction
+//!   map over speed x load x temperature, the strip-down breakdown, pictures (SVG, PNG) and
+//!   the self-contained HTML report.
 //! - [`systemd`] speaks the notify protocol (READY, WATCHDOG, STOPPING) and sets real-time
 //!   scheduling.
 //! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
@@ -40,6 +43,7 @@
 //! The binary (`src/main.rs`) parses the command line and drives a source through a
 //! [`core::Core`] into sinks; pacing and signals live there, never in the core.
 
+pub mod campaign;
 pub mod config;
 pub mod core;
 pub mod daemon;
