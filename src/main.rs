@@ -227,6 +227,108 @@ enum Command {
         #[arg(long, default_value_t = 200)]
         cycles: u64,
     },
+    /// A friction map from recordings: operating points binned over speed x load (pmax) x
+    /// oil temperature per stage; `map.csv` and pictures (SVG, PNG) in the output folder.
+    Map {
+        /// The recordings (MCAP); consecutive files with the same config are one run.
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
+        /// The output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        bins: MapArgs,
+    },
+    /// The strip-down breakdown: valve train and piston group from the maps of the full
+    /// engine and stage 0 and the simulated bearing friction.
+    Breakdown {
+        #[command(flatten)]
+        inputs: BreakdownArgs,
+        /// The output folder (`breakdown.csv`, pictures).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// One self-contained HTML report of recordings: setup, operating points, FMEP trend,
+    /// pressure traces and p-V loops, the friction map and (with its inputs) the breakdown.
+    Report {
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
+        /// The HTML file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write every picture of the report as SVG and PNG into this folder.
+        #[arg(long)]
+        pictures: Option<PathBuf>,
+        #[command(flatten)]
+        bins: MapArgs,
+        #[command(flatten)]
+        breakdown: OptionalBreakdownArgs,
+    },
+}
+
+/// How `map` and `report` bin operating points.
+#[derive(clap::Args, Clone)]
+struct MapArgs {
+    /// Speed levels (rpm, comma separated); default: the observed levels.
+    #[arg(long, value_delimiter = ',')]
+    speed_levels: Option<Vec<f64>>,
+    /// Load levels by peak cylinder pressure (bar); default: the observed levels.
+    #[arg(long, value_delimiter = ',')]
+    pmax_levels: Option<Vec<f64>>,
+    /// Oil temperature levels (C); default: the nearest multiple of --temperature-step-c.
+    #[arg(long, value_delimiter = ',')]
+    temperature_levels: Option<Vec<f64>>,
+    #[arg(long, default_value_t = 5.0)]
+    temperature_step_c: f64,
+    /// The oil temperature channel (default: the first whose name contains "oil").
+    #[arg(long)]
+    oil_channel: Option<String>,
+}
+
+impl MapArgs {
+    fn spec(&self) -> frictiond::campaign::map::MapSpec {
+        frictiond::campaign::map::MapSpec {
+            speed_levels_rpm: self.speed_levels.clone(),
+            load_levels_bar: self.pmax_levels.clone(),
+            temperature_levels_c: self.temperature_levels.clone(),
+            temperature_step_c: self.temperature_step_c,
+            oil_channel: self.oil_channel.clone(),
+            ..Default::default()
+        }
+    }
+}
+
+#[derive(clap::Args, Clone)]
+struct BreakdownArgs {
+    /// The map (map.csv) of the complete engine.
+    #[arg(long)]
+    full: PathBuf,
+    /// The map of stage 0 (piston group removed).
+    #[arg(long)]
+    stage0: PathBuf,
+    /// A further stage's map, in strip-down order (repeatable).
+    #[arg(long = "stage", value_name = "NAME=MAP.csv")]
+    stages: Vec<String>,
+    /// Simulated bearing friction of the complete engine (CSV).
+    #[arg(long)]
+    bearings_full: PathBuf,
+    /// Simulated bearing friction of stage 0 (CSV).
+    #[arg(long)]
+    bearings_stage0: PathBuf,
+}
+
+#[derive(clap::Args, Clone)]
+struct OptionalBreakdownArgs {
+    #[arg(long)]
+    full: Option<PathBuf>,
+    #[arg(long)]
+    stage0: Option<PathBuf>,
+    #[arg(long = "stage", value_name = "NAME=MAP.csv")]
+    stages: Vec<String>,
+    #[arg(long)]
+    bearings_full: Option<PathBuf>,
+    #[arg(long)]
+    bearings_stage0: Option<PathBuf>,
 }
 
 /// An error with its exit code.
@@ -407,7 +509,128 @@ fn run(cli: Cli) -> Result<(), Failure> {
             method,
             cycles,
         } => calibrate_tdc(&cfg, csv.as_deref(), &trace, method, cycles),
+        Command::Map {
+            recordings,
+            out,
+            bins,
+        } => campaign_map(&recordings, &out, &bins),
+        Command::Breakdown { inputs, out } => campaign_breakdown(&inputs, &out),
+        Command::Report {
+            recordings,
+            out,
+            pictures,
+            bins,
+            breakdown,
+        } => campaign_report(&recordings, &out, pictures.as_deref(), &bins, &breakdown),
     }
+}
+
+/// A campaign error with its exit code: bad input files are 2, the rest 1.
+fn campaign_failure(e: frictiond::campaign::CampaignError) -> Failure {
+    use frictiond::campaign::CampaignError as E;
+    match e {
+        E::Table { .. }
+        | E::Input(_)
+        | E::Replay(frictiond::replay::ReplayError::NoConfig { .. }) => usage(e),
+        e => runtime(e),
+    }
+}
+
+fn campaign_map(recordings: &[PathBuf], out: &Path, bins: &MapArgs) -> Result<(), Failure> {
+    let o =
+        frictiond::campaign::run_map(recordings, &bins.spec(), out).map_err(campaign_failure)?;
+    for s in &o.map.skipped {
+        eprintln!("note: left out: {s}");
+    }
+    eprintln!(
+        "map: {} bin(s) from {} recording(s); wrote {} file(s) into {}",
+        o.map.rows.len(),
+        recordings.len(),
+        o.files.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn stage_paths(stages: &[String]) -> Result<Vec<(String, PathBuf)>, Failure> {
+    stages
+        .iter()
+        .map(|s| match s.split_once('=') {
+            Some((n, p)) if !n.is_empty() && !p.is_empty() => Ok((n.to_string(), PathBuf::from(p))),
+            _ => Err(usage(anyhow!("--stage {s}: expected NAME=MAP.csv"))),
+        })
+        .collect()
+}
+
+fn campaign_breakdown(a: &BreakdownArgs, out: &Path) -> Result<(), Failure> {
+    let paths = frictiond::campaign::BreakdownPaths {
+        full: a.full.clone(),
+        stage0: a.stage0.clone(),
+        stages: stage_paths(&a.stages)?,
+        bearings_full: a.bearings_full.clone(),
+        bearings_stage0: a.bearings_stage0.clone(),
+    };
+    let input = paths.read().map_err(campaign_failure)?;
+    let o = frictiond::campaign::run_breakdown(&input, Some(out)).map_err(campaign_failure)?;
+    for s in &o.breakdown.unmatched {
+        eprintln!("note: not split: {s}");
+    }
+    eprintln!(
+        "breakdown: {} point(s); wrote {} file(s) into {}",
+        o.breakdown.rows.len(),
+        o.files.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn campaign_report(
+    recordings: &[PathBuf],
+    out: &Path,
+    pictures: Option<&Path>,
+    bins: &MapArgs,
+    b: &OptionalBreakdownArgs,
+) -> Result<(), Failure> {
+    let given = [
+        b.full.is_some(),
+        b.stage0.is_some(),
+        b.bearings_full.is_some(),
+        b.bearings_stage0.is_some(),
+    ];
+    let input = match (&b.full, &b.stage0, &b.bearings_full, &b.bearings_stage0) {
+        (Some(full), Some(stage0), Some(bf), Some(b0)) => Some(
+            frictiond::campaign::BreakdownPaths {
+                full: full.clone(),
+                stage0: stage0.clone(),
+                stages: stage_paths(&b.stages)?,
+                bearings_full: bf.clone(),
+                bearings_stage0: b0.clone(),
+            }
+            .read()
+            .map_err(campaign_failure)?,
+        ),
+        _ if given.iter().any(|g| *g) => {
+            return Err(usage(anyhow!(
+                "the breakdown needs all of --full, --stage0, --bearings-full and --bearings-stage0"
+            )))
+        }
+        _ => None,
+    };
+    let (html, pics) = frictiond::campaign::run_report(recordings, &bins.spec(), input.as_ref())
+        .map_err(campaign_failure)?;
+    if let Some(dir) = pictures {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))
+            .map_err(runtime)?;
+        for p in &pics {
+            frictiond::campaign::plot::write_picture(p, dir).map_err(runtime)?;
+        }
+    }
+    std::fs::write(out, &html)
+        .with_context(|| format!("{}: cannot write the report", out.display()))
+        .map_err(runtime)?;
+    eprintln!("report: {} ({} kB)", out.display(), html.len() / 1024);
+    Ok(())
 }
 
 /// Loads a trace file and the config adapted to it (encoder resolution and marks).
