@@ -128,6 +128,8 @@ impl Page {
 /// What the page shows now: the cycle, each number with its field and decimals, and how
 /// much of each chart is drawn.
 const SNAPSHOT: &str = r#"(() => {
+  // Right after the navigation the old document (or none) may still be there.
+  if (!document.body || !document.getElementById("state")) return { cycle: "", fields: [], charts: {} };
   const fields = [...document.querySelectorAll("[data-field]")]
     .filter((e) => e.dataset.field)
     .map((e) => ({ field: e.dataset.field, text: e.textContent, decimals: Number(e.dataset.decimals) }));
