@@ -37,3 +37,12 @@ fn mcap_record_with_a_huge_string_length_is_malformed() {
         "{errors:?}"
     );
 }
+
+/// A record length of almost 2^64: the `mcap` crate added the 9 bytes of opcode and length
+/// to it, wrapped around and panicked on a slice; now the record is too large and reported.
+#[test]
+fn mcap_record_length_that_overflows_is_reported_not_a_panic() {
+    let (_, errors) = Reader::read_all([regression("mcap_replay-length-overflow.mcap")]);
+    assert!(!errors.is_empty(), "no error for a corrupt record length");
+    eprintln!("{errors:?}");
+}

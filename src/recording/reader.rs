@@ -34,6 +34,9 @@ use crate::result::CycleResult;
 /// The largest uncompressed chunk the reader accepts (bytes); a larger size in a chunk header
 /// is taken as corruption rather than allocated.
 const MAX_CHUNK_BYTES: u64 = 1 << 30;
+/// Longest record read whole (a chunk of at most [`MAX_CHUNK_BYTES`] compressed, with its
+/// header, or an attachment).
+const MAX_RECORD_BYTES: usize = (MAX_CHUNK_BYTES as usize) + (1 << 20);
 /// The most the reader reads from a file at once (bytes).
 const READ_PIECE: usize = 1 << 20;
 
@@ -190,7 +193,11 @@ impl Iterator for RawReader {
                         self.current = Some(OpenFile {
                             file,
                             reader: LinearReader::new_with_options(
-                                LinearReaderOptions::default().with_emit_chunks(true),
+                                // The limit also keeps the crate's `9 + len` from overflowing
+                                // on a corrupt length (a panic the fuzz target found).
+                                LinearReaderOptions::default()
+                                    .with_emit_chunks(true)
+                                    .with_record_length_limit(MAX_RECORD_BYTES),
                             ),
                             state: FileState {
                                 path,
