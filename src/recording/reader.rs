@@ -282,104 +282,63 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
         return;
     }
     let offset = st.offset;
-    if let Err(reason) = fields_fit(opcode, data) {
+    // A bad chunk is a corrupt chunk (the reader goes on after it); anything else malformed.
+    let fail = |st: &mut FileState, reason: String| {
+        let path = st.path.clone();
         st.out.push_back(Err(if opcode == op::CHUNK {
             ReadError::CorruptChunk {
-                path: st.path.clone(),
+                path,
                 offset,
                 reason,
             }
         } else {
             ReadError::Malformed {
-                path: st.path.clone(),
+                path,
                 offset,
                 reason,
             }
         }));
-        return;
+    };
+    if let Err(reason) = fields_fit(opcode, data) {
+        return fail(st, reason);
     }
     if !USED.contains(&opcode) {
         return;
     }
     let record = match mcap::parse_record(opcode, data) {
         Ok(r) => r,
-        Err(e) => {
-            let reason = e.to_string();
-            let err = if opcode == op::CHUNK {
-                ReadError::CorruptChunk {
-                    path: st.path.clone(),
-                    offset,
-                    reason,
-                }
-            } else {
-                ReadError::Malformed {
-                    path: st.path.clone(),
-                    offset,
-                    reason,
-                }
-            };
-            st.out.push_back(Err(err));
-            return;
-        }
+        Err(e) => return fail(st, e.to_string()),
     };
     match record {
         mcap::records::Record::Chunk { header, data } => {
             if header.uncompressed_size > MAX_CHUNK_BYTES {
-                st.out.push_back(Err(ReadError::CorruptChunk {
-                    path: st.path.clone(),
-                    offset,
-                    reason: format!(
+                return fail(
+                    st,
+                    format!(
                         "uncompressed size {} bytes, expected at most {MAX_CHUNK_BYTES}",
                         header.uncompressed_size
                     ),
-                }));
-                return;
+                );
             }
             // The chunk is read whole before any of it is handed out, so that a chunk with a
             // bad CRC or zstd stream contributes nothing.
             let mut channels = Vec::new();
             let mut items = Vec::new();
-            let corrupt = |st: &mut FileState, e: mcap::McapError| {
-                st.out.push_back(Err(ReadError::CorruptChunk {
-                    path: st.path.clone(),
-                    offset,
-                    reason: e.to_string(),
-                }));
-            };
             let body = match chunk_records(&header, &data) {
                 Ok(b) => b,
-                Err(reason) => {
-                    st.out.push_back(Err(ReadError::CorruptChunk {
-                        path: st.path.clone(),
-                        offset,
-                        reason,
-                    }));
-                    return;
-                }
+                Err(reason) => return fail(st, reason),
             };
             let mut at = 0;
             while at < body.len() {
                 let (op, record) = match next_record(&body, &mut at) {
                     Ok(x) => x,
-                    Err(reason) => {
-                        st.out.push_back(Err(ReadError::CorruptChunk {
-                            path: st.path.clone(),
-                            offset,
-                            reason,
-                        }));
-                        return;
-                    }
+                    Err(reason) => return fail(st, reason),
                 };
                 if !USED.contains(&op) {
                     continue;
                 }
                 if let Err(reason) = fields_fit(op, record) {
-                    st.out.push_back(Err(ReadError::CorruptChunk {
-                        path: st.path.clone(),
-                        offset,
-                        reason,
-                    }));
-                    return;
+                    return fail(st, reason);
                 }
                 match mcap::parse_record(op, record) {
                     Ok(mcap::records::Record::Channel(c)) => channels.push(c),
@@ -387,7 +346,7 @@ fn handle_record(st: &mut FileState, opcode: u8, data: &[u8]) {
                         items.push((header, data.into_owned()))
                     }
                     Ok(_) => {}
-                    Err(e) => return corrupt(st, e),
+                    Err(e) => return fail(st, e.to_string()),
                 }
             }
             for c in channels {
