@@ -4,7 +4,7 @@
 //! ```text
 //!  recordings ─► points_from_recordings ─► map::build_map ─► map.csv, heat maps, lines
 //!  map.csv (full, stage 0, …) + bearing CSVs ─► breakdown::breakdown ─► breakdown.csv, bars
-//!  recordings ─► scan (metadata, traces, marks) + points + map ─► report::html
+//!  recordings ─► scan (metadata, traces) + points + map ─► report::html
 //! ```
 //!
 //! Everything here is a pure function on data (points, rows, pictures as bytes) except the
@@ -21,8 +21,6 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::core::operating_point::PointDetector;
-use crate::record::Record;
 use crate::recording::reader::{Item, Reader};
 use crate::replay::{self, ReplayError, ReplayOptions};
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
@@ -65,13 +63,11 @@ pub struct RunScan {
     pub files: Vec<PathBuf>,
     /// Metadata records of the first file (`frictiond`, `config`, `engine_geometry`, …).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
-    /// Operator marks: record time (ns) and text.
-    pub marks: Vec<(i64, String)>,
     /// Processed traces logged on `/results/trace`.
     pub traces: Vec<ProcessedTrace>,
 }
 
-/// Reads the metadata, the operator marks and the logged traces of `files` (one run).
+/// Reads the metadata and the logged traces of `files` (one run).
 pub fn scan(files: &[PathBuf]) -> Result<RunScan, CampaignError> {
     let mut out = RunScan {
         files: files.to_vec(),
@@ -83,15 +79,6 @@ pub fn scan(files: &[PathBuf]) -> Result<RunScan, CampaignError> {
             Ok(Item::Metadata { name, entries }) => {
                 if first_file_metadata || !out.metadata.contains_key(&name) {
                     out.metadata.insert(name, entries);
-                }
-            }
-            Ok(Item::Raw {
-                record: Record::Event(e),
-                ..
-            }) => {
-                first_file_metadata = false;
-                if e.kind == "mark" {
-                    out.marks.push((e.t_ns, e.text));
                 }
             }
             Ok(Item::Trace(t)) => {
@@ -128,59 +115,36 @@ pub struct RunPoints {
     pub points: Vec<OperatingPoint>,
 }
 
-/// Replays one run through the core with its recorded config and finds its operating points
-/// with a [`PointDetector`] built from the same config (`[points]`, `[steady]`). Operator marks
-/// (read by [`scan`]) are handed to the detector before the first cycle that ends after them.
-///
-/// This is the stand-in until the points logged on `/results/operating_point` can be read
-/// (`replay::operating_points`): then only this function changes.
-pub fn replay_run(files: &[PathBuf], marks: &[(i64, String)]) -> Result<RunPoints, CampaignError> {
+/// Replays one run through the core with its recorded config: its per-cycle results and the
+/// operating points the core finds in them (steady holds and the recorded operator marks, in
+/// sequence order, as the live daemon found them).
+pub fn replay_run(files: &[PathBuf]) -> Result<RunPoints, CampaignError> {
     let config = replay::replay_config(files, None, &[])?;
-    let mut detector = PointDetector::new(config.raw.points.clone(), config.raw.steady.clone());
-    let mut out = RunPoints::default();
-    let mut next_mark = 0;
-    replay::replay(
+    let mut results = Vec::new();
+    let summary = replay::replay(
         files,
         &config,
         &ReplayOptions::default(),
-        |r| {
-            while next_mark < marks.len() && marks[next_mark].0 < r.t_end_ns {
-                detector.mark(&marks[next_mark].1);
-                next_mark += 1;
-            }
-            out.points.extend(detector.push(r));
-            out.results.push(r.clone());
-        },
+        |r| results.push(r.clone()),
         |_| {},
     )?;
-    Ok(out)
+    Ok(RunPoints {
+        results,
+        points: summary.points,
+    })
 }
 
 /// The operating points of recordings: each run ([`group_runs`]) replayed through the core
-/// and its points found as the live daemon finds them ([`replay_run`]), in the order given.
+/// ([`replay_run`]), in the order given.
 pub fn points_from_recordings(paths: &[PathBuf]) -> Result<Vec<OperatingPoint>, CampaignError> {
     if paths.is_empty() {
         return Err(CampaignError::Input("no recording given".into()));
     }
     let mut points = Vec::new();
     for run in group_runs(paths)? {
-        let marks = scan_marks(&run);
-        points.extend(replay_run(&run, &marks)?.points);
+        points.extend(replay_run(&run)?.points);
     }
     Ok(points)
-}
-
-/// Only the operator marks of a run (a light pass: nothing else is kept).
-fn scan_marks(files: &[PathBuf]) -> Vec<(i64, String)> {
-    Reader::new(files)
-        .filter_map(|item| match item {
-            Ok(Item::Raw {
-                record: Record::Event(e),
-                ..
-            }) if e.kind == "mark" => Some((e.t_ns, e.text)),
-            _ => None,
-        })
-        .collect()
 }
 
 /// Writes `bytes` to `path`, naming the file in the error.
@@ -310,7 +274,7 @@ pub fn run_report(
     let mut runs = Vec::new();
     for files in group_runs(paths)? {
         let s = scan(&files)?;
-        let r = replay_run(&files, &s.marks)?;
+        let r = replay_run(&files)?;
         scans.push(s);
         runs.push(r);
     }
