@@ -10,6 +10,7 @@
 
 use std::sync::OnceLock;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::element::ErrorBar;
 use plotters::prelude::*;
@@ -104,6 +105,38 @@ pub fn tick(v: f64, span: f64) -> String {
         2
     };
     format!("{v:.d$}")
+}
+
+/// A titled chart over `x` and `y` with its mesh, ticks and axis descriptions drawn: the
+/// frame of the line and bar pictures.
+fn frame<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>, String> {
+    let (xs, ys) = (x.end - x.start, y.end - y.start);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(75)
+        .build_cartesian_2d(x, y)
+        .map_err(e2s)?;
+    chart
+        .configure_mesh()
+        .x_label_formatter(&|v| tick(*v, xs))
+        .y_label_formatter(&|v| tick(*v, ys))
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(e2s)?;
+    Ok(chart)
 }
 
 fn e2s<E: std::fmt::Display>(e: E) -> String {
@@ -330,25 +363,14 @@ impl Figure for Lines {
             all().flat_map(|p| [p.1 - p.2.max(0.0), p.1 + p.2.max(0.0)]),
             0.05,
         );
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(50)
-            .y_label_area_size(75)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(e2s)?;
-        let (xs, ys) = (x1 - x0, y1 - y0);
-        chart
-            .configure_mesh()
-            .x_label_formatter(&|v| tick(*v, xs))
-            .y_label_formatter(&|v| tick(*v, ys))
-            .x_desc(&self.x_desc)
-            .y_desc(&self.y_desc)
-            .label_style(("sans-serif", 15))
-            .axis_desc_style(("sans-serif", 17))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(e2s)?;
+        let mut chart = frame(
+            root,
+            &self.title,
+            &self.x_desc,
+            &self.y_desc,
+            x0..x1,
+            y0..y1,
+        )?;
         for (i, s) in self.series.iter().enumerate() {
             let c = colour(i);
             let pts: Vec<(f64, f64)> = s
@@ -446,25 +468,14 @@ impl Figure for StackedBars {
         let x_min = xs.first().copied().unwrap_or(0.0) - 2.0 * half;
         let x_max = xs.last().copied().unwrap_or(1.0) + 2.0 * half;
         let (y_lo, y_hi) = (lo - pad.min(lo.abs() + pad), hi + 2.0 * pad);
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(50)
-            .y_label_area_size(75)
-            .build_cartesian_2d(x_min..x_max, y_lo..y_hi)
-            .map_err(e2s)?;
-        let (xs, ys) = (x_max - x_min, y_hi - y_lo);
-        chart
-            .configure_mesh()
-            .x_label_formatter(&|v| tick(*v, xs))
-            .y_label_formatter(&|v| tick(*v, ys))
-            .x_desc(&self.x_desc)
-            .y_desc(&self.y_desc)
-            .label_style(("sans-serif", 15))
-            .axis_desc_style(("sans-serif", 17))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(e2s)?;
+        let mut chart = frame(
+            root,
+            &self.title,
+            &self.x_desc,
+            &self.y_desc,
+            x_min..x_max,
+            y_lo..y_hi,
+        )?;
         let mut pos = vec![0.0; self.x.len()];
         let mut neg = vec![0.0; self.x.len()];
         for (ci, (name, vals)) in self.components.iter().enumerate() {
