@@ -2,7 +2,8 @@
 # Runs every fuzz target for SECONDS (default 60) with libFuzzer, from seed corpora made here
 # (configs, the shared measured CSV data, a small demo recording, frames of the DBC's ids).
 # A crash, a leak, a timeout (10 s) or an out-of-memory (2 GB) fails the run; the input that
-# did it is kept under target/fuzz/artifacts/TARGET/. Usage: bash tests/fuzz/run.sh [SECONDS] [TARGET...]
+# did it is kept under target/fuzz/artifacts/TARGET/. Usage: bash tests/fuzz/run.sh [SECONDS] [TARGET...];
+# FUZZ_RUNS=N also ends a target after N executions (the long runs: FUZZ_RUNS=10000000 … 1800).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 seconds=${1:-60}
@@ -51,7 +52,7 @@ for t in "${targets[@]}"; do
     log=$out/$t.log
     status=0
     "${fuzz[@]}" run --fuzz-dir tests/fuzz --release --target-dir "$out/build" "$t" "$corpus/$t" -- \
-        -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
+        -max_total_time="$seconds" ${FUZZ_RUNS:+-runs="$FUZZ_RUNS"} -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
         -artifact_prefix="$out/artifacts/$t/" -print_final_stats=1 > "$log" 2>&1 || status=$?
     grep -E "^stat::(number_of_executed_units|peak_rss_mb|new_units_added)|^Done [0-9]+ runs" "$log" || true
     if [ "$status" -ne 0 ] || ls "$out/artifacts/$t"/* >/dev/null 2>&1; then
