@@ -113,12 +113,12 @@ enum Command {
         bearings_csv: Option<PathBuf>,
     },
     /// The simulated turbocharger bearing-friction bench of a turbo config: writes its
-    /// time-stamped samples (JSON Lines) and the truth of every hold.
+    /// time-stamped samples as an MCAP recording and the truth of every hold.
     TurboSim {
         /// The turbo bench config (`[turbo]`, `[turbo_sim]`).
         #[arg(long, short)]
         config: PathBuf,
-        /// The recording to write (JSON Lines: t_ns, channel, value).
+        /// The recording to write (MCAP; `/raw/scalar` samples, the config as metadata).
         #[arg(long, short)]
         out: PathBuf,
         /// Write the truth of every hold as JSON Lines here.
@@ -126,20 +126,23 @@ enum Command {
         truth: Option<PathBuf>,
     },
     /// Turbocharger bearing friction: steady speed steps of bench recordings averaged into
-    /// points; P_f over speed per oil temperature as CSV.
+    /// points; P_f over speed per oil temperature as CSV and pictures.
     Turbo {
-        /// The recordings (JSON Lines of `turbo-sim` or of the bench).
+        /// The bench recordings (MCAP, as `turbo-sim` writes them).
         #[arg(required = true)]
         files: Vec<PathBuf>,
-        /// The turbo bench config (`[turbo]`).
+        /// The turbo bench config (`[turbo]`); default: the one recorded in the first file.
         #[arg(long, short)]
-        config: PathBuf,
+        config: Option<PathBuf>,
         /// Where the table goes (`-`: stdout).
         #[arg(long, default_value = "-")]
         table: String,
         /// Also write every point as JSON Lines here.
         #[arg(long)]
         points: Option<PathBuf>,
+        /// Also draw P_f and M_f over speed per oil temperature into this folder (SVG + PNG).
+        #[arg(long)]
+        pictures: Option<PathBuf>,
     },
     /// The live daemon on the rig: sample blocks over iceoryx2 and signals over SocketCAN
     /// through the core, recorded to MCAP, until SIGTERM or SIGINT.
@@ -568,7 +571,14 @@ fn run(cli: Cli) -> Result<(), Failure> {
             config,
             table,
             points,
-        } => turbo(&files, &config, &table, points.as_deref()),
+            pictures,
+        } => turbo(
+            &files,
+            config.as_deref(),
+            &table,
+            points.as_deref(),
+            pictures.as_deref(),
+        ),
         Command::Validate { cfg } => {
             let text = std::fs::read_to_string(&cfg.config).unwrap_or_default();
             if frictiond::config::turbo::is_turbo_config(&text) {
@@ -643,7 +653,10 @@ fn campaign_failure(e: frictiond::campaign::CampaignError) -> Failure {
     match e {
         E::Table { .. }
         | E::Input(_)
-        | E::Replay(frictiond::replay::ReplayError::NoConfig { .. }) => usage(e),
+        | E::Replay(
+            frictiond::replay::ReplayError::NoConfig { .. }
+            | frictiond::replay::ReplayError::TurboRecording { .. },
+        ) => usage(e),
         e => runtime(e),
     }
 }
@@ -1911,37 +1924,13 @@ impl<O: daemon::Observer> daemon::Observer for WithTruth<'_, O> {
     }
 }
 
-/// One sample of a turbo bench recording (JSON Lines).
-#[derive(serde::Serialize, serde::Deserialize)]
-struct TurboLine {
-    t_ns: i64,
-    channel: String,
-    value: f64,
-}
-
 /// `frictiond turbo-sim`: the simulated bench into a recording, and its truth.
 fn turbo_sim(config: &Path, out: &Path, truth: Option<&Path>) -> Result<(), Failure> {
     let c = TurboConfig::load(config).map_err(|e| usage(anyhow!(e)))?;
     let samples = c.turbo_sim.samples();
-    let file = std::fs::File::create(out)
-        .with_context(|| format!("{}: cannot create", out.display()))
-        .map_err(runtime)?;
-    let mut w = io::BufWriter::new(file);
-    for s in &samples {
-        let line = TurboLine {
-            t_ns: s.t_ns,
-            channel: frictiond::core::turbo::CHANNELS[s.channel as usize].to_string(),
-            value: s.value,
-        };
-        serde_json::to_writer(&mut w, &line)
-            .map_err(io::Error::from)
-            .and_then(|_| w.write_all(b"\n"))
-            .with_context(|| format!("{}: cannot write", out.display()))
-            .map_err(runtime)?;
-    }
-    w.flush()
-        .with_context(|| format!("{}: cannot write", out.display()))
-        .map_err(runtime)?;
+    let text = toml::to_string(&c).map_err(runtime)?;
+    let files =
+        frictiond::campaign::turbo::write_recording(out, &text, &samples).map_err(runtime)?;
     if let Some(path) = truth {
         let mut text = String::new();
         for h in c.turbo_sim.holds() {
@@ -1957,7 +1946,11 @@ fn turbo_sim(config: &Path, out: &Path, truth: Option<&Path>) -> Result<(), Fail
         samples.len(),
         c.turbo_sim.steps.len(),
         c.turbo_sim.duration_s(),
-        out.display()
+        files
+            .iter()
+            .map(|f| f.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     Ok(())
 }
@@ -1965,35 +1958,20 @@ fn turbo_sim(config: &Path, out: &Path, truth: Option<&Path>) -> Result<(), Fail
 /// `frictiond turbo`: recordings → points → the P_f table.
 fn turbo(
     files: &[PathBuf],
-    config: &Path,
+    config: Option<&Path>,
     table: &str,
     points: Option<&Path>,
+    pictures: Option<&Path>,
 ) -> Result<(), Failure> {
-    let c = TurboConfig::load(config).map_err(|e| usage(anyhow!(e)))?;
-    let mut samples = Vec::new();
-    for f in files {
-        let text = std::fs::read_to_string(f)
-            .with_context(|| format!("{}: cannot read", f.display()))
-            .map_err(usage)?;
-        for (i, line) in text.lines().enumerate() {
-            if line.trim().is_empty() {
-                continue;
-            }
-            let l: TurboLine = serde_json::from_str(line)
-                .with_context(|| format!("{}:{}: not a turbo sample", f.display(), i + 1))
-                .map_err(usage)?;
-            let channel = frictiond::core::turbo::channel_index(&l.channel)
-                .with_context(|| {
-                    format!("{}:{}: unknown channel {:?}", f.display(), i + 1, l.channel)
-                })
-                .map_err(usage)?;
-            samples.push(frictiond::record::ScalarSample {
-                t_ns: l.t_ns,
-                channel,
-                value: l.value,
-            });
-        }
+    let (samples, recorded) = frictiond::campaign::turbo::read_recordings(files).map_err(usage)?;
+    let c = match config {
+        Some(path) => TurboConfig::load(path),
+        None => TurboConfig::from_toml_str(
+            &recorded,
+            &format!("{} (recorded config)", files[0].display()),
+        ),
     }
+    .map_err(|e| usage(anyhow!(e)))?;
     let a = frictiond::core::turbo::analyze(&samples, &c.turbo);
     let csv = frictiond::core::turbo::table_csv(&a.points);
     if table == "-" {
@@ -2012,6 +1990,20 @@ fn turbo(
         std::fs::write(path, text)
             .with_context(|| format!("{}: cannot write", path.display()))
             .map_err(runtime)?;
+    }
+    if let Some(dir) = pictures {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))
+            .map_err(runtime)?;
+        let made = frictiond::campaign::turbo::pictures(&a.points).map_err(runtime)?;
+        for p in &made {
+            frictiond::campaign::plot::write_picture(p, dir).map_err(runtime)?;
+        }
+        eprintln!(
+            "frictiond turbo: {} pictures into {}",
+            2 * made.len(),
+            dir.display()
+        );
     }
     eprintln!(
         "frictiond turbo: {} samples, {} windows, {} points",

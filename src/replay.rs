@@ -18,6 +18,8 @@ use crate::result::{CycleResult, OperatingPoint};
 pub enum ReplayError {
     #[error("{path}: no `config` metadata record: give --config")]
     NoConfig { path: PathBuf },
+    #[error("{path}: a turbocharger bench recording (no crank angle): analyse it with `frictiond turbo`")]
+    TurboRecording { path: PathBuf },
     #[error(transparent)]
     Config(#[from] LoadError),
     #[error("core: {0}")]
@@ -48,6 +50,11 @@ pub fn recorded_config(path: &Path) -> Result<(String, Vec<DbcSource>), ReplayEr
                 if let Some(t) = entries.get("toml") {
                     text.get_or_insert_with(|| t.clone());
                 }
+            }
+            Ok(Item::Metadata { name, .. }) if name == crate::recording::codec::TURBO_METADATA => {
+                return Err(ReplayError::TurboRecording {
+                    path: path.to_owned(),
+                })
             }
             Ok(Item::Attachment { name, data, .. }) => {
                 if let Ok(t) = String::from_utf8(data) {

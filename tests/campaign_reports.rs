@@ -648,3 +648,191 @@ fn a_bad_bearing_table_names_its_file_line_and_column() {
         "{err}"
     );
 }
+
+/// A CSV file as header → column index and rows of numbers (text cells as NaN).
+fn numeric_csv(path: &Path) -> (BTreeMap<String, usize>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let head = lines
+        .next()
+        .unwrap_or_else(|| panic!("{}: empty", path.display()));
+    let cols = head
+        .split(',')
+        .enumerate()
+        .map(|(i, h)| (h.to_string(), i))
+        .collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|c| c.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    (cols, rows)
+}
+
+/// `replay/campaign.sh` as shipped: it records 3 speeds x 2 loads x 2 temperatures on the full
+/// engine and on stage 0 (`no_pistons`) plus a turbocharger sweep, and runs `map`,
+/// `breakdown`, `report` and `turbo` on them. The breakdown must recover the simulator's split:
+/// the bearing table within its stated U of the truth, the valve train within its U of the
+/// simulator's valve train at stage 0, the piston group within its U of the simulator's piston
+/// group plus the gas-load part of the valve train (which stage 0, without compression, cannot
+/// see: the strip-down method books it to the piston group).
+#[test]
+fn the_campaign_script_records_and_evaluates_a_small_campaign() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("campaign");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/replay/campaign.sh");
+    let started = std::time::Instant::now();
+    let run = Command::new("bash")
+        .arg(script)
+        .arg(&out)
+        .env("FRICTIOND", bin())
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{script}: {}\n{}\n{}",
+        run.status,
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    eprintln!(
+        "replay/campaign.sh: {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+
+    // The map: every hold of the full engine is a bin of its own.
+    let full = map::read_csv(&out.join("map-full/map.csv")).unwrap();
+    assert_eq!(full.len(), 12, "{full:#?}");
+    assert_eq!(
+        map::levels(&full, |r| r.speed_rpm),
+        vec![1000.0, 2000.0, 3000.0]
+    );
+    assert_eq!(map::levels(&full, |r| r.temperature_c), vec![70.0, 90.0]);
+    assert_eq!(map::levels(&full, |r| r.load_bar).len(), 2);
+    assert!(full.iter().all(|r| r.points == 1 && r.stage == "full"));
+    let stage0 = map::read_csv(&out.join("map-no_pistons/map.csv")).unwrap();
+    for s in [1000.0, 2000.0, 3000.0] {
+        for t in [70.0, 90.0] {
+            assert!(
+                stage0
+                    .iter()
+                    .any(|r| r.speed_rpm == s && r.temperature_c == t),
+                "stage 0 has no bin at {s} rpm, {t} C: {stage0:#?}"
+            );
+        }
+    }
+    check_picture(&out.join("map-full"), "heatmap-full-90C", (900, 640));
+    check_picture(&out.join("map-full"), "fmep-speed-full", (960, 640));
+
+    // The breakdown against the simulator's components at each hold's means.
+    let sim = frictiond::sim::SimParams::default();
+    let t_ref = sim.fmep_reference_temperature_c;
+    let (piston, valve_train) = (sim.component("piston"), sim.component("valvetrain"));
+    let (bc, bf) = numeric_csv(&out.join("bearings-full.csv"));
+    let (_, b0) = numeric_csv(&out.join("bearings-no_pistons.csv"));
+    let (c, rows) = numeric_csv(&out.join("breakdown/breakdown.csv"));
+    assert_eq!(rows.len(), 12, "{rows:?}");
+    let hold = |table: &[Vec<f64>], speed: f64, oil: f64, pmax: Option<f64>| -> Vec<f64> {
+        table
+            .iter()
+            .filter(|h| {
+                (h[bc["speed_rpm"]] - speed).abs() < 100.0
+                    && (h[bc["oil_temperature_c"]] - oil).abs() < 3.0
+            })
+            .min_by(|a, b| {
+                let d = |h: &Vec<f64>| pmax.map_or(0.0, |p| (h[bc["pmax_bar"]] - p).abs());
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap_or_else(|| panic!("no hold at {speed} rpm, {oil} C"))
+            .clone()
+    };
+    eprintln!("speed  pmax  oil | valve train meas/truth/U | piston group meas/truth/gas part/U");
+    for r in &rows {
+        let g = |n: &str| r[c[n]];
+        let h = hold(
+            &bf,
+            g("speed_rpm"),
+            g("oil_temperature_c"),
+            Some(g("pmax_bar")),
+        );
+        let h0 = hold(&b0, g("speed_rpm"), g("oil_temperature_c"), None);
+        let (krpm, pmax, oil) = (
+            h[bc["speed_rpm"]] / 1000.0,
+            h[bc["pmax_bar"]],
+            h[bc["oil_temperature_c"]],
+        );
+        let (krpm0, oil0) = (h0[bc["speed_rpm"]] / 1000.0, h0[bc["oil_temperature_c"]]);
+        let bearing_truth = h[bc["fmep_bearing_truth_bar"]];
+        assert!(
+            (g("fmep_bearing_full_bar") - bearing_truth).abs() <= g("fmep_bearing_full_u_bar"),
+            "bearings {r:?}"
+        );
+        let vt_truth = valve_train.fmep_bar(krpm0, 0.0, oil0, t_ref);
+        let vt = g("fmep_valve_train_bar");
+        assert!(
+            (vt - vt_truth).abs() <= g("fmep_valve_train_u_bar"),
+            "valve train {vt} vs truth {vt_truth} ± {}: {r:?}",
+            g("fmep_valve_train_u_bar")
+        );
+        let pg_truth = piston.fmep_bar(krpm, pmax, oil, t_ref);
+        let gas = valve_train.fmep_bar(krpm, pmax, oil, t_ref)
+            - valve_train.fmep_bar(krpm, 0.0, oil, t_ref);
+        let pg = g("fmep_piston_group_bar");
+        eprintln!(
+            "{:5.0} {:5.1} {:4.1} | {vt:.3} {vt_truth:.3} {:.3} | {pg:.3} {pg_truth:.3} {gas:.3} {:.3}",
+            g("speed_rpm"),
+            pmax,
+            oil,
+            g("fmep_valve_train_u_bar"),
+            g("fmep_piston_group_u_bar")
+        );
+        assert!(
+            (pg - (pg_truth + gas)).abs() <= g("fmep_piston_group_u_bar"),
+            "piston group {pg} vs truth {pg_truth} + {gas} ± {}: {r:?}",
+            g("fmep_piston_group_u_bar")
+        );
+    }
+    check_picture(
+        &out.join("breakdown"),
+        "breakdown-bars-90C-64bar",
+        (960, 640),
+    );
+
+    // The report of both stages, with the breakdown.
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    check_report(&html, 2);
+
+    // The turbocharger sweep: a point per speed step and oil temperature, P_f within twice its
+    // 95 % interval of the truth (as in tests/campaign.rs, which checks the analysis closely),
+    // and the picture.
+    let (tc, table) = numeric_csv(&out.join("turbo-table.csv"));
+    assert_eq!(table.len(), 12, "{table:?}");
+    let truth: Vec<serde_json::Value> = std::fs::read_to_string(out.join("turbo-truth.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for row in &table {
+        let (n, t, pf, ci) = (
+            row[tc["speed_rpm"]],
+            row[tc["oil_temperature_c"]],
+            row[tc["friction_power_w"]],
+            row[tc["friction_power_ci95_w"]],
+        );
+        let hold = truth
+            .iter()
+            .find(|h| {
+                (h["rotor_speed_rpm"].as_f64().unwrap() - n).abs() < 500.0
+                    && (h["oil_temperature_c"].as_f64().unwrap() - t).abs() < 1.0
+            })
+            .unwrap_or_else(|| panic!("no truth for {n} rpm, {t} C: {truth:?}"));
+        let pf_truth = hold["friction_power_w"].as_f64().unwrap();
+        assert!(
+            (pf - pf_truth).abs() <= 2.0 * ci,
+            "P_f {pf} ± {ci} W vs truth {pf_truth} W at {n} rpm, {t} C"
+        );
+    }
+    check_picture(&out.join("turbo"), "turbo-friction-power", (960, 640));
+}

@@ -5,6 +5,7 @@
 //!  recordings ─► points_from_recordings ─► map::build_map ─► map.csv, heat maps, lines
 //!  map.csv (full, stage 0, …) + bearing CSVs ─► breakdown::breakdown ─► breakdown.csv, bars
 //!  recordings ─► scan (metadata, traces) + points + map ─► report::html
+//!  turbo bench recordings ─► turbo::read_recordings ─► core::turbo::analyze ─► table, pictures
 //! ```
 //!
 //! Everything here is a pure function on data (points, rows, pictures as bytes) except the
@@ -15,6 +16,7 @@ pub mod breakdown;
 pub mod map;
 pub mod plot;
 pub mod report;
+pub mod turbo;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -29,6 +31,10 @@ use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 pub enum CampaignError {
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    #[error(transparent)]
+    Read(#[from] crate::recording::ReadError),
+    #[error(transparent)]
+    Record(#[from] crate::recording::RecordingError),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

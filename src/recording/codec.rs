@@ -122,6 +122,10 @@ u16 channels[c] (indices into the config's channels); f32 data[v], channel-major
 in the sensor's raw unit (engineering value = raw * gain + offset from the config).
 ";
 
+/// The metadata record of a turbocharger bench recording (key `toml`: the bench config). Such
+/// a recording holds only `/raw/scalar` samples of the bench's channels and no engine config.
+pub const TURBO_METADATA: &str = "turbo_bench";
+
 /// JSON Schema of `/raw/scalar`.
 pub const SCALAR_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
