@@ -102,6 +102,18 @@ pub struct CycleResult {
     pub friction_power_kw: Option<f64>,
     /// Highest pmax over the cylinders (bar).
     pub pmax_bar: Option<f64>,
+    /// Cycle mean of the intake (manifold) pressure channel (bar abs); null without one.
+    #[serde(default)]
+    pub intake_pressure_bar: Option<f64>,
+    /// The camshaft drive torque (`cam_torque` channel, N m at the sensor): its mean over the
+    /// cycle and over the cam event (`[camshaft]`), and the cycle mean referred to the
+    /// crankshaft as a mean effective pressure (bar); null without such a channel.
+    #[serde(default)]
+    pub cam_torque_mean_nm: Option<f64>,
+    #[serde(default)]
+    pub cam_torque_event_mean_nm: Option<f64>,
+    #[serde(default)]
+    pub cam_drive_fmep_bar: Option<f64>,
     /// Mean over the indicated cylinders of dIMEPn/dtheta (bar/deg).
     pub tdc_sensitivity_bar_per_deg: Option<f64>,
     pub cylinders: Vec<CylinderResult>,
@@ -125,6 +137,10 @@ pub struct ProcessedTrace {
     pub pressure_bar: Vec<f32>,
     /// Cylinder volume (cm^3) at each sample, for p-V and log p - log V plots.
     pub volume_cm3: Vec<f32>,
+    /// Cylinder 1's trace only, where a `cam_torque` channel exists: the camshaft drive torque
+    /// (N m at the sensor) at the same angles.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cam_torque_nm: Vec<f32>,
 }
 
 /// Mean, standard deviation and 95 % confidence half-width of one quantity over the cycles
@@ -179,5 +195,16 @@ pub struct OperatingPoint {
     pub bmep_bar: Option<MeanCi>,
     pub torque_nm: Option<MeanCi>,
     pub pmax_bar: Option<MeanCi>,
+    /// Intake (manifold) pressure (bar abs); null without such a channel.
+    #[serde(default)]
+    pub intake_pressure_bar: Option<MeanCi>,
+    /// The camshaft drive torque's cycle and event means (N m) and its crank-referred FMEP
+    /// (bar); null without a `cam_torque` channel.
+    #[serde(default)]
+    pub cam_torque_mean_nm: Option<MeanCi>,
+    #[serde(default)]
+    pub cam_torque_event_mean_nm: Option<MeanCi>,
+    #[serde(default)]
+    pub cam_drive_fmep_bar: Option<MeanCi>,
     pub temperatures_c: BTreeMap<String, MeanCi>,
 }

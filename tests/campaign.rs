@@ -148,6 +148,31 @@ fn scheduled_holds_become_points_with_the_truths_fmep() {
         let oil = p.temperatures_c["oil_supply"].mean;
         // The thermocouple (2 s lag) may still settle within the steady band.
         assert!((oil - step.oil_temperature_c).abs() < 1.0, "{oil}");
+        // The camshaft drive torque: its cycle mean is the valve train's drag at the camshaft,
+        // its event mean adds the valve springs' share, and referred to the crank it measures
+        // the valve train's FMEP.
+        let cam = p.cam_torque_mean_nm.unwrap();
+        let want = truth_mean(p, &truth, |t| t.cam_torque_mean_nm);
+        assert!(
+            (cam.mean - want).abs() < 0.02 + cam.ci95,
+            "{cam:?} vs {want}"
+        );
+        let event = p.cam_torque_event_mean_nm.unwrap();
+        let want_event = truth_mean(p, &truth, |t| t.cam_torque_event_mean_nm);
+        assert!(
+            (event.mean - want_event).abs() < 0.1,
+            "{event:?} vs {want_event}"
+        );
+        assert!(
+            (event.mean - cam.mean).abs() > 0.1,
+            "the springs show in the event"
+        );
+        let fmep_cam = p.cam_drive_fmep_bar.unwrap().mean;
+        let want_vt = truth_mean(p, &truth, |t| t.fmep_valvetrain_bar);
+        assert!(
+            (fmep_cam - want_vt).abs() < 0.002,
+            "{fmep_cam} vs {want_vt}"
+        );
     }
     // The split at 2500 rpm, 2.0 bar, 90 C is plausible: piston group the largest part.
     let t = &truth[&points[1].first_cycle];
@@ -162,9 +187,11 @@ fn scheduled_holds_become_points_with_the_truths_fmep() {
 #[test]
 fn no_pistons_stage_measures_valve_train_plus_bearings() {
     let (points, truth, out) = run("no_pistons");
-    // Without compression the load step (hold 1 to hold 2, intake pressure only) changes
-    // nothing the detector sees (speed, pmax, temperatures), so it gives no second point.
-    check_points_in_holds(&points, &truth, &[0, 1, 3]);
+    // Without compression the load step (hold 1 to hold 2) leaves the peak pressure at the
+    // crankcase's; the intake pressure band tells the two holds apart.
+    check_points_in_holds(&points, &truth, &[0, 1, 2, 3]);
+    let intake = |i: usize| points[i].intake_pressure_bar.unwrap().mean;
+    assert!((intake(1) - 2.0).abs() < 0.02 && (intake(2) - 1.5).abs() < 0.02);
     for t in &out.truth {
         assert_eq!(t.fmep_piston_bar, 0.0);
         assert_eq!(t.imep_net_bar, 0.0);

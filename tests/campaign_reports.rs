@@ -453,6 +453,10 @@ fn point(
         bmep_bar: None,
         torque_nm: None,
         pmax_bar: mean(pmax, 0.2),
+        intake_pressure_bar: None,
+        cam_torque_mean_nm: None,
+        cam_torque_event_mean_nm: None,
+        cam_drive_fmep_bar: None,
         temperatures_c: BTreeMap::from([(
             "oil_supply".to_string(),
             MeanCi {

@@ -194,6 +194,10 @@ fn result(cycle: u64) -> CycleResult {
         friction_torque_nm: Some(22.6),
         friction_power_kw: Some(4.73),
         pmax_bar: Some(101.3),
+        intake_pressure_bar: None,
+        cam_torque_mean_nm: None,
+        cam_torque_event_mean_nm: None,
+        cam_drive_fmep_bar: None,
         tdc_sensitivity_bar_per_deg: Some(0.5),
         cylinders: vec![CylinderResult {
             cylinder: 1,
@@ -254,6 +258,7 @@ fn trace(cycle: u64) -> ProcessedTrace {
         angle_step_deg: 0.5,
         pressure_bar: (0..1440).map(|i| 1.0 + (i as f32 * 0.01).sin()).collect(),
         volume_cm3: (0..1440).map(|i| 50.0 + i as f32 * 0.3).collect(),
+        cam_torque_nm: Vec::new(),
     }
 }
 

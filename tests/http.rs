@@ -54,6 +54,10 @@ fn result(cycle: u64, temperatures: usize) -> CycleResult {
         friction_torque_nm: Some(24.620_262_334_222_726),
         friction_power_kw: Some(5.15625),
         pmax_bar: Some(31.5),
+        intake_pressure_bar: None,
+        cam_torque_mean_nm: None,
+        cam_torque_event_mean_nm: None,
+        cam_drive_fmep_bar: None,
         tdc_sensitivity_bar_per_deg: None,
         cylinders: vec![],
         temperatures_c,
@@ -236,6 +240,10 @@ fn points_endpoint_keeps_the_latest_200_oldest_first() {
         bmep_bar: None,
         torque_nm: None,
         pmax_bar: None,
+        intake_pressure_bar: None,
+        cam_torque_mean_nm: None,
+        cam_torque_event_mean_nm: None,
+        cam_drive_fmep_bar: None,
         temperatures_c: BTreeMap::new(),
     };
     for n in 0..250 {

@@ -33,6 +33,9 @@ pub struct MeanTrace {
     pub angle_deg: Vec<f64>,
     pub pressure_bar: Vec<f64>,
     pub volume_cm3: Vec<f64>,
+    /// The camshaft drive torque (N m) where every averaged trace has it (cylinder 1 with a
+    /// `cam_torque` channel); empty otherwise.
+    pub cam_torque_nm: Vec<f64>,
 }
 
 /// Averages `traces` per cylinder (traces with another grid than the cylinder's first one
@@ -57,10 +60,15 @@ pub fn mean_traces(traces: &[&ProcessedTrace]) -> Vec<MeanTrace> {
         let n = first.pressure_bar.len().min(first.volume_cm3.len());
         let mut p = vec![0.0; n];
         let mut v = vec![0.0; n];
+        let with_cam = same.iter().all(|t| t.cam_torque_nm.len() >= n);
+        let mut cam = vec![0.0; if with_cam { n } else { 0 }];
         for t in &same {
             for k in 0..n {
                 p[k] += t.pressure_bar[k] as f64;
                 v[k] += t.volume_cm3[k] as f64;
+            }
+            for (k, c) in cam.iter_mut().enumerate() {
+                *c += t.cam_torque_nm[k] as f64;
             }
         }
         let m = same.len() as f64;
@@ -74,6 +82,7 @@ pub fn mean_traces(traces: &[&ProcessedTrace]) -> Vec<MeanTrace> {
                 .collect(),
             pressure_bar: p.iter().map(|x| x / m).collect(),
             volume_cm3: v.iter().map(|x| x / m).collect(),
+            cam_torque_nm: cam.iter().map(|x| x / m).collect(),
         });
     }
     out
@@ -216,7 +225,7 @@ fn points_table(out: &mut String, points: &[OperatingPoint]) {
         out.push_str("<p>No operating point in this run.</p>\n");
         return;
     }
-    out.push_str("<table class=\"points\"><tr><th>point</th><th>stage</th><th>trigger</th><th>cycles (invalid)</th><th>speed (rpm)</th><th>pmax (bar)</th><th>temperatures (°C)</th><th>FMEP ± 95 % CI (bar)</th><th>U (k = 2, bar)</th><th>friction torque (N m)</th><th>friction power (kW)</th><th>IMEPn (bar)</th><th>BMEP (bar)</th></tr>");
+    out.push_str("<table class=\"points\"><tr><th>point</th><th>stage</th><th>trigger</th><th>cycles (invalid)</th><th>speed (rpm)</th><th>pmax (bar)</th><th>temperatures (°C)</th><th>FMEP ± 95 % CI (bar)</th><th>U (k = 2, bar)</th><th>friction torque (N m)</th><th>friction power (kW)</th><th>IMEPn (bar)</th><th>BMEP (bar)</th><th>intake (bar)</th><th>camshaft torque, cycle / cam event (N m)</th><th>camshaft drive FMEP (bar)</th></tr>");
     for p in points {
         let temps = p
             .temperatures_c
@@ -231,7 +240,7 @@ fn points_table(out: &mut String, points: &[OperatingPoint]) {
         };
         let _ = write!(
             out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{} ({}), {}–{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{} ({}), {}–{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{}</td></tr>",
             p.point,
             esc(p.stage.as_deref().unwrap_or("")),
             esc(&trigger),
@@ -248,6 +257,10 @@ fn points_table(out: &mut String, points: &[OperatingPoint]) {
             fmt_ci(p.friction_power_kw, 3),
             fmt_ci(p.imep_net_bar, 4),
             fmt_ci(p.bmep_bar, 4),
+            fmt_ci(p.intake_pressure_bar, 3),
+            fmt_ci(p.cam_torque_mean_nm, 3),
+            fmt_ci(p.cam_torque_event_mean_nm, 3),
+            fmt_ci(p.cam_drive_fmep_bar, 4),
         );
     }
     out.push_str("</table>\n");
@@ -331,10 +344,40 @@ pub fn trace_pictures(
                 .collect()
         }),
     };
-    Ok(vec![
+    let mut out = vec![
         plot::render(&format!("{name}-p-theta"), &p_theta, (960, 560))?,
         plot::render(&format!("{name}-p-v"), &p_v, (960, 560))?,
-    ])
+    ];
+    let cams: Vec<&MeanTrace> = traces
+        .iter()
+        .filter(|t| !t.cam_torque_nm.is_empty())
+        .collect();
+    if !cams.is_empty() {
+        let cam = Lines {
+            title: format!("Averaged camshaft drive torque, {what}"),
+            x_desc: "crank angle (deg, cylinder 1, 0 = firing TDC)".into(),
+            y_desc: "camshaft torque (N m)".into(),
+            series: cams
+                .iter()
+                .map(|t| Series {
+                    label: format!("camshaft ({} traces)", t.traces),
+                    points: t
+                        .angle_deg
+                        .iter()
+                        .zip(&t.cam_torque_nm)
+                        .map(|(a, c)| (*a, *c, 0.0))
+                        .collect(),
+                    markers: false,
+                })
+                .collect(),
+        };
+        out.push(plot::render(
+            &format!("{name}-cam-torque"),
+            &cam,
+            (960, 560),
+        )?);
+    }
+    Ok(out)
 }
 
 const STYLE: &str = "body{font-family:'DejaVu Sans',sans-serif;margin:2em;color:#222;max-width:1400px}\

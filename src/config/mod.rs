@@ -124,6 +124,8 @@ pub enum ChannelKind {
     Torque,
     Temperature,
     Speed,
+    /// The camshaft drive torque (pulley or in-line sensor), sampled per edge.
+    CamTorque,
 }
 
 impl ChannelKind {
@@ -135,6 +137,7 @@ impl ChannelKind {
             "torque" => (Self::Torque, "nm"),
             "temperature" => (Self::Temperature, "c"),
             "speed" => (Self::Speed, "rpm"),
+            "cam_torque" => (Self::CamTorque, "nm"),
             _ => return None,
         })
     }
@@ -424,6 +427,10 @@ fn check_steady(s: &crate::core::steady::SteadyBands, p: &mut Problems) {
     for (key, v) in [
         ("steady.speed_band_rpm", s.speed_band_rpm),
         ("steady.pmax_band_bar", s.pmax_band_bar),
+        (
+            "steady.intake_pressure_band_bar",
+            s.intake_pressure_band_bar,
+        ),
         ("steady.temperature_band_c", s.temperature_band_c),
     ] {
         if !(v.is_finite() && v >= 0.0) {
@@ -737,7 +744,7 @@ impl Config {
                     kind
                 }
                 None => {
-                    p.push(key("kind"), format!("= {:?}: must be one of cylinder_pressure, manifold_pressure, reference_pressure, torque, temperature, speed", c.kind));
+                    p.push(key("kind"), format!("= {:?}: must be one of cylinder_pressure, manifold_pressure, reference_pressure, torque, temperature, speed, cam_torque", c.kind));
                     ChannelKind::Temperature
                 }
             };
@@ -746,6 +753,13 @@ impl Config {
             }
             if raw.channels[..i].iter().any(|o| o.name == c.name) {
                 p.push(key("name"), format!("= {:?}: used twice", c.name));
+            }
+            if kind == ChannelKind::CamTorque && raw.channels[..i].iter().any(|o| o.kind == c.kind)
+            {
+                p.push(
+                    key("kind"),
+                    "= \"cam_torque\": only one camshaft torque channel",
+                );
             }
             if matches!(kind, ChannelKind::CylinderPressure) {
                 match c.cylinder {
@@ -1248,6 +1262,9 @@ impl Config {
         }
         let http = compile_http(&raw.http, &mut p);
         check_steady(&raw.steady, &mut p);
+        for (k, m) in raw.camshaft.validate() {
+            p.push(format!("camshaft.{k}"), m);
+        }
         if raw.points.cycles == 0 {
             p.push("points.cycles", "= 0: a point averages at least one cycle");
         }

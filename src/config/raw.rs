@@ -39,6 +39,9 @@ pub struct RawConfig {
     pub can_out: crate::sinks::can_results::RawCanOut,
     #[serde(default)]
     pub http: RawHttp,
+    /// The camshaft drive torque channel's cam event and drive ratio.
+    #[serde(default)]
+    pub camshaft: crate::core::camshaft::CamshaftSpec,
     /// When the operating point counts as steady.
     #[serde(default)]
     pub steady: crate::core::steady::SteadyBands,

@@ -11,6 +11,7 @@
 
 pub mod angle;
 pub mod butterworth;
+pub mod camshaft;
 pub mod can;
 pub mod friction;
 pub mod kinematics;
@@ -226,6 +227,8 @@ struct Pending {
     tdc_u_bar: f64,
     /// The torque channel's and each temperature channel's mean, by channel.
     means: Vec<(usize, SlowMean)>,
+    /// The camshaft drive torque over cylinder 1's window.
+    cam: Option<camshaft::CamTorque>,
     traces: Vec<ProcessedTrace>,
 }
 
@@ -747,10 +750,12 @@ impl Core {
             .torque_channel
             .map(usize::from)
             .into_iter()
-            .chain(
-                (0..self.config.channels.len())
-                    .filter(|&ch| self.config.channels[ch].kind == ChannelKind::Temperature),
-            );
+            .chain((0..self.config.channels.len()).filter(|&ch| {
+                matches!(
+                    self.config.channels[ch].kind,
+                    ChannelKind::Temperature | ChannelKind::ManifoldPressure
+                )
+            }));
         let mut means = Vec::new();
         for ch in slow {
             let m = if self.angle.stream.values[ch].is_empty() {
@@ -760,6 +765,7 @@ impl Core {
             };
             means.push((ch, m));
         }
+        let cam = self.cam_torque(s0, &cyl_results);
         Pending {
             cycle: self.next_cycle,
             t_start,
@@ -775,8 +781,42 @@ impl Core {
             sensitivity,
             tdc_u_bar,
             means,
+            cam,
             traces: std::mem::take(&mut self.cycle_traces),
         }
+    }
+
+    /// The camshaft torque channel's means over cylinder 1's window starting at slot `s0`, at
+    /// the true angles of cylinder 1's TDC offset this cycle; the same samples go into the
+    /// cylinder-1 trace of this cycle, if one is being logged.
+    fn cam_torque(&mut self, s0: i64, cylinders: &[CylinderResult]) -> Option<camshaft::CamTorque> {
+        let ch = (0..self.config.channels.len())
+            .find(|&ch| self.config.channels[ch].kind == ChannelKind::CamTorque)?;
+        let st = &self.angle.stream;
+        let p0 = st.pos(s0)?;
+        let values = st.values[ch].get(p0..p0 + self.n)?;
+        let offset = cylinders
+            .iter()
+            .find(|c| c.cylinder == 1)
+            .map_or(self.config.tdc.offset_deg[0], |c| c.tdc_offset_deg);
+        let theta0 = self.theta0_deg + offset;
+        let step = self.angle.step_deg();
+        if let Some(t) = self
+            .cycle_traces
+            .iter_mut()
+            .find(|t| t.cycle == self.next_cycle && t.cylinder == 1)
+        {
+            let d = self.config.raw.record.trace_decimation.max(1) as usize;
+            let closed = st.values[ch].get(p0..p0 + self.n + 1).unwrap_or(values);
+            t.cam_torque_nm = closed.iter().step_by(d).map(|&v| v as f32).collect();
+        }
+        camshaft::cycle_means(
+            values,
+            theta0,
+            step,
+            &self.config.raw.camshaft,
+            self.config.engine.displacement_total_m3(),
+        )
     }
 
     /// A slow channel's cycle mean; flags a value outside its DBC range.
@@ -819,6 +859,11 @@ impl Core {
                 temperatures_c.insert(self.config.channels[ch].name.clone(), v);
             }
         }
+
+        // The intake pressure: the first manifold-pressure channel's cycle mean.
+        let intake = (0..self.config.channels.len())
+            .find(|&ch| self.config.channels[ch].kind == ChannelKind::ManifoldPressure);
+        let intake_pressure_bar = intake.and_then(|ch| self.slow_mean(&p, ch, &mut flags));
 
         let (imep_net, n_ind, cyl_results) = (p.imep_net, p.n_ind, p.cylinders);
         let vd_total = self.config.engine.displacement_total_m3();
@@ -876,6 +921,10 @@ impl Core {
             friction_torque_nm: fr.map(|f| f.friction_torque_nm),
             friction_power_kw: fr.map(|f| f.friction_power_kw),
             pmax_bar: p.pmax,
+            intake_pressure_bar,
+            cam_torque_mean_nm: p.cam.map(|c| c.mean_nm),
+            cam_torque_event_mean_nm: p.cam.map(|c| c.event_mean_nm),
+            cam_drive_fmep_bar: p.cam.map(|c| c.drive_fmep_bar),
             tdc_sensitivity_bar_per_deg: p.sensitivity,
             cylinders: cyl_results,
             temperatures_c,
@@ -1174,6 +1223,7 @@ impl Core {
                     .step_by(d)
                     .map(|&v| (v * 1e6) as f32)
                     .collect(),
+                cam_torque_nm: Vec::new(),
             });
         }
         let finite = |x: f64| x.is_finite().then_some(x);

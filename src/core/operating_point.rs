@@ -114,6 +114,10 @@ struct Running {
     bmep: Acc,
     torque: Acc,
     pmax: Acc,
+    intake: Acc,
+    cam_mean: Acc,
+    cam_event: Acc,
+    cam_fmep: Acc,
     temperatures: BTreeMap<String, Acc>,
     /// The systematic part of the FMEP uncertainty of the last cycle's statistics (bar).
     fmep_systematic_bar: Option<f64>,
@@ -138,6 +142,10 @@ impl Running {
             bmep: Acc::default(),
             torque: Acc::default(),
             pmax: Acc::default(),
+            intake: Acc::default(),
+            cam_mean: Acc::default(),
+            cam_event: Acc::default(),
+            cam_fmep: Acc::default(),
             temperatures: BTreeMap::new(),
             fmep_systematic_bar: None,
         }
@@ -165,6 +173,10 @@ impl Running {
         self.bmep.add(r.bmep_bar);
         self.torque.add(r.torque_nm);
         self.pmax.add(r.pmax_bar);
+        self.intake.add(r.intake_pressure_bar);
+        self.cam_mean.add(r.cam_torque_mean_nm);
+        self.cam_event.add(r.cam_torque_event_mean_nm);
+        self.cam_fmep.add(r.cam_drive_fmep_bar);
         for (k, v) in &r.temperatures_c {
             self.temperatures
                 .entry(k.clone())
@@ -200,6 +212,10 @@ impl Running {
             bmep_bar: self.bmep.mean_ci(),
             torque_nm: self.torque.mean_ci(),
             pmax_bar: self.pmax.mean_ci(),
+            intake_pressure_bar: self.intake.mean_ci(),
+            cam_torque_mean_nm: self.cam_mean.mean_ci(),
+            cam_torque_event_mean_nm: self.cam_event.mean_ci(),
+            cam_drive_fmep_bar: self.cam_fmep.mean_ci(),
             temperatures_c: self
                 .temperatures
                 .iter()

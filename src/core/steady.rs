@@ -4,7 +4,10 @@
 //! A band is the full width (highest minus lowest) that a quantity may span over the window
 //! of `steady.cycles` cycles. A cycle without a value for a quantity (no speed, no pmax, a
 //! temperature channel missing) makes the window unsteady until it has left the window, so a
-//! sensor dropout never passes for a steady point.
+//! sensor dropout never passes for a steady point. The intake pressure is looked at when the
+//! engine has an intake (manifold) pressure channel, that is when a cycle in the window has it:
+//! on a strip-down stage without pistons, where the peak pressure is the crankcase's, it is
+//! what tells load steps apart.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -23,6 +26,9 @@ pub struct SteadyBands {
     /// Widest span of the cycle's peak pressure over the window (bar).
     #[serde(default = "default_pmax_band")]
     pub pmax_band_bar: f64,
+    /// Widest span of the cycle-mean intake pressure over the window (bar).
+    #[serde(default = "default_intake_band")]
+    pub intake_pressure_band_bar: f64,
     /// Widest span of each temperature channel over the window (C).
     #[serde(default = "default_temperature_band")]
     pub temperature_band_c: f64,
@@ -37,6 +43,9 @@ fn default_speed_band() -> f64 {
 fn default_pmax_band() -> f64 {
     2.0
 }
+fn default_intake_band() -> f64 {
+    0.05
+}
 fn default_temperature_band() -> f64 {
     1.0
 }
@@ -47,6 +56,7 @@ impl Default for SteadyBands {
             cycles: default_cycles(),
             speed_band_rpm: default_speed_band(),
             pmax_band_bar: default_pmax_band(),
+            intake_pressure_band_bar: default_intake_band(),
             temperature_band_c: default_temperature_band(),
         }
     }
@@ -61,6 +71,9 @@ pub struct Steadiness {
     /// Span of each quantity over the window; `null` when a cycle lacked it.
     pub speed_span_rpm: Option<f64>,
     pub pmax_span_bar: Option<f64>,
+    /// `null` also when the engine has no intake pressure channel.
+    #[serde(default)]
+    pub intake_pressure_span_bar: Option<f64>,
     /// The widest span over the temperature channels (C).
     pub temperature_span_c: Option<f64>,
     /// Why the point is not steady, in words; empty when it is.
@@ -72,6 +85,7 @@ pub struct Steadiness {
 struct Point {
     speed_rpm: Option<f64>,
     pmax_bar: Option<f64>,
+    intake_pressure_bar: Option<f64>,
     temperatures_c: BTreeMap<String, f64>,
 }
 
@@ -95,6 +109,7 @@ impl SteadyDetector {
         self.window.push_back(Point {
             speed_rpm: r.speed_rpm,
             pmax_bar: r.pmax_bar,
+            intake_pressure_bar: r.intake_pressure_bar,
             temperatures_c: r.temperatures_c.clone(),
         });
         while self.window.len() > self.bands.cycles.max(1) as usize {
@@ -108,6 +123,8 @@ impl SteadyDetector {
         let n = self.window.len() as u32;
         let speed = span(self.window.iter().map(|p| p.speed_rpm));
         let pmax = span(self.window.iter().map(|p| p.pmax_bar));
+        let has_intake = self.window.iter().any(|p| p.intake_pressure_bar.is_some());
+        let intake = span(self.window.iter().map(|p| p.intake_pressure_bar));
         let names: std::collections::BTreeSet<&String> = self
             .window
             .iter()
@@ -136,6 +153,15 @@ impl SteadyDetector {
         }
         check(&mut reasons, "speed", speed, b.speed_band_rpm, "rpm");
         check(&mut reasons, "peak pressure", pmax, b.pmax_band_bar, "bar");
+        if has_intake {
+            check(
+                &mut reasons,
+                "intake pressure",
+                intake,
+                b.intake_pressure_band_bar,
+                "bar",
+            );
+        }
         let what = if widest.is_empty() {
             "temperature".to_string()
         } else {
@@ -147,6 +173,7 @@ impl SteadyDetector {
             cycles: n,
             speed_span_rpm: speed,
             pmax_span_bar: pmax,
+            intake_pressure_span_bar: intake,
             temperature_span_c: temperature,
             reasons,
         }
@@ -244,5 +271,32 @@ mod tests {
             s.reasons,
             vec!["temperature oil_supply moved 2.70 C (band 1.00 C)"]
         );
+    }
+
+    #[test]
+    fn an_intake_pressure_step_is_unsteady_and_no_intake_channel_is_no_reason() {
+        let mut d = SteadyDetector::new(bands());
+        for _ in 0..10 {
+            d.push(&cycle(2000.0, Some(2.0), 90.0));
+        }
+        let s = d.steadiness();
+        assert!(s.steady && s.intake_pressure_span_bar.is_none(), "{s:?}");
+        // Stage 0: the peak pressure is the crankcase's, the intake pressure steps.
+        for i in 0..10 {
+            let mut r = cycle(2000.0, Some(2.0), 90.0);
+            r.intake_pressure_bar = Some(if i < 5 { 1.5 } else { 2.5 });
+            d.push(&r);
+        }
+        let s = d.steadiness();
+        assert_eq!(
+            s.reasons,
+            vec!["intake pressure moved 1.00 bar (band 0.05 bar)"]
+        );
+        for _ in 0..10 {
+            let mut r = cycle(2000.0, Some(2.0), 90.0);
+            r.intake_pressure_bar = Some(2.52);
+            d.push(&r);
+        }
+        assert!(d.steadiness().steady, "{:?}", d.steadiness());
     }
 }

@@ -239,6 +239,10 @@ pub const CYCLE_SCHEMA: &str = r##"{
     "friction_torque_nm": {"$ref": "#/$defs/num"},
     "friction_power_kw": {"$ref": "#/$defs/num"},
     "pmax_bar": {"$ref": "#/$defs/num"},
+    "intake_pressure_bar": {"$ref": "#/$defs/num", "description": "Cycle mean of the intake (manifold) pressure channel (bar abs)."},
+    "cam_torque_mean_nm": {"$ref": "#/$defs/num", "description": "Camshaft drive torque at the sensor, mean over the cycle (N m)."},
+    "cam_torque_event_mean_nm": {"$ref": "#/$defs/num", "description": "Camshaft drive torque, mean over the cam event (N m)."},
+    "cam_drive_fmep_bar": {"$ref": "#/$defs/num", "description": "The cycle mean referred to the crankshaft as a mean effective pressure (bar)."},
     "tdc_sensitivity_bar_per_deg": {"$ref": "#/$defs/num"},
     "cylinders": {"type": "array", "items": {"$ref": "#/$defs/cylinder"}},
     "temperatures_c": {"type": "object", "additionalProperties": {"type": "number"}},
@@ -330,7 +334,8 @@ pub const TRACE_SCHEMA: &str = r#"{
     "angle_start_deg": {"type": "number"},
     "angle_step_deg": {"type": "number"},
     "pressure_bar": {"type": "array", "items": {"type": "number"}},
-    "volume_cm3": {"type": "array", "items": {"type": "number"}}
+    "volume_cm3": {"type": "array", "items": {"type": "number"}},
+    "cam_torque_nm": {"type": "array", "items": {"type": "number"}, "description": "Cylinder 1 only, with a cam_torque channel: the camshaft drive torque at the same angles (N m)."}
   },
   "required": ["cycle", "cylinder", "t_end_ns", "angle_start_deg", "angle_step_deg", "pressure_bar", "volume_cm3"]
 }"#;
@@ -381,6 +386,10 @@ pub const POINT_SCHEMA: &str = r##"{
     "bmep_bar": {"$ref": "#/$defs/mean_ci"},
     "torque_nm": {"$ref": "#/$defs/mean_ci"},
     "pmax_bar": {"$ref": "#/$defs/mean_ci"},
+    "intake_pressure_bar": {"$ref": "#/$defs/mean_ci", "description": "Intake (manifold) pressure (bar abs)."},
+    "cam_torque_mean_nm": {"$ref": "#/$defs/mean_ci", "description": "Camshaft drive torque, cycle mean (N m)."},
+    "cam_torque_event_mean_nm": {"$ref": "#/$defs/mean_ci", "description": "Camshaft drive torque, cam event mean (N m)."},
+    "cam_drive_fmep_bar": {"$ref": "#/$defs/mean_ci", "description": "Camshaft drive friction referred to the crankshaft (bar)."},
     "temperatures_c": {"type": "object", "additionalProperties": {"$ref": "#/$defs/mean_ci"}}
   },
   "required": ["point", "trigger", "first_cycle", "last_cycle", "t_start_ns", "t_end_ns", "cycles", "invalid_cycles", "temperatures_c"]
@@ -1057,6 +1066,10 @@ mod tests {
             friction_torque_nm: None,
             friction_power_kw: None,
             pmax_bar: Some(101.3),
+            intake_pressure_bar: Some(2.01),
+            cam_torque_mean_nm: Some(6.1),
+            cam_torque_event_mean_nm: Some(7.4),
+            cam_drive_fmep_bar: Some(0.19),
             tdc_sensitivity_bar_per_deg: Some(0.5),
             cylinders: vec![CylinderResult {
                 cylinder: 1,
@@ -1114,6 +1127,10 @@ mod tests {
             bmep_bar: Some(m(-2.03)),
             torque_nm: None,
             pmax_bar: Some(m(41.0)),
+            intake_pressure_bar: Some(m(2.0)),
+            cam_torque_mean_nm: None,
+            cam_torque_event_mean_nm: None,
+            cam_drive_fmep_bar: None,
             temperatures_c: [("oil_supply".to_string(), m(90.1))].into_iter().collect(),
         };
         assert_eq!(TOPICS[POINT_INDEX].topic, TOPIC_POINT);

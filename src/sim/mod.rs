@@ -22,6 +22,7 @@
 //!   and the truth is computed from exactly that interpolated trace.
 
 pub mod bearings;
+mod camshaft;
 pub mod can_out;
 mod params;
 mod rng;
@@ -125,6 +126,11 @@ pub struct CycleTruth {
     pub fmep_piston_bar: f64,
     pub fmep_valvetrain_bar: f64,
     pub fmep_bearing_bar: f64,
+    /// What a `cam_torque` channel reads (N m at the camshaft): the valve-train friction over
+    /// the drive ratio on average over the cycle, and its mean over `[camshaft]`'s cam event
+    /// (with the valve springs' share there).
+    pub cam_torque_mean_nm: f64,
+    pub cam_torque_event_mean_nm: f64,
     /// The same as friction torques (N m).
     pub friction_torque_piston_nm: f64,
     pub friction_torque_valvetrain_nm: f64,
@@ -266,6 +272,7 @@ enum Fast {
     Manifold,
     Reference(usize),
     Torque,
+    CamTorque,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -312,6 +319,10 @@ struct CylLayout {
 #[derive(Debug)]
 pub struct Simulator {
     p: SimParams,
+    /// The camshaft drive torque of a `cam_torque` channel.
+    cam: camshaft::CamDrive,
+    /// True cylinder-1 angle of nominal edge 0 (deg).
+    theta_true0: f64,
     geometry: Geometry,
     vd_total_m3: f64,
     flange_sign: f64,
@@ -474,6 +485,7 @@ impl Simulator {
                     _ => None,
                 },
                 ChannelKind::ManifoldPressure => Some(Fast::Manifold),
+                ChannelKind::CamTorque => Some(Fast::CamTorque),
                 ChannelKind::ReferencePressure => {
                     let k = ch.cylinder.unwrap_or(1).clamp(1, n_cyl.max(1) as u32);
                     Some(Fast::Reference(k as usize - 1))
@@ -551,6 +563,13 @@ impl Simulator {
             base,
             cache: BTreeMap::new(),
             home: Arc::new(Vec::new()),
+            cam: camshaft::CamDrive::new(
+                config,
+                &(0..n_cyl)
+                    .map(|k| config.engine.tdc_phase_deg.get(k).copied().unwrap_or(0.0))
+                    .collect::<Vec<_>>(),
+            ),
+            theta_true0,
             gains,
             fast,
             torque_channels,
@@ -940,6 +959,10 @@ impl Simulator {
             fmep_piston_bar: cur.components_bar[0],
             fmep_valvetrain_bar: cur.components_bar[1],
             fmep_bearing_bar: cur.components_bar[2],
+            cam_torque_mean_nm: self.cam.friction_nm(self.valvetrain_torque_nm(&cur)),
+            cam_torque_event_mean_nm: self
+                .cam
+                .event_mean_nm(self.valvetrain_torque_nm(&cur), self.p.cam_spring_torque_nm),
             friction_torque_piston_nm: cur.components_bar[0] * 1e5 * self.vd_total_m3 / (4.0 * PI),
             friction_torque_valvetrain_nm: cur.components_bar[1] * 1e5 * self.vd_total_m3
                 / (4.0 * PI),
@@ -1027,6 +1050,7 @@ impl Simulator {
         cur: &CycleState,
         pressures: &[(f64, i64)],
         engine_torque_nm: f64,
+        (theta_deg, cycle): (f64, i64),
         vals: &mut Vec<f32>,
     ) {
         for ci in 0..self.fast.len() {
@@ -1050,9 +1074,19 @@ impl Simulator {
                     }
                     t
                 }
+                Fast::CamTorque => {
+                    let vt = self.valvetrain_torque_nm(self.state_of(cur, cycle));
+                    self.cam
+                        .torque_nm(theta_deg, vt, self.p.cam_spring_torque_nm)
+                }
             };
             vals.push(((v - ch.offset) / ch.gain) as f32);
         }
+    }
+
+    /// The valve train's friction torque at the crank (N m) in a cycle's state.
+    fn valvetrain_torque_nm(&self, st: &CycleState) -> f64 {
+        st.components_bar[1] * 1e5 * self.vd_total_m3 / (4.0 * PI)
     }
 
     fn noise_or_zero_manifold(&mut self) -> f64 {
@@ -1230,7 +1264,14 @@ impl Simulator {
             // leaves the noise of all other samples unchanged.
             edge_vals.clear();
             if angle_mode {
-                self.fast_values(cur, &pressures, engine_torque, &mut edge_vals);
+                let theta = self.theta_true0 + i as f64 * self.step_deg;
+                self.fast_values(
+                    cur,
+                    &pressures,
+                    engine_torque,
+                    (theta, cycle_of_edge as i64),
+                    &mut edge_vals,
+                );
             }
             if lost {
                 stats.lost += 1;
@@ -1322,7 +1363,13 @@ impl Simulator {
             let rec = theta - self.p.encoder_offset_deg;
             let c = ((rec - self.start_deg) / 720.0).floor() as i64;
             let friction = self.state_of(cur, c).friction_nm;
-            self.fast_values(cur, &pressures, torque_ind - friction, &mut vals);
+            self.fast_values(
+                cur,
+                &pressures,
+                torque_ind - friction,
+                (theta, c),
+                &mut vals,
+            );
             s += 1;
         }
         let count = (s - s0) as usize;

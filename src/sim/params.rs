@@ -178,6 +178,10 @@ pub struct SimParams {
     pub torque_noise_nm: f64,
     /// Send torque as 1 kHz-style CAN scalars (`Record::Scalar`) instead of angle-clocked.
     pub torque_over_can: bool,
+    /// Amplitude of each valve spring lobe on a `cam_torque` channel (N m at the camshaft): the
+    /// springs' torque over a lobe, +A sin while the valve opens and back while it closes,
+    /// cancels over the lobe; the valve-train friction adds its mean.
+    pub cam_spring_torque_nm: f64,
     /// Rate of the CAN torque scalars (Hz); each is the mean torque over its interval.
     pub torque_can_rate_hz: f64,
 
@@ -261,6 +265,7 @@ impl Default for SimParams {
             friction_step_cycle: 0,
             torque_noise_nm: 0.5,
             torque_over_can: false,
+            cam_spring_torque_nm: 12.0,
             torque_can_rate_hz: 1000.0,
             pressure_noise_bar: 0.05,
             pressure_offset_bar: 0.3,

@@ -448,7 +448,7 @@ const CYLINDER_FIELDS: [(&str, ColumnType); 13] = [
 ];
 
 /// The engine-level fields of a cycle, in order.
-const CYCLE_FIELDS: [(&str, ColumnType); 17] = [
+const CYCLE_FIELDS: [(&str, ColumnType); 21] = [
     ("cycle", ColumnType::Int),
     ("t_end_ns", ColumnType::Int),
     ("speed_rpm", ColumnType::Float),
@@ -465,6 +465,10 @@ const CYCLE_FIELDS: [(&str, ColumnType); 17] = [
     ("friction_torque_nm", ColumnType::Float),
     ("friction_power_kw", ColumnType::Float),
     ("pmax_bar", ColumnType::Float),
+    ("intake_pressure_bar", ColumnType::Float),
+    ("cam_torque_mean_nm", ColumnType::Float),
+    ("cam_torque_event_mean_nm", ColumnType::Float),
+    ("cam_drive_fmep_bar", ColumnType::Float),
     ("tdc_sensitivity_bar_per_deg", ColumnType::Float),
 ];
 
@@ -539,6 +543,10 @@ impl CycleTable {
             r.friction_torque_nm.into(),
             r.friction_power_kw.into(),
             r.pmax_bar.into(),
+            r.intake_pressure_bar.into(),
+            r.cam_torque_mean_nm.into(),
+            r.cam_torque_event_mean_nm.into(),
+            r.cam_drive_fmep_bar.into(),
             r.tdc_sensitivity_bar_per_deg.into(),
         ];
         match &r.stats {
@@ -594,7 +602,7 @@ pub struct PointTable {
 }
 
 /// The mean-and-interval quantities of a point, in order.
-const POINT_QUANTITIES: [&str; 8] = [
+const POINT_QUANTITIES: [&str; 12] = [
     "speed_rpm",
     "fmep_bar",
     "friction_torque_nm",
@@ -603,6 +611,10 @@ const POINT_QUANTITIES: [&str; 8] = [
     "bmep_bar",
     "torque_nm",
     "pmax_bar",
+    "intake_pressure_bar",
+    "cam_torque_mean_nm",
+    "cam_torque_event_mean_nm",
+    "cam_drive_fmep_bar",
 ];
 
 impl PointTable {
@@ -704,6 +716,10 @@ impl PointTable {
             &p.bmep_bar,
             &p.torque_nm,
             &p.pmax_bar,
+            &p.intake_pressure_bar,
+            &p.cam_torque_mean_nm,
+            &p.cam_torque_event_mean_nm,
+            &p.cam_drive_fmep_bar,
         ] {
             mean_ci(&mut v, m.as_ref());
         }
