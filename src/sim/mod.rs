@@ -42,7 +42,9 @@ use crate::config::{ChannelKind, Config};
 use crate::core::kinematics::Geometry;
 use crate::record::{mark, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample};
 
-pub use params::{validate, Component, Sampling, ScheduleStep, SimParams, SimProblem, Stage};
+pub use params::{
+    validate, Component, OpenCircuit, Sampling, ScheduleStep, SimParams, SimProblem, Stage,
+};
 use rng::Rng;
 use thermo::{Conditions, Layout, Solution};
 
@@ -67,6 +69,8 @@ pub enum SimError {
     },
     #[error("the fine grid would have {points} points per cycle (most {max}): raise sim.fine_grid_deg or lower the encoder resolution")]
     GridTooLarge { points: usize, max: usize },
+    #[error("sim.open_thermocouples: {channel:?} is not a temperature channel of [[channels]]")]
+    OpenCircuitChannel { channel: String },
     #[error("the cylinder model found no periodic cycle at {speed_rpm} rpm: {detail}")]
     Solve { speed_rpm: f64, detail: String },
 }
@@ -292,6 +296,8 @@ struct SlowChannel {
     offset: f64,
     /// Lagged thermocouple reading (C).
     lagged: f64,
+    /// The open-circuit windows of this thermocouple, `[from, to)` in simulated time (ns).
+    open_ns: Vec<(i64, i64)>,
 }
 
 /// Per-cylinder constant layout data.
@@ -497,12 +503,24 @@ impl Simulator {
                         Slow::Coolant => p.coolant_temperature_c,
                         _ => p.oil_temperature_c,
                     };
+                    let open_ns = p
+                        .open_thermocouples
+                        .iter()
+                        .filter(|o| o.channel == ch.name)
+                        .map(|o| {
+                            (
+                                (o.from_s * 1e9).round() as i64,
+                                (o.to_s * 1e9).round() as i64,
+                            )
+                        })
+                        .collect();
                     slow.push(SlowChannel {
                         index,
                         what,
                         gain: ch.gain,
                         offset: ch.offset,
                         lagged,
+                        open_ns,
                     });
                     None
                 }
@@ -513,6 +531,7 @@ impl Simulator {
                         gain: ch.gain,
                         offset: ch.offset,
                         lagged: p.speed_rpm,
+                        open_ns: Vec::new(),
                     });
                     None
                 }
@@ -525,6 +544,16 @@ impl Simulator {
                     offset: ch.offset,
                 });
             }
+        }
+        if let Some(o) = p.open_thermocouples.iter().find(|o| {
+            !config
+                .channels
+                .iter()
+                .any(|c| c.name == o.channel && c.kind == ChannelKind::Temperature)
+        }) {
+            return Err(SimError::OpenCircuitChannel {
+                channel: o.channel.clone(),
+            });
         }
         let dt_ns = (1e9 / p.time_sample_rate_hz).round().max(1.0) as i64;
         let mut sim = Simulator {
@@ -1094,6 +1123,12 @@ impl Simulator {
                     };
                     if noisy && self.p.temperature_noise_c > 0.0 {
                         v += self.p.temperature_noise_c * self.rng_slow.normal();
+                    }
+                    // An open thermocouple reads upscale burnout; the noise is drawn all the
+                    // same, so the readings after the circuit closes are those of a run
+                    // without the fault.
+                    if ch.open_ns.iter().any(|&(a, b)| tick >= a && tick < b) {
+                        v = self.p.thermocouple_burnout_c;
                     }
                     pending.push(Record::Scalar(ScalarSample {
                         t_ns: tick,

@@ -59,6 +59,19 @@ pub struct ScheduleStep {
     pub ramp_s: f64,
 }
 
+/// An open circuit of one thermocouple (`sim.open_thermocouples`): from `from_s` to `to_s` of
+/// simulated time the channel's amplifier reads upscale burnout, `sim.thermocouple_burnout_c`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct OpenCircuit {
+    /// The temperature channel's name (`[[channels]] name`).
+    pub channel: String,
+    /// Simulated time at which the circuit opens (s from the start of the run).
+    pub from_s: f64,
+    /// Simulated time at which it closes again (s).
+    pub to_s: f64,
+}
+
 /// The coefficients of one friction component.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Component {
@@ -202,6 +215,13 @@ pub struct SimParams {
     pub thermocouple_time_constant_s: f64,
     /// Rate of the temperature (and speed) scalars (Hz).
     pub temperature_rate_hz: f64,
+    /// Thermocouple open circuits, each a channel and a time window.
+    pub open_thermocouples: Vec<OpenCircuit>,
+    /// What an open thermocouple reads (C): upscale burnout drives the amplifier to its full
+    /// scale. The default is type K's top of range; through the rig's DBC (16 bits, 0.01 C,
+    /// -40 C) it saturates at the field's full scale, raw 0xFFFF = 615.35 C, outside the
+    /// signal's range of -40 to 200 C.
+    pub thermocouple_burnout_c: f64,
 
     // Encoder and sampling.
     /// True minus recorded crank angle (deg); `tdc.offset_deg` must equal it.
@@ -271,6 +291,8 @@ impl Default for SimParams {
             temperature_noise_c: 0.05,
             thermocouple_time_constant_s: 2.0,
             temperature_rate_hz: 10.0,
+            open_thermocouples: Vec::new(),
+            thermocouple_burnout_c: 1372.0,
             encoder_offset_deg: 0.0,
             missing_edges: Vec::new(),
             missing_edge_probability: 0.0,
@@ -550,6 +572,28 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
         0.1,
         1000.0,
         "Hz",
+    );
+    for (i, o) in p.open_thermocouples.iter().enumerate() {
+        c.range(
+            &format!("open_thermocouples[{i}].from_s"),
+            o.from_s,
+            0.0,
+            1e9,
+            "s",
+        );
+        if !(o.to_s.is_finite() && o.to_s > o.from_s) {
+            c.push(
+                &format!("open_thermocouples[{i}].to_s"),
+                format!("= {} s: must be later than from_s ({} s)", o.to_s, o.from_s),
+            );
+        }
+    }
+    c.range(
+        "thermocouple_burnout_c",
+        p.thermocouple_burnout_c,
+        -300.0,
+        5000.0,
+        "C",
     );
     c.range(
         "encoder_offset_deg",

@@ -825,3 +825,55 @@ fn a_schedule_ramps_and_holds() {
     assert!(last.model_fmep_bar > first.model_fmep_bar);
     assert!((last.fmep_bar - last.model_fmep_bar).abs() < 1e-3);
 }
+
+#[test]
+fn an_open_thermocouple_reads_burnout_in_its_window_only() {
+    let open = "open_thermocouples = [{ channel = \"oil_supply\", from_s = 0.2, to_s = 0.4 }]";
+    let scalars = |extra: &str| {
+        let c = config(&format!("[sim]\n{extra}"));
+        let (rec, _) = run(&mut sim(&c), 12);
+        rec.into_iter()
+            .filter_map(|r| match r {
+                Record::Scalar(s) => Some(s),
+                _ => None,
+            })
+            .collect::<Vec<_>>()
+    };
+    let clean = scalars("");
+    let broken = scalars(open);
+    assert_eq!(clean.len(), broken.len());
+    let oil = 6;
+    let mut burnt = 0;
+    for (a, b) in clean.iter().zip(&broken) {
+        let inside = (200_000_000..400_000_000).contains(&b.t_ns);
+        if b.channel == oil && inside {
+            assert_eq!(b.value, 1372.0, "{b:?}");
+            burnt += 1;
+        } else {
+            // The noise is drawn all the same: every other reading is the clean run's.
+            assert_eq!(a, b);
+        }
+    }
+    // 10 Hz for 0.2 s.
+    assert_eq!(burnt, 2);
+    // An unknown or non-temperature channel is refused.
+    for channel in ["no_such", "torque"] {
+        let c = config(&format!(
+            "[sim]\nopen_thermocouples = [{{ channel = \"{channel}\", from_s = 0.0, to_s = 1.0 }}]"
+        ));
+        assert!(matches!(
+            Simulator::new(&c),
+            Err(SimError::OpenCircuitChannel { .. })
+        ));
+    }
+    let p = SimParams {
+        open_thermocouples: vec![OpenCircuit {
+            channel: "oil_supply".into(),
+            from_s: 2.0,
+            to_s: 1.0,
+        }],
+        ..SimParams::default()
+    };
+    let keys: Vec<String> = validate(&p).into_iter().map(|p| p.key).collect();
+    assert_eq!(keys, ["open_thermocouples[0].to_s"]);
+}
