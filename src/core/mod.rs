@@ -170,7 +170,9 @@ pub struct Core {
     /// Slow samples per channel: time, value (engineering unit), and whether the value lay
     /// outside its DBC range.
     scalars: Vec<VecDeque<(i64, f64, bool)>>,
-    last_scalar: Vec<Option<(i64, f64)>>,
+    /// The latest slow sample taken into a mean per channel: time, value, and whether it lay
+    /// out of range (then it is never held).
+    last_scalar: Vec<Option<(i64, f64, bool)>>,
     /// The latest time of any slow sample per channel: the channel's watermark.
     scalar_latest: Vec<Option<i64>>,
     /// The latest encoder edge time: how far the sample stream has come.
@@ -479,6 +481,8 @@ impl Core {
             return;
         };
         let v = s.value * c.gain + c.offset;
+        // A channel's configured range applies to slow samples as to sampled ones.
+        let out_of_range = out_of_range || c.range.is_some_and(|[lo, hi]| !(lo..=hi).contains(&v));
         self.scalars[ch].push_back((s.t_ns, v, out_of_range));
         self.scalar_latest[ch] = Some(self.scalar_latest[ch].map_or(s.t_ns, |t| t.max(s.t_ns)));
         // Bound the memory when no cycles complete (e.g. no encoder).
@@ -490,6 +494,11 @@ impl Core {
     /// Mean of a slow channel over [t0, t1), and whether a sample in it lay outside its DBC
     /// range.
     ///
+    /// A sample out of range (an open thermocouple reading upscale burnout, an overloaded
+    /// amplifier) is no measurement: it takes its interval as any sample does, but its value
+    /// is left out of the mean and never held, so a window that only such samples cover has
+    /// no value (`None`, flagged) rather than an implausible or stale one.
+    ///
     /// A slow sample stands for the interval since the channel's previous sample (a measuring
     /// amplifier sends the mean over its interval; a thermocouple reading holds until the
     /// next). A sample whose interval lies inside the window weighs 1; one whose interval
@@ -500,7 +509,7 @@ impl Core {
     /// value holds (up to 2 s) with the fraction of an interval the rest of the window spans.
     fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> (Option<f64>, bool) {
         let q = &mut self.scalars[ch];
-        let mut prev = self.last_scalar[ch].map(|(t, _)| t);
+        let mut prev = self.last_scalar[ch].map(|(t, _, _)| t);
         let (mut sum, mut weight, mut bad) = (0.0, 0.0, false);
         let mut interval = None;
         let mut straddles = false;
@@ -514,9 +523,12 @@ impl Core {
                 _ => f64::from(u8::from(t >= t0 && t < t1)),
             };
             if w > 0.0 {
-                sum += w * v;
-                weight += w;
-                bad |= out_of_range;
+                if out_of_range {
+                    bad = true;
+                } else {
+                    sum += w * v;
+                    weight += w;
+                }
             }
             if t > t1 {
                 // This sample's interval reaches into the next window: keep it for that one.
@@ -524,12 +536,12 @@ impl Core {
                 break;
             }
             q.pop_front();
-            self.last_scalar[ch] = Some((t, v));
+            self.last_scalar[ch] = Some((t, v, out_of_range));
             prev = Some(t);
         }
         if !straddles {
             // No sample after the window (yet): the last value holds over the rest of it.
-            if let (Some((t, v)), Some(i)) = (self.last_scalar[ch], interval) {
+            if let (Some((t, v, false)), Some(i)) = (self.last_scalar[ch], interval) {
                 if t1 - t <= HOLD_NS && t1 > t.max(t0) {
                     sum += v * (t1 - t.max(t0)) as f64 / i as f64;
                     weight += (t1 - t.max(t0)) as f64 / i as f64;
@@ -540,8 +552,10 @@ impl Core {
             return (Some(sum / weight), bad);
         }
         match self.last_scalar[ch] {
-            Some((t, v)) if t1 - t <= HOLD_NS => (Some(v), false),
-            _ => (None, false),
+            Some((t, v, false)) if !bad && t1 - t <= HOLD_NS => (Some(v), false),
+            // The channel's latest reading is out of range and nothing newer came.
+            Some((t, _, true)) if t1 - t <= HOLD_NS => (None, true),
+            _ => (None, bad),
         }
     }
 
@@ -787,6 +801,11 @@ impl Core {
                 let (m, out_of_range) = self.scalar_mean(ch, p.t_start, p.t_end);
                 if out_of_range {
                     flags.push(Flag::OutOfRange);
+                    if m.is_none() {
+                        // Out-of-range readings left the channel without a value for the
+                        // cycle: for the operator, a dropout of that sensor.
+                        flags.push(Flag::SensorDropout);
+                    }
                 }
                 m
             }

@@ -170,7 +170,7 @@ impl AlarmTracker {
             on(
                 "sensor_dropout",
                 A,
-                "Sensor dropout: a pressure or encoder channel delivered no valid samples".into(),
+                "Sensor dropout: a pressure, temperature or encoder channel delivered no valid samples".into(),
             );
         }
         if flag(Flag::TorqueMissing) {
