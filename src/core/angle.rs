@@ -41,6 +41,9 @@ pub struct AngleCounters {
     pub padded_revolutions: u64,
     /// Times the index pulse stayed away for more than eight revolutions of edges.
     pub missing_index: u64,
+    /// Times the edge numbers went back while the edge times went on: a new publisher (a
+    /// restarted DAQ front end) counting from its own start. Each is also a sequence gap.
+    pub edge_restarts: u64,
 }
 
 /// Samples of one time-based channel.
@@ -157,6 +160,8 @@ pub struct AngleDomain {
     pend_base: u64,
     /// Next edge number expected.
     next_edge: Option<u64>,
+    /// Time of the latest edge received.
+    latest_edge_ns: Option<i64>,
     edge_t: VecDeque<i64>,
     edge_marks: VecDeque<u8>,
     edge_gap: VecDeque<bool>,
@@ -199,6 +204,7 @@ impl AngleDomain {
             n_channels: n,
             pend_base: 0,
             next_edge: None,
+            latest_edge_ns: None,
             edge_t: VecDeque::new(),
             edge_marks: VecDeque::new(),
             edge_gap: VecDeque::new(),
@@ -249,8 +255,24 @@ impl AngleDomain {
         let mut first = block.first_edge;
         let mut skip = 0usize;
         let mut gap = false;
+        let restarted = block
+            .t_ns
+            .first()
+            .zip(self.latest_edge_ns)
+            .is_some_and(|(&t, latest)| t > latest);
         if let Some(next) = self.next_edge {
-            if first < next {
+            if first < next && restarted {
+                // The edge numbers went back but time went on: a new publisher counts its
+                // edges from its own start. Resynchronise as after a gap; the samples of the
+                // old numbering that still wait are dropped with their edges.
+                self.counters.sequence_gaps += 1;
+                self.counters.edge_restarts += 1;
+                self.counters.unsynced_edges += self.edge_t.len() as u64;
+                self.reset_pending(first);
+                self.filled_to.fill(first);
+                self.next_rev_deg = None;
+                gap = true;
+            } else if first < next {
                 // Overlap: drop what we have already.
                 skip = ((next - first) as usize).min(block.t_ns.len());
                 first = next;
@@ -273,6 +295,9 @@ impl AngleDomain {
             self.edge_gap.push_back(gap && i == skip);
         }
         self.next_edge = Some(first + (block.t_ns.len() - skip) as u64);
+        if let Some(&t) = block.t_ns.last() {
+            self.latest_edge_ns = Some(self.latest_edge_ns.map_or(t, |l| l.max(t)));
+        }
         self.pending_gap |= gap;
     }
 

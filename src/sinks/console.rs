@@ -239,6 +239,10 @@ pub fn counters_line(c: &crate::core::Counters) -> Option<String> {
             "empty revolutions inserted after a gap",
         ),
         (
+            a.edge_restarts,
+            "encoder restarts (edge numbers from a new publisher)",
+        ),
+        (
             c.scalars_unknown_channel,
             "scalar samples of unknown channels",
         ),
