@@ -244,7 +244,7 @@ fn lost_and_doubled_encoder_pulses_flag_their_cycles_and_the_daemon_resynchronis
     );
     let (clean, _, _) = clean.join().unwrap();
     let (faulty, statuses, lines) = faulty.join().unwrap();
-    let (random, random_statuses, _) = random.join().unwrap();
+    let (random, _, random_lines) = random.join().unwrap();
     println!("three demos of 4 s in {:?}", t0.elapsed());
 
     // The clean run is clean.
@@ -331,10 +331,14 @@ fn lost_and_doubled_encoder_pulses_flag_their_cycles_and_the_daemon_resynchronis
     );
 
     // Random losses: no panic, every invalid cycle says why, and the counters agree.
-    let last = random_statuses.last().expect("a status while the demo ran");
-    let faulty_revs = last["run"]["counters"]["angle"]["faulty_revolutions"]
-        .as_u64()
-        .unwrap();
+    // The summary at the end counts them all (a status read may miss the last cycles).
+    let random_summary = random_lines.join("\n");
+    let faulty_revs: u64 = random_summary
+        .split(" revolutions with missing or extra edges")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count of faulty revolutions:\n{random_summary}"));
     let random_invalid = random
         .iter()
         .filter(|r| !r["valid"].as_bool().unwrap())
@@ -344,7 +348,7 @@ fn lost_and_doubled_encoder_pulses_flag_their_cycles_and_the_daemon_resynchronis
         "random losses: {faulty_revs} faulty revolutions, {random_invalid} of {} cycles invalid",
         random.len()
     );
-    assert!(faulty_revs >= 1, "no edge was lost at random: {last}");
+    assert!(faulty_revs >= 1, "no edge was lost at random");
     assert!(random_invalid >= 1 && random_invalid as u64 <= 2 * faulty_revs + 1);
     assert!(random.len() >= 40);
 }
@@ -606,11 +610,19 @@ fn a_killed_daq_publisher_is_reported_and_a_new_one_is_taken_up() {
     let status = second.wait().unwrap();
     assert!(status.success(), "the second sim: {status}");
     std::thread::sleep(Duration::from_millis(400));
+    // The two cycles around the outage come first, then the new publisher's own.
+    let before_outage = mid["latest_cycle"].as_u64().unwrap();
     let back = after
         .iter()
-        .position(|s| s["latest_cycle"].as_u64() > mid["latest_cycle"].as_u64())
+        .position(|s| {
+            s["latest_cycle"]
+                .as_u64()
+                .is_some_and(|c| c >= before_outage + 3)
+        })
         .expect("no new cycle from the second publisher");
-    println!("the first cycle from the second publisher in status read {back} after its start");
+    println!(
+        "a cycle of the second publisher's own in status read {back} after it started (100 ms apart)"
+    );
     let lines = daemon.terminate();
     let log = lines.join("\n");
 
