@@ -358,8 +358,10 @@ fn an_open_thermocouple_is_flagged_not_averaged_and_its_values_return() {
     let dir = temp_dir();
     let t0 = Instant::now();
     let open = "sim.open_thermocouples=[{channel = \"oil_supply\", from_s = 1.5, to_s = 3.0}]";
-    // Live: the demo's thermocouples reach the core as DBC-encoded CAN frames.
-    let live = demo_run(dir.path(), "live", 5.0, &[open]);
+    // Live: the demo's thermocouples reach the core as DBC-encoded CAN frames (the torque
+    // comes in the blocks, so that a CAN frame delayed by a loaded machine cannot make a cycle
+    // outside the open circuit invalid).
+    let live = demo_run(dir.path(), "live", 5.0, &[open, TORQUE_IN_BLOCKS]);
 
     // In process (`demo --fast`), the same run without and with the open circuit, compared.
     let fast = |name: &str, sets: &[&str]| {
