@@ -287,6 +287,22 @@ mod host {
             "{down}"
         );
         assert_eq!(down["tx_after_up"], json!("ok"), "{down}");
+        // The source backed off while the link was down (it only tries to open an interface
+        // that is up), reopened once it came up, and lost none of the frames sent after that.
+        assert!(down["reopen_attempts"].as_u64().unwrap() >= 1, "{down}");
+        let up_text = down["events"][1]["text"].as_str().unwrap();
+        let down_s: f64 = up_text
+            .split("up again after ")
+            .nth(1)
+            .and_then(|t| t.split(' ').next())
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("{up_text}"));
+        assert!(down_s >= 1.0, "{up_text}");
+        assert_eq!(down["received_after_up"], down["sent_after_up"], "{down}");
+        println!(
+            "vcan0 down for {down_s:.1} s: the source reopened {} ms after `ip link set vcan0 up` ({} reopen attempt(s)); {} frames after it, none lost",
+            down["up_after_ms"], down["reopen_attempts"], down["sent_after_up"].as_array().unwrap().len()
+        );
         assert_eq!(
             down["queued_before_down"],
             json!(["7FC#00", "7FC#01", "7FC#02", "7FC#03"]),
@@ -684,10 +700,26 @@ mod guest {
             .await
             .expect_err("send while down")
             .to_string();
+        // Down for a second: the source backs off (100, 200, 400, 800 ms) and tries to open
+        // only once the interface is up.
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let up_at = Instant::now();
         sh(&["ip", "link", "set", "vcan0", "up"]).await;
         let up = source.next_event().await;
+        let up_after_ms = up_at.elapsed().as_millis() as u64;
+        // Every frame sent once the source is back arrives, in order.
+        let mut sent_after_up = Vec::new();
+        for i in 0..50u8 {
+            tx.send(&frame(0x323, 0, &[i])).await.unwrap();
+            sent_after_up.push(i);
+        }
         sh(&["cansend", "vcan0", "321#CAFE"]).await;
-        let (more, _) = source.until_frame(0x321).await;
+        let (more, after_up) = source.until_frame(0x321).await;
+        let received_after_up: Vec<u8> = after_up
+            .iter()
+            .filter(|f| f.id == 0x323)
+            .map(|f| f.data[0])
+            .collect();
         assert!(more.is_empty(), "{more:?}");
         let tx_after_up = match tx.send(&frame(0x322, 0, &[])).await {
             Ok(()) => "ok".to_string(),
@@ -697,7 +729,8 @@ mod guest {
         let link = json!({"events": [down, up], "frame_after_up": true, "tx_while_down": tx_while_down,
             "queued_before_down": queued_before_down,
             "tx_after_up": tx_after_up, "link_down": counters.link_down, "link_up": counters.link_up,
-            "reopen_attempts": counters.reopen_attempts});
+            "reopen_attempts": counters.reopen_attempts, "up_after_ms": up_after_ms,
+            "sent_after_up": sent_after_up, "received_after_up": received_after_up});
         (errors, link)
     }
 
