@@ -200,11 +200,22 @@ pub struct CanStatus {
 pub struct LoggerStatus {
     /// The file being written, as of the logger's last flush (at least once a second).
     pub file: Option<PathBuf>,
-    /// Why the recording stopped, if it did.
+    /// The write error the recording is failing with now (it retries every second); `None`
+    /// while it records.
     pub error: Option<String>,
+    /// The latest write error, kept after the recording resumed.
+    pub last_error: Option<String>,
     pub written: u64,
     pub overflow: u64,
     pub not_logged: u64,
+    /// Write errors, each of which cut a file.
+    pub write_failures: u64,
+    /// Times the recording started a new file after a write error.
+    pub resumed: u64,
+    /// Messages lost in the open chunks of cut files (an upper bound).
+    pub cut_messages: u64,
+    /// Items held in memory now, waiting for the disk.
+    pub backlog_items: u64,
 }
 
 /// Counts of one CAN source, by interface.

@@ -15,6 +15,12 @@
 //! loses at most the last second. (A power loss can lose more: the recorder does not fsync
 //! except when a file is finished.)
 //!
+//! A write error (a full disk) cuts the file: [`Recorder::abandon`] closes it without another
+//! byte, so it keeps every chunk that reached the operating system and at most the start of
+//! the one that failed (the reader and `recover` read it up to its last complete chunk); the
+//! messages of the open chunk are lost. [`Recorder::resume`] starts the next file; a file
+//! whose header cannot be written is removed again, so retries leave no empty files.
+//!
 //! Record time is the record's own timestamp: the first edge of an encoder block, `t0_ns` of a
 //! time-based sample block, `t_ns` of a scalar, CAN frame or event, and `t_end_ns` of a
 //! result. An angle-clocked sample block takes the time of its first edge from the latest
@@ -27,7 +33,7 @@ use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use mcap::records::MessageHeader;
@@ -159,6 +165,10 @@ pub struct RecordingSummary {
     pub messages_per_topic: BTreeMap<String, u64>,
     /// Total size of all files (bytes).
     pub bytes: u64,
+    /// Files cut by a write error ([`Recorder::abandon`]): not indexed, readable up to their
+    /// last complete chunk (`recover` indexes them).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub cut_files: Vec<PathBuf>,
 }
 
 /// One finished file.
@@ -169,11 +179,35 @@ pub struct FileSummary {
     pub messages: u64,
 }
 
+/// The file under the buffer. After its first failed write (or once the file is abandoned) it
+/// refuses every further write, so a cut file ends where the failure happened: the buffer and
+/// the `mcap` writer's summary, which both try again when dropped, add nothing to it.
+struct FileSink {
+    file: File,
+    failed: Arc<AtomicBool>,
+}
+
+impl Write for FileSink {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if self.failed.load(Ordering::Relaxed) {
+            return Err(io::Error::other(
+                "an earlier write to this recording file failed",
+            ));
+        }
+        self.file.write(buf).inspect_err(|_| {
+            self.failed.store(true, Ordering::Relaxed);
+        })
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.file.flush()
+    }
+}
+
 /// A `Write + Seek` over a buffered file that counts what it has written. The `mcap` writer in
 /// its non-seeking mode only asks for the stream position, which this answers from the count
 /// (without the flush a `BufWriter` would do); any real seek is refused.
 struct CountingWriter {
-    inner: BufWriter<File>,
+    inner: BufWriter<FileSink>,
     written: Arc<AtomicU64>,
 }
 
@@ -205,6 +239,7 @@ pub(crate) struct McapFile {
     path: PathBuf,
     writer: mcap::Writer<CountingWriter>,
     written: Arc<AtomicU64>,
+    failed: Arc<AtomicBool>,
     channels: [u16; TOPICS.len()],
     pub(crate) messages: [u64; TOPICS.len()],
 }
@@ -227,8 +262,15 @@ impl McapFile {
             .open(path)
             .map_err(io_err)?;
         let written = Arc::new(AtomicU64::new(0));
+        let failed = Arc::new(AtomicBool::new(false));
         let sink = CountingWriter {
-            inner: BufWriter::with_capacity(1 << 16, file),
+            inner: BufWriter::with_capacity(
+                1 << 16,
+                FileSink {
+                    file,
+                    failed: failed.clone(),
+                },
+            ),
             written: written.clone(),
         };
         let mcap_err = |source| RecordingError::Mcap {
@@ -273,6 +315,7 @@ impl McapFile {
             path: path.to_owned(),
             writer,
             written,
+            failed,
             channels,
             messages: [0; TOPICS.len()],
         })
@@ -352,6 +395,13 @@ impl McapFile {
         self.writer.flush().map_err(|e| self.mcap_err(e))
     }
 
+    /// Closes the file without writing another byte (after a write error): it keeps what
+    /// reached the operating system. Returns its path.
+    pub(crate) fn abandon(self) -> PathBuf {
+        self.failed.store(true, Ordering::Relaxed);
+        self.path.clone()
+    }
+
     /// Writes the summary and footer, flushes and syncs the file; returns its summary.
     pub(crate) fn finish(mut self) -> Result<FileSummary, RecordingError> {
         self.writer.finish().map_err(|e| self.mcap_err(e))?;
@@ -362,7 +412,7 @@ impl McapFile {
             path: path.clone(),
             source: e.into_error(),
         })?;
-        file.sync_all().map_err(|source| RecordingError::Io {
+        file.file.sync_all().map_err(|source| RecordingError::Io {
             path: path.clone(),
             source,
         })?;
@@ -458,6 +508,10 @@ pub struct Recorder {
     file: Option<McapFile>,
     file_index: u32,
     done: Vec<FileSummary>,
+    /// Files cut by a write error.
+    cut: Vec<PathBuf>,
+    /// Messages in the open chunk (lost if the file is cut now).
+    chunk_messages: u64,
     messages_per_topic: [u64; TOPICS.len()],
     /// Record time of the first message of the current file.
     file_first_ns: Option<i64>,
@@ -489,6 +543,8 @@ impl Recorder {
             file: None,
             file_index: 0,
             done: Vec::new(),
+            cut: Vec::new(),
+            chunk_messages: 0,
             messages_per_topic: [0; TOPICS.len()],
             file_first_ns: None,
             chunk_min_ns: None,
@@ -569,21 +625,79 @@ impl Recorder {
                     ("file_index", self.file_index.to_string()),
                 ],
             );
-            let mut file = McapFile::create(&path, &self.options, &metadata)?;
-            for (name, media_type, data) in &self.attachments {
-                file.attach(log_time(self.clock.last_ns()), name, media_type, data)?;
-            }
+            let t = log_time(self.clock.last_ns());
+            let opened = McapFile::create(&path, &self.options, &metadata).and_then(|mut file| {
+                for (name, media_type, data) in &self.attachments {
+                    file.attach(t, name, media_type, data)?;
+                }
+                // The header, metadata and attachments reach the disk now, so a file that
+                // opens is readable and one that cannot be written is found out here.
+                file.flush()?;
+                Ok(file)
+            });
+            let file = match opened {
+                Ok(file) => file,
+                Err(e) => {
+                    // Ours (created just now, never overwriting): remove it, so that a
+                    // retry on a full disk leaves no empty or half-written files behind and
+                    // takes the same number again.
+                    let _ = std::fs::remove_file(&path);
+                    self.file_index -= 1;
+                    return Err(e);
+                }
+            };
             self.file = Some(file);
             self.file_first_ns = None;
             self.chunk_min_ns = None;
+            self.chunk_messages = 0;
             return Ok(());
         }
     }
 
     /// Finishes the current file and starts the next one.
     pub fn rotate(&mut self) -> Result<(), RecordingError> {
+        self.finish_file()?;
+        self.open_next()
+    }
+
+    /// Finishes the open file, if any; one that cannot be finished counts as cut.
+    fn finish_file(&mut self) -> Result<(), RecordingError> {
         if let Some(file) = self.file.take() {
-            self.done.push(file.finish()?);
+            let path = file.path.clone();
+            match file.finish() {
+                Ok(summary) => self.done.push(summary),
+                Err(e) => {
+                    self.cut.push(path);
+                    return Err(e);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Cuts the current file after a write error (module docs): it gets no more bytes, keeps
+    /// its complete chunks, and counts as a cut file. Returns the number of messages that
+    /// were in its open chunk, which are lost. Later writes fail with
+    /// [`RecordingError::Closed`] until [`Recorder::resume`].
+    pub fn abandon(&mut self) -> u64 {
+        let lost = std::mem::take(&mut self.chunk_messages);
+        if let Some(file) = self.file.take() {
+            self.cut.push(file.abandon());
+        }
+        self.chunk_min_ns = None;
+        lost
+    }
+
+    /// Whether a file is open for writing (false after [`Recorder::abandon`]).
+    pub fn is_open(&self) -> bool {
+        self.file.is_some()
+    }
+
+    /// Starts the next file after [`Recorder::abandon`] (nothing to do if one is open). A
+    /// file that cannot be started is removed again.
+    pub fn resume(&mut self) -> Result<(), RecordingError> {
+        if self.file.is_some() {
+            return Ok(());
         }
         self.open_next()
     }
@@ -664,6 +778,7 @@ impl Recorder {
         let file = self.before_write(t_ns)?;
         let t = log_time(t_ns);
         file.write(index, sequence, t, t, data)?;
+        self.chunk_messages += 1;
         self.messages_per_topic[index] += 1;
         Ok(())
     }
@@ -690,16 +805,16 @@ impl Recorder {
     pub fn flush(&mut self) -> Result<(), RecordingError> {
         self.file.as_mut().ok_or(RecordingError::Closed)?.flush()?;
         self.chunk_min_ns = None;
+        self.chunk_messages = 0;
         Ok(())
     }
 
     /// Finishes the last file (summary, indexes, footer) and reports the whole recording.
     pub fn finish(mut self) -> Result<RecordingSummary, RecordingError> {
-        if let Some(file) = self.file.take() {
-            self.done.push(file.finish()?);
-        }
+        self.finish_file()?;
         let files = std::mem::take(&mut self.done);
         Ok(RecordingSummary {
+            cut_files: std::mem::take(&mut self.cut),
             bytes: files.iter().map(|f| f.bytes).sum(),
             messages_per_topic: TOPICS
                 .iter()

@@ -2,20 +2,35 @@
 //!
 //! The live path hands every sequenced raw record to the logger *before* the core sees it
 //! (architecture invariant 3, raw first), and every result after. A full queue never blocks
-//! the live path: the item is counted as an overflow and reported. A failing disk stops the
-//! recording, not the results: the error is kept and reported, later items are counted as not
-//! logged.
+//! the live path: the item is counted as an overflow and reported.
+//!
+//! A failing disk stops the recording, never the results, and only for as long as it fails.
+//! On a write error the logger cuts the file ([`Recorder::abandon`]: it keeps every complete
+//! chunk; the messages of its open chunk, at most [`RETRY_EVERY`] of record time, are lost
+//! and counted in `cut_messages`), reports the error, and every [`RETRY_EVERY`] (wall-clock,
+//! on this thread) tries to start the next file. Meanwhile it holds the items that arrive in
+//! a backlog of at most [`BACKLOG_BYTES`] (estimated); once a file opens, the backlog is
+//! written first, so an outage that the backlog spans loses nothing but that open chunk.
+//! Items that do not fit are counted as not logged.
 
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
-use crossbeam_channel::{bounded, Sender, TrySendError};
+use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 
+use crate::record::Record;
 use crate::recording::writer::{Recorder, RecordingSummary};
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::Sequenced;
+
+/// How often a failed recording tries to start a new file.
+pub const RETRY_EVERY: Duration = Duration::from_secs(1);
+/// The most the logger holds in memory (estimated payload bytes) while the disk fails.
+pub const BACKLOG_BYTES: u64 = 64 << 20;
 
 enum Item {
     Raw(Sequenced),
@@ -25,13 +40,34 @@ enum Item {
     Flush,
 }
 
+impl Item {
+    /// About how many bytes the item occupies (for the backlog's bound).
+    fn size_bytes(&self) -> u64 {
+        let payload = match self {
+            Item::Raw(s) => match &s.record {
+                Record::Encoder(b) => b.t_ns.len() * 9,
+                Record::Samples(b) => b.data.len() * 4 + b.channels.len() * 2,
+                Record::Can(_) | Record::Scalar(_) | Record::Event(_) => 128,
+            },
+            Item::Trace(t) => (t.pressure_bar.len() + t.volume_cm3.len()) * 4,
+            Item::Result(_) | Item::Point(_) => 2048,
+            Item::Flush => 0,
+        };
+        payload as u64 + 128
+    }
+}
+
 /// Counters shared between the live path and the logger thread.
 #[derive(Debug, Default)]
 struct Shared {
     overflow: AtomicU64,
     written: AtomicU64,
     not_logged: AtomicU64,
-    /// The file being written and the first error, as the logger thread last saw them.
+    write_failures: AtomicU64,
+    resumed: AtomicU64,
+    cut_messages: AtomicU64,
+    backlog_items: AtomicU64,
+    /// The file being written and the errors, as the logger thread last saw them.
     state: Mutex<FileState>,
 }
 
@@ -39,6 +75,7 @@ struct Shared {
 struct FileState {
     file: Option<PathBuf>,
     error: Option<String>,
+    last_error: Option<String>,
 }
 
 /// What the logger did, at the end.
@@ -48,11 +85,164 @@ pub struct LoggerReport {
     pub written: u64,
     /// Items dropped because the queue was full.
     pub overflow: u64,
-    /// Items not written because the recording had failed.
+    /// Items not written because the recording was failing and the backlog was full (or the
+    /// run ended while it failed).
     pub not_logged: u64,
-    /// The first error, if the recording failed.
+    /// Write errors, each of which cut a file.
+    pub write_failures: u64,
+    /// Times the recording started a new file after a write error.
+    pub resumed: u64,
+    /// Messages lost in the open chunks of cut files (an upper bound: counted as written).
+    pub cut_messages: u64,
+    /// The error the recording ended with, if it was failing at the end.
     pub error: Option<String>,
+    /// The latest write error, even if the recording resumed afterwards.
+    pub last_error: Option<String>,
     pub summary: Option<RecordingSummary>,
+}
+
+/// The logger thread's side: the recorder and what it does when the disk fails.
+struct Worker {
+    recorder: Recorder,
+    counters: Arc<Shared>,
+    /// The file being written, as last published to the status.
+    file: Option<PathBuf>,
+    /// While the recording fails: when to try to start a new file next.
+    retry_at: Option<Instant>,
+    backlog: VecDeque<Item>,
+    backlog_bytes: u64,
+}
+
+impl Worker {
+    fn run(mut self, rx: Receiver<Item>) -> Worker {
+        loop {
+            let item = match self.retry_at {
+                None => match rx.recv() {
+                    Ok(item) => Some(item),
+                    Err(_) => break,
+                },
+                Some(at) => match rx.recv_timeout(at.saturating_duration_since(Instant::now())) {
+                    Ok(item) => Some(item),
+                    Err(RecvTimeoutError::Timeout) => None,
+                    Err(RecvTimeoutError::Disconnected) => break,
+                },
+            };
+            if self.retry_at.is_some_and(|at| Instant::now() >= at) {
+                self.retry();
+            }
+            match item {
+                Some(item) if self.retry_at.is_some() => self.hold(item),
+                Some(item) => {
+                    if let Err(item) = self.write(item) {
+                        self.hold(item);
+                    }
+                }
+                None => {}
+            }
+            self.publish_file();
+        }
+        // The run ends: one last try to write what is held.
+        if self.retry_at.is_some() {
+            self.retry();
+        }
+        let held = self.backlog.len() as u64;
+        self.counters.not_logged.fetch_add(held, Ordering::Relaxed);
+        self.backlog.clear();
+        self.counters.backlog_items.store(0, Ordering::Relaxed);
+        self
+    }
+
+    /// Writes one item; on an error cuts the file, starts retrying and gives the item back
+    /// (it reached no file: the recorder fails before it adds a message to a chunk).
+    fn write(&mut self, item: Item) -> Result<(), Item> {
+        let r = match &item {
+            Item::Raw(s) => self.recorder.write_raw(s.seq, &s.record),
+            Item::Result(r) => self.recorder.write_result(r),
+            Item::Trace(t) => self.recorder.write_trace(t),
+            Item::Point(p) => self.recorder.write_point(p),
+            Item::Flush => self.recorder.flush(),
+        };
+        match r {
+            Ok(()) => {
+                if !matches!(item, Item::Flush) {
+                    self.counters.written.fetch_add(1, Ordering::Relaxed);
+                }
+                Ok(())
+            }
+            Err(e) => {
+                let lost = self.recorder.abandon();
+                self.counters
+                    .cut_messages
+                    .fetch_add(lost, Ordering::Relaxed);
+                self.counters.write_failures.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(error = %e, lost_messages = lost, "recording: write failed, file cut; retrying every second");
+                self.failed(error_text(&e));
+                Err(item)
+            }
+        }
+    }
+
+    fn failed(&mut self, error: String) {
+        let mut state = lock(&self.counters.state);
+        state.error = Some(error.clone());
+        state.last_error = Some(error);
+        drop(state);
+        self.retry_at = Some(Instant::now() + RETRY_EVERY);
+    }
+
+    /// Keeps an item while the recording fails, if the backlog has room.
+    fn hold(&mut self, item: Item) {
+        if matches!(item, Item::Flush) {
+            return;
+        }
+        let n = item.size_bytes();
+        if self.backlog_bytes + n > BACKLOG_BYTES {
+            self.counters.not_logged.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        self.backlog_bytes += n;
+        self.backlog.push_back(item);
+        self.counters
+            .backlog_items
+            .store(self.backlog.len() as u64, Ordering::Relaxed);
+    }
+
+    /// Tries to start a new file and to write the backlog into it.
+    fn retry(&mut self) {
+        if let Err(e) = self.recorder.resume() {
+            self.failed(error_text(&e));
+            return;
+        }
+        self.retry_at = None;
+        self.counters.resumed.fetch_add(1, Ordering::Relaxed);
+        lock(&self.counters.state).error = None;
+        tracing::info!(
+            held = self.backlog.len(),
+            "recording: resumed in a new file"
+        );
+        while self.retry_at.is_none() {
+            let Some(item) = self.backlog.pop_front() else {
+                break;
+            };
+            let n = item.size_bytes();
+            self.backlog_bytes = self.backlog_bytes.saturating_sub(n);
+            if let Err(item) = self.write(item) {
+                // A new failure: the item goes back to the front, the order stays.
+                self.backlog_bytes += n;
+                self.backlog.push_front(item);
+            }
+        }
+        self.counters
+            .backlog_items
+            .store(self.backlog.len() as u64, Ordering::Relaxed);
+    }
+
+    fn publish_file(&mut self) {
+        if self.recorder.current_path() != self.file.as_deref() {
+            self.file = self.recorder.current_path().map(Path::to_owned);
+            lock(&self.counters.state).file = self.file.clone();
+        }
+    }
 }
 
 /// A running logger.
@@ -64,45 +254,24 @@ pub struct Logger {
 
 impl Logger {
     /// Starts the logger thread with a queue of `capacity` items.
-    pub fn spawn(mut recorder: Recorder, capacity: usize) -> Logger {
+    pub fn spawn(recorder: Recorder, capacity: usize) -> Logger {
         let (tx, rx) = bounded::<Item>(capacity.max(1));
         let shared = Arc::new(Shared::default());
         let counters = shared.clone();
         let handle = std::thread::Builder::new()
             .name("frictiond-logger".into())
             .spawn(move || {
-                let mut error: Option<String> = None;
-                // The file being written, as last published to the status.
-                let mut file: Option<PathBuf> = None;
-                for item in rx {
-                    if error.is_some() {
-                        counters.not_logged.fetch_add(1, Ordering::Relaxed);
-                        continue;
-                    }
-                    let r = match &item {
-                        Item::Raw(s) => recorder.write_raw(s.seq, &s.record),
-                        Item::Result(r) => recorder.write_result(r),
-                        Item::Trace(t) => recorder.write_trace(t),
-                        Item::Point(p) => recorder.write_point(p),
-                        Item::Flush => recorder.flush(),
-                    };
-                    match r {
-                        Ok(()) => {
-                            if !matches!(item, Item::Flush) {
-                                counters.written.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                        Err(e) => {
-                            error = Some(e.to_string());
-                            lock(&counters.state).error = error.clone();
-                        }
-                    }
-                    if recorder.current_path() != file.as_deref() {
-                        file = recorder.current_path().map(Path::to_owned);
-                        lock(&counters.state).file = file.clone();
-                    }
-                }
-                match recorder.finish() {
+                let worker = Worker {
+                    recorder,
+                    counters: counters.clone(),
+                    file: None,
+                    retry_at: None,
+                    backlog: VecDeque::new(),
+                    backlog_bytes: 0,
+                };
+                let worker = worker.run(rx);
+                let error = lock(&counters.state).error.clone();
+                match worker.recorder.finish() {
                     Ok(summary) => (error, Some(summary)),
                     Err(e) => (error.or(Some(e.to_string())), None),
                 }
@@ -161,12 +330,18 @@ impl Logger {
     /// The counts so far (for the live status).
     pub fn status(&self) -> crate::daemon::LoggerStatus {
         let state = lock(&self.shared.state).clone();
+        let c = &self.shared;
         crate::daemon::LoggerStatus {
             file: state.file,
             error: state.error,
-            written: self.shared.written.load(Ordering::Relaxed),
-            overflow: self.shared.overflow.load(Ordering::Relaxed),
-            not_logged: self.shared.not_logged.load(Ordering::Relaxed),
+            last_error: state.last_error,
+            written: c.written.load(Ordering::Relaxed),
+            overflow: c.overflow.load(Ordering::Relaxed),
+            not_logged: c.not_logged.load(Ordering::Relaxed),
+            write_failures: c.write_failures.load(Ordering::Relaxed),
+            resumed: c.resumed.load(Ordering::Relaxed),
+            cut_messages: c.cut_messages.load(Ordering::Relaxed),
+            backlog_items: c.backlog_items.load(Ordering::Relaxed),
         }
     }
 
@@ -178,14 +353,35 @@ impl Logger {
             Some(Err(_)) => (Some("the logger thread panicked".into()), None),
             None => (Some("the logger thread could not be started".into()), None),
         };
+        let c = &self.shared;
         LoggerReport {
-            written: self.shared.written.load(Ordering::Relaxed),
-            overflow: self.shared.overflow.load(Ordering::Relaxed),
-            not_logged: self.shared.not_logged.load(Ordering::Relaxed),
+            written: c.written.load(Ordering::Relaxed),
+            overflow: c.overflow.load(Ordering::Relaxed),
+            not_logged: c.not_logged.load(Ordering::Relaxed),
+            write_failures: c.write_failures.load(Ordering::Relaxed),
+            resumed: c.resumed.load(Ordering::Relaxed),
+            cut_messages: c.cut_messages.load(Ordering::Relaxed),
             error,
+            last_error: lock(&c.state).last_error.clone(),
             summary,
         }
     }
+}
+
+/// An error with its causes (the `mcap` crate's I/O error names no cause itself: "No space
+/// left on device" is in its source).
+fn error_text(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let part = s.to_string();
+        if !text.contains(&part) {
+            text += ": ";
+            text += &part;
+        }
+        source = s.source();
+    }
+    text
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {

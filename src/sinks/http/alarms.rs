@@ -125,6 +125,7 @@ impl AlarmTracker {
         }
         if let Some(l) = &s.logger {
             self.watch("logger_overflow".into(), l.overflow, now);
+            self.watch("logger_lost".into(), l.not_logged + l.cut_messages, now);
         }
         self.status = Some(s.clone());
     }
@@ -245,12 +246,23 @@ impl AlarmTracker {
                 ),
                 (Some(_), Some(l)) => {
                     if let Some(e) = &l.error {
-                        on("recording_failed", A, format!("Recording stopped: {e}"));
+                        on(
+                            "recording_failed",
+                            A,
+                            format!("Recording stopped: {e} (retrying every second)"),
+                        );
                     } else if self.recent("logger_overflow", now) {
                         on(
                             "recording_losing",
                             A,
                             "Recording loses data: the logger cannot keep up".into(),
+                        );
+                    } else if self.recent("logger_lost", now) {
+                        on(
+                            "recording_lost",
+                            W,
+                            "Recording resumed after a write failure; data of the outage is missing"
+                                .into(),
                         );
                     }
                 }
@@ -337,7 +349,10 @@ mod tests {
         };
         let a = t.alarms(t0, Some(&disk), 2 << 30);
         assert_eq!(codes(&a), ["can_down", "recording_failed", "disk_low"]);
-        assert_eq!(a[1].text, "Recording stopped: No space left on device");
+        assert_eq!(
+            a[1].text,
+            "Recording stopped: No space left on device (retrying every second)"
+        );
         assert_eq!(
             a[2].text,
             "Disk low: 0.5 GB free for /var/lib/frictiond (alarm below 2.1 GB)"

@@ -148,8 +148,38 @@ pub(super) fn render(i: &Inputs) -> String {
     o.one(
         "frictiond_logger_not_logged_total",
         "counter",
-        "Items not written because the recording had failed.",
+        "Items not written because the recording was failing and its backlog was full.",
         logger.map(|l| l.not_logged as f64),
+    );
+    o.one(
+        "frictiond_logger_write_failures_total",
+        "counter",
+        "Write errors of the MCAP logger, each of which cut a file.",
+        logger.map(|l| l.write_failures as f64),
+    );
+    o.one(
+        "frictiond_logger_resumed_total",
+        "counter",
+        "Times the recording started a new file after a write error.",
+        logger.map(|l| l.resumed as f64),
+    );
+    o.one(
+        "frictiond_logger_cut_messages_total",
+        "counter",
+        "Messages lost in the open chunks of files cut by a write error (an upper bound).",
+        logger.map(|l| l.cut_messages as f64),
+    );
+    o.one(
+        "frictiond_logger_backlog_items",
+        "gauge",
+        "Items the logger holds in memory while the disk fails.",
+        logger.map(|l| l.backlog_items as f64),
+    );
+    o.one(
+        "frictiond_logger_failing",
+        "gauge",
+        "1 while the recording fails and retries, else 0.",
+        logger.map(|l| if l.error.is_some() { 1.0 } else { 0.0 }),
     );
     let s = &i.stream;
     o.one(
