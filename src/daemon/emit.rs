@@ -8,7 +8,7 @@
 //! offset, so that they share one time base with the kernel's receive timestamps of the CAN
 //! frames, as on a rig whose front end stamps with the host clock.
 
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
@@ -68,12 +68,10 @@ pub struct Emitter {
     frames: Vec<CanFrame>,
 }
 
-/// The current `CLOCK_REALTIME` in ns.
+/// The host clock now in ns: `CLOCK_REALTIME` without its steps
+/// ([`crate::sources::can::realtime_now_ns`], the clock the CAN frames are stamped with).
 pub fn realtime_ns() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0)
+    crate::sources::can::realtime_now_ns()
 }
 
 /// `record` with its block timestamps shifted by `offset_ns`.

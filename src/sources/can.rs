@@ -6,8 +6,8 @@
 //! A [`CanPort`] names where frames come from and go to: a kernel interface (`can0`, `vcan0`)
 //! or an [`InProcessBus`]. [`CanPort::open_rx`] gives a [`CanRx`] that receives classic and FD
 //! frames and error frames of every class, each stamped with the kernel's receive time
-//! (`SO_TIMESTAMPING`, software, CLOCK_REALTIME) and the adapter's hardware time where the
-//! driver gives one. Frames the kernel dropped because the socket's receive queue was full are
+//! (`SO_TIMESTAMPING`, software, CLOCK_REALTIME, put on the daemon's step-free host clock:
+//! [`realtime_now_ns`]) and the adapter's hardware time where the driver gives one. Frames the kernel dropped because the socket's receive queue was full are
 //! counted (`SO_RXQ_OVFL`, [`CanRx::rx_overflow`]). [`CanPort::open_tx`] gives a [`CanTx`]
 //! that sends classic or FD frames by their [`can_flag`] bits; error-flag frames are allowed
 //! (vcan passes them on like any other frame).
@@ -375,16 +375,46 @@ pub fn split_wire_id(can_id: u32) -> (u32, u8) {
     (id, flags)
 }
 
-/// CLOCK_REALTIME now, in nanoseconds since the Unix epoch (what the kernel stamps frames
-/// with).
-pub fn realtime_now_ns() -> i64 {
+/// A clock of the process (ns).
+fn clock_ns(clock: libc::clockid_t) -> i64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_REALTIME always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_REALTIME and CLOCK_MONOTONIC always
+    // exist.
+    unsafe { libc::clock_gettime(clock, &mut ts) };
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
+/// `CLOCK_REALTIME` and `CLOCK_MONOTONIC` at the first use of the host clock.
+static HOST_CLOCK_ORIGIN: std::sync::OnceLock<(i64, i64)> = std::sync::OnceLock::new();
+
+/// The host clock the daemon stamps with, in nanoseconds since the Unix epoch:
+/// `CLOCK_REALTIME` at its first use in the process plus `CLOCK_MONOTONIC` since. It runs at
+/// the wall clock's rate (both are slewed alike by NTP) but never steps: a wall-clock jump
+/// (`date -s`, an NTP step) would otherwise put the CAN frames an hour away from the sample
+/// blocks, whose times do not jump, and the core would pair a cycle with the wrong slow
+/// channels (`tests/faults_recording.rs` jumps the clock by an hour).
+pub fn realtime_now_ns() -> i64 {
+    let (real0, mono0) = *HOST_CLOCK_ORIGIN.get_or_init(|| {
+        (
+            clock_ns(libc::CLOCK_REALTIME),
+            clock_ns(libc::CLOCK_MONOTONIC),
+        )
+    });
+    real0 + (clock_ns(libc::CLOCK_MONOTONIC) - mono0)
+}
+
+/// A `CLOCK_REALTIME` stamp (the kernel's receive time of a frame) on the host clock of
+/// [`realtime_now_ns`]: shifted by the steps the wall clock has made since the host clock
+/// began, rounded to whole milliseconds (without a step the shift is 0, and the stamp is
+/// the kernel's to the nanosecond).
+pub fn host_time_of_realtime_ns(realtime_ns: i64) -> i64 {
+    let host = realtime_now_ns();
+    let step = host - clock_ns(libc::CLOCK_REALTIME);
+    let step_ms = (step as f64 / 1e6).round() as i64;
+    realtime_ns + step_ms * 1_000_000
 }
 
 /// Counts of one CAN source, shared with the daemon's status output.

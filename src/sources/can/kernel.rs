@@ -11,7 +11,10 @@ use socketcan::{CanFdSocket, Socket, SocketOptions};
 use tokio::io::unix::AsyncFd;
 use tokio::io::Interest;
 
-use super::{realtime_now_ns, split_wire_id, wire_id, CanError, RxOptions, CANFD_MAX_DATA};
+use super::{
+    host_time_of_realtime_ns, realtime_now_ns, split_wire_id, wire_id, CanError, RxOptions,
+    CANFD_MAX_DATA,
+};
 use crate::record::{can_flag, CanFrame};
 
 /// The receive buffer a receiver asks for by default (4 MiB, about 4000 queued frames): enough
@@ -358,7 +361,7 @@ impl RawRx {
         let t_ns = self
             .sw_ns
             .or(self.socket_ns)
-            .unwrap_or_else(realtime_now_ns);
+            .map_or_else(realtime_now_ns, host_time_of_realtime_ns);
         decode_frame(
             &self.buf[..self.len.min(CANFD_MTU)],
             self.len,
