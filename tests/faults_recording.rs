@@ -194,6 +194,8 @@ struct Readback {
     first_t_ns: i64,
     last_t_ns: i64,
     raw: u64,
+    /// The sequence numbers of the raw records, in file order.
+    seqs: Vec<u64>,
     errors: Vec<String>,
 }
 
@@ -204,12 +206,14 @@ fn read_back(path: &Path) -> Readback {
         first_t_ns: i64::MAX,
         last_t_ns: i64::MIN,
         raw: 0,
+        seqs: Vec::new(),
         errors: errors.iter().map(|e| e.to_string()).collect(),
     };
     for item in items {
         match item {
-            Item::Raw { record, .. } => {
+            Item::Raw { seq, record } => {
                 r.raw += 1;
+                r.seqs.push(seq);
                 if let Some(t) = record.end_ns() {
                     r.last_t_ns = r.last_t_ns.max(t);
                 }
@@ -492,8 +496,8 @@ fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
     let failed_after = started.elapsed();
     let logger = &status["run"]["logger"];
     println!(
-        "disk full {failed_after:?} after the start: {} (write failures {}, cut messages {})",
-        logger["error"], logger["write_failures"], logger["cut_messages"]
+        "disk full {failed_after:?} after the start: {} (write failures {}, messages requeued {})",
+        logger["error"], logger["write_failures"], logger["requeued_messages"]
     );
     assert!(logger["error"].as_str().unwrap().contains("No space left"));
     assert!(logger["write_failures"].as_u64().unwrap() >= 1);
@@ -562,6 +566,7 @@ fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
     assert_eq!(names, ["demo-0001.mcap", "demo-0002.mcap"], "{names:?}");
     let cut = read_back(&files[0]);
     assert!(cut.errors.len() <= 1, "{:?}", cut.errors);
+    println!("the cut file reads with {:?}", cut.errors);
     assert!(!cut.cycles.is_empty(), "the cut file holds results");
     let recovered = recover_and_replay(&files[0], &dir.0.join("recovered.mcap"));
     assert!(!recovered.is_empty());
@@ -572,35 +577,48 @@ fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
     let resumed = read_back(&files[1]);
     assert!(resumed.errors.is_empty(), "{:?}", resumed.errors);
 
-    // Nothing recorded twice; what is missing is the open chunk of the cut file, at most one
-    // second of record time just before the cut.
-    let live_cycles = cycles_of(&result_lines(&live));
+    // Nothing lost and nothing recorded twice: the raw records of the two files are the
+    // whole sequence, in order, and the results are every live one; so the two files
+    // replay to the live results byte for byte.
+    let seqs: Vec<u64> = cut.seqs.iter().chain(&resumed.seqs).copied().collect();
+    assert!(
+        seqs.iter().enumerate().all(|(i, &s)| s == i as u64),
+        "the raw records of the two files are not the sequence 0..{} (cut file {}, resumed {})",
+        seqs.len(),
+        cut.seqs.len(),
+        resumed.seqs.len()
+    );
+    let live_lines = result_lines(&live);
+    let live_cycles = cycles_of(&live_lines);
     assert!(cut.cycles.keys().all(|c| !resumed.cycles.contains_key(c)));
-    let missing: Vec<(u64, i64)> = live_cycles
-        .iter()
-        .filter(|(c, _)| !cut.cycles.contains_key(c) && !resumed.cycles.contains_key(c))
-        .map(|(c, t)| (*c, *t))
-        .collect();
+    let mut recorded = cut.cycles.clone();
+    recorded.extend(resumed.cycles.clone());
     println!(
-        "{} live cycles: {} in the cut file, {} in the resumed file, missing {:?}",
+        "{} live cycles: {} in the cut file, {} in the resumed file; {} raw records, {} in the \
+         cut file",
         live_cycles.len(),
         cut.cycles.len(),
         resumed.cycles.len(),
-        missing.iter().map(|m| m.0).collect::<Vec<_>>()
+        seqs.len(),
+        cut.seqs.len()
     );
-    if let (Some(first), Some(last)) = (missing.first(), missing.last()) {
-        assert_eq!(
-            (last.0 - first.0) as usize + 1,
-            missing.len(),
-            "the missing cycles are one stretch"
-        );
-        assert!(
-            (last.1 - first.1) as f64 / S <= 1.0,
-            "more than a second of results is missing"
-        );
-        assert!(first.0 > *cut.cycles.keys().last().unwrap());
-        assert!(last.0 < *resumed.cycles.keys().next().unwrap());
-    }
+    assert_eq!(recorded, live_cycles, "recorded and live cycles differ");
+    let both = frictiond(&[
+        "replay",
+        dir.0.join("recovered.mcap").to_str().unwrap(),
+        files[1].to_str().unwrap(),
+        "--results",
+        "-",
+    ]);
+    assert!(both.status.success(), "{}", stderr(&both));
+    let replayed: Vec<String> = String::from_utf8_lossy(&both.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect();
+    assert!(
+        replayed == live_lines,
+        "the two files replay to other results than the live ones"
+    );
     drop(disk);
 }
 

@@ -212,8 +212,8 @@ pub struct LoggerStatus {
     pub write_failures: u64,
     /// Times the recording started a new file after a write error.
     pub resumed: u64,
-    /// Messages lost in the open chunks of cut files (an upper bound).
-    pub cut_messages: u64,
+    /// Messages of the failed chunks of cut files, held again for the next file.
+    pub requeued_messages: u64,
     /// Items held in memory now, waiting for the disk.
     pub backlog_items: u64,
 }

@@ -15,11 +15,14 @@
 //! loses at most the last second. (A power loss can lose more: the recorder does not fsync
 //! except when a file is finished.)
 //!
-//! A write error (a full disk) cuts the file: [`Recorder::abandon`] closes it without another
-//! byte, so it keeps every chunk that reached the operating system and at most the start of
-//! the one that failed (the reader and `recover` read it up to its last complete chunk); the
-//! messages of the open chunk are lost. [`Recorder::resume`] starts the next file; a file
-//! whose header cannot be written is removed again, so retries leave no empty files.
+//! Every closed chunk goes to the operating system at once (the buffer is flushed with it),
+//! so at the start of each write everything written before is on disk in whole records. A
+//! write error (a full disk) cuts the file: [`Recorder::abandon`] truncates it to where the
+//! failed write began and closes it without another byte, so it ends with its last complete
+//! chunk and holds none of the failed chunk's messages; it returns how many messages that
+//! chunk had, so a caller that kept them can write them again into the next file without
+//! duplicating any. [`Recorder::resume`] starts the next file; a file whose header cannot be
+//! written is removed again, so retries leave no empty files.
 //!
 //! Record time is the record's own timestamp: the first edge of an encoder block, `t0_ns` of a
 //! time-based sample block, `t_ns` of a scalar, CAN frame or event, and `t_end_ns` of a
@@ -183,8 +186,10 @@ pub struct FileSummary {
 /// refuses every further write, so a cut file ends where the failure happened: the buffer and
 /// the `mcap` writer's summary, which both try again when dropped, add nothing to it.
 struct FileSink {
-    file: File,
+    file: Arc<File>,
     failed: Arc<AtomicBool>,
+    /// Bytes the operating system has taken.
+    on_disk: Arc<AtomicU64>,
 }
 
 impl Write for FileSink {
@@ -194,12 +199,19 @@ impl Write for FileSink {
                 "an earlier write to this recording file failed",
             ));
         }
-        self.file.write(buf).inspect_err(|_| {
-            self.failed.store(true, Ordering::Relaxed);
-        })
+        match (&*self.file).write(buf) {
+            Ok(n) => {
+                self.on_disk.fetch_add(n as u64, Ordering::Relaxed);
+                Ok(n)
+            }
+            Err(e) => {
+                self.failed.store(true, Ordering::Relaxed);
+                Err(e)
+            }
+        }
     }
     fn flush(&mut self) -> io::Result<()> {
-        self.file.flush()
+        (&*self.file).flush()
     }
 }
 
@@ -240,6 +252,8 @@ pub(crate) struct McapFile {
     writer: mcap::Writer<CountingWriter>,
     written: Arc<AtomicU64>,
     failed: Arc<AtomicBool>,
+    on_disk: Arc<AtomicU64>,
+    file: Arc<File>,
     channels: [u16; TOPICS.len()],
     pub(crate) messages: [u64; TOPICS.len()],
 }
@@ -263,12 +277,15 @@ impl McapFile {
             .map_err(io_err)?;
         let written = Arc::new(AtomicU64::new(0));
         let failed = Arc::new(AtomicBool::new(false));
+        let on_disk = Arc::new(AtomicU64::new(0));
+        let file = Arc::new(file);
         let sink = CountingWriter {
             inner: BufWriter::with_capacity(
                 1 << 16,
                 FileSink {
-                    file,
+                    file: file.clone(),
                     failed: failed.clone(),
+                    on_disk: on_disk.clone(),
                 },
             ),
             written: written.clone(),
@@ -316,6 +333,8 @@ impl McapFile {
             writer,
             written,
             failed,
+            on_disk,
+            file,
             channels,
             messages: [0; TOPICS.len()],
         })
@@ -395,10 +414,16 @@ impl McapFile {
         self.writer.flush().map_err(|e| self.mcap_err(e))
     }
 
-    /// Closes the file without writing another byte (after a write error): it keeps what
-    /// reached the operating system. Returns its path.
-    pub(crate) fn abandon(self) -> PathBuf {
+    /// Closes the file without writing another byte (after a write error), truncated to
+    /// `keep_bytes` if the operating system took more (the start of a failed chunk). Returns
+    /// its path.
+    pub(crate) fn abandon(self, keep_bytes: u64) -> PathBuf {
         self.failed.store(true, Ordering::Relaxed);
+        if self.on_disk.load(Ordering::Relaxed) > keep_bytes {
+            if let Err(e) = self.file.set_len(keep_bytes) {
+                tracing::warn!(path = %self.path.display(), error = %e, "a cut recording file could not be truncated");
+            }
+        }
         self.path.clone()
     }
 
@@ -510,8 +535,11 @@ pub struct Recorder {
     done: Vec<FileSummary>,
     /// Files cut by a write error.
     cut: Vec<PathBuf>,
-    /// Messages in the open chunk (lost if the file is cut now).
+    /// Messages in the open chunk (not on disk yet).
     chunk_messages: u64,
+    /// Bytes of the current file at the start of the write under way: all on disk, whole
+    /// records; a failed write's file is truncated to it.
+    safe_bytes: u64,
     messages_per_topic: [u64; TOPICS.len()],
     /// Record time of the first message of the current file.
     file_first_ns: Option<i64>,
@@ -545,6 +573,7 @@ impl Recorder {
             done: Vec::new(),
             cut: Vec::new(),
             chunk_messages: 0,
+            safe_bytes: 0,
             messages_per_topic: [0; TOPICS.len()],
             file_first_ns: None,
             chunk_min_ns: None,
@@ -590,6 +619,11 @@ impl Recorder {
             return Ok((summary, vec![path.to_owned()]));
         }
         Ok((summary, files))
+    }
+
+    /// The folder of the recording.
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     /// The path of the file being written.
@@ -646,6 +680,7 @@ impl Recorder {
                     return Err(e);
                 }
             };
+            self.safe_bytes = file.bytes();
             self.file = Some(file);
             self.file_first_ns = None;
             self.chunk_min_ns = None;
@@ -660,13 +695,23 @@ impl Recorder {
         self.open_next()
     }
 
-    /// Finishes the open file, if any; one that cannot be finished counts as cut.
+    /// Finishes the open file, if any. One that cannot be finished counts as cut and is
+    /// truncated to its complete chunks (its open chunk's messages are then not in it:
+    /// [`Recorder::abandon`] counts them).
     fn finish_file(&mut self) -> Result<(), RecordingError> {
         if let Some(file) = self.file.take() {
             let path = file.path.clone();
+            let keep = file.bytes();
+            let (file_handle, on_disk) = (file.file.clone(), file.on_disk.clone());
             match file.finish() {
-                Ok(summary) => self.done.push(summary),
+                Ok(summary) => {
+                    self.done.push(summary);
+                    self.chunk_messages = 0;
+                }
                 Err(e) => {
+                    if on_disk.load(Ordering::Relaxed) > keep {
+                        let _ = file_handle.set_len(keep);
+                    }
                     self.cut.push(path);
                     return Err(e);
                 }
@@ -675,17 +720,23 @@ impl Recorder {
         Ok(())
     }
 
-    /// Cuts the current file after a write error (module docs): it gets no more bytes, keeps
-    /// its complete chunks, and counts as a cut file. Returns the number of messages that
-    /// were in its open chunk, which are lost. Later writes fail with
-    /// [`RecordingError::Closed`] until [`Recorder::resume`].
+    /// Cuts the current file after a write error (module docs): it is truncated to its
+    /// complete chunks, gets no more bytes, and counts as a cut file. Returns the number of
+    /// messages written before the failed one that are not in any file (those of the failed
+    /// chunk: the last ones written). Later writes fail with [`RecordingError::Closed`] until
+    /// [`Recorder::resume`].
     pub fn abandon(&mut self) -> u64 {
         let lost = std::mem::take(&mut self.chunk_messages);
         if let Some(file) = self.file.take() {
-            self.cut.push(file.abandon());
+            self.cut.push(file.abandon(self.safe_bytes));
         }
         self.chunk_min_ns = None;
         lost
+    }
+
+    /// Messages in the open chunk: written, not on disk yet (the last ones written).
+    pub fn open_chunk_messages(&self) -> u64 {
+        self.chunk_messages
     }
 
     /// Whether a file is open for writing (false after [`Recorder::abandon`]).
@@ -775,10 +826,22 @@ impl Recorder {
         t_ns: i64,
         data: &[u8],
     ) -> Result<(), RecordingError> {
-        let file = self.before_write(t_ns)?;
+        if let Some(f) = &self.file {
+            self.safe_bytes = f.bytes();
+        }
+        self.before_write(t_ns)?;
+        let file = self.file.as_mut().ok_or(RecordingError::Closed)?;
+        self.safe_bytes = file.bytes();
         let t = log_time(t_ns);
         file.write(index, sequence, t, t, data)?;
-        self.chunk_messages += 1;
+        if file.bytes() != self.safe_bytes {
+            // The `mcap` writer closed the chunk (at its size): it goes to disk now, so the
+            // next write starts from whole records on disk.
+            file.flush()?;
+            self.chunk_messages = 0;
+        } else {
+            self.chunk_messages += 1;
+        }
         self.messages_per_topic[index] += 1;
         Ok(())
     }
@@ -792,10 +855,12 @@ impl Recorder {
         data: &[u8],
     ) -> Result<(), RecordingError> {
         let t = log_time(self.clock.last_ns());
-        self.file
-            .as_mut()
-            .ok_or(RecordingError::Closed)?
-            .attach(t, name, media_type, data)?;
+        let file = self.file.as_mut().ok_or(RecordingError::Closed)?;
+        self.safe_bytes = file.bytes();
+        file.attach(t, name, media_type, data)?;
+        // On disk at once, like every record (module docs).
+        file.flush()?;
+        self.chunk_messages = 0;
         self.attachments
             .push((name.to_string(), media_type.to_string(), data.to_vec()));
         Ok(())
@@ -803,7 +868,9 @@ impl Recorder {
 
     /// Closes the open chunk and hands everything written so far to the operating system.
     pub fn flush(&mut self) -> Result<(), RecordingError> {
-        self.file.as_mut().ok_or(RecordingError::Closed)?.flush()?;
+        let file = self.file.as_mut().ok_or(RecordingError::Closed)?;
+        self.safe_bytes = file.bytes();
+        file.flush()?;
         self.chunk_min_ns = None;
         self.chunk_messages = 0;
         Ok(())

@@ -5,13 +5,15 @@
 //! the live path: the item is counted as an overflow and reported.
 //!
 //! A failing disk stops the recording, never the results, and only for as long as it fails.
-//! On a write error the logger cuts the file ([`Recorder::abandon`]: it keeps every complete
-//! chunk; the messages of its open chunk, at most [`RETRY_EVERY`] of record time, are lost
-//! and counted in `cut_messages`), reports the error, and every [`RETRY_EVERY`] (wall-clock,
-//! on this thread) tries to start the next file. Meanwhile it holds the items that arrive in
-//! a backlog of at most [`BACKLOG_BYTES`] (estimated); once a file opens, the backlog is
-//! written first, so an outage that the backlog spans loses nothing but that open chunk.
-//! Items that do not fit are counted as not logged.
+//! The logger keeps the items of the open chunk until the chunk is on disk. On a write error
+//! it cuts the file ([`Recorder::abandon`]: truncated to its complete chunks), puts the items
+//! of the failed chunk back at the head of a backlog (counted in `requeued_messages`),
+//! reports the error, and every [`RETRY_EVERY`] (wall-clock, on this thread) tries to start
+//! the next file, once the disk has room for what is held (up to 16 MiB of it) plus 1 MiB;
+//! the error is cleared when all that was held is written. Meanwhile it holds the items that arrive, up to [`BACKLOG_BYTES`]
+//! (estimated); once a file opens, the backlog is written first. So an outage that the
+//! backlog spans loses nothing and duplicates nothing; items that do not fit, and what is
+//! held when the run ends on a failing disk, are counted as not logged.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -65,7 +67,7 @@ struct Shared {
     not_logged: AtomicU64,
     write_failures: AtomicU64,
     resumed: AtomicU64,
-    cut_messages: AtomicU64,
+    requeued_messages: AtomicU64,
     backlog_items: AtomicU64,
     /// The file being written and the errors, as the logger thread last saw them.
     state: Mutex<FileState>,
@@ -92,8 +94,9 @@ pub struct LoggerReport {
     pub write_failures: u64,
     /// Times the recording started a new file after a write error.
     pub resumed: u64,
-    /// Messages lost in the open chunks of cut files (an upper bound: counted as written).
-    pub cut_messages: u64,
+    /// Messages of the failed chunks of cut files, held again for the next file (they are
+    /// counted as written once per write).
+    pub requeued_messages: u64,
     /// The error the recording ended with, if it was failing at the end.
     pub error: Option<String>,
     /// The latest write error, even if the recording resumed afterwards.
@@ -111,6 +114,8 @@ struct Worker {
     retry_at: Option<Instant>,
     backlog: VecDeque<Item>,
     backlog_bytes: u64,
+    /// The items in the recorder's open chunk, oldest first (not on disk yet).
+    pending: VecDeque<Item>,
 }
 
 impl Worker {
@@ -132,11 +137,7 @@ impl Worker {
             }
             match item {
                 Some(item) if self.retry_at.is_some() => self.hold(item),
-                Some(item) => {
-                    if let Err(item) = self.write(item) {
-                        self.hold(item);
-                    }
-                }
+                Some(item) => self.write(item),
                 None => {}
             }
             self.publish_file();
@@ -152,9 +153,9 @@ impl Worker {
         self
     }
 
-    /// Writes one item; on an error cuts the file, starts retrying and gives the item back
-    /// (it reached no file: the recorder fails before it adds a message to a chunk).
-    fn write(&mut self, item: Item) -> Result<(), Item> {
+    /// Writes one item. On an error cuts the file, starts retrying, and puts the items of the
+    /// failed chunk and this one at the head of the backlog: none of them is in a file.
+    fn write(&mut self, item: Item) {
         let r = match &item {
             Item::Raw(s) => self.recorder.write_raw(s.seq, &s.record),
             Item::Result(r) => self.recorder.write_result(r),
@@ -164,20 +165,39 @@ impl Worker {
         };
         match r {
             Ok(()) => {
-                if !matches!(item, Item::Flush) {
+                let open = self.recorder.open_chunk_messages() as usize;
+                if matches!(item, Item::Flush) {
+                    self.pending.clear();
+                } else {
                     self.counters.written.fetch_add(1, Ordering::Relaxed);
+                    self.pending.push_back(item);
                 }
-                Ok(())
+                while self.pending.len() > open {
+                    self.pending.pop_front();
+                }
             }
             Err(e) => {
-                let lost = self.recorder.abandon();
+                let requeue = self.recorder.abandon() as usize;
+                while self.pending.len() > requeue {
+                    self.pending.pop_front();
+                }
                 self.counters
-                    .cut_messages
-                    .fetch_add(lost, Ordering::Relaxed);
+                    .requeued_messages
+                    .fetch_add(self.pending.len() as u64, Ordering::Relaxed);
                 self.counters.write_failures.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(error = %e, lost_messages = lost, "recording: write failed, file cut; retrying every second");
+                tracing::warn!(error = %e, requeued = self.pending.len(), "recording: write failed, file cut; retrying every second");
                 self.failed(error_text(&e));
-                Err(item)
+                let mut front = std::mem::take(&mut self.pending);
+                if !matches!(item, Item::Flush) {
+                    front.push_back(item);
+                }
+                for item in front.into_iter().rev() {
+                    self.backlog_bytes += item.size_bytes();
+                    self.backlog.push_front(item);
+                }
+                self.counters
+                    .backlog_items
+                    .store(self.backlog.len() as u64, Ordering::Relaxed);
             }
         }
     }
@@ -209,13 +229,21 @@ impl Worker {
 
     /// Tries to start a new file and to write the backlog into it.
     fn retry(&mut self) {
+        // A new file only once the disk has room for what is held (up to 16 MiB of it) and
+        // 1 MiB more: the space a cut file's truncation gives back would otherwise start a
+        // file that fills up again at once.
+        let need = (1 << 20) + self.backlog_bytes.min(16 << 20);
+        let free = crate::sinks::http::alarms::disk_space(self.recorder.dir());
+        if free.is_some_and(|d| d.free_bytes < need) {
+            self.retry_at = Some(Instant::now() + RETRY_EVERY);
+            return;
+        }
         if let Err(e) = self.recorder.resume() {
             self.failed(error_text(&e));
             return;
         }
         self.retry_at = None;
         self.counters.resumed.fetch_add(1, Ordering::Relaxed);
-        lock(&self.counters.state).error = None;
         tracing::info!(
             held = self.backlog.len(),
             "recording: resumed in a new file"
@@ -224,13 +252,13 @@ impl Worker {
             let Some(item) = self.backlog.pop_front() else {
                 break;
             };
-            let n = item.size_bytes();
-            self.backlog_bytes = self.backlog_bytes.saturating_sub(n);
-            if let Err(item) = self.write(item) {
-                // A new failure: the item goes back to the front, the order stays.
-                self.backlog_bytes += n;
-                self.backlog.push_front(item);
-            }
+            self.backlog_bytes = self.backlog_bytes.saturating_sub(item.size_bytes());
+            // On a new failure the item, and those of its chunk, go back to the front.
+            self.write(item);
+        }
+        if self.retry_at.is_none() {
+            // Recording again, with all that was held written.
+            lock(&self.counters.state).error = None;
         }
         self.counters
             .backlog_items
@@ -268,6 +296,7 @@ impl Logger {
                     retry_at: None,
                     backlog: VecDeque::new(),
                     backlog_bytes: 0,
+                    pending: VecDeque::new(),
                 };
                 let worker = worker.run(rx);
                 let error = lock(&counters.state).error.clone();
@@ -340,7 +369,7 @@ impl Logger {
             not_logged: c.not_logged.load(Ordering::Relaxed),
             write_failures: c.write_failures.load(Ordering::Relaxed),
             resumed: c.resumed.load(Ordering::Relaxed),
-            cut_messages: c.cut_messages.load(Ordering::Relaxed),
+            requeued_messages: c.requeued_messages.load(Ordering::Relaxed),
             backlog_items: c.backlog_items.load(Ordering::Relaxed),
         }
     }
@@ -360,7 +389,7 @@ impl Logger {
             not_logged: c.not_logged.load(Ordering::Relaxed),
             write_failures: c.write_failures.load(Ordering::Relaxed),
             resumed: c.resumed.load(Ordering::Relaxed),
-            cut_messages: c.cut_messages.load(Ordering::Relaxed),
+            requeued_messages: c.requeued_messages.load(Ordering::Relaxed),
             error,
             last_error: lock(&c.state).last_error.clone(),
             summary,

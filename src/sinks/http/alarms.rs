@@ -125,7 +125,7 @@ impl AlarmTracker {
         }
         if let Some(l) = &s.logger {
             self.watch("logger_overflow".into(), l.overflow, now);
-            self.watch("logger_lost".into(), l.not_logged + l.cut_messages, now);
+            self.watch("logger_lost".into(), l.not_logged, now);
         }
         self.status = Some(s.clone());
     }

@@ -164,10 +164,10 @@ pub(super) fn render(i: &Inputs) -> String {
         logger.map(|l| l.resumed as f64),
     );
     o.one(
-        "frictiond_logger_cut_messages_total",
+        "frictiond_logger_requeued_messages_total",
         "counter",
-        "Messages lost in the open chunks of files cut by a write error (an upper bound).",
-        logger.map(|l| l.cut_messages as f64),
+        "Messages of the failed chunks of files cut by a write error, held again for the next file.",
+        logger.map(|l| l.requeued_messages as f64),
     );
     o.one(
         "frictiond_logger_backlog_items",
