@@ -457,7 +457,8 @@ fn free_bytes(path: &Path) -> u64 {
 }
 
 /// The disk filling up: the results go on, the page raises the alarm, the recording resumes
-/// once space returns, and nothing already on disk is lost.
+/// once space returns, and a short outage loses nothing: the cut file and the next one replay
+/// together to the live results.
 #[test]
 fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
     let dir = temp_dir("disk");
