@@ -22,12 +22,25 @@
 //!   (`sinks::http::start` on 127.0.0.1:0) and 10 WebSocket clients on `/api/v1/stream` in
 //!   this process (their own runtime): from the arrival of the record that completes a cycle
 //!   to its result on each client, p50 / p99 / max over all clients' updates.
+//! - `load` (only when named): the heaviest rig of the shipped configs (0.5 deg, 6000 rpm, six
+//!   channels sampled at every edge: 432,000 samples and 50 cycles a second; on CAN 1 kHz of
+//!   flange torque and 10 Hz of temperatures) at ten times its rate for 600 s: 4.32 M
+//!   samples/s over iceoryx2 and 10,100 frames/s over the in-process CAN bus, recording on;
+//!   RSS, open files and threads every 2 minutes of record time.
+//! - `soak` (only when named): the same feed for one hour of record time (360 s at ten times
+//!   real time), with the HTTP server, one WebSocket client on the stream and one client that
+//!   polls the API as the operator page does; RSS, open files and threads every 2 minutes of
+//!   record time, their growth per hour.
 //!
 //! `FRICTIOND_BENCH_SECONDS=N` sets the length of the ingest run and caps the others (a quick
 //! check); `FRICTIOND_BENCH_RATE_M` sets the ingest target (M samples/s, default 10);
 //! `FRICTIOND_BENCH_PUSH` the factor of the push run (default 2); `FRICTIOND_BENCH_FIFO=N` runs
 //! the core thread SCHED_FIFO at priority N (as `live.realtime_priority`);
-//! `FRICTIOND_BENCH_NO_RECORD=1` runs without the logger.
+//! `FRICTIOND_BENCH_NO_RECORD=1` runs without the logger; `FRICTIOND_BENCH_FACTOR` sets the
+//! factor of `load` and `soak` over the heaviest rig (default 10). Record time in `load` and
+//! `soak` runs `FACTOR` times faster than the wall clock; the CAN frames carry the wall clock
+//! (the in-process bus stamps them as the kernel would), so they feed no cycle: the flange
+//! torque of those runs is sampled at every edge and its frames are decoded but not mapped.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -476,8 +489,30 @@ impl Loop {
             .sum()
     }
 
+    /// The samples of all channels in the body's sample blocks.
+    fn body_samples(&self) -> u64 {
+        self.body
+            .iter()
+            .map(|r| match r {
+                Record::Samples(b) => b.data.len() as u64,
+                _ => 0,
+            })
+            .sum()
+    }
+
     /// Publishes the blocks, paced to `rate` samples per second, for `seconds`.
-    fn publish(mut self, publisher: &mut ShmPublisher, rate: f64, seconds: f64) -> Fed {
+    fn publish(self, publisher: &mut ShmPublisher, rate: f64, seconds: f64) -> Fed {
+        self.publish_counted(publisher, rate, seconds, &AtomicU64::new(0))
+    }
+
+    /// [`Loop::publish`], keeping the count of the samples sent in `sent`.
+    fn publish_counted(
+        mut self,
+        publisher: &mut ShmPublisher,
+        rate: f64,
+        seconds: f64,
+        sent: &AtomicU64,
+    ) -> Fed {
         let mut fed = Fed::default();
         let t0 = Instant::now();
         let end = Duration::from_secs_f64(seconds);
@@ -497,6 +532,7 @@ impl Loop {
             if let Record::Samples(b) = r {
                 fed.samples += b.data.len() as u64;
                 fed.pressure_samples += (b.samples_per_channel * self.pressure_channels) as u64;
+                sent.store(fed.samples, Ordering::Relaxed);
             }
         };
         for r in &self.prelude {
@@ -1095,6 +1131,373 @@ fn send_frames(port: &CanPort, frames: &[CanFrame], rate: f64, seconds: f64) -> 
     fed
 }
 
+/// The heaviest rig the shipped configs describe (`config/rig.toml`, `config/demo.toml`): four
+/// cylinders, 720 ppr with one edge per pulse (0.5 deg), six channels sampled at every edge
+/// (four cylinder pressures, the intake pressure, the flange torque), at 6000 rpm: 72,000
+/// edges and 432,000 samples a second, 50 cycles a second; on CAN the flange torque at 1 kHz
+/// and the temperatures at 10 Hz (the simulator's rates), 1,010 frames a second.
+fn heaviest_config() -> Config {
+    let text = format!("{DEMO}{CAN}");
+    config(
+        &text,
+        &[
+            "sim.speed_rpm=6000.0",
+            "sim.torque_over_can=false",
+            // The flange torque is in the blocks: its CAN frames go through the queue, the
+            // sequencer, the logger and the decode stage, but feed no channel.
+            LOAD_CAN_SIGNALS,
+            // Files of a minute of record time, which the run deletes once closed (the disk).
+            "record.max_file_duration_s=60.0",
+        ],
+    )
+}
+
+/// The mapping of the `load` and `soak` runs: the shipped DBC's signals except the flange
+/// torque (which these runs sample at every edge).
+const LOAD_CAN_SIGNALS: &str = r#"can.signals=[{ message = "TEMPERATURES", signal = "OilSupply", channel = "oil_supply" }, { message = "TEMPERATURES", signal = "CoolantOut", channel = "coolant_out" }, { message = "ENGINE_SPEED", signal = "Speed", channel = "dyno_speed" }, { message = "TEMP_MUX", signal = "OilGallery", channel = "oil_gallery" }, { message = "TEMP_MUX", signal = "OilSump", channel = "oil_sump" }, { message = "TEMP_MUX", signal = "MainBearing1", channel = "bearing1" }, { message = "TEMP_MUX", signal = "MainBearing2", channel = "bearing2" }, { message = "AMBIENT", signal = "AmbientTemperature", channel = "ambient" },]"#;
+
+/// The rig's CAN traffic in its proportions: 100 flange torque frames (1 kHz) to one
+/// temperature frame (10 Hz).
+fn rig_frames(map: &SignalMap) -> Vec<CanFrame> {
+    let mut frames = Vec::new();
+    for i in 0..100 {
+        let torque = -42.0 + 0.5 * (i as f64 * 0.4).sin();
+        frames.push(
+            map.encode(
+                "FLANGE_TORQUE",
+                &[("Torque", torque), ("TorqueCounter", (i % 16) as f64)],
+            )
+            .expect("torque frame"),
+        );
+    }
+    frames.push(
+        map.encode("TEMPERATURES", &[("OilSupply", 90.1), ("CoolantOut", 89.7)])
+            .expect("temperature frame"),
+    );
+    frames
+}
+
+/// One sample of the process's resources.
+#[derive(Debug, Clone, Copy)]
+struct Resources {
+    /// Simulated (record) time at the sample, s.
+    record_s: f64,
+    rss_mb: f64,
+    fds: usize,
+    threads: usize,
+}
+
+fn resources(record_s: f64) -> Resources {
+    let rss_mb = std::fs::read_to_string("/proc/self/status")
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0);
+    let count = |p: &str| std::fs::read_dir(p).map_or(0, |d| d.count());
+    Resources {
+        record_s,
+        rss_mb,
+        fds: count("/proc/self/fd"),
+        threads: count("/proc/self/task"),
+    }
+}
+
+/// Deletes the closed recordings in `dir` (all but the newest file) and returns their bytes.
+fn delete_closed(dir: &Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut files: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    // The names end in the file's number: the last one is being written.
+    files.sort();
+    files.pop();
+    files
+        .iter()
+        .map(|p| {
+            let bytes = std::fs::metadata(p).map_or(0, |m| m.len());
+            let _ = std::fs::remove_file(p);
+            bytes
+        })
+        .sum()
+}
+
+/// The bytes of the files in `dir`.
+fn dir_bytes(dir: &Path) -> u64 {
+    std::fs::read_dir(dir).map_or(0, |d| {
+        d.flatten()
+            .filter_map(|e| e.metadata().ok())
+            .map(|m| m.len())
+            .sum()
+    })
+}
+
+/// Least-squares slope of `y` over `x` (per unit of x).
+fn slope(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let sxx: f64 = x.iter().map(|a| (a - mx) * (a - mx)).sum();
+    if sxx > 0.0 {
+        sxy / sxx
+    } else {
+        0.0
+    }
+}
+
+/// A client that reads the HTTP API as the operator page does (status, trend and the latest
+/// result once a second each, traces every 2 s, /metrics every 5 s), with one GET per
+/// connection; counts the answers by status code.
+fn poll_like_the_page(addr: std::net::SocketAddr, stop: &AtomicBool) -> HashMap<u16, u64> {
+    use std::io::{Read, Write};
+    let mut codes: HashMap<u16, u64> = HashMap::new();
+    let mut tick = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let mut paths = vec!["/api/v1/status", "/api/v1/trend", "/api/v1/latest"];
+        if tick % 2 == 0 {
+            paths.push("/api/v1/traces");
+        }
+        if tick % 5 == 0 {
+            paths.push("/metrics");
+        }
+        for path in paths {
+            let code = std::net::TcpStream::connect(addr)
+                .and_then(|mut s| {
+                    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+                    write!(
+                        s,
+                        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+                    )?;
+                    let mut body = Vec::new();
+                    s.read_to_end(&mut body)?;
+                    Ok(String::from_utf8_lossy(&body)
+                        .split_whitespace()
+                        .nth(1)
+                        .and_then(|c| c.parse().ok())
+                        .unwrap_or(0))
+                })
+                .unwrap_or(0);
+            *codes.entry(code).or_default() += 1;
+        }
+        tick += 1;
+        std::thread::sleep(Duration::from_secs(1));
+    }
+    codes
+}
+
+/// The observer of the `soak` run: every result and the status to the HTTP server.
+struct HttpOnly(HttpFeed);
+
+impl Observer for HttpOnly {
+    fn result(&mut self, result: &CycleResult, _completed: Instant) {
+        self.0.result(result);
+    }
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        self.0.status(status);
+    }
+}
+
+/// The heaviest rig at `factor` times its rate (blocks and CAN frames) for `seconds` of wall
+/// time, recording on, the process's RSS, open files and threads sampled every
+/// `sample_record_s` of record time. With `http`, the results and status go to the HTTP
+/// server, one WebSocket client reads the stream and one client polls the API like the page.
+fn sustained(
+    root: &Path,
+    rec: &Path,
+    name: &str,
+    factor: f64,
+    seconds: f64,
+    sample_record_s: f64,
+    http: bool,
+) -> Row {
+    let config = heaviest_config();
+    let dbc = Dbc::load_all(&dbc_paths(&config_path(), &config.raw.can)).expect("DBC");
+    let map = SignalMap::new(&dbc, &config).expect("signal map");
+    let frames = rig_frames(&map);
+    let t = Instant::now();
+    let sim = &Loop::new(&config, 200);
+    let record_rate = sim.body_samples() as f64 / (sim.duration_ns as f64 * 1e-9);
+    println!(
+        "{name}: pre-simulated 201 cycles of the 0.5 deg, 6000 rpm rig in {:.1} s ({:.0} samples per record second)",
+        t.elapsed().as_secs_f64(),
+        record_rate
+    );
+    let shm = shm_input(root, name);
+    let bus = CanPort::InProcess(InProcessBus::new("inprocess0"));
+    let inputs = Inputs {
+        shm: Some(shm.clone()),
+        can: vec![bus.clone()],
+        control: None,
+    };
+    let mut publisher = ShmPublisher::with_root(&shm.service, max_block_bytes(&config), Some(root))
+        .expect("publisher");
+    let frame_rate = factor * 1010.0;
+
+    // The HTTP side of the soak.
+    let mut server = None;
+    let mut observer: Box<dyn Observer> = Box::new(Nothing);
+    let ws_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("bench-ws-client")
+        .enable_all()
+        .build()
+        .expect("client runtime");
+    let mut ws_task = None;
+    let mut addr = None;
+    if http {
+        let mut options = HttpOptions::from_config(&config, vec![format!("shm {}", shm.service)]);
+        options.listen = "127.0.0.1:0".parse().expect("address");
+        let (srv, feed) = frictiond::sinks::http::start(&options).expect("HTTP server");
+        let url = format!("ws://{}/api/v1/stream", srv.local_addr());
+        addr = Some(srv.local_addr());
+        let (mut ws, _) = ws_rt
+            .block_on(tokio_tungstenite::connect_async(&url))
+            .expect("WebSocket connect");
+        ws_task = Some(ws_rt.spawn(async move {
+            let mut n = 0u64;
+            while let Some(Ok(m)) = ws.next().await {
+                if m.is_text() {
+                    n += 1;
+                }
+            }
+            n
+        }));
+        observer = Box::new(HttpOnly(feed));
+        server = Some(srv);
+    }
+
+    let samples = &AtomicU64::new(0);
+    let done = &AtomicBool::new(false);
+    let dir = &rec.join(name);
+    let mut trace: Vec<Resources> = Vec::new();
+    let mut deleted_bytes = 0u64;
+    let mut codes = HashMap::new();
+    let (s, fed, w) = drive_observed(&config, &inputs, rec, name, observer.as_mut(), || {
+        std::thread::scope(|sc| {
+            let sampler = sc.spawn(|| {
+                let mut out = vec![resources(0.0)];
+                let mut deleted = 0u64;
+                let mut next = sample_record_s;
+                while !done.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(100));
+                    let record_s = samples.load(Ordering::Relaxed) as f64 / record_rate;
+                    if record_s >= next {
+                        deleted += delete_closed(dir);
+                        let r = resources(record_s);
+                        println!(
+                            "  {:>6.1} min of record time: RSS {:.1} MB, {} open files, {} threads",
+                            r.record_s / 60.0,
+                            r.rss_mb,
+                            r.fds,
+                            r.threads
+                        );
+                        out.push(r);
+                        next += sample_record_s;
+                    }
+                }
+                (out, deleted)
+            });
+            let poller = addr.map(|a| sc.spawn(move || poll_like_the_page(a, done)));
+            let can = sc.spawn(|| send_frames(&bus, &frames, frame_rate, seconds));
+            let body = Loop {
+                prelude: sim.prelude.clone(),
+                body: sim.body.clone(),
+                ..*sim
+            };
+            let fed = body.publish_counted(&mut publisher, factor * record_rate, seconds, samples);
+            let can = can.join().expect("CAN sender");
+            done.store(true, Ordering::Relaxed);
+            let (out, deleted) = sampler.join().expect("sampler");
+            trace = out;
+            deleted_bytes = deleted;
+            if let Some(p) = poller {
+                codes = p.join().expect("poller");
+            }
+            Fed {
+                frames: can.frames,
+                late_frames: can.late_frames,
+                ..fed
+            }
+        })
+    });
+    let after = resources(fed.samples as f64 / record_rate);
+    print_run(
+        &format!(
+            "{name}: the heaviest rig (0.5 deg, 6000 rpm, 6 sampled channels, 1,010 CAN frames/s) at {factor} times its rate{}",
+            if http { ", HTTP server, one WebSocket client, one client polling like the page" } else { "" }
+        ),
+        &s,
+        &fed,
+        &w,
+    );
+    let record_s = fed.samples as f64 / record_rate;
+    let can_records = s.records.saturating_sub(s.shm.unwrap_or_default().blocks);
+    println!(
+        "  reached {:.2} M samples/s ({:.1} times the rig), {:.0} cycles/s, {:.0} CAN frames/s arrived of {:.0} sent/s; {:.1} min of record time in {:.1} s; {:.1} GB recorded (closed files deleted during the run)",
+        fed.samples as f64 / w.wall_s / 1e6,
+        record_s / w.wall_s,
+        s.cycles as f64 / w.wall_s,
+        can_records as f64 / w.wall_s,
+        fed.frames as f64 / w.wall_s,
+        record_s / 60.0,
+        w.wall_s,
+        (deleted_bytes + delete_closed(dir) + dir_bytes(dir)) as f64 / 1e9
+    );
+    if let (Some(srv), Some(task)) = (server, ws_task) {
+        std::thread::sleep(Duration::from_millis(500));
+        srv.stop();
+        let n = ws_rt.block_on(task).expect("WebSocket client");
+        let mut codes: Vec<_> = codes.into_iter().collect();
+        codes.sort();
+        println!(
+            "  HTTP: {n} WebSocket messages; the page-like poller's answers by status: {codes:?}"
+        );
+    }
+    ws_rt.shutdown_timeout(Duration::from_millis(200));
+    // Resources: first, last, max; growth per hour of record time after the first sample (the
+    // warm-up: buffers, the first file, the thread pools).
+    let first = trace.first().copied().unwrap_or(after);
+    let last = trace.last().copied().unwrap_or(after);
+    let steady: &[Resources] = if trace.len() > 2 { &trace[1..] } else { &trace };
+    let x: Vec<f64> = steady.iter().map(|r| r.record_s / 3600.0).collect();
+    let per_hour =
+        |f: &dyn Fn(&Resources) -> f64| slope(&x, &steady.iter().map(f).collect::<Vec<_>>());
+    let max = |f: &dyn Fn(&Resources) -> f64| trace.iter().map(f).fold(f64::MIN, f64::max);
+    println!(
+        "  resources over {} samples (every {:.0} s of record time): RSS first {:.1} / after warm-up {:.1} / last {:.1} / max {:.1} MB, growth {:+.2} MB per hour of record time; open files {} / {} / max {:.0}, {:+.2} per hour; threads {} / {} / max {:.0}, {:+.2} per hour; after the run: RSS {:.1} MB, {} open files, {} threads",
+        trace.len(),
+        sample_record_s,
+        first.rss_mb,
+        steady.first().map_or(0.0, |r| r.rss_mb),
+        last.rss_mb,
+        max(&|r| r.rss_mb),
+        per_hour(&|r| r.rss_mb),
+        first.fds,
+        last.fds,
+        max(&|r| r.fds as f64),
+        per_hour(&|r| r.fds as f64),
+        first.threads,
+        last.threads,
+        max(&|r| r.threads as f64),
+        per_hour(&|r| r.threads as f64),
+        after.rss_mb,
+        after.fds,
+        after.threads
+    );
+    row(
+        name,
+        &s,
+        &fed,
+        &w,
+        format!("{:.2} M samples/s", factor * record_rate / 1e6),
+        format!("{:.2} M samples/s", fed.samples as f64 / w.wall_s / 1e6),
+    )
+}
+
 fn main() {
     let names: Vec<String> = std::env::args()
         .skip(1)
@@ -1151,6 +1554,27 @@ fn main() {
     if wanted("can") {
         rows.push(can(&root, &rec, cap(10.0), 20_000.0));
         let _ = std::fs::remove_dir_all(rec.join("can"));
+    }
+    // `load` and `soak` run only when named (they take 10 and 6 minutes).
+    let named = |n: &str| names.iter().any(|a| a == n);
+    let factor = env_f64("FRICTIOND_BENCH_FACTOR").unwrap_or(10.0);
+    if named("load") {
+        rows.push(sustained(
+            &root,
+            &rec,
+            "load",
+            factor,
+            quick.unwrap_or(600.0),
+            120.0,
+            false,
+        ));
+        let _ = std::fs::remove_dir_all(rec.join("load"));
+    }
+    if named("soak") {
+        // One hour of record time at `factor` times real time.
+        let seconds = quick.unwrap_or(3600.0 / factor);
+        rows.push(sustained(&root, &rec, "soak", factor, seconds, 120.0, true));
+        let _ = std::fs::remove_dir_all(rec.join("soak"));
     }
     let mut ws = None;
     if wanted("websocket") {
