@@ -308,6 +308,14 @@ pub struct HttpSpec {
     pub max_updates_hz: f64,
     /// Free space below which "disk low" is raised (bytes).
     pub disk_low_bytes: u64,
+    /// Largest request body on any route (bytes).
+    pub max_body_bytes: u64,
+    /// Requests a second per client address, sustained, and at once.
+    pub rate_limit_per_s: f64,
+    pub rate_burst_requests: u32,
+    /// Connections and WebSocket clients open at a time.
+    pub max_connections: u32,
+    pub max_websocket_clients: u32,
     /// The token of the control endpoints; `None` when they are off.
     pub control_token: Option<ControlToken>,
 }
@@ -374,6 +382,39 @@ fn compile_http(h: &raw::RawHttp, p: &mut Problems) -> HttpSpec {
             ),
         );
     }
+    if h.max_body_bytes == 0 {
+        p.push(
+            "http.max_body_bytes",
+            "= 0: must be at least 1 byte (a request body larger than this is refused with 413)",
+        );
+    }
+    if !(h.rate_limit_per_s.is_finite() && h.rate_limit_per_s > 0.0) {
+        p.push(
+            "http.rate_limit_per_s",
+            format!(
+                "= {}: must be a rate above 0 requests a second per client address (the operator page makes about 2.5)",
+                h.rate_limit_per_s
+            ),
+        );
+    }
+    if h.rate_burst_requests == 0 {
+        p.push(
+            "http.rate_burst_requests",
+            "= 0: must be at least 1 request",
+        );
+    }
+    if h.max_connections == 0 {
+        p.push("http.max_connections", "= 0: must be at least 1 connection");
+    }
+    if h.max_websocket_clients == 0 || h.max_websocket_clients >= h.max_connections.max(1) {
+        p.push(
+            "http.max_websocket_clients",
+            format!(
+                "= {}: must be at least 1 and less than http.max_connections ({}), so that streams leave connections for the page's requests",
+                h.max_websocket_clients, h.max_connections
+            ),
+        );
+    }
     let control_token = match (&h.control.enabled, &h.control.token_file) {
         (false, _) => None,
         (true, None) => {
@@ -412,6 +453,11 @@ fn compile_http(h: &raw::RawHttp, p: &mut Problems) -> HttpSpec {
         listen,
         max_updates_hz: h.max_updates_hz,
         disk_low_bytes: h.disk_low_mb.saturating_mul(1 << 20),
+        max_body_bytes: h.max_body_bytes,
+        rate_limit_per_s: h.rate_limit_per_s,
+        rate_burst_requests: h.rate_burst_requests,
+        max_connections: h.max_connections,
+        max_websocket_clients: h.max_websocket_clients,
         control_token,
     }
 }

@@ -94,6 +94,23 @@ pub struct RawHttp {
     /// Free space on the recording's file system below which the page raises "disk low" (MB).
     #[serde(default = "default_disk_low_mb")]
     pub disk_low_mb: u64,
+    /// Largest request body on any route (bytes); a larger one is refused with 413 before a
+    /// handler runs. The control endpoints keep their own limit of 4 KiB.
+    #[serde(default = "default_max_body_bytes")]
+    pub max_body_bytes: u64,
+    /// Requests a second one client address may make, sustained (a token bucket per address;
+    /// over it: 429 with Retry-After). The operator page makes about 2.5 a second.
+    #[serde(default = "default_rate_limit_per_s")]
+    pub rate_limit_per_s: f64,
+    /// Requests one client address may make at once, the size of its bucket.
+    #[serde(default = "default_rate_burst_requests")]
+    pub rate_burst_requests: u32,
+    /// Connections open at a time; one more is closed at once.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: u32,
+    /// WebSocket clients on `/api/v1/stream` at a time; one more gets 503.
+    #[serde(default = "default_max_websocket_clients")]
+    pub max_websocket_clients: u32,
     /// The control endpoints (mark an operating point, start and stop the recording).
     #[serde(default)]
     pub control: RawHttpControl,
@@ -115,6 +132,21 @@ pub struct RawHttpControl {
 fn default_disk_low_mb() -> u64 {
     2048
 }
+fn default_max_body_bytes() -> u64 {
+    64 << 10
+}
+fn default_rate_limit_per_s() -> f64 {
+    50.0
+}
+fn default_rate_burst_requests() -> u32 {
+    100
+}
+fn default_max_connections() -> u32 {
+    64
+}
+fn default_max_websocket_clients() -> u32 {
+    16
+}
 
 fn yes() -> bool {
     true
@@ -133,6 +165,11 @@ impl Default for RawHttp {
             listen: default_http_listen(),
             max_updates_hz: default_max_updates_hz(),
             disk_low_mb: default_disk_low_mb(),
+            max_body_bytes: default_max_body_bytes(),
+            rate_limit_per_s: default_rate_limit_per_s(),
+            rate_burst_requests: default_rate_burst_requests(),
+            max_connections: default_max_connections(),
+            max_websocket_clients: default_max_websocket_clients(),
             control: RawHttpControl::default(),
         }
     }

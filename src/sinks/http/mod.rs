@@ -13,10 +13,15 @@
 //! clone it. Each WebSocket client sends the newest result at most `max_updates_hz` times a
 //! second and skips the ones in between (counted); a client whose socket takes longer than
 //! the send timeout is dropped (counted), one that went away ends its task (counted).
+//!
+//! The limits on connections, request rate, body size and WebSocket clients are in
+//! [`limits`]. No route reads a file: the page is compiled into the binary, every other
+//! answer is made from memory, and an unknown path is 404.
 
 pub mod alarms;
 pub mod board;
 mod control;
+pub mod limits;
 mod metrics;
 
 use std::net::SocketAddr;
@@ -40,6 +45,7 @@ use crate::daemon::LiveStatus;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use alarms::AlarmTracker;
 use board::Board;
+pub use limits::{HttpLimits, LimitCounts};
 
 /// The operator page, embedded in the binary.
 const INDEX_HTML: &str = include_str!("index.html");
@@ -75,6 +81,8 @@ pub struct HttpOptions {
     pub steady: SteadyBands,
     /// The control endpoints' token and where their commands go; `None`: control is off.
     pub control: Option<(ControlToken, ControlSender)>,
+    /// Connections, request rate, body size and WebSocket clients.
+    pub limits: HttpLimits,
 }
 
 impl Default for HttpOptions {
@@ -87,6 +95,7 @@ impl Default for HttpOptions {
             disk_low_bytes: 2048 << 20,
             steady: SteadyBands::default(),
             control: None,
+            limits: HttpLimits::default(),
         }
     }
 }
@@ -104,6 +113,13 @@ impl HttpOptions {
             disk_low_bytes: spec.disk_low_bytes,
             steady: config.raw.steady.clone(),
             control: None,
+            limits: HttpLimits {
+                max_body_bytes: usize::try_from(spec.max_body_bytes).unwrap_or(usize::MAX),
+                rate_limit_per_s: spec.rate_limit_per_s,
+                rate_burst_requests: spec.rate_burst_requests,
+                max_connections: spec.max_connections as usize,
+                max_websocket_clients: spec.max_websocket_clients as usize,
+            },
         }
     }
 }
@@ -190,6 +206,11 @@ struct Shared {
     stream: StreamCounters,
     period: Duration,
     send_timeout: Duration,
+    /// What the limits refused.
+    limit_counters: Arc<limits::LimitCounters>,
+    /// WebSocket streams open now, and the most at a time.
+    websocket_clients: Arc<std::sync::atomic::AtomicUsize>,
+    max_websocket_clients: usize,
 }
 
 #[derive(Clone)]
@@ -242,6 +263,11 @@ impl HttpFeed {
     /// The counts of the result stream now.
     pub fn stream_counts(&self) -> StreamCounts {
         self.shared.stream.snapshot()
+    }
+
+    /// What the server's limits refused so far.
+    pub fn limit_counts(&self) -> LimitCounts {
+        self.shared.limit_counters.snapshot()
     }
 }
 
@@ -303,6 +329,13 @@ pub fn start(options: &HttpOptions) -> Result<(HttpServer, HttpFeed), HttpError>
         let _guard = runtime.enter();
         tokio::net::TcpListener::from_std(std_listener).map_err(bind)?
     };
+    let limit_counters = Arc::new(limits::LimitCounters::default());
+    let listener = limits::CappedListener {
+        inner: listener,
+        max: options.limits.max_connections.max(1),
+        open: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
+        counters: limit_counters.clone(),
+    };
     let (tx, latest) = watch::channel(None);
     let shared = Arc::new(Shared {
         started: Instant::now(),
@@ -316,14 +349,33 @@ pub fn start(options: &HttpOptions) -> Result<(HttpServer, HttpFeed), HttpError>
         stream: StreamCounters::default(),
         period: Duration::from_secs_f64(1.0 / options.max_updates_hz.clamp(1e-3, 1e3)),
         send_timeout: options.send_timeout,
+        limit_counters: limit_counters.clone(),
+        websocket_clients: Arc::new(std::sync::atomic::AtomicUsize::new(0)),
+        max_websocket_clients: options.limits.max_websocket_clients,
     });
+    let rate = Arc::new(limits::RateLimiter::new(
+        options.limits.rate_limit_per_s,
+        options.limits.rate_burst_requests,
+    ));
     let app = router(AppState {
         shared: shared.clone(),
         latest,
-    });
+    })
+    .layer(tower_http::limit::RequestBodyLimitLayer::new(
+        options.limits.max_body_bytes,
+    ))
+    .layer(axum::middleware::from_fn_with_state(
+        (rate, limit_counters),
+        limits::rate_limit,
+    ));
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
     runtime.spawn(async move {
-        let serve = axum::serve(listener, app).with_graceful_shutdown(async {
+        // The peer address reaches the rate limit as `ConnectInfo` (through `tap_io`, which
+        // gives any listener's address type that role).
+        use axum::serve::ListenerExt;
+        let listener = listener.tap_io(|_| {});
+        let make = app.into_make_service_with_connect_info::<SocketAddr>();
+        let serve = axum::serve(listener, make).with_graceful_shutdown(async {
             let _ = stop_rx.await;
         });
         if let Err(e) = serve.await {
@@ -395,6 +447,8 @@ struct StatusBody<'a> {
     /// Whether the control endpoints are on.
     control: bool,
     stream: StreamCounts,
+    /// What the server's limits refused.
+    limits: LimitCounts,
     /// The daemon's counters (`null` until the core thread's first status, and always in
     /// `demo --fast`).
     run: Option<LiveStatus>,
@@ -418,6 +472,7 @@ async fn status(State(s): State<AppState>) -> Response {
         disk,
         control: s.shared.control.is_some(),
         stream: s.shared.stream.snapshot(),
+        limits: s.shared.limit_counters.snapshot(),
         run,
     })
     .into_response()
@@ -460,7 +515,32 @@ async fn metrics_text(State(s): State<AppState>) -> Response {
 }
 
 async fn stream(ws: WebSocketUpgrade, State(s): State<AppState>) -> Response {
-    ws.on_upgrade(move |socket| stream_to(socket, s))
+    // The slot is held by the stream's task, and given back if the upgrade never happens.
+    let Some(slot) =
+        limits::Slot::take(&s.shared.websocket_clients, s.shared.max_websocket_clients)
+    else {
+        s.shared
+            .limit_counters
+            .websocket_refused
+            .fetch_add(1, Ordering::Relaxed);
+        let mut r = (
+            StatusCode::SERVICE_UNAVAILABLE,
+            Json(serde_json::json!({
+                "error": format!(
+                    "{} WebSocket clients are streaming, the most http.max_websocket_clients allows",
+                    s.shared.max_websocket_clients
+                )
+            })),
+        )
+            .into_response();
+        r.headers_mut()
+            .insert(header::RETRY_AFTER, header::HeaderValue::from_static("5"));
+        return r;
+    };
+    ws.on_upgrade(move |socket| async move {
+        stream_to(socket, s).await;
+        drop(slot);
+    })
 }
 
 /// Why a client's stream ended.
