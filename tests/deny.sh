@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# cargo-deny on the dependency tree (deny.toml): licenses, bans and sources always; the RustSec
+# advisories only with FRICTIOND_DENY_ADVISORIES=1, because their database is a git
+# repository on GitHub that this project's machines cannot reach (cargo deny then fails with
+# "failed to fetch advisory database"). Installs cargo-deny from crates.io into target/tools
+# when it is missing, as tests/fuzz/run.sh does with cargo-fuzz. Usage: bash tests/deny.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+export PATH="$PWD/target/tools/bin:$PATH"
+command -v cargo-deny >/dev/null || {
+    echo "installing cargo-deny into target/tools"
+    cargo install cargo-deny --locked --quiet --root target/tools
+}
+cargo deny --version
+
+checks=(licenses bans sources)
+if [ "${FRICTIOND_DENY_ADVISORIES:-0}" = 1 ]; then
+    checks+=(advisories)
+fi
+# --locked: the tree of Cargo.lock as committed, nothing resolved anew.
+cargo deny --locked check "${checks[@]}"
+echo "cargo deny: ${checks[*]} ok"
