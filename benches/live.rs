@@ -1183,21 +1183,29 @@ struct Resources {
     /// Simulated (record) time at the sample, s.
     record_s: f64,
     rss_mb: f64,
+    /// Of the RSS: the process's own memory (heap, stacks) and the shared memory it maps
+    /// (iceoryx2's segments, which count as they are touched).
+    anon_mb: f64,
+    shmem_mb: f64,
     fds: usize,
     threads: usize,
 }
 
 fn resources(record_s: f64) -> Resources {
-    let rss_mb = std::fs::read_to_string("/proc/self/status")
-        .unwrap_or_default()
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-        .map_or(0.0, |kb| kb / 1024.0);
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let mb = |key: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .map_or(0.0, |kb| kb / 1024.0)
+    };
     let count = |p: &str| std::fs::read_dir(p).map_or(0, |d| d.count());
     Resources {
         record_s,
-        rss_mb,
+        rss_mb: mb("VmRSS:"),
+        anon_mb: mb("RssAnon:"),
+        shmem_mb: mb("RssShmem:"),
         fds: count("/proc/self/fd"),
         threads: count("/proc/self/task"),
     }
@@ -1389,9 +1397,11 @@ fn sustained(
                         deleted += delete_closed(dir);
                         let r = resources(record_s);
                         println!(
-                            "  {:>6.1} min of record time: RSS {:.1} MB, {} open files, {} threads",
+                            "  {:>6.1} min of record time: RSS {:.1} MB (own {:.1}, shared memory {:.1}), {} open files, {} threads",
                             r.record_s / 60.0,
                             r.rss_mb,
+                            r.anon_mb,
+                            r.shmem_mb,
                             r.fds,
                             r.threads
                         );
@@ -1468,7 +1478,7 @@ fn sustained(
         |f: &dyn Fn(&Resources) -> f64| slope(&x, &steady.iter().map(f).collect::<Vec<_>>());
     let max = |f: &dyn Fn(&Resources) -> f64| trace.iter().map(f).fold(f64::MIN, f64::max);
     println!(
-        "  resources over {} samples (every {:.0} s of record time): RSS first {:.1} / after warm-up {:.1} / last {:.1} / max {:.1} MB, growth {:+.2} MB per hour of record time; open files {} / {} / max {:.0}, {:+.2} per hour; threads {} / {} / max {:.0}, {:+.2} per hour; after the run: RSS {:.1} MB, {} open files, {} threads",
+        "  resources over {} samples (every {:.0} s of record time): RSS first {:.1} / after warm-up {:.1} / last {:.1} / max {:.1} MB, growth {:+.2} MB per hour of record time; of it the process's own memory (RssAnon) {:.1} / {:.1} / {:.1} / max {:.1} MB, {:+.2} MB per hour, and mapped shared memory (RssShmem) {:.1} / {:.1} / {:.1} / max {:.1} MB; open files {} / {} / max {:.0}, {:+.2} per hour; threads {} / {} / max {:.0}, {:+.2} per hour; after the run: RSS {:.1} MB, {} open files, {} threads",
         trace.len(),
         sample_record_s,
         first.rss_mb,
@@ -1476,6 +1486,15 @@ fn sustained(
         last.rss_mb,
         max(&|r| r.rss_mb),
         per_hour(&|r| r.rss_mb),
+        first.anon_mb,
+        steady.first().map_or(0.0, |r| r.anon_mb),
+        last.anon_mb,
+        max(&|r| r.anon_mb),
+        per_hour(&|r| r.anon_mb),
+        first.shmem_mb,
+        steady.first().map_or(0.0, |r| r.shmem_mb),
+        last.shmem_mb,
+        max(&|r| r.shmem_mb),
         first.fds,
         last.fds,
         max(&|r| r.fds as f64),
