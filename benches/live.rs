@@ -1507,6 +1507,32 @@ fn sustained(
         after.fds,
         after.threads
     );
+    // The second half alone: whether what the first half built up still grows.
+    let half: Vec<&Resources> = trace
+        .iter()
+        .filter(|r| r.record_s >= 0.5 * record_s)
+        .collect();
+    if half.len() > 2 {
+        let x: Vec<f64> = half.iter().map(|r| r.record_s / 3600.0).collect();
+        let y = |f: &dyn Fn(&Resources) -> f64| half.iter().map(|r| f(r)).collect::<Vec<_>>();
+        let range = |f: &dyn Fn(&Resources) -> f64| {
+            let v = y(f);
+            (
+                v.iter().copied().fold(f64::MAX, f64::min),
+                v.iter().copied().fold(f64::MIN, f64::max),
+            )
+        };
+        let (lo, hi) = range(&|r| r.rss_mb);
+        println!(
+            "  second half ({} samples from {:.0} min): RSS {lo:.1} to {hi:.1} MB, {:+.2} MB per hour (own memory {:+.2} MB per hour); open files {:+.2}, threads {:+.2} per hour",
+            half.len(),
+            half[0].record_s / 60.0,
+            slope(&x, &y(&|r| r.rss_mb)),
+            slope(&x, &y(&|r| r.anon_mb)),
+            slope(&x, &y(&|r| r.fds as f64)),
+            slope(&x, &y(&|r| r.threads as f64)),
+        );
+    }
     row(
         name,
         &s,
