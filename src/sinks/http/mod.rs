@@ -208,7 +208,7 @@ struct Shared {
     send_timeout: Duration,
     /// What the limits refused.
     limit_counters: Arc<limits::LimitCounters>,
-    /// WebSocket streams open now, and the most at a time.
+    /// WebSocket streams open now (at most `max_websocket_clients`).
     websocket_clients: Arc<std::sync::atomic::AtomicUsize>,
     max_websocket_clients: usize,
 }
