@@ -19,6 +19,8 @@ dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
 command -v cansend >/dev/null || need+=(can-utils)
 { command -v systemd-analyze >/dev/null && [ -x /lib/systemd/systemd-networkd ]; } || need+=(systemd)
 command -v unshare >/dev/null || need+=(util-linux)
+command -v ip >/dev/null || need+=(iproute2)
+command -v faketime >/dev/null || need+=(faketime)
 [ -x /usr/bin/chromium ] || need+=(chromium)
 dpkg -s fonts-dejavu-core >/dev/null 2>&1 || need+=(fonts-dejavu-core)
 if [ ${#need[@]} -gt 0 ]; then
@@ -34,6 +36,7 @@ python3 -c "import duckdb" || { echo "error: the Python duckdb package could not
 
 echo "== format";  cargo fmt --all -- --check && cargo fmt --manifest-path tests/fuzz/Cargo.toml -- --check
 echo "== lint";    cargo clippy --release --all-targets -- -D warnings
+echo "== dependencies (licenses, bans, sources)"; bash tests/deny.sh
 echo "== tests";   cargo test --release
 echo "== bench builds"; cargo bench --no-run
 echo "== fuzz, a minute each"; bash tests/fuzz/run.sh 60

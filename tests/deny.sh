@@ -2,15 +2,17 @@
 # cargo-deny on the dependency tree (deny.toml): licenses, bans and sources always; the RustSec
 # advisories only with FRICTIOND_DENY_ADVISORIES=1, because their database is a git
 # repository on GitHub that this project's machines cannot reach (cargo deny then fails with
-# "failed to fetch advisory database"). Installs cargo-deny from crates.io into target/tools
-# when it is missing, as tests/fuzz/run.sh does with cargo-fuzz. Usage: bash tests/deny.sh
+# "failed to fetch advisory database"). Installs cargo-deny from crates.io into
+# ~/.cache/frictiond/tools (FRICTIOND_TOOLS) when it is missing, as tests/fuzz/run.sh does with
+# cargo-fuzz. Usage: bash tests/deny.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-export PATH="$PWD/target/tools/bin:$PATH"
+tools=${FRICTIOND_TOOLS:-$HOME/.cache/frictiond/tools}
+export PATH="$tools/bin:$PATH"
 command -v cargo-deny >/dev/null || {
-    echo "installing cargo-deny into target/tools"
-    cargo install cargo-deny --locked --quiet --root target/tools
+    echo "installing cargo-deny into $tools"
+    cargo install cargo-deny --locked --quiet --root "$tools"
 }
 cargo deny --version
 

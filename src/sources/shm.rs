@@ -75,8 +75,11 @@ use crate::record::Record;
 type Svc = ipc_threadsafe::Service;
 
 /// How many blocks a subscriber's queue holds before the oldest is overwritten (and the loss
-/// shows as a sequence gap). The publisher never blocks.
-pub const SUBSCRIBER_BUFFER: usize = 64;
+/// shows as a sequence gap). The publisher never blocks. 512 blocks are 2.5 s at the heaviest
+/// rig's rate (4 cylinders, 0.5 deg, 6000 rpm: 200 blocks/s) and 256 ms at ten times it; with
+/// 64 the load bench lost blocks whenever other processes kept the shared-memory thread off
+/// both cores for longer than 32 ms.
+pub const SUBSCRIBER_BUFFER: usize = 512;
 /// How many subscribers a service admits (the daemon plus monitors).
 pub const MAX_SUBSCRIBERS: usize = 4;
 /// How many publishers a service admits.

@@ -11,11 +11,12 @@ shift || true
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || targets=(can_decode shm_block csv_import config_load mcap_replay)
 
-# cargo-fuzz from crates.io, kept under target/ so that a CI cache of target/ keeps it.
-export PATH="$PWD/target/tools/bin:$PATH"
+# cargo-fuzz from crates.io, kept in ~/.cache (FRICTIOND_TOOLS) so that fresh clones reuse it.
+tools=${FRICTIOND_TOOLS:-$HOME/.cache/frictiond/tools}
+export PATH="$tools/bin:$PATH"
 command -v cargo-fuzz >/dev/null || {
-    echo "installing cargo-fuzz into target/tools"
-    cargo install cargo-fuzz --locked --quiet --root target/tools
+    echo "installing cargo-fuzz into $tools"
+    cargo install cargo-fuzz --locked --quiet --root "$tools"
 }
 # cargo fuzz needs the nightly-only sanitizer flags; this toolchain is stable.
 export RUSTC_BOOTSTRAP=1
