@@ -716,6 +716,28 @@ fn the_campaign_script_records_and_evaluates_a_small_campaign() {
     assert_eq!(map::levels(&full, |r| r.temperature_c), vec![70.0, 90.0]);
     assert_eq!(map::levels(&full, |r| r.load_bar).len(), 2);
     assert!(full.iter().all(|r| r.points == 1 && r.stage == "full"));
+    // The Parquet copy, read by DuckDB: the same rows.
+    let parquet = out.join("map-full/map.parquet");
+    let duck = Command::new("python3")
+        .arg("-c")
+        .arg(format!(
+            "import duckdb; print(duckdb.sql(\"select count(*), sum(points), round(sum(fmep_bar), 6) from '{}'\").fetchall())",
+            parquet.display()
+        ))
+        .output()
+        .unwrap();
+    assert!(
+        duck.status.success(),
+        "duckdb: {}",
+        String::from_utf8_lossy(&duck.stderr)
+    );
+    let fmep_sum: f64 = full.iter().map(|r| r.fmep_bar).sum();
+    assert_eq!(
+        String::from_utf8_lossy(&duck.stdout).trim(),
+        format!("[(12, 12, {})]", (fmep_sum * 1e6).round() / 1e6),
+        "{}",
+        parquet.display()
+    );
     let stage0 = map::read_csv(&out.join("map-no_pistons/map.csv")).unwrap();
     for s in [1000.0, 2000.0, 3000.0] {
         for t in [70.0, 90.0] {

@@ -462,9 +462,53 @@ pub fn read_csv(path: &Path) -> Result<Vec<MapRow>, CampaignError> {
 /// Writes the map's table into `dir`: `map.csv` now. The hook for the Parquet table: once
 /// `sinks::table` has its Parquet writer, call it here with the same columns.
 pub fn write_tables(rows: &[MapRow], dir: &Path) -> Result<Vec<std::path::PathBuf>, CampaignError> {
+    use crate::sinks::table::{Column, ColumnType, TableWriter, Value};
     let path = dir.join("map.csv");
     super::write_file(&path, to_csv(rows).as_bytes())?;
-    Ok(vec![path])
+    // The same table as Parquet: `stage` text, `points` and `cycles` integers, the rest floats
+    // (null where the CSV cell is empty).
+    let parquet = dir.join("map.parquet");
+    let columns = COLUMNS
+        .iter()
+        .map(|c| {
+            let ty = match *c {
+                "stage" => ColumnType::Text,
+                "points" | "cycles" => ColumnType::Int,
+                _ => ColumnType::Float,
+            };
+            Column::new(*c, ty)
+        })
+        .collect();
+    let mut w = TableWriter::create(&parquet, columns)?;
+    let f = |x: f64| {
+        if x.is_finite() {
+            Value::Float(x)
+        } else {
+            Value::Null
+        }
+    };
+    for r in rows {
+        w.write_row(&[
+            Value::Text(r.stage.clone()),
+            f(r.temperature_c),
+            f(r.load_bar),
+            f(r.speed_rpm),
+            Value::Int(r.points as i64),
+            Value::Int(r.cycles as i64),
+            f(r.speed_mean_rpm),
+            f(r.pmax_mean_bar),
+            f(r.oil_temperature_mean_c),
+            f(r.fmep_bar),
+            f(r.fmep_ci95_bar),
+            f(r.fmep_u_bar),
+            f(r.friction_torque_nm),
+            f(r.friction_power_kw),
+            f(r.imep_net_bar),
+            f(r.bmep_bar),
+        ])?;
+    }
+    w.finish()?;
+    Ok(vec![path, parquet])
 }
 
 /// The distinct values of a level, sorted.

@@ -35,6 +35,8 @@ pub enum CampaignError {
     Read(#[from] crate::recording::ReadError),
     #[error(transparent)]
     Record(#[from] crate::recording::RecordingError),
+    #[error(transparent)]
+    Export(#[from] crate::sinks::table::TableError),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
