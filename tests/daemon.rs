@@ -2,6 +2,8 @@
 //! daemon takes the rig's blocks, records them, finishes cleanly on SIGTERM, and its recording
 //! replays to the very same bytes of results.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -134,17 +136,8 @@ fn run_takes_sim_blocks_finishes_on_sigterm_and_replays_exactly() {
     );
 
     let file = recordings.join("frictiond-0001.mcap");
-    let out = Command::new(bin())
-        .args(["replay", file.to_str().unwrap(), "--results", "-"])
-        .output()
-        .unwrap();
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.stdout == live_text,
+        common::replay_results(&file) == live_text,
         "the replay of the daemon's recording differs from its live results"
     );
 }

@@ -7,11 +7,12 @@
 //! The CAN interface going down and up needs a kernel with SocketCAN and is checked in the qemu
 //! guest (`tests/vcan.rs`, `tests/vcan_daemon.rs`).
 
-use std::io::{BufRead, BufReader, Read, Write};
+mod common;
+
+use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -47,47 +48,10 @@ struct Live {
 /// Starts `frictiond ARGS` with the HTTP server on a free loopback port; waits for its address
 /// and, when given, for a stderr line containing `ready`.
 fn start(args: &[String], ready: Option<&str>) -> Live {
-    let mut child = Command::new(bin())
-        .args(args)
-        .args(["--set", "http.listen=\"127.0.0.1:0\""])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = mpsc::channel();
-    let ready = ready.map(str::to_string);
-    let lines = std::thread::spawn(move || {
-        let mut all = Vec::new();
-        let mut url = None;
-        let mut is_ready = ready.is_none();
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Some(u) = line.strip_prefix("http: listening on ") {
-                url = Some(u.to_string());
-            }
-            if ready.as_deref().is_some_and(|r| line.contains(r)) {
-                is_ready = true;
-            }
-            if is_ready {
-                if let Some(u) = url.take() {
-                    let _ = tx.send(u);
-                }
-            }
-            all.push(line);
-        }
-        all
-    });
-    let url = rx
-        .recv_timeout(Duration::from_secs(120))
-        .unwrap_or_else(|_| {
-            let _ = child.kill();
-            panic!("frictiond {args:?} did not come up")
-        });
-    let addr = url
-        .trim_start_matches("http://")
-        .trim_end_matches('/')
-        .parse()
-        .unwrap();
+    let mut cmd = Command::new(bin());
+    cmd.args(args)
+        .args(["--set", "http.listen=\"127.0.0.1:0\""]);
+    let (child, addr, lines) = common::spawn_with_http(cmd, ready, Duration::from_secs(120));
     Live { child, addr, lines }
 }
 
@@ -679,17 +643,8 @@ fn a_killed_daq_publisher_is_reported_and_a_new_one_is_taken_up() {
 
     // The recording holds both parts and replays to the same bytes.
     let file = only_mcap(&rec);
-    let out = Command::new(bin())
-        .args(["replay", file.to_str().unwrap(), "--results", "-"])
-        .output()
-        .unwrap();
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.stdout == live_text,
+        common::replay_results(&file) == live_text,
         "the replay of the daemon's recording differs from its live results"
     );
 }

@@ -3,12 +3,13 @@
 //! of the wall clock (Debian's `faketime`). Each test prints what it measured; none asserts a
 //! wall-clock limit.
 
+mod common;
+
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::mpsc;
+use std::process::{Child, Command, Output};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -56,45 +57,13 @@ struct Demo {
 
 impl Demo {
     fn start(args: &[&str], envs: &[(&str, &str)]) -> Demo {
-        let mut child = Command::new(bin())
-            .arg("demo")
+        let mut cmd = Command::new(bin());
+        cmd.arg("demo")
             .args(args)
             .args(["--set", "http.listen=127.0.0.1:0"])
             .envs(envs.iter().copied())
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let err = child.stderr.take().unwrap();
-        let (tx, rx) = mpsc::channel();
-        let lines = std::thread::spawn(move || {
-            let mut all = Vec::new();
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                if let Some(url) = line.strip_prefix("http: listening on ") {
-                    let _ = tx.send(url.to_string());
-                }
-                all.push(line);
-            }
-            all
-        });
-        let url = match rx.recv_timeout(Duration::from_secs(60)) {
-            Ok(url) => url,
-            Err(_) => {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!(
-                    "the demo printed no HTTP address:\n{}",
-                    lines.join().unwrap().join("\n")
-                );
-            }
-        };
-        let addr = url
-            .strip_prefix("http://")
-            .and_then(|u| u.strip_suffix('/'))
-            .unwrap()
-            .parse()
-            .unwrap();
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
+        let (child, addr, lines) = common::spawn_with_http(cmd, None, Duration::from_secs(60));
         Demo {
             child,
             addr,

@@ -2,11 +2,13 @@
 //! WebSocket stream with a slow and a vanished client, the `[http]` config and `frictiond
 //! demo` serving live results. Everything listens on 127.0.0.1 with a port the kernel picks.
 
+mod common;
+
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -631,40 +633,16 @@ fn http_config_defaults_and_problems() {
 
 #[test]
 fn demo_serves_live_results() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_frictiond"))
-        .args([
-            "demo",
-            "--duration-s",
-            "3",
-            "--no-record",
-            "--set",
-            "http.listen=127.0.0.1:0",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let lines = std::thread::spawn(move || {
-        let mut all = Vec::new();
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Some(url) = line.strip_prefix("http: listening on ") {
-                let _ = tx.send(url.to_string());
-            }
-            all.push(line);
-        }
-        all
-    });
-    let url = rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("demo prints its address");
-    let addr: SocketAddr = url
-        .strip_prefix("http://")
-        .and_then(|u| u.strip_suffix('/'))
-        .unwrap()
-        .parse()
-        .unwrap();
+    let mut cmd = Command::new(common::bin());
+    cmd.args([
+        "demo",
+        "--duration-s",
+        "3",
+        "--no-record",
+        "--set",
+        "http.listen=127.0.0.1:0",
+    ]);
+    let (mut child, addr, lines) = common::spawn_with_http(cmd, None, Duration::from_secs(30));
     assert!(addr.ip().is_loopback());
     let mut latest = None;
     // The first cycles come before the rolling window has any; wait for one that has.

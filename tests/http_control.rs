@@ -3,10 +3,12 @@
 //! event in the recording, stop closes the file, start opens a new one. Also the page's
 //! read-only endpoints (trend, traces, status with alarms) on the same run.
 
-use std::io::{BufRead, BufReader, Read, Write};
+mod common;
+
+use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use frictiond::record::Record;
@@ -48,35 +50,11 @@ fn json(body: &str) -> Value {
 
 /// Starts the demo with `sets`; returns it, its address and its stderr lines (on a thread).
 fn demo(args: &[&str]) -> (Child, SocketAddr, std::thread::JoinHandle<Vec<String>>) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_frictiond"))
-        .arg("demo")
+    let mut cmd = Command::new(common::bin());
+    cmd.arg("demo")
         .args(args)
-        .args(["--set", "http.listen=127.0.0.1:0"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let lines = std::thread::spawn(move || {
-        let mut all = Vec::new();
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Some(url) = line.strip_prefix("http: listening on ") {
-                let _ = tx.send(url.to_string());
-            }
-            all.push(line);
-        }
-        all
-    });
-    let url = rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("demo prints its address");
-    let addr = url
-        .trim_start_matches("http://")
-        .trim_end_matches('/')
-        .parse()
-        .unwrap();
-    (child, addr, lines)
+        .args(["--set", "http.listen=127.0.0.1:0"]);
+    common::spawn_with_http(cmd, None, Duration::from_secs(60))
 }
 
 fn wait_for(what: &str, mut done: impl FnMut() -> bool) {

@@ -1,0 +1,88 @@
+//! Helpers shared by the integration tests that run the `frictiond` binary. Each test file
+//! that uses them says `mod common;`; not every file uses every helper.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// The binary under test.
+pub fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_frictiond")
+}
+
+/// Spawns `cmd` (a `frictiond` command with its HTTP server on `127.0.0.1:0`) with stderr
+/// piped and collected on a thread, and waits up to `timeout` for the `http: listening on`
+/// line, and, when given, for a later or the same line containing `ready`. Returns the child,
+/// the address it listens on and the thread that ends with every stderr line. Kills the child
+/// and panics with its stderr when it does not come up.
+pub fn spawn_with_http(
+    mut cmd: Command,
+    ready: Option<&str>,
+    timeout: Duration,
+) -> (Child, SocketAddr, JoinHandle<Vec<String>>) {
+    let mut child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    let ready = ready.map(str::to_string);
+    let lines = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        let mut url = None;
+        let mut is_ready = ready.is_none();
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(u) = line.strip_prefix("http: listening on ") {
+                url = Some(u.to_string());
+            }
+            if ready.as_deref().is_some_and(|r| line.contains(r)) {
+                is_ready = true;
+            }
+            if is_ready {
+                if let Some(u) = url.take() {
+                    let _ = tx.send(u);
+                }
+            }
+            all.push(line);
+        }
+        all
+    });
+    let url = match rx.recv_timeout(timeout) {
+        Ok(url) => url,
+        Err(_) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "{cmd:?} did not come up:\n{}",
+                lines.join().unwrap().join("\n")
+            );
+        }
+    };
+    let addr = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .parse()
+        .unwrap_or_else(|e| panic!("{url}: not an address: {e}"));
+    (child, addr, lines)
+}
+
+/// `frictiond replay FILE --results -`: the replayed results as bytes (panics on failure).
+pub fn replay_results(file: &Path) -> Vec<u8> {
+    let out = Command::new(bin())
+        .args(["replay", file.to_str().unwrap(), "--results", "-"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "replay {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
