@@ -88,11 +88,12 @@ ls -l "$out" "$out/full" "$out/no_pistons"
 
 if [ -n "$pictures" ]; then
     # The first of each kind: a heat map, FMEP over speed, the breakdown's bars and lines, the
-    # turbocharger's P_f over speed, the report's FMEP trend, averaged pressure and p-V loops.
+    # turbocharger's P_f over speed, the report's FMEP trend, averaged pressure, p-V loops and
+    # camshaft drive torque.
     mkdir -p "$pictures"
     for pattern in map-full/heatmap-full-90C map-full/fmep-speed-full 'breakdown/breakdown-bars-90C-*' \
                    'breakdown/breakdown-lines-90C-*' turbo/turbo-friction-power 'report/trend-*' \
-                   'report/*-p-theta' 'report/*-p-v'; do
+                   'report/*-p-theta' 'report/*-p-v' 'report/*-cam-torque'; do
         f=$(ls "$out"/$pattern.svg | head -1)
         cp "$f" "$pictures/$(basename "$f")"
     done
