@@ -12,6 +12,14 @@ use std::process::ExitCode;
 
 use serde_json::{json, Value};
 
+/// How far a kernel stamp on the daemon's host clock may lie outside the readings around it
+/// (ns). The source shifts the kernel's `CLOCK_REALTIME` stamps by the wall clock's steps
+/// against the step-free host clock, in whole milliseconds (`host_time_of_realtime_ns`), and in
+/// the TCG guest the wall clock moves against the monotonic clock by milliseconds during a run
+/// (a stamp 2.5 ms after its reading was seen), so a reading and a stamp can fall on either
+/// side of a step of the shift.
+const STAMP_SLACK_NS: i64 = 20_000_000;
+
 /// The name under which this target reports its one test.
 const TEST_NAME: &str = "vcan_transport_in_qemu_guest";
 
@@ -227,7 +235,7 @@ mod host {
                 g["after_ns"].as_i64().unwrap(),
             );
             assert!(
-                before <= t && t <= after,
+                before - STAMP_SLACK_NS <= t && t <= after + STAMP_SLACK_NS,
                 "cansend {line}: kernel stamp {t} outside [{before}, {after}]"
             );
             assert_eq!(g["hw_t_ns"], Value::Null, "vcan has no hardware clock");
@@ -324,7 +332,7 @@ mod host {
         assert_eq!(t["in_order"], json!(true), "{t}");
         assert_eq!(t["rx_overflow"], json!(0), "{t}");
         assert!(
-            t["min_latency_ns"].as_i64().unwrap() >= 0,
+            t["min_latency_ns"].as_i64().unwrap() >= -STAMP_SLACK_NS,
             "a kernel stamp after its reading: {t}"
         );
 
@@ -350,10 +358,22 @@ mod guest {
 
     use frictiond::record::{CanFrame, Record};
     use frictiond::sources::can::{
-        interface_exists, kernel_can_available, realtime_now_ns, run_can_source, CanPort, CanRx,
-        CanSourceCounters, RxOptions,
+        host_time_of_realtime_ns, interface_exists, kernel_can_available, run_can_source, CanPort,
+        CanRx, CanSourceCounters, RxOptions,
     };
     use tokio::sync::mpsc;
+
+    /// The wall clock now, put on the daemon's host clock the way the source puts the kernel's
+    /// receive stamps on it (`CLOCK_REALTIME` shifted by its steps, whole milliseconds), so
+    /// that a reading and a stamp compare without the REALTIME-MONOTONIC drift of the host
+    /// clock (about 10 us in the TCG guest).
+    fn wall_now_ns() -> i64 {
+        let real = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as i64;
+        host_time_of_realtime_ns(real)
+    }
 
     /// How long a check waits for something that should come; a guard, not a measurement.
     const PATIENCE: Duration = Duration::from_secs(30);
@@ -459,9 +479,9 @@ mod guest {
             .expect("open vcanfd0");
         let mut got = Vec::new();
         for (iface, line, ..) in CANSEND_CASES {
-            let before = realtime_now_ns();
+            let before = wall_now_ns();
             sh(&["cansend", iface, line]).await;
-            let after = realtime_now_ns();
+            let after = wall_now_ns();
             let rx = if *iface == "vcan0" {
                 &mut rx0
             } else {
@@ -778,7 +798,7 @@ mod guest {
         let (mut in_order, mut min_latency, mut max_latency) = (true, i64::MAX, i64::MIN);
         for i in 0..THROUGHPUT_FRAMES {
             let f = recv(&mut rx).await;
-            let now = realtime_now_ns();
+            let now = wall_now_ns();
             min_latency = min_latency.min(now - f.t_ns);
             max_latency = max_latency.max(now - f.t_ns);
             in_order &= f.id == 0x500 && f.data == i.to_le_bytes();
