@@ -23,13 +23,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 use frictiond::record::Record;
 use frictiond::recording::reader::Item;
 use serde_json::Value;
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_frictiond")
-}
+use common::{bin, replay_results};
 
 /// The cargo target folder (the guest sees it through its 9p share; not under /tmp, which is
 /// a tmpfs in the guest).
@@ -47,20 +47,6 @@ fn results(text: &[u8]) -> Vec<Value> {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect()
-}
-
-fn replay_results(file: &Path) -> Vec<u8> {
-    let out = Command::new(bin())
-        .args(["replay", file.to_str().unwrap(), "--results", "-"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "replay {}: {}",
-        file.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
 }
 
 /// Fields that come from the shared-memory blocks alone.
