@@ -10,8 +10,8 @@
 //! The runs (all by default, or those named on the command line):
 //! - `realtime`: the demo rig (`run_rig`, 0.5 deg, 2000 rpm) at real time for 20 s: the
 //!   latency at the normal rate.
-//! - `ingest`: a 0.1 deg, 6000 rpm rig (six sampled channels: four cylinder pressures, the
-//!   intake manifold pressure, the flange torque) republished from a few hundred
+//! - `ingest`: a 0.1 deg, 6000 rpm rig (the demo config's sampled channels: four cylinder
+//!   pressures, the intake manifold pressure, the flange torque, the camshaft torque) republished from a few hundred
 //!   pre-simulated cycles, with continued edge numbers, timestamps and block sequence numbers,
 //!   paced to 10 M samples per second (the samples of all six channels) for 60 s. Record time
 //!   then runs about 4.6 times faster than the wall clock; it stays consistent.
@@ -411,6 +411,8 @@ struct Loop {
     sample_blocks: u64,
     /// Of the channels in the sample blocks, how many are cylinder pressures.
     pressure_channels: usize,
+    /// The channels in the sample blocks (sampled at every edge).
+    sampled_channels: usize,
 }
 
 fn blocks_only(records: Vec<Record>) -> Vec<Record> {
@@ -467,6 +469,13 @@ impl Loop {
                 _ => None,
             })
             .unwrap_or(0);
+        let sampled_channels = body
+            .iter()
+            .find_map(|r| match r {
+                Record::Samples(b) => Some(b.channels.len()),
+                _ => None,
+            })
+            .unwrap_or(0);
         Loop {
             duration_ns: last_edge_time(&body) - last_edge_time(&prelude),
             prelude,
@@ -474,6 +483,7 @@ impl Loop {
             edges,
             sample_blocks,
             pressure_channels,
+            sampled_channels,
         }
     }
 
@@ -693,7 +703,7 @@ fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
         run_demo_rig(&config, &shm, seconds)
     });
     print_run(
-        "realtime: demo rig (0.5 deg, 2000 rpm, 6 sampled channels) at real time",
+        "realtime: demo rig (0.5 deg, 2000 rpm, the demo config's channels) at real time",
         &s,
         &fed,
         &w,
@@ -957,7 +967,9 @@ fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &
         body.publish(&mut publisher, rate_m * 1e6, seconds)
     });
     print_run(
-        &format!("{name}: 0.1 deg, 6000 rpm, 6 sampled channels, paced at {rate_m} M samples/s"),
+        &format!(
+            "{name}: 0.1 deg, 6000 rpm, the demo config's channels, paced at {rate_m} M samples/s"
+        ),
         &s,
         &fed,
         &w,
@@ -981,8 +993,8 @@ fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &
 }
 
 fn ingest_config() -> Config {
-    // Six sampled channels: four cylinder pressures, intake pressure and the torque at every
-    // edge.
+    // The demo config's channels at every edge: four cylinder pressures, intake pressure, the
+    // flange torque and the camshaft torque.
     config(
         DEMO,
         &[
@@ -1437,7 +1449,8 @@ fn sustained(
     let after = resources(fed.samples as f64 / record_rate);
     print_run(
         &format!(
-            "{name}: the heaviest rig (0.5 deg, 6000 rpm, 6 sampled channels, 1,010 CAN frames/s) at {factor} times its rate{}",
+            "{name}: the heaviest rig (0.5 deg, 6000 rpm, {} sampled channels, 1,010 CAN frames/s) at {factor} times its rate{}",
+            sim.sampled_channels,
             if http { ", HTTP server, one WebSocket client, one client polling like the page" } else { "" }
         ),
         &s,
