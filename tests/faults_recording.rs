@@ -5,9 +5,10 @@
 
 mod common;
 
+use common::http_get as get;
+
 use std::collections::BTreeMap;
-use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 use std::thread::JoinHandle;
@@ -100,17 +101,6 @@ impl Drop for Demo {
             let _ = self.child.wait();
         }
     }
-}
-
-/// A GET over HTTP/1.0: the status code and the body.
-fn get(addr: SocketAddr, path: &str) -> (u16, String) {
-    let mut s = TcpStream::connect(addr).unwrap();
-    write!(s, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
-    let mut response = String::new();
-    s.read_to_string(&mut response).unwrap();
-    let (head, body) = response.split_once("\r\n\r\n").unwrap();
-    let code = head.split_whitespace().nth(1).unwrap().parse().unwrap();
-    (code, body.to_string())
 }
 
 /// Waits until `done` holds, checking every 20 ms; panics with `what` after `limit`.

@@ -4,9 +4,10 @@
 
 mod common;
 
+use common::http_get as get;
+
 use std::collections::BTreeMap;
-use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::net::SocketAddr;
 use std::path::Path;
 use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -78,17 +79,6 @@ fn result(cycle: u64, temperatures: usize) -> CycleResult {
             friction_torque_uncertainty_nm: 0.8,
         }),
     }
-}
-
-/// A GET over HTTP/1.0 (the whole body, no chunks): the status code and the body.
-fn get(addr: SocketAddr, path: &str) -> (u16, String) {
-    let mut s = TcpStream::connect(addr).unwrap();
-    write!(s, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
-    let mut response = String::new();
-    s.read_to_string(&mut response).unwrap();
-    let (head, body) = response.split_once("\r\n\r\n").unwrap();
-    let code = head.split_whitespace().nth(1).unwrap().parse().unwrap();
-    (code, body.to_string())
 }
 
 fn start(options: &HttpOptions) -> (HttpServer, HttpFeed) {
