@@ -109,6 +109,21 @@ pub fn tick(v: f64, span: f64) -> String {
 
 /// A titled chart over `x` and `y` with its mesh, ticks and axis descriptions drawn: the
 /// frame of the line and bar pictures.
+/// The series legend in the upper left corner, on a translucent white box.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(e2s)?;
+    Ok(())
+}
+
 fn frame<'a, DB: DrawingBackend>(
     root: &'a DrawingArea<DB, Shift>,
     title: &str,
@@ -403,14 +418,7 @@ impl Figure for Lines {
             }
         }
         if self.series.len() > 1 || self.series.iter().any(|s| !s.label.is_empty()) {
-            chart
-                .configure_series_labels()
-                .label_font(("sans-serif", 14))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()
-                .map_err(e2s)?;
+            legend(&mut chart)?;
         }
         Ok(())
     }
@@ -521,14 +529,7 @@ impl Figure for StackedBars {
                 )
                 .map_err(e2s)?;
         }
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(e2s)?;
+        legend(&mut chart)?;
         Ok(())
     }
 }
