@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 
 use frictiond::config::turbo::TurboConfig;
 use frictiond::config::{Config, TdcMethod};
@@ -63,7 +63,7 @@ struct TraceArgs {
     #[arg(long, value_enum)]
     layout: Option<LayoutArg>,
     /// Engine speed when the file has no time base (default: csv.speed_rpm).
-    #[arg(long)]
+    #[arg(long, value_parser = positive)]
     speed_rpm: Option<f64>,
     /// Constant flange torque when the file has no torque column (default: csv.torque_nm).
     #[arg(long)]
@@ -92,7 +92,7 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
         /// Stop after this many seconds of simulated time (default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = positive)]
         duration_s: Option<f64>,
         /// Record raw records and results into MCAP files in this folder.
         #[arg(long, default_value = "recordings")]
@@ -172,7 +172,7 @@ enum Command {
         #[arg(long)]
         can: Option<String>,
         /// Stop after this many seconds of simulated time (default: until Ctrl-C).
-        #[arg(long)]
+        #[arg(long, value_parser = positive)]
         duration_s: Option<f64>,
         /// Write the ground truth of every cycle as JSON Lines here.
         #[arg(long)]
@@ -218,7 +218,7 @@ enum Command {
         out: Option<PathBuf>,
         /// Pace at this multiple of the recorded speed (1.0 = as recorded); default: as fast
         /// as possible.
-        #[arg(long)]
+        #[arg(long, value_parser = positive)]
         rate: Option<f64>,
         /// Re-emit the recorded CAN frames onto this SocketCAN interface at recorded pacing
         /// (like canplayer) instead of processing the recording.
@@ -335,15 +335,16 @@ enum Command {
 #[derive(clap::Args, Clone)]
 struct MapArgs {
     /// Speed levels (rpm, comma separated); default: the observed levels.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = positive)]
     speed_levels: Option<Vec<f64>>,
     /// Load levels by peak cylinder pressure (bar); default: the observed levels.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = positive)]
     pmax_levels: Option<Vec<f64>>,
     /// Oil temperature levels (C); default: the nearest multiple of --temperature-step-c.
     #[arg(long, value_delimiter = ',')]
     temperature_levels: Option<Vec<f64>>,
-    #[arg(long, default_value_t = 5.0)]
+    /// Width of the oil temperature bins when no levels are given (C).
+    #[arg(long, default_value_t = 5.0, value_parser = positive)]
     temperature_step_c: f64,
     /// The oil temperature channel (default: the first whose name contains "oil").
     #[arg(long)]
@@ -396,6 +397,17 @@ struct OptionalBreakdownArgs {
     bearings_stage0: Option<PathBuf>,
 }
 
+/// A value that must be finite and greater than zero: a duration, a rate, a speed, a step.
+/// Other numeric options (torque, temperatures) take any sign.
+fn positive(text: &str) -> Result<f64, String> {
+    let v: f64 = text.trim().parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err("must be a finite number greater than 0".into())
+    }
+}
+
 /// An error with its exit code.
 struct Failure {
     code: u8,
@@ -417,7 +429,7 @@ fn runtime(error: impl Into<anyhow::Error>) -> Failure {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = parse_cli();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
@@ -425,6 +437,26 @@ fn main() -> ExitCode {
             ExitCode::from(f.code)
         }
     }
+}
+
+/// The command line, where the value of every option may be a negative number: a motored
+/// rig's flange torque is negative, so `--torque-nm -6.8` must read as a value, not as an
+/// unknown option.
+fn parse_cli() -> Cli {
+    fn negative_values(command: clap::Command) -> clap::Command {
+        command
+            .mut_args(|a| {
+                let takes_values = a.get_action().takes_values();
+                // A list such as `-20,0,20` is no number as a whole, so lists take any value
+                // that begins with a hyphen.
+                let list = a.get_value_delimiter().is_some();
+                a.allow_negative_numbers(takes_values && !list)
+                    .allow_hyphen_values(takes_values && list)
+            })
+            .mut_subcommands(negative_values)
+    }
+    let matches = negative_values(Cli::command()).get_matches();
+    Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
 /// An error and its causes in one line, each cause once (many of our errors already name
@@ -562,7 +594,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         } => import(&cfg, csv.as_deref(), candump.as_deref(), &trace, &out),
         Command::Recover { input, out } => {
             let report = frictiond::recording::recover::recover(&input, &out).map_err(runtime)?;
-            eprintln!("{}: {report:?}", out.display());
+            print!("{report}");
             Ok(())
         }
         Command::TurboSim { config, out, truth } => turbo_sim(&config, &out, truth.as_deref()),

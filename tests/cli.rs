@@ -301,6 +301,13 @@ fn kill_9_loses_at_most_the_last_second_and_recover_indexes_the_rest() {
         fixed.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
+    // The summary is for a person: the messages by topic and where the input was cut.
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("/raw/samples") && text.contains("the input is cut at byte"),
+        "{text}"
+    );
+    assert!(!text.contains('{'), "a debug struct: {text}");
     let out = frictiond(&["replay", fixed.to_str().unwrap(), "--results", "-"]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(results(&out).len(), rs.len());
@@ -459,4 +466,158 @@ fn analyze_equals_import_plus_replay() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("bus.log:2:"), "{}", stderr(&out));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every numeric option and `--set` take a negative value: a motored rig's flange torque is
+/// negative. Options whose value must be positive say so instead of calling the value an
+/// unknown argument.
+#[test]
+fn numeric_options_take_negative_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let clap_refused = |o: &Output| stderr(o).contains("unexpected argument");
+
+    // analyze: the torque as given, the TDC offset by --set.
+    let out = frictiond(&[
+        "analyze",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+        "--torque-nm",
+        "-6.8",
+        "--set",
+        "tdc.offset_deg=-0.3",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rs = results(&out);
+    assert_eq!(rs.len(), 60);
+    // The torque is a sampled channel: f32 precision.
+    assert!((mean(&rs, "torque_nm") + 6.8).abs() < 1e-5);
+    assert!(mean(&rs, "bmep_bar") < 0.0);
+    assert_eq!(rs[0]["cylinders"][0]["tdc_offset_deg"], -0.3);
+
+    // import: the same options.
+    let mcap = dir.path().join("imported.mcap");
+    let out = frictiond(&[
+        "import",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        &yanmar(),
+        "--torque-nm",
+        "-6.8",
+        "--set",
+        "tdc.offset_deg=-0.3",
+        "--out",
+        mcap.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    // replay and export: --set with a negative value.
+    let out = frictiond(&[
+        "replay",
+        mcap.to_str().unwrap(),
+        "--set",
+        "tdc.offset_deg=-0.2",
+        "--results",
+        "-",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(results(&out)[0]["cylinders"][0]["tdc_offset_deg"], -0.2);
+    let csv = dir.path().join("cycles.csv");
+    let out = frictiond(&[
+        "export",
+        mcap.to_str().unwrap(),
+        "--set",
+        "tdc.offset_deg=-0.2",
+        "--cycles",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    // validate, calibrate-tdc and demo with negative --set values and options.
+    let out = frictiond(&[
+        "validate",
+        "--config",
+        "config/demo.toml",
+        "--set",
+        "tdc.offset_deg=-0.3",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = frictiond(&[
+        "calibrate-tdc",
+        "--config",
+        "config/demo.toml",
+        "--cycles",
+        "20",
+        "--torque-nm",
+        "-6.8",
+        "--set",
+        "tdc.offset_deg=-0.3",
+    ]);
+    assert!(!clap_refused(&out), "{}", stderr(&out));
+    let out = frictiond(&[
+        "demo",
+        "--fast",
+        "--no-record",
+        "--duration-s",
+        "0.5",
+        "--set",
+        "tdc.offset_deg=-0.3",
+        "--results",
+        "-",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(!results(&out).is_empty());
+
+    // map and report: temperatures below zero are levels like any other.
+    let out = frictiond(&[
+        "map",
+        mcap.to_str().unwrap(),
+        "--temperature-levels",
+        "-20,0,20",
+        "--out",
+        dir.path().join("map").to_str().unwrap(),
+    ]);
+    assert!(!clap_refused(&out), "{}", stderr(&out));
+
+    // Durations, rates, speeds and steps must be positive: a clear message, exit 2.
+    for args in [
+        &["demo", "--duration-s", "-1"][..],
+        &["sim", "--config", "config/demo.toml", "--duration-s", "-1"],
+        &["replay", "x.mcap", "--rate", "-2"],
+        &[
+            "analyze",
+            "--config",
+            "config/yanmar-l100v.toml",
+            "--csv",
+            "x.csv",
+            "--speed-rpm",
+            "-1800",
+        ],
+        &[
+            "map",
+            "x.mcap",
+            "--out",
+            "m",
+            "--speed-levels",
+            "1000,-2000",
+        ],
+        &[
+            "report",
+            "x.mcap",
+            "--out",
+            "r.html",
+            "--temperature-step-c",
+            "-5",
+        ],
+    ] {
+        let out = frictiond(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        let e = stderr(&out);
+        assert!(
+            e.contains("must be a finite number greater than 0"),
+            "{args:?}: {e}"
+        );
+    }
 }

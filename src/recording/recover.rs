@@ -5,6 +5,8 @@
 //! Messages are copied as stored (payload, `sequence`, `log_time`, `publish_time`), in file
 //! order, together with the metadata records and attachments.
 
+use std::collections::BTreeMap;
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
@@ -16,9 +18,14 @@ use super::writer::{McapFile, Metadata, RecorderOptions, RecordingError};
 /// What [`recover`] found and wrote.
 #[derive(Debug, Default)]
 pub struct RecoverReport {
+    pub input: PathBuf,
+    /// Size of the damaged input (bytes).
+    pub input_bytes: u64,
     pub output: PathBuf,
     /// Messages copied.
     pub messages: u64,
+    /// Messages copied, by topic.
+    pub messages_by_topic: BTreeMap<String, u64>,
     pub metadata_records: u64,
     pub attachments: u64,
     /// Messages on topics that are not a recording's (not copied).
@@ -46,14 +53,19 @@ pub enum RecoverError {
 /// can be read from `input`.
 pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverError> {
     // An input that cannot even be opened leaves nothing to recover.
-    if let Err(source) = std::fs::File::open(input) {
-        return Err(RecoverError::Input {
-            input: input.to_owned(),
-            source,
-        });
-    }
+    let input_bytes = match std::fs::File::open(input).and_then(|f| f.metadata()) {
+        Ok(m) => m.len(),
+        Err(source) => {
+            return Err(RecoverError::Input {
+                input: input.to_owned(),
+                source,
+            })
+        }
+    };
     let mut out = McapFile::create(output, &RecorderOptions::default(), &Metadata::default())?;
     let mut report = RecoverReport {
+        input: input.to_owned(),
+        input_bytes,
         output: output.to_owned(),
         ..RecoverReport::default()
     };
@@ -63,6 +75,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
                 Some(index) => {
                     out.write(index, m.sequence, m.log_time, m.publish_time, &m.data)?;
                     report.messages += 1;
+                    *report.messages_by_topic.entry(m.topic).or_default() += 1;
                 }
                 None => report.skipped_unknown_topic += 1,
             },
@@ -84,4 +97,53 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
     }
     report.bytes = out.finish()?.bytes;
     Ok(report)
+}
+
+/// The report as a person reads it: what was copied, by topic, and where and why the input
+/// could not be read.
+impl fmt::Display for RecoverReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "recovered {} ({} bytes) into {} ({} bytes):",
+            self.input.display(),
+            self.input_bytes,
+            self.output.display(),
+            self.bytes
+        )?;
+        writeln!(f, "  {} messages", self.messages)?;
+        for (topic, n) in &self.messages_by_topic {
+            writeln!(f, "    {n:>10}  {topic}")?;
+        }
+        writeln!(
+            f,
+            "  {} metadata records, {} attachments",
+            self.metadata_records, self.attachments
+        )?;
+        if self.skipped_unknown_topic > 0 {
+            writeln!(
+                f,
+                "  {} messages on topics that are not a recording's: not copied",
+                self.skipped_unknown_topic
+            )?;
+        }
+        if self.read_errors.is_empty() {
+            return writeln!(f, "  the input was read to its end without an error");
+        }
+        for e in &self.read_errors {
+            match e {
+                ReadError::Truncated { offset, .. } => writeln!(
+                    f,
+                    "  the input is cut at byte {offset} of {}: everything before it is in the output, the {} bytes after it are lost",
+                    self.input_bytes,
+                    self.input_bytes.saturating_sub(*offset)
+                )?,
+                ReadError::CorruptChunk { offset, reason, .. } => {
+                    writeln!(f, "  the chunk at byte {offset} is corrupt and was skipped: {reason}")?
+                }
+                other => writeln!(f, "  {other}")?,
+            }
+        }
+        Ok(())
+    }
 }
