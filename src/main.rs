@@ -80,6 +80,7 @@ enum LayoutArg {
 enum TdcMethodArg {
     LossAngle,
     ModelFit,
+    Probe,
 }
 
 #[derive(Subcommand)]
@@ -285,7 +286,8 @@ enum Command {
         csv: Option<PathBuf>,
         #[command(flatten)]
         trace: TraceArgs,
-        /// The method: the loss-angle method (needs tdc.loss_angle_deg) or the model fit.
+        /// The method: the loss-angle method (needs tdc.loss_angle_deg), the model fit, or the
+        /// TDC probe (needs a tdc_probe channel and tdc.probe_offset_deg).
         #[arg(long, value_enum, default_value = "model-fit")]
         method: TdcMethodArg,
         /// Simulated cycles when no CSV is given.
@@ -880,6 +882,7 @@ fn calibrate_tdc(
     let method_name = match method {
         TdcMethodArg::LossAngle => "loss_angle",
         TdcMethodArg::ModelFit => "model_fit",
+        TdcMethodArg::Probe => "probe",
     };
     // Run the automatic method over the whole data with a window that holds every cycle.
     let sets = vec![

@@ -126,6 +126,8 @@ pub enum ChannelKind {
     Speed,
     /// The camshaft drive torque (pulley or in-line sensor), sampled per edge.
     CamTorque,
+    /// A capacitive TDC probe in one cylinder (V), sampled per edge; `tdc.method = "probe"`.
+    TdcProbe,
 }
 
 impl ChannelKind {
@@ -138,6 +140,7 @@ impl ChannelKind {
             "temperature" => (Self::Temperature, "c"),
             "speed" => (Self::Speed, "rpm"),
             "cam_torque" => (Self::CamTorque, "nm"),
+            "tdc_probe" => (Self::TdcProbe, "v"),
             _ => return None,
         })
     }
@@ -207,6 +210,8 @@ pub enum TdcMethod {
     Static,
     LossAngle,
     ModelFit,
+    /// A capacitive TDC probe's signal (a `tdc_probe` channel) and its sheet offset.
+    Probe,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -215,6 +220,9 @@ pub struct TdcSpec {
     /// Static offset per cylinder (index `k - 1`), deg; the prior of the automatic methods.
     pub offset_deg: Vec<f64>,
     pub loss_angle_deg: f64,
+    /// The TDC probe's offset from its calibration sheet (deg): the true TDC lies this far
+    /// after the TDC the probe indicates.
+    pub probe_offset_deg: f64,
     pub window_cycles: u32,
     pub uncertainty_deg: f64,
 }
@@ -790,7 +798,7 @@ impl Config {
                     kind
                 }
                 None => {
-                    p.push(key("kind"), format!("= {:?}: must be one of cylinder_pressure, manifold_pressure, reference_pressure, torque, temperature, speed, cam_torque", c.kind));
+                    p.push(key("kind"), format!("= {:?}: must be one of cylinder_pressure, manifold_pressure, reference_pressure, torque, temperature, speed, cam_torque, tdc_probe", c.kind));
                     ChannelKind::Temperature
                 }
             };
@@ -807,14 +815,14 @@ impl Config {
                     "= \"cam_torque\": only one camshaft torque channel",
                 );
             }
-            if matches!(kind, ChannelKind::CylinderPressure) {
+            if matches!(kind, ChannelKind::CylinderPressure | ChannelKind::TdcProbe) {
                 match c.cylinder {
                     Some(k) if (1..=e.cylinders).contains(&k) => {}
                     other => p.push(
                         key("cylinder"),
                         format!(
-                            "= {other:?}: a cylinder_pressure channel needs a cylinder 1..={}",
-                            e.cylinders
+                            "= {other:?}: a {} channel needs a cylinder 1..={}",
+                            c.kind, e.cylinders
                         ),
                     ),
                 }
@@ -855,6 +863,16 @@ impl Config {
                 p.push(
                     "channels",
                     format!("cylinder {k} has {n} cylinder_pressure channels: at most one"),
+                );
+            }
+            let probes = channels
+                .iter()
+                .filter(|c| c.kind == ChannelKind::TdcProbe && c.cylinder == Some(k))
+                .count();
+            if probes > 1 {
+                p.push(
+                    "channels",
+                    format!("cylinder {k} has {probes} tdc_probe channels: at most one"),
                 );
             }
         }
@@ -912,14 +930,27 @@ impl Config {
             "static" => TdcMethod::Static,
             "loss_angle" => TdcMethod::LossAngle,
             "model_fit" => TdcMethod::ModelFit,
+            "probe" => TdcMethod::Probe,
             other => {
                 p.push(
                     "tdc.method",
-                    format!("= {other:?}: must be \"static\", \"loss_angle\" or \"model_fit\""),
+                    format!("= {other:?}: must be \"static\", \"loss_angle\", \"model_fit\" or \"probe\""),
                 );
                 TdcMethod::Static
             }
         };
+        if method == TdcMethod::Probe && !channels.iter().any(|c| c.kind == ChannelKind::TdcProbe) {
+            p.push(
+                "tdc.method",
+                "= \"probe\": needs a channel of kind tdc_probe ([[channels]] with kind = \"tdc_probe\", unit = \"v\" and the cylinder it sits in)",
+            );
+        }
+        if !(t.probe_offset_deg.is_finite() && t.probe_offset_deg.abs() <= 5.0) {
+            p.push(
+                "tdc.probe_offset_deg",
+                format!("= {}: must be within +/-5 deg", t.probe_offset_deg),
+            );
+        }
         let offset_deg = match &t.offset_deg {
             ScalarOrList::Scalar(x) => vec![*x; n_cyl as usize],
             ScalarOrList::List(v) => {
@@ -967,6 +998,7 @@ impl Config {
             method,
             offset_deg,
             loss_angle_deg: t.loss_angle_deg,
+            probe_offset_deg: t.probe_offset_deg,
             window_cycles: t.window_cycles.max(1),
         };
 

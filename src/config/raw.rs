@@ -341,11 +341,11 @@ impl Default for RawEncoder {
 pub struct RawChannel {
     pub name: String,
     /// "cylinder_pressure", "manifold_pressure", "reference_pressure", "torque",
-    /// "temperature", "speed".
+    /// "temperature", "speed", "cam_torque", "tdc_probe".
     pub kind: String,
     #[serde(default)]
     pub cylinder: Option<u32>,
-    /// Engineering unit after gain and offset: "bar", "nm", "c", "rpm".
+    /// Engineering unit after gain and offset: "bar", "nm", "c", "rpm", "v" (a TDC probe).
     pub unit: String,
     #[serde(default = "unit_gain")]
     pub gain: f64,
@@ -409,13 +409,18 @@ pub enum ScalarOrList {
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawTdc {
-    /// "static", "loss_angle" or "model_fit".
+    /// "static", "loss_angle", "model_fit" or "probe".
     #[serde(default = "default_tdc_method")]
     pub method: String,
     #[serde(default = "zero_offset")]
     pub offset_deg: ScalarOrList,
     #[serde(default = "default_loss_angle")]
     pub loss_angle_deg: f64,
+    /// The TDC probe's angle offset from its calibration sheet (deg), for `method = "probe"`:
+    /// the true TDC lies this far after the TDC the probe indicates, so the offset found is
+    /// `-(probe symmetry angle + probe_offset_deg)` in recorded angle.
+    #[serde(default)]
+    pub probe_offset_deg: f64,
     /// Cycles in the rolling window of the automatic methods.
     #[serde(default = "default_tdc_cycles")]
     pub window_cycles: u32,
@@ -448,6 +453,7 @@ impl Default for RawTdc {
             method: default_tdc_method(),
             offset_deg: zero_offset(),
             loss_angle_deg: default_loss_angle(),
+            probe_offset_deg: 0.0,
             window_cycles: default_tdc_cycles(),
             uncertainty_deg: default_tdc_uncertainty(),
         }

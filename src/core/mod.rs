@@ -20,6 +20,7 @@ pub mod pegging;
 pub mod stats;
 pub mod steady;
 pub mod tdc;
+pub mod tdc_probe;
 pub mod thermo;
 pub mod trace;
 pub mod turbo;
@@ -157,6 +158,8 @@ pub struct Core {
     geometry: Geometry,
     angle: AngleDomain,
     cylinders: Vec<Cylinder>,
+    /// The TDC probes' estimators (`tdc.method = "probe"`).
+    probe: Option<tdc_probe::ProbeTdc>,
     /// Slots per cycle (720 deg).
     n: usize,
     /// The latest firing TDC of any cylinder after cylinder 1's, in slots: how far the last
@@ -304,7 +307,7 @@ impl Core {
                 phase_slots: slots.round() as i64,
                 reference,
                 tdc: match config.tdc.method {
-                    TdcMethod::Static => None,
+                    TdcMethod::Static | TdcMethod::Probe => None,
                     _ => Some(TdcEstimator::new(config.tdc.window_cycles as usize)),
                 },
                 base: None,
@@ -315,6 +318,10 @@ impl Core {
             / 3f64.sqrt();
         let max_phase_slots = cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
         Ok(Core {
+            probe: match config.tdc.method {
+                TdcMethod::Probe => tdc_probe::ProbeTdc::new(config),
+                _ => None,
+            },
             max_phase_slots,
             geometry: config.engine.geometry,
             angle,
@@ -705,6 +712,7 @@ impl Core {
         let mut cyl_results = Vec::with_capacity(self.cylinders.len());
         let mut sens_sum = 0.0;
         let mut tdc_u_sum = 0.0;
+        self.probe_cycle(s0);
         let gathers: Vec<Gather> = (0..self.cylinders.len())
             .map(|k| self.gather(k, s0))
             .collect();
@@ -962,6 +970,31 @@ impl Core {
         mean.is_finite().then_some(mean)
     }
 
+    /// Adds the cycle at slot `s0` of every TDC probe to its estimator: the raw samples of the
+    /// probe cylinder's window, unfiltered (the estimator fits its own lines).
+    fn probe_cycle(&mut self, s0: i64) {
+        let Some(probe) = &mut self.probe else {
+            return;
+        };
+        let n = self.n;
+        let st = &self.angle.stream;
+        let channels: Vec<(usize, usize)> = probe.channels().collect();
+        for (k, ch) in channels {
+            let start = s0 + self.cylinders[k].phase_slots;
+            // Only a whole window has the angles the estimator assumes.
+            let values = st.values[ch]
+                .get(st.range(start, start + n as i64 + 1))
+                .filter(|v| v.len() == n + 1);
+            let w = tdc_probe::ProbeWindow {
+                theta0_deg: self.theta0_deg,
+                step_deg: self.angle.step_deg(),
+                signal_v: values.unwrap_or(&[]),
+            };
+            // A refused cycle adds nothing; the estimate goes on from the others.
+            let _ = probe.push(k, &w, &self.geometry, &self.config.tdc);
+        }
+    }
+
     /// (Re)designs the pressure filter for the cycle's speed.
     fn update_filter(&mut self, speed_rpm: f64) {
         let Some(spec) = &self.config.filter else {
@@ -1132,7 +1165,21 @@ impl Core {
             step_deg: step,
             pressure_bar: &self.filtered[k],
         };
+        let probe = self.probe.as_ref().map(|p| p.offset(k, &self.config.tdc));
         let (offset, offset_std, u_deg) = match &mut self.cylinders[k].tdc {
+            None if probe.is_some() => match probe.flatten() {
+                Some(p) if p.calibrated => {
+                    let e = p.estimate;
+                    let u = (self.config.tdc.uncertainty_deg.powi(2)
+                        + e.std_deg.powi(2) / e.cycles as f64)
+                        .sqrt();
+                    (e.offset_deg, e.std_deg, u)
+                }
+                _ => {
+                    flags.push(Flag::TdcUncalibrated);
+                    (prior, 0.0, self.config.tdc.uncertainty_deg)
+                }
+            },
             None => (prior, 0.0, self.config.tdc.uncertainty_deg),
             Some(est) => {
                 let per_cycle = match self.config.tdc.method {

@@ -20,12 +20,17 @@
 //!   conditions (quasi-steady). Solutions are cached on a 2 rpm speed grid that contains
 //!   `speed_rpm`; a drifting speed interpolates linearly between the two neighbouring nodes,
 //!   and the truth is computed from exactly that interpolated trace.
+//! * A `tdc_probe` channel of cylinder k reads a capacitive probe whose signal depends on that
+//!   piston's position alone, symmetric about true own angle `-sim.tdc_probe_offset_deg`
+//!   (without a pin offset), so `tdc.probe_offset_deg = sim.tdc_probe_offset_deg` is its
+//!   correct calibration sheet.
 
 pub mod bearings;
 mod camshaft;
 pub mod can_out;
 mod params;
 mod rng;
+mod tdc_probe;
 mod thermo;
 pub mod turbo;
 
@@ -277,6 +282,8 @@ enum Fast {
     Reference(usize),
     Torque,
     CamTorque,
+    /// The TDC probe of cylinder k (index).
+    TdcProbe(usize),
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -361,6 +368,9 @@ pub struct Simulator {
     rng_offset: Rng,
     rng_edges: Rng,
     rng_slow: Rng,
+    /// The TDC probe's signal (one model serves every cylinder with a probe).
+    probe: tdc_probe::ProbeModel,
+    rng_probe: Rng,
     // Running state.
     cycle: u64,
     speed_dev_rpm: f64,
@@ -492,6 +502,12 @@ impl Simulator {
                 },
                 ChannelKind::ManifoldPressure => Some(Fast::Manifold),
                 ChannelKind::CamTorque => Some(Fast::CamTorque),
+                ChannelKind::TdcProbe => match ch.cylinder {
+                    Some(k) if (1..=n_cyl as u32).contains(&k) => {
+                        Some(Fast::TdcProbe(k as usize - 1))
+                    }
+                    _ => None,
+                },
                 ChannelKind::ReferencePressure => {
                     let k = ch.cylinder.unwrap_or(1).clamp(1, n_cyl.max(1) as u32);
                     Some(Fast::Reference(k as usize - 1))
@@ -577,6 +593,14 @@ impl Simulator {
             rng_offset,
             rng_edges: Rng::new(seed, 5),
             rng_slow: Rng::new(seed, 6),
+            probe: tdc_probe::ProbeModel::new(
+                geometry.crank_radius_m(),
+                geometry.conrod_m(),
+                geometry.pin_offset_m(),
+                p.tdc_probe_gap_mm,
+                p.tdc_probe_offset_deg,
+            ),
+            rng_probe: Rng::new(seed, 7),
             vd_total_m3: geometry.displacement_m3() * n_cyl as f64,
             flange_sign: config.friction.flange_sign,
             geometry,
@@ -1107,6 +1131,17 @@ impl Simulator {
                     let vt = self.valvetrain_torque_nm(self.state_of(cur, cycle));
                     self.cam
                         .torque_nm(theta_deg, vt, self.p.cam_spring_torque_nm)
+                }
+                Fast::TdcProbe(k) => {
+                    let mut v = if self.p.stage.pistons() {
+                        self.probe.signal_v(theta_deg - self.cyls[k].phase_deg)
+                    } else {
+                        tdc_probe::ProbeModel::base_v()
+                    };
+                    if self.p.tdc_probe_noise_v > 0.0 {
+                        v += self.p.tdc_probe_noise_v * self.rng_probe.normal();
+                    }
+                    v
                 }
             };
             vals.push(((v - ch.offset) / ch.gain) as f32);

@@ -212,6 +212,15 @@ pub struct SimParams {
     /// Gaussian noise of the absolute manifold and reference pressure sensors (bar).
     pub manifold_noise_bar: f64,
 
+    // TDC probe (a `tdc_probe` channel).
+    /// The simulated probe's true angle offset (deg): the true TDC lies this far after the TDC
+    /// its signal indicates; `tdc.probe_offset_deg` (its calibration sheet) should equal it.
+    pub tdc_probe_offset_deg: f64,
+    /// Gaussian noise on every TDC probe sample (V).
+    pub tdc_probe_noise_v: f64,
+    /// Gap between the piston crown and the probe face at TDC (mm).
+    pub tdc_probe_gap_mm: f64,
+
     // Thermocouples.
     /// Gaussian noise of the thermocouples (C).
     pub temperature_noise_c: f64,
@@ -293,6 +302,9 @@ impl Default for SimParams {
             pressure_gain_error: 0.0,
             adc_lsb_bar: 0.004,
             manifold_noise_bar: 0.002,
+            tdc_probe_offset_deg: 0.0,
+            tdc_probe_noise_v: 0.005,
+            tdc_probe_gap_mm: 1.0,
             temperature_noise_c: 0.05,
             thermocouple_time_constant_s: 2.0,
             temperature_rate_hz: 10.0,
@@ -359,6 +371,7 @@ impl SimParams {
             p.pressure_gain_error = 0.0;
             p.adc_lsb_bar = 0.0;
             p.manifold_noise_bar = 0.0;
+            p.tdc_probe_noise_v = 0.0;
             p.temperature_noise_c = 0.0;
             p.missing_edge_probability = 0.0;
         }
@@ -563,6 +576,15 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
     );
     c.range("adc_lsb_bar", p.adc_lsb_bar, 0.0, 1.0, "bar");
     c.range("manifold_noise_bar", p.manifold_noise_bar, 0.0, 1.0, "bar");
+    c.range(
+        "tdc_probe_offset_deg",
+        p.tdc_probe_offset_deg,
+        -5.0,
+        5.0,
+        "deg",
+    );
+    c.range("tdc_probe_noise_v", p.tdc_probe_noise_v, 0.0, 1.0, "V");
+    c.range("tdc_probe_gap_mm", p.tdc_probe_gap_mm, 0.1, 20.0, "mm");
     c.range("temperature_noise_c", p.temperature_noise_c, 0.0, 10.0, "C");
     c.range(
         "thermocouple_time_constant_s",
