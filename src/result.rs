@@ -30,6 +30,45 @@ pub enum Flag {
     SequenceGap,
     /// A cylinder has no pressure channel, so the engine IMEP uses fewer cylinders.
     CylinderMissing,
+    /// An averaged slow channel (torque, temperature, intake pressure, camshaft torque) has a
+    /// gap longer than `cycle.slow_gap_intervals` nominal intervals in the cycle window, or its
+    /// last value was held over the window's end; `slow` names the channel.
+    SlowGap,
+}
+
+/// Where a slow channel's nominal sample interval comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IntervalSource {
+    /// `channels[].interval_ms`.
+    Config,
+    /// The DBC message's `GenMsgCycleTime`.
+    Dbc,
+    /// The median of the channel's recent sample intervals.
+    Learned,
+    /// Sampled per encoder edge: the interval is one edge.
+    Encoder,
+}
+
+/// How the samples of one averaged slow channel cover a cycle's window.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlowCoverage {
+    /// The channel's name.
+    pub channel: String,
+    /// Samples whose time lies in the window (edges for a channel sampled per edge).
+    pub samples: u32,
+    /// The largest time between two samples, counting the window's start to the first sample
+    /// and the last sample to the window's end, in nominal intervals; null while the interval
+    /// is not known or when the channel has never delivered a sample.
+    pub max_gap_intervals: Option<f64>,
+    /// The nominal interval (ms) and where it comes from; null while it is not known.
+    pub nominal_interval_ms: Option<f64>,
+    pub interval_source: Option<IntervalSource>,
+    /// The channel's last value was held over the end of the window (no newer sample came
+    /// within `cycle.scalar_wait_ms`).
+    pub held: bool,
+    /// This channel flagged the cycle `slow_gap`.
+    pub slow_gap: bool,
 }
 
 /// Values of one cylinder in one engine cycle.
@@ -96,6 +135,10 @@ pub struct CycleResult {
     pub pmep_bar: Option<f64>,
     pub bmep_bar: Option<f64>,
     pub fmep_bar: Option<f64>,
+    /// Standard uncertainty of this cycle's FMEP (bar): the torque's edge cut and gaps in the
+    /// window, the flange accuracy class and the TDC uncertainty; null when FMEP is null.
+    #[serde(default)]
+    pub fmep_u_bar: Option<f64>,
     /// Cycle-mean flange torque delivered by the engine (N m; negative when motored).
     pub torque_nm: Option<f64>,
     pub friction_torque_nm: Option<f64>,
@@ -119,6 +162,10 @@ pub struct CycleResult {
     pub cylinders: Vec<CylinderResult>,
     /// Cycle-mean temperature of each temperature channel, by channel name (C).
     pub temperatures_c: BTreeMap<String, f64>,
+    /// Coverage of each averaged slow channel (torque, temperatures, intake pressure,
+    /// camshaft torque) over the cycle window.
+    #[serde(default)]
+    pub slow: Vec<SlowCoverage>,
     pub stats: Option<RollingStats>,
 }
 

@@ -190,6 +190,7 @@ fn result(cycle: u64) -> CycleResult {
         pmep_bar: Some(-0.09),
         bmep_bar: None,
         fmep_bar: Some(0.1 + 0.2),
+        fmep_u_bar: None,
         torque_nm: None,
         friction_torque_nm: Some(22.6),
         friction_power_kw: Some(4.73),
@@ -216,6 +217,7 @@ fn result(cycle: u64) -> CycleResult {
             flags: vec![],
         }],
         temperatures_c: [("oil_supply".to_string(), 90.1)].into_iter().collect(),
+        slow: vec![],
         stats: (cycle > 0).then(|| RollingStats {
             cycles: cycle as u32,
             fmep_mean_bar: 1.5366,

@@ -53,6 +53,7 @@ fn result(cycle: u64, temperatures: usize) -> CycleResult {
         pmep_bar: Some(-0.0625),
         bmep_bar: Some(-2.734_745_871_517_671),
         fmep_bar: Some(1.548_307_842_971_23),
+        fmep_u_bar: None,
         torque_nm: Some(-43.5),
         friction_torque_nm: Some(24.620_262_334_222_726),
         friction_power_kw: Some(5.15625),
@@ -64,6 +65,7 @@ fn result(cycle: u64, temperatures: usize) -> CycleResult {
         tdc_sensitivity_bar_per_deg: None,
         cylinders: vec![],
         temperatures_c,
+        slow: vec![],
         stats: Some(RollingStats {
             cycles: 50,
             fmep_mean_bar: 1.5366,

@@ -152,6 +152,8 @@ pub struct Channel {
     pub gain: f64,
     pub offset: f64,
     pub range: Option<[f64; 2]>,
+    /// Nominal interval of a slow channel's samples (ns), `channels[].interval_ms`.
+    pub interval_ns: Option<i64>,
 }
 
 /// Engine layout.
@@ -268,6 +270,9 @@ pub struct CycleSpec {
     /// How long a completed cycle waits for its slow channels (ns of record time past its
     /// end); `cycle.scalar_wait_ms`.
     pub scalar_wait_ns: i64,
+    /// The largest gap in a slow channel's samples, in its nominal intervals, that a valid
+    /// cycle may have; `cycle.slow_gap_intervals`.
+    pub slow_gap_intervals: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -828,6 +833,14 @@ impl Config {
             if !c.offset.is_finite() {
                 p.push(key("offset"), format!("= {}: must be finite", c.offset));
             }
+            if let Some(ms) = c.interval_ms {
+                if !(ms.is_finite() && ms > 0.0 && ms <= 3_600_000.0) {
+                    p.push(
+                        key("interval_ms"),
+                        format!("= {ms}: must be a positive interval up to 3600000 ms"),
+                    );
+                }
+            }
             if let Some([lo, hi]) = c.range {
                 if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
                     p.push(
@@ -843,6 +856,7 @@ impl Config {
                 gain: c.gain,
                 offset: c.offset,
                 range: c.range,
+                interval_ns: c.interval_ms.map(|ms| (ms * 1e6).round() as i64),
             });
         }
         let find = |name: &str| channels.iter().position(|c| c.name == name);
@@ -1194,6 +1208,15 @@ impl Config {
                 ),
             );
         }
+        if !(cy.slow_gap_intervals.is_finite() && cy.slow_gap_intervals >= 1.0) {
+            p.push(
+                "cycle.slow_gap_intervals",
+                format!(
+                    "= {}: must be a number of nominal intervals, at least 1",
+                    cy.slow_gap_intervals
+                ),
+            );
+        }
         for (k, w) in [
             ("cycle.n_comp_window_deg", cy.n_comp_window_deg),
             ("cycle.n_exp_window_deg", cy.n_exp_window_deg),
@@ -1345,6 +1368,7 @@ impl Config {
                 n_comp_window_deg: cy.n_comp_window_deg,
                 n_exp_window_deg: cy.n_exp_window_deg,
                 scalar_wait_ns: (cy.scalar_wait_ms * 1e6).round() as i64,
+                slow_gap_intervals: cy.slow_gap_intervals,
             },
             limits: Limits {
                 pressure_min_bar: l.pressure_min_bar,

@@ -354,6 +354,11 @@ pub struct RawChannel {
     /// Plausible range in the engineering unit; samples outside flag the cycle.
     #[serde(default)]
     pub range: Option<[f64; 2]>,
+    /// Nominal interval between two samples of a slow (scalar or CAN) channel (ms): the unit
+    /// of `cycle.slow_gap_intervals`. Without it the DBC message's `GenMsgCycleTime` counts,
+    /// and without that the median interval the stream shows.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval_ms: Option<f64>,
 }
 
 fn unit_gain() -> f64 {
@@ -569,10 +574,19 @@ pub struct RawCycle {
     /// once the encoder stream is this far past it. 0 emits at once.
     #[serde(default = "default_scalar_wait")]
     pub scalar_wait_ms: f64,
+    /// A cycle whose averaged slow channel has a gap between samples (window edges included)
+    /// longer than this many of the channel's nominal intervals, or that had to hold a
+    /// channel's last value, is flagged `slow_gap` and not valid.
+    #[serde(default = "default_slow_gap")]
+    pub slow_gap_intervals: f64,
 }
 
 fn default_scalar_wait() -> f64 {
     250.0
+}
+
+fn default_slow_gap() -> f64 {
+    3.0
 }
 
 fn default_start() -> f64 {
@@ -592,6 +606,7 @@ impl Default for RawCycle {
             n_comp_window_deg: default_ncomp(),
             n_exp_window_deg: default_nexp(),
             scalar_wait_ms: default_scalar_wait(),
+            slow_gap_intervals: default_slow_gap(),
         }
     }
 }

@@ -13,10 +13,13 @@ pub mod angle;
 pub mod butterworth;
 pub mod camshaft;
 pub mod can;
+pub mod coverage;
 pub mod friction;
 pub mod kinematics;
 pub mod operating_point;
 pub mod pegging;
+#[cfg(test)]
+mod slow_tests;
 pub mod stats;
 pub mod steady;
 pub mod tdc;
@@ -31,7 +34,9 @@ use thiserror::Error;
 
 use crate::config::{ChannelKind, Config, Cutoff, Pegging, TdcMethod};
 use crate::record::{can_flag, CanFrame, Record, ScalarSample};
-use crate::result::{CycleResult, CylinderResult, Flag, OperatingPoint, ProcessedTrace};
+use crate::result::{
+    CycleResult, CylinderResult, Flag, IntervalSource, OperatingPoint, ProcessedTrace, SlowCoverage,
+};
 use crate::sources::dbc::{DecodeOutcome, SignalMap};
 use angle::{AngleDomain, SLOT_DROPOUT, SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
 use butterworth::Sos;
@@ -58,6 +63,10 @@ pub struct Counters {
     pub records: u64,
     pub cycles: u64,
     pub invalid_cycles: u64,
+    /// Invalid cycles by flag (a cycle with two flags counts under each).
+    pub invalid_by_flag: BTreeMap<Flag, u64>,
+    /// Cycles flagged `slow_gap`, by the channel that had the gap or the held value.
+    pub slow_gap_by_channel: BTreeMap<String, u64>,
     pub scalars_unknown_channel: u64,
     /// Raw CAN frames seen; what became of them is in `can`.
     pub can_frames: u64,
@@ -176,6 +185,14 @@ pub struct Core {
     last_scalar: Vec<Option<(i64, f64, bool)>>,
     /// The latest time of any slow sample per channel: the channel's watermark.
     scalar_latest: Vec<Option<i64>>,
+    /// Recent sample intervals per channel, for a nominal interval learned from the stream.
+    intervals: Vec<coverage::IntervalLearner>,
+    /// The nominal interval per channel from the DBC message that feeds it (ns).
+    dbc_interval_ns: Vec<Option<i64>>,
+    /// Standard uncertainty of the flange torque from its accuracy class (N m).
+    flange_u_nm: f64,
+    /// Scratch: the samples touching the window being averaged.
+    touches: Vec<coverage::Touch>,
     /// The latest encoder edge time: how far the sample stream has come.
     stream_t_ns: Option<i64>,
     /// Completed cycles waiting for their slow channels, oldest first.
@@ -204,10 +221,67 @@ pub struct Core {
 /// How a slow channel's cycle mean is taken.
 #[derive(Debug, Clone, Copy)]
 enum SlowMean {
-    /// Sampled per edge: the angle mean, taken while the stream held the cycle.
-    Edge(Option<f64>),
+    /// Sampled per edge: the angle mean, taken while the stream held the cycle, and the
+    /// window's coverage.
+    Edge(Option<f64>, EdgeCoverage),
     /// Slow samples: the time mean over the cycle, taken when the cycle is released.
     Scalar,
+}
+
+/// How the finite samples of a channel sampled per edge cover a cycle window.
+#[derive(Debug, Clone, Copy)]
+struct EdgeCoverage {
+    samples: u32,
+    /// The longest stretch without a finite sample, in edges (1 when every edge has one).
+    max_gap_edges: u32,
+    /// The mean time between two edges in the window (ns).
+    edge_ns: f64,
+}
+
+/// A slow channel's time mean over a window and how its samples cover the window.
+#[derive(Debug, Clone, Copy)]
+struct ScalarMean {
+    mean: Option<f64>,
+    /// A sample in the window lay outside its range.
+    out_of_range: bool,
+    /// The last value was held over the window's end.
+    held: bool,
+    /// The channel has delivered a sample at some time.
+    seen: bool,
+    coverage: coverage::WindowCoverage,
+    nominal: Option<(i64, IntervalSource)>,
+}
+
+/// The coverage of a window by the finite values of a channel sampled per edge.
+fn edge_coverage(values: &[f64], edge_ns: f64) -> EdgeCoverage {
+    let (mut samples, mut run, mut longest) = (0u32, 0u32, 0u32);
+    for v in values {
+        if v.is_finite() {
+            samples += 1;
+            run = 0;
+        } else {
+            run += 1;
+            longest = longest.max(run);
+        }
+    }
+    EdgeCoverage {
+        samples,
+        max_gap_edges: longest + 1,
+        edge_ns,
+    }
+}
+
+/// The coverage entry of a channel sampled per edge.
+fn edge_slow_coverage(channel: String, c: &EdgeCoverage, limit: f64) -> SlowCoverage {
+    SlowCoverage {
+        channel,
+        samples: c.samples,
+        max_gap_intervals: Some(f64::from(c.max_gap_edges)),
+        nominal_interval_ms: Some(c.edge_ns * 1e-6),
+        interval_source: Some(IntervalSource::Encoder),
+        held: false,
+        slow_gap: f64::from(c.max_gap_edges) > limit,
+    }
 }
 
 /// A cycle whose angle-domain part is evaluated and whose slow channels (torque,
@@ -229,8 +303,9 @@ struct Pending {
     tdc_u_bar: f64,
     /// The torque channel's and each temperature channel's mean, by channel.
     means: Vec<(usize, SlowMean)>,
-    /// The camshaft drive torque over cylinder 1's window.
+    /// The camshaft drive torque over cylinder 1's window, and the coverage of its channel.
     cam: Option<camshaft::CamTorque>,
+    cam_coverage: Option<(usize, EdgeCoverage)>,
     traces: Vec<ProcessedTrace>,
 }
 
@@ -313,6 +388,12 @@ impl Core {
         let flange_u_nm = config.friction.flange_accuracy_class_pct / 100.0
             * config.friction.flange_nominal_nm
             / 3f64.sqrt();
+        let dbc_interval_ns = (0..config.channels.len())
+            .map(|ch| {
+                let map = config.signal_map.as_deref()?;
+                map.cycle_time_ns(u16::try_from(ch).ok()?)
+            })
+            .collect();
         let max_phase_slots = cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
         Ok(Core {
             max_phase_slots,
@@ -327,6 +408,10 @@ impl Core {
             scalars: vec![VecDeque::new(); config.channels.len()],
             last_scalar: vec![None; config.channels.len()],
             scalar_latest: vec![None; config.channels.len()],
+            intervals: vec![coverage::IntervalLearner::default(); config.channels.len()],
+            dbc_interval_ns,
+            flange_u_nm,
+            touches: Vec::new(),
             stream_t_ns: None,
             pending: VecDeque::new(),
             cycle_traces: Vec::new(),
@@ -471,7 +556,12 @@ impl Core {
             DecodeOutcome::ErrorFrame => self.can.error_frame(frame),
             DecodeOutcome::Rtr => c.rtr += 1,
         }
-        for (s, bad) in decoded.drain(..) {
+        // The adapter's hardware timestamp says when the signal was sampled; the kernel's
+        // receive time adds the transport's delay and jitter, which would move samples across
+        // cycle edges.
+        let t_ns = frame.hw_t_ns.unwrap_or(frame.t_ns);
+        for (mut s, bad) in decoded.drain(..) {
+            s.t_ns = t_ns;
             self.push_scalar(&s, bad);
         }
         self.decoded = decoded;
@@ -510,12 +600,20 @@ impl Core {
     /// sample, and jitter of the timestamps inside the window changes nothing. The first
     /// sample of a channel weighs 1 if it lies in the window; past the last sample, the last
     /// value holds (up to 2 s) with the fraction of an interval the rest of the window spans.
-    fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> (Option<f64>, bool) {
+    ///
+    /// The same pass counts the samples and gaps of the window (see [`coverage`]) and learns
+    /// the channel's interval from the samples it takes; a held value is reported as such.
+    fn scalar_mean(&mut self, ch: usize, t0: i64, t1: i64) -> ScalarMean {
         let q = &mut self.scalars[ch];
         let mut prev = self.last_scalar[ch].map(|(t, _, _)| t);
+        let mut prev_value = self.last_scalar[ch].and_then(|(_, v, bad)| (!bad).then_some(v));
+        let mut value_before = None;
+        let touches = &mut self.touches;
+        touches.clear();
         let (mut sum, mut weight, mut bad) = (0.0, 0.0, false);
         let mut interval = None;
         let mut straddles = false;
+        let mut held = false;
         while let Some(&(t, v, out_of_range)) = q.front() {
             let w = match prev {
                 Some(p) if t > p => {
@@ -533,14 +631,28 @@ impl Core {
                     weight += w;
                 }
             }
+            if w > 0.0 || (t >= t0 && t < t1) {
+                if touches.is_empty() {
+                    value_before = prev_value;
+                }
+                touches.push(coverage::Touch {
+                    t_ns: t,
+                    prev_ns: prev,
+                    value: (!out_of_range).then_some(v),
+                });
+            }
             if t > t1 {
                 // This sample's interval reaches into the next window: keep it for that one.
                 straddles = true;
                 break;
             }
             q.pop_front();
+            if let Some(p) = prev {
+                self.intervals[ch].push(t - p);
+            }
             self.last_scalar[ch] = Some((t, v, out_of_range));
             prev = Some(t);
+            prev_value = (!out_of_range).then_some(v);
         }
         if !straddles {
             // No sample after the window (yet): the last value holds over the rest of it.
@@ -548,17 +660,43 @@ impl Core {
                 if t1 - t <= HOLD_NS && t1 > t.max(t0) {
                     sum += v * (t1 - t.max(t0)) as f64 / i as f64;
                     weight += (t1 - t.max(t0)) as f64 / i as f64;
+                    held = true;
                 }
             }
         }
-        if weight > 0.0 {
-            return (Some(sum / weight), bad);
-        }
-        match self.last_scalar[ch] {
-            Some((t, v, false)) if !bad && t1 - t <= HOLD_NS => (Some(v), false),
-            // The channel's latest reading is out of range and nothing newer came.
-            Some((t, _, true)) if t1 - t <= HOLD_NS => (None, true),
-            _ => (None, bad),
+        let nominal = coverage::nominal_interval(
+            self.config.channels[ch].interval_ns,
+            self.dbc_interval_ns[ch],
+            &self.intervals[ch],
+        );
+        let cov = coverage::assess(
+            &self.touches,
+            value_before,
+            t0,
+            t1,
+            nominal.map(|n| n.0),
+        );
+        let seen = self.last_scalar[ch].is_some() || !self.touches.is_empty();
+        let (mean, out_of_range) = if weight > 0.0 {
+            (Some(sum / weight), bad)
+        } else {
+            match self.last_scalar[ch] {
+                Some((t, v, false)) if !bad && t1 - t <= HOLD_NS => {
+                    held = true;
+                    (Some(v), false)
+                }
+                // The channel's latest reading is out of range and nothing newer came.
+                Some((t, _, true)) if t1 - t <= HOLD_NS => (None, true),
+                _ => (None, bad),
+            }
+        };
+        ScalarMean {
+            mean,
+            out_of_range,
+            held,
+            seen,
+            coverage: cov,
+            nominal,
         }
     }
 
@@ -770,16 +908,21 @@ impl Core {
                     ChannelKind::Temperature | ChannelKind::ManifoldPressure
                 )
             }));
+        let edge_ns = (t_end - t_start) as f64 / n as f64;
         let mut means = Vec::new();
         for ch in slow {
             let m = if self.angle.stream.values[ch].is_empty() {
                 SlowMean::Scalar
             } else {
-                SlowMean::Edge(self.edge_mean(ch, s0))
+                SlowMean::Edge(self.edge_mean(ch, s0), self.edge_cov(ch, s0, edge_ns))
             };
             means.push((ch, m));
         }
         let cam = self.cam_torque(s0, &cyl_results);
+        let cam_coverage = (0..self.config.channels.len())
+            .find(|&ch| self.config.channels[ch].kind == ChannelKind::CamTorque)
+            .filter(|&ch| !self.angle.stream.values[ch].is_empty())
+            .map(|ch| (ch, self.edge_cov(ch, s0, edge_ns)));
         Pending {
             cycle: self.next_cycle,
             t_start,
@@ -796,6 +939,7 @@ impl Core {
             tdc_u_bar,
             means,
             cam,
+            cam_coverage,
             traces: std::mem::take(&mut self.cycle_traces),
         }
     }
@@ -833,21 +977,56 @@ impl Core {
         )
     }
 
-    /// A slow channel's cycle mean; flags a value outside its DBC range.
-    fn slow_mean(&mut self, p: &Pending, ch: usize, flags: &mut Vec<Flag>) -> Option<f64> {
+    /// A slow channel's cycle mean and the standard uncertainty (channel unit) that the
+    /// placement of its samples adds; flags a value outside its DBC range, and a gap or a held
+    /// value (`slow_gap`); appends the channel's coverage to `slow`.
+    fn slow_mean(
+        &mut self,
+        p: &Pending,
+        ch: usize,
+        flags: &mut Vec<Flag>,
+        slow: &mut Vec<SlowCoverage>,
+    ) -> (Option<f64>, f64) {
+        let limit = self.config.cycle.slow_gap_intervals;
+        let name = self.config.channels[ch].name.clone();
         match p.means.iter().find(|m| m.0 == ch).map(|m| m.1) {
-            Some(SlowMean::Edge(m)) => m,
+            Some(SlowMean::Edge(m, c)) => {
+                slow.push(edge_slow_coverage(name, &c, limit));
+                if f64::from(c.max_gap_edges) > limit {
+                    flags.push(Flag::SlowGap);
+                }
+                (m, 0.0)
+            }
             Some(SlowMean::Scalar) | None => {
-                let (m, out_of_range) = self.scalar_mean(ch, p.t_start, p.t_end);
-                if out_of_range {
+                let m = self.scalar_mean(ch, p.t_start, p.t_end);
+                if m.out_of_range {
                     flags.push(Flag::OutOfRange);
-                    if m.is_none() {
+                    if m.mean.is_none() {
                         // Out-of-range readings left the channel without a value for the
                         // cycle: for the operator, a dropout of that sensor.
                         flags.push(Flag::SensorDropout);
                     }
                 }
-                m
+                let gap = m
+                    .nominal
+                    .map(|(i, _)| m.coverage.max_gap_ns as f64 / i as f64);
+                // A channel that never delivered anything is missing, not gappy: its value
+                // is null (and, for the torque, the cycle is flagged `torque_missing`). One
+                // that has, but whose interval is not known yet, cannot back the cycle.
+                let gappy = m.held || (m.seen && gap.is_none_or(|g| g > limit));
+                if gappy {
+                    flags.push(Flag::SlowGap);
+                }
+                slow.push(SlowCoverage {
+                    channel: name,
+                    samples: m.coverage.samples,
+                    max_gap_intervals: if m.seen { gap } else { None },
+                    nominal_interval_ms: m.nominal.map(|(i, _)| i as f64 * 1e-6),
+                    interval_source: m.nominal.map(|(_, s)| s),
+                    held: m.held,
+                    slow_gap: gappy,
+                });
+                (m.mean, m.coverage.u_placement)
             }
         }
     }
@@ -856,12 +1035,12 @@ impl Core {
     /// and the rolling statistics.
     fn finalize(&mut self, p: Pending) -> CycleResult {
         let mut flags = p.flags.clone();
+        let mut slow = Vec::new();
         let (speed_rpm, speed_min, speed_max) = p.speed;
-        let torque = self
-            .config
-            .friction
-            .torque_channel
-            .and_then(|ch| self.slow_mean(&p, ch as usize, &mut flags));
+        let (torque, torque_u_nm) = match self.config.friction.torque_channel {
+            Some(ch) => self.slow_mean(&p, ch as usize, &mut flags, &mut slow),
+            None => (None, 0.0),
+        };
         let torque = torque.map(|t| t * self.config.friction.flange_sign);
         if self.config.friction.torque_channel.is_some() && torque.is_none() {
             flags.push(Flag::TorqueMissing);
@@ -873,7 +1052,7 @@ impl Core {
             if self.config.channels[ch].kind != ChannelKind::Temperature {
                 continue;
             }
-            let value = self.slow_mean(&p, ch, &mut flags);
+            let (value, _) = self.slow_mean(&p, ch, &mut flags, &mut slow);
             if let Some(v) = value {
                 temperatures_c.insert(self.config.channels[ch].name.clone(), v);
             }
@@ -882,7 +1061,18 @@ impl Core {
         // The intake pressure: the first manifold-pressure channel's cycle mean.
         let intake = (0..self.config.channels.len())
             .find(|&ch| self.config.channels[ch].kind == ChannelKind::ManifoldPressure);
-        let intake_pressure_bar = intake.and_then(|ch| self.slow_mean(&p, ch, &mut flags));
+        let intake_pressure_bar = match intake {
+            Some(ch) => self.slow_mean(&p, ch, &mut flags, &mut slow).0,
+            None => None,
+        };
+        if let Some((ch, c)) = p.cam_coverage {
+            let limit = self.config.cycle.slow_gap_intervals;
+            let entry = edge_slow_coverage(self.config.channels[ch].name.clone(), &c, limit);
+            if entry.slow_gap {
+                flags.push(Flag::SlowGap);
+            }
+            slow.push(entry);
+        }
 
         let (imep_net, n_ind, cyl_results) = (p.imep_net, p.n_ind, p.cylinders);
         let vd_total = self.config.engine.displacement_total_m3();
@@ -913,6 +1103,16 @@ impl Core {
             }
         } else {
             self.counters.invalid_cycles += 1;
+            for f in &flags {
+                *self.counters.invalid_by_flag.entry(*f).or_default() += 1;
+            }
+            for c in slow.iter().filter(|c| c.slow_gap) {
+                *self
+                    .counters
+                    .slow_gap_by_channel
+                    .entry(c.channel.clone())
+                    .or_default() += 1;
+            }
         }
         self.counters.cycles += 1;
         for t in p.traces {
@@ -923,6 +1123,15 @@ impl Core {
             self.traces.push(t);
         }
         let finite = |x: f64| x.is_finite().then_some(x);
+        // This cycle's own FMEP uncertainty: where the torque samples lie in the window, the
+        // flange class and the TDC, independent of each other. The rolling mean's U keeps the
+        // statistics of the window instead of the placement term.
+        let nm_per_bar = friction::fmep_to_torque_nm(1.0, vd_total);
+        let fmep_u_bar = fr.map(|_| {
+            let torque_u_bar = torque_u_nm / nm_per_bar;
+            let flange_u_bar = self.flange_u_nm / nm_per_bar;
+            (torque_u_bar.powi(2) + flange_u_bar.powi(2) + p.tdc_u_bar.powi(2)).sqrt()
+        });
         CycleResult {
             cycle: p.cycle,
             t_end_ns: p.t_last,
@@ -936,6 +1145,7 @@ impl Core {
             pmep_bar: imep_net.zip(p.imep_gross).map(|(a, b)| a - b),
             bmep_bar: fr.map(|f| f.bmep_bar),
             fmep_bar: fr.map(|f| f.fmep_bar),
+            fmep_u_bar,
             torque_nm: torque,
             friction_torque_nm: fr.map(|f| f.friction_torque_nm),
             friction_power_kw: fr.map(|f| f.friction_power_kw),
@@ -947,6 +1157,7 @@ impl Core {
             tdc_sensitivity_bar_per_deg: p.sensitivity,
             cylinders: cyl_results,
             temperatures_c,
+            slow,
             stats: self.rolling.stats(),
         }
     }
@@ -960,6 +1171,21 @@ impl Core {
         let p0 = st.pos(s0)?;
         let mean = v.get(p0..p0 + n)?.iter().sum::<f64>() / n as f64;
         mean.is_finite().then_some(mean)
+    }
+
+    /// The coverage of cylinder 1's window starting at slot `s0` by a channel sampled per edge;
+    /// a window the stream does not hold has no sample.
+    fn edge_cov(&self, ch: usize, s0: i64, edge_ns: f64) -> EdgeCoverage {
+        let st = &self.angle.stream;
+        let values = st
+            .pos(s0)
+            .and_then(|p0| st.values[ch].get(p0..p0 + self.n))
+            .unwrap_or(&[]);
+        let mut c = edge_coverage(values, edge_ns);
+        if values.is_empty() {
+            c.max_gap_edges = self.n as u32;
+        }
+        c
     }
 
     /// (Re)designs the pressure filter for the cycle's speed.

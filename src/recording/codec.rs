@@ -183,7 +183,7 @@ pub const CYCLE_SCHEMA: &str = r##"{
   "type": "object",
   "$defs": {
     "num": {"type": ["number", "null"]},
-    "flags": {"type": "array", "items": {"type": "string", "enum": ["encoder_fault", "sensor_dropout", "non_finite", "out_of_range", "speed_low", "torque_missing", "pegging_failed", "tdc_uncalibrated", "sequence_gap", "cylinder_missing"]}},
+    "flags": {"type": "array", "items": {"type": "string", "enum": ["encoder_fault", "sensor_dropout", "non_finite", "out_of_range", "speed_low", "torque_missing", "pegging_failed", "tdc_uncalibrated", "sequence_gap", "cylinder_missing", "slow_gap"]}},
     "cylinder": {
       "type": "object",
       "properties": {
@@ -235,6 +235,7 @@ pub const CYCLE_SCHEMA: &str = r##"{
     "pmep_bar": {"$ref": "#/$defs/num"},
     "bmep_bar": {"$ref": "#/$defs/num"},
     "fmep_bar": {"$ref": "#/$defs/num"},
+    "fmep_u_bar": {"$ref": "#/$defs/num", "description": "Standard uncertainty of this cycle's FMEP (bar)."},
     "torque_nm": {"$ref": "#/$defs/num"},
     "friction_torque_nm": {"$ref": "#/$defs/num"},
     "friction_power_kw": {"$ref": "#/$defs/num"},
@@ -246,6 +247,19 @@ pub const CYCLE_SCHEMA: &str = r##"{
     "tdc_sensitivity_bar_per_deg": {"$ref": "#/$defs/num"},
     "cylinders": {"type": "array", "items": {"$ref": "#/$defs/cylinder"}},
     "temperatures_c": {"type": "object", "additionalProperties": {"type": "number"}},
+    "slow": {"type": "array", "description": "Coverage of each averaged slow channel over the cycle window.", "items": {
+      "type": "object",
+      "properties": {
+        "channel": {"type": "string"},
+        "samples": {"type": "integer", "minimum": 0},
+        "max_gap_intervals": {"$ref": "#/$defs/num", "description": "Largest gap, window edges included, in nominal intervals."},
+        "nominal_interval_ms": {"$ref": "#/$defs/num"},
+        "interval_source": {"type": ["string", "null"], "enum": ["config", "dbc", "learned", "encoder", null]},
+        "held": {"type": "boolean", "description": "The last value was held over the window's end."},
+        "slow_gap": {"type": "boolean", "description": "This channel flagged the cycle slow_gap."}
+      },
+      "required": ["channel", "samples", "held"]
+    }},
     "stats": {"oneOf": [{"$ref": "#/$defs/stats"}, {"type": "null"}]}
   },
   "required": ["cycle", "t_end_ns", "valid", "flags", "cylinders", "temperatures_c"]
@@ -1062,6 +1076,7 @@ mod tests {
             pmep_bar: Some(-0.09),
             bmep_bar: None,
             fmep_bar: None,
+            fmep_u_bar: None,
             torque_nm: None,
             friction_torque_nm: None,
             friction_power_kw: None,
@@ -1088,6 +1103,7 @@ mod tests {
                 flags: vec![],
             }],
             temperatures_c: [("oil_supply".to_string(), 90.1)].into_iter().collect(),
+            slow: vec![],
             stats: None,
         };
         assert_eq!(TOPICS[CYCLE_INDEX].topic, TOPIC_CYCLE);

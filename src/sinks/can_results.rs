@@ -68,6 +68,7 @@ pub fn invalid_reason(r: &CycleResult) -> u8 {
         Flag::TdcUncalibrated => 7,
         Flag::SequenceGap => 8,
         Flag::CylinderMissing => 9,
+        Flag::SlowGap => 10,
     }
 }
 

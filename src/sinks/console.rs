@@ -23,6 +23,28 @@ pub fn flag_names(flags: &[crate::result::Flag]) -> String {
     names.join(",")
 }
 
+/// The flags of a cycle, with the channels of a `slow_gap`: "slow_gap[torque],torque_missing".
+pub fn invalid_text(r: &CycleResult) -> String {
+    let gaps: Vec<&str> = r
+        .slow
+        .iter()
+        .filter(|c| c.slow_gap)
+        .map(|c| c.channel.as_str())
+        .collect();
+    r.flags
+        .iter()
+        .map(|f| {
+            let name = flag_names(&[*f]);
+            if *f == crate::result::Flag::SlowGap && !gaps.is_empty() {
+                format!("{name}[{}]", gaps.join(" "))
+            } else {
+                name
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
 /// One line: cycle, speed, IMEPn, BMEP, FMEP +/- 95 % CI, friction torque, validity.
 pub fn cycle_line(r: &CycleResult) -> String {
     let (fmep_mean, ci, tf_mean, tf_ci, u) = match &r.stats {
@@ -41,7 +63,7 @@ pub fn cycle_line(r: &CycleResult) -> String {
         format!(
             "{}: {}",
             if r.valid { "valid" } else { "INVALID" },
-            flag_names(&r.flags)
+            invalid_text(r)
         )
     };
     format!(
@@ -141,6 +163,9 @@ pub struct RunSummary {
     valid: u64,
     fields: [Running; 10],
     invalid: Vec<String>,
+    /// Invalid cycles by flag, and the `slow_gap` ones by channel.
+    by_flag: std::collections::BTreeMap<crate::result::Flag, u64>,
+    slow_gap_channels: std::collections::BTreeMap<String, u64>,
     last_stats: Option<crate::result::RollingStats>,
 }
 
@@ -150,9 +175,15 @@ impl RunSummary {
         self.cycles += 1;
         self.last_stats.clone_from(&r.stats);
         if !r.valid {
+            for f in &r.flags {
+                *self.by_flag.entry(*f).or_default() += 1;
+            }
+            for c in r.slow.iter().filter(|c| c.slow_gap) {
+                *self.slow_gap_channels.entry(c.channel.clone()).or_default() += 1;
+            }
             if self.invalid.len() < 10 {
                 self.invalid
-                    .push(format!("{} ({})", r.cycle, flag_names(&r.flags)));
+                    .push(format!("{} ({})", r.cycle, invalid_text(r)));
             }
             return;
         }
@@ -205,10 +236,35 @@ impl RunSummary {
                 st.cycles, st.fmep_uncertainty_bar, st.friction_torque_uncertainty_nm
             );
         }
+        if !self.by_flag.is_empty() {
+            s += &format!("  invalid cycles by flag: {}\n", self.by_flag_text());
+        }
         if !self.invalid.is_empty() {
             s += &format!("  invalid cycles: {}\n", self.invalid.join(", "));
         }
         s
+    }
+
+    /// Invalid cycles by flag, `slow_gap` with its channels: "slow_gap 3 (torque 3),
+    /// torque_missing 1".
+    pub fn by_flag_text(&self) -> String {
+        self.by_flag
+            .iter()
+            .map(|(f, n)| {
+                let name = flag_names(&[*f]);
+                if *f == crate::result::Flag::SlowGap && !self.slow_gap_channels.is_empty() {
+                    let ch: Vec<String> = self
+                        .slow_gap_channels
+                        .iter()
+                        .map(|(c, n)| format!("{c} {n}"))
+                        .collect();
+                    format!("{name} {n} ({})", ch.join(", "))
+                } else {
+                    format!("{name} {n}")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 

@@ -85,6 +85,9 @@ struct DbcMessage {
     message: can_dbc::Message,
     /// Signals declared IEEE float by `SIG_VALTYPE_`.
     float_signals: Vec<String>,
+    /// The message's send period from the `GenMsgCycleTime` attribute (ms), where the file
+    /// gives a positive one.
+    cycle_time_ms: Option<f64>,
 }
 
 /// The messages of one or more parsed DBC files.
@@ -164,6 +167,7 @@ impl Dbc {
                 file: path.to_owned(),
                 message: message.clone(),
                 float_signals,
+                cycle_time_ms: cycle_time_ms(&parsed, &message.id),
             })?;
         }
         Ok(dbc)
@@ -483,6 +487,8 @@ struct Plan {
     mapped: Vec<Mapped>,
     /// Bytes the mapped signals and the switch need.
     need: usize,
+    /// The message's send period (`GenMsgCycleTime`, ms).
+    cycle_time_ms: Option<f64>,
 }
 
 /// What became of one frame.
@@ -677,6 +683,16 @@ impl SignalMap {
                 },
             })
         })
+    }
+
+    /// The send period (ns) of the message that feeds `channel`, from the DBC's
+    /// `GenMsgCycleTime`; the first mapping of the channel counts when there are several.
+    pub fn cycle_time_ns(&self, channel: u16) -> Option<i64> {
+        self.plans
+            .iter()
+            .find(|p| p.mapped.iter().any(|m| m.channel == channel))
+            .and_then(|p| p.cycle_time_ms)
+            .map(|ms| (ms * 1e6).round() as i64)
     }
 
     /// Decodes one frame, appending a sample per mapped signal it carries to `out`.
@@ -879,7 +895,33 @@ fn plan(m: &DbcMessage) -> Plan {
         signals,
         mapped: Vec::new(),
         need: 0,
+        cycle_time_ms: m.cycle_time_ms,
     }
+}
+
+/// The `GenMsgCycleTime` of a message (ms): its own value, else the attribute's default; none
+/// when neither is a positive number (0 is the usual default of event-driven messages).
+fn cycle_time_ms(dbc: &can_dbc::Dbc, id: &can_dbc::MessageId) -> Option<f64> {
+    const NAME: &str = "GenMsgCycleTime";
+    let number = |v: &can_dbc::AttributeValue| match v {
+        can_dbc::AttributeValue::Uint(u) => Some(*u as f64),
+        can_dbc::AttributeValue::Int(i) => Some(*i as f64),
+        can_dbc::AttributeValue::Double(d) => Some(*d),
+        can_dbc::AttributeValue::String(_) => None,
+    };
+    let own = dbc
+        .attribute_values_message
+        .iter()
+        .find(|a| a.name == NAME && a.message_id == *id)
+        .map(|a| &a.value);
+    let default = dbc
+        .attribute_defaults
+        .iter()
+        .find(|a| a.name == NAME)
+        .map(|a| &a.value);
+    own.or(default)
+        .and_then(number)
+        .filter(|ms| ms.is_finite() && *ms > 0.0)
 }
 
 #[cfg(test)]

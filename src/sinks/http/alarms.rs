@@ -83,6 +83,8 @@ pub struct AlarmTracker {
     watched: BTreeMap<String, Watched>,
     status: Option<LiveStatus>,
     latest_flags: Vec<Flag>,
+    /// The slow channels that flagged the latest result `slow_gap`, with what they had.
+    latest_slow_gaps: Vec<String>,
     last_result_at: Option<Instant>,
 }
 
@@ -137,6 +139,14 @@ impl AlarmTracker {
         for c in &r.cylinders {
             self.latest_flags.extend(&c.flags);
         }
+        self.latest_slow_gaps.clear();
+        for c in r.slow.iter().filter(|c| c.slow_gap) {
+            self.latest_slow_gaps.push(match (c.held, c.max_gap_intervals) {
+                (true, _) => format!("{} held its last value", c.channel),
+                (false, Some(g)) => format!("{} had a gap of {g:.1} intervals", c.channel),
+                (false, None) => format!("{} has no known interval yet", c.channel),
+            });
+        }
         self.last_result_at = Some(now);
     }
 
@@ -179,6 +189,20 @@ impl AlarmTracker {
                 "torque_missing",
                 A,
                 "Torque missing: no flange torque in the last cycle, so no BMEP and FMEP".into(),
+            );
+        }
+        if flag(Flag::SlowGap) {
+            on(
+                "slow_gap",
+                A,
+                format!(
+                    "Slow channel gap: {}; the cycle is invalid",
+                    if self.latest_slow_gaps.is_empty() {
+                        "a slow channel did not cover the cycle".to_string()
+                    } else {
+                        self.latest_slow_gaps.join(", ")
+                    }
+                ),
             );
         }
         if let Some(t) = self.last_result_at {
