@@ -111,6 +111,10 @@ enum Command {
         /// hold as CSV here (one row per hold; see README "Friction campaigns").
         #[arg(long, requires = "fast")]
         bearings_csv: Option<PathBuf>,
+        /// Write the simulator's ground truth of every cycle as JSON Lines here (`t_end_ns` as
+        /// in the results, so a result and its truth share it).
+        #[arg(long, conflicts_with = "fast")]
+        truth: Option<PathBuf>,
     },
     /// The simulated turbocharger bearing-friction bench of a turbo config: writes its
     /// time-stamped samples as an MCAP recording and the truth of every hold.
@@ -452,6 +456,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             results,
             fast,
             bearings_csv,
+            truth,
         } => {
             let (name, text, config) = match &config {
                 Some(path) => (
@@ -489,7 +494,14 @@ fn run(cli: Cli) -> Result<(), Failure> {
                     bearings_csv.as_deref(),
                 )
             } else {
-                demo(&config, attachment, duration_s, record, results.as_deref())
+                demo(
+                    &config,
+                    attachment,
+                    duration_s,
+                    record,
+                    results.as_deref(),
+                    truth.as_deref(),
+                )
             }
         }
         Command::Run {
@@ -1490,8 +1502,17 @@ fn demo(
     duration_s: Option<f64>,
     record_dir: Option<PathBuf>,
     results: Option<&str>,
+    truth: Option<&Path>,
 ) -> Result<(), Failure> {
     let shutdown = shutdown_on_signals()?;
+    let mut truth_out = truth
+        .map(|path| {
+            std::fs::File::create(path)
+                .map(io::BufWriter::new)
+                .with_context(|| format!("{}: cannot create the truth file", path.display()))
+                .map_err(runtime)
+        })
+        .transpose()?;
     // The demo's own iceoryx2 root and service, so that it never meets a daemon on this
     // machine.
     let pid = std::process::id();
@@ -1542,12 +1563,23 @@ fn demo(
         let config = config.clone();
         let options = rig_options.clone();
         let stop = shutdown.clone();
+        let mut truth_out = truth_out.take();
         rig_thread = Some(std::thread::spawn(move || {
-            let r = rig::run_rig(&config, &options, &stop, |_| {});
+            let mut written = Ok(());
+            let r = rig::run_rig(&config, &options, &stop, |t| {
+                if let (Some(w), Ok(())) = (&mut truth_out, &written) {
+                    written = serde_json::to_writer(&mut *w, t)
+                        .map_err(io::Error::from)
+                        .and_then(|()| w.write_all(b"\n"));
+                }
+            });
+            if let (Some(w), Ok(())) = (&mut truth_out, &written) {
+                written = w.flush();
+            }
             // What the rig sent is still on its way through the transports.
             std::thread::sleep(Duration::from_millis(300));
             stop.trigger();
-            r
+            (r, written)
         }));
     });
     let sources = vec![
@@ -1572,8 +1604,13 @@ fn demo(
     let all = all?;
     print_run_summary("frictiond demo", &all, &summary);
     match rig {
-        Some(Ok(Ok(r))) => eprintln!("  rig: {} cycles simulated; {:?}", r.cycles, r.emitted),
-        Some(Ok(Err(e))) => return Err(runtime(anyhow!("the simulated rig failed: {e}"))),
+        Some(Ok((_, Err(e)))) => return Err(runtime(anyhow!("cannot write the truth file: {e}"))),
+        Some(Ok((Ok(r), Ok(())))) => {
+            eprintln!("  rig: {} cycles simulated; {:?}", r.cycles, r.emitted)
+        }
+        Some(Ok((Err(e), Ok(())))) => {
+            return Err(runtime(anyhow!("the simulated rig failed: {e}")))
+        }
         Some(Err(_)) => return Err(runtime(anyhow!("the simulated rig panicked"))),
         None => {}
     }

@@ -7,6 +7,12 @@
 //! the offset between record time and `CLOCK_REALTIME`; block timestamps are shifted by that
 //! offset, so that they share one time base with the kernel's receive timestamps of the CAN
 //! frames, as on a rig whose front end stamps with the host clock.
+//!
+//! A frame's hardware timestamp ([`CanFrame::hw_t_ns`]: the simulated module's sampling time,
+//! see [`ScalarToCan`]) is shifted by the same offset, so it stays on the blocks' time base
+//! however late the emitter sends the frame, as the stamp of an adapter with a hardware clock
+//! does. The in-process bus hands it to the receivers; a kernel interface cannot carry it
+//! (the receiver gets the kernel's receive time only).
 
 use std::time::{Duration, Instant};
 
@@ -129,6 +135,12 @@ impl Emitter {
     }
 
     /// Seconds of record time emitted since the first timed record.
+    /// The offset from record time to the emitted time base (ns): what is added to block
+    /// timestamps and hardware timestamps; 0 before the first timed record.
+    pub fn restamp_ns(&self) -> i64 {
+        self.restamp_ns
+    }
+
     pub fn elapsed_record_s(&self, record: &Record) -> Option<f64> {
         let (_, t0) = self.origin?;
         record.end_ns().map(|t| (t - t0) as f64 * 1e-9)
@@ -209,7 +221,14 @@ impl Emitter {
             self.counters.not_sent += 1;
             return;
         };
-        match can.runtime.block_on(can.tx.send(frame)) {
+        let sent = match frame.hw_t_ns {
+            Some(hw) => &CanFrame {
+                hw_t_ns: Some(hw + self.restamp_ns),
+                ..frame.clone()
+            },
+            None => frame,
+        };
+        match can.runtime.block_on(can.tx.send(sent)) {
             Ok(()) => self.counters.frames += 1,
             Err(e) => {
                 if self.counters.frame_errors == 0 {
@@ -239,5 +258,72 @@ impl Emitter {
         } else if now - due > Duration::from_millis(5) {
             self.counters.late += 1;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::config::{Config, DbcSource};
+    use crate::sources::can::InProcessBus;
+
+    fn demo_config() -> Config {
+        let dbc = [DbcSource {
+            name: "frictiond.dbc".into(),
+            origin: "frictiond.dbc".into(),
+            text: include_str!("../../config/frictiond.dbc").into(),
+        }];
+        Config::from_toml_str_with_dbc(
+            include_str!("../../config/demo.toml"),
+            Path::new("demo.toml"),
+            &[],
+            &dbc,
+        )
+        .unwrap()
+    }
+
+    /// A starved emitter sends its torque frames late, but each carries its sample's time on
+    /// the blocks' time base: the delay is in the receive stamp only.
+    #[test]
+    fn a_late_emitter_delays_the_receive_stamp_not_the_hardware_stamp() {
+        let config = demo_config();
+        let torque = config
+            .channels
+            .iter()
+            .position(|c| c.name == "torque")
+            .unwrap() as u16;
+        let port = CanPort::InProcess(InProcessBus::new("sim0"));
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .build()
+            .unwrap();
+        let mut rx = runtime.block_on(port.open_rx()).unwrap();
+        let mut emitter = Emitter::new(None, Some(&port), config.signal_map.as_deref()).unwrap();
+        // 1 kHz samples; after the fifth the emitter's thread is kept off the CPU for 60 ms.
+        let t0 = 5_000_000_000i64;
+        let sample = |i: i64| {
+            Record::Scalar(ScalarSample {
+                t_ns: t0 + i * 1_000_000,
+                channel: torque,
+                value: -40.0 + i as f64,
+            })
+        };
+        emitter.emit_all(&(0..5).map(sample).collect::<Vec<_>>());
+        std::thread::sleep(Duration::from_millis(60));
+        emitter.emit_all(&(5..10).map(sample).collect::<Vec<_>>());
+        assert_eq!(emitter.counters().frames, 10);
+        assert!(emitter.counters().late > 0, "{:?}", emitter.counters());
+        let offset = emitter.restamp_ns();
+        let mut delays = Vec::new();
+        for i in 0..10 {
+            let f = rx.try_recv().expect("a frame").unwrap();
+            let hw = f.hw_t_ns.expect("a hardware stamp");
+            assert_eq!(hw - offset, t0 + i * 1_000_000, "frame {i}");
+            delays.push(f.t_ns - hw);
+        }
+        // The first late frame left at least 59 ms after its sample's time (the stall less
+        // the millisecond between its sample and the one before).
+        assert!(delays[5] >= 50_000_000, "{delays:?}");
     }
 }

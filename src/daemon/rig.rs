@@ -51,7 +51,9 @@ fn max_block_bytes(config: &Config) -> usize {
 }
 
 /// Runs the rig at real time until `shutdown` or the duration; calls `on_cycle` with the
-/// ground truth of every cycle once its records are out.
+/// ground truth of every cycle once its records are out. The truth's `t_end_ns` is on the
+/// emitted time base (shifted like the blocks' timestamps), so it equals the `t_end_ns` of the
+/// daemon's result for the same cycle.
 pub fn run_rig(
     config: &Config,
     options: &RigOptions,
@@ -74,8 +76,9 @@ pub fn run_rig(
     let mut cycles = 0;
     while !shutdown.is_triggered() {
         batch.clear();
-        let truth = sim.next_cycle(&mut batch);
+        let mut truth = sim.next_cycle(&mut batch);
         emitter.emit_all(&batch);
+        truth.t_end_ns += emitter.restamp_ns();
         on_cycle(&truth);
         cycles += 1;
         let done = batch

@@ -65,7 +65,9 @@ impl ScalarToCan {
 
     /// Appends the frames that carry `scalars` (one tick: samples in time order) to `out`.
     /// Samples of one message (and multiplexer value) with the same timestamp share a frame,
-    /// as a measuring module sends them; the frame has the samples' time and `interface`.
+    /// as a measuring module sends them; the frame has the samples' time and `interface`,
+    /// and the samples' time as its hardware timestamp too: the simulated module's clock is the
+    /// rig's, as with an adapter that stamps frames in hardware on the DAQ's time base.
     /// Samples of channels without a route are left out (see [`ScalarToCan::handles`]);
     /// samples the DBC cannot encode (a non-finite value) are dropped, as a module that
     /// fails to measure sends nothing.
@@ -92,6 +94,7 @@ impl ScalarToCan {
             }
             if let Ok(mut frame) = self.map.encode(message, &values) {
                 frame.t_ns = t_ns;
+                frame.hw_t_ns = Some(t_ns);
                 frame.interface = interface.to_string();
                 out.push(frame);
             }

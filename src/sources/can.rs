@@ -266,8 +266,11 @@ pub struct CanTx {
 
 impl CanTx {
     /// Sends one frame: classic, or FD when [`can_flag::FD`] is set (BRS and ESI by their
-    /// flags); an error frame when [`can_flag::ERROR`] is set. `frame.interface` and the
-    /// timestamps are ignored. Waits while the interface's transmit queue is full.
+    /// flags); an error frame when [`can_flag::ERROR`] is set. `frame.interface` and
+    /// `frame.t_ns` are ignored; `frame.hw_t_ns` reaches the receivers of an in-process bus
+    /// (an adapter's hardware stamp) and is ignored by a kernel interface, where a sending
+    /// process cannot set the receivers' stamps. Waits while the interface's transmit queue
+    /// is full.
     pub async fn send(&mut self, frame: &CanFrame) -> Result<(), CanError> {
         match &mut self.inner {
             TxInner::Kernel(tx) => tx.send(frame).await,

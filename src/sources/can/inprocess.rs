@@ -26,7 +26,9 @@ struct BusInner {
 
 /// An in-process CAN bus: every frame a [`super::CanTx`] of the bus sends reaches every
 /// [`super::CanRx`] of the same bus that was open at the time, stamped with CLOCK_REALTIME at
-/// send as the kernel would stamp it at receive. A receiver that falls more than the bus's
+/// send as the kernel would stamp it at receive. The sender's [`CanFrame::hw_t_ns`] reaches the
+/// receivers unchanged: the bus stands for an adapter with a hardware clock, whose stamp the
+/// sender (the simulated rig) knows. A receiver that falls more than the bus's
 /// capacity behind misses the oldest frames, which it counts ([`super::CanRx::lagged`]); the
 /// sender never blocks.
 ///
@@ -119,7 +121,7 @@ impl InProcessBus {
             flags: frame.flags,
             data: frame.data.clone(),
             t_ns: realtime_now_ns(),
-            hw_t_ns: None,
+            hw_t_ns: frame.hw_t_ns,
         };
         // A bus without receivers drops the frame, like a bus nobody listens to.
         let _ = self.inner.tx.send(BusMsg::Frame(stamped));

@@ -47,6 +47,11 @@ async fn in_process_bus_fans_out_with_stamps_and_fd_flags() {
         frame(0x456, can_flag::FD | can_flag::BRS, &[7; 64]),
         frame(0x457, can_flag::FD | can_flag::ESI, &[1; 12]),
         frame(err::BUSOFF, can_flag::ERROR, &[0; 8]),
+        // A sender's hardware stamp (the simulated adapter's clock) reaches the receivers.
+        CanFrame {
+            hw_t_ns: Some(1_234_567_890),
+            ..frame(0x124, 0, &[1])
+        },
     ];
     let before = realtime_now_ns();
     for f in &sent {
@@ -60,7 +65,7 @@ async fn in_process_bus_fans_out_with_stamps_and_fd_flags() {
             assert_eq!(got.interface, "sim0");
             assert_eq!((got.id, got.flags, &got.data), (f.id, f.flags, &f.data));
             assert!(got.t_ns >= before && got.t_ns <= after, "stamp {got:?}");
-            assert_eq!(got.hw_t_ns, None);
+            assert_eq!(got.hw_t_ns, f.hw_t_ns);
         }
         assert_eq!(rx.lagged(), 0);
         assert_eq!(rx.rx_overflow(), 0);
