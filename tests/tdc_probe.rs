@@ -59,7 +59,11 @@ fn run(config: &Config, cycles: u64) -> Vec<CycleResult> {
         }
     }
     core.finish(&mut results);
-    assert!(results.len() as u64 >= cycles - 2, "{} results", results.len());
+    assert!(
+        results.len() as u64 >= cycles - 2,
+        "{} results",
+        results.len()
+    );
     results
 }
 
@@ -107,7 +111,10 @@ fn probe_tdc_is_within_0_02_deg_over_speeds_noise_and_pin_offset() {
         let (worst, std) = worst_error(&results, |_| ENCODER_OFFSET);
         println!("{name} | {worst:.4} | {std:.4}");
         assert!(worst <= LIMIT_DEG, "{name}: worst error {worst} deg");
-        assert!(std > 0.0 || name.contains("noise-free"), "{name}: std {std}");
+        assert!(
+            std > 0.0 || name.contains("noise-free"),
+            "{name}: std {std}"
+        );
     }
 }
 
@@ -118,7 +125,9 @@ fn cylinders_without_a_probe_follow_it_with_their_static_differences() {
     let text = text_with_probe(3);
     let cfg = config(&text, &["tdc.offset_deg=[0.0, 0.1, 0.0, 0.0]".to_string()]).unwrap();
     let results = run(&cfg, 40);
-    let (worst, _) = worst_error(&results, |k| ENCODER_OFFSET + if k == 2 { 0.1 } else { 0.0 });
+    let (worst, _) = worst_error(&results, |k| {
+        ENCODER_OFFSET + if k == 2 { 0.1 } else { 0.0 }
+    });
     assert!(worst <= LIMIT_DEG, "worst error {worst} deg");
     let last = results.last().unwrap();
     let d = last.cylinders[1].tdc_offset_deg - last.cylinders[2].tdc_offset_deg;
@@ -186,8 +195,11 @@ fn probe_channel_needs_a_cylinder_and_one_per_cylinder() {
     );
     let err = config(&twice, &[]).unwrap_err().to_string();
     assert!(err.contains("cylinder 2 has 2 tdc_probe channels"), "{err}");
-    let err = config(&text_with_probe(1), &["tdc.probe_offset_deg=9.0".to_string()])
-        .unwrap_err()
-        .to_string();
+    let err = config(
+        &text_with_probe(1),
+        &["tdc.probe_offset_deg=9.0".to_string()],
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("tdc.probe_offset_deg"), "{err}");
 }
