@@ -62,11 +62,7 @@ pub fn nominal_interval(
     config_ns
         .filter(|&i| i > 0)
         .map(|i| (i, IntervalSource::Config))
-        .or_else(|| {
-            dbc_ns
-                .filter(|&i| i > 0)
-                .map(|i| (i, IntervalSource::Dbc))
-        })
+        .or_else(|| dbc_ns.filter(|&i| i > 0).map(|i| (i, IntervalSource::Dbc)))
         .or_else(|| learned.median_ns().map(|i| (i, IntervalSource::Learned)))
 }
 
@@ -97,14 +93,15 @@ pub struct WindowCoverage {
 /// has arrived). `value_before` is the value of the sample just before the first touch, for
 /// the slope at the window's start; `nominal_ns` the channel's nominal interval.
 ///
-/// Edge cut: a sample whose interval straddles an edge counts with the fraction `f` of its
-/// interval `h` inside. Were the signal linear over that interval with a change `d` from one
+/// Edge cut: a sample whose interval `h` straddles an edge counts with the fraction `f` of its
+/// interval inside. Were the signal linear over that interval with a change `d` from one
 /// sample to the next, the inside part's true mean would differ from the sample's by
-/// `d (1 - f) / 2`, so the window mean by `d h f (1 - f) / (2 T)`. Curvature within the
-/// interval (a torque pulsation sampled at 1 kHz) can add as much again, so the standard
-/// uncertainty taken is twice that: `d h f (1 - f) / T`, with `d` the difference to the
-/// sample's neighbour inside the window (only samples already received, so the value does
-/// not depend on when the next one arrives).
+/// `d (1 - f) / 2`, so the window mean by `d h f (1 - f) / (2 T)`: too low at the start of a
+/// rising signal, too high at its end. The two edges' errors are summed with their signs (a
+/// cycle-periodic pulsation cut at the same phase at both ends cancels), with `d` the change
+/// from the sample before the straddling one to it at both edges (only samples already
+/// received, so the value does not depend on when the next one arrives). Curvature within the interval can
+/// add as much again, so the standard uncertainty taken is twice the magnitude of the sum.
 ///
 /// Gaps: a sample whose interval is longer than nominal stands for time it did not measure;
 /// over the unmeasured part the signal may have moved by as much as it moves from the sample
@@ -122,6 +119,7 @@ pub fn assess(
     let mut last_point = t0;
     let mut max_gap = 0i64;
     let mut u2 = 0.0;
+    let mut edge_error = 0.0;
     for (k, s) in touches.iter().enumerate() {
         if s.t_ns >= t0 && s.t_ns < t1 {
             samples += 1;
@@ -141,15 +139,14 @@ pub fn assess(
         } else {
             touches[k - 1].value
         };
-        let after = touches.get(k + 1).and_then(|n| n.value);
         let Some(v) = s.value else { continue };
         let f = inside / h;
         if f < 1.0 {
-            // At the start the neighbour inside is the next sample; at the end the previous.
-            let neighbour = if p < t0 { after } else { before };
-            if let Some(n) = neighbour {
-                let e = (n - v).abs() * h * f * (1.0 - f) / span;
-                u2 += e * e;
+            // The change from the sample before, at both edges: a pulsation that repeats
+            // every cycle then gives the same change at both ends.
+            if let Some(b) = before {
+                let sign = if p < t0 { -1.0 } else { 1.0 };
+                edge_error += sign * (v - b) * h * f * (1.0 - f) / (2.0 * span);
             }
         }
         if let (Some(nom), Some(b)) = (nominal_ns, before) {
@@ -165,7 +162,7 @@ pub fn assess(
     WindowCoverage {
         samples,
         max_gap_ns: max_gap,
-        u_placement: u2.sqrt(),
+        u_placement: (u2 + (2.0 * edge_error).powi(2)).sqrt(),
     }
 }
 
@@ -228,8 +225,39 @@ mod tests {
         let err = (sum / w - exact).abs();
         let c = assess(&tv, None, t0, t1, Some(h));
         assert!(err > 0.0);
-        assert!(err <= c.u_placement, "error {err} above u {}", c.u_placement);
-        assert!(c.u_placement <= 3.0 * err, "u {} far above {err}", c.u_placement);
+        assert!(
+            err <= c.u_placement,
+            "error {err} above u {}",
+            c.u_placement
+        );
+        assert!(
+            c.u_placement <= 3.0 * err,
+            "u {} far above {err}",
+            c.u_placement
+        );
+    }
+
+    #[test]
+    fn a_pulsation_cut_at_the_same_phase_at_both_edges_cancels() {
+        // A sine of period 60 sampled as 1 ms interval means, window [0.3, 60.3) ms: the
+        // start and end cuts meet the same phase, so the window mean is exact to the
+        // curvature, and the stated uncertainty stays far below a single edge's.
+        let h = 1_000_000i64;
+        let w = 2.0 * std::f64::consts::PI / 60e6;
+        let mean = |a: i64, b: i64| {
+            let (a, b) = (a as f64, b as f64);
+            100.0 * ((w * a).cos() - (w * b).cos()) / (w * (b - a))
+        };
+        let times: Vec<i64> = (0..=62).map(|k| k * h).collect();
+        let tv = touches(&times, |t| mean(t - h, t));
+        let (t0, t1) = (300_000, 60_300_000);
+        let c = assess(&tv, Some(mean(-h, 0)), t0, t1, Some(h));
+        let single = 100.0 * w * h as f64 * 0.21 / 2.0 / 60.0;
+        assert!(
+            c.u_placement < 0.05 * single,
+            "{} vs {single}",
+            c.u_placement
+        );
     }
 
     #[test]

@@ -669,13 +669,7 @@ impl Core {
             self.dbc_interval_ns[ch],
             &self.intervals[ch],
         );
-        let cov = coverage::assess(
-            &self.touches,
-            value_before,
-            t0,
-            t1,
-            nominal.map(|n| n.0),
-        );
+        let cov = coverage::assess(&self.touches, value_before, t0, t1, nominal.map(|n| n.0));
         let seen = self.last_scalar[ch].is_some() || !self.touches.is_empty();
         let (mean, out_of_range) = if weight > 0.0 {
             (Some(sum / weight), bad)

@@ -105,7 +105,10 @@ enum Send {
     Scalar,
     /// CAN frames whose kernel time is late by a varying delay, with or without the
     /// hardware timestamp.
-    Can { hw: bool, delay_ns: i64 },
+    Can {
+        hw: bool,
+        delay_ns: i64,
+    },
 }
 
 /// The stream: revolutions of encoder edges and pressure, each followed by the torque samples
@@ -141,7 +144,12 @@ fn stream(drop: &[i64], stop_after: Option<i64>, send: Send) -> Vec<Record> {
             data,
         }));
         // The torque reaches past the last edge so that the last cycle has its next sample.
-        let last = t_ns[t_ns.len() - 1] + if first + 720 >= total { 10 * PERIOD_NS } else { 0 };
+        let last = t_ns[t_ns.len() - 1]
+            + if first + 720 >= total {
+                10 * PERIOD_NS
+            } else {
+                0
+            };
         while k * PERIOD_NS <= last {
             let t = k * PERIOD_NS;
             let v = torque_mean(t - PERIOD_NS, t);
@@ -208,7 +216,10 @@ fn a_whole_stream_is_valid_with_gaps_of_one_interval() {
 fn a_gap_of_five_intervals_flags_its_cycle() {
     // Samples 238 to 241 lost: 237 to 242 ms is a gap of 5 intervals in cycle 3.
     let whole = run(&config(), &stream(&[], None, Send::Scalar));
-    let out = run(&config(), &stream(&[238, 239, 240, 241], None, Send::Scalar));
+    let out = run(
+        &config(),
+        &stream(&[238, 239, 240, 241], None, Send::Scalar),
+    );
     assert_eq!(out.len(), whole.len());
     for r in &out {
         let c = torque_coverage(r);
@@ -243,10 +254,14 @@ fn a_gap_of_two_intervals_stays_valid_with_a_larger_uncertainty() {
 
 #[test]
 fn a_channel_that_stops_is_held_and_flagged() {
-    // The last sample at 250 ms, in cycle 3's window [210, 270) ms.
-    let out = run(&config(), &stream(&[], Some(250), Send::Scalar));
+    // The last sample at 268 ms, in cycle 3's window [210, 270) ms: a gap of 2 intervals
+    // at its end, and the value held over it.
+    let out = run(&config(), &stream(&[], Some(268), Send::Scalar));
     for r in &out {
         let c = torque_coverage(r);
+        if r.cycle == 3 {
+            assert!(c.max_gap_intervals.unwrap() <= 2.0 + 1e-9, "{c:?}");
+        }
         if r.cycle < 3 {
             assert!(r.valid, "cycle {}: {:?}", r.cycle, r.flags);
         } else {

@@ -141,11 +141,12 @@ impl AlarmTracker {
         }
         self.latest_slow_gaps.clear();
         for c in r.slow.iter().filter(|c| c.slow_gap) {
-            self.latest_slow_gaps.push(match (c.held, c.max_gap_intervals) {
-                (true, _) => format!("{} held its last value", c.channel),
-                (false, Some(g)) => format!("{} had a gap of {g:.1} intervals", c.channel),
-                (false, None) => format!("{} has no known interval yet", c.channel),
-            });
+            self.latest_slow_gaps
+                .push(match (c.held, c.max_gap_intervals) {
+                    (true, _) => format!("{} held its last value", c.channel),
+                    (false, Some(g)) => format!("{} had a gap of {g:.1} intervals", c.channel),
+                    (false, None) => format!("{} has no known interval yet", c.channel),
+                });
         }
         self.last_result_at = Some(now);
     }
