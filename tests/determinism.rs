@@ -161,6 +161,21 @@ fn record_replay_compare_bytes() {
     let files = files_in(&dir);
     assert!(files.len() >= 3, "{files:?}");
 
+    // The raw CAN frames keep both stamps: in process, the receive time is the simulated
+    // module's time, which is also its hardware stamp.
+    let mut frames = 0;
+    for item in Reader::new(&files) {
+        if let Item::Raw {
+            record: frictiond::record::Record::Can(f),
+            ..
+        } = item.unwrap()
+        {
+            assert_eq!(f.hw_t_ns, Some(f.t_ns), "{f:?}");
+            frames += 1;
+        }
+    }
+    assert!(frames > 5_000, "{frames} CAN frames recorded");
+
     // The results logged live are the live results.
     let logged: Vec<CycleResult> = Reader::new(&files)
         .filter_map(|i| match i.unwrap() {

@@ -273,7 +273,10 @@ fn recorded_stamps(file: &Path) -> Stamps {
     let frames = by_id.values().map(Vec::len).sum();
     let torque = by_id.values().max_by_key(|v| v.len()).expect("CAN frames");
     let steps = |pick: fn(&(i64, i64)) -> i64| -> Vec<i64> {
-        let mut d: Vec<i64> = torque.windows(2).map(|w| pick(&w[1]) - pick(&w[0])).collect();
+        let mut d: Vec<i64> = torque
+            .windows(2)
+            .map(|w| pick(&w[1]) - pick(&w[0]))
+            .collect();
         d.sort_unstable();
         d
     };
