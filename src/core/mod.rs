@@ -379,6 +379,11 @@ impl Core {
         self.point_out.drain(..)
     }
 
+    /// Each cylinder's number and its automatic TDC estimator (None for the static method).
+    pub fn tdc_estimators(&self) -> impl Iterator<Item = (u32, Option<&TdcEstimator>)> + '_ {
+        self.cylinders.iter().map(|c| (c.number, c.tdc.as_ref()))
+    }
+
     pub fn counters(&self) -> Counters {
         let mut c = self.counters.clone();
         c.angle = self.angle.counters.clone();
@@ -1137,9 +1142,9 @@ impl Core {
             Some(est) => {
                 let per_cycle = match self.config.tdc.method {
                     TdcMethod::LossAngle => {
-                        tdc::loss_angle_offset_deg(&trace, self.config.tdc.loss_angle_deg)
+                        tdc::loss_angle_cycle(&trace, self.config.tdc.loss_angle_deg)
                     }
-                    _ => tdc::model_fit_offset_deg(&trace, &self.geometry, prior),
+                    _ => tdc::model_fit(&trace, &self.geometry, prior),
                 };
                 est.push(per_cycle);
                 match est.estimate() {

@@ -19,6 +19,8 @@
 
 use std::collections::VecDeque;
 
+use thiserror::Error;
+
 use super::kinematics::Geometry;
 use super::trace::CycleTrace;
 
@@ -37,6 +39,102 @@ pub const MODEL_FIT_WINDOW_DEG: [f64; 2] = [-60.0, 60.0];
 /// Half-width (deg) of the offset range searched around the prior by [`model_fit_offset_deg`].
 pub const MODEL_FIT_SEARCH_HALF_DEG: f64 = 4.0;
 
+/// Why a cycle gives no TDC estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Error)]
+pub enum TdcRefusal {
+    #[error("the sample grid is unusable (step or start angle)")]
+    BadGrid,
+    #[error("too few samples around TDC")]
+    TooFewSamples,
+    #[error("non-finite samples around TDC")]
+    NonFinite,
+    #[error("no compression peak (flat trace or no maximum)")]
+    NoPeak,
+    #[error("the pressure maximum lies at the edge of the +/-30 deg search region")]
+    PeakAtEdge,
+    #[error("the fit's best offset lies at the edge of the search range around the prior")]
+    FitAtEdge,
+    #[error("the fitted exponent is unphysical")]
+    UnphysicalExponent,
+    #[error("the fit is singular or not finite")]
+    FitFailed,
+    #[error("the prior or the loss angle is not finite")]
+    BadArgument,
+}
+
+impl TdcRefusal {
+    /// Every reason, in the order [`RefusalCounts`] holds them.
+    pub const ALL: [TdcRefusal; 9] = [
+        TdcRefusal::BadGrid,
+        TdcRefusal::TooFewSamples,
+        TdcRefusal::NonFinite,
+        TdcRefusal::NoPeak,
+        TdcRefusal::PeakAtEdge,
+        TdcRefusal::FitAtEdge,
+        TdcRefusal::UnphysicalExponent,
+        TdcRefusal::FitFailed,
+        TdcRefusal::BadArgument,
+    ];
+
+    /// A short snake_case name for counts and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            TdcRefusal::BadGrid => "bad_grid",
+            TdcRefusal::TooFewSamples => "too_few_samples",
+            TdcRefusal::NonFinite => "non_finite",
+            TdcRefusal::NoPeak => "no_peak",
+            TdcRefusal::PeakAtEdge => "peak_at_search_edge",
+            TdcRefusal::FitAtEdge => "fit_at_search_edge",
+            TdcRefusal::UnphysicalExponent => "unphysical_exponent",
+            TdcRefusal::FitFailed => "fit_failed",
+            TdcRefusal::BadArgument => "bad_argument",
+        }
+    }
+
+    fn index(self) -> usize {
+        TdcRefusal::ALL
+            .iter()
+            .position(|&r| r == self)
+            .expect("every reason is listed")
+    }
+}
+
+/// How many cycles were refused, per reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RefusalCounts([u64; 9]);
+
+impl RefusalCounts {
+    pub fn add(&mut self, reason: TdcRefusal) {
+        self.0[reason.index()] += 1;
+    }
+
+    pub fn get(&self, reason: TdcRefusal) -> u64 {
+        self.0[reason.index()]
+    }
+
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+
+    /// The reasons with a non-zero count, in [`TdcRefusal::ALL`] order.
+    pub fn nonzero(&self) -> impl Iterator<Item = (TdcRefusal, u64)> + '_ {
+        TdcRefusal::ALL
+            .iter()
+            .map(|&r| (r, self.get(r)))
+            .filter(|&(_, n)| n > 0)
+    }
+}
+
+/// One cycle's TDC result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TdcCycle {
+    /// The value to add to the recorded angle (deg).
+    pub offset_deg: f64,
+    /// The thermodynamic loss angle (deg, positive when the pressure peak comes before TDC):
+    /// the given one for the loss-angle method, the implied one for the model fit.
+    pub loss_angle_deg: f64,
+}
+
 /// A view of a cycle trace that indexes samples relative to recorded 0 deg.
 ///
 /// Indices are "unwrapped": index `j` lies at recorded angle `(j - j0) * step`, which is near
@@ -51,15 +149,15 @@ struct TdcView<'a> {
 }
 
 impl<'a> TdcView<'a> {
-    fn new(trace: &CycleTrace<'a>) -> Option<Self> {
+    fn new(trace: &CycleTrace<'a>) -> Result<Self, TdcRefusal> {
         let step = trace.step_deg;
         let t0 = trace.theta0_deg;
         if !(step.is_finite() && step > 0.0 && step <= 5.0 && t0.is_finite()) {
-            return None;
+            return Err(TdcRefusal::BadGrid);
         }
         let len = trace.pressure_bar.len();
         if len < 3 {
-            return None;
+            return Err(TdcRefusal::TooFewSamples);
         }
         let n = len - 1;
         let periodic = ((n as f64) * step - 720.0).abs() < 1e-6 * 720.0;
@@ -68,9 +166,9 @@ impl<'a> TdcView<'a> {
             j0 = j0.rem_euclid(n as f64);
         }
         if !j0.is_finite() || j0.abs() > 1e9 {
-            return None;
+            return Err(TdcRefusal::BadGrid);
         }
-        Some(TdcView {
+        Ok(TdcView {
             p: trace.pressure_bar,
             period: periodic.then_some(n),
             j0,
@@ -149,14 +247,14 @@ fn solve_small(a: &mut [[f64; 8]; 8], b: &mut [f64; 8], n: usize) -> Option<[f64
 /// The sample maximum within +/-[`PEAK_SEARCH_HALF_DEG`] of recorded 0 deg is refined by a
 /// least-squares polynomial of degree 4 over +/-[`PEAK_FIT_HALF_DEG`] around it (the quartic
 /// follows the asymmetric motored peak; a parabola over the same width would be biased), whose
-/// stationary point is the estimate. None when the trace is too short, has non-finite samples
-/// in the search region, is flat there, or has no interior maximum.
-pub fn peak_angle_deg(trace: &CycleTrace) -> Option<f64> {
+/// stationary point is the estimate. Refused when the trace is too short, has non-finite
+/// samples in the search region, is flat there, or has no interior maximum.
+pub fn peak_angle_deg(trace: &CycleTrace) -> Result<f64, TdcRefusal> {
     let view = TdcView::new(trace)?;
     peak_in_view(&view, PEAK_FIT_HALF_DEG, PEAK_FIT_DEGREE)
 }
 
-fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64> {
+fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Result<f64, TdcRefusal> {
     let (a, b) = view.span(-PEAK_SEARCH_HALF_DEG, PEAK_SEARCH_HALF_DEG);
     let mut best: Option<(i64, f64)> = None;
     let mut lo = f64::INFINITY;
@@ -164,7 +262,7 @@ fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64>
     for j in a..=b {
         let Some(v) = view.at(j) else { continue };
         if !v.is_finite() {
-            return None;
+            return Err(TdcRefusal::NonFinite);
         }
         count += 1;
         lo = lo.min(v);
@@ -172,14 +270,17 @@ fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64>
             best = Some((j, v));
         }
     }
-    let (jm, pm) = best?;
-    if count < 5 || pm - lo <= 1e-9 * pm.abs().max(1.0) {
-        return None;
+    let (jm, pm) = best.ok_or(TdcRefusal::TooFewSamples)?;
+    if count < 5 {
+        return Err(TdcRefusal::TooFewSamples);
+    }
+    if pm - lo <= 1e-9 * pm.abs().max(1.0) {
+        return Err(TdcRefusal::NoPeak);
     }
     let half = ((fit_half_deg / view.step).round() as i64).max(2);
     if jm - half < a || jm + half > b {
         // The maximum sits at the edge of the search region: no interior peak.
-        return None;
+        return Err(TdcRefusal::PeakAtEdge);
     }
     // Least-squares polynomial in x = (j - jm) / half, so that x lies in [-1, 1].
     let nc = degree.clamp(2, 4) + 1;
@@ -187,7 +288,7 @@ fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64>
     let mut aty = [0.0; 8];
     let mut moments = [0.0; 9];
     for j in jm - half..=jm + half {
-        let y = view.at(j)? - pm;
+        let y = view.at(j).ok_or(TdcRefusal::TooFewSamples)? - pm;
         let x = (j - jm) as f64 / half as f64;
         let mut xk = 1.0;
         for (k, m) in moments.iter_mut().enumerate().take(2 * nc - 1) {
@@ -203,45 +304,55 @@ fn peak_in_view(view: &TdcView, fit_half_deg: f64, degree: usize) -> Option<f64>
             *cell = moments[i + k];
         }
     }
-    let c = solve_small(&mut ata, &mut aty, nc)?;
+    let c = solve_small(&mut ata, &mut aty, nc).ok_or(TdcRefusal::NoPeak)?;
     let d1 = |x: f64| c[1] + 2.0 * c[2] * x + 3.0 * c[3] * x * x + 4.0 * c[4] * x * x * x;
     let d2 = |x: f64| 2.0 * c[2] + 6.0 * c[3] * x + 12.0 * c[4] * x * x;
     if c[2].is_nan() || c[2] >= 0.0 {
-        return None;
+        return Err(TdcRefusal::NoPeak);
     }
     let mut x = (-c[1] / (2.0 * c[2])).clamp(-0.5, 0.5);
     for _ in 0..30 {
         let h = d2(x);
         if h.is_nan() || h >= 0.0 {
-            return None;
+            return Err(TdcRefusal::NoPeak);
         }
         let dx = d1(x) / h;
         x -= dx;
         if !x.is_finite() || x.abs() > 0.75 {
-            return None;
+            return Err(TdcRefusal::NoPeak);
         }
         if dx.abs() < 1e-12 {
             break;
         }
     }
     if d2(x).is_nan() || d2(x) >= 0.0 {
-        return None;
+        return Err(TdcRefusal::NoPeak);
     }
-    Some(view.angle(jm) + x * half as f64 * view.step)
+    Ok(view.angle(jm) + x * half as f64 * view.step)
 }
 
 /// TDC offset (deg) that places the measured pressure peak at `-loss_angle_deg` true angle.
 ///
 /// `offset = -loss_angle_deg - peak_recorded`, so that `theta_true = theta_recorded + offset`
-/// puts the peak before TDC by the loss angle. None when no peak is found or the loss angle
-/// is not finite.
-pub fn loss_angle_offset_deg(trace: &CycleTrace, loss_angle_deg: f64) -> Option<f64> {
+/// puts the peak before TDC by the loss angle. Refused when no peak is found or the loss
+/// angle is not finite.
+pub fn loss_angle_offset_deg(trace: &CycleTrace, loss_angle_deg: f64) -> Result<f64, TdcRefusal> {
     if !loss_angle_deg.is_finite() {
-        return None;
+        return Err(TdcRefusal::BadArgument);
     }
     let peak = peak_angle_deg(trace)?;
-    Some(-loss_angle_deg - peak)
+    Ok(-loss_angle_deg - peak)
 }
+
+/// One cycle's TDC result by the loss-angle method (its loss angle is the given one).
+pub fn loss_angle_cycle(trace: &CycleTrace, loss_angle_deg: f64) -> Result<TdcCycle, TdcRefusal> {
+    Ok(TdcCycle {
+        offset_deg: loss_angle_offset_deg(trace, loss_angle_deg)?,
+        loss_angle_deg,
+    })
+}
+
+
 
 /// Number of unknowns in the linear part of the motored model.
 const NP: usize = 6;
@@ -253,8 +364,8 @@ struct ModelEval {
     rss: f64,
     /// Pressure offset (bar) the fit attributes to the trace.
     c_bar: f64,
-    /// 1 / (gamma - 1) at the reference temperature scale.
-    a0: f64,
+    /// 1 / (gamma - 1) at the mean state of the window.
+    a_mean: f64,
 }
 
 /// The closed-phase samples used by the model fit, and the geometry.
@@ -302,6 +413,7 @@ impl ModelFit<'_> {
         let mut g1_int = 0.0;
         let mut g2_int = 0.0;
         let mut prev = (0.0, 0.0, 0.0, 0.0);
+        let mut pv_sum = 0.0;
         let h = self.step_deg;
         for (k, (&th, &p)) in self.rec_deg.iter().zip(&self.p_bar).enumerate() {
             let v = g.volume_m3(th + offset_deg) / vc;
@@ -323,6 +435,7 @@ impl ModelFit<'_> {
                 g1_int += 0.5 * (g1 + prev.2) * h;
                 g2_int += 0.5 * (g2 + prev.3) * h;
             }
+            pv_sum += pv;
             prev = (v, p, g1, g2);
             let w = 1.0 / v;
             let mut row = [
@@ -367,13 +480,19 @@ impl ModelFit<'_> {
             x[i] = s / r[i][i];
         }
         let a0 = x[0];
-        if !(a0.is_finite() && a0 > -0.5) {
+        let pv_mean = pv_sum / self.p_bar.len() as f64;
+        let a_mean = a0 + 2.0 * x[2] * 1e-4 * pv_mean;
+        // The pressure offset from the coefficient of V, (a0 + 1) c. Where the gas departs
+        // from the model (a crevice, say) the intercept a0 can come out unphysical; the
+        // window's mean 1 / (gamma - 1) then stands in for it.
+        if !(a_mean.is_finite() && a_mean > 0.0) {
             return None;
         }
+        let a_c = if a0 > 1.0 && a0 < 5.0 { a0 } else { a_mean };
         Some(ModelEval {
             rss,
-            c_bar: x[1] / (a0 + 1.0),
-            a0,
+            c_bar: x[1] / (a_c + 1.0),
+            a_mean,
         })
     }
 }
@@ -386,33 +505,45 @@ impl ModelFit<'_> {
 /// fitted for every trial offset over the true window [`MODEL_FIT_WINDOW_DEG`]; the offset
 /// minimises the residual. The search covers `prior_offset_deg` +/-
 /// [`MODEL_FIT_SEARCH_HALF_DEG`] (a coarse scan, then parabolic refinement) and the samples
-/// are chosen with the prior, so an accurate prior (the static offset) helps. None when the
-/// trace is unusable or the best offset lies at the edge of the search range.
+/// are chosen with the prior, so an accurate prior (the static offset) helps. Refused when
+/// the trace is unusable, the best offset lies at the edge of the search range or the fitted
+/// exponent is unphysical.
 pub fn model_fit_offset_deg(
     trace: &CycleTrace,
     geometry: &Geometry,
     prior_offset_deg: f64,
-) -> Option<f64> {
+) -> Result<f64, TdcRefusal> {
+    model_fit(trace, geometry, prior_offset_deg).map(|c| c.offset_deg)
+}
+
+/// One cycle's TDC offset by the model fit ([`model_fit_offset_deg`]) and the loss angle it
+/// implies: the true angle before TDC of the measured pressure peak ([`peak_angle_deg`]), so
+/// that the loss-angle method with that loss angle finds the same offset.
+pub fn model_fit(
+    trace: &CycleTrace,
+    geometry: &Geometry,
+    prior_offset_deg: f64,
+) -> Result<TdcCycle, TdcRefusal> {
     if !(prior_offset_deg.is_finite() && prior_offset_deg.abs() < 180.0) {
-        return None;
+        return Err(TdcRefusal::BadArgument);
     }
     let view = TdcView::new(trace)?;
     // The trace must show a compression peak at all.
-    peak_in_view(&view, PEAK_FIT_HALF_DEG, PEAK_FIT_DEGREE)?;
+    let peak_deg = peak_in_view(&view, PEAK_FIT_HALF_DEG, PEAK_FIT_DEGREE)?;
     let (a, b) = view.span(
         MODEL_FIT_WINDOW_DEG[0] - prior_offset_deg,
         MODEL_FIT_WINDOW_DEG[1] - prior_offset_deg,
     );
-    let m = usize::try_from(b - a + 1).ok()?;
+    let m = usize::try_from(b - a + 1).map_err(|_| TdcRefusal::TooFewSamples)?;
     if m < 40 {
-        return None;
+        return Err(TdcRefusal::TooFewSamples);
     }
     let mut rec_deg = Vec::with_capacity(m);
     let mut p_bar = Vec::with_capacity(m);
     for j in a..=b {
-        let p = view.at(j)?;
+        let p = view.at(j).ok_or(TdcRefusal::TooFewSamples)?;
         if !p.is_finite() {
-            return None;
+            return Err(TdcRefusal::NonFinite);
         }
         rec_deg.push(view.angle(j));
         p_bar.push(p);
@@ -425,54 +556,85 @@ pub fn model_fit_offset_deg(
         c_nl_bar: f64::NAN,
         step_deg: view.step,
     };
-    // The pressure offset used in the nonlinear terms, from two fits at the prior.
-    let c0 = fit.eval(prior_offset_deg, 0.0)?.c_bar;
-    let c_nl = fit.eval(prior_offset_deg, c0)?.c_bar;
+    // The pressure offset used in the nonlinear terms, from two fits at a typical loss angle;
+    // it is kept where the offset pressure stays positive (the terms take its logarithm).
+    let failed = TdcRefusal::FitFailed;
+    let p_min = fit.p_bar.iter().copied().fold(f64::INFINITY, f64::min);
+    let keep_positive = |c: f64| c.max(0.5 * p_min.abs() - p_min);
+    let start = prior_offset_deg;
+    let c0 = keep_positive(fit.eval(start, 0.0).ok_or(failed)?.c_bar);
+    let c_nl = keep_positive(fit.eval(start, c0).ok_or(failed)?.c_bar);
     if !c_nl.is_finite() {
-        return None;
+        return Err(failed);
+    }
+    // The offset is searched where the loss angle is physical: heat loss and blow-by put the
+    // peak before TDC, by less than MAX_LOSS_ANGLE_DEG, and noise may put it a little after.
+    // The fit's residual has a second minimum about 3 deg early when heat loss is strong;
+    // this range excludes it. The search must also stay near the prior.
+    let lo = (-peak_deg - MAX_LOSS_ANGLE_DEG).max(prior_offset_deg - MODEL_FIT_SEARCH_HALF_DEG);
+    let hi = (-peak_deg + MIN_LOSS_ANGLE_DEG.abs()).min(prior_offset_deg + MODEL_FIT_SEARCH_HALF_DEG);
+    if !(hi - lo > 4.0 * MODEL_FIT_COARSE_DEG) {
+        return Err(TdcRefusal::FitAtEdge);
     }
     fit.prepare(c_nl);
-    let rss = |d: f64| fit.eval(d, c_nl).map_or(f64::INFINITY, |e| e.rss);
+    let est = search_min(|d| fit.eval(d, c_nl).map(|e| e.rss), lo, hi)?;
+    let check = fit.eval(est, c_nl).ok_or(failed)?;
+    // 1 / (gamma - 1) must be physical (gamma between about 1.2 and 2).
+    if !(check.a_mean > 1.0 && check.a_mean < 5.0) {
+        return Err(TdcRefusal::UnphysicalExponent);
+    }
+    Ok(TdcCycle {
+        offset_deg: est,
+        loss_angle_deg: -(peak_deg + est),
+    })
+}
 
-    // Coarse scan, then two parabolic refinements on shrinking stencils: the residual is a
-    // smooth, nearly quadratic function of the offset near its minimum.
-    const COARSE_DEG: f64 = 0.5;
-    let n_coarse = (MODEL_FIT_SEARCH_HALF_DEG / COARSE_DEG).round() as i32;
-    let mut best = (0i32, f64::INFINITY);
-    let mut coarse = [f64::INFINITY; 64];
-    for k in -n_coarse..=n_coarse {
-        let f = rss(prior_offset_deg + k as f64 * COARSE_DEG);
-        coarse[(k + n_coarse) as usize] = f;
-        if f < best.1 {
-            best = (k, f);
-        }
+/// Step (deg) of the coarse scan of the model fit's residual.
+const MODEL_FIT_COARSE_DEG: f64 = 0.25;
+
+/// Largest loss angle (deg) the model fit accepts: the peak at most this far before TDC.
+pub const MAX_LOSS_ANGLE_DEG: f64 = 3.0;
+
+/// Smallest loss angle (deg) the model fit accepts: noise may put the peak slightly after TDC.
+pub const MIN_LOSS_ANGLE_DEG: f64 = -0.3;
+
+/// Minimum of `f` over `[lo, hi]`: a coarse scan, then two parabolic refinements on shrinking
+/// stencils (the residual is a smooth, nearly quadratic function of the offset near its
+/// minimum). Refused when the minimum lies at an end of the range.
+fn search_min(f: impl Fn(f64) -> Option<f64>, lo: f64, hi: f64) -> Result<f64, TdcRefusal> {
+    let failed = TdcRefusal::FitFailed;
+    let rss = |d: f64| f(d).unwrap_or(f64::INFINITY);
+    let n = ((hi - lo) / MODEL_FIT_COARSE_DEG).ceil().max(2.0) as usize;
+    let h0 = (hi - lo) / n as f64;
+    let coarse: Vec<f64> = (0..=n).map(|k| rss(lo + k as f64 * h0)).collect();
+    let (i, &fbest) = coarse
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .ok_or(failed)?;
+    if !fbest.is_finite() {
+        return Err(failed);
     }
-    if !best.1.is_finite() || best.0.abs() == n_coarse {
-        return None;
+    if i == 0 || i == n {
+        return Err(TdcRefusal::FitAtEdge);
     }
-    let i = (best.0 + n_coarse) as usize;
-    let centre = prior_offset_deg + best.0 as f64 * COARSE_DEG;
+    let centre = lo + i as f64 * h0;
     let mut est = parabola_min(
-        centre - COARSE_DEG,
+        centre - h0,
         coarse[i - 1],
         centre,
         coarse[i],
-        centre + COARSE_DEG,
+        centre + h0,
         coarse[i + 1],
     )
     .unwrap_or(centre)
-    .clamp(centre - COARSE_DEG, centre + COARSE_DEG);
-    for h in [0.1, 0.01] {
+    .clamp(centre - h0, centre + h0);
+    for h in [0.05, 0.01] {
         let (fa, fm, fb) = (rss(est - h), rss(est), rss(est + h));
-        let next = parabola_min(est - h, fa, est, fm, est + h, fb)?;
+        let next = parabola_min(est - h, fa, est, fm, est + h, fb).ok_or(failed)?;
         est = next.clamp(est - 2.0 * h, est + 2.0 * h);
     }
-    let check = fit.eval(est, c_nl)?;
-    // 1 / (gamma - 1) must be physical (gamma between about 1.2 and 2).
-    if !(check.a0 > 1.0 && check.a0 < 5.0) {
-        return None;
-    }
-    Some(est)
+    Ok(est)
 }
 
 /// Abscissa of the vertex of the parabola through three points, when it is a minimum.
@@ -487,20 +649,51 @@ fn parabola_min(x0: f64, f0: f64, x1: f64, f1: f64, x2: f64, f2: f64) -> Option<
     v.is_finite().then_some(v)
 }
 
-/// The rolling TDC estimate: mean and sample standard deviation of the per-cycle offsets.
+/// The rolling TDC estimate: mean and sample standard deviation of the per-cycle offsets and
+/// loss angles.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TdcEstimate {
     pub offset_deg: f64,
     /// Sample standard deviation of the per-cycle offsets (0 for a single cycle).
     pub std_deg: f64,
     pub cycles: usize,
+    /// Mean loss angle (deg) of the cycles ([`TdcCycle::loss_angle_deg`]).
+    pub loss_angle_deg: f64,
+    /// Sample standard deviation of the per-cycle loss angles (0 for a single cycle).
+    pub loss_angle_std_deg: f64,
 }
 
-/// A rolling window of per-cycle TDC offsets.
+impl TdcEstimate {
+    /// Expanded uncertainty (deg, coverage factor 2) of the mean offset: the method's
+    /// systematic standard uncertainty `systematic_deg` and the standard error of the mean.
+    pub fn expanded_uncertainty_deg(&self, systematic_deg: f64) -> f64 {
+        let n = self.cycles.max(1) as f64;
+        2.0 * (systematic_deg.powi(2) + self.std_deg.powi(2) / n).sqrt()
+    }
+}
+
+/// Fewest cycles with an estimate that make a calibration.
+pub const MIN_CALIBRATION_CYCLES: usize = 10;
+
+/// Systematic standard uncertainty (deg) of the model fit's offset at an implied loss angle.
+///
+/// The fit's heat-loss model is simpler than an engine's: on an independent motored reference
+/// (Hohenberg heat transfer, blow-by, a crevice volume, c_p(T) of air; 800 to 4000 rpm,
+/// compression ratio 15 to 22, heat transfer x0.5 to x3) it underestimates large loss angles
+/// by up to about a quarter (+0.44 deg at a true 1.9 deg) and errs by up to 0.1 deg at small
+/// ones. The systematic part is therefore 0.05 deg plus 20 % of the loss angle, added in
+/// quadrature.
+pub fn model_fit_systematic_deg(loss_angle_deg: f64) -> f64 {
+    (0.05f64.powi(2) + (0.2 * loss_angle_deg).powi(2)).sqrt()
+}
+
+/// A rolling window of per-cycle TDC results, and the count of refused cycles by reason.
 #[derive(Debug, Clone)]
 pub struct TdcEstimator {
     window: usize,
-    values: VecDeque<f64>,
+    values: VecDeque<TdcCycle>,
+    refusals: RefusalCounts,
+    accepted: u64,
 }
 
 impl TdcEstimator {
@@ -510,42 +703,73 @@ impl TdcEstimator {
         TdcEstimator {
             window,
             values: VecDeque::with_capacity(window),
+            refusals: RefusalCounts::default(),
+            accepted: 0,
         }
     }
 
-    /// Adds one cycle's estimate; None and non-finite values are ignored.
-    pub fn push(&mut self, offset_deg: Option<f64>) {
-        let Some(x) = offset_deg.filter(|x| x.is_finite()) else {
-            return;
+    /// Adds one cycle's result; a refusal is counted, and so is a non-finite result (as
+    /// [`TdcRefusal::NonFinite`]).
+    pub fn push(&mut self, cycle: Result<TdcCycle, TdcRefusal>) {
+        let c = match cycle {
+            Ok(c) if c.offset_deg.is_finite() && c.loss_angle_deg.is_finite() => c,
+            Ok(_) => {
+                self.refusals.add(TdcRefusal::NonFinite);
+                return;
+            }
+            Err(r) => {
+                self.refusals.add(r);
+                return;
+            }
         };
+        self.accepted += 1;
         if self.values.len() == self.window {
             self.values.pop_front();
         }
-        self.values.push_back(x);
+        self.values.push_back(c);
     }
 
-    /// Forgets every estimate.
+    /// Forgets every estimate and count.
     pub fn clear(&mut self) {
         self.values.clear();
+        self.refusals = RefusalCounts::default();
+        self.accepted = 0;
     }
 
-    /// Mean and sample standard deviation over the window; None when it is empty.
+    /// Refused cycles by reason since creation (or the last [`TdcEstimator::clear`]).
+    pub fn refusals(&self) -> RefusalCounts {
+        self.refusals
+    }
+
+    /// Cycles that gave an estimate since creation (or the last [`TdcEstimator::clear`]).
+    pub fn accepted(&self) -> u64 {
+        self.accepted
+    }
+
+    /// Means and sample standard deviations over the window; None when it is empty.
     pub fn estimate(&self) -> Option<TdcEstimate> {
         let n = self.values.len();
         if n == 0 {
             return None;
         }
-        let mean = self.values.iter().sum::<f64>() / n as f64;
-        let std = if n > 1 {
-            let ss: f64 = self.values.iter().map(|x| (x - mean) * (x - mean)).sum();
-            (ss / (n - 1) as f64).sqrt()
-        } else {
-            0.0
+        let mean_std = |f: fn(&TdcCycle) -> f64| {
+            let mean = self.values.iter().map(f).sum::<f64>() / n as f64;
+            let std = if n > 1 {
+                let ss: f64 = self.values.iter().map(|c| (f(c) - mean).powi(2)).sum();
+                (ss / (n - 1) as f64).sqrt()
+            } else {
+                0.0
+            };
+            (mean, std)
         };
+        let (offset, std) = mean_std(|c| c.offset_deg);
+        let (loss, loss_std) = mean_std(|c| c.loss_angle_deg);
         Some(TdcEstimate {
-            offset_deg: mean,
+            offset_deg: offset,
             std_deg: std,
             cycles: n,
+            loss_angle_deg: loss,
+            loss_angle_std_deg: loss_std,
         })
     }
 }
@@ -761,7 +985,7 @@ pub(crate) mod tests {
         cycles: usize,
         seed: u64,
         truth: f64,
-        method: impl Fn(&CycleTrace) -> Option<f64>,
+        method: impl Fn(&CycleTrace) -> Result<f64, TdcRefusal>,
     ) -> Vec<f64> {
         let mut rng = Rng::new(seed);
         (0..cycles)
@@ -870,11 +1094,14 @@ pub(crate) mod tests {
             assert!((x - base).abs() < 0.05, "prior {prior}: {x} vs {base}");
         }
         // A prior far from the truth puts the optimum at the edge of the search: no answer.
-        assert_eq!(model_fit_offset_deg(&trace(&p), &g, OFFSET + 6.0), None);
+        assert_eq!(
+            model_fit_offset_deg(&trace(&p), &g, OFFSET + 6.0),
+            Err(TdcRefusal::FitAtEdge)
+        );
     }
 
     #[test]
-    fn bad_input_gives_none() {
+    fn bad_input_is_refused() {
         let g = demo_geometry();
         let m = standard();
         let mut rng = Rng::new(8);
@@ -894,13 +1121,29 @@ pub(crate) mod tests {
         }
         for p in &cases {
             let t = trace(p);
-            assert_eq!(peak_angle_deg(&t), None);
-            assert_eq!(loss_angle_offset_deg(&t, 0.5), None);
-            assert_eq!(model_fit_offset_deg(&t, &g, 0.0), None);
+            assert!(peak_angle_deg(&t).is_err());
+            assert!(loss_angle_offset_deg(&t, 0.5).is_err());
+            assert!(model_fit_offset_deg(&t, &g, 0.0).is_err());
         }
         // A decreasing ramp has no interior maximum.
         let ramp: Vec<f64> = (0..1441).map(|j| 100.0 - j as f64 * 0.01).collect();
-        assert_eq!(peak_angle_deg(&trace(&ramp)), None);
+        assert_eq!(
+            peak_angle_deg(&trace(&ramp)),
+            Err(TdcRefusal::PeakAtEdge)
+        );
+        // The reasons name the fault.
+        assert_eq!(
+            peak_angle_deg(&trace(&cases[2])),
+            Err(TdcRefusal::NoPeak)
+        );
+        assert_eq!(
+            peak_angle_deg(&trace(&cases[3])),
+            Err(TdcRefusal::NonFinite)
+        );
+        assert_eq!(
+            peak_angle_deg(&trace(&cases[0])),
+            Err(TdcRefusal::TooFewSamples)
+        );
         // Bad grids and arguments.
         for (t0, step) in [
             (f64::NAN, 0.5),
@@ -913,33 +1156,58 @@ pub(crate) mod tests {
                 step_deg: step,
                 pressure_bar: &good,
             };
-            assert_eq!(peak_angle_deg(&t), None);
-            assert_eq!(model_fit_offset_deg(&t, &g, 0.0), None);
+            assert_eq!(peak_angle_deg(&t), Err(TdcRefusal::BadGrid));
+            assert_eq!(model_fit_offset_deg(&t, &g, 0.0), Err(TdcRefusal::BadGrid));
         }
-        assert_eq!(loss_angle_offset_deg(&trace(&good), f64::NAN), None);
-        assert_eq!(model_fit_offset_deg(&trace(&good), &g, f64::NAN), None);
+        assert_eq!(
+            loss_angle_offset_deg(&trace(&good), f64::NAN),
+            Err(TdcRefusal::BadArgument)
+        );
+        assert_eq!(
+            model_fit_offset_deg(&trace(&good), &g, f64::NAN),
+            Err(TdcRefusal::BadArgument)
+        );
         // The good trace itself works.
-        assert!(peak_angle_deg(&trace(&good)).is_some());
+        assert!(peak_angle_deg(&trace(&good)).is_ok());
     }
 
     #[test]
-    fn estimator_rolls_and_ignores_none() {
+    fn estimator_rolls_and_counts_refusals() {
+        let cycle = |x: f64| {
+            Ok(TdcCycle {
+                offset_deg: x,
+                loss_angle_deg: 0.5 * x,
+            })
+        };
         let mut est = TdcEstimator::new(3);
         assert_eq!(est.estimate(), None);
-        est.push(None);
-        est.push(Some(f64::NAN));
+        est.push(Err(TdcRefusal::NoPeak));
+        est.push(cycle(f64::NAN));
+        est.push(Err(TdcRefusal::NoPeak));
         assert_eq!(est.estimate(), None);
-        est.push(Some(1.0));
+        est.push(cycle(1.0));
         let e = est.estimate().unwrap();
         assert_eq!((e.offset_deg, e.std_deg, e.cycles), (1.0, 0.0, 1));
+        assert_eq!((e.loss_angle_deg, e.loss_angle_std_deg), (0.5, 0.0));
         for x in [2.0, 3.0, 4.0] {
-            est.push(Some(x));
+            est.push(cycle(x));
         }
-        est.push(None);
+        est.push(Err(TdcRefusal::FitAtEdge));
         let e = est.estimate().unwrap();
         assert_eq!(e.cycles, 3);
         assert!((e.offset_deg - 3.0).abs() < 1e-12);
         assert!((e.std_deg - 1.0).abs() < 1e-12);
+        assert!((e.loss_angle_deg - 1.5).abs() < 1e-12);
+        assert!((e.loss_angle_std_deg - 0.5).abs() < 1e-12);
+        let r = est.refusals();
+        assert_eq!(r.get(TdcRefusal::NoPeak), 2);
+        assert_eq!(r.get(TdcRefusal::NonFinite), 1);
+        assert_eq!(r.get(TdcRefusal::FitAtEdge), 1);
+        assert_eq!(r.total(), 4);
+        assert_eq!(est.accepted(), 4);
+        assert_eq!(r.nonzero().count(), 3);
+        est.clear();
+        assert_eq!((est.refusals().total(), est.accepted()), (0, 0));
         assert_eq!(TdcEstimator::new(0).window, 1);
     }
 }

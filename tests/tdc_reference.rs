@@ -1,0 +1,145 @@
+//! TDC without a loss angle on an independent motored reference (its own thermodynamics,
+//! Hohenberg heat transfer, blow-by and a crevice volume; see `reference/motored.rs`), over a
+//! grid of speed, intake pressure, compression ratio, heat transfer, resolution and noise.
+
+#[path = "reference/mod.rs"]
+mod reference;
+
+use frictiond::core::tdc::{self, TdcEstimator};
+use frictiond::core::trace::CycleTrace;
+use reference::cases::{self, mean_std, median, Case};
+
+/// What the model fit gives on one case of the grid.
+struct Outcome {
+    /// Median and mean over the cycles of (estimate - truth), deg.
+    median_error_deg: f64,
+    mean_error_deg: f64,
+    std_deg: f64,
+    /// The expanded uncertainty (k = 2) that `calibrate-tdc` states for the mean.
+    u_deg: f64,
+    /// Mean implied loss angle minus the true one, and its stated expanded uncertainty.
+    loss_error_deg: f64,
+    u_loss_deg: f64,
+    loss_true_deg: f64,
+    accepted: usize,
+    refused: String,
+    /// Mean error of the loss-angle method run with the implied loss angle.
+    loss_method_error_deg: f64,
+}
+
+fn run(case: &Case, seed: u64, systematic: impl Fn(f64) -> f64) -> Outcome {
+    let loss_true = -case.nominal().peak_true_deg();
+    let g = case.geometry();
+    let recs = cases::record(case, seed);
+    let step = case.step_deg;
+    fn trace(p: &[f64], step_deg: f64) -> CycleTrace<'_> {
+        CycleTrace {
+            theta0_deg: -360.0,
+            step_deg,
+            pressure_bar: p,
+        }
+    }
+    let mut est = TdcEstimator::new(cases::CYCLES);
+    let mut errors = Vec::new();
+    for r in &recs {
+        let c = tdc::model_fit(&trace(&r.pressure_bar, step), &g, 0.0);
+        if let Ok(c) = c {
+            errors.push(c.offset_deg - case.tdc_offset_deg);
+        }
+        est.push(c);
+    }
+    let e = est.estimate().expect("the model fit gives estimates");
+    assert!(e.cycles >= tdc::MIN_CALIBRATION_CYCLES);
+    let sys = systematic(e.loss_angle_deg);
+    let n = e.cycles as f64;
+    let loss_method: Vec<f64> = recs
+        .iter()
+        .filter_map(|r| tdc::loss_angle_offset_deg(&trace(&r.pressure_bar, step), e.loss_angle_deg).ok())
+        .map(|x| x - case.tdc_offset_deg)
+        .collect();
+    let (mean, std) = mean_std(&errors);
+    Outcome {
+        median_error_deg: median(&errors),
+        mean_error_deg: mean,
+        std_deg: std,
+        u_deg: e.expanded_uncertainty_deg(sys),
+        loss_error_deg: e.loss_angle_deg - loss_true,
+        u_loss_deg: 2.0 * (sys * sys + e.loss_angle_std_deg.powi(2) / n).sqrt(),
+        loss_true_deg: loss_true,
+        accepted: e.cycles,
+        refused: est
+            .refusals()
+            .nonzero()
+            .map(|(r, k)| format!("{k} {}", r.name()))
+            .collect::<Vec<_>>()
+            .join(", "),
+        loss_method_error_deg: mean_std(&loss_method).0,
+    }
+}
+
+#[test]
+fn model_fit_holds_on_the_independent_reference() {
+    let grid = cases::grid();
+    let mut within = 0;
+    let mut covered = 0;
+    let mut loss_covered = 0;
+    eprintln!(
+        "case                                                   loss   median   mean    std      U  | loss err  U_loss | cycles"
+    );
+    for (i, case) in grid.iter().enumerate() {
+        let o = run(case, 100 + i as u64, tdc::model_fit_systematic_deg);
+        let ok_tol = o.median_error_deg.abs() <= 0.1;
+        let ok_u = o.median_error_deg.abs() <= o.u_deg && o.mean_error_deg.abs() <= o.u_deg;
+        within += ok_tol as usize;
+        covered += ok_u as usize;
+        loss_covered += (o.loss_error_deg.abs() <= o.u_loss_deg) as usize;
+        eprintln!(
+            "{:2} {}  {:5.3}  {:+.3}  {:+.3}  {:.3}  {:.3}  |  {:+.3}   {:.3}  | {}{}{}",
+            i,
+            case.label(),
+            o.loss_true_deg,
+            o.median_error_deg,
+            o.mean_error_deg,
+            o.std_deg,
+            o.u_deg,
+            o.loss_error_deg,
+            o.u_loss_deg,
+            o.accepted,
+            if o.refused.is_empty() { "" } else { ", refused " },
+            o.refused
+        );
+        // The loss-angle method with the implied loss angle finds the fit's offset again.
+        assert!(
+            (o.loss_method_error_deg - o.mean_error_deg).abs() < 0.01,
+            "case {i}: loss-angle method {} vs fit {}",
+            o.loss_method_error_deg,
+            o.mean_error_deg
+        );
+        // Every case is within 0.1 deg or covered by the stated uncertainty.
+        assert!(ok_tol || ok_u, "case {i}: error {} > U {}", o.median_error_deg, o.u_deg);
+    }
+    let n = grid.len();
+    eprintln!(
+        "{within} of {n} cases within 0.1 deg (median); U covers the error on {covered} of {n}, U_loss the loss-angle error on {loss_covered} of {n}"
+    );
+    // Coverage: the stated U holds on at least 95 % of the cases.
+    assert!(covered as f64 >= 0.95 * n as f64, "{covered} of {n}");
+    assert!(loss_covered as f64 >= 0.95 * n as f64, "{loss_covered} of {n}");
+}
+
+#[test]
+fn a_constant_uncertainty_would_not_cover_the_reference() {
+    // The loss-angle term of the stated uncertainty is needed: 0.05 deg alone does not cover
+    // the cases with strong heat loss, so the coverage check above can fail.
+    let grid = cases::grid();
+    let uncovered = grid
+        .iter()
+        .enumerate()
+        .filter(|(i, case)| {
+            let o = run(case, 100 + *i as u64, |_| 0.05);
+            o.mean_error_deg.abs() > o.u_deg
+        })
+        .count();
+    eprintln!("constant 0.05 deg: {uncovered} of {} cases not covered", grid.len());
+    assert!(uncovered as f64 > 0.05 * grid.len() as f64);
+}
