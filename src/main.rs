@@ -980,7 +980,11 @@ fn calibrate_tdc(
                 );
                 failed.push(format!(
                     "cylinder {number} ({got} of {total} cycles{}{})",
-                    if refused.is_empty() { "" } else { "; refused: " },
+                    if refused.is_empty() {
+                        ""
+                    } else {
+                        "; refused: "
+                    },
                     refused
                 ));
             }

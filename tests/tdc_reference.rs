@@ -54,7 +54,9 @@ fn run(case: &Case, seed: u64, systematic: impl Fn(f64) -> f64) -> Outcome {
     let n = e.cycles as f64;
     let loss_method: Vec<f64> = recs
         .iter()
-        .filter_map(|r| tdc::loss_angle_offset_deg(&trace(&r.pressure_bar, step), e.loss_angle_deg).ok())
+        .filter_map(|r| {
+            tdc::loss_angle_offset_deg(&trace(&r.pressure_bar, step), e.loss_angle_deg).ok()
+        })
         .map(|x| x - case.tdc_offset_deg)
         .collect();
     let (mean, std) = mean_std(&errors);
@@ -105,7 +107,11 @@ fn model_fit_holds_on_the_independent_reference() {
             o.loss_error_deg,
             o.u_loss_deg,
             o.accepted,
-            if o.refused.is_empty() { "" } else { ", refused " },
+            if o.refused.is_empty() {
+                ""
+            } else {
+                ", refused "
+            },
             o.refused
         );
         // The loss-angle method with the implied loss angle finds the fit's offset again.
@@ -116,7 +122,12 @@ fn model_fit_holds_on_the_independent_reference() {
             o.mean_error_deg
         );
         // Every case is within 0.1 deg or covered by the stated uncertainty.
-        assert!(ok_tol || ok_u, "case {i}: error {} > U {}", o.median_error_deg, o.u_deg);
+        assert!(
+            ok_tol || ok_u,
+            "case {i}: error {} > U {}",
+            o.median_error_deg,
+            o.u_deg
+        );
     }
     let n = grid.len();
     eprintln!(
@@ -124,7 +135,10 @@ fn model_fit_holds_on_the_independent_reference() {
     );
     // Coverage: the stated U holds on at least 95 % of the cases.
     assert!(covered as f64 >= 0.95 * n as f64, "{covered} of {n}");
-    assert!(loss_covered as f64 >= 0.95 * n as f64, "{loss_covered} of {n}");
+    assert!(
+        loss_covered as f64 >= 0.95 * n as f64,
+        "{loss_covered} of {n}"
+    );
 }
 
 #[test]
@@ -140,6 +154,9 @@ fn a_constant_uncertainty_would_not_cover_the_reference() {
             o.mean_error_deg.abs() > o.u_deg
         })
         .count();
-    eprintln!("constant 0.05 deg: {uncovered} of {} cases not covered", grid.len());
+    eprintln!(
+        "constant 0.05 deg: {uncovered} of {} cases not covered",
+        grid.len()
+    );
     assert!(uncovered as f64 > 0.05 * grid.len() as f64);
 }

@@ -8,10 +8,12 @@
 //! - `Manifold`: the mean cylinder pressure over the window (around intake BDC) equals the
 //!   mean manifold pressure.
 //! - `Reference`: the same with an absolute reference sensor.
-//! - `Polytropic`: two points on the compression stroke follow `p V^n = const` with fixed n.
+//! - `Polytropic`: two points on the compression stroke follow `p V^n = const` with fixed n
+//!   (biased where n is not the engine's, see [`POLYTROPIC_BIAS_BOUND_BAR`]).
 //! - `LeastSquares`: `p_i + c = K T_s(V_i) / V_i` over a compression window, with c and K
 //!   fitted, where `T_s(V)` is the isentrope of air with a temperature-dependent c_p (see
-//!   `least_squares` for the physics).
+//!   `least_squares` for the physics; its bias under wall heat transfer is
+//!   [`LEAST_SQUARES_BIAS_BOUND_BAR`]).
 //! - `Fixed`: the pressure at one angle is a given value.
 
 use thiserror::Error;
@@ -28,6 +30,20 @@ pub const LEAST_SQUARES_T_BDC_K: f64 = 340.0;
 /// Smallest ratio of the largest to the smallest volume in a least-squares window. Below it,
 /// the offset and the scale of the fit cannot be told apart (a window around BDC).
 pub const LEAST_SQUARES_MIN_VOLUME_RATIO: f64 = 1.1;
+
+/// Largest bias (bar) of least-squares pegging on an independent motored reference
+/// (Hohenberg heat transfer at x0.5 to x3, wall at 420 K, charge at 330 K, blow-by, a crevice
+/// volume; 800 to 4000 rpm, 1 to 3 bar, compression ratio 15 to 22) with the default window.
+/// The wall heats the charge early in the window, so the pressure rises faster than the
+/// isentrope and the offset comes out high: +22 mbar on average over the cases, +87 mbar at
+/// the worst (strong heat transfer at low speed). The bias is systematic, not noise: add it
+/// to the pegging uncertainty where the heat transfer is strong.
+pub const LEAST_SQUARES_BIAS_BOUND_BAR: f64 = 0.1;
+
+/// Largest bias (bar) of two-point polytropic pegging with the default exponent 1.35 on the
+/// same reference: +50 to +190 mbar, because the true exponent over the default angles is
+/// not 1.35 (it rises with c_p(T) falling and the heat flux changing sign).
+pub const POLYTROPIC_BIAS_BOUND_BAR: f64 = 0.25;
 
 /// Why a cycle could not be pegged. Every variant carries the values involved.
 #[derive(Debug, Clone, PartialEq, Error)]

@@ -352,8 +352,6 @@ pub fn loss_angle_cycle(trace: &CycleTrace, loss_angle_deg: f64) -> Result<TdcCy
     })
 }
 
-
-
 /// Number of unknowns in the linear part of the motored model.
 const NP: usize = 6;
 
@@ -572,7 +570,8 @@ pub fn model_fit(
     // The fit's residual has a second minimum about 3 deg early when heat loss is strong;
     // this range excludes it. The search must also stay near the prior.
     let lo = (-peak_deg - MAX_LOSS_ANGLE_DEG).max(prior_offset_deg - MODEL_FIT_SEARCH_HALF_DEG);
-    let hi = (-peak_deg + MIN_LOSS_ANGLE_DEG.abs()).min(prior_offset_deg + MODEL_FIT_SEARCH_HALF_DEG);
+    let hi =
+        (-peak_deg + MIN_LOSS_ANGLE_DEG.abs()).min(prior_offset_deg + MODEL_FIT_SEARCH_HALF_DEG);
     if !(hi - lo > 4.0 * MODEL_FIT_COARSE_DEG) {
         return Err(TdcRefusal::FitAtEdge);
     }
@@ -1127,15 +1126,9 @@ pub(crate) mod tests {
         }
         // A decreasing ramp has no interior maximum.
         let ramp: Vec<f64> = (0..1441).map(|j| 100.0 - j as f64 * 0.01).collect();
-        assert_eq!(
-            peak_angle_deg(&trace(&ramp)),
-            Err(TdcRefusal::PeakAtEdge)
-        );
+        assert_eq!(peak_angle_deg(&trace(&ramp)), Err(TdcRefusal::PeakAtEdge));
         // The reasons name the fault.
-        assert_eq!(
-            peak_angle_deg(&trace(&cases[2])),
-            Err(TdcRefusal::NoPeak)
-        );
+        assert_eq!(peak_angle_deg(&trace(&cases[2])), Err(TdcRefusal::NoPeak));
         assert_eq!(
             peak_angle_deg(&trace(&cases[3])),
             Err(TdcRefusal::NonFinite)

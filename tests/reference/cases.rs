@@ -60,7 +60,12 @@ pub fn grid() -> Vec<Case> {
 
 impl Case {
     pub fn engine(&self) -> Engine {
-        Engine::yanmar(self.compression_ratio, self.rpm, self.p_intake_bar, self.heat_scale)
+        Engine::yanmar(
+            self.compression_ratio,
+            self.rpm,
+            self.p_intake_bar,
+            self.heat_scale,
+        )
     }
 
     /// The library's geometry of the same engine.

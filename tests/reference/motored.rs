@@ -30,8 +30,20 @@ const R_GAS: f64 = R_U / M_AIR;
 
 /// NASA 7-coefficient polynomials (first five coefficients), low range (200 or 300 to
 /// 1000 K) and high range (1000 to 5000 K): c_p / R = a1 + a2 T + a3 T^2 + a4 T^3 + a5 T^4.
-const N2_LOW: [f64; 5] = [3.298677, 1.4082404e-3, -3.963222e-6, 5.641515e-9, -2.444854e-12];
-const N2_HIGH: [f64; 5] = [2.92664, 1.4879768e-3, -5.68476e-7, 1.0097038e-10, -6.753351e-15];
+const N2_LOW: [f64; 5] = [
+    3.298677,
+    1.4082404e-3,
+    -3.963222e-6,
+    5.641515e-9,
+    -2.444854e-12,
+];
+const N2_HIGH: [f64; 5] = [
+    2.92664,
+    1.4879768e-3,
+    -5.68476e-7,
+    1.0097038e-10,
+    -6.753351e-15,
+];
 const O2_LOW: [f64; 5] = [
     3.78245636,
     -2.99673416e-3,
@@ -146,10 +158,7 @@ impl Engine {
         let x = r * c + root;
         let dx = -r * s - r * r * s * c / root;
         let a = self.piston_area_m2();
-        (
-            self.clearance_m3() + a * (l + r - x),
-            -a * dx * PI / 180.0,
-        )
+        (self.clearance_m3() + a * (l + r - x), -a * dx * PI / 180.0)
     }
 }
 
@@ -204,8 +213,8 @@ impl Cycle {
             let cv = cp - R_GAS;
             let d = 1.0 + p * k_cr / m;
             let solve = |beta: f64| {
-                let num = dq - p * dv - R_GAS * t * dm_bb
-                    + beta * k_cr * p / d * (dv / v + dm_bb / m);
+                let num =
+                    dq - p * dv - R_GAS * t * dm_bb + beta * k_cr * p / d * (dv / v + dm_bb / m);
                 let dt = num / (m * cv + beta * k_cr * p / (d * t));
                 let dp = p * (dt / t - dv / v - dm_bb / m) / d;
                 (dt, dp)

@@ -1,0 +1,135 @@
+//! `frictiond calibrate-tdc`: a calibration only from cycles that gave an estimate, the
+//! refusals counted by reason, exit code 1 when a cylinder has none.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn frictiond(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the frictiond binary runs")
+}
+
+/// A wide trace file (the Yanmar config's layout: -180 to 539.8 deg in 0.2 deg steps, one
+/// column per cycle) with `cycles` cycles, cycle `c` at angle `a` being `p(c, a)`.
+fn wide_file(name: &str, cycles: usize, p: impl Fn(usize, f64) -> f64) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("frictiond-caltdc-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut text = String::new();
+    for j in 0..3600 {
+        let a = -180.0 + 0.2 * j as f64;
+        text.push_str(&format!("{a:.6}"));
+        for c in 0..cycles {
+            text.push_str(&format!("\t{:.6}", p(c, a)));
+        }
+        text.push('\n');
+    }
+    let path = dir.join("trace.txt");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A motored-like bump of 40 bar over 1 bar, peaking at `peak_deg`.
+fn bump(peak_deg: f64) -> impl Fn(f64) -> f64 {
+    move |a: f64| {
+        let x = (a - peak_deg) / 25.0;
+        1.0 + 40.0 / (1.0 + x * x)
+    }
+}
+
+fn calibrate(path: &PathBuf) -> (Output, String) {
+    let out = frictiond(&[
+        "calibrate-tdc",
+        "--config",
+        "config/yanmar-l100v.toml",
+        "--csv",
+        path.to_str().unwrap(),
+        "--method",
+        "model-fit",
+    ]);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out, text)
+}
+
+fn assert_refused(text: &str, out: &Output, reason: &str) {
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains(reason), "no `{reason}` in:\n{text}");
+    assert!(
+        text.contains("20 of 20 cycles") || text.contains("0 of 20 cycles"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("offset_deg = ["),
+        "config lines printed:\n{text}"
+    );
+    assert!(!text.contains("offset +"), "an offset printed:\n{text}");
+    assert!(!text.contains("offset -"), "an offset printed:\n{text}");
+}
+
+#[test]
+fn no_compression_peak_is_refused_with_its_reason() {
+    let path = wide_file("flat", 20, |_, _| 1.0);
+    let (out, text) = calibrate(&path);
+    assert_refused(&text, &out, "20 no_peak");
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_peak_outside_the_search_range_is_refused_with_its_reason() {
+    let late = bump(45.0);
+    let path = wide_file("late", 20, |_, a| late(a));
+    let (out, text) = calibrate(&path);
+    assert_refused(&text, &out, "20 peak_at_search_edge");
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn too_few_estimates_are_refused() {
+    // Five good cycles and fifteen flat ones: fewer than the calibration needs.
+    let good = bump(-0.5);
+    let path = wide_file("mixed", 20, |c, a| if c < 5 { good(a) } else { 1.0 });
+    let (out, text) = calibrate(&path);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains("15 no_peak"), "{text}");
+    assert!(text.contains("at least 10 are needed"), "{text}");
+    assert!(!text.contains("offset_deg = ["), "{text}");
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn model_fit_prints_the_offset_the_implied_loss_angle_and_their_uncertainty() {
+    let out = frictiond(&[
+        "calibrate-tdc",
+        "--config",
+        "config/demo.toml",
+        "--method",
+        "model-fit",
+        "--set",
+        "tdc.offset_deg=0",
+        "--cycles",
+        "40",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(text.matches("loss angle +").count(), 4, "{text}");
+    assert_eq!(text.matches(" U ").count(), 8, "{text}");
+    assert!(text.contains("offset_deg = ["), "{text}");
+    let loss: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("loss_angle_deg = "))
+        .unwrap_or_else(|| panic!("no loss angle line in {text}"))
+        .parse()
+        .unwrap();
+    // The demo rig's loss angle at 2000 rpm is about 0.5 deg.
+    assert!((0.3..0.8).contains(&loss), "{loss}");
+}
