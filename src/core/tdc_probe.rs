@@ -165,7 +165,7 @@ pub fn probe_tdc_offset_deg(
         };
         let (t1, t2) = (w.theta0_deg + x1 * step, w.theta0_deg + x2 * step);
         let width = t2 - t1;
-        if !(width > 0.0) {
+        if width.is_nan() || width <= 0.0 {
             continue;
         }
         // Recorded midpoint m; true angles t + d; the probe's angle t + d + probe offset; the
@@ -179,7 +179,7 @@ pub fn probe_tdc_offset_deg(
     let n = offsets.len() as f64;
     let mean = offsets.iter().sum::<f64>() / n;
     let spread = (offsets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    if !(spread <= MAX_LEVEL_SPREAD_DEG) {
+    if spread.is_nan() || spread > MAX_LEVEL_SPREAD_DEG {
         return Err(ProbeRefusal::Asymmetric);
     }
     Ok(mean)
