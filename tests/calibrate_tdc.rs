@@ -1,7 +1,7 @@
 //! `frictiond calibrate-tdc`: a calibration only from cycles that gave an estimate, the
 //! refusals counted by reason, exit code 1 when a cylinder has none.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn frictiond(args: &[&str]) -> Output {
@@ -39,7 +39,7 @@ fn bump(peak_deg: f64) -> impl Fn(f64) -> f64 {
     }
 }
 
-fn calibrate(path: &PathBuf) -> (Output, String) {
+fn calibrate(path: &Path) -> (Output, String) {
     let out = frictiond(&[
         "calibrate-tdc",
         "--config",

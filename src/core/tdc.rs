@@ -572,7 +572,7 @@ pub fn model_fit(
     let lo = (-peak_deg - MAX_LOSS_ANGLE_DEG).max(prior_offset_deg - MODEL_FIT_SEARCH_HALF_DEG);
     let hi =
         (-peak_deg + MIN_LOSS_ANGLE_DEG.abs()).min(prior_offset_deg + MODEL_FIT_SEARCH_HALF_DEG);
-    if !(hi - lo > 4.0 * MODEL_FIT_COARSE_DEG) {
+    if (hi - lo).is_nan() || hi - lo <= 4.0 * MODEL_FIT_COARSE_DEG {
         return Err(TdcRefusal::FitAtEdge);
     }
     fit.prepare(c_nl);
