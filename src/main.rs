@@ -964,7 +964,7 @@ fn calibrate_tdc(
     // independent reference), or the stated uncertainty of the given loss angle.
     let systematic_deg = |e: &tdc::TdcEstimate| match method {
         TdcMethodArg::ModelFit => tdc::model_fit_systematic_deg(e.loss_angle_deg),
-        TdcMethodArg::LossAngle => config.tdc.uncertainty_deg,
+        TdcMethodArg::LossAngle | TdcMethodArg::Probe => config.tdc.uncertainty_deg,
     };
     println!(
         "TDC by {method_name} over {} cycles{}:",
@@ -979,7 +979,7 @@ fn calibrate_tdc(
     let mut losses = Vec::new();
     let mut failed = Vec::new();
     for (number, est) in core.tdc_estimators() {
-        let est = est.expect("calibrate-tdc runs an automatic method");
+        let (est, shift_deg) = est.expect("calibrate-tdc runs an automatic method");
         let refusals = est.refusals();
         let refused = refusals
             .nonzero()
@@ -987,7 +987,11 @@ fn calibrate_tdc(
             .collect::<Vec<_>>()
             .join(", ");
         let total = est.accepted() + refusals.total();
-        match est.estimate() {
+        let estimate = est.estimate().map(|mut e| {
+            e.offset_deg += shift_deg;
+            e
+        });
+        match estimate {
             Some(e) if e.cycles >= tdc::MIN_CALIBRATION_CYCLES => {
                 let n = e.cycles as f64;
                 let sys = systematic_deg(&e);
@@ -1001,10 +1005,13 @@ fn calibrate_tdc(
                     u_offset,
                     e.cycles,
                 );
-                println!(
-                    "      loss angle {:+.3} deg (peak before TDC; std {:.3} deg per cycle, U {:.3} deg at k = 2)",
-                    e.loss_angle_deg, e.loss_angle_std_deg, u_loss,
-                );
+                // The probe measures no loss angle.
+                if method_name != "probe" {
+                    println!(
+                        "      loss angle {:+.3} deg (peak before TDC; std {:.3} deg per cycle, U {:.3} deg at k = 2)",
+                        e.loss_angle_deg, e.loss_angle_std_deg, u_loss,
+                    );
+                }
                 if !refused.is_empty() {
                     println!("      refused: {refused}");
                 }

@@ -471,9 +471,17 @@ impl Core {
         self.point_out.drain(..)
     }
 
-    /// Each cylinder's number and its automatic TDC estimator (None for the static method).
-    pub fn tdc_estimators(&self) -> impl Iterator<Item = (u32, Option<&TdcEstimator>)> + '_ {
-        self.cylinders.iter().map(|c| (c.number, c.tdc.as_ref()))
+    /// Each cylinder's number, the automatic TDC estimator that gives it its offset, and the
+    /// shift (deg) to add to that estimator's offsets (non-zero only for a cylinder that follows
+    /// another's TDC probe); None for the static method.
+    pub fn tdc_estimators(
+        &self,
+    ) -> impl Iterator<Item = (u32, Option<(&TdcEstimator, f64)>)> + '_ {
+        self.cylinders.iter().enumerate().map(|(k, c)| {
+            let own = c.tdc.as_ref().map(|e| (e, 0.0));
+            let probe = || self.probe.as_ref().map(|p| p.estimator(k, &self.config.tdc));
+            (c.number, own.or_else(probe))
+        })
     }
 
     pub fn counters(&self) -> Counters {

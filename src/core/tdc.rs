@@ -60,11 +60,15 @@ pub enum TdcRefusal {
     FitFailed,
     #[error("the prior or the loss angle is not finite")]
     BadArgument,
+    #[error("too few levels crossed on both sides of the TDC probe's peak")]
+    ProbeTooFewCrossings,
+    #[error("the TDC probe's signal is not symmetric about one angle (the levels disagree)")]
+    ProbeAsymmetric,
 }
 
 impl TdcRefusal {
     /// Every reason, in the order [`RefusalCounts`] holds them.
-    pub const ALL: [TdcRefusal; 9] = [
+    pub const ALL: [TdcRefusal; 11] = [
         TdcRefusal::BadGrid,
         TdcRefusal::TooFewSamples,
         TdcRefusal::NonFinite,
@@ -74,6 +78,8 @@ impl TdcRefusal {
         TdcRefusal::UnphysicalExponent,
         TdcRefusal::FitFailed,
         TdcRefusal::BadArgument,
+        TdcRefusal::ProbeTooFewCrossings,
+        TdcRefusal::ProbeAsymmetric,
     ];
 
     /// A short snake_case name for counts and logs.
@@ -88,6 +94,8 @@ impl TdcRefusal {
             TdcRefusal::UnphysicalExponent => "unphysical_exponent",
             TdcRefusal::FitFailed => "fit_failed",
             TdcRefusal::BadArgument => "bad_argument",
+            TdcRefusal::ProbeTooFewCrossings => "probe_too_few_crossings",
+            TdcRefusal::ProbeAsymmetric => "probe_asymmetric",
         }
     }
 
@@ -101,7 +109,7 @@ impl TdcRefusal {
 
 /// How many cycles were refused, per reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct RefusalCounts([u64; 9]);
+pub struct RefusalCounts([u64; TdcRefusal::ALL.len()]);
 
 impl RefusalCounts {
     pub fn add(&mut self, reason: TdcRefusal) {

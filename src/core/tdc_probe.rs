@@ -31,7 +31,7 @@
 //! used (the firing TDC for the default window start of -360 deg).
 
 use super::kinematics::Geometry;
-use super::tdc::{TdcEstimate, TdcEstimator};
+use super::tdc::{TdcCycle, TdcEstimate, TdcEstimator, TdcRefusal};
 use crate::config::{ChannelKind, Config, TdcSpec};
 
 /// Half-width (deg) of the region around the expected TDC searched for the probe's peak.
@@ -86,6 +86,21 @@ pub enum ProbeRefusal {
     TooFewCrossings,
     #[error("the probe signal is not symmetric about one angle (the levels disagree)")]
     Asymmetric,
+}
+
+/// The probe's reasons among the reasons a TDC method refuses a cycle, so that every method's
+/// refusals are counted alike.
+impl From<ProbeRefusal> for TdcRefusal {
+    fn from(r: ProbeRefusal) -> TdcRefusal {
+        match r {
+            ProbeRefusal::NonFinite => TdcRefusal::NonFinite,
+            ProbeRefusal::Window => TdcRefusal::TooFewSamples,
+            ProbeRefusal::PeakAtEdge => TdcRefusal::PeakAtEdge,
+            ProbeRefusal::NoSignal => TdcRefusal::NoPeak,
+            ProbeRefusal::TooFewCrossings => TdcRefusal::ProbeTooFewCrossings,
+            ProbeRefusal::Asymmetric => TdcRefusal::ProbeAsymmetric,
+        }
+    }
 }
 
 /// The TDC offset (deg, `theta_true = theta_recorded + offset`) that one cycle of the probe
@@ -318,21 +333,38 @@ impl ProbeTdc {
             return Ok(());
         };
         let r = probe_tdc_offset_deg(w, geometry, tdc.offset_deg[k], tdc.probe_offset_deg);
-        p.estimator.push(r.ok());
+        // The probe measures no loss angle: the configured one stands with its estimates.
+        p.estimator.push(
+            r.map(|offset_deg| TdcCycle {
+                offset_deg,
+                loss_angle_deg: tdc.loss_angle_deg,
+            })
+            .map_err(TdcRefusal::from),
+        );
         r.map(|_| ())
+    }
+
+    /// The estimator that gives cylinder `k` (index) its offset, and the shift (deg) to add to
+    /// its offsets: its own probe's (no shift), or the lead probe cylinder's moved by the
+    /// difference of the static offsets.
+    pub fn estimator(&self, k: usize, tdc: &TdcSpec) -> (&TdcEstimator, f64) {
+        match self.probes.iter().find(|p| p.cylinder == k) {
+            Some(p) => (&p.estimator, 0.0),
+            None => {
+                let lead = &self.probes[0];
+                (
+                    &lead.estimator,
+                    tdc.offset_deg[k] - tdc.offset_deg[lead.cylinder],
+                )
+            }
+        }
     }
 
     /// The rolling offset of cylinder `k` (index): its own probe's, or the lead probe
     /// cylinder's moved by the difference of the static offsets; None before any estimate.
     pub fn offset(&self, k: usize, tdc: &TdcSpec) -> Option<ProbeOffset> {
-        let (p, shift) = match self.probes.iter().find(|p| p.cylinder == k) {
-            Some(p) => (p, 0.0),
-            None => {
-                let lead = &self.probes[0];
-                (lead, tdc.offset_deg[k] - tdc.offset_deg[lead.cylinder])
-            }
-        };
-        let mut e = p.estimator.estimate()?;
+        let (estimator, shift) = self.estimator(k, tdc);
+        let mut e = estimator.estimate()?;
         e.offset_deg += shift;
         Some(ProbeOffset {
             estimate: e,
@@ -439,7 +471,14 @@ mod tests {
                 step_deg: 0.5,
                 signal_v: &s,
             };
-            est.push(probe_tdc_offset_deg(&w, &geometry(0.0), 0.0, 0.1).ok());
+            est.push(
+                probe_tdc_offset_deg(&w, &geometry(0.0), 0.0, 0.1)
+                    .map(|offset_deg| TdcCycle {
+                        offset_deg,
+                        loss_angle_deg: 0.0,
+                    })
+                    .map_err(TdcRefusal::from),
+            );
         }
         let e = est.estimate().unwrap();
         assert_eq!(e.cycles, 100);
