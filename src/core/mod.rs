@@ -1005,9 +1005,11 @@ impl Core {
                     .nominal
                     .map(|(i, _)| m.coverage.max_gap_ns as f64 / i as f64);
                 // A channel that never delivered anything is missing, not gappy: its value
-                // is null (and, for the torque, the cycle is flagged `torque_missing`). One
-                // that has, but whose interval is not known yet, cannot back the cycle.
-                let gappy = m.held || (m.seen && gap.is_none_or(|g| g > limit));
+                // is null (and, for the torque, the cycle is flagged `torque_missing`). Before
+                // a channel's interval is known (its first few samples, without a config or
+                // DBC interval) there is nothing to measure a gap in; a held value still
+                // flags.
+                let gappy = m.held || (m.seen && gap.is_some_and(|g| g > limit));
                 if gappy {
                     flags.push(Flag::SlowGap);
                 }
