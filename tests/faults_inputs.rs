@@ -128,7 +128,8 @@ fn s(args: &[&str]) -> Vec<String> {
 fn block_values(r: &Value) -> Value {
     let mut r = r.clone();
     let o = r.as_object_mut().unwrap();
-    for key in ["t_end_ns", "stats", "temperatures_c"] {
+    // The slow channels' coverage, like their values, follows the CAN frames' live timing.
+    for key in ["t_end_ns", "stats", "temperatures_c", "slow"] {
         o.remove(key);
     }
     r
