@@ -474,12 +474,14 @@ impl Core {
     /// Each cylinder's number, the automatic TDC estimator that gives it its offset, and the
     /// shift (deg) to add to that estimator's offsets (non-zero only for a cylinder that follows
     /// another's TDC probe); None for the static method.
-    pub fn tdc_estimators(
-        &self,
-    ) -> impl Iterator<Item = (u32, Option<(&TdcEstimator, f64)>)> + '_ {
+    pub fn tdc_estimators(&self) -> impl Iterator<Item = (u32, Option<(&TdcEstimator, f64)>)> + '_ {
         self.cylinders.iter().enumerate().map(|(k, c)| {
             let own = c.tdc.as_ref().map(|e| (e, 0.0));
-            let probe = || self.probe.as_ref().map(|p| p.estimator(k, &self.config.tdc));
+            let probe = || {
+                self.probe
+                    .as_ref()
+                    .map(|p| p.estimator(k, &self.config.tdc))
+            };
             (c.number, own.or_else(probe))
         })
     }
