@@ -181,7 +181,11 @@ fn analyze_bad_input_names_file_and_line() {
         "0",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("speed 0 rpm"), "{}", stderr(&out));
+    let e = stderr(&out);
+    assert!(
+        e.contains("--speed-rpm") && e.contains("greater than 0"),
+        "{e}"
+    );
     let out = frictiond(&[
         "analyze",
         "--config",
