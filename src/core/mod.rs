@@ -1402,43 +1402,30 @@ impl Core {
             step_deg: step,
             pressure_bar: &self.filtered[k],
         };
-        let probe = self.probe.as_ref().map(|p| p.offset(k, &self.config.tdc));
-        let (offset, offset_std, u_deg) = match &mut self.cylinders[k].tdc {
-            None if probe.is_some() => match probe.flatten() {
-                Some(p) if p.calibrated => {
-                    let e = p.estimate;
-                    let u = (self.config.tdc.uncertainty_deg.powi(2)
-                        + e.std_deg.powi(2) / e.cycles as f64)
-                        .sqrt();
-                    (e.offset_deg, e.std_deg, u)
-                }
-                _ => {
-                    flags.push(Flag::TdcUncalibrated);
-                    (prior, 0.0, self.config.tdc.uncertainty_deg)
-                }
-            },
-            None => (prior, 0.0, self.config.tdc.uncertainty_deg),
+        // The rolling estimate of the automatic method (the probe's, or this cylinder's own,
+        // fed with this cycle first); None for the static method.
+        let spec = &self.config.tdc;
+        let estimate = match &mut self.cylinders[k].tdc {
+            None => self.probe.as_ref().map(|p| p.offset(k, spec)),
             Some(est) => {
-                let per_cycle = match self.config.tdc.method {
-                    TdcMethod::LossAngle => {
-                        tdc::loss_angle_cycle(&trace, self.config.tdc.loss_angle_deg)
-                    }
+                est.push(match spec.method {
+                    TdcMethod::LossAngle => tdc::loss_angle_cycle(&trace, spec.loss_angle_deg),
                     _ => tdc::model_fit(&trace, &self.geometry, prior),
-                };
-                est.push(per_cycle);
-                match est.estimate() {
-                    Some(e) if e.cycles >= (self.config.tdc.window_cycles as usize).min(10) => {
-                        let u = (self.config.tdc.uncertainty_deg.powi(2)
-                            + e.std_deg.powi(2) / e.cycles as f64)
-                            .sqrt();
-                        (e.offset_deg, e.std_deg, u)
-                    }
-                    _ => {
-                        flags.push(Flag::TdcUncalibrated);
-                        (prior, 0.0, self.config.tdc.uncertainty_deg)
-                    }
-                }
+                });
+                Some(est.estimate())
             }
+        };
+        let (offset, offset_std, u_deg) = match estimate {
+            Some(Some(e)) if e.cycles >= (spec.window_cycles as usize).min(10) => {
+                let u = (spec.uncertainty_deg.powi(2) + e.std_deg.powi(2) / e.cycles as f64).sqrt();
+                (e.offset_deg, e.std_deg, u)
+            }
+            // An automatic method that has too few cycles yet uses the prior, flagged.
+            Some(_) => {
+                flags.push(Flag::TdcUncalibrated);
+                (prior, 0.0, spec.uncertainty_deg)
+            }
+            None => (prior, 0.0, spec.uncertainty_deg),
         };
 
         // Volumes at the true angles.

@@ -289,14 +289,6 @@ pub struct ProbeTdc {
     probes: Vec<Probe>,
 }
 
-/// The rolling estimate of one cylinder and whether it is ready to use.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ProbeOffset {
-    pub estimate: TdcEstimate,
-    /// The estimate has `min(tdc.window_cycles, 10)` cycles or more.
-    pub calibrated: bool,
-}
-
 impl ProbeTdc {
     /// The probes of `config` (its `tdc_probe` channels, in cylinder order); None when there is
     /// none (validation refuses `tdc.method = "probe"` then).
@@ -362,14 +354,11 @@ impl ProbeTdc {
 
     /// The rolling offset of cylinder `k` (index): its own probe's, or the lead probe
     /// cylinder's moved by the difference of the static offsets; None before any estimate.
-    pub fn offset(&self, k: usize, tdc: &TdcSpec) -> Option<ProbeOffset> {
+    pub fn offset(&self, k: usize, tdc: &TdcSpec) -> Option<TdcEstimate> {
         let (estimator, shift) = self.estimator(k, tdc);
         let mut e = estimator.estimate()?;
         e.offset_deg += shift;
-        Some(ProbeOffset {
-            estimate: e,
-            calibrated: e.cycles >= (tdc.window_cycles as usize).min(10),
-        })
+        Some(e)
     }
 }
 
