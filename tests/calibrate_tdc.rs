@@ -2,15 +2,11 @@
 //! refusals counted by reason, exit code 1 when a cylinder has none.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn frictiond(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_frictiond"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the frictiond binary runs")
-}
+mod common;
+
+use common::frictiond;
 
 /// A wide trace file (the Yanmar config's layout: -180 to 539.8 deg in 0.2 deg steps, one
 /// column per cycle) with `cycles` cycles, cycle `c` at angle `a` being `p(c, a)`.

@@ -3,13 +3,9 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-fn frictiond(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_frictiond"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the frictiond binary runs")
-}
+mod common;
+
+use common::frictiond;
 
 fn yanmar() -> String {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::http_get as get;
+use common::{frictiond, http_get as get};
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -18,14 +18,6 @@ use frictiond::recording::reader::{Item, Reader};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_frictiond")
-}
-
-fn frictiond(args: &[&str]) -> Output {
-    Command::new(bin())
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("the frictiond binary runs")
 }
 
 fn stderr(o: &Output) -> String {

@@ -15,6 +15,16 @@ pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_frictiond")
 }
 
+/// Runs the binary under test with `args` in the package folder (where the shipped configs
+/// are) and returns its output.
+pub fn frictiond(args: &[&str]) -> std::process::Output {
+    Command::new(bin())
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("the frictiond binary runs")
+}
+
 /// Spawns `cmd` (a `frictiond` command with its HTTP server on `127.0.0.1:0`) with stderr
 /// piped and collected on a thread, and waits up to `timeout` for the `http: listening on`
 /// line, and, when given, for a later or the same line containing `ready`. Returns the child,
