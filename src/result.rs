@@ -91,6 +91,11 @@ pub struct CylinderResult {
     pub tdc_sensitivity_bar_per_deg: Option<f64>,
     /// Constant added to the pressure by pegging (bar).
     pub peg_offset_bar: Option<f64>,
+    /// Standard uncertainty of the pegging constant (bar): the systematic bias of the
+    /// thermodynamic methods (combined with the fit's standard error for least squares); null
+    /// for the methods that rest on a reference sensor or a given value.
+    #[serde(default)]
+    pub peg_u_bar: Option<f64>,
     pub valid: bool,
     pub flags: Vec<Flag>,
 }

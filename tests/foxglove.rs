@@ -213,6 +213,7 @@ fn result(cycle: u64) -> CycleResult {
             tdc_offset_std_deg: 0.01,
             tdc_sensitivity_bar_per_deg: Some(0.5),
             peg_offset_bar: None,
+            peg_u_bar: None,
             valid: true,
             flags: vec![],
         }],

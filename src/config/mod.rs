@@ -242,10 +242,11 @@ pub enum Pegging {
         window_deg: [f64; 2],
         channels: Vec<u16>,
     },
-    /// Two points on the compression stroke follow p V^n = const with the given n.
+    /// Two points on the compression stroke follow p V^n = const, with the given n or, when
+    /// `None`, the exponent of the isentrope of air between the two volumes.
     Polytropic {
         angles_deg: [f64; 2],
-        n: f64,
+        n: Option<f64>,
     },
     /// A least-squares fit of p + c = K T_s(V) / V over a compression window, T_s the
     /// isentrope of air with c_p(T) from an assumed 340 K at BDC (the "variable n" of air);
@@ -1079,10 +1080,10 @@ impl Config {
                 }
             }
             "polytropic" => {
-                if !(pg.n.is_finite() && pg.n > 1.0 && pg.n < 1.7) {
+                if let Some(n) = pg.n.filter(|n| !(n.is_finite() && *n > 1.0 && *n < 1.7)) {
                     p.push(
                         "pegging.n",
-                        format!("= {}: a polytropic exponent between 1 and 1.7", pg.n),
+                        format!("= {n}: a polytropic exponent between 1 and 1.7"),
                     );
                 }
                 Pegging::Polytropic {
@@ -1098,7 +1099,7 @@ impl Config {
             // The compression-stroke window comes from `angles_deg`, never from the manifold
             // window around BDC, where the volume hardly changes.
             "least_squares" => Pegging::LeastSquares {
-                window_deg: window(&mut p, "pegging.angles_deg", pg.angles_deg, [-130.0, -80.0]),
+                window_deg: window(&mut p, "pegging.angles_deg", pg.angles_deg, [-130.0, -60.0]),
             },
             "fixed" => {
                 if !pg.fixed_bar.is_finite() || !pg.fixed_deg.is_finite() {

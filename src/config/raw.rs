@@ -474,13 +474,14 @@ pub struct RawPegging {
     /// Angle window (deg, cylinder frame) for "manifold" and "reference".
     #[serde(default)]
     pub window_deg: Option<[f64; 2]>,
-    /// The two angles (polytropic) or the window (least squares, default [-130, -80]) on the
-    /// compression stroke, after the intake valve closes.
+    /// The two angles (polytropic, default [-100, -60]) or the window (least squares, default
+    /// [-130, -60]) on the compression stroke, after the intake valve closes.
     #[serde(default)]
     pub angles_deg: Option<[f64; 2]>,
-    /// Polytropic exponent for "polytropic".
-    #[serde(default = "default_peg_n")]
-    pub n: f64,
+    /// Polytropic exponent for "polytropic"; when not given, the exponent of the isentrope of
+    /// air between the two angles.
+    #[serde(default)]
+    pub n: Option<f64>,
     /// Pressure (bar absolute) for "fixed", applied at `fixed_deg`.
     #[serde(default = "default_fixed_bar")]
     pub fixed_bar: f64,
@@ -495,9 +496,6 @@ pub struct RawPegging {
 fn default_peg_method() -> String {
     "none".into()
 }
-fn default_peg_n() -> f64 {
-    1.35
-}
 fn default_fixed_bar() -> f64 {
     1.0
 }
@@ -511,7 +509,7 @@ impl Default for RawPegging {
             method: default_peg_method(),
             window_deg: None,
             angles_deg: None,
-            n: default_peg_n(),
+            n: None,
             fixed_bar: default_fixed_bar(),
             fixed_deg: default_fixed_deg(),
             reference_channel: None,

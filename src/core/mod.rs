@@ -341,6 +341,7 @@ fn empty_cylinder(c: &Cylinder, config: &Config, flags: Vec<Flag>) -> CylinderRe
         tdc_offset_std_deg: 0.0,
         tdc_sensitivity_bar_per_deg: None,
         peg_offset_bar: None,
+        peg_u_bar: None,
         valid: false,
         flags,
     }
@@ -1469,16 +1470,19 @@ impl Core {
             None => None,
         };
         let peg = match &self.config.pegging {
-            Pegging::None => Some(0.0),
-            method => match pegging::peg_offset_bar(method, &trace, vol, reference) {
-                Ok(c) if c.is_finite() => Some(c),
+            Pegging::None => Some(pegging::Peg {
+                offset_bar: 0.0,
+                u_bar: None,
+            }),
+            method => match pegging::peg(method, &trace, vol, reference) {
+                Ok(pg) if pg.offset_bar.is_finite() => Some(pg),
                 _ => None,
             },
         };
         if peg.is_none() {
             flags.push(Flag::PeggingFailed);
         }
-        let c = peg.unwrap_or(0.0);
+        let c = peg.map_or(0.0, |pg| pg.offset_bar);
         // Peg and find the extremes in one pass (no early exit, so it vectorises).
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for x in self.filtered[k].iter_mut() {
@@ -1532,7 +1536,8 @@ impl Core {
                 tdc_offset_deg: offset,
                 tdc_offset_std_deg: offset_std,
                 tdc_sensitivity_bar_per_deg: finite(ind.sensitivity_bar_per_deg),
-                peg_offset_bar: peg,
+                peg_offset_bar: peg.map(|pg| pg.offset_bar),
+                peg_u_bar: peg.and_then(|pg| pg.u_bar),
                 valid: flags.is_empty(),
                 flags,
             },

@@ -8,42 +8,61 @@
 //! - `Manifold`: the mean cylinder pressure over the window (around intake BDC) equals the
 //!   mean manifold pressure.
 //! - `Reference`: the same with an absolute reference sensor.
-//! - `Polytropic`: two points on the compression stroke follow `p V^n = const` with fixed n
-//!   (biased where n is not the engine's, see [`POLYTROPIC_BIAS_BOUND_BAR`]).
+//! - `Polytropic`: two points on the compression stroke follow `p V^n = const`, with n the
+//!   exponent of the isentrope of air between them (or a given n).
 //! - `LeastSquares`: `p_i + c = K T_s(V_i) / V_i` over a compression window, with c and K
 //!   fitted, where `T_s(V)` is the isentrope of air with a temperature-dependent c_p (see
-//!   `least_squares` for the physics; its bias under wall heat transfer is
-//!   [`LEAST_SQUARES_BIAS_BOUND_BAR`]).
+//!   `least_squares` for the physics).
 //! - `Fixed`: the pressure at one angle is a given value.
+//!
+//! The thermodynamic methods (polytropic and least squares) assume an adiabatic compression.
+//! Wall heat transfer, blow-by and the crevice volume bias them by amounts that depend on the
+//! wall-to-charge temperature difference, which the pressure trace does not reveal: a free
+//! heat-loss term in the fit trades against the offset and multiplies the per-cycle scatter by
+//! 20 to 100. Their bias therefore cannot be removed from the cycle; it is stated instead, as
+//! a systematic standard uncertainty in every result ([`Peg::u_bar`]).
 
 use thiserror::Error;
 
 use super::trace::{CycleTrace, VolumeTable};
 use crate::config::Pegging;
 
-/// Charge temperature (K) at bottom dead centre that fixes the isentrope of the least-squares
-/// method: intake air of 20 to 60 C warmed by the walls during the intake stroke. The
-/// isentropic exponent changes by only about 0.003 per 50 K, so an error here moves the offset
-/// by about 0.2 mbar per kelvin on a [-130, -80] deg window.
-pub const LEAST_SQUARES_T_BDC_K: f64 = 340.0;
+/// Charge temperature (K) at bottom dead centre that fixes the isentrope of the thermodynamic
+/// methods: intake air of 20 to 60 C warmed by the walls during the intake stroke.
+pub const CHARGE_T_BDC_K: f64 = 340.0;
 
 /// Smallest ratio of the largest to the smallest volume in a least-squares window. Below it,
 /// the offset and the scale of the fit cannot be told apart (a window around BDC).
 pub const LEAST_SQUARES_MIN_VOLUME_RATIO: f64 = 1.1;
 
-/// Largest bias (bar) of least-squares pegging on an independent motored reference
-/// (Hohenberg heat transfer at x0.5 to x3, wall at 420 K, charge at 330 K, blow-by, a crevice
-/// volume; 800 to 4000 rpm, 1 to 3 bar, compression ratio 15 to 22) with the default window.
-/// The wall heats the charge early in the window, so the pressure rises faster than the
-/// isentrope and the offset comes out high: +22 mbar on average over the cases, +87 mbar at
-/// the worst (strong heat transfer at low speed). The bias is systematic, not noise: add it
-/// to the pegging uncertainty where the heat transfer is strong.
-pub const LEAST_SQUARES_BIAS_BOUND_BAR: f64 = 0.1;
+/// Systematic standard uncertainty (bar) of least-squares pegging with the default window.
+///
+/// On an independent motored reference (Hohenberg heat transfer at x0.5 to x3, blow-by, a
+/// crevice of 2 % of the clearance volume; 800 to 4000 rpm, intake 1 to 3 bar, compression
+/// ratio 15 to 22) the bias of the mean over 100 cycles is -18 to +5 mbar with the wall at
+/// 420 K and the charge at 330 K, and -140 to +150 mbar over walls of 380 to 460 K and charges
+/// of 310 to 350 K: a colder charge or a hotter wall heats the gas early in the window and the
+/// offset comes out high. Twice this value covers the bias on at least 95 % of those cases.
+pub const LEAST_SQUARES_U_BAR: f64 = 0.05;
 
-/// Largest bias (bar) of two-point polytropic pegging with the default exponent 1.35 on the
-/// same reference: +50 to +190 mbar, because the true exponent over the default angles is
-/// not 1.35 (it rises with c_p(T) falling and the heat flux changing sign).
-pub const POLYTROPIC_BIAS_BOUND_BAR: f64 = 0.25;
+/// Systematic standard uncertainty (bar) of two-point polytropic pegging with the exponent of
+/// the isentrope of air and the default angles, on the same reference: a bias of -49 to -13
+/// mbar at the nominal temperatures, -190 to +90 mbar over the temperature range (a fixed
+/// exponent of 1.35 gives +50 to +190 mbar at the nominal temperatures). Twice this value
+/// covers at least 95 % of the cases. A given exponent has no stated uncertainty: its bias
+/// depends on how far it is from the engine's.
+pub const POLYTROPIC_U_BAR: f64 = 0.06;
+
+/// A cycle's pegging: the offset (bar) to add to the trace so that it reads absolute pressure,
+/// and its standard uncertainty (bar) where the method has a known one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peg {
+    pub offset_bar: f64,
+    /// The thermodynamic methods' systematic uncertainty, combined for least squares with the
+    /// fit's standard error; `None` for the methods whose accuracy is that of a reference
+    /// sensor or a given value, and for a polytropic exponent given in the config.
+    pub u_bar: Option<f64>,
+}
 
 /// Why a cycle could not be pegged. Every variant carries the values involved.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -107,17 +126,17 @@ pub enum PegError {
     },
 }
 
-/// The offset (bar) to add to `trace` so that it reads absolute pressure.
+/// The offset (bar) to add to `trace` so that it reads absolute pressure, and its uncertainty.
 ///
 /// `vol` is the volume table of the trace's sample layout at true angles; `reference` is the
 /// manifold channel (`Manifold`) or the absolute reference sensor (`Reference`) on the same
 /// sample grid as the trace. `Pegging::None` gives 0.
-pub fn peg_offset_bar(
+pub fn peg(
     method: &Pegging,
     trace: &CycleTrace,
     vol: &VolumeTable,
     reference: Option<&[f64]>,
-) -> Result<f64, PegError> {
+) -> Result<Peg, PegError> {
     let p = trace.pressure_bar;
     let same_step = (trace.step_deg - vol.step_deg).abs() <= 1e-9 * vol.step_deg.abs();
     if p.len() != vol.len() || !same_step || vol.is_empty() {
@@ -128,16 +147,32 @@ pub fn peg_offset_bar(
             table_step_deg: vol.step_deg,
         });
     }
+    let plain = |offset_bar| Peg {
+        offset_bar,
+        u_bar: None,
+    };
     match method {
-        Pegging::None => Ok(0.0),
+        Pegging::None => Ok(plain(0.0)),
         Pegging::Manifold { window_deg } => {
-            mean_difference(p, vol, *window_deg, reference, "manifold")
+            mean_difference(p, vol, *window_deg, reference, "manifold").map(plain)
         }
         Pegging::Reference { window_deg, .. } => {
-            mean_difference(p, vol, *window_deg, reference, "reference")
+            mean_difference(p, vol, *window_deg, reference, "reference").map(plain)
         }
-        Pegging::Polytropic { angles_deg, n } => polytropic(p, vol, *angles_deg, *n),
-        Pegging::LeastSquares { window_deg } => least_squares(p, vol, *window_deg),
+        Pegging::Polytropic { angles_deg, n } => {
+            let offset_bar = polytropic(p, vol, *angles_deg, *n)?;
+            Ok(Peg {
+                offset_bar,
+                u_bar: n.is_none().then_some(POLYTROPIC_U_BAR),
+            })
+        }
+        Pegging::LeastSquares { window_deg } => {
+            let (offset_bar, se_bar) = least_squares(p, vol, *window_deg)?;
+            Ok(Peg {
+                offset_bar,
+                u_bar: Some(LEAST_SQUARES_U_BAR.hypot(se_bar)),
+            })
+        }
         Pegging::Fixed { bar, deg } => {
             if !(bar.is_finite() && deg.is_finite()) {
                 return Err(PegError::BadFixed {
@@ -146,7 +181,7 @@ pub fn peg_offset_bar(
                 });
             }
             let (pf, _) = at_angle(p, vol, *deg)?;
-            Ok(bar - pf)
+            Ok(plain(bar - pf))
         }
     }
 }
@@ -274,13 +309,34 @@ fn at_angle(p: &[f64], vol: &VolumeTable, deg: f64) -> Result<(f64, f64), PegErr
     Ok((p0 + f * (p1 - p0), v))
 }
 
-/// Two-point pegging: (p1 + c) V1^n = (p2 + c) V2^n.
-fn polytropic(p: &[f64], vol: &VolumeTable, angles_deg: [f64; 2], n: f64) -> Result<f64, PegError> {
+/// The largest finite volume of the table: BDC, where the isentrope starts.
+fn bdc_volume(vol: &VolumeTable) -> f64 {
+    vol.v_m3
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+}
+
+/// Two-point pegging: (p1 + c) V1^n = (p2 + c) V2^n, with n given or, when `None`, the
+/// exponent of the isentrope of air from V1 to V2 (the isentrope through
+/// [`CHARGE_T_BDC_K`] at BDC): n = 1 + ln(T2 / T1) / ln(V1 / V2).
+fn polytropic(
+    p: &[f64],
+    vol: &VolumeTable,
+    angles_deg: [f64; 2],
+    n: Option<f64>,
+) -> Result<f64, PegError> {
+    let (p1, v1) = at_angle(p, vol, angles_deg[0])?;
+    let (p2, v2) = at_angle(p, vol, angles_deg[1])?;
+    let n = n.unwrap_or_else(|| {
+        let t1 = isentrope_step(CHARGE_T_BDC_K, (v1 / bdc_volume(vol)).ln());
+        let t2 = isentrope_step(t1, (v2 / v1).ln());
+        1.0 + (t2 / t1).ln() / (v1 / v2).ln()
+    });
     if !(n.is_finite() && n > 0.0) {
         return Err(PegError::BadExponent { n });
     }
-    let (p1, v1) = at_angle(p, vol, angles_deg[0])?;
-    let (p2, v2) = at_angle(p, vol, angles_deg[1])?;
     let (w1, w2) = (v1.powf(n), v2.powf(n));
     let den = w1 - w2;
     if den.is_nan() || den.abs() <= 1e-9 * w1.abs().max(w2.abs()) {
@@ -333,22 +389,28 @@ fn isentrope_step(mut t_k: f64, du: f64) -> f64 {
     t_k
 }
 
-/// Least-squares pegging against the isentrope of air.
+/// Least-squares pegging against the isentrope of air; the offset and its standard error.
 ///
-/// Shortly after intake valve closing the charge is close to the wall temperature: the wall
-/// heats the gas at first and cools it once compression has carried the gas temperature past
-/// the wall's, so the net heat exchange over such a window is small. Blow-by is negligible at
-/// these pressures. The compression there is nearly isentropic, and the isentropic exponent of
-/// air is known: it falls from about 1.40 to 1.38 as c_p rises with temperature. Fitting a free
-/// polytropic exponent instead lets the exponent trade against the offset and follow the drift
-/// of the effective exponent, which biases the offset by about 0.1 bar.
+/// After intake valve closing the charge is colder than the wall: the wall heats the gas at
+/// first and cools it once compression has carried the gas temperature past the wall's, so
+/// over a window that spans that crossing the heat exchange largely cancels (the default
+/// window ends at -60 deg for that reason; one ending at -80 deg is biased high by up to
+/// 90 mbar). Blow-by is small at these pressures. The compression is then nearly isentropic,
+/// and the isentropic exponent of air is known: it falls from about 1.40 to 1.38 as c_p rises
+/// with temperature. Fitting a free polytropic exponent instead lets the exponent trade
+/// against the offset and follow the drift of the effective exponent, which biases the offset
+/// by about 0.1 bar.
 ///
 /// The model is therefore `p_i + c = K T_s(V_i) / V_i` (the ideal gas law along the
-/// isentrope `T_s`), with `T_s` integrated from `LEAST_SQUARES_T_BDC_K` at the largest volume
-/// of the table (BDC) by `c_v(T) dT / T = -R dV / V`, and only c and K fitted: a straight
-/// line in `x_i = T_s(V_i) / V_i`, solved in closed form. It needs no search and no bounds, so
-/// it does not fail on noisy cycles.
-fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f64, PegError> {
+/// isentrope `T_s`), with `T_s` integrated from [`CHARGE_T_BDC_K`] at the largest volume of
+/// the table (BDC) by `c_v(T) dT / T = -R dV / V`, and only c and K fitted: a straight line in
+/// `x_i = T_s(V_i) / V_i`, solved in closed form. It needs no search and no bounds, so it does
+/// not fail on noisy cycles.
+fn least_squares(
+    p: &[f64],
+    vol: &VolumeTable,
+    window_deg: [f64; 2],
+) -> Result<(f64, f64), PegError> {
     let r = window_range(vol, window_deg, 5)?;
     let [lo_deg, hi_deg] = window_deg;
     let fail = |reason| PegError::FitFailed {
@@ -373,18 +435,13 @@ fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f
             "the volume must change monotonically by at least 10 % over the window",
         ));
     }
-    let v_bdc = vol
-        .v_m3
-        .iter()
-        .copied()
-        .filter(|v| v.is_finite())
-        .fold(v_first, f64::max);
+    let v_bdc = bdc_volume(vol).max(v_first);
     // The isentrope from BDC to the first sample, then from sample to sample. The
     // regressor is normalised to 1 at the first sample.
-    let t_first = isentrope_step(LEAST_SQUARES_T_BDC_K, (v_first / v_bdc).ln());
+    let t_first = isentrope_step(CHARGE_T_BDC_K, (v_first / v_bdc).ln());
     let (mut t, mut v_prev) = (t_first, v_first);
     let m = r.len() as f64;
-    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    let (mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for (&v, &y) in w.iter().zip(&p[r]) {
         t = isentrope_step(t, (v / v_prev).ln());
         v_prev = v;
@@ -393,6 +450,7 @@ fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f
         sy += y;
         sxx += x * x;
         sxy += x * y;
+        syy += y * y;
     }
     let cxx = sxx - sx * sx / m;
     let cxy = sxy - sx * sy / m;
@@ -405,13 +463,27 @@ fn least_squares(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Result<f
     if !(k > 0.0 && intercept.is_finite()) {
         return Err(fail("the pressure does not follow the volume"));
     }
-    Ok(-intercept)
+    // The intercept's standard error from the residual scatter: s^2 (1/m + mean(x)^2 / Sxx).
+    let rss = (syy - sy * sy / m - k * cxy).max(0.0);
+    let xm = sx / m;
+    let se = (rss / (m - 2.0) * (1.0 / m + xm * xm / cxx)).sqrt();
+    Ok((-intercept, se))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::core::tdc::tests::{stats, HeatTransfer, Motored, Rng};
+
+    /// The offset alone.
+    fn peg_offset_bar(
+        method: &Pegging,
+        trace: &CycleTrace,
+        vol: &VolumeTable,
+        reference: Option<&[f64]>,
+    ) -> Result<f64, PegError> {
+        peg(method, trace, vol, reference).map(|p| p.offset_bar)
+    }
 
     const OFFSET: f64 = 0.93;
     const SENSOR: f64 = -1.234;
@@ -504,7 +576,7 @@ mod tests {
         let n = true_n(&m, angles[0], angles[1]);
         let method = Pegging::Polytropic {
             angles_deg: angles,
-            n,
+            n: Some(n),
         };
         let mut rng = Rng::new(2);
         let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
@@ -525,10 +597,38 @@ mod tests {
         // A wrong exponent shows up as a wrong offset.
         let wrong = Pegging::Polytropic {
             angles_deg: angles,
-            n: n + 0.03,
+            n: Some(n + 0.03),
         };
         let c = peg_offset_bar(&wrong, &trace(&p), &table(&m), None).unwrap();
         assert!((c - SENSOR).abs() > 0.02, "{c}");
+    }
+
+    #[test]
+    fn polytropic_with_the_isentropic_exponent_is_exact_on_an_isentropic_trace() {
+        let m = engine();
+        let vol = table(&m);
+        let exact = isentropic_trace(&vol, CHARGE_T_BDC_K, 2.2);
+        let shifted: Vec<f64> = exact.iter().map(|p| p - SENSOR).collect();
+        let method = Pegging::Polytropic {
+            angles_deg: [-100.0, -60.0],
+            n: None,
+        };
+        let pg = peg(&method, &trace(&shifted), &vol, None).unwrap();
+        eprintln!(
+            "polytropic, isentropic exponent: noise-free error {:.4} mbar",
+            (pg.offset_bar - SENSOR) * 1e3
+        );
+        assert!((pg.offset_bar - SENSOR).abs() < 2e-4, "{pg:?}");
+        assert_eq!(pg.u_bar, Some(POLYTROPIC_U_BAR));
+        // A given exponent states no uncertainty.
+        let given = Pegging::Polytropic {
+            angles_deg: [-100.0, -60.0],
+            n: Some(1.38),
+        };
+        assert_eq!(
+            peg(&given, &trace(&shifted), &vol, None).unwrap().u_bar,
+            None
+        );
     }
 
     /// The isentrope of air through (V_BDC, t_bdc_k), solved independently of the method's
@@ -565,9 +665,9 @@ mod tests {
         let m = engine();
         let vol = table(&m);
         let method = Pegging::LeastSquares {
-            window_deg: [-130.0, -80.0],
+            window_deg: [-130.0, -60.0],
         };
-        let exact = isentropic_trace(&vol, LEAST_SQUARES_T_BDC_K, 2.2);
+        let exact = isentropic_trace(&vol, CHARGE_T_BDC_K, 2.2);
         let shifted: Vec<f64> = exact.iter().map(|p| p - SENSOR).collect();
         let c = peg_offset_bar(&method, &trace(&shifted), &vol, None).unwrap();
         eprintln!(
@@ -576,24 +676,35 @@ mod tests {
         );
         assert!((c - SENSOR).abs() < 1e-4, "{c}");
         let mut rng = Rng::new(3);
-        let e: Vec<f64> = (0..100)
+        let (e, se): (Vec<f64>, Vec<f64>) = (0..100)
             .map(|_| {
                 let p: Vec<f64> = exact
                     .iter()
                     .map(|p| p - SENSOR + 0.05 * rng.normal())
                     .collect();
-                peg_offset_bar(&method, &trace(&p), &vol, None).unwrap() - SENSOR
+                let pg = peg(&method, &trace(&p), &vol, None).unwrap();
+                let u = pg.u_bar.unwrap();
+                // The fit's standard error, taken back out of the combined uncertainty.
+                let se = (u * u - LEAST_SQUARES_U_BAR * LEAST_SQUARES_U_BAR)
+                    .max(0.0)
+                    .sqrt();
+                (pg.offset_bar - SENSOR, se)
             })
-            .collect();
+            .unzip();
         let (mean, std) = stats(&e);
+        let (se_mean, _) = stats(&se);
         eprintln!(
-            "least squares, isentropic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
+            "least squares, isentropic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar, \
+             stated standard error {:.1} mbar",
             mean * 1e3,
-            std * 1e3
+            std * 1e3,
+            se_mean * 1e3
         );
         assert!(mean.abs() < 0.01, "{mean}");
-        // A charge 40 K colder or warmer than assumed moves the offset by a few mbar only.
-        for t_bdc in [LEAST_SQUARES_T_BDC_K - 40.0, LEAST_SQUARES_T_BDC_K + 40.0] {
+        // The stated standard error is the scatter the fit shows.
+        assert!((se_mean / std - 1.0).abs() < 0.3, "{se_mean} {std}");
+        // A charge 40 K colder or warmer than assumed moves the offset by about 15 mbar.
+        for t_bdc in [CHARGE_T_BDC_K - 40.0, CHARGE_T_BDC_K + 40.0] {
             let p: Vec<f64> = isentropic_trace(&vol, t_bdc, 2.2)
                 .iter()
                 .map(|p| p - SENSOR)
@@ -603,7 +714,7 @@ mod tests {
                 "least squares, isentrope from {t_bdc} K: error {:.2} mbar",
                 (c - SENSOR) * 1e3
             );
-            assert!((c - SENSOR).abs() < 0.015, "{t_bdc} {c}");
+            assert!((c - SENSOR).abs() < 0.02, "{t_bdc} {c}");
         }
     }
 
@@ -611,10 +722,11 @@ mod tests {
     fn least_squares_bias_on_a_realistic_trace_is_bounded() {
         // With heat transfer and blow-by the compression is not isentropic; on the window
         // after intake closing the wall first heats, then cools the charge, and the bias stays
-        // small. This pins its size.
+        // well inside the stated systematic uncertainty on this (Woschni) model too. This pins
+        // its size.
         let m = engine();
         let method = Pegging::LeastSquares {
-            window_deg: [-130.0, -80.0],
+            window_deg: [-130.0, -60.0],
         };
         let mut rng = Rng::new(3);
         let p = m.record(OFFSET, 0.5, SENSOR, 0.0, &mut rng);
@@ -623,14 +735,14 @@ mod tests {
             "least squares, realistic trace: noise-free error {:.2} mbar",
             (c - SENSOR) * 1e3
         );
-        assert!((c - SENSOR).abs() < 0.01, "{c}");
+        assert!((c - SENSOR).abs() < 0.02, "{c}");
         let (mean, std) = peg_errors(&m, &method, 100, |_| None);
         eprintln!(
             "least squares, realistic trace: mean error {:.2} mbar, per-cycle std {:.1} mbar",
             mean * 1e3,
             std * 1e3
         );
-        assert!(mean.abs() < 0.015, "{mean}");
+        assert!(mean.abs() < 0.02, "{mean}");
     }
 
     #[test]
@@ -715,7 +827,7 @@ mod tests {
         for method in [
             Pegging::Polytropic {
                 angles_deg: [-100.0, -60.0],
-                n: 1.35,
+                n: Some(1.35),
             },
             Pegging::LeastSquares {
                 window_deg: [-120.0, -50.0],
@@ -734,7 +846,7 @@ mod tests {
             err(
                 &Pegging::Polytropic {
                     angles_deg: [-100.0, -60.0],
-                    n: f64::NAN
+                    n: Some(f64::NAN)
                 },
                 None
             ),
@@ -744,7 +856,7 @@ mod tests {
             err(
                 &Pegging::Polytropic {
                     angles_deg: [-100.0, 100.0],
-                    n: 1.3
+                    n: Some(1.3)
                 },
                 None
             ),
@@ -754,7 +866,7 @@ mod tests {
             err(
                 &Pegging::Polytropic {
                     angles_deg: [-400.0, -60.0],
-                    n: 1.3
+                    n: Some(1.3)
                 },
                 None
             ),

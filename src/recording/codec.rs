@@ -199,6 +199,7 @@ pub const CYCLE_SCHEMA: &str = r##"{
         "tdc_offset_std_deg": {"type": "number"},
         "tdc_sensitivity_bar_per_deg": {"$ref": "#/$defs/num"},
         "peg_offset_bar": {"$ref": "#/$defs/num"},
+        "peg_u_bar": {"$ref": "#/$defs/num", "description": "Standard uncertainty of the pegging constant (bar); null where the method rests on a reference sensor or a given value."},
         "valid": {"type": "boolean"},
         "flags": {"$ref": "#/$defs/flags"}
       },
@@ -1099,6 +1100,7 @@ mod tests {
                 tdc_offset_std_deg: 0.0,
                 tdc_sensitivity_bar_per_deg: Some(0.5),
                 peg_offset_bar: Some(0.31),
+                peg_u_bar: Some(0.05),
                 valid: true,
                 flags: vec![],
             }],

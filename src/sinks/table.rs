@@ -431,7 +431,7 @@ pub struct CycleTable {
 }
 
 /// The cylinder fields, after `cyl{k}_`.
-const CYLINDER_FIELDS: [(&str, ColumnType); 13] = [
+const CYLINDER_FIELDS: [(&str, ColumnType); 14] = [
     ("imep_net_bar", ColumnType::Float),
     ("imep_gross_bar", ColumnType::Float),
     ("pmep_bar", ColumnType::Float),
@@ -443,6 +443,7 @@ const CYLINDER_FIELDS: [(&str, ColumnType); 13] = [
     ("tdc_offset_std_deg", ColumnType::Float),
     ("tdc_sensitivity_bar_per_deg", ColumnType::Float),
     ("peg_offset_bar", ColumnType::Float),
+    ("peg_u_bar", ColumnType::Float),
     ("valid", ColumnType::Bool),
     ("flags", ColumnType::Text),
 ];
@@ -580,6 +581,7 @@ impl CycleTable {
                     Value::Float(c.tdc_offset_std_deg),
                     c.tdc_sensitivity_bar_per_deg.into(),
                     c.peg_offset_bar.into(),
+                    c.peg_u_bar.into(),
                     Value::Bool(c.valid),
                     Value::Text(join_flags(&c.flags)),
                 ]),

@@ -105,7 +105,12 @@ const STATES: usize = 10;
 /// temperature +/-5 K, one standard deviation), its own sensor offset (uniform, +/-0.5 bar)
 /// and white noise.
 pub fn record(case: &Case, seed: u64) -> Vec<Recorded> {
-    let e = case.engine();
+    record_engine(case, &case.engine(), seed)
+}
+
+/// [`record`] with the case's engine changed (its wall or charge temperature, say).
+pub fn record_engine(case: &Case, engine: &Engine, seed: u64) -> Vec<Recorded> {
+    let e = *engine;
     let mut rng = Rng::new(seed);
     let states: Vec<Cycle> = (0..STATES)
         .map(|_| {
