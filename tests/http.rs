@@ -129,6 +129,12 @@ fn json_endpoints_health_and_metrics() {
         ..Default::default()
     };
     counters.records = 9000;
+    counters.invalid_by_flag = [
+        (frictiond::result::Flag::SlowGap, 4),
+        (frictiond::result::Flag::TorqueMissing, 3),
+    ]
+    .into_iter()
+    .collect();
     let can_counts = frictiond::sources::can::CanSourceCounters::default().snapshot();
     let status = LiveStatus {
         cycles: 43,
@@ -179,6 +185,24 @@ fn json_endpoints_health_and_metrics() {
     assert_eq!(value("frictiond_cycles_total"), 43.0);
     assert_eq!(value("frictiond_invalid_cycles_total"), 6.0);
     assert_eq!(value("frictiond_dropped_records_total"), 5.0);
+    let by_flag = |flag: &str| {
+        scrape
+            .samples
+            .iter()
+            .find(|s| {
+                s.metric == "frictiond_invalid_cycles_by_flag_total"
+                    && s.labels.get("flag") == Some(flag)
+            })
+            .map(|s| s.value.clone())
+    };
+    assert_eq!(
+        by_flag("slow_gap"),
+        Some(prometheus_parse::Value::Counter(4.0))
+    );
+    assert_eq!(
+        by_flag("torque_missing"),
+        Some(prometheus_parse::Value::Counter(3.0))
+    );
     assert_eq!(value("frictiond_logger_overflow_total"), 2.0);
     assert_eq!(value("frictiond_shm_seq_gaps_total"), 0.0);
     assert_eq!(value("frictiond_latest_fmep_bar"), last.fmep_bar.unwrap());

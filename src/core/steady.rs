@@ -4,7 +4,9 @@
 //! A band is the full width (highest minus lowest) that a quantity may span over the window
 //! of `steady.cycles` cycles. A cycle without a value for a quantity (no speed, no pmax, a
 //! temperature channel missing) makes the window unsteady until it has left the window, so a
-//! sensor dropout never passes for a steady point. The intake pressure is looked at when the
+//! sensor dropout never passes for a steady point. An invalid cycle does the same: a window
+//! that holds one is not steady, so the page never shows STEADY over numbers that the core
+//! does not vouch for, and no steady point is taken from them. The intake pressure is looked at when the
 //! engine has an intake (manifold) pressure channel, that is when a cycle in the window has it:
 //! on a strip-down stage without pistons, where the peak pressure is the crankcase's, it is
 //! what tells load steps apart.
@@ -83,6 +85,7 @@ pub struct Steadiness {
 /// The quantities of one cycle that steadiness looks at.
 #[derive(Debug, Clone)]
 struct Point {
+    valid: bool,
     speed_rpm: Option<f64>,
     pmax_bar: Option<f64>,
     intake_pressure_bar: Option<f64>,
@@ -107,6 +110,7 @@ impl SteadyDetector {
     /// Adds a cycle; the oldest leaves the window once it is full.
     pub fn push(&mut self, r: &CycleResult) {
         self.window.push_back(Point {
+            valid: r.valid,
             speed_rpm: r.speed_rpm,
             pmax_bar: r.pmax_bar,
             intake_pressure_bar: r.intake_pressure_bar,
@@ -150,6 +154,10 @@ impl SteadyDetector {
         let mut reasons = Vec::new();
         if n < b.cycles {
             reasons.push(format!("{n} of {} cycles seen", b.cycles));
+        }
+        let invalid = self.window.iter().filter(|p| !p.valid).count();
+        if invalid > 0 {
+            reasons.push(format!("{invalid} invalid cycles in the window"));
         }
         check(&mut reasons, "speed", speed, b.speed_band_rpm, "rpm");
         check(&mut reasons, "peak pressure", pmax, b.pmax_band_bar, "bar");
@@ -296,6 +304,25 @@ mod tests {
             let mut r = cycle(2000.0, Some(2.0), 90.0);
             r.intake_pressure_bar = Some(2.52);
             d.push(&r);
+        }
+        assert!(d.steadiness().steady, "{:?}", d.steadiness());
+    }
+
+    #[test]
+    fn an_invalid_cycle_is_unsteady_until_it_leaves_the_window() {
+        let mut d = SteadyDetector::new(bands());
+        for _ in 0..10 {
+            d.push(&cycle(2000.0, Some(40.0), 90.0));
+        }
+        assert!(d.steadiness().steady);
+        // Values inside every band, but the core does not vouch for them.
+        let mut r = cycle(2000.0, Some(40.0), 90.0);
+        r.valid = false;
+        d.push(&r);
+        for i in 0..10 {
+            let s = d.steadiness();
+            assert_eq!(s.reasons, vec!["1 invalid cycles in the window"], "{i}");
+            d.push(&cycle(2000.0, Some(40.0), 90.0));
         }
         assert!(d.steadiness().steady, "{:?}", d.steadiness());
     }

@@ -70,6 +70,20 @@ pub(super) fn render(i: &Inputs) -> String {
         "Engine cycles flagged as not valid.",
         c(|r| r.counters.invalid_cycles),
     );
+    // By flag: a cycle with two flags counts under each, so these need not sum to the total.
+    let by_flag = "frictiond_invalid_cycles_by_flag_total";
+    o.family(
+        by_flag,
+        "counter",
+        "Engine cycles flagged as not valid, by flag (a cycle counts under each of its flags).",
+    );
+    for (flag, n) in run.iter().flat_map(|r| &r.counters.invalid_by_flag) {
+        let name = serde_json::to_value(flag)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        o.sample(by_flag, &format!("flag=\"{}\"", label(&name)), *n as f64);
+    }
     o.one(
         "frictiond_records_total",
         "counter",
