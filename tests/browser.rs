@@ -144,8 +144,14 @@ const SNAPSHOT: &str = r#"(() => {
   const alarms = [...document.querySelectorAll(".alarm")].map((a) => a.textContent);
   return { cycle: document.body.dataset.cycle, fields, charts, alarms,
            state: document.getElementById("state").textContent,
-           steady: document.getElementById("steady").textContent };
+           steady: document.getElementById("steady").textContent,
+           steady_why: document.getElementById("steady_why").textContent,
+           cycle_valid: document.getElementById("cycle_valid").textContent };
 })()"#;
+
+/// Simulated time (s) at which the demo's oil thermocouple opens: after the checks of valid
+/// cycles.
+const OPEN_FROM_S: f64 = 40.0;
 
 fn lookup(r: &Value, path: &str) -> Option<f64> {
     path.split('.')
@@ -202,6 +208,13 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
             .args(["demo", "--duration-s", "60", "--no-record", "--results"])
             .arg(&results)
             .args(["--set", "http.listen=127.0.0.1:0"])
+            // The oil thermocouple opens late in the run, for the INVALID check below.
+            .args([
+                "--set",
+                &format!(
+                    "sim.open_thermocouples=[{{channel = \"oil_supply\", from_s = {OPEN_FROM_S}, to_s = 1000.0}}]"
+                ),
+            ])
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -366,6 +379,45 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
         busy("LayoutDuration"),
         busy("RecalcStyleDuration"),
         m1["JSHeapUsedSize"] / 1e6
+    );
+
+    // Once the oil thermocouple is open, the page must call the cycle INVALID with its flags
+    // and the window NOT STEADY because of it: read the page, the endpoint and the page again.
+    let start = Instant::now();
+    let invalid = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no invalid cycle reached the page within 60 s"
+        );
+        let before = page.eval(SNAPSHOT);
+        let (_, body) = get(addr, "/api/v1/latest");
+        let latest: Value = serde_json::from_str(&body).unwrap();
+        let after = page.eval(SNAPSHOT);
+        let cycle = latest["cycle"].as_u64().unwrap().to_string();
+        if latest["valid"] == false && before["cycle"] == cycle && after["cycle"] == cycle {
+            break (before, latest);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let (shown, latest) = invalid;
+    let text = shown["cycle_valid"].as_str().unwrap();
+    let flags: Vec<&str> = latest["flags"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    assert!(!flags.is_empty());
+    assert!(text.starts_with("· INVALID: "), "{text}");
+    for f in &flags {
+        assert!(text.contains(f), "{text} lacks {f}");
+    }
+    assert_eq!(shown["steady"], "NOT STEADY");
+    let why = shown["steady_why"].as_str().unwrap();
+    assert!(why.contains("invalid cycles in the window"), "{why}");
+    eprintln!(
+        "invalid cycle {}: the page shows \"{text}\", \"NOT STEADY: {why}\"",
+        latest["cycle"]
     );
 
     let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));

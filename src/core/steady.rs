@@ -142,13 +142,18 @@ impl SteadyDetector {
                     .iter()
                     .map(|p| p.temperatures_c.get(name).copied()),
             );
+            // The first channel missing in the window is the one named; otherwise the widest.
             temperature = match (temperature, s) {
                 (Some(t), Some(s)) if s > t => {
                     widest = name;
                     Some(s)
                 }
                 (Some(t), Some(_)) => Some(t),
-                _ => None,
+                (Some(_), None) => {
+                    widest = name;
+                    None
+                }
+                (None, _) => None,
             };
         }
         let mut reasons = Vec::new();
@@ -270,6 +275,18 @@ mod tests {
             .contains(&"peak pressure missing in the window".to_string()));
         d.push(&cycle(1545.0, Some(40.0), 90.0));
         assert!(d.steadiness().steady, "{:?}", d.steadiness());
+        // A second thermocouple that only the last cycle has, while the oil moves a little:
+        // the reason names the missing channel, not the widest one.
+        let mut r = cycle(1545.0, Some(40.0), 90.3);
+        r.temperatures_c.insert("zz_exhaust".into(), 300.0);
+        d.push(&r);
+        assert_eq!(
+            d.steadiness().reasons,
+            vec!["temperature zz_exhaust missing in the window"]
+        );
+        for _ in 0..10 {
+            d.push(&cycle(1545.0, Some(40.0), 90.0));
+        }
         // The oil warms up by 3 C over the window: unsteady, and the reason names it.
         for i in 0..10 {
             d.push(&cycle(1545.0, Some(40.0), 90.0 + 0.3 * i as f64));
