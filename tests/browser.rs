@@ -412,8 +412,18 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     for f in &flags {
         assert!(text.contains(f), "{text} lacks {f}");
     }
-    assert_eq!(shown["steady"], "NOT STEADY");
-    let why = shown["steady_why"].as_str().unwrap();
+    // The steadiness comes with the page's slower poll: it follows within a few seconds, and
+    // the thermocouple stays open, so it must then stay NOT STEADY.
+    let start = Instant::now();
+    let steadiness = loop {
+        let s = page.eval(SNAPSHOT);
+        if s["steady"] == "NOT STEADY" || start.elapsed() > Duration::from_secs(10) {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(steadiness["steady"], "NOT STEADY");
+    let why = steadiness["steady_why"].as_str().unwrap();
     assert!(why.contains("invalid cycles in the window"), "{why}");
     eprintln!(
         "invalid cycle {}: the page shows \"{text}\", \"NOT STEADY: {why}\"",
