@@ -1,13 +1,7 @@
-//! Arbitrary bytes as a CSV trace file, wide and long.
+//! The `csv_import` fuzz target; its body is `targets::csv_import`.
 #![no_main]
 
-use std::path::Path;
+#[path = "targets.rs"]
+mod targets;
 
-use frictiond::sources::csv::{parse_bytes, Layout};
-use libfuzzer_sys::fuzz_target;
-
-fuzz_target!(|data: &[u8]| {
-    let path = Path::new("fuzz.csv");
-    let _ = parse_bytes(data, path, Layout::Wide);
-    let _ = parse_bytes(data, path, Layout::Long);
-});
+libfuzzer_sys::fuzz_target!(|data: &[u8]| targets::csv_import(data));

@@ -10,8 +10,17 @@ use frictiond::core::Core;
 pub fn core() -> MutexGuard<'static, Core> {
     static CORE: OnceLock<Mutex<Core>> = OnceLock::new();
     CORE.get_or_init(|| {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/demo.toml");
-        let config = Config::load(std::path::Path::new(path), &[]).expect("demo config");
+        // The fuzz crate lives two folders below the package; the package's own tests run
+        // these targets too.
+        let path = [
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/demo.toml"),
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/demo.toml"),
+        ]
+        .into_iter()
+        .map(std::path::Path::new)
+        .find(|p| p.exists())
+        .expect("the demo config");
+        let config = Config::load(path, &[]).expect("demo config");
         Mutex::new(Core::new(&config).expect("core"))
     })
     .lock()
