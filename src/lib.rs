@@ -41,7 +41,7 @@
 //! - [`systemd`] is the daemon's systemd integration: readiness, status and watchdog
 //!   notifications, and the real-time scheduling and memory-locking helpers.
 //!
-//! The binary (`src/main.rs`) parses the command line and drives a source through a
+//! The binary (`src/bin/frictiond/`) parses the command line and drives a source through a
 //! [`core::Core`] into sinks; pacing and signals live there, never in the core.
 
 pub mod campaign;

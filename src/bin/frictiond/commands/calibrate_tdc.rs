@@ -1,0 +1,160 @@
+//! `calibrate-tdc`: the TDC offset of every cylinder from motored cycles, and the config lines.
+
+use std::path::Path;
+
+use anyhow::anyhow;
+use frictiond::config::{Config, TdcMethod};
+use frictiond::core::{tdc, Core};
+use frictiond::sim::Simulator;
+
+use crate::args::{ConfigArgs, TdcMethodArg, TraceArgs};
+use crate::failure::{runtime, usage, Failure};
+use crate::trace_input::load_trace_records;
+
+pub fn calibrate_tdc(
+    cfg: &ConfigArgs,
+    csv_path: Option<&Path>,
+    trace: &TraceArgs,
+    method: TdcMethodArg,
+    cycles: u64,
+) -> Result<(), Failure> {
+    let method_name = match method {
+        TdcMethodArg::LossAngle => "loss_angle",
+        TdcMethodArg::ModelFit => "model_fit",
+        TdcMethodArg::Probe => "probe",
+    };
+    // Run the automatic method over the whole data with a window that holds every cycle.
+    let sets = vec![
+        format!("tdc.method=\"{method_name}\""),
+        "tdc.window_cycles=100000".to_string(),
+    ];
+    let (config, records) = match csv_path {
+        Some(path) => {
+            let (config, _, records, _) = load_trace_records(cfg, path, trace, &sets)?;
+            (config, records)
+        }
+        None => {
+            let mut all = cfg.sets.clone();
+            all.extend(sets);
+            let config = Config::load(&cfg.config, &all).map_err(usage)?;
+            let mut sim = Simulator::new(&config).map_err(usage)?;
+            let mut records = Vec::new();
+            for _ in 0..cycles {
+                sim.next_cycle(&mut records);
+            }
+            (config, records)
+        }
+    };
+    debug_assert!(config.tdc.method != TdcMethod::Static);
+    let mut core = Core::new(&config).map_err(usage)?;
+    let mut results = Vec::new();
+    for r in &records {
+        core.push(r, &mut results);
+    }
+    core.finish(&mut results);
+    if results.is_empty() {
+        return Err(runtime(anyhow!("no complete cycle in the data")));
+    }
+    // The systematic standard uncertainty of the method: the model fit's own (from the
+    // independent reference), or the stated uncertainty of the given loss angle.
+    let systematic_deg = |e: &tdc::TdcEstimate| match method {
+        TdcMethodArg::ModelFit => tdc::model_fit_systematic_deg(e.loss_angle_deg),
+        TdcMethodArg::LossAngle | TdcMethodArg::Probe => config.tdc.uncertainty_deg,
+    };
+    println!(
+        "TDC by {method_name} over {} cycles{}:",
+        results.len(),
+        if method_name == "loss_angle" {
+            format!(" (loss angle {} deg)", config.tdc.loss_angle_deg)
+        } else {
+            String::new()
+        }
+    );
+    let mut offsets = Vec::new();
+    let mut losses = Vec::new();
+    let mut failed = Vec::new();
+    for (number, est) in core.tdc_estimators() {
+        let (est, shift_deg) = est.expect("calibrate-tdc runs an automatic method");
+        let refusals = est.refusals();
+        let refused = refusals
+            .nonzero()
+            .map(|(r, n)| format!("{n} {} ({r})", r.name()))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let total = est.accepted() + refusals.total();
+        let estimate = est.estimate().map(|mut e| {
+            e.offset_deg += shift_deg;
+            e
+        });
+        match estimate {
+            Some(e) if e.cycles >= tdc::MIN_CALIBRATION_CYCLES => {
+                let n = e.cycles as f64;
+                let sys = systematic_deg(&e);
+                let u_offset = e.expanded_uncertainty_deg(sys);
+                let u_loss = 2.0 * (sys.powi(2) + e.loss_angle_std_deg.powi(2) / n).sqrt();
+                println!(
+                    "  cylinder {number}: offset {:+.3} deg (std {:.3} deg per cycle, standard error {:.4} deg, U {:.3} deg at k = 2), {} of {total} cycles",
+                    e.offset_deg,
+                    e.std_deg,
+                    e.std_deg / n.sqrt(),
+                    u_offset,
+                    e.cycles,
+                );
+                // The probe measures no loss angle.
+                if method_name != "probe" {
+                    println!(
+                        "      loss angle {:+.3} deg (peak before TDC; std {:.3} deg per cycle, U {:.3} deg at k = 2)",
+                        e.loss_angle_deg, e.loss_angle_std_deg, u_loss,
+                    );
+                }
+                if !refused.is_empty() {
+                    println!("      refused: {refused}");
+                }
+                if let Some(s) = results
+                    .last()
+                    .and_then(|r| r.cylinders.iter().find(|c| c.cylinder == number))
+                    .and_then(|c| c.tdc_sensitivity_bar_per_deg)
+                {
+                    println!("      dIMEPn/dtheta {s:.3} bar/deg");
+                }
+                offsets.push(format!("{:.3}", e.offset_deg));
+                losses.push((e.loss_angle_deg, u_loss / 2.0));
+            }
+            e => {
+                let got = e.map_or(0, |e| e.cycles);
+                println!(
+                    "  cylinder {number}: no calibration: {got} of {total} cycles gave an estimate, at least {} are needed; refused: {}",
+                    tdc::MIN_CALIBRATION_CYCLES,
+                    if refused.is_empty() { "none".to_string() } else { refused.clone() },
+                );
+                failed.push(format!(
+                    "cylinder {number} ({got} of {total} cycles{}{})",
+                    if refused.is_empty() {
+                        ""
+                    } else {
+                        "; refused: "
+                    },
+                    refused
+                ));
+            }
+        }
+    }
+    if !failed.is_empty() {
+        return Err(runtime(anyhow!(
+            "no TDC calibration (no config lines printed) for {}",
+            failed.join(", ")
+        )));
+    }
+    println!(
+        "\nconfig lines (static offset):\n[tdc]\nmethod = \"static\"\noffset_deg = [{}]",
+        offsets.join(", ")
+    );
+    if method_name == "model_fit" {
+        let loss = losses.iter().map(|l| l.0).sum::<f64>() / losses.len() as f64;
+        let u_std = losses.iter().map(|l| l.1).fold(0.0, f64::max);
+        println!(
+            "\nor, to follow the offset live by the loss-angle method with the implied loss angle:\n[tdc]\nmethod = \"loss_angle\"\nloss_angle_deg = {loss:.3}\nuncertainty_deg = {u_std:.3}"
+        );
+    }
+    Ok(())
+}

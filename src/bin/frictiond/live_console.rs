@@ -1,0 +1,296 @@
+//! The sink fan-out of a live run: the console lines and summary, JSON Lines, the HTTP and
+//! Foxglove feeds and systemd's watchdog, behind one `daemon::Observer`; and the CAN ports of
+//! the config.
+
+use std::io::{self, Write};
+use std::time::{Duration, Instant};
+
+use anyhow::anyhow;
+use frictiond::config::Config;
+use frictiond::daemon;
+use frictiond::result::CycleResult;
+use frictiond::sinks::{console, foxglove, http, jsonl::JsonlSink};
+use frictiond::sources::can::{self, CanPort};
+
+use crate::failure::{runtime, usage, Failure};
+
+/// The console side of a live run: one line a second, the summary at the end, the JSON
+/// Lines results, and whatever runs when the sources are up.
+pub struct LiveConsole<F: FnMut()> {
+    pub summary: console::RunSummary,
+    pub last_print: Instant,
+    pub lines: bool,
+    pub jsonl: Option<JsonlSink<Box<dyn Write + Send>>>,
+    pub write_error: Option<io::Error>,
+    pub on_ready: F,
+    /// systemd's watchdog, pinged from the core's loop.
+    pub watchdog: Option<frictiond::systemd::Watchdog>,
+    /// The HTTP server's feed, when it runs.
+    pub http: Option<http::HttpFeed>,
+    /// The Foxglove server's feed, when it runs.
+    pub foxglove: Option<foxglove::FoxgloveFeed>,
+}
+
+impl<F: FnMut()> LiveConsole<F> {
+    pub fn new(
+        jsonl: Option<JsonlSink<Box<dyn Write + Send>>>,
+        to_stdout: bool,
+        on_ready: F,
+    ) -> Self {
+        LiveConsole {
+            summary: console::RunSummary::default(),
+            last_print: Instant::now() - Duration::from_secs(2),
+            lines: !to_stdout,
+            jsonl,
+            write_error: None,
+            on_ready,
+            watchdog: None,
+            http: None,
+            foxglove: None,
+        }
+    }
+
+    pub fn finish(mut self) -> Result<console::RunSummary, Failure> {
+        if let Some(s) = &mut self.jsonl {
+            if let Err(e) = s.flush() {
+                self.write_error.get_or_insert(e);
+            }
+        }
+        match self.write_error {
+            Some(e) if e.kind() != io::ErrorKind::BrokenPipe => {
+                Err(runtime(anyhow!("cannot write the results: {e}")))
+            }
+            _ => Ok(self.summary),
+        }
+    }
+}
+
+impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
+    fn ready(&mut self) {
+        (self.on_ready)();
+    }
+
+    fn tick(&mut self, now: Instant) {
+        if let Some(w) = &mut self.watchdog {
+            if let Err(e) = w.tick(now) {
+                tracing::warn!(error = %e, "systemd watchdog ping failed");
+            }
+        }
+    }
+
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        if let Some(h) = &self.http {
+            h.status(status);
+        }
+    }
+
+    fn record(&mut self, s: &frictiond::sequencer::Sequenced) {
+        if let Some(f) = &mut self.foxglove {
+            f.record(s);
+        }
+    }
+
+    fn trace(&mut self, t: &frictiond::result::ProcessedTrace) {
+        if let Some(h) = &self.http {
+            h.trace(t);
+        }
+        if let Some(f) = &mut self.foxglove {
+            f.trace(t);
+        }
+    }
+
+    fn point(&mut self, p: &frictiond::result::OperatingPoint) {
+        if let Some(f) = &mut self.foxglove {
+            f.point(p);
+        }
+        if let Some(h) = &self.http {
+            h.point(p);
+        }
+        // Every point gets its line (they come minutes apart); a closed stdout ends them.
+        if self.lines && writeln!(io::stdout(), "{}", console::point_line(p)).is_err() {
+            self.lines = false;
+        }
+    }
+
+    fn result(&mut self, r: &CycleResult, _completed: Instant) {
+        self.summary.add(r);
+        if let Some(f) = &mut self.foxglove {
+            f.result(r);
+        }
+        if let Some(h) = &self.http {
+            h.result(r);
+        }
+        if let Some(s) = &mut self.jsonl {
+            if self.write_error.is_none() {
+                if let Err(e) = s.write(r) {
+                    self.write_error = Some(e);
+                }
+            }
+        }
+        if self.lines && self.last_print.elapsed() >= Duration::from_secs(1) {
+            // A closed stdout (`frictiond demo | head`) only ends the lines.
+            if writeln!(io::stdout(), "{}", console::cycle_line(r)).is_err() {
+                self.lines = false;
+            }
+            self.last_print = Instant::now();
+        }
+    }
+}
+
+/// The CAN ports of `live.can_interfaces` (`inprocess` only in `demo`).
+pub fn can_ports(config: &Config) -> Result<Vec<CanPort>, Failure> {
+    let names = &config.raw.live.can_interfaces;
+    if names.is_empty() {
+        return Ok(Vec::new());
+    }
+    if names.iter().any(|n| n == "inprocess") {
+        return Err(usage(anyhow!(
+            "live.can_interfaces: \"inprocess\" is the bus inside `frictiond demo`; a separate daemon cannot share it"
+        )));
+    }
+    names
+        .iter()
+        .map(|n| {
+            let port = kernel_port(&format!("live.can_interfaces = {names:?}"), n.clone())?;
+            if !can::interface_exists(n) {
+                tracing::warn!(interface = %n, "no such CAN interface yet; waiting for it to appear");
+            }
+            Ok(port)
+        })
+        .collect()
+}
+
+/// A SocketCAN port, or the error that this kernel has none (`what` names the setting).
+pub fn kernel_port(what: &str, interface: String) -> Result<CanPort, Failure> {
+    if !can::kernel_can_available() {
+        return Err(runtime(anyhow!(
+            "{what}: this kernel has no SocketCAN (AF_CAN is refused); load the can and can-raw modules (`frictiond demo` runs over an in-process bus instead)"
+        )));
+    }
+    Ok(CanPort::Kernel { interface })
+}
+
+/// Starts the HTTP server of `[http]` (unless it is off) and prints its address; the
+/// feed goes to the console, which hands it the results and the status. With `control`
+/// (a run whose core takes commands) and `[http.control]` on, the control endpoints send
+/// their commands to the returned receiver.
+pub fn start_http<F: FnMut()>(
+    config: &Config,
+    sources: Vec<String>,
+    console: &mut LiveConsole<F>,
+    control: bool,
+) -> Result<
+    (
+        Option<http::HttpServer>,
+        Option<daemon::control::ControlReceiver>,
+    ),
+    Failure,
+> {
+    let spec = &config.http;
+    if !spec.enabled {
+        eprintln!("http: off (http.enabled = false)");
+        return Ok((None, None));
+    }
+    let mut options = http::HttpOptions::from_config(config, sources);
+    let mut receiver = None;
+    match (&spec.control_token, control) {
+        (Some(token), true) => {
+            let (tx, rx) = daemon::control::channel();
+            options.control = Some((token.clone(), tx));
+            receiver = Some(rx);
+            eprintln!("http: control endpoints on (token from http.control.token_file)");
+        }
+        (Some(_), false) => eprintln!("http: control endpoints off: this mode takes no commands"),
+        (None, _) => {}
+    }
+    if let Some(w) = spec.exposure_warning() {
+        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
+    }
+    let (server, feed) = match http::start(&options) {
+        Ok(x) => x,
+        // The measurement and the recording matter more than the page: the run goes on.
+        Err(e @ http::HttpError::Bind { .. }) => {
+            eprintln!("warning: {e}; running without the HTTP server");
+            tracing::warn!("{e}; running without the HTTP server");
+            return Ok((None, None));
+        }
+        Err(e) => return Err(runtime(e)),
+    };
+    eprintln!("http: listening on {}", server.page_url());
+    console.http = Some(feed);
+    Ok((Some(server), receiver))
+}
+
+/// Starts the Foxglove server of `[foxglove]` (unless it is off) and prints its address; the
+/// feed goes to the console, which hands it the records, results and traces.
+pub fn start_foxglove<F: FnMut()>(
+    config: &Config,
+    console: &mut LiveConsole<F>,
+) -> Result<Option<foxglove::FoxgloveServer>, Failure> {
+    let spec = &config.foxglove;
+    if !spec.enabled {
+        eprintln!("foxglove: off (foxglove.enabled = false)");
+        return Ok(None);
+    }
+    if let Some(w) = spec.exposure_warning() {
+        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
+    }
+    let (server, feed) = match foxglove::start(&foxglove::FoxgloveOptions::from_spec(spec)) {
+        Ok(x) => x,
+        // As with HTTP: the measurement and the recording go on without the live view.
+        Err(e @ foxglove::FoxgloveError::Bind { .. }) => {
+            eprintln!("warning: {e}; running without the Foxglove server");
+            tracing::warn!("{e}; running without the Foxglove server");
+            return Ok(None);
+        }
+        Err(e) => return Err(runtime(e)),
+    };
+    eprintln!("foxglove: {}", server.url());
+    console.foxglove = Some(feed);
+    Ok(Some(server))
+}
+
+/// Prints the end-of-run report of a live run.
+pub fn print_run_summary(what: &str, all: &console::RunSummary, s: &frictiond::daemon::RunSummary) {
+    let _ = io::stdout().flush();
+    eprint!("\n{what} summary: {}", all.render());
+    if let Some(line) = console::counters_line(&s.counters) {
+        eprintln!("  {line}");
+    }
+    eprintln!(
+        "  {} records, {} dropped at the core's queue; latency last record to result: p50 {:.0} us, p99 {:.0} us, max {:.0} us ({} cycles)",
+        s.records, s.dropped, s.latency.p50_us, s.latency.p99_us, s.latency.max_us, s.latency.count
+    );
+    if let Some(shm) = &s.shm {
+        eprintln!(
+            "  shared memory: {} blocks, {} bad, {} version mismatches, {} gaps ({} blocks missed), {} resets, {} stale nodes removed",
+            shm.blocks, shm.bad_blocks, shm.version_mismatches, shm.seq_gaps, shm.missed_blocks, shm.seq_resets, shm.stale_nodes_removed
+        );
+    }
+    for c in &s.can {
+        let n = c.counters.snapshot();
+        eprintln!(
+            "  CAN {}: {} frames ({} FD), {} error frames (bus-off {}, error-passive {}, warning {}), link down {} / up {}, {} dropped by the kernel, {} lagged, {} malformed",
+            c.interface, n.frames, n.fd_frames, n.error_frames, n.bus_off, n.error_passive,
+            n.error_warning, n.link_down, n.link_up, n.rx_overflow, n.lagged, n.malformed
+        );
+    }
+    if let Some(c) = &s.results_to_can {
+        let n = |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
+        eprintln!(
+            "  results to CAN: {} results, {} frames sent, {} send errors, {} failed opens",
+            n(&c.results),
+            n(&c.frames_sent),
+            n(&c.send_errors),
+            n(&c.open_errors)
+        );
+    }
+    for n in &s.notices {
+        eprintln!("  {n}");
+    }
+    if let Some(l) = &s.logger {
+        eprintln!("  {}", console::logger_line(l));
+    }
+}

@@ -1,0 +1,279 @@
+//! The `frictiond` binary: command-line parsing and dispatch. Each command lives in its own
+//! module under `commands/`; `anyhow` lives only in this binary.
+//!
+//! Exit codes: 0 success, 1 runtime failure, 2 bad invocation or invalid config/input.
+
+mod args;
+mod commands;
+mod failure;
+mod live_console;
+mod outputs;
+mod process;
+mod trace_input;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{anyhow, Context};
+use clap::{CommandFactory, FromArgMatches};
+
+use frictiond::config::turbo::TurboConfig;
+use frictiond::config::Config;
+
+use args::{Cli, Command};
+use commands::{
+    analyze, calibrate_tdc, campaign, demo, export, import, replay, run as run_cmd, sim, turbo,
+};
+use failure::{message_of, runtime, usage, Failure};
+
+fn main() -> ExitCode {
+    let cli = parse_cli();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {}", message_of(&f.error));
+            ExitCode::from(f.code)
+        }
+    }
+}
+
+/// The command line, where the value of every option may be a negative number: a motored
+/// rig's flange torque is negative, so `--torque-nm -6.8` must read as a value, not as an
+/// unknown option.
+fn parse_cli() -> Cli {
+    fn negative_values(command: clap::Command) -> clap::Command {
+        command
+            .mut_args(|a| {
+                let takes_values = a.get_action().takes_values();
+                // A list such as `-20,0,20` is no number as a whole, so lists take any value
+                // that begins with a hyphen.
+                let list = a.get_value_delimiter().is_some();
+                a.allow_negative_numbers(takes_values && !list)
+                    .allow_hyphen_values(takes_values && list)
+            })
+            .mut_subcommands(negative_values)
+    }
+    let matches = negative_values(Cli::command()).get_matches();
+    Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Demo {
+            config,
+            sets,
+            duration_s,
+            record_dir,
+            no_record,
+            results,
+            fast,
+            bearings_csv,
+            truth,
+        } => {
+            let (name, text, config) = match &config {
+                Some(path) => (
+                    path.display().to_string(),
+                    std::fs::read_to_string(path)
+                        .with_context(|| format!("{}: cannot read", path.display()))
+                        .map_err(usage)?,
+                    Config::load(path, &sets).map_err(usage)?,
+                ),
+                None => {
+                    let dbc = [frictiond::config::DbcSource {
+                        name: "frictiond.dbc".into(),
+                        origin: "frictiond.dbc".into(),
+                        text: demo::DEMO_DBC.into(),
+                    }];
+                    let config = Config::from_toml_str_with_dbc(
+                        demo::DEMO_CONFIG,
+                        Path::new("demo.toml"),
+                        &sets,
+                        &dbc,
+                    )
+                    .map_err(usage)?;
+                    (
+                        "demo.toml".to_string(),
+                        demo::DEMO_CONFIG.to_string(),
+                        config,
+                    )
+                }
+            };
+            let record = (!no_record).then_some(record_dir);
+            let attachment = (name.as_str(), text.as_str());
+            if fast {
+                demo::demo_fast(
+                    &config,
+                    attachment,
+                    duration_s,
+                    record,
+                    results.as_deref(),
+                    bearings_csv.as_deref(),
+                )
+            } else {
+                demo::demo(
+                    &config,
+                    attachment,
+                    duration_s,
+                    record,
+                    results.as_deref(),
+                    truth.as_deref(),
+                )
+            }
+        }
+        Command::Run {
+            cfg,
+            record_dir,
+            no_record,
+            results,
+            summary,
+        } => {
+            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
+            let dir = record_dir.unwrap_or_else(|| PathBuf::from(&config.raw.live.record_dir));
+            let record =
+                (!no_record).then(|| run_cmd::record_to(&config, dir, "frictiond", &cfg.config));
+            run_cmd::run_daemon(&config, record, results.as_deref(), summary.as_deref())
+        }
+        Command::Sim {
+            cfg,
+            can,
+            duration_s,
+            truth,
+        } => {
+            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
+            sim::sim(&config, can, duration_s, truth.as_deref())
+        }
+        Command::Replay {
+            files,
+            config,
+            sets,
+            results,
+            points,
+            out,
+            rate,
+            to_can,
+            to_shm,
+        } => {
+            if to_can.is_some() || to_shm {
+                replay::replay_to_live(&files, config.as_deref(), &sets, to_can, to_shm, rate)
+            } else {
+                replay::replay(
+                    &files,
+                    config.as_deref(),
+                    &sets,
+                    results.as_deref(),
+                    points.as_deref(),
+                    out,
+                    rate,
+                )
+            }
+        }
+        Command::Export {
+            files,
+            config,
+            sets,
+            cycles,
+            points,
+            recorded_points,
+        } => export::export(
+            &files,
+            config.as_deref(),
+            &sets,
+            cycles.as_deref(),
+            points.as_deref(),
+            recorded_points,
+        ),
+        Command::Import {
+            cfg,
+            csv,
+            candump,
+            trace,
+            out,
+        } => import::import(&cfg, csv.as_deref(), candump.as_deref(), &trace, &out),
+        Command::Recover { input, out } => {
+            let report = frictiond::recording::recover::recover(&input, &out).map_err(runtime)?;
+            print!("{report}");
+            Ok(())
+        }
+        Command::TurboSim { config, out, truth } => {
+            turbo::turbo_sim(&config, &out, truth.as_deref())
+        }
+        Command::Turbo {
+            files,
+            config,
+            table,
+            points,
+            pictures,
+        } => turbo::turbo(
+            &files,
+            config.as_deref(),
+            &table,
+            points.as_deref(),
+            pictures.as_deref(),
+        ),
+        Command::Validate { cfg } => {
+            let text = std::fs::read_to_string(&cfg.config).unwrap_or_default();
+            if frictiond::config::turbo::is_turbo_config(&text) {
+                if !cfg.sets.is_empty() {
+                    return Err(usage(anyhow!(
+                        "{}: --set does not apply to a turbo bench config",
+                        cfg.config.display()
+                    )));
+                }
+                let t = TurboConfig::from_toml_str(&text, &cfg.config.display().to_string())
+                    .map_err(|e| usage(anyhow!(e)))?;
+                println!(
+                    "{}: valid turbo bench config ({} speed steps, {:.0} s)",
+                    cfg.config.display(),
+                    t.turbo_sim.steps.len(),
+                    t.turbo_sim.duration_s()
+                );
+                return Ok(());
+            }
+            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
+            let e = &config.engine;
+            println!(
+                "{}: valid ({} cylinders, {:.1} cm3 each, {:.3} l total, {} channels, {} edges/rev)",
+                cfg.config.display(),
+                e.cylinders,
+                e.geometry.displacement_m3() * 1e6,
+                e.displacement_total_m3() * 1e3,
+                config.channels.len(),
+                config.encoder.edges_per_rev
+            );
+            if let Some(map) = &config.signal_map {
+                println!(
+                    "  can: {} signal(s) mapped from {} DBC file(s)",
+                    map.mapped_signals(),
+                    config.dbc.len()
+                );
+            }
+            Ok(())
+        }
+        Command::Analyze {
+            cfg,
+            csv,
+            trace,
+            results,
+        } => analyze::analyze(&cfg, &csv, &trace, &results),
+        Command::CalibrateTdc {
+            cfg,
+            csv,
+            trace,
+            method,
+            cycles,
+        } => calibrate_tdc::calibrate_tdc(&cfg, csv.as_deref(), &trace, method, cycles),
+        Command::Map {
+            recordings,
+            out,
+            bins,
+        } => campaign::campaign_map(&recordings, &out, &bins),
+        Command::Breakdown { inputs, out } => campaign::campaign_breakdown(&inputs, &out),
+        Command::Report {
+            recordings,
+            out,
+            pictures,
+            bins,
+            breakdown,
+        } => campaign::campaign_report(&recordings, &out, pictures.as_deref(), &bins, &breakdown),
+    }
+}
