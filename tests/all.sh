@@ -39,7 +39,7 @@ echo "== lint";    cargo clippy --release --all-targets -- -D warnings
 echo "== dependencies (licenses, bans, sources)"; bash tests/deny.sh
 echo "== tests";   cargo test --release
 echo "== bench builds"; cargo bench --no-run
-# The fuzz targets' inputs run in `cargo test` (tests/fuzz_inputs.rs); the coverage-guided
+# The fuzz targets' inputs run in `cargo test` (tests/suite/fuzz_inputs.rs); the coverage-guided
 # libFuzzer runs are `bash tests/fuzz/run.sh SECONDS` of their own (README "Fuzzing"). Here the
 # targets are only built and linted, on the main build's artifacts.
 echo "== fuzz targets (lint)"; cargo clippy --release --manifest-path tests/fuzz/Cargo.toml --target-dir target -- -D warnings

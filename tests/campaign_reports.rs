@@ -831,7 +831,7 @@ fn the_campaign_script_records_and_evaluates_a_small_campaign() {
     check_report(&html, 2);
 
     // The turbocharger sweep: a point per speed step and oil temperature, P_f within twice its
-    // 95 % interval of the truth (as in tests/campaign.rs, which checks the analysis closely),
+    // 95 % interval of the truth (as in tests/suite/campaign.rs, which checks the analysis closely),
     // and the picture.
     let (tc, table) = numeric_csv(&out.join("turbo-table.csv"));
     assert_eq!(table.len(), 12, "{table:?}");

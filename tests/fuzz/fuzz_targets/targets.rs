@@ -1,5 +1,5 @@
 //! The bodies of the fuzz targets, one function per target: libFuzzer calls them from the
-//! targets beside this file, and `tests/fuzz_inputs.rs` runs the seed inputs, the kept
+//! targets beside this file, and `tests/suite/fuzz_inputs.rs` runs the seed inputs, the kept
 //! regressions and their mutations through the same functions in the ordinary test suite.
 #![allow(dead_code)]
 

@@ -6,7 +6,7 @@
 //! deterministic), replayed, exported and reported, and `analyze` of the shared measured
 //! Yanmar trace.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

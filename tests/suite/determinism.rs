@@ -10,7 +10,7 @@ use frictiond::recording::reader::{Item, Reader};
 use frictiond::replay::{self, ReplayOptions};
 use frictiond::result::{CycleResult, OperatingPoint};
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("frictiond-det-{name}-{}", std::process::id()));
@@ -109,7 +109,7 @@ fn record_replay_compare_bytes() {
     let dbc = [DbcSource {
         name: "frictiond.dbc".into(),
         origin: "frictiond.dbc".into(),
-        text: include_str!("../config/frictiond.dbc").into(),
+        text: include_str!("../../config/frictiond.dbc").into(),
     }];
     let config = Config::from_toml_str_with_dbc(
         DEMO,

@@ -19,7 +19,7 @@ use frictiond::sources::can::{CanPort, InProcessBus};
 use frictiond::sources::dbc::{Dbc, DecodeOutcome, SignalMap};
 use tokio::sync::watch;
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 fn demo_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("config/demo.toml")

@@ -3,7 +3,7 @@
 //! event in the recording, stop closes the file, start opens a new one. Also the page's
 //! read-only endpoints (trend, traces, status with alarms) on the same run.
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};

@@ -13,8 +13,8 @@ use frictiond::result::{CycleResult, Flag};
 use frictiond::sim::can_out::ScalarToCan;
 use frictiond::sim::Simulator;
 
-const DEMO: &str = include_str!("../config/demo.toml");
-const DBC: &str = include_str!("../config/frictiond.dbc");
+const DEMO: &str = include_str!("../../config/demo.toml");
+const DBC: &str = include_str!("../../config/frictiond.dbc");
 
 fn dbc() -> Vec<DbcSource> {
     vec![DbcSource {

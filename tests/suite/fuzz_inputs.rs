@@ -4,9 +4,9 @@
 //! The coverage-guided runs with libFuzzer are `bash tests/fuzz/run.sh SECONDS` (README
 //! "Fuzzing"); this keeps what CI fuzzes within its time.
 
-mod common;
+use crate::common;
 
-#[path = "fuzz/fuzz_targets/targets.rs"]
+#[path = "../fuzz/fuzz_targets/targets.rs"]
 mod targets;
 
 use std::path::Path;

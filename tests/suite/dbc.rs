@@ -9,7 +9,7 @@ use frictiond::record::{can_flag, CanFrame, ScalarSample};
 use frictiond::sources::dbc::{dbc_paths, Dbc, DbcError, DecodeCounters, DecodeOutcome, SignalMap};
 use proptest::prelude::*;
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 /// The demo config with its own `[can]` table replaced by [`CAN`].
 fn demo_with_can() -> String {

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use frictiond::config::{Config, LoadError, Pegging, TdcMethod};
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 fn load(text: &str, sets: &[&str]) -> Result<Config, LoadError> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();

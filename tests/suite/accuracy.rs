@@ -13,7 +13,7 @@ use frictiond::record::Record;
 use frictiond::result::CycleResult;
 use frictiond::sim::{CycleTruth, Simulator};
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 /// The encoder offset the accuracy tests give the simulated rig (deg).
 const ENCODER_OFFSET: f64 = 0.93;

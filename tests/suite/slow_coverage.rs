@@ -13,8 +13,8 @@ use frictiond::record::Record;
 use frictiond::result::{CycleResult, Flag};
 use frictiond::sim::{CycleTruth, Simulator};
 
-const DEMO: &str = include_str!("../config/demo.toml");
-const DBC: &str = include_str!("../config/frictiond.dbc");
+const DEMO: &str = include_str!("../../config/demo.toml");
+const DBC: &str = include_str!("../../config/frictiond.dbc");
 
 fn config(sets: &[&str]) -> Config {
     let dbc = [DbcSource {

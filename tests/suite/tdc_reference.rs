@@ -2,8 +2,7 @@
 //! Hohenberg heat transfer, blow-by and a crevice volume; see `reference/motored.rs`), over a
 //! grid of speed, intake pressure, compression ratio, heat transfer, resolution and noise.
 
-#[path = "reference/mod.rs"]
-mod reference;
+use crate::reference;
 
 use frictiond::core::tdc::{self, TdcEstimator};
 use frictiond::core::trace::CycleTrace;

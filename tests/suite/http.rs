@@ -2,7 +2,7 @@
 //! WebSocket stream with a slow and a vanished client, the `[http]` config and `frictiond
 //! demo` serving live results. Everything listens on 127.0.0.1 with a port the kernel picks.
 
-mod common;
+use crate::common;
 
 use common::http_get as get;
 
@@ -20,7 +20,7 @@ use frictiond::result::{CycleResult, Flag, RollingStats};
 use frictiond::sinks::http::{self, HttpFeed, HttpOptions, HttpServer, Pace, Pacer, StreamCounts};
 use futures_util::StreamExt;
 
-const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
+const DEMO_CONFIG: &str = include_str!("../../config/demo.toml");
 
 fn options(max_updates_hz: f64, send_timeout: Duration) -> HttpOptions {
     HttpOptions {

@@ -29,7 +29,7 @@ use tokio_tungstenite::tungstenite::http::HeaderValue;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
 
-const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
+const DEMO_CONFIG: &str = include_str!("../../config/demo.toml");
 /// The SDK server's subprotocol with the schemas inline in `advertise`.
 const SUBPROTOCOL: &str = "foxglove.sdk.v1";
 /// How long any one expected message may take before the test fails (a guard, not a bound).

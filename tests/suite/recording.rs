@@ -18,7 +18,7 @@ use frictiond::result::CycleResult;
 /// [`simulate`] give points on `/results/operating_point`.
 fn demo_config() -> Config {
     Config::from_toml_str(
-        include_str!("../config/demo.toml"),
+        include_str!("../../config/demo.toml"),
         Path::new("demo.toml"),
         &["points.cycles=4".to_string()],
     )
@@ -179,7 +179,7 @@ fn simulator_recording_reads_back_identically() {
     rec.attach(
         "demo.toml",
         "application/toml",
-        include_bytes!("../config/demo.toml"),
+        include_bytes!("../../config/demo.toml"),
     )
     .unwrap();
     for w in &items {
@@ -226,7 +226,7 @@ fn simulator_recording_reads_back_identically() {
     assert_eq!(meta("engine_geometry")["bore_mm"], "86.0");
     assert!(meta("tdc_calibration").contains_key("offset_deg_per_cylinder"));
     assert!(read.iter().any(|i| matches!(i,
-        Item::Attachment { name, data, .. } if name == "demo.toml" && data == include_bytes!("../config/demo.toml"))));
+        Item::Attachment { name, data, .. } if name == "demo.toml" && data == include_bytes!("../../config/demo.toml"))));
 
     // The indexed view an independent tool uses: summary with chunk indexes and statistics.
     let bytes = std::fs::read(&summary.files[0].path).unwrap();

@@ -2,8 +2,7 @@
 //! recorded with its own known sensor offset: the bias each method leaves, per case, at the
 //! reference's wall and charge temperatures and over a range of them.
 
-#[path = "reference/mod.rs"]
-mod reference;
+use crate::reference;
 
 use frictiond::config::Pegging;
 use frictiond::core::pegging::{self, LEAST_SQUARES_U_BAR, POLYTROPIC_U_BAR};

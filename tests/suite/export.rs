@@ -15,11 +15,11 @@ use frictiond::sinks::table::{CycleTable, PointTable};
 
 const MARK: &str = "oil 90 C, \"point 7\"";
 
-const DBC: &str = include_str!("../config/frictiond.dbc");
+const DBC: &str = include_str!("../../config/frictiond.dbc");
 
 fn config() -> Config {
     Config::from_toml_str_with_dbc(
-        include_str!("../config/demo.toml"),
+        include_str!("../../config/demo.toml"),
         Path::new("demo.toml"),
         &[
             "steady.cycles=10".to_string(),

@@ -14,8 +14,8 @@ use frictiond::config::Config;
 use frictiond::sinks::http::{self, HttpLimits, HttpOptions, HttpServer};
 use futures_util::StreamExt;
 
-const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
-const RIG_CONFIG: &str = include_str!("../config/rig.toml");
+const DEMO_CONFIG: &str = include_str!("../../config/demo.toml");
+const RIG_CONFIG: &str = include_str!("../../config/rig.toml");
 
 /// The server with `limits`, and its feed (which must live: without it the stream ends).
 fn start(limits: HttpLimits) -> (HttpServer, http::HttpFeed) {

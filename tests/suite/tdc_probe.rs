@@ -13,7 +13,7 @@ use frictiond::core::Core;
 use frictiond::result::{CycleResult, Flag};
 use frictiond::sim::Simulator;
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 /// The simulated encoder's error (deg): the truth of every cylinder's `tdc_offset_deg`.
 const ENCODER_OFFSET: f64 = 0.93;

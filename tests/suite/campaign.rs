@@ -15,7 +15,7 @@ use frictiond::result::{CycleResult, OperatingPoint};
 use frictiond::sim::bearings::{BearingTable, BEARING_CSV_HEADER};
 use frictiond::sim::CycleTruth;
 
-const DEMO: &str = include_str!("../config/demo.toml");
+const DEMO: &str = include_str!("../../config/demo.toml");
 
 /// Holds at 1500 and 2500 rpm, a lower load, then hotter oil and coolant.
 const SCHEDULE: &str = "sim.schedule=[\
@@ -30,7 +30,7 @@ fn config(stage: &str) -> Config {
     let dbc = [DbcSource {
         name: "frictiond.dbc".into(),
         origin: "frictiond.dbc".into(),
-        text: include_str!("../config/frictiond.dbc").into(),
+        text: include_str!("../../config/frictiond.dbc").into(),
     }];
     Config::from_toml_str_with_dbc(
         DEMO,

@@ -24,7 +24,7 @@ fn service(test: &str) -> String {
 
 fn demo() -> Config {
     Config::from_toml_str(
-        include_str!("../config/demo.toml"),
+        include_str!("../../config/demo.toml"),
         Path::new("demo.toml"),
         &[],
     )
@@ -312,10 +312,20 @@ fn dead_nodes(root: &Path) -> usize {
     dead
 }
 
+/// The test name of [`crash_helper`] in this binary: its module path without the crate.
+fn helper_name() -> String {
+    let module = module_path!().split_once("::").map_or("", |(_, m)| m);
+    if module.is_empty() {
+        "crash_helper".into()
+    } else {
+        format!("{module}::crash_helper")
+    }
+}
+
 /// Starts [`crash_helper`] in a child process under `root`.
 fn crashing_publisher(root: &Path) -> std::process::Child {
     std::process::Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "crash_helper", "--nocapture", "--test-threads=1"])
+        .args(["--exact", &helper_name(), "--nocapture", "--test-threads=1"])
         .env(CRASH_ROOT, root)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())

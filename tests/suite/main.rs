@@ -1,0 +1,37 @@
+//! Most integration tests, as modules of one test binary: one build and one link of the
+//! library instead of one per file. The tests that measure time or load the machine (the
+//! browser's CPU, valid cycles under load, the live daemon and fault runs, the campaign
+//! reports) and the qemu SocketCAN guests keep binaries of their own, so that nothing else
+//! runs beside them. Run one module with `cargo test --release --test suite MODULE::`.
+
+#[path = "../common/mod.rs"]
+mod common;
+#[path = "../reference/mod.rs"]
+mod reference;
+
+mod accuracy;
+mod butterworth_scipy;
+mod calibrate_tdc;
+mod campaign;
+mod can_decode;
+mod can_results;
+mod cli;
+mod config;
+mod core_records;
+mod csv_reader;
+mod dbc;
+mod determinism;
+mod export;
+mod foxglove;
+mod fuzz_inputs;
+mod golden;
+mod http;
+mod http_control;
+mod pegging_reference;
+mod recording;
+mod security;
+mod shm;
+mod slow_coverage;
+mod systemd;
+mod tdc_probe;
+mod tdc_reference;
