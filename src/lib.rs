@@ -1,6 +1,7 @@
 //! frictiond: online friction (FMEP) analysis for motored engine test rigs.
 //!
-//! The crate is laid out as the pipeline it implements:
+//! The crate is laid out as the pipeline it implements, in layers that import only downward
+//! (README "Architecture"; `tests/suite/layers.rs` keeps them so):
 //!
 //! ```text
 //! sources ──► core (pure, deterministic) ──► sinks
@@ -18,8 +19,11 @@
 //!   and rolling statistics. It does no I/O and reads no clock.
 //! - [`sequencer`] is the single merge point of a live run: every record gets its place in one
 //!   sequence, which the logger writes and the core consumes.
-//! - [`result`] is the per-cycle result, the JSON Lines contract of the design brief, and the
-//!   operating point (a steady hold or an operator's mark averaged).
+//! - [`result`] is the per-cycle result, the JSON Lines contract, and the operating point (a
+//!   steady hold or an operator's mark averaged).
+//! - [`shutdown`] is the signal passed into every live loop, [`control`] the operator
+//!   commands to a running core, [`status`] a live run's counters as the viewers read them:
+//!   leaf types below the sinks.
 //! - [`recording`] is MCAP: the sans-IO codec of topics and schemas, the `Recorder` (chunks,
 //!   flush, rotation) and the file-order `Reader`, and `recover`.
 //! - [`sinks`] write results: JSON Lines, console lines and summaries, the MCAP logger
@@ -27,15 +31,13 @@
 //!   automation ([`sinks::can_results`]); CSV and Parquet tables ([`sinks::table`]).
 //! - [`daemon`] is the live daemon (`frictiond run`): the iceoryx2 thread and the CAN tasks
 //!   (tokio) feed one bounded queue; the core thread sequences, logs and processes; the
-//!   [`daemon::Shutdown`] signal is a parameter. [`daemon::emit`] puts records back onto the
+//!   [`shutdown::Shutdown`] signal is a parameter. [`daemon::emit`] puts records back onto the
 //!   transports at their pacing (`frictiond sim` in [`daemon::rig`], `replay --to-can`).
 //! - [`live`] drives the simulated rig straight into the core (`demo --fast`, the determinism
 //!   test); [`replay`] drives recordings through the same core.
 //! - [`campaign`] turns recordings into friction campaigns: operating points, the friction
 //!   map over speed x load x temperature, the strip-down breakdown, pictures (SVG, PNG) and
 //!   the self-contained HTML report.
-//! - [`systemd`] speaks the notify protocol (READY, WATCHDOG, STOPPING) and sets real-time
-//!   scheduling.
 //! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
 //!   reporting every problem with its key path.
 //! - [`systemd`] is the daemon's systemd integration: readiness, status and watchdog
@@ -46,6 +48,7 @@
 
 pub mod campaign;
 pub mod config;
+pub mod control;
 pub mod core;
 pub mod daemon;
 pub mod live;
@@ -54,7 +57,9 @@ pub mod recording;
 pub mod replay;
 pub mod result;
 pub mod sequencer;
+pub mod shutdown;
 pub mod sim;
 pub mod sinks;
 pub mod sources;
+pub mod status;
 pub mod systemd;

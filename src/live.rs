@@ -4,64 +4,23 @@
 //! The shutdown signal is a parameter (as in mini-redis), so tests drive it; pacing to real
 //! time uses the wall clock here, in the driver, never in the core.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use thiserror::Error;
 
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
+pub use crate::daemon::record_to::{RecordTo, DBC_MEDIA_TYPE};
 use crate::daemon::{drain_traces_and_notices, Observer};
-use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
+use crate::recording::writer::RecordingError;
 use crate::result::CycleResult;
 use crate::sequencer::Sequencer;
 use crate::sim::can_out::ScalarToCan;
 use crate::sim::{SimError, Simulator};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 
-/// The media type of a DBC file attached to a recording.
-pub const DBC_MEDIA_TYPE: &str = "application/x-dbc";
-
 /// The interface name of the simulated rig's CAN frames.
 pub const SIM_CAN_INTERFACE: &str = "sim0";
-
-/// Where and how a live run records.
-#[derive(Debug, Clone)]
-pub struct RecordTo {
-    pub dir: PathBuf,
-    pub prefix: String,
-    pub options: RecorderOptions,
-    /// Items the logger queue holds before it overflows.
-    pub queue_capacity: usize,
-    /// Files attached to the recording (name, media type, content): the config file. The
-    /// config's DBC files ([`Config::dbc`]) are attached as well, under their
-    /// `can.dbc_files` names.
-    pub attachments: Vec<(String, String, Vec<u8>)>,
-}
-
-impl RecordTo {
-    /// Creates the recording (metadata, the attachments and the config's DBC files) and
-    /// starts its logger thread.
-    pub fn start_logger(&self, config: &Config) -> Result<Logger, RecordingError> {
-        let mut recorder = Recorder::create(
-            &self.dir,
-            &self.prefix,
-            &self.options,
-            &Metadata::from_config(config),
-        )?;
-        for (name, media_type, data) in &self.attachments {
-            recorder.attach(name, media_type, data)?;
-        }
-        // The DBC files travel with the recording, so that a replay decodes its CAN frames
-        // with the same texts.
-        for d in &config.dbc {
-            if !self.attachments.iter().any(|a| a.0 == d.name) {
-                recorder.attach(&d.name, DBC_MEDIA_TYPE, d.text.as_bytes())?;
-            }
-        }
-        Ok(Logger::spawn(recorder, self.queue_capacity))
-    }
-}
 
 /// How a live run goes.
 #[derive(Debug, Clone, Default)]

@@ -18,11 +18,10 @@
 //! does. After it, the sources stop within about 50 ms, the core drains the queue, finishes
 //! the cycles that are complete and the logger closes the recording.
 
-pub mod control;
 pub mod emit;
 pub mod latency;
+pub mod record_to;
 pub mod rig;
-pub mod shutdown;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -34,7 +33,6 @@ use thiserror::Error;
 
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
-use crate::live::RecordTo;
 use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
@@ -43,9 +41,13 @@ use crate::sinks::can_results::{run_result_sender, ResultFrames, ResultSenderCou
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
 use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
+use record_to::RecordTo;
 
+pub use crate::shutdown::Shutdown;
 pub use latency::{LatencyHistogram, LatencySummary};
-pub use shutdown::Shutdown;
+// The leaf types live below the sinks; the daemon's paths to them stay.
+pub use crate::control;
+pub use crate::status::{CanStatus, LiveStatus, LoggerStatus};
 
 /// How long the shared-memory thread waits for a block before it looks at the shutdown
 /// signal again.
@@ -169,53 +171,6 @@ impl<F: FnMut(&CycleResult)> Observer for OnResult<F> {
     fn result(&mut self, result: &CycleResult, _completed: Instant) {
         (self.0)(result)
     }
-}
-
-/// The counters of a running daemon, as the core thread sees them now. Each count is read
-/// on its own (relaxed), so the set is not one atomic snapshot.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct LiveStatus {
-    pub cycles: u64,
-    pub records: u64,
-    /// Records the sources could not queue because the core's queue was full.
-    pub dropped: u64,
-    pub counters: Counters,
-    /// The shared-memory subscriber's counts, as of its last update (every 100 ms).
-    pub shm: Option<ShmCounters>,
-    pub can: Vec<CanStatus>,
-    pub logger: Option<LoggerStatus>,
-    /// The folder the run records into, if it records.
-    pub record_dir: Option<PathBuf>,
-}
-
-/// One CAN source's counts, by interface.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct CanStatus {
-    pub interface: String,
-    pub counters: crate::sources::can::CanCountsSnapshot,
-}
-
-/// The MCAP logger's counts so far.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct LoggerStatus {
-    /// The file being written, as of the logger's last flush (at least once a second).
-    pub file: Option<PathBuf>,
-    /// The write error the recording is failing with now (it retries every second); `None`
-    /// while it records.
-    pub error: Option<String>,
-    /// The latest write error, kept after the recording resumed.
-    pub last_error: Option<String>,
-    pub written: u64,
-    pub overflow: u64,
-    pub not_logged: u64,
-    /// Write errors, each of which cut a file.
-    pub write_failures: u64,
-    /// Times the recording started a new file after a write error.
-    pub resumed: u64,
-    /// Messages of the failed chunks of cut files, held again for the next file.
-    pub requeued_messages: u64,
-    /// Items held in memory now, waiting for the disk.
-    pub backlog_items: u64,
 }
 
 /// Counts of one CAN source, by interface.

@@ -24,9 +24,9 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
 use crate::config::Config;
-use crate::daemon::Shutdown;
 use crate::record::CanFrame;
 use crate::result::{CycleResult, Flag, RollingStats};
+use crate::shutdown::Shutdown;
 use crate::sources::can::{CanError, CanPort, CanTx};
 use crate::sources::dbc::{Dbc, DbcError, SignalMap, SignalSpec};
 

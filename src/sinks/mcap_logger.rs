@@ -357,10 +357,10 @@ impl Logger {
     }
 
     /// The counts so far (for the live status).
-    pub fn status(&self) -> crate::daemon::LoggerStatus {
+    pub fn status(&self) -> crate::status::LoggerStatus {
         let state = lock(&self.shared.state).clone();
         let c = &self.shared;
-        crate::daemon::LoggerStatus {
+        crate::status::LoggerStatus {
             file: state.file,
             error: state.error,
             last_error: state.last_error,

@@ -27,6 +27,7 @@ mod fuzz_inputs;
 mod golden;
 mod http;
 mod http_control;
+mod layers;
 mod pegging_reference;
 mod recording;
 mod security;

@@ -10,8 +10,8 @@ use std::ffi::CString;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crate::daemon::LiveStatus;
 use crate::result::{CycleResult, Flag};
+use crate::status::LiveStatus;
 
 /// How long a counter's growth keeps its alarm on.
 pub const RECENT: Duration = Duration::from_secs(10);
@@ -315,7 +315,7 @@ impl AlarmTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::daemon::{CanStatus, LoggerStatus};
+    use crate::status::{CanStatus, LoggerStatus};
 
     fn status() -> LiveStatus {
         LiveStatus {

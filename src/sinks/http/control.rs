@@ -14,7 +14,7 @@ use axum::routing::post;
 use axum::{Json, Router};
 
 use super::AppState;
-use crate::daemon::control::{Command, Refused};
+use crate::control::{Command, Refused};
 
 /// Largest request body of a control endpoint (bytes).
 pub const BODY_LIMIT: usize = 4096;

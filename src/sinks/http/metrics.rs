@@ -4,8 +4,8 @@
 use std::fmt::Write;
 
 use super::StreamCounts;
-use crate::daemon::LiveStatus;
 use crate::result::CycleResult;
+use crate::status::LiveStatus;
 
 /// What the metrics are made of.
 pub(super) struct Inputs<'a> {
@@ -115,7 +115,7 @@ pub(super) fn render(i: &Inputs) -> String {
         "Shared-memory blocks missing in those gaps.",
         shm.map(|s| s.missed_blocks as f64),
     );
-    let can: &[crate::daemon::CanStatus] = run.map(|r| r.can.as_slice()).unwrap_or(&[]);
+    let can: &[crate::status::CanStatus] = run.map(|r| r.can.as_slice()).unwrap_or(&[]);
     type CanField = fn(&crate::sources::can::CanCountsSnapshot) -> u64;
     let can_families: [(&str, &str, CanField); 4] = [
         (

@@ -39,10 +39,10 @@ use thiserror::Error;
 use tokio::sync::{oneshot, watch};
 
 use crate::config::{Config, ControlToken};
+use crate::control::ControlSender;
 use crate::core::steady::SteadyBands;
-use crate::daemon::control::ControlSender;
-use crate::daemon::LiveStatus;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
+use crate::status::LiveStatus;
 use alarms::AlarmTracker;
 use board::Board;
 pub use limits::{HttpLimits, LimitCounts};

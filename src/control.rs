@@ -71,7 +71,7 @@ pub struct ControlRequest {
 #[derive(Debug, Clone)]
 pub struct ControlSender(Sender<ControlRequest>);
 
-/// The receiving end, for [`crate::daemon::run`].
+/// The receiving end, for the daemon's core thread.
 #[derive(Debug, Clone)]
 pub struct ControlReceiver(pub(crate) Receiver<ControlRequest>);
 
