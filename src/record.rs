@@ -1,6 +1,6 @@
 //! The raw record model: exactly what arrived from a source, before any processing.
 //!
-//! Every source (simulator, CSV import, later SocketCAN, iceoryx2 and MCAP replay) turns its
+//! Every source (simulator, CSV import, SocketCAN, iceoryx2 and MCAP replay) turns its
 //! input into [`Record`]s. One sequence of records is what the pipeline core consumes and what
 //! the logger writes, so a recording replays to the same results.
 

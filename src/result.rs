@@ -1,6 +1,6 @@
-//! Per-cycle results: the JSON Lines objects of DESIGN.md (and, later, the MCAP result
-//! message). Field names are a contract: add fields, never rename them. A value whose input is
-//! missing is `None` (JSON `null`), never 0.
+//! Per-cycle results: the JSON Lines objects and the MCAP result messages. Field names are a
+//! contract: add fields, never rename them. A value whose input is missing is `None` (JSON
+//! `null`), never 0.
 
 use std::collections::BTreeMap;
 

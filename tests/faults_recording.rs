@@ -1,4 +1,4 @@
-//! Recording and process faults of a live `frictiond demo` (issue 7, item 2): kill -9 in the
+//! Recording and process faults of a live `frictiond demo`: kill -9 in the
 //! middle of a recording, SIGTERM, the disk filling up (a small tmpfs; needs root), and a jump
 //! of the wall clock (Debian's `faketime`). Each test prints what it measured; none asserts a
 //! wall-clock limit.

@@ -175,7 +175,7 @@ pub const EVENT_SCHEMA: &str = r#"{
   "required": ["seq", "t_ns", "kind", "text"]
 }"#;
 
-/// JSON Schema of `/results/cycle` (the JSON Lines result object of the design brief).
+/// JSON Schema of `/results/cycle` (the JSON Lines result object, [`CycleResult`]).
 pub const CYCLE_SCHEMA: &str = r##"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "frictiond.CycleResult",

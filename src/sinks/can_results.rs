@@ -1,4 +1,4 @@
-//! Results to the test-bed automation over CAN (issue 5, item 4).
+//! Results to the test-bed automation over CAN.
 //!
 //! [`ResultFrames`] is the pure encoder: it turns one [`CycleResult`] into the `RESULTS_*`
 //! frames of the shipped DBC (`config/frictiond.dbc`), the per-cycle values in `RESULTS_MEP`

@@ -1,6 +1,6 @@
 //! CSV trace reader: pressure (and other) traces per engine cycle from delimited text files.
 //!
-//! Two layouts are understood (see DESIGN.md, "CSV traces"):
+//! Two layouts are understood:
 //!
 //! - [`Layout::Wide`]: column 1 is the crank angle in degrees and every further column is one
 //!   cycle of pressure. The first row is a header when its first cell is not a number and is

@@ -1,4 +1,4 @@
-//! CAN output (issue 5, item 4): the frames of a result decode through the shipped DBC to the
+//! CAN output: the frames of a result decode through the shipped DBC to the
 //! values of the result; missing values are sent as "not available"; the sender delivers
 //! frames over the in-process bus at its period (frames counted against virtual time).
 

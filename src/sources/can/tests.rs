@@ -429,7 +429,7 @@ async fn a_kernel_port_without_kernel_can_is_fatal() {
 
 #[test]
 fn this_host_has_no_kernel_can() {
-    // The development and CI machines' own kernel refuses AF_CAN (DESIGN.md, Testing); the
+    // The development and CI machines' own kernel refuses AF_CAN; the
     // guest test asserts the opposite inside qemu.
     assert!(!kernel_can_available());
 }
