@@ -1,19 +1,18 @@
 //! `replay`: recordings through the same core, or re-emitted onto the live transports.
 
-use std::io::{self, IsTerminal, Write};
+use std::io::{self, IsTerminal};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{anyhow, Context};
+use anyhow::anyhow;
 use frictiond::daemon;
 use frictiond::daemon::emit::Emitter;
 use frictiond::sinks::console;
-use frictiond::sinks::jsonl::JsonlSink;
 use frictiond::sources::shm::ShmPublisher;
 
 use crate::failure::{runtime, usage, Failure};
 use crate::live_console::kernel_port;
-use crate::outputs::write_points_jsonl;
+use crate::outputs::{results_sink, write_points_jsonl};
 use crate::process::{init_logging, shutdown_on_signals};
 
 pub fn replay_to_live(
@@ -84,15 +83,7 @@ pub fn replay(
     }
     let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
     let options = frictiond::replay::ReplayOptions { rate, out };
-    let mut sink: Option<JsonlSink<Box<dyn Write>>> = match results_to {
-        None => None,
-        Some("-") => Some(JsonlSink::new(Box::new(io::BufWriter::new(io::stdout())))),
-        Some(path) => Some(JsonlSink::new(Box::new(io::BufWriter::new(
-            std::fs::File::create(path)
-                .with_context(|| format!("{path}: cannot create the results file"))
-                .map_err(runtime)?,
-        )))),
-    };
+    let mut sink = results_sink(results_to)?;
     let mut write_error: Option<io::Error> = None;
     let mut all = console::RunSummary::default();
     let progress = io::stderr().is_terminal();
