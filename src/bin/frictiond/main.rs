@@ -11,18 +11,17 @@ mod outputs;
 mod process;
 mod trace_input;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{anyhow, Context};
 use clap::{CommandFactory, FromArgMatches};
 
-use frictiond::config::turbo::TurboConfig;
 use frictiond::config::Config;
 
 use args::{Cli, Command};
 use commands::{
     analyze, calibrate_tdc, campaign, demo, export, import, replay, run as run_cmd, sim, turbo,
+    validate,
 };
 use failure::{message_of, runtime, usage, Failure};
 
@@ -70,34 +69,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             bearings_csv,
             truth,
         } => {
-            let (name, text, config) = match &config {
-                Some(path) => (
-                    path.display().to_string(),
-                    std::fs::read_to_string(path)
-                        .with_context(|| format!("{}: cannot read", path.display()))
-                        .map_err(usage)?,
-                    Config::load(path, &sets).map_err(usage)?,
-                ),
-                None => {
-                    let dbc = [frictiond::config::DbcSource {
-                        name: "frictiond.dbc".into(),
-                        origin: "frictiond.dbc".into(),
-                        text: demo::DEMO_DBC.into(),
-                    }];
-                    let config = Config::from_toml_str_with_dbc(
-                        demo::DEMO_CONFIG,
-                        Path::new("demo.toml"),
-                        &sets,
-                        &dbc,
-                    )
-                    .map_err(usage)?;
-                    (
-                        "demo.toml".to_string(),
-                        demo::DEMO_CONFIG.to_string(),
-                        config,
-                    )
-                }
-            };
+            let (name, text, config) = demo::load_config(config.as_deref(), &sets)?;
             let record = (!no_record).then_some(record_dir);
             let attachment = (name.as_str(), text.as_str());
             if fast {
@@ -210,45 +182,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             points.as_deref(),
             pictures.as_deref(),
         ),
-        Command::Validate { cfg } => {
-            let text = std::fs::read_to_string(&cfg.config).unwrap_or_default();
-            if frictiond::config::turbo::is_turbo_config(&text) {
-                if !cfg.sets.is_empty() {
-                    return Err(usage(anyhow!(
-                        "{}: --set does not apply to a turbo bench config",
-                        cfg.config.display()
-                    )));
-                }
-                let t = TurboConfig::from_toml_str(&text, &cfg.config.display().to_string())
-                    .map_err(|e| usage(anyhow!(e)))?;
-                println!(
-                    "{}: valid turbo bench config ({} speed steps, {:.0} s)",
-                    cfg.config.display(),
-                    t.turbo_sim.steps.len(),
-                    t.turbo_sim.duration_s()
-                );
-                return Ok(());
-            }
-            let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
-            let e = &config.engine;
-            println!(
-                "{}: valid ({} cylinders, {:.1} cm3 each, {:.3} l total, {} channels, {} edges/rev)",
-                cfg.config.display(),
-                e.cylinders,
-                e.geometry.displacement_m3() * 1e6,
-                e.displacement_total_m3() * 1e3,
-                config.channels.len(),
-                config.encoder.edges_per_rev
-            );
-            if let Some(map) = &config.signal_map {
-                println!(
-                    "  can: {} signal(s) mapped from {} DBC file(s)",
-                    map.mapped_signals(),
-                    config.dbc.len()
-                );
-            }
-            Ok(())
-        }
+        Command::Validate { cfg } => validate::validate(&cfg),
         Command::Analyze {
             cfg,
             csv,

@@ -78,10 +78,7 @@ pub(super) fn render(i: &Inputs) -> String {
         "Engine cycles flagged as not valid, by flag (a cycle counts under each of its flags).",
     );
     for (flag, n) in run.iter().flat_map(|r| &r.counters.invalid_by_flag) {
-        let name = serde_json::to_value(flag)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default();
+        let name = crate::sinks::console::flag_names(&[*flag]);
         o.sample(by_flag, &format!("flag=\"{}\"", label(&name)), *n as f64);
     }
     o.one(

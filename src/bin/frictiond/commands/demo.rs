@@ -15,7 +15,7 @@ use frictiond::sim::bearings::BearingTable;
 use frictiond::sinks::console;
 use frictiond::sources::can::{self, CanPort};
 
-use crate::failure::{runtime, Failure};
+use crate::failure::{runtime, usage, Failure};
 use crate::live_console::{print_run_summary, start_foxglove, start_http, LiveConsole};
 use crate::outputs::results_sink;
 use crate::process::shutdown_on_signals;
@@ -24,6 +24,34 @@ use crate::process::shutdown_on_signals;
 pub const DEMO_CONFIG: &str = include_str!("../../../../config/demo.toml");
 /// The DBC file the embedded demo config names.
 pub const DEMO_DBC: &str = include_str!("../../../../config/frictiond.dbc");
+
+/// The demo's config (a given file, or the embedded one with its DBC), with its name and text
+/// for the recording's attachment.
+pub fn load_config(
+    path: Option<&Path>,
+    sets: &[String],
+) -> Result<(String, String, Config), Failure> {
+    match path {
+        Some(path) => Ok((
+            path.display().to_string(),
+            std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display()))
+                .map_err(usage)?,
+            Config::load(path, sets).map_err(usage)?,
+        )),
+        None => {
+            let dbc = [frictiond::config::DbcSource {
+                name: "frictiond.dbc".into(),
+                origin: "frictiond.dbc".into(),
+                text: DEMO_DBC.into(),
+            }];
+            let config =
+                Config::from_toml_str_with_dbc(DEMO_CONFIG, Path::new("demo.toml"), sets, &dbc)
+                    .map_err(usage)?;
+            Ok(("demo.toml".to_string(), DEMO_CONFIG.to_string(), config))
+        }
+    }
+}
 
 /// `demo --fast`: the simulator straight into the core, without pacing or transports.
 pub fn demo_fast(
