@@ -48,6 +48,21 @@ fn label(value: &str) -> String {
         .replace('\n', "\\n")
 }
 
+/// Invalid cycles by flag. A cycle with two flags counts under each, so these need not sum to
+/// the total.
+fn invalid_by_flag(o: &mut Out, run: Option<&LiveStatus>) {
+    let name = "frictiond_invalid_cycles_by_flag_total";
+    o.family(
+        name,
+        "counter",
+        "Engine cycles flagged as not valid, by flag (a cycle counts under each of its flags).",
+    );
+    for (flag, n) in run.iter().flat_map(|r| &r.counters.invalid_by_flag) {
+        let flag = crate::sinks::console::flag_names(&[*flag]);
+        o.sample(name, &format!("flag=\"{}\"", label(&flag)), *n as f64);
+    }
+}
+
 pub(super) fn render(i: &Inputs) -> String {
     let mut o = Out(String::with_capacity(4096));
     let run = i.run;
@@ -70,17 +85,7 @@ pub(super) fn render(i: &Inputs) -> String {
         "Engine cycles flagged as not valid.",
         c(|r| r.counters.invalid_cycles),
     );
-    // By flag: a cycle with two flags counts under each, so these need not sum to the total.
-    let by_flag = "frictiond_invalid_cycles_by_flag_total";
-    o.family(
-        by_flag,
-        "counter",
-        "Engine cycles flagged as not valid, by flag (a cycle counts under each of its flags).",
-    );
-    for (flag, n) in run.iter().flat_map(|r| &r.counters.invalid_by_flag) {
-        let name = crate::sinks::console::flag_names(&[*flag]);
-        o.sample(by_flag, &format!("flag=\"{}\"", label(&name)), *n as f64);
-    }
+    invalid_by_flag(&mut o, run);
     o.one(
         "frictiond_records_total",
         "counter",
