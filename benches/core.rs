@@ -26,7 +26,7 @@ fn measure(config: &Config, records: &[Record], reps: usize) -> (f64, usize) {
     let mut best = f64::INFINITY;
     let mut cycles = 0;
     for _ in 0..reps {
-        let mut core = Core::new(config).expect("core");
+        let mut core = Core::new(&config.core).expect("core");
         let mut out = Vec::with_capacity(1024);
         let t = Instant::now();
         for r in records {
@@ -41,7 +41,7 @@ fn measure(config: &Config, records: &[Record], reps: usize) -> (f64, usize) {
         black_box(&out);
         best = best.min(dt);
     }
-    let samples = cycles as f64 * config.engine.cylinders as f64 * 1440.0;
+    let samples = cycles as f64 * config.core.engine.cylinders as f64 * 1440.0;
     (samples / best, cycles)
 }
 
@@ -51,7 +51,7 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(400u64);
     let base = config(&[]);
-    let mut sim = Simulator::new(&base).expect("simulator");
+    let mut sim = Simulator::new(&base.core, &base.sim).expect("simulator");
     let mut records = Vec::new();
     let t = Instant::now();
     for _ in 0..cycles {

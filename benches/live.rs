@@ -48,7 +48,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use frictiond::config::{ChannelKind, Config};
+use frictiond::can_codec::dbc::{Dbc, SignalMap};
+use frictiond::config::dbc_paths;
+use frictiond::config::Config;
+use frictiond::core::spec::ChannelKind;
 use frictiond::daemon::rig::{run_rig, RigOptions};
 use frictiond::daemon::{self, Inputs, Observer, RunOptions, RunSummary, ShmInput, Shutdown};
 use frictiond::live::RecordTo;
@@ -57,7 +60,6 @@ use frictiond::result::CycleResult;
 use frictiond::sim::Simulator;
 use frictiond::sinks::http::{HttpFeed, HttpOptions};
 use frictiond::sources::can::{CanPort, InProcessBus};
-use frictiond::sources::dbc::{dbc_paths, Dbc, SignalMap};
 use frictiond::sources::shm::{ShmPublisher, HEADER_LEN};
 use futures_util::StreamExt;
 
@@ -396,8 +398,8 @@ fn drive_observed(
 /// The largest block of `config` (one revolution of every channel), with room to spare, as
 /// `frictiond sim` sizes it.
 fn max_block_bytes(config: &Config) -> usize {
-    let samples = config.encoder.edges_per_rev as usize * config.channels.len().max(1);
-    2 * (HEADER_LEN + 4 * config.channels.len() + 9 * samples + 4 * samples)
+    let samples = config.core.encoder.edges_per_rev as usize * config.core.channels.len().max(1);
+    2 * (HEADER_LEN + 4 * config.core.channels.len() + 9 * samples + 4 * samples)
 }
 
 /// Pre-simulated blocks that repeat seamlessly: the lead-in and cycle 0 once, then the body
@@ -435,7 +437,7 @@ fn last_edge_time(records: &[Record]) -> i64 {
 
 impl Loop {
     fn new(config: &Config, cycles: usize) -> Loop {
-        let mut sim = Simulator::new(config).expect("simulator");
+        let mut sim = Simulator::new(&config.core, &config.sim).expect("simulator");
         let mut prelude = Vec::new();
         sim.next_cycle(&mut prelude);
         let mut body = Vec::new();
@@ -462,7 +464,7 @@ impl Loop {
                     b.channels
                         .iter()
                         .filter(|&&c| {
-                            config.channels[c as usize].kind == ChannelKind::CylinderPressure
+                            config.core.channels[c as usize].kind == ChannelKind::CylinderPressure
                         })
                         .count(),
                 ),
@@ -776,7 +778,11 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
         can: Vec::new(),
         control: None,
     };
-    let mut options = HttpOptions::from_config(&config, vec![format!("shm {}", shm.service)]);
+    let mut options = HttpOptions::new(
+        &config.http,
+        &config.core.steady,
+        vec![format!("shm {}", shm.service)],
+    );
     options.listen = "127.0.0.1:0".parse().expect("address");
     let (server, feed) = frictiond::sinks::http::start(&options).expect("HTTP server");
     let url = format!("ws://{}/api/v1/stream", server.local_addr());
@@ -923,6 +929,7 @@ fn run_demo_rig(config: &Config, shm: &ShmInput, seconds: f64) -> Fed {
         duration_s: Some(seconds),
     };
     let sampled = config
+        .core
         .channels
         .iter()
         .filter(|c| match c.kind {
@@ -931,7 +938,7 @@ fn run_demo_rig(config: &Config, shm: &ShmInput, seconds: f64) -> Fed {
             _ => true,
         })
         .count() as u64;
-    let pressure = config.engine.cylinders as u64;
+    let pressure = config.core.engine.cylinders as u64;
     let mut edges = 0u64;
     let summary = run_rig(config, &options, &Shutdown::new(), |t| {
         edges += t.edges_emitted
@@ -1010,7 +1017,7 @@ fn can(root: &Path, rec: &Path, seconds: f64, rate: f64) -> Row {
     let text = format!("{DEMO}{CAN}");
     let config = config(&text, &["sim.torque_over_can=true", CAN_SIGNALS]);
     let dbc = Dbc::load_all(&dbc_paths(&config_path(), &config.raw.can)).expect("DBC");
-    let map = SignalMap::new(&dbc, &config).expect("signal map");
+    let map = config.signal_map(&dbc).expect("signal map");
     let frames = frame_mix(&map);
     let shm = shm_input(root, "can");
     let bus = CanPort::InProcess(InProcessBus::new("inprocess0"));
@@ -1336,7 +1343,7 @@ fn sustained(
 ) -> Row {
     let config = heaviest_config();
     let dbc = Dbc::load_all(&dbc_paths(&config_path(), &config.raw.can)).expect("DBC");
-    let map = SignalMap::new(&dbc, &config).expect("signal map");
+    let map = config.signal_map(&dbc).expect("signal map");
     let frames = rig_frames(&map);
     let t = Instant::now();
     let sim = &Loop::new(&config, 200);
@@ -1369,7 +1376,11 @@ fn sustained(
     let mut ws_task = None;
     let mut addr = None;
     if http {
-        let mut options = HttpOptions::from_config(&config, vec![format!("shm {}", shm.service)]);
+        let mut options = HttpOptions::new(
+            &config.http,
+            &config.core.steady,
+            vec![format!("shm {}", shm.service)],
+        );
         options.listen = "127.0.0.1:0".parse().expect("address");
         let (srv, feed) = frictiond::sinks::http::start(&options).expect("HTTP server");
         let url = format!("ws://{}/api/v1/stream", srv.local_addr());

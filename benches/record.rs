@@ -12,7 +12,7 @@ use std::time::Instant;
 use frictiond::config::Config;
 use frictiond::core::Core;
 use frictiond::recording::reader::{Item, Reader};
-use frictiond::recording::writer::{Metadata, Recorder, RecorderOptions};
+use frictiond::recording::writer::{Recorder, RecorderOptions};
 use frictiond::sequencer::Sequencer;
 use frictiond::sim::Simulator;
 use frictiond::sinks::mcap_logger::Logger;
@@ -25,7 +25,7 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(2000);
     let config = Config::from_toml_str(DEMO, Path::new("demo.toml"), &[]).expect("config");
-    let mut sim = Simulator::new(&config).expect("simulator");
+    let mut sim = Simulator::new(&config.core, &config.sim).expect("simulator");
     let mut records = Vec::new();
     for _ in 0..cycles {
         sim.next_cycle(&mut records);
@@ -59,7 +59,7 @@ fn main() {
             &dir,
             &format!("write{level}"),
             &options,
-            &Metadata::from_config(&config),
+            &config.recording_metadata(),
         )
         .expect("recorder");
         for (seq, r) in records.iter().enumerate() {
@@ -82,11 +82,11 @@ fn main() {
             &dir,
             &format!("live{rate_m}"),
             &RecorderOptions::default(),
-            &Metadata::from_config(&config),
+            &config.recording_metadata(),
         )
         .expect("recorder");
         let logger = Logger::spawn(rec, 4096);
-        let mut core = Core::new(&config).expect("core");
+        let mut core = Core::new(&config.core).expect("core");
         let mut seq = Sequencer::new();
         let mut out = Vec::new();
         let cpu0 = cpu_seconds();
@@ -131,7 +131,7 @@ fn main() {
     let mut n = 0;
     for _ in 0..3 {
         let t = Instant::now();
-        let mut core = Core::new(&config).expect("core");
+        let mut core = Core::new(&config.core).expect("core");
         let mut out = Vec::new();
         for item in Reader::open(&file) {
             if let Ok(Item::Raw { record, .. }) = item {

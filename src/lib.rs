@@ -10,7 +10,7 @@
 //! - [`record`] is the raw record model: what arrived from a source, before any processing
 //!   (encoder edge blocks, angle- or time-clocked sample blocks, slow scalar samples).
 //! - [`sources`] turn inputs into records: [`sources::shm`] takes sample blocks over iceoryx2,
-//!   [`sources::can`] CAN frames over SocketCAN (or the in-process bus), [`sources::dbc`]
+//!   [`sources::can`] CAN frames over SocketCAN (or the in-process bus), [`can_codec::dbc`]
 //!   decodes them through DBC files; [`sources::csv`] reads angle-resolved traces and
 //!   [`sources::traces`] turns them into records with a synthetic encoder; the simulated rig in
 //!   [`sim`] emits the records of a running engine together with its ground truth.
@@ -47,6 +47,7 @@
 //! [`core::Core`] into sinks; pacing and signals live there, never in the core.
 
 pub mod campaign;
+pub mod can_codec;
 pub mod config;
 pub mod control;
 pub mod core;

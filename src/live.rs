@@ -76,15 +76,15 @@ pub fn run_simulated(
     shutdown: &crate::daemon::Shutdown,
     observer: &mut impl Observer,
 ) -> Result<LiveSummary, LiveError> {
-    let mut sim = Simulator::new(config)?;
-    let mut core = Core::new(config)?;
+    let mut sim = Simulator::new(&config.core, &config.sim)?;
+    let mut core = Core::new(&config.core)?;
     let logger = match &options.record {
         Some(to) => Some(to.start_logger(config)?),
         None => None,
     };
     // With a DBC mapping, the simulated rig sends its `[can]`-mapped channels as CAN frames,
     // so that the core's decode stage runs as on the rig.
-    let mut to_can = config.signal_map.as_deref().map(ScalarToCan::new);
+    let mut to_can = config.core.signal_map.as_deref().map(ScalarToCan::new);
     let mut sequencer = Sequencer::new();
     let mut t0_ns: Option<i64> = None;
     let mut batch = Vec::new();

@@ -11,7 +11,7 @@ use thiserror::Error;
 use crate::config::{overrides, Config, DbcSource, LoadError};
 use crate::core::{Core, CoreError, Counters};
 use crate::recording::reader::{Item, ReadError, Reader};
-use crate::recording::writer::{Metadata, Recorder, RecordingError};
+use crate::recording::writer::{Recorder, RecordingError};
 use crate::result::{CycleResult, OperatingPoint};
 
 #[derive(Debug, Error)]
@@ -156,13 +156,13 @@ pub fn replay(
     if files.is_empty() {
         return Err(ReplayError::NoFiles);
     }
-    let mut core = Core::new(config)?;
+    let mut core = Core::new(&config.core)?;
     let mut out = match &options.out {
         Some(path) => {
             let mut rec = Recorder::create_at(
                 path,
                 &config.recorder_options(),
-                &Metadata::from_config(config),
+                &config.recording_metadata(),
             )?;
             for d in &config.dbc {
                 rec.attach(&d.name, crate::live::DBC_MEDIA_TYPE, d.text.as_bytes())?;
@@ -178,10 +178,11 @@ pub fn replay(
     let mut last_progress = Instant::now();
     let mut record_s = 0.0;
     let pressure_channels: Vec<u16> = config
+        .core
         .channels
         .iter()
         .enumerate()
-        .filter(|(_, c)| c.kind == crate::config::ChannelKind::CylinderPressure)
+        .filter(|(_, c)| c.kind == crate::core::spec::ChannelKind::CylinderPressure)
         .map(|(i, _)| i as u16)
         .collect();
     let mut tally = Tally::default();

@@ -219,7 +219,7 @@ impl Measured {
 fn by_hardware_stamps(file: &Path) -> Vec<Value> {
     let files = [file.to_path_buf()];
     let config = frictiond::replay::replay_config(&files, None, &[]).unwrap();
-    let mut core = frictiond::core::Core::new(&config).unwrap();
+    let mut core = frictiond::core::Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for item in Reader::new(&files) {
         if let Item::Raw { record, .. } = item.unwrap() {

@@ -231,7 +231,7 @@ fn the_daemon_on_a_real_vcan_reproduces_a_direct_replay() {
     // every frame there is one that the results encoder makes of a live result.
     let config =
         frictiond::config::Config::load(&Path::new(repo).join("config/demo.toml"), &[]).unwrap();
-    let encoder = frictiond::sinks::can_results::ResultFrames::from_config(&config).unwrap();
+    let encoder = config.result_frames().unwrap();
     let live1: Vec<frictiond::result::CycleResult> =
         std::fs::read_to_string(guest_out.join("live1.jsonl"))
             .unwrap()

@@ -16,8 +16,15 @@ use std::sync::Arc;
 
 use thiserror::Error;
 
+use crate::can_codec::dbc::{Dbc, DbcError, SignalMap};
 use crate::core::kinematics::Geometry;
-use crate::sources::dbc::{Dbc, DbcError, SignalMap};
+use crate::core::spec::{
+    Channel, ChannelKind, CoreSpec, Cutoff, CycleSpec, Encoder, Engine, FilterSpec, FrictionSpec,
+    Limits, Pegging, Phase, TdcMethod, TdcSpec, TraceSpec,
+};
+use crate::recording::writer::{json_fields, Metadata};
+use crate::sinks::foxglove::FoxgloveSpec;
+use crate::sinks::http::spec::{ControlToken, HttpSpec, MIN_TOKEN_LEN};
 use raw::{RawConfig, ScalarOrList};
 
 /// One problem in a config, named by its key path.
@@ -97,6 +104,28 @@ pub struct DbcSource {
     pub text: String,
 }
 
+/// The DBC files a `[can]` table names, resolved against the config file's folder.
+pub fn dbc_paths(config_path: &Path, can: &raw::RawCan) -> Vec<PathBuf> {
+    let dir = config_path.parent().unwrap_or(Path::new(""));
+    can.dbc_files
+        .iter()
+        .map(|f| {
+            let p = Path::new(f);
+            if p.is_absolute() {
+                p.to_owned()
+            } else {
+                dir.join(p)
+            }
+        })
+        .collect()
+}
+
+/// The `[can]` signal mapping compiled against the messages of `dbc`.
+fn signal_map(dbc: &Dbc, can: &raw::RawCan, channels: &[Channel]) -> Result<SignalMap, DbcError> {
+    let names: Vec<&str> = channels.iter().map(|c| c.name.as_str()).collect();
+    SignalMap::new(dbc, &can.signals, &names)
+}
+
 /// A `[can]` mapping error as a problem of its key.
 fn mapping_problem(e: DbcError) -> ConfigProblem {
     let text = e.to_string();
@@ -115,180 +144,19 @@ fn mapping_problem(e: DbcError) -> ConfigProblem {
     ConfigProblem { key, message }
 }
 
-/// What a channel measures.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ChannelKind {
-    CylinderPressure,
-    ManifoldPressure,
-    ReferencePressure,
-    Torque,
-    Temperature,
-    Speed,
-    /// The camshaft drive torque (pulley or in-line sensor), sampled per edge.
-    CamTorque,
-    /// A capacitive TDC probe in one cylinder (V), sampled per edge; `tdc.method = "probe"`.
-    TdcProbe,
-}
-
-impl ChannelKind {
-    fn parse(s: &str) -> Option<(Self, &'static str)> {
-        Some(match s {
-            "cylinder_pressure" => (Self::CylinderPressure, "bar"),
-            "manifold_pressure" => (Self::ManifoldPressure, "bar"),
-            "reference_pressure" => (Self::ReferencePressure, "bar"),
-            "torque" => (Self::Torque, "nm"),
-            "temperature" => (Self::Temperature, "c"),
-            "speed" => (Self::Speed, "rpm"),
-            "cam_torque" => (Self::CamTorque, "nm"),
-            "tdc_probe" => (Self::TdcProbe, "v"),
-            _ => return None,
-        })
-    }
-}
-
-/// A measured channel: raw value * gain + offset gives the engineering unit.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Channel {
-    pub name: String,
-    pub kind: ChannelKind,
-    pub cylinder: Option<u32>,
-    pub gain: f64,
-    pub offset: f64,
-    pub range: Option<[f64; 2]>,
-    /// Nominal interval of a slow channel's samples (ns), `channels[].interval_ms`.
-    pub interval_ns: Option<i64>,
-}
-
-/// Engine layout.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Engine {
-    pub geometry: Geometry,
-    pub cylinders: u32,
-    pub firing_order: Vec<u32>,
-    /// Firing TDC of cylinder `k` (index `k - 1`) in cylinder 1's crank angle (deg).
-    pub tdc_phase_deg: Vec<f64>,
-}
-
-impl Engine {
-    /// Swept volume of all cylinders (m^3).
-    pub fn displacement_total_m3(&self) -> f64 {
-        self.geometry.displacement_m3() * self.cylinders as f64
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Phase {
-    Cam,
-    Pressure,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct Encoder {
-    pub ppr: u32,
-    /// Edges per crankshaft revolution.
-    pub edges_per_rev: u32,
-    /// Crank angle between two edges (deg).
-    pub step_deg: f64,
-    pub index_deg: f64,
-    pub phase: Phase,
-    pub cam_deg: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Cutoff {
-    Hz(f64),
-    Orders(f64),
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct FilterSpec {
-    pub order: u32,
-    pub cutoff: Cutoff,
-    pub redesign_tolerance_pct: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TdcMethod {
-    Static,
-    LossAngle,
-    ModelFit,
-    /// A capacitive TDC probe's signal (a `tdc_probe` channel) and its sheet offset.
-    Probe,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct TdcSpec {
-    pub method: TdcMethod,
-    /// Static offset per cylinder (index `k - 1`), deg; the prior of the automatic methods.
-    pub offset_deg: Vec<f64>,
-    pub loss_angle_deg: f64,
-    /// The TDC probe's offset from its calibration sheet (deg): the true TDC lies this far
-    /// after the TDC the probe indicates.
-    pub probe_offset_deg: f64,
-    pub window_cycles: u32,
-    pub uncertainty_deg: f64,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub enum Pegging {
-    None,
-    /// Cylinder pressure equals the manifold pressure, averaged over the window.
-    Manifold {
-        window_deg: [f64; 2],
-    },
-    /// Cylinder pressure equals an absolute reference sensor, averaged over the window.
-    /// `channels[k - 1]` is the reference channel of cylinder k.
-    Reference {
-        window_deg: [f64; 2],
-        channels: Vec<u16>,
-    },
-    /// Two points on the compression stroke follow p V^n = const, with the given n or, when
-    /// `None`, the exponent of the isentrope of air between the two volumes.
-    Polytropic {
-        angles_deg: [f64; 2],
-        n: Option<f64>,
-    },
-    /// A least-squares fit of p + c = K T_s(V) / V over a compression window, T_s the
-    /// isentrope of air with c_p(T) from an assumed 340 K at BDC (the "variable n" of air);
-    /// c and K are fitted.
-    LeastSquares {
-        window_deg: [f64; 2],
-    },
-    /// The pressure at `deg` is `bar`.
-    Fixed {
-        bar: f64,
-        deg: f64,
-    },
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct FrictionSpec {
-    pub torque_channel: Option<u16>,
-    /// +1 when the flange reads positive for engine-delivered torque, -1 otherwise.
-    pub flange_sign: f64,
-    pub flange_accuracy_class_pct: f64,
-    pub flange_nominal_nm: f64,
-    pub window_cycles: u32,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct CycleSpec {
-    pub start_deg: f64,
-    pub n_comp_window_deg: [f64; 2],
-    pub n_exp_window_deg: [f64; 2],
-    /// How long a completed cycle waits for its slow channels (ns of record time past its
-    /// end); `cycle.scalar_wait_ms`.
-    pub scalar_wait_ns: i64,
-    /// The largest gap in a slow channel's samples, in its nominal intervals, that a valid
-    /// cycle may have; `cycle.slow_gap_intervals`.
-    pub slow_gap_intervals: f64,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-pub struct Limits {
-    pub pressure_min_bar: f64,
-    pub pressure_max_bar: f64,
-    pub speed_min_rpm: f64,
+/// A channel kind by its config name, with the unit its values are in.
+fn parse_channel_kind(s: &str) -> Option<(ChannelKind, &'static str)> {
+    Some(match s {
+        "cylinder_pressure" => (ChannelKind::CylinderPressure, "bar"),
+        "manifold_pressure" => (ChannelKind::ManifoldPressure, "bar"),
+        "reference_pressure" => (ChannelKind::ReferencePressure, "bar"),
+        "torque" => (ChannelKind::Torque, "nm"),
+        "temperature" => (ChannelKind::Temperature, "c"),
+        "speed" => (ChannelKind::Speed, "rpm"),
+        "cam_torque" => (ChannelKind::CamTorque, "nm"),
+        "tdc_probe" => (ChannelKind::TdcProbe, "v"),
+        _ => return None,
+    })
 }
 
 /// A validated configuration. Every value in it has been checked.
@@ -296,83 +164,14 @@ pub struct Limits {
 pub struct Config {
     /// The effective raw config (after overrides), for metadata and `--print`.
     pub raw: RawConfig,
-    pub engine: Engine,
-    pub encoder: Encoder,
-    pub channels: Vec<Channel>,
-    pub filter: Option<FilterSpec>,
-    pub tdc: TdcSpec,
-    pub pegging: Pegging,
-    pub friction: FrictionSpec,
-    pub cycle: CycleSpec,
-    pub limits: Limits,
+    /// The pipeline core's spec.
+    pub core: CoreSpec,
     pub sim: crate::sim::SimParams,
     pub http: HttpSpec,
     pub foxglove: FoxgloveSpec,
     /// The texts of the `can.dbc_files`, one per entry and in its order. Empty when the
     /// config was compiled without them ([`Config::from_toml_str`]).
     pub dbc: Vec<DbcSource>,
-    /// The `[can]` signal mapping compiled against [`Config::dbc`]; the core decodes CAN
-    /// frames through it. `None` when no DBC file is named or the texts were not supplied,
-    /// and the core then only counts CAN frames (`can.undecoded`).
-    pub signal_map: Option<Arc<SignalMap>>,
-}
-
-/// The validated `[http]` table.
-#[derive(Debug, Clone, PartialEq)]
-pub struct HttpSpec {
-    pub enabled: bool,
-    pub listen: std::net::SocketAddr,
-    pub max_updates_hz: f64,
-    /// Free space below which "disk low" is raised (bytes).
-    pub disk_low_bytes: u64,
-    /// Largest request body on any route (bytes).
-    pub max_body_bytes: u64,
-    /// Requests a second per client address, sustained, and at once.
-    pub rate_limit_per_s: f64,
-    pub rate_burst_requests: u32,
-    /// Connections and WebSocket clients open at a time.
-    pub max_connections: u32,
-    pub max_websocket_clients: u32,
-    /// The token of the control endpoints; `None` when they are off.
-    pub control_token: Option<ControlToken>,
-}
-
-/// The secret of the control endpoints. Its `Debug` does not show it.
-#[derive(Clone, PartialEq, Eq)]
-pub struct ControlToken(String);
-
-impl ControlToken {
-    /// Whether `offered` is the token, compared in time independent of where they differ.
-    pub fn matches(&self, offered: &str) -> bool {
-        let (a, b) = (self.0.as_bytes(), offered.as_bytes());
-        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-    }
-}
-
-impl std::fmt::Debug for ControlToken {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("ControlToken(..)")
-    }
-}
-
-/// The shortest control token accepted.
-pub const MIN_TOKEN_LEN: usize = 16;
-
-impl HttpSpec {
-    /// Whether only this machine can reach the server.
-    pub fn is_loopback(&self) -> bool {
-        self.listen.ip().is_loopback()
-    }
-
-    /// A warning for a listen address other machines can reach, if it is one.
-    pub fn exposure_warning(&self) -> Option<String> {
-        (self.enabled && !self.is_loopback()).then(|| {
-            format!(
-                "http.listen = \"{}\" is not a loopback address: the read-only endpoints are open to the network, without a token",
-                self.listen
-            )
-        })
-    }
 }
 
 /// Checks the `[http]` table; a bad address is a problem and the default stands in for it.
@@ -443,7 +242,7 @@ fn compile_http(h: &raw::RawHttp, p: &mut Problems) -> HttpSpec {
         }
         (true, Some(path)) => match std::fs::read_to_string(path) {
             Ok(t) if t.trim().chars().count() >= MIN_TOKEN_LEN => {
-                Some(ControlToken(t.trim().to_string()))
+                Some(ControlToken::new(t.trim().to_string()))
             }
             Ok(t) => {
                 p.push(
@@ -496,30 +295,6 @@ fn check_steady(s: &crate::core::steady::SteadyBands, p: &mut Problems) {
         if !(v.is_finite() && v >= 0.0) {
             p.push(key, format!("= {v}: must be a width of 0 or more"));
         }
-    }
-}
-
-/// The validated `[foxglove]` table.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FoxgloveSpec {
-    pub enabled: bool,
-    pub listen: std::net::SocketAddr,
-}
-
-impl FoxgloveSpec {
-    /// Whether only this machine can reach the server.
-    pub fn is_loopback(&self) -> bool {
-        self.listen.ip().is_loopback()
-    }
-
-    /// A warning for a listen address other machines can reach, if it is one.
-    pub fn exposure_warning(&self) -> Option<String> {
-        (self.enabled && !self.is_loopback()).then(|| {
-            format!(
-                "foxglove.listen = \"{}\" is not a loopback address: every topic, raw data included, is open to the network, without authentication",
-                self.listen
-            )
-        })
     }
 }
 
@@ -579,7 +354,7 @@ impl Config {
         {
             *t = path.parent().unwrap_or(Path::new("")).join(&*t);
         }
-        let files = crate::sources::dbc::dbc_paths(path, &raw.can);
+        let files = dbc_paths(path, &raw.can);
         let mut dbc = Vec::with_capacity(files.len());
         for (name, file) in raw.can.dbc_files.iter().zip(files) {
             let text = std::fs::read_to_string(&file).map_err(|source| LoadError::Io {
@@ -790,7 +565,7 @@ impl Config {
         let mut channels = Vec::new();
         for (i, c) in raw.channels.iter().enumerate() {
             let key = |k: &str| format!("channels[{i}].{k}");
-            let kind = match ChannelKind::parse(&c.kind) {
+            let kind = match parse_channel_kind(&c.kind) {
                 Some((kind, unit)) => {
                     if c.unit != unit {
                         p.push(
@@ -1388,7 +1163,7 @@ impl Config {
             firing_order,
             tdc_phase_deg,
         };
-        let mut config = Config {
+        let mut core = CoreSpec {
             engine,
             encoder,
             channels,
@@ -1408,20 +1183,67 @@ impl Config {
                 pressure_max_bar: l.pressure_max_bar,
                 speed_min_rpm: l.speed_min_rpm,
             },
+            camshaft: raw.camshaft.clone(),
+            steady: raw.steady.clone(),
+            points: raw.points.clone(),
+            traces: TraceSpec {
+                every_cycles: raw.record.trace_every_cycles,
+                decimation: raw.record.trace_decimation,
+            },
+            signal_map: None,
+        };
+        if let Some(parsed) = parsed {
+            match signal_map(&parsed, &raw.can, &core.channels) {
+                Ok(map) => core.signal_map = Some(Arc::new(map)),
+                Err(e) => return Err(ConfigProblems(vec![mapping_problem(e)])),
+            }
+        }
+        Ok(Config {
+            core,
             sim: raw.sim.clone(),
             http,
             foxglove,
             raw,
             dbc: dbc_sources,
-            signal_map: None,
-        };
-        if let Some(parsed) = parsed {
-            match SignalMap::new(&parsed, &config) {
-                Ok(map) => config.signal_map = Some(Arc::new(map)),
-                Err(e) => return Err(ConfigProblems(vec![mapping_problem(e)])),
-            }
+        })
+    }
+
+    /// The config's `[can]` signal mapping compiled against the messages of `dbc`.
+    pub fn signal_map(&self, dbc: &Dbc) -> Result<SignalMap, DbcError> {
+        signal_map(dbc, &self.raw.can, &self.core.channels)
+    }
+
+    /// The encoder of results into the `RESULTS_*` frames, from the DBC texts the config
+    /// carries ([`Config::dbc`]).
+    pub fn result_frames(&self) -> Result<crate::can_codec::results::ResultFrames, DbcError> {
+        let mut dbc = Dbc::default();
+        for src in &self.dbc {
+            dbc.merge(Dbc::parse(&src.text, &src.origin)?)?;
         }
-        Ok(config)
+        crate::can_codec::results::ResultFrames::new(&dbc)
+    }
+
+    /// The results-over-CAN sender of `[can_out]`, or `None` when no interface is set.
+    pub fn can_out(&self) -> Option<crate::sinks::can_results::CanOut> {
+        crate::sinks::can_results::CanOut::new(&self.raw.can_out)
+    }
+
+    /// The metadata of a recording made with this config: `frictiond` (software and codec
+    /// versions), `config` (the full effective config as TOML), `engine_geometry` and
+    /// `tdc_calibration` (each key a config key, each value its JSON text).
+    pub fn recording_metadata(&self) -> Metadata {
+        let mut m = Metadata::with_versions();
+        let toml_text = toml::to_string(&self.raw)
+            .unwrap_or_else(|e| format!("# the config could not be written as TOML: {e}\n"));
+        m.insert("config", [("toml", toml_text)]);
+        m.insert("engine_geometry", json_fields(&self.raw.engine));
+        let mut tdc = json_fields(&self.raw.tdc);
+        tdc.insert(
+            "offset_deg_per_cylinder".into(),
+            serde_json::to_string(&self.core.tdc.offset_deg).unwrap_or_default(),
+        );
+        m.records.insert("tdc_calibration".into(), tdc);
+        m
     }
 
     /// The recorder settings of `[record]`.
@@ -1433,13 +1255,5 @@ impl Config {
             zstd_level: r.zstd_level,
             ..Default::default()
         }
-    }
-
-    /// Index of the first channel of `kind` (for `cylinder`, when given).
-    pub fn channel_of(&self, kind: ChannelKind, cylinder: Option<u32>) -> Option<u16> {
-        self.channels
-            .iter()
-            .position(|c| c.kind == kind && (cylinder.is_none() || c.cylinder == cylinder))
-            .map(|i| i as u16)
     }
 }

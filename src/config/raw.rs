@@ -240,19 +240,7 @@ pub struct RawCan {
     pub dbc_files: Vec<String>,
     /// Which DBC signal feeds which channel.
     #[serde(default)]
-    pub signals: Vec<RawCanSignal>,
-}
-
-/// One DBC message/signal pair mapped to a config channel.
-#[derive(Debug, Clone, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawCanSignal {
-    /// The DBC message name (`BO_`).
-    pub message: String,
-    /// The DBC signal name (`SG_`) within that message.
-    pub signal: String,
-    /// The name of a channel in `channels`.
-    pub channel: String,
+    pub signals: Vec<crate::can_codec::dbc::CanSignal>,
 }
 
 /// What a CSV trace file does not carry (`analyze`, `import`); flags override these.

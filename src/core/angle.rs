@@ -12,7 +12,7 @@
 
 use std::collections::VecDeque;
 
-use crate::config::{ChannelKind, Config, Phase};
+use super::spec::{ChannelKind, CoreSpec, Phase};
 use crate::record::{mark, EncoderBlock, SampleBlock, SampleClock};
 
 /// A slot lies in a revolution with missing or extra encoder edges.
@@ -186,21 +186,20 @@ pub struct AngleDomain {
 }
 
 impl AngleDomain {
-    pub fn new(config: &Config) -> Self {
-        let n = config.channels.len();
-        let phase_channel = (1..=config.engine.cylinders).find_map(|k| {
-            config
-                .channel_of(ChannelKind::CylinderPressure, Some(k))
-                .map(|c| (c as usize, config.engine.tdc_phase_deg[k as usize - 1]))
+    pub fn new(spec: &CoreSpec) -> Self {
+        let n = spec.channels.len();
+        let phase_channel = (1..=spec.engine.cylinders).find_map(|k| {
+            spec.channel_of(ChannelKind::CylinderPressure, Some(k))
+                .map(|c| (c as usize, spec.engine.tdc_phase_deg[k as usize - 1]))
         });
         AngleDomain {
-            edges_per_rev: config.encoder.edges_per_rev as usize,
-            step_deg: config.encoder.step_deg,
-            index_deg: config.encoder.index_deg,
-            phase: config.encoder.phase,
-            cam_deg: config.encoder.cam_deg,
+            edges_per_rev: spec.encoder.edges_per_rev as usize,
+            step_deg: spec.encoder.step_deg,
+            index_deg: spec.encoder.index_deg,
+            phase: spec.encoder.phase,
+            cam_deg: spec.encoder.cam_deg,
             phase_channel,
-            gains: config.channels.iter().map(|c| (c.gain, c.offset)).collect(),
+            gains: spec.channels.iter().map(|c| (c.gain, c.offset)).collect(),
             n_channels: n,
             pend_base: 0,
             next_edge: None,

@@ -2,45 +2,15 @@
 //! every outcome, the controller's error state from error frames, and notices for the driver
 //! to log (an unknown identifier once, each change of a bus's error state).
 //!
-//! Pure: the decoder is the config's [`SignalMap`](crate::sources::dbc::SignalMap), built
+//! Pure: the decoder is the config's [`SignalMap`](crate::can_codec::dbc::SignalMap), built
 //! from DBC texts the config carries.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 
+use crate::can_codec::dbc::DecodeOutcome;
+use crate::can_codec::error_class::{classify_error, CanErrorKind};
 use crate::record::CanFrame;
-
-/// What an error frame says about its controller.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum CanErrorKind {
-    /// Back to normal: restarted after bus-off, or error-active again.
-    Active,
-    /// An error counter reached the warning level.
-    Warning,
-    /// The controller is error-passive.
-    Passive,
-    /// The controller is bus-off: it neither sends nor receives.
-    BusOff,
-    /// Another error (protocol, arbitration, transceiver, ACK): no change of state.
-    Other,
-}
-
-/// The controller state an error frame reports ([`crate::sources::can::classify_error`]
-/// reads its bits); the most severe state wins.
-pub fn classify_error(frame: &CanFrame) -> CanErrorKind {
-    let class = crate::sources::can::classify_error(frame);
-    if class.is_bus_off() {
-        CanErrorKind::BusOff
-    } else if class.is_error_passive() {
-        CanErrorKind::Passive
-    } else if class.is_error_warning() {
-        CanErrorKind::Warning
-    } else if class.is_restarted() || class.is_error_active() {
-        CanErrorKind::Active
-    } else {
-        CanErrorKind::Other
-    }
-}
 
 /// Counts of what became of the CAN frames the core saw.
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
@@ -145,8 +115,30 @@ impl CanState {
         self.notices.push(n);
     }
 
+    /// Counts what became of one frame.
+    pub fn count(&mut self, frame: &CanFrame, outcome: DecodeOutcome) {
+        let c = &mut self.counters;
+        match outcome {
+            DecodeOutcome::Decoded {
+                samples,
+                out_of_range,
+            } => {
+                c.decoded += 1;
+                c.samples += samples as u64;
+                if out_of_range {
+                    c.out_of_range += 1;
+                }
+            }
+            DecodeOutcome::UnknownId { id, extended } => self.unknown_id(frame, id, extended),
+            DecodeOutcome::WrongLength { .. } => c.wrong_length += 1,
+            DecodeOutcome::MuxWithoutSignals { .. } => c.mux_without_signals += 1,
+            DecodeOutcome::ErrorFrame => self.error_frame(frame),
+            DecodeOutcome::Rtr => c.rtr += 1,
+        }
+    }
+
     /// Counts an unknown identifier; notices it the first time on its interface.
-    pub fn unknown_id(&mut self, frame: &CanFrame, id: u32, extended: bool) {
+    fn unknown_id(&mut self, frame: &CanFrame, id: u32, extended: bool) {
         self.counters.unknown_id += 1;
         if self.unknown.len() >= MAX_UNKNOWN_IDS {
             return;
@@ -164,7 +156,7 @@ impl CanState {
     /// Counts an error frame; notices a change of the controller's state.
     pub fn error_frame(&mut self, frame: &CanFrame) {
         self.counters.error_frames += 1;
-        let kind = classify_error(frame);
+        let kind = classify_error(frame).state();
         match kind {
             CanErrorKind::BusOff => self.counters.bus_off += 1,
             CanErrorKind::Passive => self.counters.error_passive += 1,
@@ -193,8 +185,12 @@ impl CanState {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::can_codec::error_class::err;
     use crate::record::can_flag;
-    use crate::sources::can::err;
+
+    fn kind(frame: &CanFrame) -> CanErrorKind {
+        classify_error(frame).state()
+    }
 
     fn error(id: u32, data1: u8) -> CanFrame {
         CanFrame {
@@ -209,30 +205,27 @@ mod tests {
 
     #[test]
     fn error_frames_are_classified_by_class_and_controller_byte() {
-        assert_eq!(classify_error(&error(err::BUSOFF, 0)), CanErrorKind::BusOff);
+        assert_eq!(kind(&error(err::BUSOFF, 0)), CanErrorKind::BusOff);
         assert_eq!(
-            classify_error(&error(err::BUSOFF | err::CRTL, err::CRTL_RX_PASSIVE)),
+            kind(&error(err::BUSOFF | err::CRTL, err::CRTL_RX_PASSIVE)),
             CanErrorKind::BusOff
         );
         for b in [err::CRTL_RX_PASSIVE, err::CRTL_TX_PASSIVE] {
-            assert_eq!(classify_error(&error(err::CRTL, b)), CanErrorKind::Passive);
+            assert_eq!(kind(&error(err::CRTL, b)), CanErrorKind::Passive);
         }
         for b in [err::CRTL_RX_WARNING, err::CRTL_TX_WARNING] {
-            assert_eq!(classify_error(&error(err::CRTL, b)), CanErrorKind::Warning);
+            assert_eq!(kind(&error(err::CRTL, b)), CanErrorKind::Warning);
         }
         // The controller byte only counts for a controller error.
         assert_eq!(
-            classify_error(&error(0x08, err::CRTL_TX_PASSIVE)),
+            kind(&error(0x08, err::CRTL_TX_PASSIVE)),
             CanErrorKind::Other
         );
-        assert_eq!(
-            classify_error(&error(err::RESTARTED, 0)),
-            CanErrorKind::Active
-        );
+        assert_eq!(kind(&error(err::RESTARTED, 0)), CanErrorKind::Active);
         // A short error frame is no panic.
         let mut f = error(err::CRTL, 0);
         f.data.clear();
-        assert_eq!(classify_error(&f), CanErrorKind::Other);
+        assert_eq!(kind(&f), CanErrorKind::Other);
     }
 
     #[test]

@@ -20,6 +20,7 @@ pub mod operating_point;
 pub mod pegging;
 #[cfg(test)]
 mod slow_tests;
+pub mod spec;
 pub mod stats;
 pub mod steady;
 pub mod tdc;
@@ -33,16 +34,16 @@ use std::sync::Arc;
 
 use thiserror::Error;
 
-use crate::config::{ChannelKind, Config, Cutoff, Pegging, TdcMethod};
+use crate::can_codec::dbc::SignalMap;
 use crate::record::{can_flag, CanFrame, Record, ScalarSample};
 use crate::result::{
     CycleResult, CylinderResult, Flag, IntervalSource, OperatingPoint, ProcessedTrace, SlowCoverage,
 };
-use crate::sources::dbc::{DecodeOutcome, SignalMap};
 use angle::{AngleDomain, SLOT_DROPOUT, SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
 use butterworth::Sos;
-pub use can::{CanCounters, CanErrorKind, Notice};
+pub use can::{CanCounters, Notice};
 use kinematics::Geometry;
+use spec::{ChannelKind, CoreSpec, Cutoff, Pegging, TdcMethod};
 use tdc::TdcEstimator;
 use thermo::ExponentWindows;
 use trace::{CycleTrace, VolumeTable};
@@ -163,7 +164,7 @@ struct FilterState {
 /// The pipeline core. Feed it records with [`Core::push`]; it appends a result for every
 /// completed engine cycle.
 pub struct Core {
-    config: Config,
+    spec: CoreSpec,
     geometry: Geometry,
     angle: AngleDomain,
     cylinders: Vec<Cylinder>,
@@ -327,7 +328,7 @@ enum Gather {
 }
 
 /// The result of a cylinder that could not be evaluated.
-fn empty_cylinder(c: &Cylinder, config: &Config, flags: Vec<Flag>) -> CylinderResult {
+fn empty_cylinder(c: &Cylinder, spec: &CoreSpec, flags: Vec<Flag>) -> CylinderResult {
     CylinderResult {
         cylinder: c.number,
         imep_net_bar: None,
@@ -337,7 +338,7 @@ fn empty_cylinder(c: &Cylinder, config: &Config, flags: Vec<Flag>) -> CylinderRe
         pmax_deg: None,
         n_comp: None,
         n_exp: None,
-        tdc_offset_deg: config.tdc.offset_deg[c.number as usize - 1],
+        tdc_offset_deg: spec.tdc.offset_deg[c.number as usize - 1],
         tdc_offset_std_deg: 0.0,
         tdc_sensitivity_bar_per_deg: None,
         peg_offset_bar: None,
@@ -351,13 +352,13 @@ fn empty_cylinder(c: &Cylinder, config: &Config, flags: Vec<Flag>) -> CylinderRe
 const HOLD_NS: i64 = 2_000_000_000;
 
 impl Core {
-    pub fn new(config: &Config) -> Result<Core, CoreError> {
-        let angle = AngleDomain::new(config);
+    pub fn new(spec: &CoreSpec) -> Result<Core, CoreError> {
+        let angle = AngleDomain::new(spec);
         let step = angle.step_deg();
         let n = angle.edges_per_rev() * 2;
         let mut cylinders = Vec::new();
-        for k in 1..=config.engine.cylinders {
-            let phase = config.engine.tdc_phase_deg[k as usize - 1];
+        for k in 1..=spec.engine.cylinders {
+            let phase = spec.engine.tdc_phase_deg[k as usize - 1];
             let slots = phase / step;
             if (slots - slots.round()).abs() > 1e-9 {
                 return Err(CoreError::FiringAngleOffGrid {
@@ -366,8 +367,8 @@ impl Core {
                     step_deg: step,
                 });
             }
-            let reference = match &config.pegging {
-                Pegging::Manifold { .. } => config
+            let reference = match &spec.pegging {
+                Pegging::Manifold { .. } => spec
                     .channel_of(ChannelKind::ManifoldPressure, None)
                     .map(usize::from),
                 Pegging::Reference { channels, .. } => {
@@ -377,35 +378,35 @@ impl Core {
             };
             cylinders.push(Cylinder {
                 number: k,
-                channel: config
+                channel: spec
                     .channel_of(ChannelKind::CylinderPressure, Some(k))
                     .map(usize::from),
                 phase_slots: slots.round() as i64,
                 reference,
-                tdc: match config.tdc.method {
+                tdc: match spec.tdc.method {
                     TdcMethod::Static | TdcMethod::Probe => None,
-                    _ => Some(TdcEstimator::new(config.tdc.window_cycles as usize)),
+                    _ => Some(TdcEstimator::new(spec.tdc.window_cycles as usize)),
                 },
                 base: None,
             });
         }
-        let flange_u_nm = config.friction.flange_accuracy_class_pct / 100.0
-            * config.friction.flange_nominal_nm
+        let flange_u_nm = spec.friction.flange_accuracy_class_pct / 100.0
+            * spec.friction.flange_nominal_nm
             / 3f64.sqrt();
-        let dbc_interval_ns = (0..config.channels.len())
+        let dbc_interval_ns = (0..spec.channels.len())
             .map(|ch| {
-                let map = config.signal_map.as_deref()?;
+                let map = spec.signal_map.as_deref()?;
                 map.cycle_time_ns(u16::try_from(ch).ok()?)
             })
             .collect();
         let max_phase_slots = cylinders.iter().map(|c| c.phase_slots).max().unwrap_or(0);
         Ok(Core {
-            probe: match config.tdc.method {
-                TdcMethod::Probe => tdc_probe::ProbeTdc::new(config),
+            probe: match spec.tdc.method {
+                TdcMethod::Probe => tdc_probe::ProbeTdc::new(spec),
                 _ => None,
             },
             max_phase_slots,
-            geometry: config.engine.geometry,
+            geometry: spec.engine.geometry,
             angle,
             cylinders,
             n,
@@ -413,35 +414,32 @@ impl Core {
             theta0_deg: 0.0,
             next_cycle: 0,
             filter: None,
-            scalars: vec![VecDeque::new(); config.channels.len()],
-            last_scalar: vec![None; config.channels.len()],
-            scalar_latest: vec![None; config.channels.len()],
-            intervals: vec![coverage::IntervalLearner::default(); config.channels.len()],
+            scalars: vec![VecDeque::new(); spec.channels.len()],
+            last_scalar: vec![None; spec.channels.len()],
+            scalar_latest: vec![None; spec.channels.len()],
+            intervals: vec![coverage::IntervalLearner::default(); spec.channels.len()],
             dbc_interval_ns,
             flange_u_nm,
             touches: Vec::new(),
             stream_t_ns: None,
             pending: VecDeque::new(),
             cycle_traces: Vec::new(),
-            signal_map: config.signal_map.clone(),
+            signal_map: spec.signal_map.clone(),
             can: can::CanState::default(),
             decoded: Vec::new(),
             rolling: stats::Rolling::new(
-                config.friction.window_cycles as usize,
+                spec.friction.window_cycles as usize,
                 stats::Systematics {
                     flange_u_nm,
-                    vd_total_m3: config.engine.displacement_total_m3(),
+                    vd_total_m3: spec.engine.displacement_total_m3(),
                 },
             ),
             counters: Counters::default(),
             traces: Vec::new(),
-            points: operating_point::PointDetector::new(
-                config.raw.points.clone(),
-                config.raw.steady.clone(),
-            ),
+            points: operating_point::PointDetector::new(spec.points.clone(), spec.steady.clone()),
             point_out: Vec::new(),
-            bufs: vec![Vec::new(); config.engine.cylinders as usize],
-            filtered: vec![Vec::new(); config.engine.cylinders as usize],
+            bufs: vec![Vec::new(); spec.engine.cylinders as usize],
+            filtered: vec![Vec::new(); spec.engine.cylinders as usize],
             scratch: Vec::new(),
             vol: VolumeTable {
                 theta0_true_deg: 0.0,
@@ -451,12 +449,13 @@ impl Core {
                 ln_v: Vec::new(),
             },
             reference_buf: Vec::new(),
-            config: config.clone(),
+            spec: spec.clone(),
         })
     }
 
-    pub fn config(&self) -> &Config {
-        &self.config
+    /// The spec the core was built from.
+    pub fn spec(&self) -> &CoreSpec {
+        &self.spec
     }
 
     /// Takes the processed traces of the cycles emitted so far (every
@@ -478,11 +477,7 @@ impl Core {
     pub fn tdc_estimators(&self) -> impl Iterator<Item = (u32, Option<(&TdcEstimator, f64)>)> + '_ {
         self.cylinders.iter().enumerate().map(|(k, c)| {
             let own = c.tdc.as_ref().map(|e| (e, 0.0));
-            let probe = || {
-                self.probe
-                    .as_ref()
-                    .map(|p| p.estimator(k, &self.config.tdc))
-            };
+            let probe = || self.probe.as_ref().map(|p| p.estimator(k, &self.spec.tdc));
             (c.number, own.or_else(probe))
         })
     }
@@ -561,24 +556,8 @@ impl Core {
         };
         let mut decoded = std::mem::take(&mut self.decoded);
         decoded.clear();
-        let c = &mut self.can.counters;
-        match map.decode_flagged(frame, &mut decoded) {
-            DecodeOutcome::Decoded {
-                samples,
-                out_of_range,
-            } => {
-                c.decoded += 1;
-                c.samples += samples as u64;
-                if out_of_range {
-                    c.out_of_range += 1;
-                }
-            }
-            DecodeOutcome::UnknownId { id, extended } => self.can.unknown_id(frame, id, extended),
-            DecodeOutcome::WrongLength { .. } => c.wrong_length += 1,
-            DecodeOutcome::MuxWithoutSignals { .. } => c.mux_without_signals += 1,
-            DecodeOutcome::ErrorFrame => self.can.error_frame(frame),
-            DecodeOutcome::Rtr => c.rtr += 1,
-        }
+        let outcome = map.decode_flagged(frame, &mut decoded);
+        self.can.count(frame, outcome);
         // The adapter's hardware timestamp says when the signal was sampled; the kernel's
         // receive time adds the transport's delay and jitter, which would move samples across
         // cycle edges.
@@ -592,7 +571,7 @@ impl Core {
 
     fn push_scalar(&mut self, s: &ScalarSample, out_of_range: bool) {
         let ch = s.channel as usize;
-        let Some(c) = self.config.channels.get(ch) else {
+        let Some(c) = self.spec.channels.get(ch) else {
             self.counters.scalars_unknown_channel += 1;
             return;
         };
@@ -688,7 +667,7 @@ impl Core {
             }
         }
         let nominal = coverage::nominal_interval(
-            self.config.channels[ch].interval_ns,
+            self.spec.channels[ch].interval_ns,
             self.dbc_interval_ns[ch],
             &self.intervals[ch],
         );
@@ -727,7 +706,7 @@ impl Core {
             if behind && !all && self.pending.len() <= MAX_PENDING {
                 let waited_out = self
                     .stream_t_ns
-                    .is_some_and(|t| t > p.t_end.saturating_add(self.config.cycle.scalar_wait_ns));
+                    .is_some_and(|t| t > p.t_end.saturating_add(self.spec.cycle.scalar_wait_ns));
                 if !waited_out {
                     break;
                 }
@@ -751,7 +730,7 @@ impl Core {
         if self.next_start.is_none() {
             // The first slot at or after a window start, in cylinder 1's recorded angle.
             let origin = self.angle.stream.origin_deg;
-            let start = self.config.cycle.start_deg;
+            let start = self.spec.cycle.start_deg;
             let gap = (start - origin).rem_euclid(720.0);
             let s0 = (gap / step - 1e-9).ceil() as i64;
             self.next_start = Some(s0);
@@ -760,7 +739,7 @@ impl Core {
         }
         let max_phase = self.max_phase_slots;
         loop {
-            if self.filter.is_none() && self.config.filter.is_some() {
+            if self.filter.is_none() && self.spec.filter.is_some() {
                 // Design the filter before the first cycle so that its look-ahead is known
                 // when the cycle is cut: the speed of the last committed revolution.
                 let st = &self.angle.stream;
@@ -833,7 +812,7 @@ impl Core {
                 (rpm, f64::NAN, f64::NAN)
             }
         };
-        let speed_ok = speed_rpm.is_finite() && speed_rpm >= self.config.limits.speed_min_rpm;
+        let speed_ok = speed_rpm.is_finite() && speed_rpm >= self.spec.limits.speed_min_rpm;
         if !speed_ok {
             flags.push(Flag::SpeedLow);
         }
@@ -854,8 +833,8 @@ impl Core {
 
         // Cylinders.
         let windows = ExponentWindows {
-            compression_deg: self.config.cycle.n_comp_window_deg,
-            expansion_deg: self.config.cycle.n_exp_window_deg,
+            compression_deg: self.spec.cycle.n_comp_window_deg,
+            expansion_deg: self.spec.cycle.n_exp_window_deg,
         };
         let mut cyl_results = Vec::with_capacity(self.cylinders.len());
         let mut sens_sum = 0.0;
@@ -868,16 +847,10 @@ impl Core {
         for (k, gather) in gathers.into_iter().enumerate() {
             let r = match gather {
                 Gather::Missing => (
-                    empty_cylinder(
-                        &self.cylinders[k],
-                        &self.config,
-                        vec![Flag::CylinderMissing],
-                    ),
+                    empty_cylinder(&self.cylinders[k], &self.spec, vec![Flag::CylinderMissing]),
                     0.0,
                 ),
-                Gather::Bad(flags) => {
-                    (empty_cylinder(&self.cylinders[k], &self.config, flags), 0.0)
-                }
+                Gather::Bad(flags) => (empty_cylinder(&self.cylinders[k], &self.spec, flags), 0.0),
                 Gather::Ready(flags) => self.evaluate(k, s0, t_last, flags, &windows),
             };
             if let Some(s) = r.0.tdc_sensitivity_bar_per_deg {
@@ -915,14 +888,14 @@ impl Core {
         // the time mean of the slow samples within the cycle when the cycle is released.
         let t_end = t_close.unwrap_or(t_last);
         let slow = self
-            .config
+            .spec
             .friction
             .torque_channel
             .map(usize::from)
             .into_iter()
-            .chain((0..self.config.channels.len()).filter(|&ch| {
+            .chain((0..self.spec.channels.len()).filter(|&ch| {
                 matches!(
-                    self.config.channels[ch].kind,
+                    self.spec.channels[ch].kind,
                     ChannelKind::Temperature | ChannelKind::ManifoldPressure
                 )
             }));
@@ -937,8 +910,8 @@ impl Core {
             means.push((ch, m));
         }
         let cam = self.cam_torque(s0, &cyl_results);
-        let cam_coverage = (0..self.config.channels.len())
-            .find(|&ch| self.config.channels[ch].kind == ChannelKind::CamTorque)
+        let cam_coverage = (0..self.spec.channels.len())
+            .find(|&ch| self.spec.channels[ch].kind == ChannelKind::CamTorque)
             .filter(|&ch| !self.angle.stream.values[ch].is_empty())
             .map(|ch| (ch, self.edge_cov(ch, s0, edge_ns)));
         Pending {
@@ -966,15 +939,15 @@ impl Core {
     /// the true angles of cylinder 1's TDC offset this cycle; the same samples go into the
     /// cylinder-1 trace of this cycle, if one is being logged.
     fn cam_torque(&mut self, s0: i64, cylinders: &[CylinderResult]) -> Option<camshaft::CamTorque> {
-        let ch = (0..self.config.channels.len())
-            .find(|&ch| self.config.channels[ch].kind == ChannelKind::CamTorque)?;
+        let ch = (0..self.spec.channels.len())
+            .find(|&ch| self.spec.channels[ch].kind == ChannelKind::CamTorque)?;
         let st = &self.angle.stream;
         let p0 = st.pos(s0)?;
         let values = st.values[ch].get(p0..p0 + self.n)?;
         let offset = cylinders
             .iter()
             .find(|c| c.cylinder == 1)
-            .map_or(self.config.tdc.offset_deg[0], |c| c.tdc_offset_deg);
+            .map_or(self.spec.tdc.offset_deg[0], |c| c.tdc_offset_deg);
         let theta0 = self.theta0_deg + offset;
         let step = self.angle.step_deg();
         if let Some(t) = self
@@ -982,7 +955,7 @@ impl Core {
             .iter_mut()
             .find(|t| t.cycle == self.next_cycle && t.cylinder == 1)
         {
-            let d = self.config.raw.record.trace_decimation.max(1) as usize;
+            let d = self.spec.traces.decimation.max(1) as usize;
             let closed = st.values[ch].get(p0..p0 + self.n + 1).unwrap_or(values);
             t.cam_torque_nm = closed.iter().step_by(d).map(|&v| v as f32).collect();
         }
@@ -990,8 +963,8 @@ impl Core {
             values,
             theta0,
             step,
-            &self.config.raw.camshaft,
-            self.config.engine.displacement_total_m3(),
+            &self.spec.camshaft,
+            self.spec.engine.displacement_total_m3(),
         )
     }
 
@@ -1005,8 +978,8 @@ impl Core {
         flags: &mut Vec<Flag>,
         slow: &mut Vec<SlowCoverage>,
     ) -> (Option<f64>, f64) {
-        let limit = self.config.cycle.slow_gap_intervals;
-        let name = self.config.channels[ch].name.clone();
+        let limit = self.spec.cycle.slow_gap_intervals;
+        let name = self.spec.channels[ch].name.clone();
         match p.means.iter().find(|m| m.0 == ch).map(|m| m.1) {
             Some(SlowMean::Edge(m, c)) => {
                 slow.push(edge_slow_coverage(name, &c, limit));
@@ -1057,37 +1030,37 @@ impl Core {
         let mut flags = p.flags.clone();
         let mut slow = Vec::new();
         let (speed_rpm, speed_min, speed_max) = p.speed;
-        let (torque, torque_u_nm) = match self.config.friction.torque_channel {
+        let (torque, torque_u_nm) = match self.spec.friction.torque_channel {
             Some(ch) => self.slow_mean(&p, ch as usize, &mut flags, &mut slow),
             None => (None, 0.0),
         };
-        let torque = torque.map(|t| t * self.config.friction.flange_sign);
-        if self.config.friction.torque_channel.is_some() && torque.is_none() {
+        let torque = torque.map(|t| t * self.spec.friction.flange_sign);
+        if self.spec.friction.torque_channel.is_some() && torque.is_none() {
             flags.push(Flag::TorqueMissing);
         }
 
         // Temperatures.
         let mut temperatures_c = BTreeMap::new();
-        for ch in 0..self.config.channels.len() {
-            if self.config.channels[ch].kind != ChannelKind::Temperature {
+        for ch in 0..self.spec.channels.len() {
+            if self.spec.channels[ch].kind != ChannelKind::Temperature {
                 continue;
             }
             let (value, _) = self.slow_mean(&p, ch, &mut flags, &mut slow);
             if let Some(v) = value {
-                temperatures_c.insert(self.config.channels[ch].name.clone(), v);
+                temperatures_c.insert(self.spec.channels[ch].name.clone(), v);
             }
         }
 
         // The intake pressure: the first manifold-pressure channel's cycle mean.
-        let intake = (0..self.config.channels.len())
-            .find(|&ch| self.config.channels[ch].kind == ChannelKind::ManifoldPressure);
+        let intake = (0..self.spec.channels.len())
+            .find(|&ch| self.spec.channels[ch].kind == ChannelKind::ManifoldPressure);
         let intake_pressure_bar = match intake {
             Some(ch) => self.slow_mean(&p, ch, &mut flags, &mut slow).0,
             None => None,
         };
         if let Some((ch, c)) = p.cam_coverage {
-            let limit = self.config.cycle.slow_gap_intervals;
-            let entry = edge_slow_coverage(self.config.channels[ch].name.clone(), &c, limit);
+            let limit = self.spec.cycle.slow_gap_intervals;
+            let entry = edge_slow_coverage(self.spec.channels[ch].name.clone(), &c, limit);
             if entry.slow_gap {
                 flags.push(Flag::SlowGap);
             }
@@ -1095,7 +1068,7 @@ impl Core {
         }
 
         let (imep_net, n_ind, cyl_results) = (p.imep_net, p.n_ind, p.cylinders);
-        let vd_total = self.config.engine.displacement_total_m3();
+        let vd_total = self.spec.engine.displacement_total_m3();
         let fr = match (imep_net, torque) {
             (Some(i), Some(t)) if speed_rpm.is_finite() => {
                 Some(friction::friction(i, t, vd_total, speed_rpm))
@@ -1214,7 +1187,7 @@ impl Core {
                 signal_v: values.unwrap_or(&[]),
             };
             // A refused cycle adds nothing; the estimate goes on from the others.
-            let _ = probe.push(k, &w, &self.geometry, &self.config.tdc);
+            let _ = probe.push(k, &w, &self.geometry, &self.spec.tdc);
         }
     }
 
@@ -1235,7 +1208,7 @@ impl Core {
 
     /// (Re)designs the pressure filter for the cycle's speed.
     fn update_filter(&mut self, speed_rpm: f64) {
-        let Some(spec) = &self.config.filter else {
+        let Some(spec) = &self.spec.filter else {
             return;
         };
         let samples_per_rev = self.angle.edges_per_rev() as u32;
@@ -1318,7 +1291,7 @@ impl Core {
             }
             return Gather::Bad(flags);
         }
-        if let Some([lo, hi]) = self.config.channels[ch].range {
+        if let Some([lo, hi]) = self.spec.channels[ch].range {
             if window.iter().any(|&x| x < lo || x > hi) {
                 flags.push(Flag::OutOfRange);
             }
@@ -1394,7 +1367,7 @@ impl Core {
         let n = self.n;
         let step = self.angle.step_deg();
         let number = self.cylinders[k].number;
-        let prior = self.config.tdc.offset_deg[k];
+        let prior = self.spec.tdc.offset_deg[k];
         let start = s0 + self.cylinders[k].phase_slots;
 
         // TDC.
@@ -1405,7 +1378,7 @@ impl Core {
         };
         // The rolling estimate of the automatic method (the probe's, or this cylinder's own,
         // fed with this cycle first); None for the static method.
-        let spec = &self.config.tdc;
+        let spec = &self.spec.tdc;
         let estimate = match &mut self.cylinders[k].tdc {
             None => self.probe.as_ref().map(|p| p.offset(k, spec)),
             Some(est) => {
@@ -1469,7 +1442,7 @@ impl Core {
             }
             None => None,
         };
-        let peg = match &self.config.pegging {
+        let peg = match &self.spec.pegging {
             Pegging::None => Some(pegging::Peg {
                 offset_bar: 0.0,
                 u_bar: None,
@@ -1490,16 +1463,16 @@ impl Core {
             lo = if *x < lo { *x } else { lo };
             hi = if *x > hi { *x } else { hi };
         }
-        let lim = &self.config.limits;
+        let lim = &self.spec.limits;
         if (lo < lim.pressure_min_bar || hi > lim.pressure_max_bar)
             && !flags.contains(&Flag::OutOfRange)
         {
             flags.push(Flag::OutOfRange);
         }
         let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
-        let every = self.config.raw.record.trace_every_cycles as u64;
+        let every = self.spec.traces.every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {
-            let d = self.config.raw.record.trace_decimation.max(1) as usize;
+            let d = self.spec.traces.decimation.max(1) as usize;
             self.cycle_traces.push(ProcessedTrace {
                 cycle: self.next_cycle,
                 cylinder: self.cylinders[k].number,

@@ -24,8 +24,8 @@
 
 use thiserror::Error;
 
+use super::spec::Pegging;
 use super::trace::{CycleTrace, VolumeTable};
-use crate::config::Pegging;
 
 /// Charge temperature (K) at bottom dead centre that fixes the isentrope of the thermodynamic
 /// methods: intake air of 20 to 60 C warmed by the walls during the intake stroke.
@@ -60,7 +60,7 @@ pub struct Peg {
     pub offset_bar: f64,
     /// The thermodynamic methods' systematic uncertainty, combined for least squares with the
     /// fit's standard error; `None` for the methods whose accuracy is that of a reference
-    /// sensor or a given value, and for a polytropic exponent given in the config.
+    /// sensor or a given value, and for a polytropic exponent given in the spec.
     pub u_bar: Option<f64>,
 }
 

@@ -182,7 +182,7 @@ fn stream(drop: &[i64], stop_after: Option<i64>, send: Send) -> Vec<Record> {
 }
 
 fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
-    let mut core = Core::new(config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for r in records {
         core.push(r, &mut out);

@@ -31,8 +31,8 @@
 //! used (the firing TDC for the default window start of -360 deg).
 
 use super::kinematics::Geometry;
+use super::spec::{ChannelKind, CoreSpec, TdcSpec};
 use super::tdc::{TdcCycle, TdcEstimate, TdcEstimator, TdcRefusal};
-use crate::config::{ChannelKind, Config, TdcSpec};
 
 /// Half-width (deg) of the region around the expected TDC searched for the probe's peak.
 pub const SEARCH_HALF_DEG: f64 = 30.0;
@@ -292,15 +292,14 @@ pub struct ProbeTdc {
 impl ProbeTdc {
     /// The probes of `config` (its `tdc_probe` channels, in cylinder order); None when there is
     /// none (validation refuses `tdc.method = "probe"` then).
-    pub fn new(config: &Config) -> Option<ProbeTdc> {
-        let mut probes: Vec<Probe> = (1..=config.engine.cylinders)
+    pub fn new(spec: &CoreSpec) -> Option<ProbeTdc> {
+        let mut probes: Vec<Probe> = (1..=spec.engine.cylinders)
             .filter_map(|k| {
-                config
-                    .channel_of(ChannelKind::TdcProbe, Some(k))
+                spec.channel_of(ChannelKind::TdcProbe, Some(k))
                     .map(|ch| Probe {
                         cylinder: k as usize - 1,
                         channel: ch as usize,
-                        estimator: TdcEstimator::new(config.tdc.window_cycles as usize),
+                        estimator: TdcEstimator::new(spec.tdc.window_cycles as usize),
                     })
             })
             .collect();

@@ -18,10 +18,10 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
+use crate::can_codec::dbc::SignalMap;
 use crate::record::{CanFrame, Record, SampleClock, ScalarSample};
 use crate::sim::can_out::ScalarToCan;
 use crate::sources::can::{CanError, CanPort, CanTx};
-use crate::sources::dbc::SignalMap;
 use crate::sources::shm::{ShmError, ShmPublisher};
 
 #[derive(Debug, Error)]
@@ -290,6 +290,7 @@ mod tests {
     fn a_late_emitter_delays_the_receive_stamp_not_the_hardware_stamp() {
         let config = demo_config();
         let torque = config
+            .core
             .channels
             .iter()
             .position(|c| c.name == "torque")
@@ -299,7 +300,8 @@ mod tests {
             .build()
             .unwrap();
         let mut rx = runtime.block_on(port.open_rx()).unwrap();
-        let mut emitter = Emitter::new(None, Some(&port), config.signal_map.as_deref()).unwrap();
+        let mut emitter =
+            Emitter::new(None, Some(&port), config.core.signal_map.as_deref()).unwrap();
         // 1 kHz samples; after the fifth the emitter's thread is kept off the CPU for 60 ms.
         let t0 = 5_000_000_000i64;
         let sample = |i: i64| {

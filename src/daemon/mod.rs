@@ -31,13 +31,14 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{bounded, RecvTimeoutError, Sender, TrySendError};
 use thiserror::Error;
 
+use crate::can_codec::results::ResultFrames;
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
 use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::{Sequenced, Sequencer};
-use crate::sinks::can_results::{run_result_sender, ResultFrames, ResultSenderCounters};
+use crate::sinks::can_results::{run_result_sender, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
 use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
@@ -227,7 +228,7 @@ pub fn run(
     shutdown: &Shutdown,
     observer: &mut impl Observer,
 ) -> Result<RunSummary, DaemonError> {
-    let mut core = Core::new(config)?;
+    let mut core = Core::new(&config.core)?;
     let mut logger = match &options.record {
         Some(to) => Some(to.start_logger(config)?),
         None => None,

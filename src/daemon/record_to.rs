@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use crate::config::Config;
-use crate::recording::writer::{Metadata, Recorder, RecorderOptions, RecordingError};
+use crate::recording::writer::{Recorder, RecorderOptions, RecordingError};
 use crate::sinks::mcap_logger::Logger;
 
 /// The media type of a DBC file attached to a recording.
@@ -32,7 +32,7 @@ impl RecordTo {
             &self.dir,
             &self.prefix,
             &self.options,
-            &Metadata::from_config(config),
+            &config.recording_metadata(),
         )?;
         for (name, media_type, data) in &self.attachments {
             recorder.attach(name, media_type, data)?;

@@ -46,8 +46,9 @@ pub struct RigSummary {
 /// The largest block the simulator publishes (one revolution of every sampled channel), with
 /// room to spare.
 fn max_block_bytes(config: &Config) -> usize {
-    let samples = config.encoder.edges_per_rev as usize * config.channels.len().max(1);
-    2 * (HEADER_LEN + 4 * config.channels.len() + 9 * samples + 4 * samples)
+    let rig = &config.core;
+    let samples = rig.encoder.edges_per_rev as usize * rig.channels.len().max(1);
+    2 * (HEADER_LEN + 4 * rig.channels.len() + 9 * samples + 4 * samples)
 }
 
 /// Runs the rig at real time until `shutdown` or the duration; calls `on_cycle` with the
@@ -60,7 +61,7 @@ pub fn run_rig(
     shutdown: &Shutdown,
     mut on_cycle: impl FnMut(&CycleTruth),
 ) -> Result<RigSummary, RigError> {
-    let mut sim = Simulator::new(config)?;
+    let mut sim = Simulator::new(&config.core, &config.sim)?;
     let publisher = ShmPublisher::with_root(
         &options.shm_service,
         max_block_bytes(config),
@@ -70,7 +71,7 @@ pub fn run_rig(
     let mut emitter = Emitter::new(
         Some(publisher),
         options.can.as_ref(),
-        config.signal_map.as_deref(),
+        config.core.signal_map.as_deref(),
     )?;
     let mut batch: Vec<Record> = Vec::new();
     let mut cycles = 0;

@@ -43,7 +43,6 @@ use mcap::records::MessageHeader;
 use thiserror::Error;
 
 use super::codec::{self, TOPICS};
-use crate::config::Config;
 use crate::record::{Record, SampleClock};
 use crate::result::CycleResult;
 
@@ -85,10 +84,10 @@ pub struct Metadata {
 }
 
 impl Metadata {
-    /// The metadata of a recording made with `config`: `frictiond` (software version and
-    /// codec versions), `config` (the full effective config as TOML), `engine_geometry` and
-    /// `tdc_calibration` (each key a config key, each value its JSON text).
-    pub fn from_config(config: &Config) -> Metadata {
+    /// The metadata every recording carries: `frictiond`, the software and codec versions.
+    /// The caller adds what the recording was made with (the config layer: `config`,
+    /// `engine_geometry`, `tdc_calibration`).
+    pub fn with_versions() -> Metadata {
         let mut m = Metadata::default();
         m.insert(
             "frictiond",
@@ -98,16 +97,6 @@ impl Metadata {
                 ("samples_format_version", codec::SAMPLES_VERSION.to_string()),
             ],
         );
-        let toml_text = toml::to_string(&config.raw)
-            .unwrap_or_else(|e| format!("# the config could not be written as TOML: {e}\n"));
-        m.insert("config", [("toml", toml_text)]);
-        m.insert("engine_geometry", json_fields(&config.raw.engine));
-        let mut tdc = json_fields(&config.raw.tdc);
-        tdc.insert(
-            "offset_deg_per_cylinder".into(),
-            serde_json::to_string(&config.tdc.offset_deg).unwrap_or_default(),
-        );
-        m.records.insert("tdc_calibration".into(), tdc);
         m
     }
 
@@ -128,7 +117,7 @@ impl Metadata {
 }
 
 /// The fields of a serde struct as key → JSON text.
-fn json_fields<T: serde::Serialize>(value: &T) -> BTreeMap<String, String> {
+pub fn json_fields<T: serde::Serialize>(value: &T) -> BTreeMap<String, String> {
     match serde_json::to_value(value) {
         Ok(serde_json::Value::Object(map)) => {
             map.into_iter().map(|(k, v)| (k, v.to_string())).collect()

@@ -11,7 +11,6 @@
 
 use std::f64::consts::PI;
 
-use crate::config::Config;
 use crate::core::camshaft::CamshaftSpec;
 
 /// Lobe starts after each cylinder's firing TDC (deg) and the lobe length (crank deg).
@@ -28,11 +27,7 @@ pub(crate) struct CamDrive {
 }
 
 impl CamDrive {
-    pub(crate) fn new(config: &Config, phases_deg: &[f64]) -> CamDrive {
-        CamDrive::new_with(config.raw.camshaft.clone(), phases_deg)
-    }
-
-    fn new_with(spec: CamshaftSpec, phases_deg: &[f64]) -> CamDrive {
+    pub(crate) fn new(spec: CamshaftSpec, phases_deg: &[f64]) -> CamDrive {
         let mut d = CamDrive {
             spec,
             phases_deg: phases_deg.to_vec(),
@@ -113,7 +108,7 @@ mod tests {
             }
             s / n as f64
         };
-        let fine = CamDrive::new_with(CamshaftSpec::default(), &d.phases_deg);
+        let fine = CamDrive::new(CamshaftSpec::default(), &d.phases_deg);
         assert!((fine.event_mean_nm(5.0, 12.0) - d2.event_mean_nm(5.0, 12.0)).abs() < 0.05);
     }
 }

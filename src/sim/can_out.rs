@@ -6,8 +6,8 @@
 
 use std::collections::BTreeMap;
 
+use crate::can_codec::dbc::SignalMap;
 use crate::record::{CanFrame, Record, ScalarSample};
-use crate::sources::dbc::SignalMap;
 
 /// Where one channel's samples go: message, signal, multiplexer switch.
 #[derive(Debug, Clone)]

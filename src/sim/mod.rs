@@ -44,8 +44,8 @@ use std::sync::Arc;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::config::{ChannelKind, Config};
 use crate::core::kinematics::Geometry;
+use crate::core::spec::{ChannelKind, CoreSpec};
 use crate::record::{mark, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample};
 
 pub use params::{
@@ -396,13 +396,13 @@ fn rem(a: i64, n: i64) -> i64 {
 
 impl Simulator {
     /// Builds the simulated rig for `config` and solves the steady-state cycle.
-    pub fn new(config: &Config) -> Result<Simulator, SimError> {
-        let p = config.sim.effective();
-        let geometry = config.engine.geometry;
-        let enc = &config.encoder;
+    pub fn new(rig: &CoreSpec, params: &SimParams) -> Result<Simulator, SimError> {
+        let p = params.effective();
+        let geometry = rig.engine.geometry;
+        let enc = &rig.encoder;
         let e = enc.edges_per_rev as u64;
         let step = enc.step_deg;
-        let start = config.cycle.start_deg;
+        let start = rig.cycle.start_deg;
         let index_deg = enc.index_deg;
         let edges_per_cycle = 2 * e;
         for (key, list) in [
@@ -437,9 +437,9 @@ impl Simulator {
         // Group the cylinders by the position of their samples on the fine grid.
         let mut layouts: Vec<Layout> = Vec::new();
         let mut cyls = Vec::new();
-        let n_cyl = config.engine.cylinders as usize;
+        let n_cyl = rig.engine.cylinders as usize;
         for k in 0..n_cyl {
-            let phase = config.engine.tdc_phase_deg.get(k).copied().unwrap_or(0.0);
+            let phase = rig.engine.tdc_phase_deg.get(k).copied().unwrap_or(0.0);
             let own0 = theta_true0 - phase;
             let g = (own0 + 360.0).rem_euclid(h);
             let g = if h - g < 1e-9 * h { 0.0 } else { g };
@@ -491,7 +491,7 @@ impl Simulator {
         let mut fast = Vec::new();
         let mut torque_channels = Vec::new();
         let mut slow = Vec::new();
-        for (i, ch) in config.channels.iter().enumerate() {
+        for (i, ch) in rig.channels.iter().enumerate() {
             let index = i as u16;
             let what = match ch.kind {
                 ChannelKind::CylinderPressure => match ch.cylinder {
@@ -574,8 +574,7 @@ impl Simulator {
             }
         }
         if let Some(o) = p.open_thermocouples.iter().find(|o| {
-            !config
-                .channels
+            !rig.channels
                 .iter()
                 .any(|c| c.name == o.channel && c.kind == ChannelKind::Temperature)
         }) {
@@ -602,7 +601,7 @@ impl Simulator {
             ),
             rng_probe: Rng::new(seed, 7),
             vd_total_m3: geometry.displacement_m3() * n_cyl as f64,
-            flange_sign: config.friction.flange_sign,
+            flange_sign: rig.friction.flange_sign,
             geometry,
             start_deg: start,
             step_deg: step,
@@ -617,9 +616,9 @@ impl Simulator {
             cache: BTreeMap::new(),
             home: Arc::new(Vec::new()),
             cam: camshaft::CamDrive::new(
-                config,
+                rig.camshaft.clone(),
                 &(0..n_cyl)
-                    .map(|k| config.engine.tdc_phase_deg.get(k).copied().unwrap_or(0.0))
+                    .map(|k| rig.engine.tdc_phase_deg.get(k).copied().unwrap_or(0.0))
                     .collect::<Vec<_>>(),
             ),
             theta_true0,

@@ -79,7 +79,7 @@ fn noise_free(extra: &str) -> Config {
 }
 
 fn sim(c: &Config) -> Simulator {
-    match Simulator::new(c) {
+    match Simulator::new(&c.core, &c.sim) {
         Ok(s) => s,
         Err(e) => panic!("simulator: {e}"),
     }
@@ -201,7 +201,7 @@ fn truth_is_self_consistent() {
     let c = config("[sim]\nfriction_step_nm = 0.1\nfriction_step_cycle = 2");
     let mut s = sim(&c);
     let (_, truth) = run(&mut s, 4);
-    let vd_total = c.engine.displacement_total_m3();
+    let vd_total = c.core.engine.displacement_total_m3();
     for t in &truth {
         let k = vd_total * 1e5 / (4.0 * PI);
         assert!((t.bmep_bar - t.torque_nm / k).abs() < 1e-12);
@@ -256,7 +256,7 @@ fn emitted_torque_mean_matches_truth() {
     }
     // The rectangle mean of the indicated torque is the IMEP (spectral accuracy of a periodic
     // trace): bmep + fmep reproduces the indicated work.
-    let k = c.engine.displacement_total_m3() * 1e5 / (4.0 * PI);
+    let k = c.core.engine.displacement_total_m3() * 1e5 / (4.0 * PI);
     let t = &truth[1];
     assert!((t.friction_torque_nm - t.model_fmep_bar * k).abs() < 1e-4);
 }
@@ -264,7 +264,7 @@ fn emitted_torque_mean_matches_truth() {
 #[test]
 fn fine_grid_imep_is_converged() {
     let c = noise_free("");
-    let g = c.engine.geometry;
+    let g = c.core.engine.geometry;
     let cond = sim(&c).base;
     for speed in [1000.0, 3000.0] {
         let cond = Conditions {
@@ -391,7 +391,7 @@ fn missing_and_extra_edges() {
     // Out-of-range entries are refused.
     let c = noise_free("missing_edges = [[0, 1440]]");
     assert!(matches!(
-        Simulator::new(&c),
+        Simulator::new(&c.core, &c.sim),
         Err(SimError::EdgeOutOfRange { .. })
     ));
 }
@@ -571,8 +571,8 @@ fn imep_from_samples(
     theta0_true: f64,
     window: [f64; 2],
 ) -> f64 {
-    let g = c.engine.geometry;
-    let step = c.encoder.step_deg;
+    let g = c.core.engine.geometry;
+    let step = c.core.encoder.step_deg;
     let mut w = 0.0;
     for j in 0..1440 {
         let (ta, tb) = (
@@ -595,7 +595,7 @@ fn imep_from_emitted_samples_matches_truth() {
         let (rec, t) = run(&mut sim(&c), 3);
         for k in 0..4usize {
             let p = channel_samples(&rec, k as u16);
-            let phase = c.engine.tdc_phase_deg[k];
+            let phase = c.core.engine.tdc_phase_deg[k];
             // Cylinder k's window 1 starts at its own recorded -360 + 720 = 360, i.e. at
             // cylinder-1 recorded angle 360 + phase, which is edge (360 + phase + 720) / 0.5.
             let first = ((360.0 + phase + 720.0) / 0.5) as usize;
@@ -661,7 +661,7 @@ fn extreme_settings_do_not_fail() {
         } else {
             noise_free(extra)
         };
-        let mut s = match Simulator::new(&c) {
+        let mut s = match Simulator::new(&c.core, &c.sim) {
             Ok(s) => s,
             Err(e) => panic!("{extra}: {e}"),
         };
@@ -678,7 +678,7 @@ fn extreme_settings_do_not_fail() {
             Err(e) => panic!("{e}"),
         };
         let (rec, t) = run(&mut sim(&c), 2);
-        assert_eq!(edges(&rec).len() as u32, 5 * c.encoder.edges_per_rev);
+        assert_eq!(edges(&rec).len() as u32, 5 * c.core.encoder.edges_per_rev);
         assert!((0.3..1.0).contains(&t[1].cylinders[0].loss_angle_deg));
     }
 }
@@ -760,7 +760,7 @@ fn params_round_trip_through_toml() {
 
 #[test]
 fn stages_remove_their_friction_components_and_compression() {
-    let k = |c: &Config| c.engine.displacement_total_m3() * 1e5 / (4.0 * PI);
+    let k = |c: &Config| c.core.engine.displacement_total_m3() * 1e5 / (4.0 * PI);
     let c = noise_free("");
     let (_, full) = run(&mut sim(&c), 2);
     let f = &full[1];
@@ -862,7 +862,7 @@ fn an_open_thermocouple_reads_burnout_in_its_window_only() {
             "[sim]\nopen_thermocouples = [{{ channel = \"{channel}\", from_s = 0.0, to_s = 1.0 }}]"
         ));
         assert!(matches!(
-            Simulator::new(&c),
+            Simulator::new(&c.core, &c.sim),
             Err(SimError::OpenCircuitChannel { .. })
         ));
     }

@@ -49,11 +49,34 @@ use std::time::Duration;
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use thiserror::Error;
 
-use crate::config::FoxgloveSpec;
 use crate::recording::codec::{self, TOPICS};
 use crate::recording::writer::{log_time, MessageClock};
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::Sequenced;
+
+/// The validated `[foxglove]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoxgloveSpec {
+    pub enabled: bool,
+    pub listen: std::net::SocketAddr,
+}
+
+impl FoxgloveSpec {
+    /// Whether only this machine can reach the server.
+    pub fn is_loopback(&self) -> bool {
+        self.listen.ip().is_loopback()
+    }
+
+    /// A warning for a listen address other machines can reach, if it is one.
+    pub fn exposure_warning(&self) -> Option<String> {
+        (self.enabled && !self.is_loopback()).then(|| {
+            format!(
+                "foxglove.listen = \"{}\" is not a loopback address: every topic, raw data included, is open to the network, without authentication",
+                self.listen
+            )
+        })
+    }
+}
 
 /// The name the server gives itself in `serverInfo`.
 pub const SERVER_NAME: &str = "frictiond";

@@ -19,7 +19,7 @@
 //!   file and returns the row count; a writer dropped without it leaves an incomplete file.
 //! - [`CycleTable`] flattens [`CycleResult`]s, [`PointTable`] flattens [`OperatingPoint`]s;
 //!   both are built from the cylinder count and temperature channel names (from the config,
-//!   [`CycleTable::from_config`], or from the data, [`PointTable::for_points`]).
+//!   [`CycleTable::new`], or from the data, [`PointTable::for_points`]).
 //!   Another table (a friction map) builds its own `Vec<Column>` and rows of `Value`s.
 //!
 //! # Formats
@@ -49,7 +49,7 @@ use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 use thiserror::Error;
 
-use crate::config::{ChannelKind, Config};
+use crate::core::spec::{ChannelKind, CoreSpec};
 use crate::result::{CycleResult, Flag, MeanCi, OperatingPoint, PointTrigger};
 
 /// Rows buffered per Parquet record batch.
@@ -414,9 +414,8 @@ pub fn join_flags(flags: &[Flag]) -> String {
 }
 
 /// The temperature channels of a config, by name, in channel order.
-fn temperature_names(config: &Config) -> Vec<String> {
-    config
-        .channels
+fn temperature_names(spec: &CoreSpec) -> Vec<String> {
+    spec.channels
         .iter()
         .filter(|c| c.kind == ChannelKind::Temperature)
         .map(|c| c.name.clone())
@@ -491,10 +490,10 @@ const STATS_FIELDS: [(&str, ColumnType); 12] = [
 
 impl CycleTable {
     /// The cylinders and temperature channels of `config`.
-    pub fn from_config(config: &Config) -> CycleTable {
+    pub fn new(spec: &CoreSpec) -> CycleTable {
         CycleTable {
-            cylinders: config.engine.cylinders,
-            temperatures: temperature_names(config),
+            cylinders: spec.engine.cylinders,
+            temperatures: temperature_names(spec),
         }
     }
 
@@ -621,15 +620,15 @@ const POINT_QUANTITIES: [&str; 12] = [
 
 impl PointTable {
     /// The temperature channels of `config`.
-    pub fn from_config(config: &Config) -> PointTable {
+    pub fn new(spec: &CoreSpec) -> PointTable {
         PointTable {
-            temperatures: temperature_names(config),
+            temperatures: temperature_names(spec),
         }
     }
 
     /// The temperature channels of `config` and any other the points have, in that order.
-    pub fn for_points(config: &Config, points: &[OperatingPoint]) -> PointTable {
-        let mut temperatures = temperature_names(config);
+    pub fn for_points(spec: &CoreSpec, points: &[OperatingPoint]) -> PointTable {
+        let mut temperatures = temperature_names(spec);
         for p in points {
             for k in p.temperatures_c.keys() {
                 if !temperatures.contains(k) {

@@ -24,10 +24,9 @@
 //!
 //! # Error frames
 //!
-//! [`classify_error`] decodes an error frame's class bits and controller state after
+//! [`classify_error`](crate::can_codec::error_class::classify_error) decodes an error frame's class bits and controller state after
 //! `linux/can/error.h`; the source counts bus-off, error-passive and error-warning reports.
 
-mod error_class;
 mod inprocess;
 mod kernel;
 mod source;
@@ -37,27 +36,18 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use thiserror::Error;
 
-pub use error_class::{classify_error, err, ErrorClass};
 pub use inprocess::{InProcessBus, DEFAULT_BUS_CAPACITY};
 pub use kernel::{
     interface_exists, interface_is_up, kernel_can_available, DEFAULT_RECV_BUFFER_BYTES,
 };
 pub use source::{run_can_source, BACKOFF_MAX, BACKOFF_START, EVENT_LINK_DOWN, EVENT_LINK_UP};
 
+use crate::can_codec::{CAN_MAX_DATA, EXTENDED_ID_MAX, STANDARD_ID_MAX};
 #[cfg(doc)]
 use crate::record::OperatorEvent;
 #[cfg(doc)]
 use crate::record::Record;
 use crate::record::{can_flag, CanFrame};
-
-/// The largest data length of a classic CAN frame.
-pub const CAN_MAX_DATA: usize = 8;
-/// The largest data length of a CAN FD frame.
-pub const CANFD_MAX_DATA: usize = 64;
-/// The largest 11-bit identifier.
-pub const STANDARD_ID_MAX: u32 = 0x7FF;
-/// The largest 29-bit identifier (also the mask of an error frame's class bits).
-pub const EXTENDED_ID_MAX: u32 = 0x1FFF_FFFF;
 
 /// What went wrong on a CAN port.
 #[derive(Debug, Error)]
@@ -502,7 +492,7 @@ impl CanSourceCounters {
         }
         if frame.flags & can_flag::ERROR != 0 {
             self.error_frames.fetch_add(1, Ordering::Relaxed);
-            let class = classify_error(frame);
+            let class = crate::can_codec::error_class::classify_error(frame);
             let add = |a: &AtomicU64, yes: bool| {
                 if yes {
                     a.fetch_add(1, Ordering::Relaxed);

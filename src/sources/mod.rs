@@ -3,6 +3,5 @@
 pub mod can;
 pub mod candump;
 pub mod csv;
-pub mod dbc;
 pub mod shm;
 pub mod traces;

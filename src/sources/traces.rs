@@ -4,7 +4,7 @@
 use thiserror::Error;
 
 use super::csv::Traces;
-use crate::config::{ChannelKind, Config};
+use crate::core::spec::{ChannelKind, CoreSpec};
 use crate::record::{mark, EncoderBlock, Record, SampleBlock, SampleClock};
 
 #[derive(Debug, Error, PartialEq)]
@@ -38,7 +38,7 @@ pub struct Mapping {
 /// `encoder.cam_deg` to the file's first angle (see [`encoder_overrides`]).
 pub fn to_records(
     traces: &Traces,
-    config: &Config,
+    spec: &CoreSpec,
     speed_rpm: f64,
     torque_nm: Option<f64>,
 ) -> Result<(Vec<Record>, Mapping), TraceError> {
@@ -46,7 +46,7 @@ pub fn to_records(
     if !(speed_rpm.is_finite() && speed_rpm > 0.0) {
         return Err(TraceError::Speed { speed_rpm });
     }
-    let step = config.encoder.step_deg;
+    let step = spec.encoder.step_deg;
     if (traces.step_deg - step).abs() > 1e-6 * step {
         return Err(TraceError::Step {
             path,
@@ -69,10 +69,9 @@ pub fn to_records(
     let wide = traces.columns.len() == 1 && traces.columns[0] == "pressure";
     for (c, name) in traces.columns.iter().enumerate() {
         let ch = if wide {
-            config.channel_of(ChannelKind::CylinderPressure, Some(1))
+            spec.channel_of(ChannelKind::CylinderPressure, Some(1))
         } else {
-            config
-                .channels
+            spec.channels
                 .iter()
                 .position(|ch| &ch.name == name)
                 .map(|i| i as u16)
@@ -84,18 +83,18 @@ pub fn to_records(
     }
     if !map
         .iter()
-        .any(|&(_, ch)| config.channels[ch as usize].kind == ChannelKind::CylinderPressure)
+        .any(|&(_, ch)| spec.channels[ch as usize].kind == ChannelKind::CylinderPressure)
     {
         return Err(TraceError::NoPressure {
             path,
             columns: traces.columns.join(", "),
         });
     }
-    let torque_fill = match (config.friction.torque_channel, torque_nm) {
+    let torque_fill = match (spec.friction.torque_channel, torque_nm) {
         (Some(ch), Some(t)) if !map.iter().any(|&(_, c)| c == ch) => Some((ch, t)),
         _ => None,
     };
-    let edges_per_rev = config.encoder.edges_per_rev as usize;
+    let edges_per_rev = spec.encoder.edges_per_rev as usize;
     let dt_ns = step / 360.0 / (speed_rpm / 60.0) * 1e9;
     let mut records = Vec::with_capacity(traces.cycles.len() * 4);
     let mut edge: u64 = 0;
@@ -120,11 +119,11 @@ pub fn to_records(
             for &(c, ch) in &map {
                 channels.push(ch);
                 let col = &cycle.data[c];
-                data.extend(col[lo..hi].iter().map(|&x| inverse(config, ch, x)));
+                data.extend(col[lo..hi].iter().map(|&x| inverse(spec, ch, x)));
             }
             if let Some((ch, t)) = torque_fill {
                 channels.push(ch);
-                let raw = inverse(config, ch, t * config.friction.flange_sign);
+                let raw = inverse(spec, ch, t * spec.friction.flange_sign);
                 data.extend(std::iter::repeat_n(raw, len));
             }
             records.push(Record::Samples(SampleBlock {
@@ -142,8 +141,8 @@ pub fn to_records(
 }
 
 /// The raw value that the channel's gain and offset turn into `value`.
-fn inverse(config: &Config, ch: u16, value: f64) -> f32 {
-    let c = &config.channels[ch as usize];
+fn inverse(spec: &CoreSpec, ch: u16, value: f64) -> f32 {
+    let c = &spec.channels[ch as usize];
     ((value - c.offset) / c.gain) as f32
 }
 

@@ -7,7 +7,8 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use frictiond::config::{ChannelKind, Config};
+use frictiond::config::Config;
+use frictiond::core::spec::ChannelKind;
 use frictiond::core::Core;
 use frictiond::record::Record;
 use frictiond::result::CycleResult;
@@ -36,8 +37,8 @@ fn sets(s: &[&str]) -> Vec<String> {
 
 /// Runs `cycles` simulated cycles through a core; returns (result, truth) pairs.
 fn run(sim_config: &Config, core_config: &Config, cycles: u64) -> Vec<(CycleResult, CycleTruth)> {
-    let mut sim = Simulator::new(sim_config).unwrap();
-    let mut core = Core::new(core_config).unwrap();
+    let mut sim = Simulator::new(&sim_config.core, &sim_config.sim).unwrap();
+    let mut core = Core::new(&core_config.core).unwrap();
     let mut truths = HashMap::new();
     let mut results = Vec::new();
     let mut records = Vec::new();
@@ -197,7 +198,7 @@ fn polytropic_pegging_with_the_true_exponent_within_5_mbar() {
     let angles = [-100.0, -60.0];
     // The true two-point exponent of the model's trace, from a noise-free run.
     let quiet = config(&sets(&["sim.noise=false", "filter.pressure.order=0"]));
-    let mut sim = Simulator::new(&quiet).unwrap();
+    let mut sim = Simulator::new(&quiet.core, &quiet.sim).unwrap();
     let mut records = Vec::new();
     for _ in 0..3 {
         sim.next_cycle(&mut records);
@@ -227,7 +228,7 @@ fn polytropic_pegging_with_the_true_exponent_within_5_mbar() {
     let pairs60 = run(&quiet, &probe60, 3);
     let (r60, t60) = &pairs60[1];
     let p60 = -r60.cylinders[0].peg_offset_bar.unwrap() - t60.cylinders[0].sensor_offset_bar;
-    let g = quiet.engine.geometry;
+    let g = quiet.core.engine.geometry;
     let n_true = (p60 / p100).ln() / (g.volume_m3(-100.0) / g.volume_m3(-60.0)).ln();
     eprintln!("true two-point exponent {n_true:.4} (p -100: {p100:.4} bar, p -60: {p60:.4} bar)");
 
@@ -319,20 +320,20 @@ fn imep_properties_through_the_core() {
     let rig = config(&base_sets);
     let base = run(&rig, &rig, 4);
     let pressure_channels = |c: &mut Config| -> Vec<usize> {
-        (0..c.channels.len())
-            .filter(|&i| c.channels[i].kind == ChannelKind::CylinderPressure)
+        (0..c.core.channels.len())
+            .filter(|&i| c.core.channels[i].kind == ChannelKind::CylinderPressure)
             .collect()
     };
 
     // A constant offset on every cylinder pressure channel changes no IMEP.
     let mut offset = rig.clone();
     for i in pressure_channels(&mut offset) {
-        offset.channels[i].offset += 0.7;
+        offset.core.channels[i].offset += 0.7;
     }
     // A gain scales every IMEP.
     let mut gain = rig.clone();
     for i in pressure_channels(&mut gain) {
-        gain.channels[i].gain *= 1.01;
+        gain.core.channels[i].gain *= 1.01;
     }
     let delta = 0.01;
     let shifted = config(
@@ -426,9 +427,9 @@ fn torque_at_can_rate_tolerates_timestamp_jitter() {
         "sim.torque_noise_nm=0.0",
     ]));
     let core_config = config(&sets(&[&format!("tdc.offset_deg={ENCODER_OFFSET}")]));
-    let torque = rig.friction.torque_channel.unwrap();
-    let mut sim = Simulator::new(&rig).unwrap();
-    let mut core = Core::new(&core_config).unwrap();
+    let torque = rig.core.friction.torque_channel.unwrap();
+    let mut sim = Simulator::new(&rig.core, &rig.sim).unwrap();
+    let mut core = Core::new(&core_config.core).unwrap();
     let mut truths = HashMap::new();
     let (mut results, mut records) = (Vec::new(), Vec::new());
     let mut x = 0x9E37_79B9_7F4A_7C15u64;

@@ -6,8 +6,9 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
+use frictiond::can_codec::error_class::CanErrorKind;
 use frictiond::config::{Config, DbcSource};
-use frictiond::core::{CanErrorKind, Core, Counters, Notice};
+use frictiond::core::{Core, Counters, Notice};
 use frictiond::record::{can_flag, CanFrame, Record};
 use frictiond::result::{CycleResult, Flag};
 use frictiond::sim::can_out::ScalarToCan;
@@ -38,7 +39,7 @@ fn config(sets: &[&str]) -> Config {
 
 /// The simulated rig's records of `cycles` cycles (slow channels as scalar samples).
 fn sim_records(config: &Config, cycles: usize) -> Vec<Record> {
-    let mut sim = Simulator::new(config).unwrap();
+    let mut sim = Simulator::new(&config.core, &config.sim).unwrap();
     let mut out = Vec::new();
     for _ in 0..cycles {
         sim.next_cycle(&mut out);
@@ -47,7 +48,7 @@ fn sim_records(config: &Config, cycles: usize) -> Vec<Record> {
 }
 
 fn run(config: &Config, records: &[Record]) -> (Vec<CycleResult>, Counters, Vec<Notice>) {
-    let mut core = Core::new(config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     let mut notices = Vec::new();
     for r in records {
@@ -67,7 +68,7 @@ fn json(results: &[CycleResult]) -> Vec<String> {
 }
 
 fn to_can(config: &Config, records: &[Record]) -> Vec<Record> {
-    let mut c = ScalarToCan::new(config.signal_map.as_deref().unwrap());
+    let mut c = ScalarToCan::new(config.core.signal_map.as_deref().unwrap());
     let mut v = records.to_vec();
     c.convert_records(&mut v, "vcan0");
     v
@@ -159,7 +160,7 @@ fn delayed_scalars_give_byte_identical_results() {
     {
         let sets = vec![OVER_CAN.to_string()];
         let config = Config::from_toml_str(DEMO, Path::new("demo.toml"), &sets).unwrap();
-        assert!(config.signal_map.is_none());
+        assert!(config.core.signal_map.is_none());
         let records = sim_records(&config, 40);
         let (in_order, _, _) = run(&config, &records);
         assert!(in_order.len() >= 38, "{} cycles", in_order.len());
@@ -265,7 +266,7 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
     // in the torque: 4 pi dT / Vd_total.
     let torque_tol = 0.0005 + 1e-9;
     let temp_tol = 0.005 + 1e-9;
-    let vd = config.engine.displacement_total_m3();
+    let vd = config.core.engine.displacement_total_m3();
     let mep_tol = 4.0 * PI * torque_tol / vd * 1e-5;
     assert_eq!(a.len(), b.len());
     let (mut dt_max, mut dtemp_max, mut dmep_max) = (0.0f64, 0.0f64, 0.0f64);
@@ -306,6 +307,7 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
 
 fn frame_at(config: &Config, message: &str, values: &[(&str, f64)], t_ns: i64) -> CanFrame {
     let mut f = config
+        .core
         .signal_map
         .as_deref()
         .unwrap()
@@ -430,7 +432,7 @@ fn dbc_problems_name_the_file_line_and_key() {
     let c = Config::load(&cfg, &[]).unwrap();
     assert_eq!(c.dbc.len(), 1);
     assert_eq!(c.dbc[0].name, "frictiond.dbc");
-    assert_eq!(c.signal_map.as_ref().unwrap().mapped_signals(), 3);
+    assert_eq!(c.core.signal_map.as_ref().unwrap().mapped_signals(), 3);
 
     std::fs::write(
         dir.path().join("frictiond.dbc"),

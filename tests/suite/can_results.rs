@@ -7,16 +7,15 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 
+use frictiond::can_codec::dbc::{Dbc, DecodeOutcome, SignalMap};
+use frictiond::can_codec::results::{ResultFrames, RESULT_MESSAGES};
 use frictiond::config::{Config, DbcSource, LoadError};
 use frictiond::daemon::{OnResult, Shutdown};
 use frictiond::live::{run_simulated, LiveOptions};
 use frictiond::record::{CanFrame, ScalarSample};
 use frictiond::result::{CycleResult, Flag};
-use frictiond::sinks::can_results::{
-    run_result_sender, CanOut, ResultFrames, ResultSenderCounters, RESULT_MESSAGES,
-};
+use frictiond::sinks::can_results::{run_result_sender, CanOut, ResultSenderCounters};
 use frictiond::sources::can::{CanPort, InProcessBus};
-use frictiond::sources::dbc::{Dbc, DecodeOutcome, SignalMap};
 use tokio::sync::watch;
 
 const DEMO: &str = include_str!("../../config/demo.toml");
@@ -115,8 +114,11 @@ fn decoding_config_text() -> String {
 /// The decoder of the shipped DBC with every results signal mapped, and the channel names.
 fn decoder() -> (SignalMap, Vec<String>) {
     let c = Config::from_toml_str(&decoding_config_text(), &demo_path(), &[]).unwrap();
-    let map = SignalMap::new(&shipped(), &c).unwrap();
-    (map, c.channels.iter().map(|ch| ch.name.clone()).collect())
+    let map = c.signal_map(&shipped()).unwrap();
+    (
+        map,
+        c.core.channels.iter().map(|ch| ch.name.clone()).collect(),
+    )
 }
 
 /// Every decoded value of the frames by signal name, with whether it lay outside the
@@ -169,7 +171,7 @@ fn simulated() -> (Config, Vec<CycleResult>) {
 #[test]
 fn frames_of_a_simulated_result_decode_through_the_shipped_dbc_to_its_values() {
     let (config, results) = simulated();
-    let enc = ResultFrames::from_config(&config).unwrap();
+    let enc = config.result_frames().unwrap();
     assert_eq!(enc.frames_per_result(), 5);
     let r = results.last().unwrap();
     assert!(r.stats.is_some() && r.fmep_bar.is_some() && r.friction_torque_nm.is_some());
@@ -200,7 +202,7 @@ fn frames_of_a_simulated_result_decode_through_the_shipped_dbc_to_its_values() {
 #[test]
 fn every_simulated_result_round_trips() {
     let (config, results) = simulated();
-    let enc = ResultFrames::from_config(&config).unwrap();
+    let enc = config.result_frames().unwrap();
     let mut frames = Vec::new();
     for r in &results {
         frames.clear();
@@ -225,7 +227,7 @@ fn every_simulated_result_round_trips() {
 #[test]
 fn missing_values_are_sent_as_not_available() {
     let (config, results) = simulated();
-    let enc = ResultFrames::from_config(&config).unwrap();
+    let enc = config.result_frames().unwrap();
     let mut r = results.last().unwrap().clone();
     r.fmep_bar = None;
     r.bmep_bar = None;
@@ -342,7 +344,7 @@ fn shipped_source() -> Vec<DbcSource> {
 fn the_can_out_table_is_validated_with_its_keys() {
     let ok = with_can_out("interface = \"vcan0\"\nperiod_ms = 100", &shipped_source()).unwrap();
     assert_eq!(
-        CanOut::from_config(&ok),
+        ok.can_out(),
         Some(CanOut {
             interface: "vcan0".into(),
             period: Duration::from_millis(100),
@@ -350,9 +352,9 @@ fn the_can_out_table_is_validated_with_its_keys() {
     );
     // No interface: no results are sent.
     let off = with_can_out("period_ms = 100", &shipped_source()).unwrap();
-    assert_eq!(CanOut::from_config(&off), None);
+    assert_eq!(off.can_out(), None);
     let demo = Config::from_toml_str(DEMO, &demo_path(), &[]).unwrap();
-    assert_eq!(CanOut::from_config(&demo), None);
+    assert_eq!(demo.can_out(), None);
 
     let err = |table: &str, dbc: &[DbcSource]| with_can_out(table, dbc).unwrap_err().to_string();
     let e = err(
@@ -421,7 +423,7 @@ fn counter(f: &CanFrame) -> u16 {
 #[tokio::test(start_paused = true)]
 async fn with_period_zero_every_result_is_sent() {
     let (config, results) = simulated();
-    let enc = ResultFrames::from_config(&config).unwrap();
+    let enc = config.result_frames().unwrap();
     let bus = InProcessBus::new("results0");
     let port = CanPort::InProcess(bus.clone());
     let mut rx = port.open_rx().await.unwrap();
@@ -462,7 +464,7 @@ async fn with_period_zero_every_result_is_sent() {
 #[tokio::test(start_paused = true)]
 async fn with_a_period_the_latest_result_is_sent_at_most_once_per_period() {
     let (config, results) = simulated();
-    let enc = ResultFrames::from_config(&config).unwrap();
+    let enc = config.result_frames().unwrap();
     let bus = InProcessBus::new("results1");
     let port = CanPort::InProcess(bus.clone());
     let mut rx = port.open_rx().await.unwrap();
@@ -514,7 +516,7 @@ async fn with_a_period_the_latest_result_is_sent_at_most_once_per_period() {
 #[tokio::test(start_paused = true)]
 async fn a_bus_that_is_down_is_counted_and_the_sender_recovers() {
     let (config, results) = simulated();
-    let enc = ResultFrames::from_config(&config).unwrap();
+    let enc = config.result_frames().unwrap();
     let bus = InProcessBus::new("results2");
     let port = CanPort::InProcess(bus.clone());
     let mut rx = port.open_rx().await.unwrap();

@@ -2,7 +2,8 @@
 
 use std::path::Path;
 
-use frictiond::config::{Config, LoadError, Pegging, TdcMethod};
+use frictiond::config::{Config, LoadError};
+use frictiond::core::spec::{Pegging, TdcMethod};
 
 const DEMO: &str = include_str!("../../config/demo.toml");
 
@@ -14,17 +15,20 @@ fn load(text: &str, sets: &[&str]) -> Result<Config, LoadError> {
 #[test]
 fn shipped_configs_are_valid() {
     let demo = load(DEMO, &[]).unwrap();
-    assert_eq!(demo.engine.cylinders, 4);
-    assert!((demo.engine.displacement_total_m3() - 1.998e-3).abs() < 1e-5);
-    assert_eq!(demo.engine.tdc_phase_deg, vec![0.0, 540.0, 180.0, 360.0]);
-    assert_eq!(demo.encoder.edges_per_rev, 720);
-    assert!(matches!(demo.pegging, Pegging::Manifold { .. }));
+    assert_eq!(demo.core.engine.cylinders, 4);
+    assert!((demo.core.engine.displacement_total_m3() - 1.998e-3).abs() < 1e-5);
+    assert_eq!(
+        demo.core.engine.tdc_phase_deg,
+        vec![0.0, 540.0, 180.0, 360.0]
+    );
+    assert_eq!(demo.core.encoder.edges_per_rev, 720);
+    assert!(matches!(demo.core.pegging, Pegging::Manifold { .. }));
     let yanmar = Config::load(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("config/yanmar-l100v.toml"),
         &[],
     )
     .unwrap();
-    assert!((yanmar.engine.geometry.displacement_m3() - 435.6e-6).abs() < 1e-6);
+    assert!((yanmar.core.engine.geometry.displacement_m3() - 435.6e-6).abs() < 1e-6);
 }
 
 #[test]
@@ -109,13 +113,13 @@ fn syntax_error_names_line_and_column() {
 #[test]
 fn set_overrides_a_key() {
     let c = load(DEMO, &["tdc.offset_deg=0.4", "tdc.method=loss_angle"]).unwrap();
-    assert_eq!(c.tdc.offset_deg, vec![0.4; 4]);
-    assert_eq!(c.tdc.method, TdcMethod::LossAngle);
+    assert_eq!(c.core.tdc.offset_deg, vec![0.4; 4]);
+    assert_eq!(c.core.tdc.method, TdcMethod::LossAngle);
     let c = load(DEMO, &["tdc.offset_deg=[0.1, 0.2, 0.3, 0.4]"]).unwrap();
-    assert_eq!(c.tdc.offset_deg, vec![0.1, 0.2, 0.3, 0.4]);
+    assert_eq!(c.core.tdc.offset_deg, vec![0.1, 0.2, 0.3, 0.4]);
     // A table that the file does not have is created.
     let c = load(DEMO, &["limits.speed_min_rpm=100"]).unwrap();
-    assert_eq!(c.limits.speed_min_rpm, 100.0);
+    assert_eq!(c.core.limits.speed_min_rpm, 100.0);
 }
 
 #[test]

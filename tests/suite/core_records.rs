@@ -190,7 +190,7 @@ fn generate(g: &Gen) -> Vec<Record> {
 }
 
 fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
-    let mut core = Core::new(config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for r in records {
         core.push(r, &mut out);
@@ -425,7 +425,7 @@ fn malformed_blocks_are_counted_not_fatal() {
         }),
     );
     let config = config(&[]);
-    let mut core = Core::new(&config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for r in &records {
         core.push(r, &mut out);
@@ -464,7 +464,7 @@ fn frozen_encoder_time_flags_speed_and_does_not_panic() {
 fn arbitrary_garbage_never_panics() {
     // A deterministic stream of odd records: overlapping, reversed, empty, huge edge numbers.
     let config = config(&["encoder.phase=\"pressure\""]);
-    let mut core = Core::new(&config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut next = || {
@@ -543,7 +543,7 @@ fn a_cutoff_in_hz_is_redesigned_when_the_speed_moves() {
         "filter.pressure.cutoff_hz=3000.0",
         "filter.pressure.redesign_tolerance_pct=1.0",
     ]);
-    let mut core = Core::new(&config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for r in &records {
         core.push(r, &mut out);
@@ -559,7 +559,7 @@ fn a_cutoff_in_hz_is_redesigned_when_the_speed_moves() {
     assert!((out[6].speed_rpm.unwrap() - 2100.0).abs() < 0.1);
     // Engine orders do not depend on speed: one design for the whole run.
     let config = config_orders();
-    let mut core = Core::new(&config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     for r in &records {
         core.push(r, &mut out);
     }
@@ -636,7 +636,7 @@ fn a_dead_index_pulse_holds_no_memory_and_recovers() {
         }
     }
     let config = config(&[]);
-    let mut core = Core::new(&config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for r in &records {
         core.push(r, &mut out);

@@ -4,9 +4,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use frictiond::can_codec::dbc::{Dbc, DbcError, DecodeOutcome, SignalMap};
+use frictiond::config::dbc_paths;
 use frictiond::config::{Config, LoadError};
 use frictiond::record::{can_flag, CanFrame, ScalarSample};
-use frictiond::sources::dbc::{dbc_paths, Dbc, DbcError, DecodeCounters, DecodeOutcome, SignalMap};
 use proptest::prelude::*;
 
 const DEMO: &str = include_str!("../../config/demo.toml");
@@ -97,7 +98,7 @@ fn shipped() -> Dbc {
 
 fn map() -> (Config, SignalMap) {
     let c = config();
-    let m = SignalMap::new(&shipped(), &c).unwrap();
+    let m = c.signal_map(&shipped()).unwrap();
     (c, m)
 }
 
@@ -118,7 +119,52 @@ fn shared() -> &'static (Config, SignalMap) {
 }
 
 fn channel(c: &Config, name: &str) -> u16 {
-    c.channels.iter().position(|ch| ch.name == name).unwrap() as u16
+    c.core
+        .channels
+        .iter()
+        .position(|ch| ch.name == name)
+        .unwrap() as u16
+}
+
+/// The decoder's outcomes, counted by kind; unknown identifiers also by value.
+#[derive(Default)]
+struct Tally {
+    frames: u64,
+    decoded: u64,
+    samples: u64,
+    out_of_range: u64,
+    unknown_id: u64,
+    wrong_length: u64,
+    mux_without_signals: u64,
+    error_frames: u64,
+    rtr: u64,
+    unknown_ids: std::collections::BTreeSet<(u32, bool)>,
+}
+
+impl Tally {
+    /// Counts one outcome; true the first time an unknown identifier is seen.
+    fn count(&mut self, outcome: &DecodeOutcome) -> bool {
+        self.frames += 1;
+        match *outcome {
+            DecodeOutcome::Decoded {
+                samples,
+                out_of_range,
+            } => {
+                self.decoded += 1;
+                self.samples += samples as u64;
+                self.out_of_range += u64::from(out_of_range);
+            }
+            DecodeOutcome::UnknownId { id, extended } => {
+                self.unknown_id += 1;
+                return self.unknown_ids.insert((id, extended));
+            }
+            DecodeOutcome::WrongLength { .. } => self.wrong_length += 1,
+            DecodeOutcome::MuxWithoutSignals { .. } => self.mux_without_signals += 1,
+            DecodeOutcome::ErrorFrame => self.error_frames += 1,
+            DecodeOutcome::Rtr => self.rtr += 1,
+        }
+        false
+    }
 }
 
 fn frame(id: u32, flags: u8, data: &[u8]) -> CanFrame {
@@ -416,7 +462,7 @@ fn encode_errors_name_the_message_and_signal() {
 #[test]
 fn bad_frames_are_counted_and_never_panic() {
     let (c, m) = map();
-    let mut n = DecodeCounters::default();
+    let mut n = Tally::default();
     let mut out = Vec::new();
     // A short frame: Torque needs bytes 0 to 3.
     let o = m.decode(&frame(0x100, 0, &[1, 2]), &mut out);
@@ -483,7 +529,7 @@ fn a_mapping_to_a_missing_message_or_signal_names_its_key_path() {
         "\"ENGINE_SPD\", signal = \"Speed\"",
     ))
     .unwrap();
-    let e = SignalMap::new(&dbc, &c).unwrap_err();
+    let e = c.signal_map(&dbc).unwrap_err();
     assert!(matches!(e, DbcError::UnknownMessage { .. }), "{e}");
     assert!(
         e.to_string()
@@ -491,7 +537,7 @@ fn a_mapping_to_a_missing_message_or_signal_names_its_key_path() {
         "{e}"
     );
     let c = load(&demo_with_can().replace("signal = \"OilSump\"", "signal = \"OilPan\"")).unwrap();
-    let e = SignalMap::new(&dbc, &c).unwrap_err().to_string();
+    let e = c.signal_map(&dbc).unwrap_err().to_string();
     assert!(
         e.contains("can.signals[6].signal = \"OilPan\": message TEMP_MUX"),
         "{e}"
@@ -553,11 +599,11 @@ proptest! {
     ) {
         let (c, m) = shared();
         let mut out = Vec::new();
-        let mut n = DecodeCounters::default();
+        let mut n = Tally::default();
         n.count(&m.decode(&frame(id, flags, &data), &mut out));
         prop_assert_eq!(n.frames, 1);
         for s in &out {
-            prop_assert!((s.channel as usize) < c.channels.len());
+            prop_assert!((s.channel as usize) < c.core.channels.len());
             prop_assert!(s.value.is_finite());
         }
     }

@@ -94,7 +94,7 @@ fn replay_with_points(files: &[PathBuf], sets: &[&str]) -> (Vec<CycleResult>, Ve
     .unwrap();
     assert!(s.stopped_by.is_none(), "{:?}", s.stopped_by);
     // The recording's own DBC attachment decoded its CAN frames.
-    assert!(config.signal_map.is_some());
+    assert!(config.core.signal_map.is_some());
     assert!(s.counters.can.decoded > 0, "{:?}", s.counters.can);
     assert_eq!(s.counters.can.undecoded, 0);
     assert!(s.skipped.is_empty(), "{:?}", s.skipped);

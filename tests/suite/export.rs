@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 use frictiond::config::Config;
 use frictiond::core::Core;
 use frictiond::record::{OperatorEvent, Record};
-use frictiond::recording::{Metadata, Recorder, RecorderOptions};
+use frictiond::recording::{Recorder, RecorderOptions};
 use frictiond::sinks::table::{CycleTable, PointTable};
 
 const MARK: &str = "oil 90 C, \"point 7\"";
@@ -38,13 +38,13 @@ fn config() -> Config {
 /// `cycles` simulated cycles written like the live logger does (raw first, then results,
 /// traces and points), with an operator's mark after cycle 40.
 fn record(config: &Config, dir: &Path, cycles: usize) -> (PathBuf, usize) {
-    let mut sim = frictiond::sim::Simulator::new(config).unwrap();
-    let mut core = Core::new(config).unwrap();
+    let mut sim = frictiond::sim::Simulator::new(&config.core, &config.sim).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut rec = Recorder::create(
         dir,
         "exp",
         &RecorderOptions::default(),
-        &Metadata::from_config(config),
+        &config.recording_metadata(),
     )
     .unwrap();
     rec.attach(
@@ -158,8 +158,8 @@ fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
         c.into_iter().map(|c| c.name).collect()
     };
     let columns = serde_json::json!({
-        "cycles": names(CycleTable::from_config(&config).columns()),
-        "points": names(PointTable::for_points(&config, &replayed).columns()),
+        "cycles": names(CycleTable::new(&config.core).columns()),
+        "points": names(PointTable::for_points(&config.core, &replayed).columns()),
     });
     std::fs::write(d.join("columns.json"), columns.to_string()).unwrap();
 

@@ -20,40 +20,23 @@ const LAYERS: &[(&str, u8)] = &[
     ("sequencer", 0),
     ("shutdown", 0),
     ("control", 0),
-    ("core", 1),
-    ("sim", 2),
-    ("sources", 2),
-    ("sinks", 2),
-    ("recording", 2),
-    ("systemd", 2),
-    ("status", 2),
-    ("config", 3),
-    ("daemon", 4),
-    ("live", 4),
-    ("replay", 4),
-    ("campaign", 5),
+    ("can_codec", 1),
+    ("core", 2),
+    ("sim", 3),
+    ("sources", 3),
+    ("sinks", 3),
+    ("recording", 3),
+    ("systemd", 3),
+    ("status", 3),
+    ("config", 4),
+    ("daemon", 5),
+    ("live", 5),
+    ("replay", 5),
+    ("campaign", 6),
 ];
 
 /// The imports that still break the order: (file, the module it imports).
-const KNOWN: &[(&str, &str)] = &[
-    // The core takes the whole config, and decodes CAN with the sources' DBC code.
-    ("src/core/angle.rs", "config"),
-    ("src/core/can.rs", "sources"),
-    ("src/core/mod.rs", "config"),
-    ("src/core/mod.rs", "sources"),
-    ("src/core/pegging.rs", "config"),
-    ("src/core/tdc_probe.rs", "config"),
-    // Components that read the config instead of owning their spec.
-    ("src/recording/writer.rs", "config"),
-    ("src/sim/camshaft.rs", "config"),
-    ("src/sim/mod.rs", "config"),
-    ("src/sinks/can_results.rs", "config"),
-    ("src/sinks/foxglove.rs", "config"),
-    ("src/sinks/http/mod.rs", "config"),
-    ("src/sinks/table.rs", "config"),
-    ("src/sources/dbc.rs", "config"),
-    ("src/sources/traces.rs", "config"),
-];
+const KNOWN: &[(&str, &str)] = &[];
 
 fn layer(module: &str) -> Option<u8> {
     LAYERS.iter().find(|(m, _)| *m == module).map(|(_, l)| *l)

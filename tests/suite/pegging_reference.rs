@@ -4,8 +4,8 @@
 
 use crate::reference;
 
-use frictiond::config::Pegging;
 use frictiond::core::pegging::{self, LEAST_SQUARES_U_BAR, POLYTROPIC_U_BAR};
+use frictiond::core::spec::Pegging;
 use frictiond::core::trace::{CycleTrace, VolumeTable};
 use reference::cases::{self, mean_std, Case};
 use reference::motored::Engine;

@@ -37,8 +37,9 @@ enum Written {
 /// `cycles` simulated cycles through the core, in sequencer order, with a CAN frame and an
 /// operator event mixed in so that every topic is used.
 fn simulate(config: &Config, cycles: usize) -> Vec<Written> {
-    let mut sim = frictiond::sim::Simulator::new(config).expect("the simulator starts");
-    let mut core = Core::new(config).expect("the core starts");
+    let mut sim =
+        frictiond::sim::Simulator::new(&config.core, &config.sim).expect("the simulator starts");
+    let mut core = Core::new(&config.core).expect("the core starts");
     let mut records = Vec::new();
     let mut results = Vec::new();
     let mut out = Vec::new();
@@ -170,7 +171,7 @@ fn simulator_recording_reads_back_identically() {
     let items = simulate(&config, 100);
     assert!(items.iter().any(|w| matches!(w, Written::Result(_))));
     let dir = tempfile::tempdir().unwrap();
-    let mut metadata = Metadata::from_config(&config);
+    let mut metadata = config.recording_metadata();
     metadata.insert("test", [("purpose", "round trip")]);
 
     let t = Instant::now();
@@ -218,7 +219,7 @@ fn simulator_recording_reads_back_identically() {
     };
     let toml_text = &meta("config")["toml"];
     let again = Config::from_toml_str(toml_text, Path::new("meta.toml"), &[]).unwrap();
-    assert_eq!(again.engine, config.engine);
+    assert_eq!(again.core.engine, config.core.engine);
     assert_eq!(
         meta("frictiond")["software_version"],
         env!("CARGO_PKG_VERSION")
@@ -257,7 +258,7 @@ fn simulator_recording_reads_back_identically() {
 fn rotation_by_size_and_by_duration_loses_and_duplicates_nothing() {
     let config = demo_config();
     let items = simulate(&config, 60);
-    let metadata = Metadata::from_config(&config);
+    let metadata = config.recording_metadata();
     let cases = [
         RecorderOptions {
             max_file_bytes: 150_000,
@@ -523,7 +524,7 @@ fn an_independent_python_reader_decodes_every_topic() {
         dir.path(),
         "py",
         &RecorderOptions::default(),
-        &Metadata::from_config(&config),
+        &config.recording_metadata(),
         &items,
     );
     let file = &summary.files[0].path;

@@ -100,7 +100,7 @@ fn defaults_are_loopback_control_off_and_limited() {
         assert_eq!(c.http.max_connections, 64, "{name}");
         assert_eq!(c.http.max_websocket_clients, 16, "{name}");
         // The options the server starts with are those.
-        let o = HttpOptions::from_config(&c, Vec::new());
+        let o = HttpOptions::new(&c.http, &c.core.steady, Vec::new());
         assert_eq!(o.limits, HttpLimits::default(), "{name}");
         assert!(o.control.is_none());
     }

@@ -61,7 +61,7 @@ fn fifty_simulator_cycles_arrive_unchanged() {
     let name = service("fifty");
     let mut sub = ShmSubscriber::new(&name).unwrap();
     let mut publisher = ShmPublisher::new(&name, MAX_BLOCK).unwrap();
-    let mut sim = Simulator::new(&demo()).unwrap();
+    let mut sim = Simulator::new(&demo().core, &demo().sim).unwrap();
 
     let mut sent = Vec::new();
     let mut received = Vec::new();
@@ -97,7 +97,7 @@ fn a_second_thread_publishes() {
     let name = service("thread");
     let mut sub = ShmSubscriber::new(&name).unwrap();
     let mut publisher = ShmPublisher::new(&name, MAX_BLOCK).unwrap();
-    let mut sim = Simulator::new(&demo()).unwrap();
+    let mut sim = Simulator::new(&demo().core, &demo().sim).unwrap();
     let mut cycle = Vec::new();
     sim.next_cycle(&mut cycle);
     let blocks = shm_records(&cycle);

@@ -27,7 +27,7 @@ fn config(sets: &[&str]) -> Config {
 }
 
 fn simulate(config: &Config, cycles: usize) -> (Vec<Record>, Vec<CycleTruth>) {
-    let mut sim = Simulator::new(config).unwrap();
+    let mut sim = Simulator::new(&config.core, &config.sim).unwrap();
     let (mut records, mut truths) = (Vec::new(), Vec::new());
     for _ in 0..cycles {
         truths.push(sim.next_cycle(&mut records));
@@ -36,7 +36,7 @@ fn simulate(config: &Config, cycles: usize) -> (Vec<Record>, Vec<CycleTruth>) {
 }
 
 fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
-    let mut core = Core::new(config).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut out = Vec::new();
     for r in records {
         core.push(r, &mut out);
@@ -127,8 +127,10 @@ fn the_torque_part_of_the_uncertainty_covers_the_torque_error() {
     let config = config(&["sim.torque_over_can=true", "tdc.uncertainty_deg=0.0"]);
     let (records, truths) = simulate(&config, 300);
     let out = run(&config, &records);
-    let nm_per_bar =
-        frictiond::core::friction::fmep_to_torque_nm(1.0, config.engine.displacement_total_m3());
+    let nm_per_bar = frictiond::core::friction::fmep_to_torque_nm(
+        1.0,
+        config.core.engine.displacement_total_m3(),
+    );
     let errors: Vec<(f64, f64)> = paired(&out, &truths)
         .iter()
         .filter(|(r, _)| r.valid)
@@ -162,6 +164,7 @@ fn lost_torque_frames_flag_their_cycles_and_nothing_else() {
     let t = &truths[30];
     let mid = t.t_end_ns - 30_000_000;
     let torque = config
+        .core
         .channels
         .iter()
         .position(|c| c.name == "torque")

@@ -46,8 +46,8 @@ fn config(text: &str, sets: &[String]) -> Result<Config, LoadError> {
 }
 
 fn run(config: &Config, cycles: u64) -> Vec<CycleResult> {
-    let mut sim = Simulator::new(config).unwrap();
-    let mut core = Core::new(config).unwrap();
+    let mut sim = Simulator::new(&config.core, &config.sim).unwrap();
+    let mut core = Core::new(&config.core).unwrap();
     let mut results = Vec::new();
     let mut records = Vec::new();
     for _ in 0..cycles {

@@ -191,7 +191,7 @@ pub fn start_http<F: FnMut()>(
         eprintln!("http: off (http.enabled = false)");
         return Ok((None, None));
     }
-    let mut options = http::HttpOptions::from_config(config, sources);
+    let mut options = http::HttpOptions::new(&config.http, &config.core.steady, sources);
     let mut receiver = None;
     match (&spec.control_token, control) {
         (Some(token), true) => {

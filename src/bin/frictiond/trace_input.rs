@@ -55,6 +55,7 @@ pub fn load_trace_records(
             ))
         })?;
     let torque = trace.torque_nm.or(config.raw.csv.torque_nm);
-    let (records, mapping) = traces::to_records(&traces, &config, speed, torque).map_err(usage)?;
+    let (records, mapping) =
+        traces::to_records(&traces, &config.core, speed, torque).map_err(usage)?;
     Ok((config, traces, records, mapping))
 }

@@ -23,6 +23,7 @@ pub mod board;
 mod control;
 pub mod limits;
 mod metrics;
+pub mod spec;
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -38,7 +39,6 @@ use axum::{Json, Router};
 use thiserror::Error;
 use tokio::sync::{oneshot, watch};
 
-use crate::config::{Config, ControlToken};
 use crate::control::ControlSender;
 use crate::core::steady::SteadyBands;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
@@ -46,6 +46,7 @@ use crate::status::LiveStatus;
 use alarms::AlarmTracker;
 use board::Board;
 pub use limits::{HttpLimits, LimitCounts};
+use spec::{ControlToken, HttpSpec};
 
 /// The operator page, embedded in the binary.
 const INDEX_HTML: &str = include_str!("index.html");
@@ -101,17 +102,16 @@ impl Default for HttpOptions {
 }
 
 impl HttpOptions {
-    /// The `[http]` and `[steady]` settings of a config; control stays off until the caller
-    /// connects it to a run.
-    pub fn from_config(config: &Config, sources: Vec<String>) -> HttpOptions {
-        let spec = &config.http;
+    /// The server of an `[http]` spec with the `[steady]` bands; control stays off until the
+    /// caller connects it to a run.
+    pub fn new(spec: &HttpSpec, steady: &SteadyBands, sources: Vec<String>) -> HttpOptions {
         HttpOptions {
             listen: spec.listen,
             max_updates_hz: spec.max_updates_hz,
             send_timeout: DEFAULT_SEND_TIMEOUT,
             sources,
             disk_low_bytes: spec.disk_low_bytes,
-            steady: config.raw.steady.clone(),
+            steady: steady.clone(),
             control: None,
             limits: HttpLimits {
                 max_body_bytes: usize::try_from(spec.max_body_bytes).unwrap_or(usize::MAX),

@@ -13,8 +13,8 @@ use tokio::io::Interest;
 
 use super::{
     host_time_of_realtime_ns, realtime_now_ns, split_wire_id, wire_id, CanError, RxOptions,
-    CANFD_MAX_DATA,
 };
+use crate::can_codec::CANFD_MAX_DATA;
 use crate::record::{can_flag, CanFrame};
 
 /// The receive buffer a receiver asks for by default (4 MiB, about 4000 queued frames): enough

@@ -5,9 +5,8 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::{
-    classify_error, interface_exists, realtime_now_ns, CanError, CanPort, CanRx, CanSourceCounters,
-};
+use super::{interface_exists, realtime_now_ns, CanError, CanPort, CanRx, CanSourceCounters};
+use crate::can_codec::error_class::classify_error;
 use crate::record::{can_flag, OperatorEvent, Record};
 
 /// The first wait before reopening a lost link.

@@ -9,6 +9,7 @@ use tokio::sync::mpsc;
 
 use super::kernel::{decode_frame, encode_frame};
 use super::*;
+use crate::can_codec::error_class::{classify_error, err};
 use crate::record::Record;
 
 fn frame(id: u32, flags: u8, data: &[u8]) -> CanFrame {

@@ -21,7 +21,7 @@ pub fn core() -> MutexGuard<'static, Core> {
         .find(|p| p.exists())
         .expect("the demo config");
         let config = Config::load(path, &[]).expect("demo config");
-        Mutex::new(Core::new(&config).expect("core"))
+        Mutex::new(Core::new(&config.core).expect("core"))
     })
     .lock()
     .unwrap_or_else(|e| e.into_inner())

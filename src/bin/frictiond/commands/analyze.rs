@@ -26,7 +26,7 @@ pub fn analyze(
             mapping.ignored.join(", ")
         );
     }
-    let mut core = Core::new(&config).map_err(usage)?;
+    let mut core = Core::new(&config.core).map_err(usage)?;
     let mut results = Vec::new();
     for r in &records {
         core.push(r, &mut results);

@@ -3,7 +3,8 @@
 use std::path::Path;
 
 use anyhow::anyhow;
-use frictiond::config::{Config, TdcMethod};
+use frictiond::config::Config;
+use frictiond::core::spec::TdcMethod;
 use frictiond::core::{tdc, Core};
 use frictiond::sim::Simulator;
 
@@ -37,7 +38,7 @@ pub fn calibrate_tdc(
             let mut all = cfg.sets.clone();
             all.extend(sets);
             let config = Config::load(&cfg.config, &all).map_err(usage)?;
-            let mut sim = Simulator::new(&config).map_err(usage)?;
+            let mut sim = Simulator::new(&config.core, &config.sim).map_err(usage)?;
             let mut records = Vec::new();
             for _ in 0..cycles {
                 sim.next_cycle(&mut records);
@@ -45,8 +46,8 @@ pub fn calibrate_tdc(
             (config, records)
         }
     };
-    debug_assert!(config.tdc.method != TdcMethod::Static);
-    let mut core = Core::new(&config).map_err(usage)?;
+    debug_assert!(config.core.tdc.method != TdcMethod::Static);
+    let mut core = Core::new(&config.core).map_err(usage)?;
     let mut results = Vec::new();
     for r in &records {
         core.push(r, &mut results);
@@ -59,13 +60,13 @@ pub fn calibrate_tdc(
     // independent reference), or the stated uncertainty of the given loss angle.
     let systematic_deg = |e: &tdc::TdcEstimate| match method {
         TdcMethodArg::ModelFit => tdc::model_fit_systematic_deg(e.loss_angle_deg),
-        TdcMethodArg::LossAngle | TdcMethodArg::Probe => config.tdc.uncertainty_deg,
+        TdcMethodArg::LossAngle | TdcMethodArg::Probe => config.core.tdc.uncertainty_deg,
     };
     println!(
         "TDC by {method_name} over {} cycles{}:",
         results.len(),
         if method_name == "loss_angle" {
-            format!(" (loss angle {} deg)", config.tdc.loss_angle_deg)
+            format!(" (loss angle {} deg)", config.core.tdc.loss_angle_deg)
         } else {
             String::new()
         }

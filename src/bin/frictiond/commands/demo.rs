@@ -168,8 +168,8 @@ pub fn demo(
     let record = record_dir.map(|dir| demo_record_to(config, dir, config_name, config_text));
     eprintln!(
         "frictiond demo: simulated {}-cylinder rig, {:.3} l, at real time; blocks over iceoryx2 shared memory ({}), CAN over {}; {}; Ctrl-C ends with a summary",
-        config.engine.cylinders,
-        config.engine.displacement_total_m3() * 1e3,
+        config.core.engine.cylinders,
+        config.core.engine.displacement_total_m3() * 1e3,
         shm.service,
         if vcan {
             "SocketCAN vcan0".to_string()

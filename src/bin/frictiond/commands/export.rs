@@ -26,7 +26,7 @@ pub fn export(
         TableFormat::from_path(to).map_err(usage)?;
     }
     let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
-    let cycle_table = CycleTable::from_config(&config);
+    let cycle_table = CycleTable::new(&config.core);
     let mut cycles_out = match cycles_to {
         Some(path) => Some(TableWriter::create(path, cycle_table.columns()).map_err(runtime)?),
         None => None,
@@ -69,7 +69,7 @@ pub fn export(
         } else {
             replayed_points
         };
-        let table = PointTable::for_points(&config, &points);
+        let table = PointTable::for_points(&config.core, &points);
         let mut w = TableWriter::create(path, table.columns()).map_err(runtime)?;
         for p in &points {
             w.write_row(&table.row(p)).map_err(runtime)?;

@@ -6,7 +6,7 @@ use anyhow::anyhow;
 use frictiond::config::Config;
 use frictiond::live;
 use frictiond::record::Record;
-use frictiond::recording::writer::{Metadata, Recorder};
+use frictiond::recording::writer::Recorder;
 
 use crate::args::{ConfigArgs, TraceArgs};
 use crate::failure::{runtime, usage, Failure};
@@ -40,7 +40,7 @@ pub fn import(
     let mut recorder = Recorder::create_at(
         out,
         &config.recorder_options(),
-        &Metadata::from_config(&config),
+        &config.recording_metadata(),
     )
     .map_err(runtime)?;
     for d in &config.dbc {

@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use frictiond::config::Config;
 use frictiond::daemon;
 use frictiond::live;
-use frictiond::sinks::can_results::{CanOut, ResultFrames};
 use frictiond::systemd;
 
 use crate::failure::{runtime, usage, Failure};
@@ -51,10 +50,10 @@ pub fn run_daemon(
         control: None,
     };
     let mut options = daemon::RunOptions::from_config(config, record);
-    if let Some(out) = CanOut::from_config(config) {
+    if let Some(out) = config.can_out() {
         options.results_to_can = Some(daemon::ResultsToCan {
             port: kernel_port("can_out.interface", out.interface)?,
-            encoder: ResultFrames::from_config(config).map_err(usage)?,
+            encoder: config.result_frames().map_err(usage)?,
             period: out.period,
         });
     }

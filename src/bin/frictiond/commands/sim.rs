@@ -23,7 +23,7 @@ pub fn sim(
     let can = interface
         .map(|name| kernel_port(&format!("CAN interface {name}"), name))
         .transpose()?;
-    if can.is_none() && config.signal_map.is_some() {
+    if can.is_none() && config.core.signal_map.is_some() {
         tracing::warn!(
             "no CAN interface (--can or live.can_interfaces): the [can]-mapped channels (torque, temperatures) are not sent"
         );

@@ -27,17 +27,17 @@ pub fn validate(cfg: &ConfigArgs) -> Result<(), Failure> {
         return Ok(());
     }
     let config = Config::load(&cfg.config, &cfg.sets).map_err(usage)?;
-    let e = &config.engine;
+    let e = &config.core.engine;
     println!(
         "{}: valid ({} cylinders, {:.1} cm3 each, {:.3} l total, {} channels, {} edges/rev)",
         cfg.config.display(),
         e.cylinders,
         e.geometry.displacement_m3() * 1e6,
         e.displacement_total_m3() * 1e3,
-        config.channels.len(),
-        config.encoder.edges_per_rev
+        config.core.channels.len(),
+        config.core.encoder.edges_per_rev
     );
-    if let Some(map) = &config.signal_map {
+    if let Some(map) = &config.core.signal_map {
         println!(
             "  can: {} signal(s) mapped from {} DBC file(s)",
             map.mapped_signals(),

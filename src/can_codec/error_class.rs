@@ -43,6 +43,21 @@ pub struct ErrorClass {
 }
 
 impl ErrorClass {
+    /// The controller state reported; the most severe state wins.
+    pub fn state(&self) -> CanErrorKind {
+        if self.is_bus_off() {
+            CanErrorKind::BusOff
+        } else if self.is_error_passive() {
+            CanErrorKind::Passive
+        } else if self.is_error_warning() {
+            CanErrorKind::Warning
+        } else if self.is_restarted() || self.is_error_active() {
+            CanErrorKind::Active
+        } else {
+            CanErrorKind::Other
+        }
+    }
+
     /// Whether this is no error at all (not an error frame, or one with no class bits).
     pub fn is_none(&self) -> bool {
         self.classes == 0
@@ -113,6 +128,21 @@ impl ErrorClass {
     }
 }
 
+/// What an error frame says about its controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum CanErrorKind {
+    /// Back to normal: restarted after bus-off, or error-active again.
+    Active,
+    /// An error counter reached the warning level.
+    Warning,
+    /// The controller is error-passive.
+    Passive,
+    /// The controller is bus-off: it neither sends nor receives.
+    BusOff,
+    /// Another error (protocol, arbitration, transceiver, ACK): no change of state.
+    Other,
+}
+
 /// Classifies an error frame: its class bits and, where the class says so, the controller
 /// state, protocol violation, transceiver status and error counters from its data bytes. A
 /// frame without the [`can_flag::ERROR`] flag classifies as [`ErrorClass::is_none`]; missing
@@ -122,7 +152,7 @@ pub fn classify_error(frame: &CanFrame) -> ErrorClass {
         return ErrorClass::default();
     }
     let byte = |i: usize| frame.data.get(i).copied().unwrap_or(0);
-    let classes = frame.id & crate::sources::can::EXTENDED_ID_MAX;
+    let classes = frame.id & super::EXTENDED_ID_MAX;
     ErrorClass {
         classes,
         controller: if classes & err::CRTL != 0 { byte(1) } else { 0 },

@@ -1,10 +1,10 @@
 //! CAN signals decoded through DBC files (`can-dbc`) into scalar samples.
 //!
-//! [`Dbc`] is the parsed set of DBC files. [`SignalMap`] joins it with the config's `[can]`
-//! table: each `can.signals` entry names a DBC message, one of its signals, and the config
-//! channel the signal feeds. [`SignalMap::decode`] turns one [`CanFrame`] into
-//! [`ScalarSample`]s; it is pure, never panics, and reports what happened as a
-//! [`DecodeOutcome`] that the caller counts in [`DecodeCounters`]. [`SignalMap::encode`] is
+//! [`Dbc`] is the parsed set of DBC files. [`SignalMap`] joins it with the `[can]` signal
+//! mapping: each [`CanSignal`] names a DBC message, one of its signals, and the channel the
+//! signal feeds. [`SignalMap::decode`] turns one [`CanFrame`] into [`ScalarSample`]s; it is
+//! pure, never panics, and reports what happened as a [`DecodeOutcome`] for the caller to
+//! count. [`SignalMap::encode`] is
 //! the inverse, for the simulator and the tests.
 //!
 //! A sample's value is the signal's physical value (raw * factor + offset, as the DBC
@@ -17,8 +17,6 @@ use std::path::{Path, PathBuf};
 use can_dbc::{ByteOrder, MessageId, MultiplexIndicator, NumericValue, SignalExtendedValueType};
 use thiserror::Error;
 
-use crate::config::raw::RawCan;
-use crate::config::Config;
 use crate::record::{can_flag, CanFrame, ScalarSample};
 
 /// The largest CAN FD payload, in bytes; signals must lie within it.
@@ -265,22 +263,6 @@ impl SignalSpec {
     }
 }
 
-/// The DBC files a `[can]` table names, resolved against the config file's folder.
-pub fn dbc_paths(config_path: &Path, can: &RawCan) -> Vec<PathBuf> {
-    let dir = config_path.parent().unwrap_or(Path::new(""));
-    can.dbc_files
-        .iter()
-        .map(|f| {
-            let p = Path::new(f);
-            if p.is_absolute() {
-                p.to_owned()
-            } else {
-                dir.join(p)
-            }
-        })
-        .collect()
-}
-
 /// The identifier without flag bits, and whether it is extended.
 fn id_parts(id: MessageId) -> (u32, bool) {
     match id {
@@ -510,52 +492,6 @@ pub enum DecodeOutcome {
     Rtr,
 }
 
-/// Counts of decode outcomes.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct DecodeCounters {
-    pub frames: u64,
-    pub decoded: u64,
-    pub samples: u64,
-    /// Decoded frames with at least one value outside its DBC range.
-    pub out_of_range: u64,
-    pub unknown_id: u64,
-    pub wrong_length: u64,
-    pub mux_without_signals: u64,
-    pub error_frames: u64,
-    pub rtr: u64,
-    /// Every unknown identifier seen, with its extended flag.
-    pub unknown_ids: BTreeSet<(u32, bool)>,
-}
-
-impl DecodeCounters {
-    /// Counts one outcome; returns true the first time an unknown identifier is seen, so that
-    /// the caller reports it once.
-    pub fn count(&mut self, outcome: &DecodeOutcome) -> bool {
-        self.frames += 1;
-        match *outcome {
-            DecodeOutcome::Decoded {
-                samples,
-                out_of_range,
-            } => {
-                self.decoded += 1;
-                self.samples += samples as u64;
-                if out_of_range {
-                    self.out_of_range += 1;
-                }
-            }
-            DecodeOutcome::UnknownId { id, extended } => {
-                self.unknown_id += 1;
-                return self.unknown_ids.insert((id, extended));
-            }
-            DecodeOutcome::WrongLength { .. } => self.wrong_length += 1,
-            DecodeOutcome::MuxWithoutSignals { .. } => self.mux_without_signals += 1,
-            DecodeOutcome::ErrorFrame => self.error_frames += 1,
-            DecodeOutcome::Rtr => self.rtr += 1,
-        }
-        false
-    }
-}
-
 /// Where a mapped signal is sent ([`SignalMap::signal_of`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MappedSignal<'a> {
@@ -565,7 +501,19 @@ pub struct MappedSignal<'a> {
     pub mux: Option<(&'a str, u64)>,
 }
 
-/// The DBC messages joined with the config's signal-to-channel mapping.
+/// One DBC message/signal pair mapped to a channel (`[[can.signals]]`).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanSignal {
+    /// The DBC message name (`BO_`).
+    pub message: String,
+    /// The DBC signal name (`SG_`) within that message.
+    pub signal: String,
+    /// The name of a channel in `channels`.
+    pub channel: String,
+}
+
+/// The DBC messages joined with the signal-to-channel mapping.
 #[derive(Debug, Clone)]
 pub struct SignalMap {
     plans: Vec<Plan>,
@@ -574,11 +522,12 @@ pub struct SignalMap {
 }
 
 impl SignalMap {
-    /// Builds the map from `config.raw.can.signals`; every named message, signal and channel
-    /// must exist, and every mapped signal must be decodable.
-    pub fn new(dbc: &Dbc, config: &Config) -> Result<SignalMap, DbcError> {
+    /// Builds the map from the `[can]` table's `signals`; `channels` are the channels' names
+    /// in their order. Every named message, signal and channel must exist, and every mapped
+    /// signal must be decodable.
+    pub fn new(dbc: &Dbc, signals: &[CanSignal], channels: &[&str]) -> Result<SignalMap, DbcError> {
         let mut plans: Vec<Plan> = dbc.messages.iter().map(plan).collect();
-        for (i, m) in config.raw.can.signals.iter().enumerate() {
+        for (i, m) in signals.iter().enumerate() {
             let key = |k: &str| format!("can.signals[{i}].{k}");
             let Some(p) = plans.iter_mut().find(|p| p.name == m.message) else {
                 return Err(DbcError::UnknownMessage {
@@ -593,7 +542,7 @@ impl SignalMap {
                     name: m.signal.clone(),
                 });
             };
-            let Some(channel) = config.channels.iter().position(|c| c.name == m.channel) else {
+            let Some(channel) = channels.iter().position(|&c| c == m.channel) else {
                 return Err(DbcError::UnknownChannel {
                     key: key("channel"),
                     name: m.channel.clone(),
