@@ -9,10 +9,12 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 
 use crate::config::{overrides, Config, DbcSource, LoadError};
-use crate::core::{Core, CoreError, Counters};
+use crate::core::{Core, CoreError, Counters, Notice};
+use crate::pipeline::{Outputs, Pipeline};
 use crate::recording::reader::{Item, ReadError, Reader};
 use crate::recording::writer::{Recorder, RecordingError};
-use crate::result::{CycleResult, OperatingPoint};
+use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
+use crate::sequencer::Sequenced;
 
 #[derive(Debug, Error)]
 pub enum ReplayError {
@@ -156,7 +158,7 @@ pub fn replay(
     if files.is_empty() {
         return Err(ReplayError::NoFiles);
     }
-    let mut core = Core::new(&config.core)?;
+    let mut pipeline = Pipeline::new(Core::new(&config.core)?);
     let mut out = match &options.out {
         Some(path) => {
             let mut rec = Recorder::create_at(
@@ -165,14 +167,17 @@ pub fn replay(
                 &config.recording_metadata(),
             )?;
             for d in &config.dbc {
-                rec.attach(&d.name, crate::live::DBC_MEDIA_TYPE, d.text.as_bytes())?;
+                rec.attach(
+                    &d.name,
+                    crate::daemon::record_to::DBC_MEDIA_TYPE,
+                    d.text.as_bytes(),
+                )?;
             }
             Some((rec, path.clone()))
         }
         None => None,
     };
     let mut summary = ReplaySummary::default();
-    let mut results = Vec::new();
     let wall0 = Instant::now();
     let mut t0: Option<i64> = None;
     let mut last_progress = Instant::now();
@@ -205,17 +210,13 @@ pub fn replay(
                 }
             }
         }
-        if let Some((rec, _)) = &mut out {
-            rec.write_raw(seq, &record)?;
-        }
-        core.push(&record, &mut results);
-        summary.cycles += emit(
-            &mut core,
-            &mut results,
-            &mut out,
-            &mut on_result,
-            &mut summary.points,
-        )?;
+        let mut step = ReplayOutputs {
+            out: out.as_mut().map(|(rec, _)| rec),
+            on_result: &mut on_result,
+            points: &mut summary.points,
+            cycles: &mut summary.cycles,
+        };
+        pipeline.push_sequenced(&Sequenced { seq, record }, &mut step)?;
         if last_progress.elapsed() >= Duration::from_millis(250) {
             on_progress(&Progress {
                 record_s,
@@ -225,55 +226,68 @@ pub fn replay(
         }
     }
     tally.into_summary(&mut summary);
-    core.finish(&mut results);
-    summary.cycles += emit(
-        &mut core,
-        &mut results,
-        &mut out,
-        &mut on_result,
-        &mut summary.points,
-    )?;
+    pipeline.finish(&mut ReplayOutputs {
+        out: out.as_mut().map(|(rec, _)| rec),
+        on_result: &mut on_result,
+        points: &mut summary.points,
+        cycles: &mut summary.cycles,
+    })?;
     on_progress(&Progress {
         record_s,
         cycles: summary.cycles,
     });
-    summary.counters = core.counters();
+    summary.counters = pipeline.counters();
     if let Some((rec, wanted)) = out {
         summary.out_files = rec.finish_as(&wanted)?.1;
     }
     Ok(summary)
 }
 
-/// Hands new results to `on_result`, keeps the new operating points and, with `--out`,
-/// writes them and the processed traces into the new recording. Returns the number of
-/// results.
-fn emit(
-    core: &mut Core,
-    results: &mut Vec<CycleResult>,
-    out: &mut Option<(Recorder, PathBuf)>,
-    on_result: &mut impl FnMut(&CycleResult),
-    points: &mut Vec<OperatingPoint>,
-) -> Result<u64, ReplayError> {
-    let mut n = 0;
-    for r in results.drain(..) {
-        if let Some((rec, _)) = out.as_mut() {
+/// Where a replay's step goes: results to `on_result`, operating points kept for the
+/// summary, and with `--out` everything into the new recording.
+struct ReplayOutputs<'a, F> {
+    out: Option<&'a mut Recorder>,
+    on_result: &'a mut F,
+    points: &'a mut Vec<OperatingPoint>,
+    cycles: &'a mut u64,
+}
+
+impl<F: FnMut(&CycleResult)> Outputs for ReplayOutputs<'_, F> {
+    type Error = RecordingError;
+
+    fn raw(&mut self, s: &Sequenced) -> Result<(), RecordingError> {
+        match self.out.as_deref_mut() {
+            Some(rec) => rec.write_raw(s.seq, &s.record),
+            None => Ok(()),
+        }
+    }
+
+    fn result(&mut self, r: CycleResult) -> Result<(), RecordingError> {
+        if let Some(rec) = self.out.as_deref_mut() {
             rec.write_result(&r)?;
         }
-        on_result(&r);
-        n += 1;
+        (self.on_result)(&r);
+        *self.cycles += 1;
+        Ok(())
     }
-    for t in core.drain_traces() {
-        if let Some((rec, _)) = out.as_mut() {
-            rec.write_trace(&t)?;
+
+    fn trace(&mut self, t: ProcessedTrace) -> Result<(), RecordingError> {
+        match self.out.as_deref_mut() {
+            Some(rec) => rec.write_trace(&t),
+            None => Ok(()),
         }
     }
-    for p in core.drain_points() {
-        if let Some((rec, _)) = out.as_mut() {
+
+    fn point(&mut self, p: OperatingPoint) -> Result<(), RecordingError> {
+        if let Some(rec) = self.out.as_deref_mut() {
             rec.write_point(&p)?;
         }
-        points.push(p);
+        self.points.push(p);
+        Ok(())
     }
-    Ok(n)
+
+    /// A replay's notices are in its counters; the live run logged them already.
+    fn notice(&mut self, _notice: Notice) {}
 }
 
 /// The operating points logged in recordings (`/results/operating_point`, as the live run

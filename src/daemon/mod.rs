@@ -20,6 +20,7 @@
 
 pub mod emit;
 pub mod latency;
+pub(crate) mod outputs;
 pub mod record_to;
 pub mod rig;
 
@@ -34,14 +35,16 @@ use thiserror::Error;
 use crate::can_codec::results::ResultFrames;
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
+use crate::pipeline::Pipeline;
 use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
-use crate::sequencer::{Sequenced, Sequencer};
+use crate::sequencer::Sequenced;
 use crate::sinks::can_results::{run_result_sender, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
 use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
+use outputs::{infallible, LiveOutputs};
 use record_to::RecordTo;
 
 pub use crate::shutdown::Shutdown;
@@ -64,8 +67,6 @@ const DRAIN_LIMIT: Duration = Duration::from_millis(500);
 const OPEN_LIMIT: Duration = Duration::from_secs(2);
 /// How often the core thread hands [`LiveStatus`] to [`Observer::status`].
 const STATUS_EVERY: Duration = Duration::from_millis(100);
-/// Notices kept for the summary (all are logged).
-const MAX_NOTICES: usize = 100;
 
 /// The shared-memory input of a run.
 #[derive(Debug, Clone)]
@@ -228,7 +229,7 @@ pub fn run(
     shutdown: &Shutdown,
     observer: &mut impl Observer,
 ) -> Result<RunSummary, DaemonError> {
-    let mut core = Core::new(&config.core)?;
+    let mut pipeline = Pipeline::new(Core::new(&config.core)?);
     let mut logger = match &options.record {
         Some(to) => Some(to.start_logger(config)?),
         None => None,
@@ -300,8 +301,6 @@ pub fn run(
     wait_until_open(&can, &can_tasks);
     observer.ready();
 
-    let mut sequencer = Sequencer::new();
-    let mut results = Vec::new();
     let mut latency = LatencyHistogram::default();
     let mut cycles = 0u64;
     let mut stopping_since: Option<Instant> = None;
@@ -317,19 +316,16 @@ pub fn run(
                 if let Some(t) = record.end_ns() {
                     last_t_ns = last_t_ns.max(t);
                 }
-                let s = sequencer.assign(record);
-                // Raw first: the log gets the record before the core processes it.
-                observer.record(&s);
-                if let Some(l) = &logger {
-                    l.raw(s.clone());
-                }
-                core.push(&s.record, &mut results);
-                for r in results.drain(..) {
-                    latency.add(arrived.elapsed());
-                    emit(r, arrived, &logger, observer, &results_out);
-                    cycles += 1;
-                }
-                drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
+                let mut out = LiveOutputs {
+                    logger: logger.as_ref(),
+                    observer: &mut *observer,
+                    results_out: results_out.as_ref(),
+                    latency: Some(&mut latency),
+                    notices: &mut notices,
+                    cycles: &mut cycles,
+                    completed: arrived,
+                };
+                infallible(pipeline.push(record, &mut out));
             }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
@@ -339,17 +335,22 @@ pub fn run(
                 let answer = match req.command {
                     control::Command::Mark { text } => {
                         let t_ns = if last_t_ns == i64::MIN { 0 } else { last_t_ns };
-                        let s = sequencer.assign(Record::Event(OperatorEvent {
+                        let mark = Record::Event(OperatorEvent {
                             t_ns,
                             kind: "mark".into(),
                             text,
-                        }));
-                        observer.record(&s);
-                        if let Some(l) = &logger {
-                            l.raw(s.clone());
-                        }
-                        core.push(&s.record, &mut results);
-                        Ok(control::Done::Marked { seq: s.seq, t_ns })
+                        });
+                        let mut out = LiveOutputs {
+                            logger: logger.as_ref(),
+                            observer: &mut *observer,
+                            results_out: results_out.as_ref(),
+                            latency: Some(&mut latency),
+                            notices: &mut notices,
+                            cycles: &mut cycles,
+                            completed: Instant::now(),
+                        };
+                        let seq = infallible(pipeline.push(mark, &mut out));
+                        Ok(control::Done::Marked { seq, t_ns })
                     }
                     control::Command::StopRecording => Ok(match logger.take() {
                         Some(l) => {
@@ -383,9 +384,9 @@ pub fn run(
             last_status = Some(now);
             observer.status(&LiveStatus {
                 cycles,
-                records: sequencer.next_seq(),
+                records: pipeline.next_seq(),
                 dropped: dropped.load(Ordering::Relaxed),
-                counters: core.counters(),
+                counters: pipeline.counters(),
                 shm: inputs
                     .shm
                     .as_ref()
@@ -409,13 +410,15 @@ pub fn run(
             }
         }
     }
-    core.finish(&mut results);
-    let end = Instant::now();
-    for r in results.drain(..) {
-        emit(r, end, &logger, observer, &results_out);
-        cycles += 1;
-    }
-    drain_traces_and_notices(&mut core, &logger, observer, &mut notices);
+    infallible(pipeline.finish(&mut LiveOutputs {
+        logger: logger.as_ref(),
+        observer: &mut *observer,
+        results_out: results_out.as_ref(),
+        latency: None,
+        notices: &mut notices,
+        cycles: &mut cycles,
+        completed: Instant::now(),
+    }));
     runtime.shutdown_timeout(Duration::from_millis(200));
     for h in closing {
         let _ = h.join();
@@ -423,9 +426,9 @@ pub fn run(
     let shm = shm_thread.and_then(|h| h.join().ok());
     Ok(RunSummary {
         cycles,
-        records: sequencer.next_seq(),
+        records: pipeline.next_seq(),
         dropped: dropped.load(Ordering::Relaxed),
-        counters: core.counters(),
+        counters: pipeline.counters(),
         shm,
         can,
         latency: latency.summary(),
@@ -436,55 +439,10 @@ pub fn run(
 }
 
 /// The latest result for the CAN results sender, and what the sender did.
-type ResultsOut = (
+pub(crate) type ResultsOut = (
     tokio::sync::watch::Sender<Option<Arc<CycleResult>>>,
     Arc<ResultSenderCounters>,
 );
-
-/// Hands a result that left the core to the log, the observer and the CAN results sender.
-fn emit(
-    r: CycleResult,
-    completed: Instant,
-    logger: &Option<Logger>,
-    observer: &mut impl Observer,
-    results_out: &Option<ResultsOut>,
-) {
-    if let Some(l) = logger {
-        l.result(&r);
-    }
-    observer.result(&r, completed);
-    if let Some((tx, _)) = results_out {
-        tx.send_replace(Some(Arc::new(r)));
-    }
-}
-
-/// Hands the core's processed traces and operating points to the observer and the log; logs
-/// its notices and keeps the first [`MAX_NOTICES`] for the summary.
-pub(crate) fn drain_traces_and_notices(
-    core: &mut Core,
-    logger: &Option<Logger>,
-    observer: &mut impl Observer,
-    notices: &mut Vec<Notice>,
-) {
-    for t in core.drain_traces() {
-        observer.trace(&t);
-        if let Some(l) = logger {
-            l.trace(t);
-        }
-    }
-    for p in core.drain_points() {
-        observer.point(&p);
-        if let Some(l) = logger {
-            l.point(&p);
-        }
-    }
-    for n in core.drain_notices() {
-        tracing::warn!("{n}");
-        if notices.len() < MAX_NOTICES {
-            notices.push(n);
-        }
-    }
-}
 
 /// Finishes a recording that an operator stopped on a thread of its own, so that the core
 /// goes on while the logger drains its queue and closes the file.

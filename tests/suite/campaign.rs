@@ -10,10 +10,10 @@ use frictiond::config::{Config, DbcSource};
 use frictiond::core::operating_point::PointDetector;
 use frictiond::core::turbo;
 use frictiond::daemon::Observer;
-use frictiond::live::{self, LiveOptions};
 use frictiond::result::{CycleResult, OperatingPoint};
 use frictiond::sim::bearings::{BearingTable, BEARING_CSV_HEADER};
 use frictiond::sim::CycleTruth;
+use frictiond::simulated::{self, SimulatedOptions};
 
 const DEMO: &str = include_str!("../../config/demo.toml");
 
@@ -66,9 +66,9 @@ impl Observer for Collect {
 fn run(stage: &str) -> (Vec<OperatingPoint>, BTreeMap<u64, CycleTruth>, Collect) {
     let c = config(stage);
     let mut out = Collect::default();
-    live::run_simulated(
+    simulated::run(
         &c,
-        &LiveOptions {
+        &SimulatedOptions {
             duration_s: Some(DURATION_S),
             record: None,
         },

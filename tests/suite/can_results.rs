@@ -11,9 +11,9 @@ use frictiond::can_codec::dbc::{Dbc, DecodeOutcome, SignalMap};
 use frictiond::can_codec::results::{ResultFrames, RESULT_MESSAGES};
 use frictiond::config::{Config, DbcSource, LoadError};
 use frictiond::daemon::{OnResult, Shutdown};
-use frictiond::live::{run_simulated, LiveOptions};
 use frictiond::record::{CanFrame, ScalarSample};
 use frictiond::result::{CycleResult, Flag};
+use frictiond::simulated::{self, SimulatedOptions};
 use frictiond::sinks::can_results::{run_result_sender, CanOut, ResultSenderCounters};
 use frictiond::sources::can::{CanPort, InProcessBus};
 use tokio::sync::watch;
@@ -153,11 +153,11 @@ fn value<'a>(decoded: &'a [(String, f64, bool)], signal: &str) -> &'a (String, f
 fn simulated() -> (Config, Vec<CycleResult>) {
     let config = Config::load(&demo_path(), &["friction.window_cycles=5".to_string()]).unwrap();
     let mut results = Vec::new();
-    let options = LiveOptions {
+    let options = SimulatedOptions {
         duration_s: Some(1.5),
         ..Default::default()
     };
-    run_simulated(
+    simulated::run(
         &config,
         &options,
         &Shutdown::new(),

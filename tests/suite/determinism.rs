@@ -5,10 +5,11 @@
 use std::path::{Path, PathBuf};
 
 use frictiond::config::{Config, DbcSource};
-use frictiond::live::{self, LiveOptions, RecordTo};
+use frictiond::daemon::record_to::RecordTo;
 use frictiond::recording::reader::{Item, Reader};
 use frictiond::replay::{self, ReplayOptions};
 use frictiond::result::{CycleResult, OperatingPoint};
+use frictiond::simulated::{self, SimulatedOptions};
 
 const DEMO: &str = include_str!("../../config/demo.toml");
 
@@ -123,7 +124,7 @@ fn record_replay_compare_bytes() {
         &dbc,
     )
     .unwrap();
-    let options = LiveOptions {
+    let options = SimulatedOptions {
         duration_s: Some(6.0),
         record: Some(RecordTo {
             dir: dir.clone(),
@@ -138,7 +139,7 @@ fn record_replay_compare_bytes() {
         }),
     };
     let mut live = Collect::default();
-    let summary = live::run_simulated(
+    let summary = simulated::run(
         &config,
         &options,
         &frictiond::daemon::Shutdown::new(),

@@ -49,7 +49,7 @@ fn record(config: &Config, dir: &Path, cycles: usize) -> (PathBuf, usize) {
     .unwrap();
     rec.attach(
         "frictiond.dbc",
-        frictiond::live::DBC_MEDIA_TYPE,
+        frictiond::daemon::record_to::DBC_MEDIA_TYPE,
         DBC.as_bytes(),
     )
     .unwrap();

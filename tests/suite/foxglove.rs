@@ -13,13 +13,14 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use frictiond::config::Config;
+use frictiond::daemon::record_to::RecordTo;
 use frictiond::daemon::{Observer, Shutdown};
-use frictiond::live::{self, LiveOptions, RecordTo};
 use frictiond::record::{EncoderBlock, Record, SampleBlock, SampleClock};
 use frictiond::recording::codec::{self, Decoded, TOPICS, TOPIC_CYCLE, TOPIC_POINT, TOPIC_TRACE};
 use frictiond::recording::reader::{RawItem, RawReader};
 use frictiond::result::{CycleResult, CylinderResult, Flag, ProcessedTrace, RollingStats};
 use frictiond::sequencer::Sequenced;
+use frictiond::simulated::{self, SimulatedOptions};
 use frictiond::sinks::foxglove::{self, FoxgloveFeed, FoxgloveOptions, FoxgloveServer};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
@@ -453,7 +454,7 @@ fn live_messages_are_the_recordings_messages_with_its_times() {
         client
     });
     // Few enough cycles that no client queue (1024 messages) overflows.
-    let options = LiveOptions {
+    let options = SimulatedOptions {
         duration_s: Some(0.15),
         record: Some(RecordTo {
             dir: dir.path().to_owned(),
@@ -463,7 +464,7 @@ fn live_messages_are_the_recordings_messages_with_its_times() {
             attachments: vec![],
         }),
     };
-    let summary = live::run_simulated(
+    let summary = simulated::run(
         &config,
         &options,
         &Shutdown::new(),

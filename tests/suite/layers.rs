@@ -28,9 +28,10 @@ const LAYERS: &[(&str, u8)] = &[
     ("recording", 3),
     ("systemd", 3),
     ("status", 3),
+    ("pipeline", 3),
     ("config", 4),
     ("daemon", 5),
-    ("live", 5),
+    ("simulated", 5),
     ("replay", 5),
     ("campaign", 6),
 ];

@@ -8,10 +8,11 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use frictiond::config::Config;
 use frictiond::daemon;
+use frictiond::daemon::record_to;
 use frictiond::daemon::rig::{self, RigOptions};
-use frictiond::live;
 use frictiond::result::CycleResult;
 use frictiond::sim::bearings::BearingTable;
+use frictiond::simulated;
 use frictiond::sinks::console;
 use frictiond::sources::can::{self, CanPort};
 
@@ -68,7 +69,7 @@ pub fn demo_fast(
         "frictiond demo --fast: simulated rig straight into the core, in process and as fast as it runs (no shared memory, no CAN); {}",
         recording_line(&record)
     );
-    let options = live::LiveOptions { duration_s, record };
+    let options = simulated::SimulatedOptions { duration_s, record };
     let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
     let (server, _) = start_http(
         config,
@@ -81,8 +82,7 @@ pub fn demo_fast(
         inner: &mut console,
         bearings: BearingTable::new(),
     };
-    let summary =
-        live::run_simulated(config, &options, &shutdown, &mut observed).map_err(runtime)?;
+    let summary = simulated::run(config, &options, &shutdown, &mut observed).map_err(runtime)?;
     if let Some(path) = bearings_csv {
         std::fs::write(path, observed.bearings.csv())
             .with_context(|| format!("{}: cannot write the bearing table", path.display()))
@@ -107,7 +107,7 @@ pub fn demo_fast(
 }
 
 /// Where a live run records, for its first line.
-pub fn recording_line(record: &Option<live::RecordTo>) -> String {
+pub fn recording_line(record: &Option<record_to::RecordTo>) -> String {
     match record {
         Some(r) => format!("recording into {}/", r.dir.display()),
         None => "not recording".into(),
@@ -115,8 +115,13 @@ pub fn recording_line(record: &Option<live::RecordTo>) -> String {
 }
 
 /// Where the demo records: the config and the DBC files attached.
-pub fn demo_record_to(config: &Config, dir: PathBuf, name: &str, text: &str) -> live::RecordTo {
-    live::RecordTo {
+pub fn demo_record_to(
+    config: &Config,
+    dir: PathBuf,
+    name: &str,
+    text: &str,
+) -> record_to::RecordTo {
+    record_to::RecordTo {
         dir,
         prefix: "demo".into(),
         options: config.recorder_options(),

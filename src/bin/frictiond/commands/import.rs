@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::anyhow;
 use frictiond::config::Config;
-use frictiond::live;
+use frictiond::daemon::record_to;
 use frictiond::record::Record;
 use frictiond::recording::writer::Recorder;
 
@@ -45,7 +45,7 @@ pub fn import(
     .map_err(runtime)?;
     for d in &config.dbc {
         recorder
-            .attach(&d.name, live::DBC_MEDIA_TYPE, d.text.as_bytes())
+            .attach(&d.name, record_to::DBC_MEDIA_TYPE, d.text.as_bytes())
             .map_err(runtime)?;
     }
     let mut sequencer = frictiond::sequencer::Sequencer::new();

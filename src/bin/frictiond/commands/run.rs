@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use frictiond::config::Config;
 use frictiond::daemon;
-use frictiond::live;
+use frictiond::daemon::record_to;
 use frictiond::systemd;
 
 use crate::failure::{runtime, usage, Failure};
@@ -21,9 +21,9 @@ pub fn record_to(
     dir: PathBuf,
     prefix: &str,
     config_path: &Path,
-) -> live::RecordTo {
+) -> record_to::RecordTo {
     let text = std::fs::read(config_path).unwrap_or_default();
-    live::RecordTo {
+    record_to::RecordTo {
         dir,
         prefix: prefix.into(),
         options: config.recorder_options(),
@@ -38,7 +38,7 @@ pub fn record_to(
 
 pub fn run_daemon(
     config: &Config,
-    record: Option<live::RecordTo>,
+    record: Option<record_to::RecordTo>,
     results: Option<&str>,
     summary_to: Option<&Path>,
 ) -> Result<(), Failure> {
