@@ -592,7 +592,7 @@ struct Row {
 /// never arrived.
 fn losses(s: &RunSummary, sent_blocks: u64, sent_frames: u64) -> (u64, String) {
     let shm = s.shm.unwrap_or_default();
-    let overflow = s.logger.as_ref().map_or(0, |l| l.overflow);
+    let overflow = s.logger.as_ref().map_or(0, |l| l.status.overflow);
     let can_records = s.records.saturating_sub(shm.blocks);
     let missing_blocks = sent_blocks.saturating_sub(shm.blocks);
     let missing_frames = sent_frames.saturating_sub(can_records);
@@ -643,10 +643,11 @@ fn print_run(name: &str, s: &RunSummary, fed: &Fed, w: &Window) {
         let bytes = l.summary.as_ref().map_or(0, |x| x.bytes);
         println!(
             "  recording: {} messages, {:.1} MB ({:.1} MB/s){}",
-            l.written,
+            l.status.written,
             bytes as f64 / 1e6,
             bytes as f64 / 1e6 / w.wall_s,
-            l.error
+            l.status
+                .error
                 .as_ref()
                 .map_or(String::new(), |e| format!(", error: {e}"))
         );

@@ -114,7 +114,7 @@ fn main() {
         println!(
             "  live path paced at {rate_m} M samples/s (sequencer + logger thread + core): {:>5.1} M samples/s sustained, {} dropped (queue full), CPU {:.0} % of one core, {:.1} MB",
             samples / dt / 1e6,
-            report.overflow,
+            report.status.overflow,
             100.0 * cpu / dt,
             report.summary.as_ref().map_or(0, |s| s.bytes) as f64 / 1e6
         );

@@ -33,7 +33,7 @@ pub struct CanStatus {
 }
 
 /// The MCAP logger's counts so far.
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct LoggerStatus {
     /// The file being written, as of the logger's last flush (at least once a second).
     pub file: Option<PathBuf>,

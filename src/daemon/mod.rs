@@ -19,6 +19,7 @@
 //! the cycles that are complete and the logger closes the recording.
 
 pub mod emit;
+pub mod fanout;
 pub mod latency;
 pub(crate) mod outputs;
 pub mod record_to;
@@ -256,48 +257,12 @@ pub fn run(
             what: "I/O runtime",
             source,
         })?;
-    let mut can = Vec::new();
-    let mut can_tasks = Vec::new();
-    for port in &inputs.can {
-        let counters = Arc::new(CanSourceCounters::default());
-        can.push(CanInputReport {
-            interface: port.interface().to_string(),
-            counters: counters.clone(),
-        });
-        let tx = tx.clone();
-        let dropped = dropped.clone();
-        let stop = shutdown.clone();
-        let port = port.clone();
-        can_tasks.push(runtime.spawn(async move {
-            let interface = port.interface().to_string();
-            let out = move |record: Record| queue(&tx, &dropped, record);
-            if let Err(e) = run_can_source(port, counters, out, stop.wait()).await {
-                tracing::error!(interface, error = %e, "CAN source stopped");
-            }
-        }));
-    }
+    let (can, can_tasks) = spawn_can(&runtime, &inputs.can, &tx, &dropped, shutdown);
     drop(tx);
-    // The results sender takes the latest result from a watch channel: the core only swaps a
-    // pointer, a slow or failing bus never holds it up.
-    let results_out = options.results_to_can.clone().map(|out| {
-        let (results_tx, results_rx) = tokio::sync::watch::channel(None);
-        let counters = Arc::new(ResultSenderCounters::default());
-        let interface = out.port.interface().to_string();
-        let task = run_result_sender(
-            out.port,
-            out.encoder,
-            results_rx,
-            out.period,
-            shutdown.clone(),
-            counters.clone(),
-        );
-        runtime.spawn(async move {
-            if let Err(e) = task.await {
-                tracing::error!(interface, error = %e, "results to CAN stopped");
-            }
-        });
-        (results_tx, counters)
-    });
+    let results_out = options
+        .results_to_can
+        .clone()
+        .map(|out| spawn_result_sender(&runtime, out, shutdown));
     wait_until_open(&can, &can_tasks);
     observer.ready();
 
@@ -352,27 +317,12 @@ pub fn run(
                         let seq = infallible(pipeline.push(mark, &mut out));
                         Ok(control::Done::Marked { seq, t_ns })
                     }
-                    control::Command::StopRecording => Ok(match logger.take() {
-                        Some(l) => {
-                            let file = l.status().file;
-                            closing.extend(finish_in_background(l));
-                            control::Done::RecordingStopped { file }
-                        }
-                        None => control::Done::Unchanged { recording: false },
-                    }),
-                    control::Command::StartRecording => match (&logger, &options.record) {
-                        (Some(_), _) => Ok(control::Done::Unchanged { recording: true }),
-                        (None, None) => Err(control::Refused::NotRecording),
-                        (None, Some(to)) => match to.start_logger(config) {
-                            Ok(l) => {
-                                logger = Some(l);
-                                Ok(control::Done::RecordingStarted {
-                                    dir: to.dir.clone(),
-                                })
-                            }
-                            Err(e) => Err(control::Refused::Start(e.to_string())),
-                        },
-                    },
+                    control::Command::StopRecording => {
+                        Ok(stop_recording(&mut logger, &mut closing))
+                    }
+                    control::Command::StartRecording => {
+                        start_recording(&mut logger, options.record.as_ref(), config)
+                    }
                 };
                 tracing::info!(?answer, "operator command");
                 let _ = req.reply.send(answer);
@@ -391,13 +341,7 @@ pub fn run(
                     .shm
                     .as_ref()
                     .map(|_| *shm_live.lock().unwrap_or_else(|e| e.into_inner())),
-                can: can
-                    .iter()
-                    .map(|c| CanStatus {
-                        interface: c.interface.clone(),
-                        counters: c.counters.snapshot(),
-                    })
-                    .collect(),
+                can: can_status(&can),
                 logger: logger.as_ref().map(Logger::status),
                 record_dir: options.record.as_ref().map(|r| r.dir.clone()),
             });
@@ -444,6 +388,109 @@ pub(crate) type ResultsOut = (
     Arc<ResultSenderCounters>,
 );
 
+/// Starts one receive task per CAN port on `runtime`; each queues its frames for the core.
+fn spawn_can(
+    runtime: &tokio::runtime::Runtime,
+    ports: &[CanPort],
+    tx: &Sender<Arrival>,
+    dropped: &Arc<AtomicU64>,
+    shutdown: &Shutdown,
+) -> (Vec<CanInputReport>, Vec<tokio::task::JoinHandle<()>>) {
+    let mut can = Vec::new();
+    let mut tasks = Vec::new();
+    for port in ports {
+        let counters = Arc::new(CanSourceCounters::default());
+        can.push(CanInputReport {
+            interface: port.interface().to_string(),
+            counters: counters.clone(),
+        });
+        let tx = tx.clone();
+        let dropped = dropped.clone();
+        let stop = shutdown.clone();
+        let port = port.clone();
+        tasks.push(runtime.spawn(async move {
+            let interface = port.interface().to_string();
+            let out = move |record: Record| queue(&tx, &dropped, record);
+            if let Err(e) = run_can_source(port, counters, out, stop.wait()).await {
+                tracing::error!(interface, error = %e, "CAN source stopped");
+            }
+        }));
+    }
+    (can, tasks)
+}
+
+/// Starts the results sender on `runtime`. It takes the latest result from a watch channel:
+/// the core only swaps a pointer, a slow or failing bus never holds it up.
+fn spawn_result_sender(
+    runtime: &tokio::runtime::Runtime,
+    out: ResultsToCan,
+    shutdown: &Shutdown,
+) -> ResultsOut {
+    let (results_tx, results_rx) = tokio::sync::watch::channel(None);
+    let counters = Arc::new(ResultSenderCounters::default());
+    let interface = out.port.interface().to_string();
+    let task = run_result_sender(
+        out.port,
+        out.encoder,
+        results_rx,
+        out.period,
+        shutdown.clone(),
+        counters.clone(),
+    );
+    runtime.spawn(async move {
+        if let Err(e) = task.await {
+            tracing::error!(interface, error = %e, "results to CAN stopped");
+        }
+    });
+    (results_tx, counters)
+}
+
+/// The operator's "stop recording": the logger closes its file in the background.
+fn stop_recording(
+    logger: &mut Option<Logger>,
+    closing: &mut Vec<std::thread::JoinHandle<()>>,
+) -> control::Done {
+    match logger.take() {
+        Some(l) => {
+            let file = l.status().file;
+            closing.extend(finish_in_background(l));
+            control::Done::RecordingStopped { file }
+        }
+        None => control::Done::Unchanged { recording: false },
+    }
+}
+
+/// The operator's "start recording": a new recording in the run's folder, if it has one.
+fn start_recording(
+    logger: &mut Option<Logger>,
+    to: Option<&RecordTo>,
+    config: &Config,
+) -> Result<control::Done, control::Refused> {
+    match (&logger, to) {
+        (Some(_), _) => Ok(control::Done::Unchanged { recording: true }),
+        (None, None) => Err(control::Refused::NotRecording),
+        (None, Some(to)) => match to.start_logger(config) {
+            Ok(l) => {
+                *logger = Some(l);
+                Ok(control::Done::RecordingStarted {
+                    dir: to.dir.clone(),
+                })
+            }
+            Err(e) => Err(control::Refused::Start(e.to_string())),
+        },
+    }
+}
+
+/// The CAN sources' counters now, by interface.
+fn can_status(can: &[CanInputReport]) -> Vec<CanStatus> {
+    can.iter()
+        .map(|c| CanStatus {
+            interface: c.interface.clone(),
+            counters: c.counters.snapshot(),
+        })
+        .collect()
+}
+
 /// Finishes a recording that an operator stopped on a thread of its own, so that the core
 /// goes on while the logger drains its queue and closes the file.
 fn finish_in_background(logger: Logger) -> Option<std::thread::JoinHandle<()>> {
@@ -451,9 +498,9 @@ fn finish_in_background(logger: Logger) -> Option<std::thread::JoinHandle<()>> {
         .name("frictiond-logger-finish".into())
         .spawn(move || {
             let report = logger.finish();
-            match &report.error {
+            match &report.status.error {
                 None => tracing::info!(
-                    written = report.written,
+                    written = report.status.written,
                     "recording stopped by the operator"
                 ),
                 Some(e) => tracing::error!(error = %e, "the stopped recording failed"),

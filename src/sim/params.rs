@@ -408,6 +408,15 @@ impl Checker {
 /// Checks the `[sim]` table; every problem names its key (below `sim.`), value and unit.
 pub fn validate(p: &SimParams) -> Vec<SimProblem> {
     let mut c = Checker(Vec::new());
+    check_conditions(p, &mut c);
+    check_components(p, &mut c);
+    check_schedule(p, &mut c);
+    check_sampling_and_faults(p, &mut c);
+    c.0
+}
+
+/// The operating conditions: speed, gas states, temperatures, the gas model.
+fn check_conditions(p: &SimParams, c: &mut Checker) {
     c.range("speed_rpm", p.speed_rpm, 500.0, 8000.0, "rpm");
     c.range("speed_drift_rpm", p.speed_drift_rpm, 0.0, 50.0, "rpm");
     c.range("speed_ripple_pct", p.speed_ripple_pct, 0.0, 20.0, "%");
@@ -471,6 +480,10 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
         }
     }
     c.range("fine_grid_deg", p.fine_grid_deg, 0.005, 0.05, "deg");
+}
+
+/// The friction components' parameters.
+fn check_components(p: &SimParams, c: &mut Checker) {
     for comp in ["piston", "valvetrain", "bearing"] {
         let f = p.component(comp);
         c.range(
@@ -509,6 +522,10 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
             "1/K",
         );
     }
+}
+
+/// The operating-point schedule.
+fn check_schedule(p: &SimParams, c: &mut Checker) {
     for (i, st) in p.schedule.iter().enumerate() {
         let k = |name: &str| format!("schedule[{i}].{name}");
         c.range(&k("speed_rpm"), st.speed_rpm, 500.0, 8000.0, "rpm");
@@ -536,6 +553,10 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
         c.range(&k("hold_s"), st.hold_s, 0.0, 1e6, "s");
         c.range(&k("ramp_s"), st.ramp_s, 0.0, 1e6, "s");
     }
+}
+
+/// The sampling rates and the injected faults.
+fn check_sampling_and_faults(p: &SimParams, c: &mut Checker) {
     c.range(
         "fmep_reference_temperature_c",
         p.fmep_reference_temperature_c,
@@ -656,5 +677,4 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
             c.push(key, format!("= {list:?}: an edge is listed twice"));
         }
     }
-    c.0
 }

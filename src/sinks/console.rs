@@ -158,7 +158,7 @@ impl Running {
 
 /// The closing summary of a run, kept up to date cycle by cycle in constant memory.
 #[derive(Debug, Clone, Default)]
-pub struct RunSummary {
+pub struct ResultsSummary {
     cycles: u64,
     valid: u64,
     fields: [Running; 10],
@@ -169,7 +169,7 @@ pub struct RunSummary {
     last_stats: Option<crate::result::RollingStats>,
 }
 
-impl RunSummary {
+impl ResultsSummary {
     /// Adds one cycle.
     pub fn add(&mut self, r: &CycleResult) {
         self.cycles += 1;
@@ -270,7 +270,7 @@ impl RunSummary {
 
 /// The closing summary over a run's cycles.
 pub fn summary(results: &[CycleResult]) -> String {
-    let mut s = RunSummary::default();
+    let mut s = ResultsSummary::default();
     for r in results {
         s.add(r);
     }
@@ -330,12 +330,12 @@ pub fn logger_line(l: &crate::sinks::mcap_logger::LoggerReport) -> String {
         .collect();
     let mut s = format!(
         "recording: {} messages written, {} dropped (queue full), {} not logged",
-        l.written, l.overflow, l.not_logged
+        l.status.written, l.status.overflow, l.status.not_logged
     );
     if !files.is_empty() {
         s += &format!(", files: {}", files.join(", "));
     }
-    if let Some(e) = &l.error {
+    if let Some(e) = &l.status.error {
         s += &format!("; RECORDING FAILED: {e}");
     }
     s

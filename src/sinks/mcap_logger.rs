@@ -80,27 +80,13 @@ struct FileState {
     last_error: Option<String>,
 }
 
-/// What the logger did, at the end.
+/// What the logger did, at the end: its last status, with the recording's summary.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct LoggerReport {
-    /// Messages written (raw and results).
-    pub written: u64,
-    /// Items dropped because the queue was full.
-    pub overflow: u64,
-    /// Items not written because the recording was failing and the backlog was full (or the
-    /// run ended while it failed).
-    pub not_logged: u64,
-    /// Write errors, each of which cut a file.
-    pub write_failures: u64,
-    /// Times the recording started a new file after a write error.
-    pub resumed: u64,
-    /// Messages of the failed chunks of cut files, held again for the next file (they are
-    /// counted as written once per write).
-    pub requeued_messages: u64,
-    /// The error the recording ended with, if it was failing at the end.
-    pub error: Option<String>,
-    /// The latest write error, even if the recording resumed afterwards.
-    pub last_error: Option<String>,
+    /// The counters and errors as of the end; `error` is the error the recording ended
+    /// with, if it was failing at the end.
+    #[serde(flatten)]
+    pub status: crate::status::LoggerStatus,
     pub summary: Option<RecordingSummary>,
 }
 
@@ -382,18 +368,11 @@ impl Logger {
             Some(Err(_)) => (Some("the logger thread panicked".into()), None),
             None => (Some("the logger thread could not be started".into()), None),
         };
-        let c = &self.shared;
-        LoggerReport {
-            written: c.written.load(Ordering::Relaxed),
-            overflow: c.overflow.load(Ordering::Relaxed),
-            not_logged: c.not_logged.load(Ordering::Relaxed),
-            write_failures: c.write_failures.load(Ordering::Relaxed),
-            resumed: c.resumed.load(Ordering::Relaxed),
-            requeued_messages: c.requeued_messages.load(Ordering::Relaxed),
+        let status = crate::status::LoggerStatus {
             error,
-            last_error: lock(&c.state).last_error.clone(),
-            summary,
-        }
+            ..self.status()
+        };
+        LoggerReport { status, summary }
     }
 }
 

@@ -156,8 +156,8 @@ fn record_replay_compare_bytes() {
         summary.counters.can
     );
     let logger = summary.logger.unwrap();
-    assert_eq!(logger.overflow, 0);
-    assert!(logger.error.is_none(), "{:?}", logger.error);
+    assert_eq!(logger.status.overflow, 0);
+    assert!(logger.status.error.is_none(), "{:?}", logger.status.error);
     assert!(live_results.len() >= 95, "{} cycles", live_results.len());
     let files = files_in(&dir);
     assert!(files.len() >= 3, "{files:?}");

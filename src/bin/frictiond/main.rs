@@ -6,7 +6,7 @@
 mod args;
 mod commands;
 mod failure;
-mod live_console;
+mod live_sinks;
 mod outputs;
 mod process;
 mod trace_input;

@@ -65,6 +65,16 @@ fn invalid_by_flag(o: &mut Out, run: Option<&LiveStatus>) {
 
 pub(super) fn render(i: &Inputs) -> String {
     let mut o = Out(String::with_capacity(4096));
+    run_families(&mut o, i);
+    can_families(&mut o, i.run);
+    logger_families(&mut o, i.run);
+    stream_families(&mut o, i);
+    latest_families(&mut o, i.latest);
+    o.0
+}
+
+/// The server and the run: uptime, cycles, records, drops, shared memory.
+fn run_families(o: &mut Out, i: &Inputs) {
     let run = i.run;
     let c = |f: fn(&LiveStatus) -> u64| run.map(|r| f(r) as f64);
     o.one(
@@ -85,7 +95,7 @@ pub(super) fn render(i: &Inputs) -> String {
         "Engine cycles flagged as not valid.",
         c(|r| r.counters.invalid_cycles),
     );
-    invalid_by_flag(&mut o, run);
+    invalid_by_flag(o, run);
     o.one(
         "frictiond_records_total",
         "counter",
@@ -117,6 +127,10 @@ pub(super) fn render(i: &Inputs) -> String {
         "Shared-memory blocks missing in those gaps.",
         shm.map(|s| s.missed_blocks as f64),
     );
+}
+
+/// The CAN sources, by interface.
+fn can_families(o: &mut Out, run: Option<&LiveStatus>) {
     let can: &[crate::status::CanStatus] = run.map(|r| r.can.as_slice()).unwrap_or(&[]);
     type CanField = fn(&crate::sources::can::CanCountsSnapshot) -> u64;
     let can_families: [(&str, &str, CanField); 4] = [
@@ -148,6 +162,10 @@ pub(super) fn render(i: &Inputs) -> String {
             o.sample(name, &labels, field(&s.counters) as f64);
         }
     }
+}
+
+/// The MCAP logger.
+fn logger_families(o: &mut Out, run: Option<&LiveStatus>) {
     let logger = run.and_then(|r| r.logger.as_ref());
     o.one(
         "frictiond_logger_written_total",
@@ -197,6 +215,10 @@ pub(super) fn render(i: &Inputs) -> String {
         "1 while the recording fails and retries, else 0.",
         logger.map(|l| if l.error.is_some() { 1.0 } else { 0.0 }),
     );
+}
+
+/// The WebSocket stream.
+fn stream_families(o: &mut Out, i: &Inputs) {
     let s = &i.stream;
     o.one(
         "frictiond_results_published_total",
@@ -222,7 +244,11 @@ pub(super) fn render(i: &Inputs) -> String {
         "Stream clients dropped because a send took longer than the send timeout.",
         Some(s.clients_dropped_slow as f64),
     );
-    let l = i.latest;
+}
+
+/// The latest cycle and its rolling statistics.
+fn latest_families(o: &mut Out, latest: Option<&CycleResult>) {
+    let l = latest;
     let stats = l.and_then(|r| r.stats.as_ref());
     o.one(
         "frictiond_latest_cycle",
@@ -284,5 +310,4 @@ pub(super) fn render(i: &Inputs) -> String {
         "Rolling mean friction torque (N m).",
         stats.map(|s| s.friction_torque_mean_nm),
     );
-    o.0
 }

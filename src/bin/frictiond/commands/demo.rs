@@ -17,9 +17,10 @@ use frictiond::sinks::console;
 use frictiond::sources::can::{self, CanPort};
 
 use crate::failure::{runtime, usage, Failure};
-use crate::live_console::{print_run_summary, start_foxglove, start_http, LiveConsole};
+use crate::live_sinks::{finish_results, print_run_summary, start_foxglove, start_http};
 use crate::outputs::results_sink;
 use crate::process::shutdown_on_signals;
+use frictiond::daemon::fanout::SinkFanout;
 
 /// The embedded default config of `frictiond demo`.
 pub const DEMO_CONFIG: &str = include_str!("../../../../config/demo.toml");
@@ -70,7 +71,7 @@ pub fn demo_fast(
         recording_line(&record)
     );
     let options = simulated::SimulatedOptions { duration_s, record };
-    let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {});
+    let mut console = SinkFanout::new(results_sink(results)?, results == Some("-"), || {});
     let (server, _) = start_http(
         config,
         vec!["simulator in process".into()],
@@ -94,7 +95,7 @@ pub fn demo_fast(
     if let Some(f) = fox {
         f.stop();
     }
-    let all = console.finish()?;
+    let all = finish_results(console)?;
     let _ = io::stdout().flush();
     eprint!("\nfrictiond demo summary: {}", all.render());
     if let Some(line) = console::counters_line(&summary.counters) {
@@ -196,7 +197,7 @@ pub fn demo(
         duration_s,
     };
     let mut rig_thread = None;
-    let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {
+    let mut console = SinkFanout::new(results_sink(results)?, results == Some("-"), || {
         // The rig starts once the daemon's sources are up, so nothing it sends is missed.
         let config = config.clone();
         let options = rig_options.clone();
@@ -235,7 +236,7 @@ pub fn demo(
     if let Some(f) = fox {
         f.stop();
     }
-    let all = console.finish();
+    let all = finish_results(console);
     let rig = rig_thread.take().map(|h| h.join());
     let _ = std::fs::remove_dir_all(&shm_root);
     let summary = summary.map_err(runtime)?;

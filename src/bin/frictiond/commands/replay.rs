@@ -11,7 +11,7 @@ use frictiond::sinks::console;
 use frictiond::sources::shm::ShmPublisher;
 
 use crate::failure::{runtime, usage, Failure};
-use crate::live_console::kernel_port;
+use crate::live_sinks::kernel_port;
 use crate::outputs::{results_sink, write_points_jsonl};
 use crate::process::{init_logging, shutdown_on_signals};
 
@@ -85,7 +85,7 @@ pub fn replay(
     let options = frictiond::replay::ReplayOptions { rate, out };
     let mut sink = results_sink(results_to)?;
     let mut write_error: Option<io::Error> = None;
-    let mut all = console::RunSummary::default();
+    let mut all = console::ResultsSummary::default();
     let progress = io::stderr().is_terminal();
     let summary = frictiond::replay::replay(
         files,

@@ -8,11 +8,12 @@ use frictiond::daemon::record_to;
 use frictiond::systemd;
 
 use crate::failure::{runtime, usage, Failure};
-use crate::live_console::{
-    can_ports, kernel_port, print_run_summary, start_foxglove, start_http, LiveConsole,
+use crate::live_sinks::{
+    can_ports, finish_results, kernel_port, print_run_summary, start_foxglove, start_http,
 };
 use crate::outputs::{results_sink, write_summary_json};
 use crate::process::{init_logging, shutdown_on_signals};
+use frictiond::daemon::fanout::SinkFanout;
 
 /// Where a live run records: the folder, the config's recorder settings and the config file
 /// attached.
@@ -63,7 +64,7 @@ pub fn run_daemon(
         notifier.clone(),
     );
     let priority = config.raw.live.realtime_priority;
-    let mut console = LiveConsole::new(results_sink(results)?, results == Some("-"), || {
+    let mut console = SinkFanout::new(results_sink(results)?, results == Some("-"), || {
         // On the core thread, after the I/O and logger threads exist: only the core runs
         // with real-time priority.
         if priority > 0 {
@@ -102,7 +103,7 @@ pub fn run_daemon(
     if let Some(f) = fox {
         f.stop();
     }
-    let all = console.finish();
+    let all = finish_results(console);
     let _ = systemd::Notifier::from_env().map(|n| n.stopping());
     let summary = summary.map_err(runtime)?;
     let all = all?;

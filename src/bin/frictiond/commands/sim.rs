@@ -8,7 +8,7 @@ use frictiond::config::Config;
 use frictiond::daemon::rig::{self, RigOptions};
 
 use crate::failure::{runtime, Failure};
-use crate::live_console::kernel_port;
+use crate::live_sinks::kernel_port;
 use crate::process::{init_logging, shutdown_on_signals};
 
 pub fn sim(

@@ -1,141 +1,16 @@
-//! The sink fan-out of a live run: the console lines and summary, JSON Lines, the HTTP and
-//! Foxglove feeds and systemd's watchdog, behind one `daemon::Observer`; and the CAN ports of
-//! the config.
+//! What a live command starts besides the pipeline: the CAN ports of the config, the HTTP and
+//! Foxglove servers feeding the [`SinkFanout`], and the closing summary.
 
 use std::io::{self, Write};
-use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
 use frictiond::config::Config;
 use frictiond::daemon;
-use frictiond::result::CycleResult;
-use frictiond::sinks::{console, foxglove, http, jsonl::JsonlSink};
+use frictiond::daemon::fanout::SinkFanout;
+use frictiond::sinks::{console, foxglove, http};
 use frictiond::sources::can::{self, CanPort};
 
 use crate::failure::{runtime, usage, Failure};
-
-/// The console side of a live run: one line a second, the summary at the end, the JSON
-/// Lines results, and whatever runs when the sources are up.
-pub struct LiveConsole<F: FnMut()> {
-    pub summary: console::RunSummary,
-    pub last_print: Instant,
-    pub lines: bool,
-    pub jsonl: Option<JsonlSink<Box<dyn Write + Send>>>,
-    pub write_error: Option<io::Error>,
-    pub on_ready: F,
-    /// systemd's watchdog, pinged from the core's loop.
-    pub watchdog: Option<frictiond::systemd::Watchdog>,
-    /// The HTTP server's feed, when it runs.
-    pub http: Option<http::HttpFeed>,
-    /// The Foxglove server's feed, when it runs.
-    pub foxglove: Option<foxglove::FoxgloveFeed>,
-}
-
-impl<F: FnMut()> LiveConsole<F> {
-    pub fn new(
-        jsonl: Option<JsonlSink<Box<dyn Write + Send>>>,
-        to_stdout: bool,
-        on_ready: F,
-    ) -> Self {
-        LiveConsole {
-            summary: console::RunSummary::default(),
-            last_print: Instant::now() - Duration::from_secs(2),
-            lines: !to_stdout,
-            jsonl,
-            write_error: None,
-            on_ready,
-            watchdog: None,
-            http: None,
-            foxglove: None,
-        }
-    }
-
-    pub fn finish(mut self) -> Result<console::RunSummary, Failure> {
-        if let Some(s) = &mut self.jsonl {
-            if let Err(e) = s.flush() {
-                self.write_error.get_or_insert(e);
-            }
-        }
-        match self.write_error {
-            Some(e) if e.kind() != io::ErrorKind::BrokenPipe => {
-                Err(runtime(anyhow!("cannot write the results: {e}")))
-            }
-            _ => Ok(self.summary),
-        }
-    }
-}
-
-impl<F: FnMut()> frictiond::daemon::Observer for LiveConsole<F> {
-    fn ready(&mut self) {
-        (self.on_ready)();
-    }
-
-    fn tick(&mut self, now: Instant) {
-        if let Some(w) = &mut self.watchdog {
-            if let Err(e) = w.tick(now) {
-                tracing::warn!(error = %e, "systemd watchdog ping failed");
-            }
-        }
-    }
-
-    fn status(&mut self, status: &daemon::LiveStatus) {
-        if let Some(h) = &self.http {
-            h.status(status);
-        }
-    }
-
-    fn record(&mut self, s: &frictiond::sequencer::Sequenced) {
-        if let Some(f) = &mut self.foxglove {
-            f.record(s);
-        }
-    }
-
-    fn trace(&mut self, t: &frictiond::result::ProcessedTrace) {
-        if let Some(h) = &self.http {
-            h.trace(t);
-        }
-        if let Some(f) = &mut self.foxglove {
-            f.trace(t);
-        }
-    }
-
-    fn point(&mut self, p: &frictiond::result::OperatingPoint) {
-        if let Some(f) = &mut self.foxglove {
-            f.point(p);
-        }
-        if let Some(h) = &self.http {
-            h.point(p);
-        }
-        // Every point gets its line (they come minutes apart); a closed stdout ends them.
-        if self.lines && writeln!(io::stdout(), "{}", console::point_line(p)).is_err() {
-            self.lines = false;
-        }
-    }
-
-    fn result(&mut self, r: &CycleResult, _completed: Instant) {
-        self.summary.add(r);
-        if let Some(f) = &mut self.foxglove {
-            f.result(r);
-        }
-        if let Some(h) = &self.http {
-            h.result(r);
-        }
-        if let Some(s) = &mut self.jsonl {
-            if self.write_error.is_none() {
-                if let Err(e) = s.write(r) {
-                    self.write_error = Some(e);
-                }
-            }
-        }
-        if self.lines && self.last_print.elapsed() >= Duration::from_secs(1) {
-            // A closed stdout (`frictiond demo | head`) only ends the lines.
-            if writeln!(io::stdout(), "{}", console::cycle_line(r)).is_err() {
-                self.lines = false;
-            }
-            self.last_print = Instant::now();
-        }
-    }
-}
 
 /// The CAN ports of `live.can_interfaces` (`inprocess` only in `demo`).
 pub fn can_ports(config: &Config) -> Result<Vec<CanPort>, Failure> {
@@ -177,7 +52,7 @@ pub fn kernel_port(what: &str, interface: String) -> Result<CanPort, Failure> {
 pub fn start_http<F: FnMut()>(
     config: &Config,
     sources: Vec<String>,
-    console: &mut LiveConsole<F>,
+    console: &mut SinkFanout<F>,
     control: bool,
 ) -> Result<
     (
@@ -226,7 +101,7 @@ pub fn start_http<F: FnMut()>(
 /// feed goes to the console, which hands it the records, results and traces.
 pub fn start_foxglove<F: FnMut()>(
     config: &Config,
-    console: &mut LiveConsole<F>,
+    console: &mut SinkFanout<F>,
 ) -> Result<Option<foxglove::FoxgloveServer>, Failure> {
     let spec = &config.foxglove;
     if !spec.enabled {
@@ -252,8 +127,22 @@ pub fn start_foxglove<F: FnMut()>(
     Ok(Some(server))
 }
 
+/// The run's summary once the fan-out has flushed its results, or why they could not be
+/// written.
+pub fn finish_results<F: FnMut()>(
+    fanout: SinkFanout<F>,
+) -> Result<console::ResultsSummary, Failure> {
+    fanout
+        .finish()
+        .map_err(|e| runtime(anyhow!("cannot write the results: {e}")))
+}
+
 /// Prints the end-of-run report of a live run.
-pub fn print_run_summary(what: &str, all: &console::RunSummary, s: &frictiond::daemon::RunSummary) {
+pub fn print_run_summary(
+    what: &str,
+    all: &console::ResultsSummary,
+    s: &frictiond::daemon::RunSummary,
+) {
     let _ = io::stdout().flush();
     eprint!("\n{what} summary: {}", all.render());
     if let Some(line) = console::counters_line(&s.counters) {
