@@ -4,44 +4,39 @@
 //! (README "Architecture"; `tests/suite/layers.rs` keeps them so):
 //!
 //! ```text
-//! sources ──► core (pure, deterministic) ──► sinks
+//! sources ──► pipeline step: sequencer → log → core (pure, deterministic) ──► sinks
 //! ```
 //!
-//! - [`record`] is the raw record model: what arrived from a source, before any processing
-//!   (encoder edge blocks, angle- or time-clocked sample blocks, slow scalar samples).
-//! - [`sources`] turn inputs into records: [`sources::shm`] takes sample blocks over iceoryx2,
-//!   [`sources::can`] CAN frames over SocketCAN (or the in-process bus), [`can_codec::dbc`]
-//!   decodes them through DBC files; [`sources::csv`] reads angle-resolved traces and
-//!   [`sources::traces`] turns them into records with a synthetic encoder; the simulated rig in
-//!   [`sim`] emits the records of a running engine together with its ground truth.
-//! - [`core`] is the pipeline core, a pure state machine from records to per-cycle results:
-//!   CAN decode, angle domain, cycle assembly, Butterworth filter, TDC, pegging, thermodynamics, friction
-//!   and rolling statistics. It does no I/O and reads no clock.
-//! - [`sequencer`] is the single merge point of a live run: every record gets its place in one
-//!   sequence, which the logger writes and the core consumes.
-//! - [`result`] is the per-cycle result, the JSON Lines contract, and the operating point (a
-//!   steady hold or an operator's mark averaged).
-//! - [`shutdown`] is the signal passed into every live loop, [`control`] the operator
-//!   commands to a running core, [`status`] a live run's counters as the viewers read them:
-//!   leaf types below the sinks.
-//! - [`recording`] is MCAP: the sans-IO codec of topics and schemas, the `Recorder` (chunks,
-//!   flush, rotation) and the file-order `Reader`, and `recover`.
-//! - [`sinks`] write results: JSON Lines, console lines and summaries, the MCAP logger
-//!   thread behind its bounded queue, and the `RESULTS_*` CAN frames for the test-bed
-//!   automation ([`sinks::can_results`]); CSV and Parquet tables ([`sinks::table`]).
-//! - [`daemon`] is the live daemon (`frictiond run`): the iceoryx2 thread and the CAN tasks
-//!   (tokio) feed one bounded queue; the core thread sequences, logs and processes; the
-//!   [`shutdown::Shutdown`] signal is a parameter. [`daemon::emit`] puts records back onto the
-//!   transports at their pacing (`frictiond sim` in [`daemon::rig`], `replay --to-can`).
-//! - [`live`] drives the simulated rig straight into the core (`demo --fast`, the determinism
-//!   test); [`replay`] drives recordings through the same core.
-//! - [`campaign`] turns recordings into friction campaigns: operating points, the friction
-//!   map over speed x load x temperature, the strip-down breakdown, pictures (SVG, PNG) and
-//!   the self-contained HTML report.
-//! - [`config`] turns a TOML file and `--set` overrides into a validated [`config::Config`],
-//!   reporting every problem with its key path.
-//! - [`systemd`] is the daemon's systemd integration: readiness, status and watchdog
-//!   notifications, and the real-time scheduling and memory-locking helpers.
+//! Bottom to top:
+//!
+//! - [`record`] is the raw record model (encoder edge blocks, angle- or time-clocked sample
+//!   blocks, slow scalar samples, CAN frames); [`result`] the per-cycle result, the JSON Lines
+//!   contract, and the operating point; [`sequencer`] gives every record of a run its place;
+//!   [`shutdown`] is the signal passed into every live loop and [`control`] the operator
+//!   commands to a running core.
+//! - [`can_codec`] is the pure CAN codec: DBC decode and encode, error classes, the results'
+//!   frames.
+//! - [`core`] is the pipeline core, a pure state machine from records to per-cycle results
+//!   (CAN decode, angle domain, cycle assembly, Butterworth filter, TDC, pegging,
+//!   thermodynamics, friction, rolling statistics), built from its own [`core::spec::CoreSpec`].
+//!   It does no I/O and reads no clock.
+//! - The components own their specs: [`pipeline`] is the one step every driver runs ("raw
+//!   first" holds there); [`sources`] turn inputs into records (iceoryx2, SocketCAN, CSV traces,
+//!   candump logs); [`sim`] is the simulated rig with its ground truth; [`recording`] is MCAP
+//!   (the sans-IO codec, the `Recorder`, the file-order `Reader`, `recover`); [`sinks`] write
+//!   results (JSON Lines, console, the MCAP logger thread, HTTP, Foxglove, CAN, tables);
+//!   [`systemd`] is the daemon's systemd integration; [`status`] a live run's counters as the
+//!   viewers read them.
+//! - [`config`] is the assembly layer: it turns a TOML file and `--set` overrides into a
+//!   validated [`config::Config`], reporting every problem with its key path, and builds the
+//!   components' specs.
+//! - The drivers: [`daemon`] is the live daemon (`frictiond run`: the iceoryx2 thread and the
+//!   CAN tasks feed one bounded queue, the core thread runs the step; [`daemon::emit`] puts
+//!   records back onto the transports for `frictiond sim` and `replay --to-can`);
+//!   [`simulated`] runs the simulated rig in process (`demo --fast`, the determinism test);
+//!   [`replay`] drives recordings through the same step.
+//! - [`campaign`] turns recordings into friction campaigns: operating points, the friction map
+//!   over speed x load x temperature, the strip-down breakdown, pictures and the HTML report.
 //!
 //! The binary (`src/bin/frictiond/`) parses the command line and drives a source through a
 //! [`core::Core`] into sinks; pacing and signals live there, never in the core.

@@ -4,13 +4,11 @@
 //! The shutdown signal is a parameter (as in mini-redis), so tests drive it; pacing to real
 //! time uses the wall clock here, in the driver, never in the core.
 
-use std::time::Instant;
-
 use thiserror::Error;
 
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
-use crate::daemon::outputs::{infallible, LiveOutputs};
+use crate::daemon::outputs::{infallible, LiveState};
 use crate::daemon::record_to::RecordTo;
 use crate::daemon::Observer;
 use crate::pipeline::Pipeline;
@@ -61,17 +59,12 @@ pub fn run(
 ) -> Result<SimulatedSummary, SimulatedError> {
     let mut sim = Simulator::new(&config.core, &config.sim)?;
     let mut pipeline = Pipeline::new(Core::new(&config.core)?);
-    let logger = match &options.record {
-        Some(to) => Some(to.start_logger(config)?),
-        None => None,
-    };
+    let mut state = LiveState::start(options.record.as_ref(), config)?;
     // With a DBC mapping, the simulated rig sends its `[can]`-mapped channels as CAN frames,
     // so that the core's decode stage runs as on the rig.
     let mut to_can = config.core.signal_map.as_deref().map(ScalarToCan::new);
     let mut t0_ns: Option<i64> = None;
     let mut batch = Vec::new();
-    let mut cycles = 0u64;
-    let mut notices = Vec::new();
     while !shutdown.is_triggered() {
         batch.clear();
         let truth = sim.next_cycle(&mut batch);
@@ -79,15 +72,7 @@ pub fn run(
         if let Some(c) = &mut to_can {
             c.convert_records(&mut batch, SIM_CAN_INTERFACE);
         }
-        let mut out = LiveOutputs {
-            logger: logger.as_ref(),
-            observer: &mut *observer,
-            results_out: None,
-            latency: None,
-            notices: &mut notices,
-            cycles: &mut cycles,
-            completed: Instant::now(),
-        };
+        let mut out = state.outputs(&mut *observer, None);
         for record in batch.drain(..) {
             infallible(pipeline.push(record, &mut out));
         }
@@ -97,20 +82,12 @@ pub fn run(
             break;
         }
     }
-    infallible(pipeline.finish(&mut LiveOutputs {
-        logger: logger.as_ref(),
-        observer: &mut *observer,
-        results_out: None,
-        latency: None,
-        notices: &mut notices,
-        cycles: &mut cycles,
-        completed: Instant::now(),
-    }));
+    infallible(pipeline.finish(&mut state.outputs(&mut *observer, None)));
     Ok(SimulatedSummary {
-        cycles,
+        cycles: state.cycles,
         records: pipeline.next_seq(),
         counters: pipeline.counters(),
-        logger: logger.map(Logger::finish),
-        notices,
+        logger: state.logger.map(Logger::finish),
+        notices: state.notices,
     })
 }

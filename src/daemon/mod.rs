@@ -45,7 +45,7 @@ use crate::sinks::can_results::{run_result_sender, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
 use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
-use outputs::{infallible, LiveOutputs};
+use outputs::{infallible, LiveState};
 use record_to::RecordTo;
 
 pub use crate::shutdown::Shutdown;
@@ -231,10 +231,7 @@ pub fn run(
     observer: &mut impl Observer,
 ) -> Result<RunSummary, DaemonError> {
     let mut pipeline = Pipeline::new(Core::new(&config.core)?);
-    let mut logger = match &options.record {
-        Some(to) => Some(to.start_logger(config)?),
-        None => None,
-    };
+    let mut state = LiveState::start(options.record.as_ref(), config)?;
     let (tx, rx) = bounded::<Arrival>(options.queue_records.max(1));
     let dropped = Arc::new(AtomicU64::new(0));
 
@@ -259,17 +256,14 @@ pub fn run(
         })?;
     let (can, can_tasks) = spawn_can(&runtime, &inputs.can, &tx, &dropped, shutdown);
     drop(tx);
-    let results_out = options
+    state.results_out = options
         .results_to_can
         .clone()
         .map(|out| spawn_result_sender(&runtime, out, shutdown));
     wait_until_open(&can, &can_tasks);
     observer.ready();
 
-    let mut latency = LatencyHistogram::default();
-    let mut cycles = 0u64;
     let mut stopping_since: Option<Instant> = None;
-    let mut notices = Vec::new();
     let mut last_status: Option<Instant> = None;
     // Recordings the operator stopped, still closing.
     let mut closing = Vec::new();
@@ -281,15 +275,7 @@ pub fn run(
                 if let Some(t) = record.end_ns() {
                     last_t_ns = last_t_ns.max(t);
                 }
-                let mut out = LiveOutputs {
-                    logger: logger.as_ref(),
-                    observer: &mut *observer,
-                    results_out: results_out.as_ref(),
-                    latency: Some(&mut latency),
-                    notices: &mut notices,
-                    cycles: &mut cycles,
-                    completed: arrived,
-                };
+                let mut out = state.outputs(&mut *observer, Some(arrived));
                 infallible(pipeline.push(record, &mut out));
             }
             Err(RecvTimeoutError::Timeout) => {}
@@ -305,23 +291,15 @@ pub fn run(
                             kind: "mark".into(),
                             text,
                         });
-                        let mut out = LiveOutputs {
-                            logger: logger.as_ref(),
-                            observer: &mut *observer,
-                            results_out: results_out.as_ref(),
-                            latency: Some(&mut latency),
-                            notices: &mut notices,
-                            cycles: &mut cycles,
-                            completed: Instant::now(),
-                        };
+                        let mut out = state.outputs(&mut *observer, Some(Instant::now()));
                         let seq = infallible(pipeline.push(mark, &mut out));
                         Ok(control::Done::Marked { seq, t_ns })
                     }
                     control::Command::StopRecording => {
-                        Ok(stop_recording(&mut logger, &mut closing))
+                        Ok(stop_recording(&mut state.logger, &mut closing))
                     }
                     control::Command::StartRecording => {
-                        start_recording(&mut logger, options.record.as_ref(), config)
+                        start_recording(&mut state.logger, options.record.as_ref(), config)
                     }
                 };
                 tracing::info!(?answer, "operator command");
@@ -333,7 +311,7 @@ pub fn run(
         if last_status.is_none_or(|t| now - t >= STATUS_EVERY) {
             last_status = Some(now);
             observer.status(&LiveStatus {
-                cycles,
+                cycles: state.cycles,
                 records: pipeline.next_seq(),
                 dropped: dropped.load(Ordering::Relaxed),
                 counters: pipeline.counters(),
@@ -342,7 +320,7 @@ pub fn run(
                     .as_ref()
                     .map(|_| *shm_live.lock().unwrap_or_else(|e| e.into_inner())),
                 can: can_status(&can),
-                logger: logger.as_ref().map(Logger::status),
+                logger: state.logger.as_ref().map(Logger::status),
                 record_dir: options.record.as_ref().map(|r| r.dir.clone()),
             });
         }
@@ -354,31 +332,23 @@ pub fn run(
             }
         }
     }
-    infallible(pipeline.finish(&mut LiveOutputs {
-        logger: logger.as_ref(),
-        observer: &mut *observer,
-        results_out: results_out.as_ref(),
-        latency: None,
-        notices: &mut notices,
-        cycles: &mut cycles,
-        completed: Instant::now(),
-    }));
+    infallible(pipeline.finish(&mut state.outputs(&mut *observer, None)));
     runtime.shutdown_timeout(Duration::from_millis(200));
     for h in closing {
         let _ = h.join();
     }
     let shm = shm_thread.and_then(|h| h.join().ok());
     Ok(RunSummary {
-        cycles,
+        cycles: state.cycles,
         records: pipeline.next_seq(),
         dropped: dropped.load(Ordering::Relaxed),
         counters: pipeline.counters(),
         shm,
         can,
-        latency: latency.summary(),
-        results_to_can: results_out.map(|(_, c)| c),
-        notices,
-        logger: logger.map(Logger::finish),
+        latency: state.latency.summary(),
+        results_to_can: state.results_out.map(|(_, c)| c),
+        notices: state.notices,
+        logger: state.logger.map(Logger::finish),
     })
 }
 

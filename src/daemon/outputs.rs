@@ -5,9 +5,12 @@ use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Instant;
 
+use super::record_to::RecordTo;
 use super::{LatencyHistogram, Observer, ResultsOut};
+use crate::config::Config;
 use crate::core::Notice;
 use crate::pipeline::Outputs;
+use crate::recording::writer::RecordingError;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::Sequenced;
 use crate::sinks::mcap_logger::Logger;
@@ -15,16 +18,47 @@ use crate::sinks::mcap_logger::Logger;
 /// The notices a summary keeps; later ones are only logged.
 const MAX_NOTICES: usize = 100;
 
-/// The outputs of one live step. `completed` is when the record being pushed arrived; the
-/// results it completes are timed from it.
+/// What a live run's steps write to and keep: the logger, the CAN results sender, the
+/// latency histogram, the notices for the summary and the number of cycles.
+#[derive(Default)]
+pub(crate) struct LiveState {
+    pub logger: Option<Logger>,
+    pub results_out: Option<ResultsOut>,
+    pub latency: LatencyHistogram,
+    pub notices: Vec<Notice>,
+    pub cycles: u64,
+}
+
+impl LiveState {
+    /// The state of a run that starts recording into `record`, if given.
+    pub fn start(record: Option<&RecordTo>, config: &Config) -> Result<LiveState, RecordingError> {
+        Ok(LiveState {
+            logger: record.map(|to| to.start_logger(config)).transpose()?,
+            ..LiveState::default()
+        })
+    }
+
+    /// The outputs of one step. `arrived` is when the record being pushed arrived: the
+    /// results it completes are timed from it. `None` (the simulated run, the cycles finished
+    /// at the end) leaves them out of the latency.
+    pub fn outputs<'a, O>(
+        &'a mut self,
+        observer: &'a mut O,
+        arrived: Option<Instant>,
+    ) -> LiveOutputs<'a, O> {
+        LiveOutputs {
+            state: self,
+            observer,
+            arrived,
+        }
+    }
+}
+
+/// The outputs of one live step.
 pub(crate) struct LiveOutputs<'a, O> {
-    pub logger: Option<&'a Logger>,
-    pub observer: &'a mut O,
-    pub results_out: Option<&'a ResultsOut>,
-    pub latency: Option<&'a mut LatencyHistogram>,
-    pub notices: &'a mut Vec<Notice>,
-    pub cycles: &'a mut u64,
-    pub completed: Instant,
+    state: &'a mut LiveState,
+    observer: &'a mut O,
+    arrived: Option<Instant>,
 }
 
 impl<O: Observer> Outputs for LiveOutputs<'_, O> {
@@ -32,24 +66,28 @@ impl<O: Observer> Outputs for LiveOutputs<'_, O> {
 
     fn raw(&mut self, record: &Sequenced) -> Result<(), Infallible> {
         self.observer.record(record);
-        if let Some(l) = self.logger {
+        if let Some(l) = &self.state.logger {
             l.raw(record.clone());
         }
         Ok(())
     }
 
     fn result(&mut self, r: CycleResult) -> Result<(), Infallible> {
-        if let Some(h) = self.latency.as_deref_mut() {
-            h.add(self.completed.elapsed());
-        }
-        *self.cycles += 1;
-        if let Some(l) = self.logger {
+        let completed = match self.arrived {
+            Some(t) => {
+                self.state.latency.add(t.elapsed());
+                t
+            }
+            None => Instant::now(),
+        };
+        self.state.cycles += 1;
+        if let Some(l) = &self.state.logger {
             l.result(&r);
         }
-        self.observer.result(&r, self.completed);
+        self.observer.result(&r, completed);
         // The sender takes the latest result from a watch channel: the core only swaps a
         // pointer, a slow or failing bus never holds it up.
-        if let Some((tx, _)) = self.results_out {
+        if let Some((tx, _)) = &self.state.results_out {
             tx.send_replace(Some(Arc::new(r)));
         }
         Ok(())
@@ -57,7 +95,7 @@ impl<O: Observer> Outputs for LiveOutputs<'_, O> {
 
     fn trace(&mut self, t: ProcessedTrace) -> Result<(), Infallible> {
         self.observer.trace(&t);
-        if let Some(l) = self.logger {
+        if let Some(l) = &self.state.logger {
             l.trace(t);
         }
         Ok(())
@@ -65,7 +103,7 @@ impl<O: Observer> Outputs for LiveOutputs<'_, O> {
 
     fn point(&mut self, p: OperatingPoint) -> Result<(), Infallible> {
         self.observer.point(&p);
-        if let Some(l) = self.logger {
+        if let Some(l) = &self.state.logger {
             l.point(&p);
         }
         Ok(())
@@ -73,8 +111,8 @@ impl<O: Observer> Outputs for LiveOutputs<'_, O> {
 
     fn notice(&mut self, n: Notice) {
         tracing::warn!("{n}");
-        if self.notices.len() < MAX_NOTICES {
-            self.notices.push(n);
+        if self.state.notices.len() < MAX_NOTICES {
+            self.state.notices.push(n);
         }
     }
 }

@@ -327,7 +327,7 @@ struct CylLayout {
     phase_deg: f64,
 }
 
-/// The simulated rig. Build it from a validated [`Config`]; call [`Simulator::next_cycle`]
+/// The simulated rig. Build it from the core spec and the `[sim]` parameters; call [`Simulator::next_cycle`]
 /// for each engine cycle.
 #[derive(Debug)]
 pub struct Simulator {

@@ -413,7 +413,7 @@ pub fn join_flags(flags: &[Flag]) -> String {
     crate::sinks::console::flag_names(flags).replace(',', "|")
 }
 
-/// The temperature channels of a config, by name, in channel order.
+/// The temperature channels of a spec, by name, in channel order.
 fn temperature_names(spec: &CoreSpec) -> Vec<String> {
     spec.channels
         .iter()
@@ -489,7 +489,7 @@ const STATS_FIELDS: [(&str, ColumnType); 12] = [
 ];
 
 impl CycleTable {
-    /// The cylinders and temperature channels of `config`.
+    /// The cylinders and temperature channels of the spec.
     pub fn new(spec: &CoreSpec) -> CycleTable {
         CycleTable {
             cylinders: spec.engine.cylinders,
@@ -619,14 +619,14 @@ const POINT_QUANTITIES: [&str; 12] = [
 ];
 
 impl PointTable {
-    /// The temperature channels of `config`.
+    /// The temperature channels of the spec.
     pub fn new(spec: &CoreSpec) -> PointTable {
         PointTable {
             temperatures: temperature_names(spec),
         }
     }
 
-    /// The temperature channels of `config` and any other the points have, in that order.
+    /// The temperature channels of the spec and any other the points have, in that order.
     pub fn for_points(spec: &CoreSpec, points: &[OperatingPoint]) -> PointTable {
         let mut temperatures = temperature_names(spec);
         for p in points {
