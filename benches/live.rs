@@ -52,6 +52,7 @@ use frictiond::can_codec::dbc::{Dbc, SignalMap};
 use frictiond::config::dbc_paths;
 use frictiond::config::Config;
 use frictiond::core::spec::ChannelKind;
+use frictiond::daemon::fanout::SinkFanout;
 use frictiond::daemon::record_to::RecordTo;
 use frictiond::daemon::rig::{run_rig, RigOptions};
 use frictiond::daemon::{self, Inputs, Observer, RunOptions, RunSummary, ShmInput, Shutdown};
@@ -1317,18 +1318,6 @@ fn poll_like_the_page(addr: std::net::SocketAddr, stop: &AtomicBool) -> HashMap<
     codes
 }
 
-/// The observer of the `soak` run: every result and the status to the HTTP server.
-struct HttpOnly(HttpFeed);
-
-impl Observer for HttpOnly {
-    fn result(&mut self, result: &CycleResult, _completed: Instant) {
-        self.0.result(result);
-    }
-    fn status(&mut self, status: &daemon::LiveStatus) {
-        self.0.status(status);
-    }
-}
-
 /// The heaviest rig at `factor` times its rate (blocks and CAN frames) for `seconds` of wall
 /// time, recording on, the process's RSS, open files and threads sampled every
 /// `sample_record_s` of record time. With `http`, the results and status go to the HTTP
@@ -1398,7 +1387,11 @@ fn sustained(
             }
             n
         }));
-        observer = Box::new(HttpOnly(feed));
+        // The sink fan-out of `frictiond run` with only the HTTP feed on: results, traces,
+        // points and status reach the server as in the daemon.
+        let mut fanout = SinkFanout::new(None, true, || {});
+        fanout.http = Some(feed);
+        observer = Box::new(fanout);
         server = Some(srv);
     }
 

@@ -133,3 +133,93 @@ impl<F: FnMut()> Observer for SinkFanout<F> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cycle(n: u64) -> CycleResult {
+        let mut r: CycleResult = serde_json::from_str(
+            r#"{"cycle":0,"t_end_ns":0,"speed_rpm":1000.0,"speed_min_rpm":null,
+            "speed_max_rpm":null,"valid":true,"flags":[],"imep_net_bar":1.5,
+            "imep_gross_bar":null,"pmep_bar":null,"bmep_bar":-1.0,"fmep_bar":2.5,
+            "torque_nm":null,"friction_torque_nm":null,"friction_power_kw":null,
+            "pmax_bar":null,"tdc_sensitivity_bar_per_deg":null,"cylinders":[],
+            "temperatures_c":{},"stats":null}"#,
+        )
+        .unwrap();
+        r.cycle = n;
+        r
+    }
+
+    /// A writer shared with the test, failing with `fail` once `fail_after` bytes are in.
+    #[derive(Clone)]
+    struct Shared {
+        bytes: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+        fail_after: usize,
+        fail: io::ErrorKind,
+    }
+
+    impl Write for Shared {
+        fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+            let mut v = self.bytes.lock().unwrap();
+            if v.len() >= self.fail_after {
+                return Err(io::Error::from(self.fail));
+            }
+            v.extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    fn fanout(out: &Shared) -> SinkFanout<impl FnMut()> {
+        let sink: Box<dyn Write + Send> = Box::new(out.clone());
+        SinkFanout::new(Some(JsonlSink::new(sink)), true, || {})
+    }
+
+    #[test]
+    fn results_reach_the_json_lines_and_the_summary() {
+        let out = Shared {
+            bytes: Default::default(),
+            fail_after: usize::MAX,
+            fail: io::ErrorKind::Other,
+        };
+        let mut f = fanout(&out);
+        for n in 0..3 {
+            f.result(&cycle(n), Instant::now());
+        }
+        let summary = f.finish().unwrap();
+        let text = String::from_utf8(out.bytes.lock().unwrap().clone()).unwrap();
+        let cycles: Vec<u64> = text
+            .lines()
+            .map(|l| serde_json::from_str::<CycleResult>(l).unwrap().cycle)
+            .collect();
+        assert_eq!(cycles, [0, 1, 2]);
+        assert!(
+            summary.render().contains("3 cycles"),
+            "{}",
+            summary.render()
+        );
+    }
+
+    #[test]
+    fn a_closed_pipe_ends_the_results_quietly_and_a_full_disk_does_not() {
+        for (kind, fails) in [
+            (io::ErrorKind::BrokenPipe, false),
+            (io::ErrorKind::StorageFull, true),
+        ] {
+            let out = Shared {
+                bytes: Default::default(),
+                fail_after: 1,
+                fail: kind,
+            };
+            let mut f = fanout(&out);
+            for n in 0..3 {
+                f.result(&cycle(n), Instant::now());
+            }
+            assert_eq!(f.finish().is_err(), fails, "{kind:?}");
+        }
+    }
+}
