@@ -19,8 +19,8 @@ use thiserror::Error;
 
 use crate::record::{can_flag, CanFrame, ScalarSample};
 
-/// The largest CAN FD payload, in bytes; signals must lie within it.
-const MAX_PAYLOAD: usize = 64;
+/// Signals must lie within the largest CAN FD payload.
+const MAX_PAYLOAD: usize = super::CANFD_MAX_DATA;
 
 /// Why a DBC file could not be loaded, or a mapping or an encoding could not be built.
 #[derive(Debug, Error)]

@@ -2,7 +2,9 @@
 //! frames classified ([`error_class`]), and results encoded as frames ([`results`]).
 //!
 //! **Architecture invariant:** no socket, no clock, no config. The core decodes frames
-//! through this module; the sources' receive loop and the sinks' send loop wrap it.
+//! through this module; the sources' receive loop and the sinks' send loop wrap it. The one
+//! file access, [`dbc::Dbc::load`], is a thin wrapper over [`dbc::Dbc::parse`] for tools and
+//! tests: the pipeline takes the DBC texts the config carries.
 
 pub mod dbc;
 pub mod error_class;
