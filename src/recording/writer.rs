@@ -458,14 +458,19 @@ impl MessageClock {
     /// [`MessageClock::raw`] without noting the time as the latest (the recorder notes it
     /// only after a rotation, whose attachments take the previous message's time).
     fn raw_time(&mut self, record: &Record) -> i64 {
+        self.own_time(record).unwrap_or(self.last_ns)
+    }
+
+    /// The record's own time, if it tells one: an angle-clocked sample block whose edges no
+    /// encoder block has timed yet (a recording started between the two) does not.
+    fn own_time(&mut self, record: &Record) -> Option<i64> {
         let t_ns = match record {
             Record::Samples(b) => match b.clock {
                 SampleClock::Angle { first_edge } => self.edges.time_of(first_edge),
                 SampleClock::Time { t0_ns, .. } => Some(t0_ns),
             },
             other => other.start_ns(),
-        }
-        .unwrap_or(self.last_ns);
+        };
         if let Record::Encoder(b) = record {
             if let (Some(&t0), Some(&t1)) = (b.t_ns.first(), b.t_ns.last()) {
                 let last = b.first_edge.saturating_add(b.t_ns.len() as u64 - 1);
@@ -742,8 +747,10 @@ impl Recorder {
         self.open_next()
     }
 
-    /// Rotates and flushes as the options say before a message of record time `t_ns`.
-    fn before_write(&mut self, t_ns: i64) -> Result<&mut McapFile, RecordingError> {
+    /// Rotates and flushes as the options say before a message of record time `t_ns`. Only a
+    /// message's own time starts a file's duration: a borrowed one (0 before anything was
+    /// timed) would make the next timed message look hours later and cut the file at once.
+    fn before_write(&mut self, t_ns: i64, timed: bool) -> Result<&mut McapFile, RecordingError> {
         let file = self.file.as_ref().ok_or(RecordingError::Closed)?;
         let too_big = file.bytes() >= self.options.max_file_bytes;
         let too_long = self
@@ -757,7 +764,9 @@ impl Recorder {
         {
             self.flush()?;
         }
-        self.file_first_ns.get_or_insert(t_ns);
+        if timed {
+            self.file_first_ns.get_or_insert(t_ns);
+        }
         self.chunk_min_ns = Some(self.chunk_min_ns.map_or(t_ns, |t| t.min(t_ns)));
         self.clock.note(t_ns);
         self.file.as_mut().ok_or(RecordingError::Closed)
@@ -765,11 +774,12 @@ impl Recorder {
 
     /// Writes one raw record with its sequence number.
     pub fn write_raw(&mut self, seq: u64, record: &Record) -> Result<(), RecordingError> {
-        let t_ns = self.clock.raw_time(record);
+        let own = self.clock.own_time(record);
+        let t_ns = own.unwrap_or(self.clock.last_ns());
         let mut buf = std::mem::take(&mut self.buf);
         codec::encode_into(seq, record, &mut buf);
         let index = codec::topic_index_of(record);
-        let result = self.write_message(index, seq as u32, t_ns, &buf);
+        let result = self.write_message(index, seq as u32, t_ns, own.is_some(), &buf);
         self.buf = buf;
         result
     }
@@ -781,6 +791,7 @@ impl Recorder {
             codec::CYCLE_INDEX,
             result.cycle as u32,
             result.t_end_ns,
+            true,
             &data,
         )
     }
@@ -795,6 +806,7 @@ impl Recorder {
             codec::TRACE_INDEX,
             trace.cycle as u32,
             trace.t_end_ns,
+            true,
             &data,
         )
     }
@@ -805,20 +817,23 @@ impl Recorder {
         point: &crate::result::OperatingPoint,
     ) -> Result<(), RecordingError> {
         let data = codec::encode_point(point);
-        self.write_message(codec::POINT_INDEX, point.point, point.t_end_ns, &data)
+        self.write_message(codec::POINT_INDEX, point.point, point.t_end_ns, true, &data)
     }
 
+    /// Writes one message of record time `t_ns`; `timed` says whether the time is the
+    /// message's own or only the latest known one.
     fn write_message(
         &mut self,
         index: usize,
         sequence: u32,
         t_ns: i64,
+        timed: bool,
         data: &[u8],
     ) -> Result<(), RecordingError> {
         if let Some(f) = &self.file {
             self.safe_bytes = f.bytes();
         }
-        self.before_write(t_ns)?;
+        self.before_write(t_ns, timed)?;
         let file = self.file.as_mut().ok_or(RecordingError::Closed)?;
         self.safe_bytes = file.bytes();
         let t = log_time(t_ns);

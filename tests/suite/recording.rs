@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use frictiond::config::Config;
 use frictiond::core::Core;
-use frictiond::record::{CanFrame, OperatorEvent, Record, SampleClock};
+use frictiond::record::{CanFrame, EncoderBlock, OperatorEvent, Record, SampleBlock, SampleClock};
 use frictiond::recording::reader::RawReader;
 use frictiond::recording::{
     recover, Item, Metadata, ReadError, Reader, Recorder, RecorderOptions, RecordingSummary,
@@ -292,6 +292,47 @@ fn rotation_by_size_and_by_duration_loses_and_duplicates_nothing() {
         assert!(errors.is_empty(), "{errors:?}");
         assert_items(&data_items(&read), &items, &format!("{options:?}"));
     }
+}
+
+/// A recording started between an encoder block and its angle-clocked samples (an operator's
+/// "start recording" mid-stream) keeps to one file: the samples' time is unknown there, and a
+/// borrowed time of 0 must not start the file's hour, or the next timed block would cut it.
+#[test]
+fn a_recording_started_between_an_encoder_block_and_its_samples_stays_one_file() {
+    let config = demo_config();
+    let dir = tempfile::tempdir().unwrap();
+    let mut rec = Recorder::create(
+        dir.path(),
+        "mid",
+        &RecorderOptions::default(),
+        &config.recording_metadata(),
+    )
+    .unwrap();
+    let samples = |first_edge| {
+        Record::Samples(SampleBlock {
+            seq: 0,
+            clock: SampleClock::Angle { first_edge },
+            channels: vec![0],
+            samples_per_channel: 4,
+            data: vec![1.0; 4],
+        })
+    };
+    // Record time on the host clock: far more than an hour after 0.
+    let t0 = 1_700_000_000_000_000_000i64;
+    rec.write_raw(0, &samples(100)).unwrap();
+    rec.write_raw(
+        1,
+        &Record::Encoder(EncoderBlock {
+            first_edge: 104,
+            t_ns: (0..4).map(|i| t0 + i * 50_000).collect(),
+            marks: vec![0; 4],
+        }),
+    )
+    .unwrap();
+    rec.write_raw(2, &samples(104)).unwrap();
+    let summary = rec.finish().unwrap();
+    assert_eq!(summary.files.len(), 1, "{summary:?}");
+    assert_eq!(summary.files[0].messages, 3);
 }
 
 /// Record time of each written item, as the recorder assigns it.
