@@ -21,6 +21,7 @@ command -v cansend >/dev/null || need+=(can-utils)
 command -v unshare >/dev/null || need+=(util-linux)
 command -v ip >/dev/null || need+=(iproute2)
 command -v faketime >/dev/null || need+=(faketime)
+{ command -v objcopy && command -v readelf && command -v nm && command -v addr2line; } >/dev/null || need+=(binutils)
 [ -x /usr/bin/chromium ] || need+=(chromium)
 dpkg -s fonts-dejavu-core >/dev/null 2>&1 || need+=(fonts-dejavu-core)
 if [ ${#need[@]} -gt 0 ]; then

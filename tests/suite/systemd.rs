@@ -385,3 +385,67 @@ fn sysusers_and_tmpfiles_create_the_user_and_the_iceoryx2_root() {
         assert_eq!((meta.uid(), meta.gid()), (uid, gid), "{dir} owner");
     }
 }
+
+/// The deployment install (`systemd/install-binary.sh`): a binary without debug sections
+/// under 40 MB that still runs and names its functions, and its debug info apart, found by
+/// build id, from which binutils' `addr2line` maps the installed binary's code to our sources.
+#[test]
+fn the_installed_binary_is_stripped_and_its_debug_info_maps_it_to_the_sources() {
+    let root = tempfile::tempdir().unwrap();
+    let out = run(Command::new(systemd_dir().join("install-binary.sh"))
+        .arg(env!("CARGO_BIN_EXE_frictiond"))
+        .env("DESTDIR", root.path()));
+    assert!(out.status.success(), "{}", text(&out));
+    let bin = root.path().join("usr/local/bin/frictiond");
+    let size = std::fs::metadata(&bin).unwrap().len();
+    println!("installed binary: {:.1} MB", size as f64 / 1e6);
+    assert!(size < 40_000_000, "{size} bytes");
+    let version = run(Command::new(&bin).arg("--version"));
+    assert!(
+        text(&version).starts_with("frictiond "),
+        "{}",
+        text(&version)
+    );
+
+    let sections = text(&run(Command::new("readelf").args(["-S", "-W"]).arg(&bin)));
+    for s in [".debug_info", ".debug_line"] {
+        assert!(!sections.contains(s), "{s} left in the installed binary");
+    }
+    let notes = text(&run(Command::new("readelf").arg("-n").arg(&bin)));
+    let id = notes
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("Build ID: "))
+        .expect("a build id")
+        .trim()
+        .to_string();
+    let debug = root
+        .path()
+        .join("usr/lib/debug/.build-id")
+        .join(&id[..2])
+        .join(format!("{}.debug", &id[2..]));
+    assert!(debug.is_file(), "{} missing", debug.display());
+    println!(
+        "debug info: {:.1} MB",
+        std::fs::metadata(&debug).unwrap().len() as f64 / 1e6
+    );
+
+    // The symbol table stayed: the core's entry point has an address in the installed binary.
+    let symbols = text(&run(Command::new("nm").arg("-C").arg(&bin)));
+    let push = symbols
+        .lines()
+        .find(|l| l.ends_with(" frictiond::core::Core::push"))
+        .expect("frictiond::core::Core::push in the symbol table");
+    let addr = format!("0x{}", push.split_whitespace().next().unwrap());
+    let line = |file: &Path| {
+        text(&run(Command::new("addr2line")
+            .arg("-e")
+            .arg(file)
+            .arg(&addr)))
+    };
+    assert!(
+        line(&debug).contains("src/core/mod.rs:"),
+        "{}",
+        line(&debug)
+    );
+    assert!(line(&bin).starts_with("??"), "{}", line(&bin));
+}
