@@ -67,7 +67,7 @@ use futures_util::StreamExt;
 const DEMO: &str = include_str!("../config/demo.toml");
 
 /// The CAN mapping of the `can` run: every decoded signal of the shipped DBC, with channels
-/// for those the demo config has none for (as `tests/dbc.rs` maps them).
+/// for those the demo config has none for (as `tests/suite/dbc.rs` maps them).
 const CAN: &str = r#"
 [[channels]]
 name = "oil_gallery"

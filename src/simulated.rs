@@ -8,7 +8,7 @@ use thiserror::Error;
 
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
-use crate::daemon::outputs::{infallible, LiveState};
+use crate::daemon::outputs::LiveState;
 use crate::daemon::record_to::RecordTo;
 use crate::daemon::Observer;
 use crate::pipeline::Pipeline;
@@ -74,7 +74,7 @@ pub fn run(
         }
         let mut out = state.outputs(&mut *observer, None);
         for record in batch.drain(..) {
-            infallible(pipeline.push(record, &mut out));
+            let Ok(_) = pipeline.push(record, &mut out);
         }
         let t0 = *t0_ns.get_or_insert(truth.t_end_ns);
         let sim_s = (truth.t_end_ns - t0) as f64 * 1e-9;
@@ -82,7 +82,7 @@ pub fn run(
             break;
         }
     }
-    infallible(pipeline.finish(&mut state.outputs(&mut *observer, None)));
+    let Ok(_) = pipeline.finish(&mut state.outputs(&mut *observer, None));
     Ok(SimulatedSummary {
         cycles: state.cycles,
         records: pipeline.next_seq(),

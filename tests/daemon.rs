@@ -5,27 +5,12 @@
 mod common;
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_frictiond")
-}
-
-struct Dir(PathBuf);
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn temp_dir(name: &str) -> Dir {
-    let d = std::env::temp_dir().join(format!("frictiond-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Dir(d)
 }
 
 /// Waits until the child's stderr has a line containing `needle`; returns the lines so far
@@ -73,14 +58,14 @@ fn sets(root: &Path, service: &str) -> Vec<String> {
 
 #[test]
 fn run_takes_sim_blocks_finishes_on_sigterm_and_replays_exactly() {
-    let dir = temp_dir("run-sim");
-    let root = dir.0.join("iceoryx2");
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("iceoryx2");
     std::fs::create_dir_all(&root).unwrap();
     let service = format!("frictiond/test-{}", std::process::id());
-    let live = dir.0.join("live.jsonl");
-    let summary = dir.0.join("summary.json");
-    let truth = dir.0.join("truth.jsonl");
-    let recordings = dir.0.join("rec");
+    let live = dir.path().join("live.jsonl");
+    let summary = dir.path().join("summary.json");
+    let truth = dir.path().join("truth.jsonl");
+    let recordings = dir.path().join("rec");
 
     let mut run = Command::new(bin())
         .args(["run", "--config", "config/demo.toml"])

@@ -24,22 +24,6 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// A temporary folder, removed at the end.
-struct Dir(PathBuf);
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn temp_dir(name: &str) -> Dir {
-    let d = std::env::temp_dir().join(format!("frictiond-faults-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Dir(d)
-}
-
 /// A running `frictiond demo` with its HTTP server on a port the kernel picked. Killed when
 /// dropped (a failing test leaves no daemon behind).
 struct Demo {
@@ -229,10 +213,10 @@ const S: f64 = 1e9;
 /// killed file is recoverable, and the next start writes a new file beside it.
 #[test]
 fn kill_9_loses_at_most_a_second_and_the_next_start_writes_a_new_file() {
-    let dir = temp_dir("kill");
-    let rec = dir.0.join("rec");
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
     let rec_s = rec.to_str().unwrap().to_string();
-    let live = dir.0.join("live.jsonl");
+    let live = dir.path().join("live.jsonl");
     let demo = Demo::start(
         &["--record-dir", &rec_s, "--results", live.to_str().unwrap()],
         &[],
@@ -293,7 +277,7 @@ fn kill_9_loses_at_most_a_second_and_the_next_start_writes_a_new_file() {
 
     // recover gives an indexed file that replays; its results are the live ones (the last
     // two excepted: at the end of a file the core finishes its cycles without look-ahead).
-    let fixed = dir.0.join("fixed.mcap");
+    let fixed = dir.path().join("fixed.mcap");
     let before = std::fs::read(killed).unwrap();
     let replayed = recover_and_replay(killed, &fixed);
     let live_lines = result_lines(&live);
@@ -327,9 +311,9 @@ fn kill_9_loses_at_most_a_second_and_the_next_start_writes_a_new_file() {
 /// results of the live run, every one of them recorded.
 #[test]
 fn sigterm_finishes_the_recording_cleanly() {
-    let dir = temp_dir("term");
-    let rec = dir.0.join("rec");
-    let live = dir.0.join("live.jsonl");
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let live = dir.path().join("live.jsonl");
     let demo = Demo::start(
         &[
             "--record-dir",
@@ -412,11 +396,11 @@ fn free_bytes(path: &Path) -> u64 {
 /// together to the live results.
 #[test]
 fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
-    let dir = temp_dir("disk");
-    let disk = Tmpfs::mount(&dir.0.join("disk"), "24m");
+    let dir = tempfile::tempdir().unwrap();
+    let disk = Tmpfs::mount(&dir.path().join("disk"), "24m");
     let rec = disk.0.join("rec");
     std::fs::create_dir_all(&rec).unwrap();
-    let live = dir.0.join("live.jsonl");
+    let live = dir.path().join("live.jsonl");
     // The filler leaves 2 MB: about three seconds of the demo's recording.
     let filler = disk.0.join("filler");
     let fill = free_bytes(&disk.0) - (2 << 20);
@@ -520,7 +504,7 @@ fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
     assert!(cut.errors.len() <= 1, "{:?}", cut.errors);
     println!("the cut file reads with {:?}", cut.errors);
     assert!(!cut.cycles.is_empty(), "the cut file holds results");
-    let recovered = recover_and_replay(&files[0], &dir.0.join("recovered.mcap"));
+    let recovered = recover_and_replay(&files[0], &dir.path().join("recovered.mcap"));
     assert!(!recovered.is_empty());
     assert!(
         indexed(&files[1]),
@@ -557,7 +541,7 @@ fn a_full_disk_pauses_the_recording_and_it_resumes_when_space_returns() {
     assert_eq!(recorded, live_cycles, "recorded and live cycles differ");
     let both = frictiond(&[
         "replay",
-        dir.0.join("recovered.mcap").to_str().unwrap(),
+        dir.path().join("recovered.mcap").to_str().unwrap(),
         files[1].to_str().unwrap(),
         "--results",
         "-",
@@ -609,13 +593,13 @@ fn a_wall_clock_jump_leaves_the_results_unchanged() {
         Path::new(FAKETIME_LIB).exists(),
         "{FAKETIME_LIB} is missing: apt-get install faketime"
     );
-    let dir = temp_dir("clock");
-    let spec = dir.0.join("faketime");
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("faketime");
     std::fs::write(&spec, "+0\n").unwrap();
     // Returns the result lines, the recording's files, stderr and the cycles of the jumps.
     let run = |name: &str, jump: bool| -> (Vec<String>, Vec<PathBuf>, String, Vec<u64>) {
-        let rec = dir.0.join(format!("rec-{name}"));
-        let live = dir.0.join(format!("{name}.jsonl"));
+        let rec = dir.path().join(format!("rec-{name}"));
+        let live = dir.path().join(format!("{name}.jsonl"));
         let spec_s = spec.to_str().unwrap();
         let envs: Vec<(&str, &str)> = if jump {
             vec![
@@ -642,7 +626,7 @@ fn a_wall_clock_jump_leaves_the_results_unchanged() {
         if jump {
             // The spec is replaced by a rename, so libfaketime never reads a half-written one.
             let set = |offset: &str| {
-                let tmp = dir.0.join("faketime.new");
+                let tmp = dir.path().join("faketime.new");
                 std::fs::write(&tmp, format!("{offset}\n")).unwrap();
                 std::fs::rename(&tmp, &spec).unwrap();
             };

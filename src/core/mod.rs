@@ -18,8 +18,6 @@ pub mod friction;
 pub mod kinematics;
 pub mod operating_point;
 pub mod pegging;
-#[cfg(test)]
-mod slow_tests;
 pub mod spec;
 pub mod stats;
 pub mod steady;

@@ -45,7 +45,7 @@ use crate::sinks::can_results::{run_result_sender, ResultSenderCounters};
 use crate::sinks::mcap_logger::{Logger, LoggerReport};
 use crate::sources::can::{run_can_source, CanPort, CanSourceCounters};
 use crate::sources::shm::{PublisherChange, ShmCounters, ShmError, ShmSubscriber};
-use outputs::{infallible, LiveState};
+use outputs::LiveState;
 use record_to::RecordTo;
 
 pub use crate::shutdown::Shutdown;
@@ -276,7 +276,7 @@ pub fn run(
                     last_t_ns = last_t_ns.max(t);
                 }
                 let mut out = state.outputs(&mut *observer, Some(arrived));
-                infallible(pipeline.push(record, &mut out));
+                let Ok(_) = pipeline.push(record, &mut out);
             }
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
@@ -292,7 +292,7 @@ pub fn run(
                             text,
                         });
                         let mut out = state.outputs(&mut *observer, Some(Instant::now()));
-                        let seq = infallible(pipeline.push(mark, &mut out));
+                        let Ok(seq) = pipeline.push(mark, &mut out);
                         Ok(control::Done::Marked { seq, t_ns })
                     }
                     control::Command::StopRecording => {
@@ -332,7 +332,7 @@ pub fn run(
             }
         }
     }
-    infallible(pipeline.finish(&mut state.outputs(&mut *observer, None)));
+    let Ok(_) = pipeline.finish(&mut state.outputs(&mut *observer, None));
     runtime.shutdown_timeout(Duration::from_millis(200));
     for h in closing {
         let _ = h.join();

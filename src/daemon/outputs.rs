@@ -116,11 +116,3 @@ impl<O: Observer> Outputs for LiveOutputs<'_, O> {
         }
     }
 }
-
-/// The value of a step that cannot fail.
-pub(crate) fn infallible<T>(r: Result<T, Infallible>) -> T {
-    match r {
-        Ok(v) => v,
-        Err(never) => match never {},
-    }
-}

@@ -31,11 +31,10 @@ pub mod can_out;
 mod params;
 mod rng;
 mod tdc_probe;
-mod thermo;
-pub mod turbo;
-
 #[cfg(test)]
 mod tests;
+mod thermo;
+pub mod turbo;
 
 use std::collections::{BTreeMap, HashSet};
 use std::f64::consts::PI;
@@ -327,6 +326,23 @@ struct CylLayout {
     phase_deg: f64,
 }
 
+/// The gas states and temperatures of the `[sim]` parameters, in SI units.
+fn base_conditions(p: &SimParams) -> Conditions {
+    Conditions {
+        speed_rpm: p.speed_rpm,
+        intake_pa: p.intake_pressure_bar * 1e5,
+        intake_k: p.intake_temperature_c + 273.15,
+        exhaust_pa: p.exhaust_pressure_bar * 1e5,
+        exhaust_k: p.exhaust_temperature_c + 273.15,
+        oil_k: p.oil_temperature_c + 273.15,
+        coolant_k: p.coolant_temperature_c + 273.15,
+        crankcase_pa: p.crankcase_pressure_bar * 1e5,
+        blowby_m2: p.blowby_area_mm2 * 1e-6,
+        heat_transfer_factor: p.heat_transfer_factor,
+        gamma: p.gamma,
+    }
+}
+
 /// The simulated rig. Build it from the core spec and the `[sim]` parameters; call [`Simulator::next_cycle`]
 /// for each engine cycle.
 #[derive(Debug)]
@@ -395,6 +411,16 @@ fn rem(a: i64, n: i64) -> i64 {
 }
 
 impl Simulator {
+    /// How many operating points (speed nodes) the thermodynamic model has solved so far.
+    pub fn speed_nodes_solved(&self) -> usize {
+        self.cache.len()
+    }
+
+    /// How many fine crank-angle grids the cylinders use: one per distinct fractional phase.
+    pub fn fine_grids(&self) -> usize {
+        self.layouts.len()
+    }
+
     /// Builds the simulated rig for `config` and solves the steady-state cycle.
     pub fn new(rig: &CoreSpec, params: &SimParams) -> Result<Simulator, SimError> {
         let p = params.effective();
@@ -469,19 +495,7 @@ impl Simulator {
                 phase_deg: phase,
             });
         }
-        let base = Conditions {
-            speed_rpm: p.speed_rpm,
-            intake_pa: p.intake_pressure_bar * 1e5,
-            intake_k: p.intake_temperature_c + 273.15,
-            exhaust_pa: p.exhaust_pressure_bar * 1e5,
-            exhaust_k: p.exhaust_temperature_c + 273.15,
-            oil_k: p.oil_temperature_c + 273.15,
-            coolant_k: p.coolant_temperature_c + 273.15,
-            crankcase_pa: p.crankcase_pressure_bar * 1e5,
-            blowby_m2: p.blowby_area_mm2 * 1e-6,
-            heat_transfer_factor: p.heat_transfer_factor,
-            gamma: p.gamma,
-        };
+        let base = base_conditions(&p);
 
         let seed = p.seed;
         let mut rng_offset = Rng::new(seed, 4);

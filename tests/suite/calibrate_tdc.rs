@@ -9,10 +9,10 @@ use crate::common;
 use common::frictiond;
 
 /// A wide trace file (the Yanmar config's layout: -180 to 539.8 deg in 0.2 deg steps, one
-/// column per cycle) with `cycles` cycles, cycle `c` at angle `a` being `p(c, a)`.
-fn wide_file(name: &str, cycles: usize, p: impl Fn(usize, f64) -> f64) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("frictiond-caltdc-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+/// column per cycle) with `cycles` cycles, cycle `c` at angle `a` being `p(c, a)`, in a
+/// temporary folder removed with the returned guard.
+fn wide_file(cycles: usize, p: impl Fn(usize, f64) -> f64) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
     let mut text = String::new();
     for j in 0..3600 {
         let a = -180.0 + 0.2 * j as f64;
@@ -22,9 +22,9 @@ fn wide_file(name: &str, cycles: usize, p: impl Fn(usize, f64) -> f64) -> PathBu
         }
         text.push('\n');
     }
-    let path = dir.join("trace.txt");
+    let path = dir.path().join("trace.txt");
     std::fs::write(&path, text).unwrap();
-    path
+    (dir, path)
 }
 
 /// A motored-like bump of 40 bar over 1 bar, peaking at `peak_deg`.
@@ -70,32 +70,29 @@ fn assert_refused(text: &str, out: &Output, reason: &str) {
 
 #[test]
 fn no_compression_peak_is_refused_with_its_reason() {
-    let path = wide_file("flat", 20, |_, _| 1.0);
+    let (_dir, path) = wide_file(20, |_, _| 1.0);
     let (out, text) = calibrate(&path);
     assert_refused(&text, &out, "20 no_peak");
-    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
 }
 
 #[test]
 fn a_peak_outside_the_search_range_is_refused_with_its_reason() {
     let late = bump(45.0);
-    let path = wide_file("late", 20, |_, a| late(a));
+    let (_dir, path) = wide_file(20, |_, a| late(a));
     let (out, text) = calibrate(&path);
     assert_refused(&text, &out, "20 peak_at_search_edge");
-    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
 }
 
 #[test]
 fn too_few_estimates_are_refused() {
     // Five good cycles and fifteen flat ones: fewer than the calibration needs.
     let good = bump(-0.5);
-    let path = wide_file("mixed", 20, |c, a| if c < 5 { good(a) } else { 1.0 });
+    let (_dir, path) = wide_file(20, |c, a| if c < 5 { good(a) } else { 1.0 });
     let (out, text) = calibrate(&path);
     assert_eq!(out.status.code(), Some(1), "{text}");
     assert!(text.contains("15 no_peak"), "{text}");
     assert!(text.contains("at least 10 are needed"), "{text}");
     assert!(!text.contains("offset_deg = ["), "{text}");
-    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
 }
 
 #[test]

@@ -14,8 +14,10 @@ use frictiond::daemon::{OnResult, Shutdown};
 use frictiond::record::{CanFrame, ScalarSample};
 use frictiond::result::{CycleResult, Flag};
 use frictiond::simulated::{self, SimulatedOptions};
-use frictiond::sinks::can_results::{run_result_sender, CanOut, ResultSenderCounters};
-use frictiond::sources::can::{CanPort, InProcessBus};
+use frictiond::sinks::can_results::{
+    run_result_sender, CanOut, ResultSenderCounters, ResultSenderError,
+};
+use frictiond::sources::can::{CanPort, CanRx, InProcessBus};
 use tokio::sync::watch;
 
 const DEMO: &str = include_str!("../../config/demo.toml");
@@ -415,6 +417,41 @@ fn numbered(base: &CycleResult, cycle: u64) -> Arc<CycleResult> {
     Arc::new(r)
 }
 
+/// The results sender of `config` on its own in-process bus, with a receiver on that bus.
+struct Sender {
+    bus: InProcessBus,
+    rx: CanRx,
+    tx: watch::Sender<Option<Arc<CycleResult>>>,
+    counters: Arc<ResultSenderCounters>,
+    shutdown: Shutdown,
+    task: tokio::task::JoinHandle<Result<(), ResultSenderError>>,
+}
+
+async fn start_sender(config: &Config, bus: &str, period: Duration) -> Sender {
+    let bus = InProcessBus::new(bus);
+    let port = CanPort::InProcess(bus.clone());
+    let rx = port.open_rx().await.unwrap();
+    let (tx, results_rx) = watch::channel(None);
+    let counters = Arc::new(ResultSenderCounters::default());
+    let shutdown = Shutdown::new();
+    let task = tokio::spawn(run_result_sender(
+        port,
+        config.result_frames().unwrap(),
+        results_rx,
+        period,
+        shutdown.clone(),
+        counters.clone(),
+    ));
+    Sender {
+        bus,
+        rx,
+        tx,
+        counters,
+        shutdown,
+        task,
+    }
+}
+
 /// The cycle counter of a RESULTS_MEP frame.
 fn counter(f: &CanFrame) -> u16 {
     u16::from_le_bytes([f.data[6], f.data[7]])
@@ -423,21 +460,14 @@ fn counter(f: &CanFrame) -> u16 {
 #[tokio::test(start_paused = true)]
 async fn with_period_zero_every_result_is_sent() {
     let (config, results) = simulated();
-    let enc = config.result_frames().unwrap();
-    let bus = InProcessBus::new("results0");
-    let port = CanPort::InProcess(bus.clone());
-    let mut rx = port.open_rx().await.unwrap();
-    let (tx, results_rx) = watch::channel(None);
-    let counters = Arc::new(ResultSenderCounters::default());
-    let shutdown = Shutdown::new();
-    let task = tokio::spawn(run_result_sender(
-        port,
-        enc,
-        results_rx,
-        Duration::ZERO,
-        shutdown.clone(),
-        counters.clone(),
-    ));
+    let Sender {
+        bus: _,
+        mut rx,
+        tx,
+        counters,
+        shutdown,
+        task,
+    } = start_sender(&config, "results0", Duration::ZERO).await;
     let base = results.last().unwrap();
     for cycle in 0..20u64 {
         // The core's side: a non-blocking replace of the latest result.
@@ -464,21 +494,14 @@ async fn with_period_zero_every_result_is_sent() {
 #[tokio::test(start_paused = true)]
 async fn with_a_period_the_latest_result_is_sent_at_most_once_per_period() {
     let (config, results) = simulated();
-    let enc = config.result_frames().unwrap();
-    let bus = InProcessBus::new("results1");
-    let port = CanPort::InProcess(bus.clone());
-    let mut rx = port.open_rx().await.unwrap();
-    let (tx, results_rx) = watch::channel(None);
-    let counters = Arc::new(ResultSenderCounters::default());
-    let shutdown = Shutdown::new();
-    let task = tokio::spawn(run_result_sender(
-        port,
-        enc,
-        results_rx,
-        Duration::from_millis(100),
-        shutdown.clone(),
-        counters.clone(),
-    ));
+    let Sender {
+        bus: _,
+        mut rx,
+        tx,
+        counters,
+        shutdown,
+        task,
+    } = start_sender(&config, "results1", Duration::from_millis(100)).await;
     // A result every 10 ms of virtual time for one second: 100 results, of which one per
     // 100 ms period goes out.
     let base = results.last().unwrap();
@@ -516,21 +539,14 @@ async fn with_a_period_the_latest_result_is_sent_at_most_once_per_period() {
 #[tokio::test(start_paused = true)]
 async fn a_bus_that_is_down_is_counted_and_the_sender_recovers() {
     let (config, results) = simulated();
-    let enc = config.result_frames().unwrap();
-    let bus = InProcessBus::new("results2");
-    let port = CanPort::InProcess(bus.clone());
-    let mut rx = port.open_rx().await.unwrap();
-    let (tx, results_rx) = watch::channel(None);
-    let counters = Arc::new(ResultSenderCounters::default());
-    let shutdown = Shutdown::new();
-    let task = tokio::spawn(run_result_sender(
-        port,
-        enc,
-        results_rx,
-        Duration::ZERO,
-        shutdown.clone(),
-        counters.clone(),
-    ));
+    let Sender {
+        bus,
+        mut rx,
+        tx,
+        counters,
+        shutdown,
+        task,
+    } = start_sender(&config, "results2", Duration::ZERO).await;
     let base = results.last().unwrap();
     bus.set_up(false);
     tx.send_replace(Some(numbered(base, 1)));

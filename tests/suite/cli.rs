@@ -114,8 +114,8 @@ fn analyze_the_measured_yanmar_trace() {
 
 #[test]
 fn analyze_writes_a_results_file() {
-    let dir = std::env::temp_dir().join(format!("frictiond-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let file = dir.join("r.jsonl");
     let out = frictiond(&[
         "analyze",
@@ -129,13 +129,12 @@ fn analyze_writes_a_results_file() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(out.stdout.is_empty());
     assert_eq!(std::fs::read_to_string(&file).unwrap().lines().count(), 60);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn analyze_bad_input_names_file_and_line() {
-    let dir = std::env::temp_dir().join(format!("frictiond-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, "0.0\t1.0\n0.5\t1.1\n0.5\t1.2\n1.5\t1.0\n").unwrap();
     let out = frictiond(&[
@@ -192,16 +191,14 @@ fn analyze_bad_input_names_file_and_line() {
         "-5",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The demo runs the simulated rig and the daemon in one process over the real shared-memory
 /// path and a CAN path; its recording replays to the very same bytes of results.
 #[test]
 fn demo_over_shared_memory_and_can_replays_exactly() {
-    let dir = std::env::temp_dir().join(format!("frictiond-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let live = dir.join("live.jsonl");
     let out = frictiond(&[
         "demo",
@@ -253,7 +250,6 @@ fn demo_over_shared_memory_and_can_replays_exactly() {
     // 2000 rpm is 16.7 cycles a second.
     assert!(cycles >= 60, "{cycles} cycles");
     assert!(live == replayed, "the replay differs from the live results");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A recording killed with SIGKILL loses at most the last second; `recover` gives an indexed
@@ -261,8 +257,8 @@ fn demo_over_shared_memory_and_can_replays_exactly() {
 #[test]
 fn kill_9_loses_at_most_the_last_second_and_recover_indexes_the_rest() {
     use std::io::BufRead;
-    let dir = std::env::temp_dir().join(format!("frictiond-kill-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let mut child = Command::new(env!("CARGO_BIN_EXE_frictiond"))
         .args(["demo", "--record-dir", dir.to_str().unwrap()])
         .stdout(std::process::Stdio::piped())
@@ -313,7 +309,6 @@ fn kill_9_loses_at_most_the_last_second_and_recover_indexes_the_rest() {
     assert_eq!(results(&out).len(), rs.len());
     let summary = mcap_summary_has_index(&fixed);
     assert!(summary, "the recovered file has no chunk index");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Whether an MCAP file ends with a summary section that indexes its chunks.
@@ -373,8 +368,8 @@ fn analyze_long_layout_equals_wide() {
             long.push_str(&format!("{},{},{},18.0\n", c, r[0], r[c]));
         }
     }
-    let dir = std::env::temp_dir().join(format!("frictiond-long-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("long.csv");
     std::fs::write(&path, long).unwrap();
     let wide = frictiond(&[
@@ -401,14 +396,12 @@ fn analyze_long_layout_equals_wide() {
         assert_eq!(x["imep_net_bar"], y["imep_net_bar"]);
         assert_eq!(x["fmep_bar"], y["fmep_bar"]);
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn analyze_equals_import_plus_replay() {
-    let dir = std::env::temp_dir().join(format!("frictiond-import-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let mcap = dir.join("yanmar.mcap");
     let cfg = "config/yanmar-l100v.toml";
     let analyzed = frictiond(&["analyze", "--config", cfg, "--csv", &yanmar()]);
@@ -465,7 +458,6 @@ fn analyze_equals_import_plus_replay() {
     ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("bus.log:2:"), "{}", stderr(&out));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Every numeric option and `--set` take a negative value: a motored rig's flange torque is

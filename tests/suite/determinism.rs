@@ -13,13 +13,6 @@ use frictiond::simulated::{self, SimulatedOptions};
 
 const DEMO: &str = include_str!("../../config/demo.toml");
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("frictiond-det-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn json<T: serde::Serialize>(results: &[T]) -> Vec<String> {
     results
         .iter()
@@ -104,7 +97,8 @@ fn replay_with_points(files: &[PathBuf], sets: &[&str]) -> (Vec<CycleResult>, Ve
 
 #[test]
 fn record_replay_compare_bytes() {
-    let dir = tmp("live");
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     // With the DBC, the simulated rig sends torque (1 kHz) and temperatures as CAN frames, and the
     // replay decodes them with the DBC text attached to the recording.
     let dbc = [DbcSource {
@@ -127,7 +121,7 @@ fn record_replay_compare_bytes() {
     let options = SimulatedOptions {
         duration_s: Some(6.0),
         record: Some(RecordTo {
-            dir: dir.clone(),
+            dir: dir.to_path_buf(),
             prefix: "det".into(),
             // Small files so that the run spans several: rotation must not change anything.
             options: frictiond::recording::writer::RecorderOptions {
@@ -159,7 +153,7 @@ fn record_replay_compare_bytes() {
     assert_eq!(logger.status.overflow, 0);
     assert!(logger.status.error.is_none(), "{:?}", logger.status.error);
     assert!(live_results.len() >= 95, "{} cycles", live_results.len());
-    let files = files_in(&dir);
+    let files = files_in(dir);
     assert!(files.len() >= 3, "{files:?}");
 
     // The raw CAN frames keep both stamps: in process, the receive time is the simulated
@@ -230,5 +224,4 @@ fn record_replay_compare_bytes() {
             assert!((d - predicted).abs() < 0.01 * predicted.abs());
         }
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -9,10 +9,12 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
-use super::Core;
-use crate::config::{Config, DbcSource};
-use crate::record::{mark, CanFrame, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample};
-use crate::result::{CycleResult, Flag, IntervalSource};
+use frictiond::config::{Config, DbcSource};
+use frictiond::core::Core;
+use frictiond::record::{
+    mark, CanFrame, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample,
+};
+use frictiond::result::{CycleResult, Flag, IntervalSource};
 
 const TOML: &str = r#"
 [engine]
@@ -191,7 +193,7 @@ fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
     out
 }
 
-fn torque_coverage(r: &CycleResult) -> &crate::result::SlowCoverage {
+fn torque_coverage(r: &CycleResult) -> &frictiond::result::SlowCoverage {
     r.slow.iter().find(|c| c.channel == "torque").unwrap()
 }
 
