@@ -288,10 +288,12 @@ impl AngleDomain {
         } else {
             self.reset_pending(first);
         }
-        for i in skip..block.t_ns.len() {
-            self.edge_t.push_back(block.t_ns[i]);
-            self.edge_marks.push_back(block.marks[i]);
-            self.edge_gap.push_back(gap && i == skip);
+        let added = block.t_ns.len() - skip;
+        self.edge_t.extend(&block.t_ns[skip..]);
+        self.edge_marks.extend(&block.marks[skip..]);
+        if added > 0 {
+            self.edge_gap.push_back(gap);
+            self.edge_gap.extend(std::iter::repeat_n(false, added - 1));
         }
         self.next_edge = Some(first + (block.t_ns.len() - skip) as u64);
         if let Some(&t) = block.t_ns.last() {
@@ -627,22 +629,38 @@ impl AngleDomain {
             let j = (x.floor() as usize).min(end - 1);
             (j, x - j as f64)
         };
-        let mut prev_t = stream.t_ns.last().copied();
-        for i in 0..slots {
-            let (j, f) = at(i);
-            let t = if f == 0.0 || j + 1 >= end {
-                self.edge_t[j]
-            } else {
-                let (a, b) = (self.edge_t[j], self.edge_t[j + 1]);
-                a + ((b - a) as f64 * f).round() as i64
-            };
-            let mut fault = base_fault;
-            if prev_t.is_some_and(|p| t <= p) {
-                fault |= SLOT_ENCODER_FAULT;
+        if !faulty {
+            // Edge for edge: the times are the edges' own, and only a time that does not
+            // increase marks its slot.
+            let (a, b) = self.edge_t.as_slices();
+            let in_a = slots.min(a.len());
+            stream.t_ns.extend_from_slice(&a[..in_a]);
+            stream.t_ns.extend_from_slice(&b[..slots - in_a]);
+            stream.faults.resize(start + slots, base_fault);
+            let t = &stream.t_ns;
+            for i in start.max(1)..start + slots {
+                if t[i] <= t[i - 1] {
+                    stream.faults[i] |= SLOT_ENCODER_FAULT;
+                }
             }
-            prev_t = Some(t);
-            stream.t_ns.push(t);
-            stream.faults.push(fault);
+        } else {
+            let mut prev_t = stream.t_ns.last().copied();
+            for i in 0..slots {
+                let (j, f) = at(i);
+                let t = if f == 0.0 || j + 1 >= end {
+                    self.edge_t[j]
+                } else {
+                    let (a, b) = (self.edge_t[j], self.edge_t[j + 1]);
+                    a + ((b - a) as f64 * f).round() as i64
+                };
+                let mut fault = base_fault;
+                if prev_t.is_some_and(|p| t <= p) {
+                    fault |= SLOT_ENCODER_FAULT;
+                }
+                prev_t = Some(t);
+                stream.t_ns.push(t);
+                stream.faults.push(fault);
+            }
         }
         let mut dropped = false;
         for c in 0..self.n_channels {
