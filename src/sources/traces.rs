@@ -42,102 +42,184 @@ pub fn to_records(
     speed_rpm: f64,
     torque_nm: Option<f64>,
 ) -> Result<(Vec<Record>, Mapping), TraceError> {
-    let path = traces.path.display().to_string();
-    if !(speed_rpm.is_finite() && speed_rpm > 0.0) {
-        return Err(TraceError::Speed { speed_rpm });
-    }
-    let step = spec.encoder.step_deg;
-    if (traces.step_deg - step).abs() > 1e-6 * step {
-        return Err(TraceError::Step {
-            path,
-            file_deg: traces.step_deg,
-            encoder_deg: step,
-            ppr: 360.0 / traces.step_deg,
-        });
-    }
-    let per_cycle = traces.angles_deg.len();
-    let covered = per_cycle as f64 * step;
-    if (covered - 720.0).abs() > 1e-6 {
-        return Err(TraceError::Coverage {
-            path,
-            covered_deg: covered,
-        });
-    }
-    // Column -> channel.
-    let mut map: Vec<(usize, u16)> = Vec::new();
-    let mut ignored = Vec::new();
-    let wide = traces.columns.len() == 1 && traces.columns[0] == "pressure";
-    for (c, name) in traces.columns.iter().enumerate() {
-        let ch = if wide {
-            spec.channel_of(ChannelKind::CylinderPressure, Some(1))
-        } else {
-            spec.channels
-                .iter()
-                .position(|ch| &ch.name == name)
-                .map(|i| i as u16)
-        };
-        match ch {
-            Some(ch) => map.push((c, ch)),
-            None => ignored.push(name.clone()),
-        }
-    }
-    if !map
-        .iter()
-        .any(|&(_, ch)| spec.channels[ch as usize].kind == ChannelKind::CylinderPressure)
-    {
-        return Err(TraceError::NoPressure {
-            path,
-            columns: traces.columns.join(", "),
-        });
-    }
-    let torque_fill = match (spec.friction.torque_channel, torque_nm) {
-        (Some(ch), Some(t)) if !map.iter().any(|&(_, c)| c == ch) => Some((ch, t)),
-        _ => None,
-    };
-    let edges_per_rev = spec.encoder.edges_per_rev as usize;
-    let dt_ns = step / 360.0 / (speed_rpm / 60.0) * 1e9;
+    let (mut stream, mapping) = TraceRecords::new(traces, spec, speed_rpm, torque_nm)?;
     let mut records = Vec::with_capacity(traces.cycles.len() * 4);
-    let mut edge: u64 = 0;
-    let mut seq = 0;
-    for cycle in &traces.cycles {
-        for rev in 0..per_cycle.div_ceil(edges_per_rev) {
-            let lo = rev * edges_per_rev;
-            let hi = (lo + edges_per_rev).min(per_cycle);
-            let len = hi - lo;
-            let t_ns: Vec<i64> = (0..len)
-                .map(|i| ((edge + i as u64) as f64 * dt_ns).round() as i64)
-                .collect();
-            let mut marks = vec![0u8; len];
-            marks[0] = mark::INDEX | if rev % 2 == 0 { mark::CAM } else { 0 };
-            records.push(Record::Encoder(EncoderBlock {
-                first_edge: edge,
-                t_ns,
-                marks,
-            }));
-            let mut channels = Vec::new();
-            let mut data = Vec::new();
-            for &(c, ch) in &map {
-                channels.push(ch);
-                let col = &cycle.data[c];
-                data.extend(col[lo..hi].iter().map(|&x| inverse(spec, ch, x)));
-            }
-            if let Some((ch, t)) = torque_fill {
-                channels.push(ch);
-                let raw = inverse(spec, ch, t * spec.friction.flange_sign);
-                data.extend(std::iter::repeat_n(raw, len));
-            }
-            records.push(Record::Samples(SampleBlock {
-                seq,
-                clock: SampleClock::Angle { first_edge: edge },
-                channels,
-                samples_per_channel: len,
-                data,
-            }));
-            seq += 1;
-            edge += len as u64;
-        }
+    while let Some(record) = stream.next_record() {
+        records.push(record.clone());
     }
-    Ok((records, Mapping { ignored }))
+    Ok((records, mapping))
+}
+
+/// The records of [`to_records`] one at a time, each built in the same two buffers: a caller
+/// that pushes them straight into a core holds one revolution of records, not the whole file.
+pub struct TraceRecords<'a> {
+    traces: &'a Traces,
+    /// (column, channel, offset, gain) of every column that feeds a channel.
+    columns: Vec<(usize, u16, f64, f64)>,
+    /// The torque channel and its constant raw value, when a constant fills it.
+    torque_fill: Option<(u16, f32)>,
+    edges_per_rev: usize,
+    dt_ns: f64,
+    cycle: usize,
+    rev: usize,
+    edge: u64,
+    seq: u64,
+    encoder: Record,
+    samples: Record,
+    /// Whether the sample block of the revolution whose encoder block went out is next.
+    samples_next: bool,
+}
+
+impl<'a> TraceRecords<'a> {
+    /// Checks the file against the encoder and maps its columns onto channels.
+    pub fn new(
+        traces: &'a Traces,
+        spec: &CoreSpec,
+        speed_rpm: f64,
+        torque_nm: Option<f64>,
+    ) -> Result<(Self, Mapping), TraceError> {
+        let path = traces.path.display().to_string();
+        if !(speed_rpm.is_finite() && speed_rpm > 0.0) {
+            return Err(TraceError::Speed { speed_rpm });
+        }
+        let step = spec.encoder.step_deg;
+        if (traces.step_deg - step).abs() > 1e-6 * step {
+            return Err(TraceError::Step {
+                path,
+                file_deg: traces.step_deg,
+                encoder_deg: step,
+                ppr: 360.0 / traces.step_deg,
+            });
+        }
+        let per_cycle = traces.angles_deg.len();
+        let covered = per_cycle as f64 * step;
+        if (covered - 720.0).abs() > 1e-6 {
+            return Err(TraceError::Coverage {
+                path,
+                covered_deg: covered,
+            });
+        }
+        // Column -> channel.
+        let mut columns = Vec::new();
+        let mut ignored = Vec::new();
+        let wide = traces.columns.len() == 1 && traces.columns[0] == "pressure";
+        for (c, name) in traces.columns.iter().enumerate() {
+            let ch = if wide {
+                spec.channel_of(ChannelKind::CylinderPressure, Some(1))
+            } else {
+                spec.channels
+                    .iter()
+                    .position(|ch| &ch.name == name)
+                    .map(|i| i as u16)
+            };
+            match ch {
+                Some(ch) => {
+                    let channel = &spec.channels[ch as usize];
+                    columns.push((c, ch, channel.offset, channel.gain));
+                }
+                None => ignored.push(name.clone()),
+            }
+        }
+        if !columns
+            .iter()
+            .any(|&(_, ch, ..)| spec.channels[ch as usize].kind == ChannelKind::CylinderPressure)
+        {
+            return Err(TraceError::NoPressure {
+                path,
+                columns: traces.columns.join(", "),
+            });
+        }
+        let torque_fill = match (spec.friction.torque_channel, torque_nm) {
+            (Some(ch), Some(t)) if !columns.iter().any(|&(_, c, ..)| c == ch) => {
+                Some((ch, inverse(spec, ch, t * spec.friction.flange_sign)))
+            }
+            _ => None,
+        };
+        let stream = TraceRecords {
+            traces,
+            columns,
+            torque_fill,
+            edges_per_rev: spec.encoder.edges_per_rev as usize,
+            dt_ns: step / 360.0 / (speed_rpm / 60.0) * 1e9,
+            cycle: 0,
+            rev: 0,
+            edge: 0,
+            seq: 0,
+            encoder: Record::Encoder(EncoderBlock {
+                first_edge: 0,
+                t_ns: Vec::new(),
+                marks: Vec::new(),
+            }),
+            samples: Record::Samples(SampleBlock {
+                seq: 0,
+                clock: SampleClock::Angle { first_edge: 0 },
+                channels: Vec::new(),
+                samples_per_channel: 0,
+                data: Vec::new(),
+            }),
+            samples_next: false,
+        };
+        Ok((stream, Mapping { ignored }))
+    }
+
+    /// The next record: a revolution's encoder block, then its sample block.
+    pub fn next_record(&mut self) -> Option<&Record> {
+        let per_cycle = self.traces.angles_deg.len();
+        let lo = self.rev * self.edges_per_rev;
+        let hi = (lo + self.edges_per_rev).min(per_cycle);
+        let len = hi - lo;
+        if self.samples_next {
+            self.samples_next = false;
+            let Record::Samples(block) = &mut self.samples else {
+                unreachable!("the sample buffer holds a sample block");
+            };
+            let cycle = &self.traces.cycles[self.cycle];
+            block.seq = self.seq;
+            self.seq += 1;
+            block.clock = SampleClock::Angle {
+                first_edge: self.edge,
+            };
+            block.samples_per_channel = len;
+            block.channels.clear();
+            block.data.clear();
+            for &(c, ch, offset, gain) in &self.columns {
+                block.channels.push(ch);
+                block.data.extend(
+                    cycle.data[c][lo..hi]
+                        .iter()
+                        .map(|&x| ((x - offset) / gain) as f32),
+                );
+            }
+            if let Some((ch, raw)) = self.torque_fill {
+                block.channels.push(ch);
+                block.data.extend(std::iter::repeat_n(raw, len));
+            }
+            self.edge += len as u64;
+            self.rev += 1;
+            if self.rev == per_cycle.div_ceil(self.edges_per_rev) {
+                self.rev = 0;
+                self.cycle += 1;
+            }
+            return Some(&self.samples);
+        }
+        if self.cycle >= self.traces.cycles.len() {
+            return None;
+        }
+        let Record::Encoder(block) = &mut self.encoder else {
+            unreachable!("the encoder buffer holds an encoder block");
+        };
+        let (edge, dt_ns) = (self.edge, self.dt_ns);
+        block.first_edge = edge;
+        block.t_ns.clear();
+        block
+            .t_ns
+            .extend((0..len).map(|i| ((edge + i as u64) as f64 * dt_ns).round() as i64));
+        block.marks.clear();
+        block.marks.resize(len, 0);
+        block.marks[0] = mark::INDEX | if self.rev % 2 == 0 { mark::CAM } else { 0 };
+        self.samples_next = true;
+        Some(&self.encoder)
+    }
 }
 
 /// The raw value that the channel's gain and offset turn into `value`.

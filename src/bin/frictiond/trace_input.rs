@@ -36,16 +36,37 @@ pub fn load_traces(
     Ok((config, traces))
 }
 
-/// Loads a trace file as records: the config adapted to the file, and the speed and torque
-/// the file lacks from the flags or the config's `[csv]` table.
-pub fn load_trace_records(
+/// A trace file with what its conversion into records needs.
+pub struct TraceInput {
+    pub config: Config,
+    pub traces: csv::Traces,
+    pub speed_rpm: f64,
+    pub torque_nm: Option<f64>,
+}
+
+impl TraceInput {
+    /// The file's records one at a time (see [`traces::TraceRecords`]).
+    pub fn records(&self) -> Result<(traces::TraceRecords<'_>, traces::Mapping), Failure> {
+        traces::TraceRecords::new(
+            &self.traces,
+            &self.config.core,
+            self.speed_rpm,
+            self.torque_nm,
+        )
+        .map_err(usage)
+    }
+}
+
+/// Loads a trace file, and the speed and torque the file lacks from the flags or the config's
+/// `[csv]` table.
+pub fn load_trace_input(
     cfg: &ConfigArgs,
     path: &Path,
     trace: &TraceArgs,
     extra_sets: &[String],
-) -> Result<(Config, csv::Traces, Vec<Record>, traces::Mapping), Failure> {
+) -> Result<TraceInput, Failure> {
     let (config, traces) = load_traces(cfg, path, trace.layout, extra_sets)?;
-    let speed = trace
+    let speed_rpm = trace
         .speed_rpm
         .or(config.raw.csv.speed_rpm)
         .ok_or_else(|| {
@@ -54,8 +75,30 @@ pub fn load_trace_records(
                 path.display()
             ))
         })?;
-    let torque = trace.torque_nm.or(config.raw.csv.torque_nm);
-    let (records, mapping) =
-        traces::to_records(&traces, &config.core, speed, torque).map_err(usage)?;
-    Ok((config, traces, records, mapping))
+    let torque_nm = trace.torque_nm.or(config.raw.csv.torque_nm);
+    Ok(TraceInput {
+        config,
+        traces,
+        speed_rpm,
+        torque_nm,
+    })
+}
+
+/// Loads a trace file as records: the config adapted to the file, and the speed and torque
+/// the file lacks from the flags or the config's `[csv]` table.
+pub fn load_trace_records(
+    cfg: &ConfigArgs,
+    path: &Path,
+    trace: &TraceArgs,
+    extra_sets: &[String],
+) -> Result<(Config, Vec<Record>), Failure> {
+    let input = load_trace_input(cfg, path, trace, extra_sets)?;
+    let (records, _) = traces::to_records(
+        &input.traces,
+        &input.config.core,
+        input.speed_rpm,
+        input.torque_nm,
+    )
+    .map_err(usage)?;
+    Ok((input.config, records))
 }

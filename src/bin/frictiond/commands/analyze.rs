@@ -9,7 +9,7 @@ use frictiond::sinks::console;
 use crate::args::{ConfigArgs, TraceArgs};
 use crate::failure::{usage, Failure};
 use crate::outputs::write_results;
-use crate::trace_input::load_trace_records;
+use crate::trace_input::load_trace_input;
 
 pub fn analyze(
     cfg: &ConfigArgs,
@@ -18,7 +18,8 @@ pub fn analyze(
     results_to: &str,
 ) -> Result<(), Failure> {
     let started = Instant::now();
-    let (config, traces, records, mapping) = load_trace_records(cfg, path, trace, &[])?;
+    let input = load_trace_input(cfg, path, trace, &[])?;
+    let (mut records, mapping) = input.records()?;
     if !mapping.ignored.is_empty() {
         eprintln!(
             "note: {}: columns without a channel of that name are ignored: {}",
@@ -26,13 +27,15 @@ pub fn analyze(
             mapping.ignored.join(", ")
         );
     }
-    let mut core = Core::new(&config.core).map_err(usage)?;
+    let mut core = Core::new(&input.config.core).map_err(usage)?;
     let mut results = Vec::new();
-    for r in &records {
-        core.push(r, &mut results);
+    // One revolution of records at a time: the file's samples are never held twice.
+    while let Some(record) = records.next_record() {
+        core.push(record, &mut results);
     }
     core.finish(&mut results);
     write_results(results_to, &results)?;
+    let traces = &input.traces;
     let samples: usize = traces
         .cycles
         .iter()

@@ -31,7 +31,7 @@ pub fn calibrate_tdc(
     ];
     let (config, records) = match csv_path {
         Some(path) => {
-            let (config, _, records, _) = load_trace_records(cfg, path, trace, &sets)?;
+            let (config, records) = load_trace_records(cfg, path, trace, &sets)?;
             (config, records)
         }
         None => {

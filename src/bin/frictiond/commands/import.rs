@@ -21,7 +21,7 @@ pub fn import(
 ) -> Result<(), Failure> {
     let (config, records) = match (csv_path, candump_path) {
         (Some(path), None) => {
-            let (config, _, records, _) = load_trace_records(cfg, path, trace, &[])?;
+            let (config, records) = load_trace_records(cfg, path, trace, &[])?;
             (config, records)
         }
         (None, Some(path)) => {
