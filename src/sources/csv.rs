@@ -248,13 +248,26 @@ const GRID_TOLERANCE: f64 = 1e-3;
 /// Cell text longer than this is shortened in error messages.
 const MAX_SHOWN_CELL: usize = 40;
 
-/// Reads and parses a trace file.
+/// Reads and parses a trace file. A regular file is mapped, not copied: its pages come
+/// straight from the page cache (a read into a fresh buffer cost as much as the parse).
 pub fn read_file(path: &Path, layout: Layout) -> Result<Traces, CsvError> {
-    let bytes = std::fs::read(path).map_err(|source| CsvError::Io {
+    let io = |source| CsvError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    parse_bytes(&bytes, path, layout)
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let regular = file.metadata().map_err(io)?.is_file();
+    if !regular {
+        // A pipe or a device: read it whole.
+        let mut bytes = Vec::new();
+        std::io::Read::read_to_end(&mut &file, &mut bytes).map_err(io)?;
+        return parse_bytes(&bytes, path, layout);
+    }
+    // SAFETY: the map is only read, and only while `file` is open. Another process that
+    // truncates the file while it is parsed makes the read fault (SIGBUS), as with any
+    // program that maps its input; trace files are complete before they are analysed.
+    let map = unsafe { memmap2::MmapOptions::new().populate().map(&file) }.map_err(io)?;
+    parse_bytes(&map, path, layout)
 }
 
 /// Parses the raw bytes of a trace file; invalid UTF-8 is an error naming the byte offset.
@@ -471,6 +484,52 @@ fn shown(bytes: &[u8]) -> String {
         let head: String = text.chars().take(MAX_SHOWN_CELL).collect();
         format!("{head}...")
     }
+}
+
+/// Below this many bytes of rows a wide file is parsed in one piece.
+const MIN_CHUNK_BYTES: usize = 1 << 20;
+
+/// Rows of a wide file gathered before they go to their columns.
+const BLOCK_ROWS: usize = 32;
+
+/// What one piece of a wide file held.
+struct Piece {
+    rows: usize,
+    /// The first of the blank lines that end the piece, when it ends with some.
+    trailing_blank: Option<usize>,
+}
+
+/// Splits `bytes[start..]` into up to `pieces` ranges of whole lines; returns their bounds.
+fn chunk_bounds(bytes: &[u8], start: usize, pieces: usize) -> Vec<usize> {
+    let start = start.min(bytes.len());
+    let len = bytes.len() - start;
+    let mut bounds = vec![start];
+    for k in 1..pieces.max(1) {
+        let at = start + len * k / pieces;
+        let next = match bytes[at..].iter().position(|&b| b == b'\n') {
+            Some(i) => at + i + 1,
+            None => bytes.len(),
+        };
+        if next > *bounds.last().expect("bounds start with one") {
+            bounds.push(next);
+        }
+    }
+    if *bounds.last().expect("bounds start with one") < bytes.len() || bounds.len() == 1 {
+        bounds.push(bytes.len());
+    }
+    bounds
+}
+
+/// Splits `rows` into consecutive parts of the given lengths.
+fn split_rows<'a>(mut rows: &'a mut [f64], lengths: &[usize]) -> Vec<&'a mut [f64]> {
+    lengths
+        .iter()
+        .map(|&n| {
+            let (part, rest) = std::mem::take(&mut rows).split_at_mut(n);
+            rows = rest;
+            part
+        })
+        .collect()
 }
 
 /// Parsing state shared by both layouts.
@@ -762,6 +821,14 @@ impl<'a> Parser<'a> {
     }
 
     fn wide(&mut self) -> Result<Traces, CsvError> {
+        let body = self.bytes.len() - self.pos.min(self.bytes.len());
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
+        self.wide_in_chunks(if body >= MIN_CHUNK_BYTES { threads } else { 1 })
+    }
+
+    /// The wide layout, its rows after the first parsed in up to `chunks` pieces side by side.
+    /// The result, and the first error in file order, are those of one pass from the top.
+    fn wide_in_chunks(&mut self, chunks: usize) -> Result<Traces, CsvError> {
         let expected = self.header.as_ref().map(Vec::len);
         if let Some(cells) = expected.filter(|&n| n < 2) {
             return Err(CsvError::NoDataColumns {
@@ -775,31 +842,115 @@ impl<'a> Parser<'a> {
             return Err(self.no_rows());
         };
         let expected = row.len();
-        let ncycles = expected - 1;
-        // A capacity guess from the length of the first line avoids most regrowth.
-        let line_len = (self.pos - self.row_start).max(1);
-        let rows_guess = (self.bytes.len() / line_len + 1).min(1 << 20);
-        let mut angles = Vec::with_capacity(rows_guess);
-        let mut columns: Vec<Vec<f64>> = (0..ncycles)
-            .map(|_| Vec::with_capacity(rows_guess))
-            .collect();
-        loop {
-            angles.push(row[0]);
-            for (column, &value) in columns.iter_mut().zip(&row[1..]) {
-                column.push(value);
-            }
-            if self.next_data_row(&mut row, Some(expected))?.is_none() {
-                break;
+        let bounds = chunk_bounds(self.bytes, self.pos, chunks);
+        // Each piece's lines, counted side by side: its first line number, and the rows it can
+        // hold. Rows are lines here, since a blank line before a data row is an error anyway.
+        let lines: Vec<usize> = std::thread::scope(|scope| {
+            let handles: Vec<_> = bounds
+                .windows(2)
+                .map(|w| {
+                    let piece = &self.bytes[w[0]..w[1]];
+                    scope.spawn(move || {
+                        let ends = piece.iter().filter(|&&b| b == b'\n').count();
+                        ends + usize::from(piece.last().is_some_and(|&b| b != b'\n'))
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a line count does not panic"))
+                .collect()
+        });
+        let capacity = 1 + lines.iter().sum::<usize>();
+        // Every value goes straight to its place in its cycle's column: the pieces write
+        // disjoint row ranges of the same columns, and no value is copied twice.
+        let mut angles = vec![0.0; capacity];
+        let mut columns: Vec<Vec<f64>> = (1..expected).map(|_| vec![0.0; capacity]).collect();
+        angles[0] = row[0];
+        for (column, &value) in columns.iter_mut().zip(&row[1..]) {
+            column[0] = value;
+        }
+        let mut angle_parts = split_rows(&mut angles[1..], &lines);
+        let mut column_parts: Vec<Vec<&mut [f64]>> = lines.iter().map(|_| Vec::new()).collect();
+        for column in &mut columns {
+            for (k, part) in split_rows(&mut column[1..], &lines).into_iter().enumerate() {
+                column_parts[k].push(part);
             }
         }
+        let parts: Vec<Result<Piece, (CsvError, usize)>> = std::thread::scope(|scope| {
+            let mut line = self.line;
+            let handles: Vec<_> = bounds
+                .windows(2)
+                .zip(&lines)
+                .zip(angle_parts.iter_mut().zip(column_parts.iter_mut()))
+                .map(|((w, &count), (angles, columns))| {
+                    let mut piece = Parser {
+                        bytes: &self.bytes[..w[1]],
+                        path: self.path,
+                        sep: self.sep,
+                        comma_decimal: self.comma_decimal,
+                        header: self.header.clone(),
+                        header_line: self.header_line,
+                        pos: w[0],
+                        row_start: w[0],
+                        line,
+                    };
+                    line += count;
+                    scope.spawn(move || piece.wide_rows(expected, angles, columns))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("parsing a piece does not panic"))
+                .collect()
+        });
+        // The pieces in file order, as one pass would meet them: a blank line is an error only
+        // when data follows it, in its own piece or a later one.
+        let mut blank: Option<usize> = None;
+        let mut rows = 1;
+        for part in parts {
+            match part {
+                Err((e, rows_before)) => {
+                    return Err(match blank {
+                        Some(line)
+                            if rows_before > 0 || matches!(e, CsvError::BlankLine { .. }) =>
+                        {
+                            CsvError::BlankLine {
+                                path: self.path(),
+                                line,
+                            }
+                        }
+                        _ => e,
+                    });
+                }
+                Ok(piece) => {
+                    if let (Some(line), true) = (blank, piece.rows > 0) {
+                        return Err(CsvError::BlankLine {
+                            path: self.path(),
+                            line,
+                        });
+                    }
+                    if piece.rows > 0 || blank.is_none() {
+                        blank = piece.trailing_blank;
+                    }
+                    rows += piece.rows;
+                }
+            }
+        }
+        // Only the last pieces can hold fewer rows than lines (blank lines at the end), so the
+        // rows are the first `rows` of each column.
+        angles.truncate(rows);
         let step_deg = self.check_grid(&angles, first_line, 0)?;
         let cycles = columns
             .into_iter()
             .zip(1..)
-            .map(|(column, number)| TraceCycle {
-                number,
-                data: vec![column],
-                line: first_line,
+            .map(|(mut column, number)| {
+                column.truncate(rows);
+                TraceCycle {
+                    number,
+                    data: vec![column],
+                    line: first_line,
+                }
             })
             .collect();
         Ok(Traces {
@@ -808,6 +959,66 @@ impl<'a> Parser<'a> {
             step_deg,
             columns: vec!["pressure".to_string()],
             cycles,
+        })
+    }
+
+    /// Reads the rest of this parser's bytes as wide rows of `expected` cells into `angles`
+    /// and one slice per cycle column, all as long as the lines left. On an error, also says
+    /// how many rows came before it.
+    fn wide_rows(
+        &mut self,
+        expected: usize,
+        angles: &mut [f64],
+        columns: &mut [&mut [f64]],
+    ) -> Result<Piece, (CsvError, usize)> {
+        let mut row = Vec::with_capacity(expected);
+        let mut blank: Option<usize> = None;
+        let mut rows = 0;
+        // Rows gather in a small row-major block first and go to their columns a block at a
+        // time: a value per column and row would touch a new page for every cell.
+        let mut block: Vec<f64> = Vec::with_capacity(BLOCK_ROWS * (expected - 1));
+        let flush = |block: &mut Vec<f64>, columns: &mut [&mut [f64]], end: usize| {
+            let n = block.len() / (expected - 1);
+            for (c, column) in columns.iter_mut().enumerate() {
+                for (r, out) in column[end - n..end].iter_mut().enumerate() {
+                    *out = block[r * (expected - 1) + c];
+                }
+            }
+            block.clear();
+        };
+        loop {
+            match self.read_row(&mut row, Some(expected)) {
+                Err(e) => {
+                    flush(&mut block, columns, rows);
+                    return Err((e, rows));
+                }
+                Ok((RowKind::End, _)) => {
+                    flush(&mut block, columns, rows);
+                    break;
+                }
+                Ok((RowKind::Blank, line)) => {
+                    blank.get_or_insert(line);
+                }
+                Ok((RowKind::Cells, _)) => {
+                    if let Some(blank) = blank {
+                        let e = CsvError::BlankLine {
+                            path: self.path(),
+                            line: blank,
+                        };
+                        return Err((e, rows));
+                    }
+                    angles[rows] = row[0];
+                    block.extend_from_slice(&row[1..]);
+                    rows += 1;
+                    if block.len() == BLOCK_ROWS * (expected - 1) {
+                        flush(&mut block, columns, rows);
+                    }
+                }
+            }
+        }
+        Ok(Piece {
+            rows,
+            trailing_blank: blank,
         })
     }
 
@@ -1019,6 +1230,69 @@ mod tests {
         }
     }
 
+    /// The wide layout of `text` parsed in `pieces` pieces side by side.
+    fn wide_in(text: &str, pieces: usize) -> Result<Traces, CsvError> {
+        let mut parser = Parser::new(text.as_bytes(), Path::new("data.csv"), Layout::Wide)?;
+        parser.wide_in_chunks(pieces)
+    }
+
+    /// Asserts that every split into pieces gives what one piece gives: the same traces (NaN
+    /// included, hence the debug text) or the same first error.
+    fn pieces_agree(text: &str) {
+        let shown = |r: Result<Traces, CsvError>| match r {
+            Ok(t) => format!("{t:?}"),
+            Err(e) => e.to_string(),
+        };
+        let one = shown(wide_in(text, 1));
+        for pieces in 2..=6 {
+            assert_eq!(
+                shown(wide_in(text, pieces)),
+                one,
+                "{pieces} pieces of {text:?}"
+            );
+        }
+    }
+
+    /// A wide file of three columns whose lines are, by `kinds`: rows (0 to 6), blank lines
+    /// (7, 8), a cell that is no number (9), a short row (10) and an empty cell (11).
+    fn wide_text(kinds: &[u8], header: bool, newline_at_end: bool) -> String {
+        let mut text = String::new();
+        if header {
+            text.push_str("angle;p1;p2\n");
+        }
+        for (i, &kind) in kinds.iter().enumerate() {
+            let line = match kind {
+                0..=6 => format!("{i};{}.5;{}", i * 3, kind),
+                7 => String::new(),
+                8 => " ;".to_string(),
+                9 => format!("{i};x;1"),
+                10 => format!("{i};1"),
+                _ => format!("{i};;2"),
+            };
+            text.push_str(&line);
+            text.push('\n');
+        }
+        if !newline_at_end {
+            text.pop();
+        }
+        text
+    }
+
+    #[test]
+    fn pieces_agree_on_the_small_error_files() {
+        for text in [
+            "0;1\n1;2\n2;3\n\n\n",
+            "0;1\n1;2\n\n2;3\n",
+            "0;1\n\n\n\n1;x\n",
+            "0;1\n1;2\n2;3\n3;x\n\n",
+            "0;1;2\n1;2\n2;3;4\n",
+            "0;1\n1;2\n\n\n\n\n\n\n3;4\n",
+            "0;1\n1;1\n2;1\n3;1\n4;1\n5;1",
+        ] {
+            pieces_agree(text);
+        }
+    }
+
     /// What `scan_cell` makes of `text` as a whole cell of a semicolon-separated file.
     fn cell_value(text: &str, sep: u8, comma_decimal: bool) -> Option<f64> {
         match scan_cell(text.as_bytes(), 0, sep, comma_decimal).0 {
@@ -1157,6 +1431,20 @@ mod tests {
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
             let _ = parse_bytes(&bytes, Path::new("x"), Layout::Wide);
             let _ = parse_bytes(&bytes, Path::new("x"), Layout::Long);
+        }
+
+        #[test]
+        fn a_wide_file_in_pieces_reads_as_in_one(
+            kinds in proptest::collection::vec(0u8..12, 1..40),
+            header in any::<bool>(),
+            newline_at_end in any::<bool>(),
+        ) {
+            pieces_agree(&wide_text(&kinds, header, newline_at_end));
+        }
+
+        #[test]
+        fn arbitrary_text_in_pieces_reads_as_in_one(text in "[0-9.;\t\n -x]{0,120}") {
+            pieces_agree(&text);
         }
 
         #[test]
