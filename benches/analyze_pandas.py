@@ -5,8 +5,18 @@ Butterworth, scipy.signal.sosfiltfilt, vectorised over all cycles), computes the
 volume, and integrates p dV by the trapezoid rule (net over 720 deg, gross over -180..180),
 then BMEP and FMEP. Run: python3 benches/analyze_pandas.py [FILE]; it prints the best of 5
 wall-clock times of the whole job (parse included) and the mean IMEPn for comparison.
+
+python3 benches/analyze_pandas.py --wide-cycles 1000 runs both side by side on a wide file of
+1000 cycles (3.6 M samples, 33 MB) that it writes under target/bench from the shared trace's 60
+measured cycles (cycle k is measured cycle k mod 60, scaled by 1 + 0.0005 (k div 60) so that no
+two are equal): the peer in process (interpreter start and imports not counted), then the
+release binary's `frictiond analyze` as a whole process, best of 5 each, and prints the ratio.
+It builds the binary when it is missing (cargo build --release --bin frictiond).
 """
 
+import json
+import os
+import subprocess
 import sys
 import time
 
@@ -14,7 +24,13 @@ import numpy as np
 import pandas as pd
 from scipy import signal
 
-PATH = sys.argv[1] if len(sys.argv) > 1 else "../shared/data/yanmar-l100v-fired-1800rpm-18nm.txt"
+SHARED = "../shared/data/yanmar-l100v-fired-1800rpm-18nm.txt"
+WIDE = "--wide-cycles" in sys.argv
+if WIDE:
+    CYCLES = int(sys.argv[sys.argv.index("--wide-cycles") + 1])
+    PATH = f"target/bench/yanmar-wide-{CYCLES}.txt"
+else:
+    PATH = sys.argv[1] if len(sys.argv) > 1 else SHARED
 BORE, STROKE, CONROD, CR = 0.086, 0.075, 0.118, 21.2
 TORQUE, OFFSET_DEG = 18.0, 0.0
 
@@ -45,6 +61,42 @@ def job():
     return imep_net, imep_gross, fmep, p.size
 
 
+def write_wide(path, cycles):
+    """The shared trace's cycles repeated to `cycles` columns, in the shared file's format."""
+    src = np.loadtxt(SHARED)
+    theta, measured = src[:, 0], src[:, 1:]
+    m = measured.shape[1]
+    out = np.column_stack(
+        [theta] + [measured[:, k % m] * (1 + 0.0005 * (k // m)) for k in range(cycles)])
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    np.savetxt(path + ".part", out, fmt="%.6f", delimiter="\t")
+    os.replace(path + ".part", path)
+
+
+def frictiond(path):
+    """Best of 5 wall-clock seconds of `frictiond analyze` on the file, its own in-process
+    time (ms, as it prints it) and its mean IMEPn (bar)."""
+    binary = "target/release/frictiond"
+    if not os.path.exists(binary):
+        subprocess.run(["cargo", "build", "--release", "--bin", "frictiond"], check=True)
+    out = "target/bench/analyze-wide.jsonl"
+    cmd = [binary, "analyze", "--config", "config/yanmar-l100v.toml",
+           "--set", "filter.pressure.order=4", "--set", "filter.pressure.cutoff_orders=180",
+           "--csv", path, "--results", out]
+    best, inner = float("inf"), float("inf")
+    for _ in range(5):
+        t = time.perf_counter()
+        run = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        best = min(best, time.perf_counter() - t)
+        line = [x for x in run.stderr.splitlines() if " samples in " in x][-1]
+        inner = min(inner, float(line.split(" samples in ")[1].split()[0]))
+
+    imep = [json.loads(x)["imep_net_bar"] for x in open(out)]
+    return best, inner, float(np.nanmean([v for v in imep if v is not None]))
+
+
+if WIDE and not os.path.exists(PATH):
+    write_wide(PATH, CYCLES)
 best = float("inf")
 for _ in range(5):
     t = time.perf_counter()
@@ -52,3 +104,8 @@ for _ in range(5):
     best = min(best, time.perf_counter() - t)
 print(f"pandas {pd.__version__} + scipy: {n} samples in {best * 1e3:.1f} ms "
       f"({n / best / 1e6:.1f} M samples/s); mean IMEPn {imep_net.mean():.4f} bar, FMEP {fmep.mean():.4f} bar")
+if WIDE:
+    wall, inner, imep = frictiond(PATH)
+    print(f"frictiond analyze: {wall * 1e3:.1f} ms wall ({inner:.1f} ms in process, "
+          f"{n / wall / 1e6:.1f} M samples/s); mean IMEPn {imep:.4f} bar")
+    print(f"ratio (pandas in process / frictiond wall): {best / wall:.2f}x")
