@@ -371,14 +371,16 @@ fn raw_records<'a>(
     files: &'a [PathBuf],
     tally: &'a mut Tally,
 ) -> impl Iterator<Item = (u64, crate::record::Record)> + 'a {
-    Reader::new(files)
+    Reader::raw_only(files)
         .map_while(move |item| match item {
             Ok(Item::Raw { seq, record }) => {
                 tally.records += 1;
                 Some(Some((seq, record)))
             }
-            Ok(Item::Result(_)) => {
-                tally.recorded_results += 1;
+            Ok(Item::Undecoded { topic }) => {
+                if topic == crate::recording::codec::TOPIC_CYCLE {
+                    tally.recorded_results += 1;
+                }
                 Some(None)
             }
             Ok(_) => Some(None),

@@ -62,6 +62,9 @@ pub enum Item {
         media_type: String,
         data: Vec<u8>,
     },
+    /// A message on a result topic (`/results/...`), left undecoded by a reader made with
+    /// [`Reader::raw_only`].
+    Undecoded { topic: String },
 }
 
 /// What went wrong while reading. Every variant names the file and, where there is one, the
@@ -566,6 +569,8 @@ fn next_record<'a>(body: &'a [u8], at: &mut usize) -> Result<(u8, &'a [u8]), Str
 pub struct Reader {
     raw: RawReader,
     current_path: PathBuf,
+    /// Whether the result topics are decoded, or handed out as [`Item::Undecoded`].
+    decode_results: bool,
 }
 
 impl Reader {
@@ -574,6 +579,17 @@ impl Reader {
         Reader {
             raw: RawReader::new(paths),
             current_path: PathBuf::new(),
+            decode_results: true,
+        }
+    }
+
+    /// Reads `paths` like [`Reader::new`], but leaves the messages of the result topics
+    /// undecoded: a replay computes its results anew, and the recorded ones (their traces
+    /// above all) cost more to parse than the raw records.
+    pub fn raw_only<P: AsRef<Path>>(paths: impl IntoIterator<Item = P>) -> Reader {
+        Reader {
+            decode_results: false,
+            ..Reader::new(paths)
         }
     }
 
@@ -612,6 +628,9 @@ impl Iterator for Reader {
             }
         }
         Some(match raw {
+            RawItem::Message(m) if !self.decode_results && m.topic.starts_with("/results/") => {
+                Ok(Item::Undecoded { topic: m.topic })
+            }
             RawItem::Message(m) => match codec::decode_message(&m.topic, &m.data) {
                 Ok(Decoded::Raw { seq, record }) => Ok(Item::Raw { seq, record }),
                 Ok(Decoded::Result(r)) => Ok(Item::Result(r)),

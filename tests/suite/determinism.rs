@@ -92,6 +92,8 @@ fn replay_with_points(files: &[PathBuf], sets: &[&str]) -> (Vec<CycleResult>, Ve
     assert!(s.counters.can.decoded > 0, "{:?}", s.counters.can);
     assert_eq!(s.counters.can.undecoded, 0);
     assert!(s.skipped.is_empty(), "{:?}", s.skipped);
+    // The live run's results are in the recording, counted though not decoded.
+    assert_eq!(s.recorded_results as usize, out.len());
     (out, s.points)
 }
 
