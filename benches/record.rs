@@ -4,9 +4,13 @@
 //! demo rig) in memory. Then: (1) the recorder alone writes them into a zstd MCAP file; (2) the
 //! live path runs them through the sequencer, the logger thread and the core together; (3) the
 //! file is replayed through the core (decompression and decoding included). Numbers are
-//! pressure samples per second.
+//! pressure samples per second. Last, side by side with its floor: `frictiond replay` of a 60 s
+//! `demo --fast` recording (CAN frames and traces included) as a process, and `zstd -dc` of the
+//! same chunk bytes (the recording's compressed chunks, written out as one zstd stream), best
+//! of 5 each, and their ratio.
 
 use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use frictiond::config::Config;
@@ -150,6 +154,77 @@ fn main() {
     println!(
         "  for the floor: zstd -1 {0}/raw-payload.bin && time zstd -dc {0}/raw-payload.bin.zst > /dev/null",
         dir.display()
+    );
+    replay_against_zstd(&dir);
+}
+
+/// `frictiond replay` of a 60 s demo recording against `zstd -dc` of its chunks.
+fn replay_against_zstd(dir: &Path) {
+    let bin = env!("CARGO_BIN_EXE_frictiond");
+    let rec = dir.join("demo60");
+    let status = Command::new(bin)
+        .args([
+            "demo",
+            "--fast",
+            "--duration-s",
+            "60",
+            "--results",
+            "/dev/null",
+        ])
+        .args(["--set", "http.enabled=false", "--record-dir"])
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .expect("frictiond demo");
+    assert!(status.success(), "frictiond demo --fast failed");
+    let file = std::fs::read_dir(&rec)
+        .expect("recording folder")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .expect("a recording");
+    let bytes = std::fs::read(&file).expect("recording");
+    let mut chunks = Vec::new();
+    let mut compressed = std::collections::BTreeSet::new();
+    for record in mcap::read::LinearReader::new(&bytes).expect("mcap") {
+        if let mcap::records::Record::Chunk { header, data } = record.expect("record") {
+            compressed.insert(header.compression.clone());
+            chunks.extend_from_slice(&data);
+        }
+    }
+    assert_eq!(compressed.into_iter().collect::<Vec<_>>(), ["zstd"]);
+    let zst = dir.join("chunks.zst");
+    std::fs::write(&zst, &chunks).expect("chunks");
+    let best_of_5 = |cmd: &mut Command| {
+        (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                let status = cmd.status().expect("command");
+                assert!(status.success(), "{cmd:?} failed");
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let replay = best_of_5(
+        Command::new(bin)
+            .arg("replay")
+            .arg(&file)
+            .args(["--results", "/dev/null"])
+            .stderr(Stdio::null()),
+    );
+    let floor = best_of_5(
+        Command::new("zstd")
+            .arg("-dc")
+            .arg(&zst)
+            .stdout(Stdio::null()),
+    );
+    println!(
+        "  replay of a 60 s demo --fast recording ({:.1} MB, CAN frames and traces): {:.3} s; zstd -dc of its {:.1} MB of chunks: {:.3} s; ratio {:.2}x",
+        bytes.len() as f64 / 1e6,
+        replay,
+        chunks.len() as f64 / 1e6,
+        floor,
+        replay / floor
     );
 }
 
