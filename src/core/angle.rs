@@ -423,13 +423,7 @@ impl AngleDomain {
                 }
             }
             // The pending edges start at an index; find the next one.
-            let Some(end) = self
-                .edge_marks
-                .iter()
-                .skip(1)
-                .position(|m| m & mark::INDEX != 0)
-                .map(|i| i + 1)
-            else {
+            let Some(end) = first_marked(&self.edge_marks, 1, mark::INDEX) else {
                 // At the end of the stream a last whole revolution needs no closing index.
                 let whole = self.edges_per_rev;
                 if flush
@@ -613,7 +607,7 @@ impl AngleDomain {
             self.counters.faulty_revolutions += 1;
         }
         let mut base_fault = if faulty { SLOT_ENCODER_FAULT } else { 0 };
-        if self.pending_gap || self.edge_gap.iter().take(end).any(|&g| g) {
+        if self.pending_gap || any_set(&self.edge_gap, end) {
             base_fault |= SLOT_SEQUENCE_GAP;
             self.pending_gap = false;
         }
@@ -716,9 +710,88 @@ impl AngleDomain {
     }
 }
 
-/// Whether the first `n` pending samples all arrived (a slice scan, not a deque walk).
+/// Whether the first `n` pending samples all arrived.
 fn all_present(present: &VecDeque<bool>, n: usize) -> bool {
     let (a, b) = present.as_slices();
     let in_a = n.min(a.len());
-    !a[..in_a].contains(&false) && !b[..(n - in_a).min(b.len())].contains(&false)
+    all_true(&a[..in_a]) && all_true(&b[..(n - in_a).min(b.len())])
+}
+
+/// Whether any of the first `n` flags is set.
+fn any_set(flags: &VecDeque<bool>, n: usize) -> bool {
+    let (a, b) = flags.as_slices();
+    let in_a = n.min(a.len());
+    !all_false(&a[..in_a]) || !all_false(&b[..(n - in_a).min(b.len())])
+}
+
+// The scans below fold whole chunks without an early exit inside one, so that they vectorise;
+// a revolution's flags are a couple of thousand bytes.
+const SCAN_CHUNK: usize = 64;
+
+fn all_true(flags: &[bool]) -> bool {
+    flags
+        .chunks(SCAN_CHUNK)
+        .all(|c| c.iter().fold(true, |acc, &f| acc & f))
+}
+
+fn all_false(flags: &[bool]) -> bool {
+    flags
+        .chunks(SCAN_CHUNK)
+        .all(|c| !c.iter().fold(false, |acc, &f| acc | f))
+}
+
+/// The position of the first mark at or after `from` with any of the `bits`.
+fn first_marked(marks: &VecDeque<u8>, from: usize, bits: u8) -> Option<usize> {
+    let (a, b) = marks.as_slices();
+    let find = |slice: &[u8], from: usize| -> Option<usize> {
+        let mut base = from.min(slice.len());
+        for c in slice[base..].chunks(SCAN_CHUNK) {
+            if c.iter().fold(0, |acc, &m| acc | m) & bits != 0 {
+                return c.iter().position(|m| m & bits != 0).map(|i| base + i);
+            }
+            base += c.len();
+        }
+        None
+    };
+    find(a, from).or_else(|| find(b, from.saturating_sub(a.len())).map(|i| a.len() + i))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A deque holding `items` with its storage wrapped after `front` of them, as a deque
+    /// that was drained from the front and refilled at the back is.
+    fn wrapped<T: Clone>(items: &[T], front: usize) -> VecDeque<T> {
+        let half = front % (items.len() + 1);
+        let mut d: VecDeque<T> = VecDeque::with_capacity(items.len());
+        // Pushed at the front of an empty deque, these items wrap to the end of its storage.
+        d.extend(items[half..].iter().cloned());
+        for x in items[..half].iter().rev() {
+            d.push_front(x.clone());
+        }
+        d
+    }
+
+    proptest! {
+        /// The chunked scans give what a plain walk over the deque gives, wrapped or not.
+        #[test]
+        fn scans_agree_with_a_plain_walk(
+            marks in proptest::collection::vec(0u8..4, 0..300),
+            flags in proptest::collection::vec(proptest::bool::weighted(0.02), 0..300),
+            front in 0usize..300,
+            from in 0usize..310,
+            n in 0usize..310,
+        ) {
+            let m = wrapped(&marks, front);
+            prop_assert_eq!(m.iter().copied().collect::<Vec<_>>(), marks.clone());
+            let plain = m.iter().skip(from).position(|&x| x & mark::INDEX != 0).map(|i| i + from);
+            prop_assert_eq!(first_marked(&m, from, mark::INDEX), plain);
+            let f = wrapped(&flags, front);
+            let n = n.min(f.len());
+            prop_assert_eq!(any_set(&f, n), f.iter().take(n).any(|&x| x));
+            prop_assert_eq!(all_present(&f, n), f.iter().take(n).all(|&x| x));
+        }
+    }
 }

@@ -795,14 +795,20 @@ impl Core {
             };
             // Instantaneous speed from edge to edge: the shortest interval is the fastest.
             let times = &st.t_ns[st.range(s0, s0 + n as i64 + 1)];
-            let (mut dt_min, mut dt_max) = (i64::MAX, 0i64);
-            for w in times.windows(2) {
-                let dt = w[1] - w[0];
+            // Four lanes, so that the comparisons do not wait for each other.
+            let (mut lo, mut hi) = ([i64::MAX; 4], [0i64; 4]);
+            let dts = times.windows(2).map(|w| w[1] - w[0]);
+            for (i, dt) in dts.enumerate() {
+                let lane = i % 4;
                 if dt > 0 {
-                    dt_min = dt_min.min(dt);
-                    dt_max = dt_max.max(dt);
+                    lo[lane] = lo[lane].min(dt);
+                    hi[lane] = hi[lane].max(dt);
                 }
             }
+            let (dt_min, dt_max) = (
+                lo.into_iter().min().unwrap_or(i64::MAX),
+                hi.into_iter().max().unwrap_or(0),
+            );
             let rpm_of = |dt: i64| step / 360.0 / (dt as f64 * 1e-9) * 60.0;
             if dt_max > 0 {
                 (rpm, rpm_of(dt_max), rpm_of(dt_min))
@@ -1454,13 +1460,28 @@ impl Core {
             flags.push(Flag::PeggingFailed);
         }
         let c = peg.map_or(0.0, |pg| pg.offset_bar);
-        // Peg and find the extremes in one pass (no early exit, so it vectorises).
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for x in self.filtered[k].iter_mut() {
-            *x += c;
-            lo = if *x < lo { *x } else { lo };
-            hi = if *x > hi { *x } else { hi };
+        // Peg and find the extremes in one pass, in four lanes so that the comparisons do not
+        // wait for each other (a NaN is skipped in every lane alike).
+        let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+        let mut lanes = self.filtered[k].chunks_exact_mut(4);
+        for x in &mut lanes {
+            for i in 0..4 {
+                x[i] += c;
+                lo[i] = if x[i] < lo[i] { x[i] } else { lo[i] };
+                hi[i] = if x[i] > hi[i] { x[i] } else { hi[i] };
+            }
         }
+        for x in lanes.into_remainder() {
+            *x += c;
+            lo[0] = if *x < lo[0] { *x } else { lo[0] };
+            hi[0] = if *x > hi[0] { *x } else { hi[0] };
+        }
+        let lo = lo
+            .into_iter()
+            .fold(f64::INFINITY, |m, x| if x < m { x } else { m });
+        let hi = hi
+            .into_iter()
+            .fold(f64::NEG_INFINITY, |m, x| if x > m { x } else { m });
         let lim = &self.spec.limits;
         if (lo < lim.pressure_min_bar || hi > lim.pressure_max_bar)
             && !flags.contains(&Flag::OutOfRange)
