@@ -409,6 +409,7 @@ impl Config {
         sections::check_record(&raw.record, &mut p);
         sections::check_live(&raw.live, &mut p);
         sections::check_csv(&raw.csv, &mut p);
+        sections::check_rig(&raw.rig, &mut p);
         for problem in crate::sim::validate(&raw.sim) {
             p.push(format!("sim.{}", problem.key), problem.message);
         }
@@ -508,7 +509,34 @@ impl Config {
             serde_json::to_string(&self.core.tdc.offset_deg).unwrap_or_default(),
         );
         m.records.insert("tdc_calibration".into(), tdc);
+        if let Some(partition) = self.partition() {
+            m.insert(
+                "rig",
+                [
+                    ("name", partition.rig),
+                    ("campaign", partition.campaign),
+                    ("stage", partition.stage),
+                ],
+            );
+        }
         m
+    }
+
+    /// Where this rig's cycles and points go in a fleet dataset: `[rig] name` and `campaign`,
+    /// and the stage of `[points] stage` ("full" when unset). `None` while the rig or the
+    /// campaign has no name.
+    pub fn partition(&self) -> Option<crate::sinks::dataset::Partition> {
+        let rig = &self.raw.rig;
+        Some(crate::sinks::dataset::Partition {
+            rig: rig.name.clone()?,
+            campaign: rig.campaign.clone()?,
+            stage: self
+                .raw
+                .points
+                .stage
+                .clone()
+                .unwrap_or_else(|| crate::sinks::dataset::DEFAULT_STAGE.to_string()),
+        })
     }
 
     /// The recorder settings of `[record]`.

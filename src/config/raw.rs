@@ -50,6 +50,28 @@ pub struct RawConfig {
     pub points: crate::core::operating_point::PointSpec,
     #[serde(default)]
     pub foxglove: RawFoxglove,
+    /// Which test cell this is and which campaign it runs: the names under which a fleet
+    /// dataset files its cycles and points (`export --dataset`).
+    #[serde(default, skip_serializing_if = "RawRig::is_empty")]
+    pub rig: RawRig,
+}
+
+/// `[rig]`: the names of the test cell and of its campaign.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRig {
+    /// The test cell ("cell-3").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The campaign it runs ("2026-12-oil-ageing").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub campaign: Option<String>,
+}
+
+impl RawRig {
+    pub fn is_empty(&self) -> bool {
+        self.name.is_none() && self.campaign.is_none()
+    }
 }
 
 /// The Foxglove WebSocket server of `frictiond run` and `frictiond demo`: the recording's

@@ -796,6 +796,16 @@ pub(super) fn check_csv(csv: &raw::RawCsv, p: &mut Problems) {
     }
 }
 
+pub(super) fn check_rig(rig: &raw::RawRig, p: &mut Problems) {
+    for (key, value) in [("rig.name", &rig.name), ("rig.campaign", &rig.campaign)] {
+        if let Some(v) = value {
+            if let Err(why) = crate::sinks::dataset::check_name(v) {
+                p.push(key, format!("= {v:?}: {why}"));
+            }
+        }
+    }
+}
+
 /// A channel kind by its config name, with the unit its values are in.
 fn parse_channel_kind(s: &str) -> Option<(ChannelKind, &'static str)> {
     Some(match s {

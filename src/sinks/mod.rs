@@ -2,6 +2,7 @@
 
 pub mod can_results;
 pub mod console;
+pub mod dataset;
 pub mod foxglove;
 pub mod http;
 pub mod jsonl;

@@ -225,6 +225,11 @@ pub enum Command {
         /// processing).
         #[arg(long)]
         recorded_points: bool,
+        /// Add the cycles and points to this fleet dataset (Hive-partitioned Parquet,
+        /// `DIR/{cycles,points}/rig=…/campaign=…/stage=…/`, from the config's `[rig]` and
+        /// `[points] stage`); a file per table, named after the first recording.
+        #[arg(long, value_name = "DIR")]
+        dataset: Option<PathBuf>,
     },
     /// Converts CSV traces or a candump log into an MCAP recording.
     Import {

@@ -146,13 +146,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
             cycles,
             points,
             recorded_points,
+            dataset,
         } => export::export(
             &files,
             config.as_deref(),
             &sets,
-            cycles.as_deref(),
-            points.as_deref(),
-            recorded_points,
+            &export::ExportTo {
+                cycles,
+                points,
+                dataset,
+                recorded_points,
+            },
         ),
         Command::Import {
             cfg,

@@ -1,50 +1,75 @@
-//! `export`: recordings as flat tables (CSV or Parquet).
+//! `export`: recordings as flat tables (CSV or Parquet) and into a fleet dataset.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::anyhow;
+use frictiond::config::Config;
+use frictiond::result::OperatingPoint;
+use frictiond::sinks::dataset::{DatasetFile, Table};
+use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
 
 use crate::failure::{runtime, usage, Failure};
 
+/// Where `export` writes.
+pub struct ExportTo {
+    pub cycles: Option<PathBuf>,
+    pub points: Option<PathBuf>,
+    pub dataset: Option<PathBuf>,
+    /// The points the live run logged instead of those of the replay.
+    pub recorded_points: bool,
+}
+
 /// `frictiond export`: the cycles of a replay and the operating points (the replay's, or
-/// with `recorded_points` the logged ones) as CSV or Parquet tables.
+/// with `recorded_points` the logged ones) as CSV or Parquet tables, and into a dataset.
 pub fn export(
     files: &[PathBuf],
     config_file: Option<&Path>,
     sets: &[String],
-    cycles_to: Option<&Path>,
-    points_to: Option<&Path>,
-    recorded_points: bool,
+    to: &ExportTo,
 ) -> Result<(), Failure> {
-    use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
-    if cycles_to.is_none() && points_to.is_none() {
+    if to.cycles.is_none() && to.points.is_none() && to.dataset.is_none() {
         return Err(usage(anyhow!(
-            "nothing to export: give --cycles OUT and/or --points OUT"
+            "nothing to export: give --cycles OUT, --points OUT and/or --dataset DIR"
         )));
     }
-    for to in [cycles_to, points_to].into_iter().flatten() {
-        TableFormat::from_path(to).map_err(usage)?;
+    for path in to.cycles.iter().chain(&to.points) {
+        TableFormat::from_path(path).map_err(usage)?;
     }
     let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
     let cycle_table = CycleTable::new(&config.core);
-    let mut cycles_out = match cycles_to {
+    let mut cycles_out = match &to.cycles {
         Some(path) => Some(TableWriter::create(path, cycle_table.columns()).map_err(runtime)?),
+        None => None,
+    };
+    let dataset = match &to.dataset {
+        Some(root) => Some(Dataset::open(root, &config, files)?),
+        None => None,
+    };
+    let mut dataset_cycles = match &dataset {
+        Some(d) => Some(d.create(Table::Cycles, cycle_table.columns())?),
         None => None,
     };
     let mut write_error = None;
     let mut replayed_points = Vec::new();
     let mut summary = None;
-    if cycles_out.is_some() || !recorded_points {
+    if cycles_out.is_some() || dataset_cycles.is_some() || !to.recorded_points {
         let mut s = frictiond::replay::replay(
             files,
             &config,
             &frictiond::replay::ReplayOptions::default(),
             |r| {
+                if write_error.is_some() {
+                    return;
+                }
+                let row = cycle_table.row(r);
                 if let Some(w) = &mut cycles_out {
-                    if write_error.is_none() {
-                        if let Err(e) = w.write_row(&cycle_table.row(r)) {
-                            write_error = Some(e);
-                        }
+                    if let Err(e) = w.write_row(&row) {
+                        write_error = Some(anyhow!(e));
+                    }
+                }
+                if let Some(w) = &mut dataset_cycles {
+                    if let Err(e) = w.write_row(&row) {
+                        write_error = Some(anyhow!(e));
                     }
                 }
             },
@@ -59,16 +84,21 @@ pub fn export(
     }
     if let Some(w) = cycles_out {
         let rows = w.finish().map_err(runtime)?;
-        if let Some(path) = cycles_to {
+        if let Some(path) = &to.cycles {
             eprintln!("export: {rows} cycles to {}", path.display());
         }
     }
-    if let Some(path) = points_to {
-        let points = if recorded_points {
-            frictiond::replay::operating_points(files).map_err(runtime)?
-        } else {
-            replayed_points
-        };
+    let points = if to.recorded_points {
+        frictiond::replay::operating_points(files).map_err(runtime)?
+    } else {
+        replayed_points
+    };
+    let kind = if to.recorded_points {
+        "as logged"
+    } else {
+        "replayed"
+    };
+    if let Some(path) = &to.points {
         let table = PointTable::for_points(&config.core, &points);
         let mut w = TableWriter::create(path, table.columns()).map_err(runtime)?;
         for p in &points {
@@ -76,12 +106,16 @@ pub fn export(
         }
         let rows = w.finish().map_err(runtime)?;
         eprintln!(
-            "export: {rows} operating points ({}) to {}",
-            if recorded_points {
-                "as logged"
-            } else {
-                "replayed"
-            },
+            "export: {rows} operating points ({kind}) to {}",
+            path.display()
+        );
+    }
+    if let (Some(d), Some(w)) = (&dataset, dataset_cycles) {
+        let (rows, path) = w.finish().map_err(runtime)?;
+        eprintln!("export: {rows} cycles to {}", path.display());
+        let (rows, path) = d.points(&config, &points)?;
+        eprintln!(
+            "export: {rows} operating points ({kind}) to {}",
             path.display()
         );
     }
@@ -94,4 +128,65 @@ pub fn export(
         }
     }
     Ok(())
+}
+
+/// The dataset a recording goes into: its root, the rig's partition and the file name.
+struct Dataset {
+    root: PathBuf,
+    partition: frictiond::sinks::dataset::Partition,
+    name: String,
+}
+
+impl Dataset {
+    fn open(root: &Path, config: &Config, files: &[PathBuf]) -> Result<Dataset, Failure> {
+        let partition = config.partition().ok_or_else(|| {
+            usage(anyhow!(
+                "{}: the recording's config names no rig and campaign for the dataset: give \
+                 --set 'rig.name=\"cell-3\"' --set 'rig.campaign=\"oil-ageing\"' (and record \
+                 them with [rig] name and campaign from now on)",
+                files[0].display()
+            ))
+        })?;
+        let name = files[0]
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("recording")
+            .to_string();
+        // Both tables are checked before the replay, so that an export never adds one of them
+        // alone.
+        for table in [Table::Cycles, Table::Points] {
+            let path = frictiond::sinks::dataset::file(root, table, &partition, &name);
+            if path.exists() {
+                return Err(usage(frictiond::sinks::dataset::DatasetError::Exists {
+                    path,
+                }));
+            }
+        }
+        Ok(Dataset {
+            root: root.to_path_buf(),
+            partition,
+            name,
+        })
+    }
+
+    fn create(
+        &self,
+        table: Table,
+        columns: Vec<frictiond::sinks::table::Column>,
+    ) -> Result<DatasetFile, Failure> {
+        DatasetFile::create(&self.root, table, &self.partition, &self.name, columns).map_err(usage)
+    }
+
+    fn points(
+        &self,
+        config: &Config,
+        points: &[OperatingPoint],
+    ) -> Result<(u64, PathBuf), Failure> {
+        let table = PointTable::for_points(&config.core, points);
+        let mut w = self.create(Table::Points, table.columns())?;
+        for p in points {
+            w.write_row(&table.row(p)).map_err(runtime)?;
+        }
+        w.finish().map_err(runtime)
+    }
 }
