@@ -61,6 +61,25 @@ fn two_rigs_in_one_dataset_answer_one_duckdb_query() {
     for (rig, stage) in rigs {
         record(d, rig, stage);
         let rec = format!("rec-{rig}/demo-0001.mcap");
+        // The names are recorded apart from the config too, for any reader of the file.
+        let meta = frictiond::recording::reader::Reader::open(&d.join(&rec))
+            .find_map(|item| match item {
+                Ok(frictiond::recording::reader::Item::Metadata { name, entries })
+                    if name == "rig" =>
+                {
+                    Some(entries)
+                }
+                _ => None,
+            })
+            .expect("a rig metadata record");
+        assert_eq!(
+            (
+                meta["name"].as_str(),
+                meta["campaign"].as_str(),
+                meta["stage"].as_str()
+            ),
+            (rig, "oil-ageing", stage)
+        );
         let out = ok(frictiond(d, &["export", &rec, "--dataset", "fleet"]));
         let said = String::from_utf8_lossy(&out.stderr);
         assert!(
