@@ -211,6 +211,7 @@ fn open_service(
 /// Publishes sample and encoder records as blocks.
 pub struct ShmPublisher {
     publisher: Publisher<Svc, [u8], ()>,
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], ()>,
     max_block_bytes: usize,
     encoder_seq: u64,
     stale_nodes_removed: u64,
@@ -251,6 +252,7 @@ impl ShmPublisher {
             .map_err(ipc("publisher creation"))?;
         Ok(ShmPublisher {
             publisher,
+            service,
             max_block_bytes: max_block_bytes.max(HEADER_LEN),
             encoder_seq: 0,
             stale_nodes_removed,
@@ -261,6 +263,12 @@ impl ShmPublisher {
     /// Dead nodes whose resources were removed when this publisher started.
     pub fn stale_nodes_removed(&self) -> u64 {
         self.stale_nodes_removed
+    }
+
+    /// The subscribers connected to the service now: a front end can wait for the daemon
+    /// before it publishes, since blocks sent to no subscriber are gone.
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
     }
 
     /// Publishes one sample or encoder record, encoded straight into a loaned shared-memory

@@ -20,6 +20,7 @@ mod config;
 mod core_records;
 mod core_slow;
 mod csv_reader;
+mod daq_frontend;
 mod dataset;
 mod dbc;
 mod determinism;
