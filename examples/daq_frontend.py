@@ -125,7 +125,9 @@ def main():
     ap.add_argument("--csv", help="wide trace file (default: the built-in motored signal)")
     ap.add_argument("--cycles", type=int, default=100, help="cycles of the built-in signal")
     ap.add_argument("--speed-rpm", type=float, default=1800.0)
-    ap.add_argument("--torque-nm", type=float, default=18.0, help="constant flange torque")
+    ap.add_argument("--torque-nm", type=float,
+                    help="constant flange torque (default: 18 with --csv; -5.2 for the built-in "
+                         "motored signal, which the dynamometer drives)")
     ap.add_argument("--pressure-channel", type=int, default=0,
                     help="index of the pressure channel in the config's [[channels]]")
     ap.add_argument("--torque-channel", type=int, default=1,
@@ -139,6 +141,8 @@ def main():
     args = ap.parse_args()
 
     angles, cycles = read_wide(args.csv) if args.csv else motored(args.cycles)
+    if args.torque_nm is None:
+        args.torque_nm = 18.0 if args.csv else -5.2
     per_cycle = len(angles)
     step = (angles[-1] - angles[0]) / (per_cycle - 1)
     per_rev = round(360 / step)

@@ -22,7 +22,9 @@ struct Args {
     csv: Option<PathBuf>,
     cycles: usize,
     speed_rpm: f64,
-    torque_nm: f64,
+    /// The constant flange torque; by default 18 N m with a file and -5.2 N m for the built-in
+    /// motored signal, which the dynamometer drives.
+    torque_nm: Option<f64>,
     pressure_channel: u16,
     torque_channel: Option<u16>,
     service: String,
@@ -36,7 +38,7 @@ fn parse_args() -> Result<Args, String> {
         csv: None,
         cycles: 100,
         speed_rpm: 1800.0,
-        torque_nm: 18.0,
+        torque_nm: None,
         pressure_channel: 0,
         torque_channel: Some(1),
         service: "frictiond/blocks".into(),
@@ -52,7 +54,7 @@ fn parse_args() -> Result<Args, String> {
             "--csv" => a.csv = Some(value()?.into()),
             "--cycles" => a.cycles = value()?.parse().map_err(|_| bad(&flag))?,
             "--speed-rpm" => a.speed_rpm = value()?.parse().map_err(|_| bad(&flag))?,
-            "--torque-nm" => a.torque_nm = value()?.parse().map_err(|_| bad(&flag))?,
+            "--torque-nm" => a.torque_nm = Some(value()?.parse().map_err(|_| bad(&flag))?),
             "--pressure-channel" => {
                 a.pressure_channel = value()?.parse().map_err(|_| bad(&flag))?
             }
@@ -128,6 +130,9 @@ fn run() -> Result<(), String> {
         }
         None => motored(args.cycles),
     };
+    let torque_nm = args
+        .torque_nm
+        .unwrap_or(if args.csv.is_some() { 18.0 } else { -5.2 });
     let per_cycle = angles.len();
     let step = (angles[per_cycle - 1] - angles[0]) / (per_cycle - 1) as f64;
     let per_rev = (360.0 / step).round() as usize;
@@ -181,7 +186,7 @@ fn run() -> Result<(), String> {
             });
             let mut data: Vec<f32> = cycle[lo..lo + per_rev].iter().map(|&p| p as f32).collect();
             if args.torque_channel.is_some() {
-                data.extend(std::iter::repeat_n(args.torque_nm as f32, per_rev));
+                data.extend(std::iter::repeat_n(torque_nm as f32, per_rev));
             }
             let samples = Record::Samples(SampleBlock {
                 seq,
