@@ -3,7 +3,9 @@
 //! The simulator produces a few hundred cycles of a four-cylinder engine at 0.5 deg (records
 //! in memory); the core then processes them on one thread under configurations that switch on
 //! one stage after the other. The difference between two lines is the cost of the stage.
-//! The numbers are pressure samples (cylinders x samples per cycle) per second.
+//! The numbers are pressure samples (cylinders x samples per cycle) per second. Last, two
+//! floors on the same samples in the same run: one pass that reads every sample of the
+//! records once, and the zero-phase Butterworth kernel alone over each cycle's four windows.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -117,4 +119,73 @@ fn main() {
             previous = Some(rate);
         }
     }
+    floors(&base, &records, cycles);
+}
+
+/// The floors the core's figures stand beside: reading every sample of the records once, and
+/// the filter kernel alone on the windows the core filters (four cylinders interleaved).
+fn floors(config: &Config, records: &[Record], cycles: u64) {
+    let pressure_samples = cycles as f64 * 4.0 * 1440.0;
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t = Instant::now();
+        let mut sum = 0.0f32;
+        for r in records {
+            if let Record::Samples(b) = r {
+                sum += b.data.iter().sum::<f32>();
+            }
+        }
+        black_box(sum);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    println!(
+        "  floor: one pass reading every sample of the records                                  {:>7.1} M samples/s",
+        pressure_samples / best / 1e6
+    );
+    // Each cylinder's pressure as one trace, cut into the windows of a cycle plus the
+    // filter's look-ahead on both sides, as the core gathers them.
+    let pressure: Vec<u16> = (0..config.core.channels.len() as u16)
+        .filter(|&c| {
+            config.core.channels[c as usize].kind
+                == frictiond::core::spec::ChannelKind::CylinderPressure
+        })
+        .collect();
+    let mut traces: Vec<Vec<f64>> = vec![Vec::new(); pressure.len()];
+    for r in records {
+        if let Record::Samples(b) = r {
+            for (k, ch) in b.channels.iter().enumerate() {
+                if let Some(i) = pressure.iter().position(|p| p == ch) {
+                    traces[i].extend(b.channel(k).iter().map(|&x| x as f64));
+                }
+            }
+        }
+    }
+    let sos = frictiond::core::butterworth::design_lowpass_for_speed(4, 4000.0, 720, 2000.0)
+        .expect("the bench filter");
+    let margin = sos.settle_len(1e-12).min(1440);
+    let n = 1441 + 2 * margin;
+    let windows = (traces[0].len().saturating_sub(n)) / 1440;
+    let mut outs: [Vec<f64>; 4] = std::array::from_fn(|_| vec![0.0; 1441]);
+    let mut scratch = Vec::new();
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for w in 0..windows {
+            let lo = w * 1440;
+            let ins: [&[f64]; 4] = std::array::from_fn(|i| &traces[i][lo..lo + n]);
+            sos.filtfilt_window_multi::<4>(
+                ins,
+                margin,
+                outs.each_mut().map(|v| v.as_mut_slice()),
+                &mut scratch,
+            )
+            .expect("windows of one length");
+        }
+        black_box(&outs);
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    println!(
+        "  floor: the 4th-order zero-phase kernel alone on each cycle's four windows (look-ahead 2 x {margin}) {:>7.1} M samples/s",
+        windows as f64 * 4.0 * 1440.0 / best / 1e6
+    );
 }

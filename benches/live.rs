@@ -991,6 +991,10 @@ fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &
         record_s,
         w.wall_s
     );
+    let (p50, p99, max) = evaluation_floor(&config, sim);
+    println!(
+        "  floor: the core's own work on the record that completes a cycle, the same records on this thread with nothing beside it: p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us"
+    );
     row(
         name,
         &s,
@@ -999,6 +1003,30 @@ fn ingest(root: &Path, rec: &Path, name: &str, rate_m: f64, seconds: f64, sim: &
         format!("{rate_m} M samples/s"),
         format!("{rate:.2} M samples/s"),
     )
+}
+
+/// The latency's floor: the time `Core::push` takes for each record that completes a cycle
+/// (the filter, the TDC and the work integrals of the cycle), with no transport, no logger
+/// and nothing else on the machine. Returns p50, p99 and max (us).
+fn evaluation_floor(config: &Config, sim: &Loop) -> (f64, f64, f64) {
+    let mut out = Vec::new();
+    let mut took = Vec::new();
+    for _ in 0..3 {
+        let mut core = frictiond::core::Core::new(&config.core).expect("core");
+        for r in sim.prelude.iter().chain(&sim.body) {
+            let before = out.len();
+            let t = Instant::now();
+            core.push(r, &mut out);
+            let dt = t.elapsed().as_secs_f64() * 1e6;
+            if out.len() > before {
+                took.push(dt);
+            }
+        }
+        out.clear();
+    }
+    took.sort_by(f64::total_cmp);
+    let at = |q: f64| took[((took.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99), at(1.0))
 }
 
 fn ingest_config() -> Config {

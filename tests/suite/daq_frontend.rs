@@ -70,7 +70,9 @@ fn feed(dir: &Path, name: &str, front_end: &mut Command) -> (Vec<u8>, String) {
     std::fs::create_dir_all(&root).unwrap();
     let service = format!("frictiond/test/daq-{name}/{}", std::process::id());
     let results = dir.join(format!("{name}.jsonl"));
-    let (mut run, addr, log) = start_run(&root, &service, &results);
+    let (run, addr, log) = start_run(&root, &service, &results);
+    // A failing check below must not leave the daemon running.
+    let mut run = KillOnDrop(run);
     let out = front_end
         .args([
             "--csv",
@@ -111,13 +113,23 @@ fn feed(dir: &Path, name: &str, front_end: &mut Command) -> (Vec<u8>, String) {
         std::thread::sleep(Duration::from_millis(50));
     }
     let status = Command::new("kill")
-        .args(["-TERM", &run.id().to_string()])
+        .args(["-TERM", &run.0.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());
-    assert!(run.wait().unwrap().success());
+    assert!(run.0.wait().unwrap().success());
     let log = log.join().unwrap().join("\n");
     (std::fs::read(&results).unwrap(), log)
+}
+
+/// A child process that is killed when the test lets go of it.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 #[test]
