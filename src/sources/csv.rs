@@ -489,9 +489,6 @@ fn shown(bytes: &[u8]) -> String {
 /// Below this many bytes of rows a wide file is parsed in one piece.
 const MIN_CHUNK_BYTES: usize = 1 << 20;
 
-/// Rows of a wide file gathered before they go to their columns.
-const BLOCK_ROWS: usize = 32;
-
 /// What one piece of a wide file held.
 struct Piece {
     rows: usize,
@@ -544,8 +541,6 @@ struct Parser<'a> {
     header_line: usize,
     /// Start of the next line to read and its number.
     pos: usize,
-    /// Start of the line read last.
-    row_start: usize,
     line: usize,
 }
 
@@ -604,7 +599,6 @@ impl<'a> Parser<'a> {
             header,
             header_line: first.number,
             pos,
-            row_start: pos,
             line,
         })
     }
@@ -641,7 +635,6 @@ impl<'a> Parser<'a> {
             return Ok((RowKind::End, line));
         }
         row.clear();
-        self.row_start = self.pos;
         let mut first_empty: Option<usize> = None;
         let mut cells = 0;
         let mut pos = self.pos;
@@ -892,7 +885,6 @@ impl<'a> Parser<'a> {
                         header: self.header.clone(),
                         header_line: self.header_line,
                         pos: w[0],
-                        row_start: w[0],
                         line,
                     };
                     line += count;
@@ -974,28 +966,10 @@ impl<'a> Parser<'a> {
         let mut row = Vec::with_capacity(expected);
         let mut blank: Option<usize> = None;
         let mut rows = 0;
-        // Rows gather in a small row-major block first and go to their columns a block at a
-        // time: a value per column and row would touch a new page for every cell.
-        let mut block: Vec<f64> = Vec::with_capacity(BLOCK_ROWS * (expected - 1));
-        let flush = |block: &mut Vec<f64>, columns: &mut [&mut [f64]], end: usize| {
-            let n = block.len() / (expected - 1);
-            for (c, column) in columns.iter_mut().enumerate() {
-                for (r, out) in column[end - n..end].iter_mut().enumerate() {
-                    *out = block[r * (expected - 1) + c];
-                }
-            }
-            block.clear();
-        };
         loop {
             match self.read_row(&mut row, Some(expected)) {
-                Err(e) => {
-                    flush(&mut block, columns, rows);
-                    return Err((e, rows));
-                }
-                Ok((RowKind::End, _)) => {
-                    flush(&mut block, columns, rows);
-                    break;
-                }
+                Err(e) => return Err((e, rows)),
+                Ok((RowKind::End, _)) => break,
                 Ok((RowKind::Blank, line)) => {
                     blank.get_or_insert(line);
                 }
@@ -1008,11 +982,10 @@ impl<'a> Parser<'a> {
                         return Err((e, rows));
                     }
                     angles[rows] = row[0];
-                    block.extend_from_slice(&row[1..]);
-                    rows += 1;
-                    if block.len() == BLOCK_ROWS * (expected - 1) {
-                        flush(&mut block, columns, rows);
+                    for (column, &value) in columns.iter_mut().zip(&row[1..]) {
+                        column[rows] = value;
                     }
+                    rows += 1;
                 }
             }
         }
