@@ -295,7 +295,7 @@ impl AngleDomain {
             self.edge_gap.push_back(gap);
             self.edge_gap.extend(std::iter::repeat_n(false, added - 1));
         }
-        self.next_edge = Some(first + (block.t_ns.len() - skip) as u64);
+        self.next_edge = Some(first + added as u64);
         if let Some(&t) = block.t_ns.last() {
             self.latest_edge_ns = Some(self.latest_edge_ns.map_or(t, |l| l.max(t)));
         }
@@ -721,7 +721,7 @@ fn all_present(present: &VecDeque<bool>, n: usize) -> bool {
 fn any_set(flags: &VecDeque<bool>, n: usize) -> bool {
     let (a, b) = flags.as_slices();
     let in_a = n.min(a.len());
-    !all_false(&a[..in_a]) || !all_false(&b[..(n - in_a).min(b.len())])
+    any_true(&a[..in_a]) || any_true(&b[..(n - in_a).min(b.len())])
 }
 
 // The scans below fold whole chunks without an early exit inside one, so that they vectorise;
@@ -734,10 +734,10 @@ fn all_true(flags: &[bool]) -> bool {
         .all(|c| c.iter().fold(true, |acc, &f| acc & f))
 }
 
-fn all_false(flags: &[bool]) -> bool {
+fn any_true(flags: &[bool]) -> bool {
     flags
         .chunks(SCAN_CHUNK)
-        .all(|c| !c.iter().fold(false, |acc, &f| acc | f))
+        .any(|c| c.iter().fold(false, |acc, &f| acc | f))
 }
 
 /// The position of the first mark at or after `from` with any of the `bits`.

@@ -131,7 +131,8 @@ impl<'a> TraceRecords<'a> {
         }
         let torque_fill = match (spec.friction.torque_channel, torque_nm) {
             (Some(ch), Some(t)) if !columns.iter().any(|&(_, c, ..)| c == ch) => {
-                Some((ch, inverse(spec, ch, t * spec.friction.flange_sign)))
+                let c = &spec.channels[ch as usize];
+                Some((ch, to_raw(t * spec.friction.flange_sign, c.offset, c.gain)))
             }
             _ => None,
         };
@@ -187,7 +188,7 @@ impl<'a> TraceRecords<'a> {
                 block.data.extend(
                     cycle.data[c][lo..hi]
                         .iter()
-                        .map(|&x| ((x - offset) / gain) as f32),
+                        .map(|&x| to_raw(x, offset, gain)),
                 );
             }
             if let Some((ch, raw)) = self.torque_fill {
@@ -222,10 +223,9 @@ impl<'a> TraceRecords<'a> {
     }
 }
 
-/// The raw value that the channel's gain and offset turn into `value`.
-fn inverse(spec: &CoreSpec, ch: u16, value: f64) -> f32 {
-    let c = &spec.channels[ch as usize];
-    ((value - c.offset) / c.gain) as f32
+/// The raw value that a channel's `gain` and `offset` turn into `value`.
+fn to_raw(value: f64, offset: f64, gain: f64) -> f32 {
+    ((value - offset) / gain) as f32
 }
 
 /// The `--set` overrides that make the config's encoder match a trace file: its resolution,

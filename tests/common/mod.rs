@@ -1,5 +1,6 @@
-//! Helpers shared by the integration tests that run the `frictiond` binary. Each test file
-//! that uses them says `mod common;`; not every file uses every helper.
+//! Helpers shared by the integration tests: running the `frictiond` binary, and a core over
+//! records. Each test file that uses them says `mod common;`; not every file uses every
+//! helper.
 #![allow(dead_code)]
 
 use std::io::{BufRead, BufReader, Read, Write};
@@ -9,6 +10,20 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
+
+/// Every result of a core built from `config` fed `records`, the last cycles flushed.
+pub fn core_results(
+    config: &frictiond::config::Config,
+    records: &[frictiond::record::Record],
+) -> Vec<frictiond::result::CycleResult> {
+    let mut core = frictiond::core::Core::new(&config.core).unwrap();
+    let mut out = Vec::new();
+    for r in records {
+        core.push(r, &mut out);
+    }
+    core.finish(&mut out);
+    out
+}
 
 /// The binary under test.
 pub fn bin() -> &'static str {

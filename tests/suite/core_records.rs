@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use super::common::core_results;
 use frictiond::config::Config;
 use frictiond::core::kinematics::Geometry;
 use frictiond::core::Core;
@@ -189,16 +190,6 @@ fn generate(g: &Gen) -> Vec<Record> {
     out
 }
 
-fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
-    let mut core = Core::new(&config.core).unwrap();
-    let mut out = Vec::new();
-    for r in records {
-        core.push(r, &mut out);
-    }
-    core.finish(&mut out);
-    out
-}
-
 /// IMEPn of the known trace on a fine grid.
 fn truth_imep() -> (f64, f64) {
     let g = Geometry::new(86.0, 86.0, 145.0, 0.0, 16.5).unwrap();
@@ -220,7 +211,7 @@ fn truth_imep() -> (f64, f64) {
 
 #[test]
 fn clean_stream_gives_valid_cycles_with_the_known_imep() {
-    let out = run(
+    let out = core_results(
         &config(&[]),
         &generate(&Gen {
             cycles: 6,
@@ -264,14 +255,14 @@ fn missing_edge_flags_its_cycle_and_resynchronises() {
         drop_edges: vec![720 + 1440 * 2 + 100],
         ..Gen::default()
     };
-    let clean = run(
+    let clean = core_results(
         &config(&[]),
         &generate(&Gen {
             cycles: 6,
             ..Gen::default()
         }),
     );
-    let out = run(&config(&[]), &generate(&g));
+    let out = core_results(&config(&[]), &generate(&g));
     assert_eq!(out.len(), clean.len());
     assert_eq!(faulty(&out), vec![2]);
     assert!(!out[2].valid);
@@ -289,7 +280,7 @@ fn extra_edge_flags_its_cycle_and_resynchronises() {
         extra_edges: vec![720 + 1440 * 3 + 900],
         ..Gen::default()
     };
-    let out = run(&config(&[]), &generate(&g));
+    let out = core_results(&config(&[]), &generate(&g));
     assert_eq!(faulty(&out), vec![3]);
     assert!(out[4].valid && out[2].valid);
 }
@@ -302,7 +293,7 @@ fn nan_and_infinite_samples_flag_the_cycle_without_numbers() {
             poke: vec![(720 + 1440 + 333, bad)],
             ..Gen::default()
         };
-        let out = run(&config(&[]), &generate(&g));
+        let out = core_results(&config(&[]), &generate(&g));
         let r = &out[1];
         assert!(!r.valid);
         assert!(r.flags.contains(&Flag::NonFinite), "{:?}", r.flags);
@@ -321,7 +312,7 @@ fn out_of_range_sample_flags_the_cycle() {
         poke: vec![(720 + 1440 * 2 + 10, 900.0)],
         ..Gen::default()
     };
-    let out = run(&config(&[]), &generate(&g));
+    let out = core_results(&config(&[]), &generate(&g));
     assert!(
         out[2].flags.contains(&Flag::OutOfRange),
         "{:?}",
@@ -332,7 +323,7 @@ fn out_of_range_sample_flags_the_cycle() {
 
 #[test]
 fn phase_from_the_pressure_trace_equals_phase_from_the_cam() {
-    let cam = run(
+    let cam = core_results(
         &config(&[]),
         &generate(&Gen {
             cycles: 5,
@@ -344,7 +335,7 @@ fn phase_from_the_pressure_trace_equals_phase_from_the_cam() {
         no_cam: true,
         ..Gen::default()
     };
-    let pressure = run(&config(&["encoder.phase=\"pressure\""]), &generate(&g));
+    let pressure = core_results(&config(&["encoder.phase=\"pressure\""]), &generate(&g));
     assert!(pressure.len() >= 4);
     for r in &pressure {
         assert!(r.valid);
@@ -360,7 +351,7 @@ fn time_based_samples_are_resampled_to_angle() {
         time_based: true,
         ..Gen::default()
     };
-    let out = run(&config(&[]), &generate(&g));
+    let out = core_results(&config(&[]), &generate(&g));
     let (net, _) = truth_imep();
     assert!(out.len() >= 4);
     for r in &out {
@@ -381,7 +372,7 @@ fn missing_torque_gives_null_brake_values() {
         no_torque: true,
         ..Gen::default()
     };
-    let out = run(&config(&[]), &generate(&g));
+    let out = core_results(&config(&[]), &generate(&g));
     for r in &out {
         assert!(r.flags.contains(&Flag::TorqueMissing));
         assert_eq!(r.bmep_bar, None);
@@ -450,7 +441,7 @@ fn frozen_encoder_time_flags_speed_and_does_not_panic() {
             }
         }
     }
-    let out = run(&config(&[]), &records);
+    let out = core_results(&config(&[]), &records);
     assert!(!out.is_empty());
     for r in &out {
         assert!(!r.valid);
@@ -598,7 +589,7 @@ fn a_lost_block_breaks_no_phase() {
                 _ => true,
             })
             .collect();
-        let out = run(&config(&[]), &kept);
+        let out = core_results(&config(&[]), &kept);
         let (net, _) = truth_imep();
         let valid: Vec<&CycleResult> = out.iter().filter(|r| r.valid).collect();
         assert!(out.iter().any(|r| r.flags.contains(&Flag::SequenceGap)));

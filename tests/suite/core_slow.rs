@@ -9,8 +9,8 @@
 use std::f64::consts::PI;
 use std::path::Path;
 
+use super::common::core_results;
 use frictiond::config::{Config, DbcSource};
-use frictiond::core::Core;
 use frictiond::record::{
     mark, CanFrame, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample,
 };
@@ -183,23 +183,13 @@ fn stream(drop: &[i64], stop_after: Option<i64>, send: Send) -> Vec<Record> {
     out
 }
 
-fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
-    let mut core = Core::new(&config.core).unwrap();
-    let mut out = Vec::new();
-    for r in records {
-        core.push(r, &mut out);
-    }
-    core.finish(&mut out);
-    out
-}
-
 fn torque_coverage(r: &CycleResult) -> &frictiond::result::SlowCoverage {
     r.slow.iter().find(|c| c.channel == "torque").unwrap()
 }
 
 #[test]
 fn a_whole_stream_is_valid_with_gaps_of_one_interval() {
-    let out = run(&config(), &stream(&[], None, Send::Scalar));
+    let out = core_results(&config(), &stream(&[], None, Send::Scalar));
     assert!(out.len() as u64 >= CYCLES, "{} cycles", out.len());
     for r in &out {
         assert!(r.valid, "cycle {}: {:?}", r.cycle, r.flags);
@@ -217,8 +207,8 @@ fn a_whole_stream_is_valid_with_gaps_of_one_interval() {
 #[test]
 fn a_gap_of_five_intervals_flags_its_cycle() {
     // Samples 238 to 241 lost: 237 to 242 ms is a gap of 5 intervals in cycle 3.
-    let whole = run(&config(), &stream(&[], None, Send::Scalar));
-    let out = run(
+    let whole = core_results(&config(), &stream(&[], None, Send::Scalar));
+    let out = core_results(
         &config(),
         &stream(&[238, 239, 240, 241], None, Send::Scalar),
     );
@@ -239,8 +229,8 @@ fn a_gap_of_five_intervals_flags_its_cycle() {
 
 #[test]
 fn a_gap_of_two_intervals_stays_valid_with_a_larger_uncertainty() {
-    let whole = run(&config(), &stream(&[], None, Send::Scalar));
-    let out = run(&config(), &stream(&[240], None, Send::Scalar));
+    let whole = core_results(&config(), &stream(&[], None, Send::Scalar));
+    let out = core_results(&config(), &stream(&[240], None, Send::Scalar));
     let r = &out[3];
     assert!(r.valid, "{:?}", r.flags);
     let c = torque_coverage(r);
@@ -258,7 +248,7 @@ fn a_gap_of_two_intervals_stays_valid_with_a_larger_uncertainty() {
 fn a_channel_that_stops_is_held_and_flagged() {
     // The last sample at 268 ms, in cycle 3's window [210, 270) ms: a gap of 2 intervals
     // at its end, and the value held over it.
-    let out = run(&config(), &stream(&[], Some(268), Send::Scalar));
+    let out = core_results(&config(), &stream(&[], Some(268), Send::Scalar));
     for r in &out {
         let c = torque_coverage(r);
         if r.cycle == 3 {
@@ -291,9 +281,9 @@ fn the_hardware_timestamp_is_preferred_over_the_kernel_time() {
         hw: false,
         delay_ns: 0,
     };
-    let truth = run(&config, &stream(&[], None, on_time));
-    let with_hw = run(&config, &stream(&[], None, stamped));
-    let without = run(&config, &stream(&[], None, late));
+    let truth = core_results(&config, &stream(&[], None, on_time));
+    let with_hw = core_results(&config, &stream(&[], None, stamped));
+    let without = core_results(&config, &stream(&[], None, late));
     assert_eq!(truth.len(), with_hw.len());
     for (a, b) in truth.iter().zip(&with_hw) {
         assert!(a.valid && b.valid, "{:?} {:?}", a.flags, b.flags);

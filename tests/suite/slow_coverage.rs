@@ -7,8 +7,8 @@
 
 use std::path::Path;
 
+use super::common::core_results;
 use frictiond::config::{Config, DbcSource};
-use frictiond::core::Core;
 use frictiond::record::Record;
 use frictiond::result::{CycleResult, Flag};
 use frictiond::sim::{CycleTruth, Simulator};
@@ -35,16 +35,6 @@ fn simulate(config: &Config, cycles: usize) -> (Vec<Record>, Vec<CycleTruth>) {
     (records, truths)
 }
 
-fn run(config: &Config, records: &[Record]) -> Vec<CycleResult> {
-    let mut core = Core::new(&config.core).unwrap();
-    let mut out = Vec::new();
-    for r in records {
-        core.push(r, &mut out);
-    }
-    core.finish(&mut out);
-    out
-}
-
 /// Pairs each result with the truth of the same cycle (by the time of its last edge).
 fn paired<'a>(
     results: &'a [CycleResult],
@@ -63,7 +53,7 @@ fn paired<'a>(
 fn a_healthy_stream_stays_valid_and_its_uncertainty_covers_the_error() {
     let config = config(&["sim.torque_over_can=true"]);
     let (records, truths) = simulate(&config, 300);
-    let out = run(&config, &records);
+    let out = core_results(&config, &records);
     let pairs = paired(&out, &truths);
     assert!(
         pairs.len() >= 295,
@@ -126,7 +116,7 @@ fn the_torque_part_of_the_uncertainty_covers_the_torque_error() {
     // class: it must cover the cycle-mean torque's error on its own.
     let config = config(&["sim.torque_over_can=true", "tdc.uncertainty_deg=0.0"]);
     let (records, truths) = simulate(&config, 300);
-    let out = run(&config, &records);
+    let out = core_results(&config, &records);
     let nm_per_bar = frictiond::core::friction::fmep_to_torque_nm(
         1.0,
         config.core.engine.displacement_total_m3(),
@@ -173,7 +163,7 @@ fn lost_torque_frames_flag_their_cycles_and_nothing_else() {
         Record::Scalar(s) => !(s.channel == torque && (mid..mid + 8_000_000).contains(&s.t_ns)),
         _ => true,
     });
-    let out = run(&config, &records);
+    let out = core_results(&config, &records);
     let hit: Vec<&CycleResult> = out
         .iter()
         .filter(|r| r.flags.contains(&Flag::SlowGap))

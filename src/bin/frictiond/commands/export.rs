@@ -41,18 +41,19 @@ pub fn export(
         Some(path) => Some(TableWriter::create(path, cycle_table.columns()).map_err(runtime)?),
         None => None,
     };
-    let dataset = match &to.dataset {
-        Some(root) => Some(Dataset::open(root, &config, files)?),
-        None => None,
-    };
-    let mut dataset_cycles = match &dataset {
-        Some(d) => Some(d.create(Table::Cycles, cycle_table.columns())?),
+    // The dataset and its cycles file, opened before the replay.
+    let mut dataset = match &to.dataset {
+        Some(root) => {
+            let d = Dataset::open(root, &config, files)?;
+            let cycles = d.create(Table::Cycles, cycle_table.columns())?;
+            Some((d, cycles))
+        }
         None => None,
     };
     let mut write_error = None;
     let mut replayed_points = Vec::new();
     let mut summary = None;
-    if cycles_out.is_some() || dataset_cycles.is_some() || !to.recorded_points {
+    if cycles_out.is_some() || dataset.is_some() || !to.recorded_points {
         let mut s = frictiond::replay::replay(
             files,
             &config,
@@ -67,7 +68,7 @@ pub fn export(
                         write_error = Some(anyhow!(e));
                     }
                 }
-                if let Some(w) = &mut dataset_cycles {
+                if let Some((_, w)) = &mut dataset {
                     if let Err(e) = w.write_row(&row) {
                         write_error = Some(anyhow!(e));
                     }
@@ -88,18 +89,20 @@ pub fn export(
             eprintln!("export: {rows} cycles to {}", path.display());
         }
     }
-    let points = if to.recorded_points {
+    let points = if !to.recorded_points {
+        replayed_points
+    } else if to.points.is_some() || dataset.is_some() {
         frictiond::replay::operating_points(files).map_err(runtime)?
     } else {
-        replayed_points
+        Vec::new()
     };
     let kind = if to.recorded_points {
         "as logged"
     } else {
         "replayed"
     };
+    let table = PointTable::for_points(&config.core, &points);
     if let Some(path) = &to.points {
-        let table = PointTable::for_points(&config.core, &points);
         let mut w = TableWriter::create(path, table.columns()).map_err(runtime)?;
         for p in &points {
             w.write_row(&table.row(p)).map_err(runtime)?;
@@ -110,10 +113,10 @@ pub fn export(
             path.display()
         );
     }
-    if let (Some(d), Some(w)) = (&dataset, dataset_cycles) {
+    if let Some((d, w)) = dataset {
         let (rows, path) = w.finish().map_err(runtime)?;
         eprintln!("export: {rows} cycles to {}", path.display());
-        let (rows, path) = d.points(&config, &points)?;
+        let (rows, path) = d.points(&table, &points)?;
         eprintln!(
             "export: {rows} operating points ({kind}) to {}",
             path.display()
@@ -179,10 +182,9 @@ impl Dataset {
 
     fn points(
         &self,
-        config: &Config,
+        table: &PointTable,
         points: &[OperatingPoint],
     ) -> Result<(u64, PathBuf), Failure> {
-        let table = PointTable::for_points(&config.core, points);
         let mut w = self.create(Table::Points, table.columns())?;
         for p in points {
             w.write_row(&table.row(p)).map_err(runtime)?;
