@@ -152,7 +152,28 @@ pub fn replay(
     files: &[PathBuf],
     config: &Config,
     options: &ReplayOptions,
+    on_result: impl FnMut(&CycleResult),
+    on_progress: impl FnMut(&Progress),
+) -> Result<ReplaySummary, ReplayError> {
+    replay_observed(files, config, options, on_result, |_| {}, on_progress)
+}
+
+/// What else leaves the core during a replay, in the order it leaves: a cycle's processed
+/// traces (`record.trace_every_cycles`) follow its result, a point follows its last cycle.
+#[derive(Debug, Clone, Copy)]
+pub enum Completed<'a> {
+    Trace(&'a ProcessedTrace),
+    Point(&'a OperatingPoint),
+}
+
+/// [`replay`], handing the traces and operating points to `on_completed` as they leave the
+/// core.
+pub fn replay_observed(
+    files: &[PathBuf],
+    config: &Config,
+    options: &ReplayOptions,
     mut on_result: impl FnMut(&CycleResult),
+    mut on_completed: impl FnMut(Completed<'_>),
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<ReplaySummary, ReplayError> {
     if files.is_empty() {
@@ -213,6 +234,7 @@ pub fn replay(
         let mut step = ReplayOutputs {
             out: out.as_mut().map(|(rec, _)| rec),
             on_result: &mut on_result,
+            on_completed: &mut on_completed,
             points: &mut summary.points,
             cycles: &mut summary.cycles,
         };
@@ -229,6 +251,7 @@ pub fn replay(
     pipeline.finish(&mut ReplayOutputs {
         out: out.as_mut().map(|(rec, _)| rec),
         on_result: &mut on_result,
+        on_completed: &mut on_completed,
         points: &mut summary.points,
         cycles: &mut summary.cycles,
     })?;
@@ -245,14 +268,19 @@ pub fn replay(
 
 /// Where a replay's step goes: results to `on_result`, operating points kept for the
 /// summary, and with `--out` everything into the new recording.
-struct ReplayOutputs<'a, F> {
+struct ReplayOutputs<'a, F, T> {
     out: Option<&'a mut Recorder>,
     on_result: &'a mut F,
+    on_completed: &'a mut T,
     points: &'a mut Vec<OperatingPoint>,
     cycles: &'a mut u64,
 }
 
-impl<F: FnMut(&CycleResult)> Outputs for ReplayOutputs<'_, F> {
+impl<F, T> Outputs for ReplayOutputs<'_, F, T>
+where
+    F: FnMut(&CycleResult),
+    T: FnMut(Completed<'_>),
+{
     type Error = RecordingError;
 
     fn raw(&mut self, s: &Sequenced) -> Result<(), RecordingError> {
@@ -272,6 +300,7 @@ impl<F: FnMut(&CycleResult)> Outputs for ReplayOutputs<'_, F> {
     }
 
     fn trace(&mut self, t: ProcessedTrace) -> Result<(), RecordingError> {
+        (self.on_completed)(Completed::Trace(&t));
         match self.out.as_deref_mut() {
             Some(rec) => rec.write_trace(&t),
             None => Ok(()),
@@ -282,6 +311,7 @@ impl<F: FnMut(&CycleResult)> Outputs for ReplayOutputs<'_, F> {
         if let Some(rec) = self.out.as_deref_mut() {
             rec.write_point(&p)?;
         }
+        (self.on_completed)(Completed::Point(&p));
         self.points.push(p);
         Ok(())
     }

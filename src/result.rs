@@ -153,6 +153,9 @@ pub struct CycleResult {
     /// Cycle mean of the intake (manifold) pressure channel (bar abs); null without one.
     #[serde(default)]
     pub intake_pressure_bar: Option<f64>,
+    /// Cycle mean of the oil supply pressure channel (bar gauge); absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oil_pressure_bar: Option<f64>,
     /// The camshaft drive torque (`cam_torque` channel, N m at the sensor): its mean over the
     /// cycle and over the cam event (`[camshaft]`), and the cycle mean referred to the
     /// crankshaft as a mean effective pressure (bar); null without such a channel.
@@ -250,6 +253,9 @@ pub struct OperatingPoint {
     /// Intake (manifold) pressure (bar abs); null without such a channel.
     #[serde(default)]
     pub intake_pressure_bar: Option<MeanCi>,
+    /// Oil supply pressure (bar gauge); absent without such a channel.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oil_pressure_bar: Option<MeanCi>,
     /// The camshaft drive torque's cycle and event means (N m) and its crank-referred FMEP
     /// (bar); null without a `cam_torque` channel.
     #[serde(default)]

@@ -454,6 +454,7 @@ fn point(
         torque_nm: None,
         pmax_bar: mean(pmax, 0.2),
         intake_pressure_bar: None,
+        oil_pressure_bar: None,
         cam_torque_mean_nm: None,
         cam_torque_event_mean_nm: None,
         cam_drive_fmep_bar: None,
@@ -688,18 +689,18 @@ fn the_campaign_script_records_and_evaluates_a_small_campaign() {
     let out = tmp.path().join("campaign");
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/replay/campaign.sh");
     let started = std::time::Instant::now();
-    let run = Command::new("bash")
+    let campaign = Command::new("bash")
         .arg(script)
         .arg(&out)
         .env("FRICTIOND", bin())
         .output()
         .unwrap();
     assert!(
-        run.status.success(),
+        campaign.status.success(),
         "{script}: {}\n{}\n{}",
-        run.status,
-        String::from_utf8_lossy(&run.stdout),
-        String::from_utf8_lossy(&run.stderr)
+        campaign.status,
+        String::from_utf8_lossy(&campaign.stdout),
+        String::from_utf8_lossy(&campaign.stderr)
     );
     eprintln!(
         "replay/campaign.sh: {:.1} s",
@@ -753,12 +754,102 @@ fn the_campaign_script_records_and_evaluates_a_small_campaign() {
     check_picture(&out.join("map-full"), "fmep-speed-full", (960, 640));
 
     // The breakdown against the simulator's components at each hold's means.
+    check_breakdown(&out, &out.join("breakdown/breakdown.csv"));
+
+    // The bearing hand-off's round trip: the rig's inputs per point, the simulator's bearing
+    // model as the simulation, its tables into the breakdown.
+    let inputs = out.join("bearing-inputs");
+    let mut args = vec!["bearing-inputs".to_string()];
+    for r in recordings_of(&out.join("full"))
+        .into_iter()
+        .chain(recordings_of(&out.join("no_pistons")))
+    {
+        args.push(r.display().to_string());
+    }
+    args.extend(["--out".to_string(), inputs.display().to_string()]);
+    run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let simulated = out.join("bearing-simulation");
+    let sim = Command::new(example("bearing_simulation"))
+        .arg(inputs.join("points.csv"))
+        .arg(&simulated)
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "bearing_simulation: {}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    check_bearing_inputs(&out, &inputs, &simulated);
+    let split = out.join("breakdown-simulated");
+    run(&[
+        "breakdown",
+        "--full",
+        &out.join("map-full/map.csv").display().to_string(),
+        "--stage0",
+        &out.join("map-no_pistons/map.csv").display().to_string(),
+        "--bearings-full",
+        &simulated.join("bearings-full.csv").display().to_string(),
+        "--bearings-stage0",
+        &simulated
+            .join("bearings-no_pistons.csv")
+            .display()
+            .to_string(),
+        "--out",
+        &split.display().to_string(),
+    ]);
+    check_breakdown(&out, &split.join("breakdown.csv"));
+    check_picture(
+        &out.join("breakdown"),
+        "breakdown-bars-90C-64bar",
+        (960, 640),
+    );
+
+    // The report of both stages, with the breakdown.
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    check_report(&html, 2);
+
+    // The turbocharger sweep: a point per speed step and oil temperature, P_f within twice its
+    // 95 % interval of the truth (as in tests/suite/campaign.rs, which checks the analysis closely),
+    // and the picture.
+    let (tc, table) = numeric_csv(&out.join("turbo-table.csv"));
+    assert_eq!(table.len(), 12, "{table:?}");
+    let truth: Vec<serde_json::Value> = std::fs::read_to_string(out.join("turbo-truth.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for row in &table {
+        let (n, t, pf, ci) = (
+            row[tc["speed_rpm"]],
+            row[tc["oil_temperature_c"]],
+            row[tc["friction_power_w"]],
+            row[tc["friction_power_ci95_w"]],
+        );
+        let hold = truth
+            .iter()
+            .find(|h| {
+                (h["rotor_speed_rpm"].as_f64().unwrap() - n).abs() < 500.0
+                    && (h["oil_temperature_c"].as_f64().unwrap() - t).abs() < 1.0
+            })
+            .unwrap_or_else(|| panic!("no truth for {n} rpm, {t} C: {truth:?}"));
+        let pf_truth = hold["friction_power_w"].as_f64().unwrap();
+        assert!(
+            (pf - pf_truth).abs() <= 2.0 * ci,
+            "P_f {pf} ± {ci} W vs truth {pf_truth} W at {n} rpm, {t} C"
+        );
+    }
+    check_picture(&out.join("turbo"), "turbo-friction-power", (960, 640));
+}
+
+/// The breakdown in `breakdown` against the simulator's components at each hold's means
+/// (the holds' truth from the simulated bearing tables of the campaign in `out`).
+fn check_breakdown(out: &Path, breakdown: &Path) {
     let sim = frictiond::sim::SimParams::default();
     let t_ref = sim.fmep_reference_temperature_c;
     let (piston, valve_train) = (sim.component("piston"), sim.component("valvetrain"));
     let (bc, bf) = numeric_csv(&out.join("bearings-full.csv"));
     let (_, b0) = numeric_csv(&out.join("bearings-no_pistons.csv"));
-    let (c, rows) = numeric_csv(&out.join("breakdown/breakdown.csv"));
+    let (c, rows) = numeric_csv(breakdown);
     assert_eq!(rows.len(), 12, "{rows:?}");
     let hold = |table: &[Vec<f64>], speed: f64, oil: f64, pmax: Option<f64>| -> Vec<f64> {
         table
@@ -820,45 +911,103 @@ fn the_campaign_script_records_and_evaluates_a_small_campaign() {
             g("fmep_piston_group_u_bar")
         );
     }
-    check_picture(
-        &out.join("breakdown"),
-        "breakdown-bars-90C-64bar",
-        (960, 640),
-    );
+}
 
-    // The report of both stages, with the breakdown.
-    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    check_report(&html, 2);
-
-    // The turbocharger sweep: a point per speed step and oil temperature, P_f within twice its
-    // 95 % interval of the truth (as in tests/suite/campaign.rs, which checks the analysis closely),
-    // and the picture.
-    let (tc, table) = numeric_csv(&out.join("turbo-table.csv"));
-    assert_eq!(table.len(), 12, "{table:?}");
-    let truth: Vec<serde_json::Value> = std::fs::read_to_string(out.join("turbo-truth.jsonl"))
+/// The examples are built next to the test binaries (`cargo test` builds them).
+fn example(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let path = exe
+        .parent()
         .unwrap()
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: cargo test builds the examples",
+        path.display()
+    );
+    path
+}
+
+/// `bearing-inputs` of the campaign in `out` and the simulation's answer to it: the
+/// equivalent temperatures as documented, the oil pressure and the curves' peaks as measured,
+/// and the simulated bearing friction within 1 % of the simulator's truth at each hold.
+fn check_bearing_inputs(out: &Path, inputs: &Path, simulated: &Path) {
+    let (c, rows) = numeric_csv(&inputs.join("points.csv"));
+    let text = std::fs::read_to_string(inputs.join("points.csv")).unwrap();
+    let stages: Vec<&str> = text
         .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap())
         .collect();
-    for row in &table {
-        let (n, t, pf, ci) = (
-            row[tc["speed_rpm"]],
-            row[tc["oil_temperature_c"]],
-            row[tc["friction_power_w"]],
-            row[tc["friction_power_ci95_w"]],
-        );
-        let hold = truth
-            .iter()
-            .find(|h| {
-                (h["rotor_speed_rpm"].as_f64().unwrap() - n).abs() < 500.0
-                    && (h["oil_temperature_c"].as_f64().unwrap() - t).abs() < 1.0
-            })
-            .unwrap_or_else(|| panic!("no truth for {n} rpm, {t} C: {truth:?}"));
-        let pf_truth = hold["friction_power_w"].as_f64().unwrap();
+    assert_eq!(rows.len(), 24, "{text}");
+    let sim = frictiond::sim::SimParams::default();
+    for r in &rows {
+        let g = |n: &str| r[c[n]];
+        let shells = (g("shell_main_bearing_1_c") + g("shell_main_bearing_2_c")) / 2.0;
+        let w = g("shell_weight");
+        let main = (1.0 - w) * g("oil_supply_temperature_c") + w * shells;
         assert!(
-            (pf - pf_truth).abs() <= 2.0 * ci,
-            "P_f {pf} ± {ci} W vs truth {pf_truth} W at {n} rpm, {t} C"
+            (g("main_bearing_temperature_c") - main).abs() < 2e-3,
+            "{r:?}"
         );
+        assert!(
+            (g("big_end_temperature_c") - main - g("big_end_offset_k")).abs() < 2e-3,
+            "{r:?}"
+        );
+        // The shells run warmer than the supply by the simulated film heating.
+        let rise = sim.bearing_shell_rise_k(g("speed_rpm"));
+        assert!(
+            (shells - g("oil_supply_temperature_c") - rise).abs() < 0.5,
+            "{r:?}"
+        );
+        let oil_p = sim.oil_pressure_bar(g("speed_rpm"), g("oil_supply_temperature_c"));
+        assert!((g("oil_supply_pressure_bar") - oil_p).abs() < 0.02, "{r:?}");
+        assert_eq!(g("cycles"), 100.0, "{r:?}");
     }
-    check_picture(&out.join("turbo"), "turbo-friction-power", (960, 640));
+    let points =
+        frictiond::campaign::bearing_inputs::read_points(&inputs.join("points.csv")).unwrap();
+    for p in &points {
+        let (pc, curve) = numeric_csv(&p.pressure_file);
+        assert_eq!(curve.len(), 1441, "{}", p.pressure_file.display());
+        assert_eq!(curve[0][pc["crank_angle_deg"]], -360.0);
+        assert_eq!(curve[1440][pc["crank_angle_deg"]], 360.0);
+        let peaks: Vec<f64> = (1..=4)
+            .map(|k| {
+                let col = pc[&format!("p_cyl{k}_bar")];
+                curve.iter().map(|row| row[col]).fold(f64::MIN, f64::max)
+            })
+            .collect();
+        let mean = peaks.iter().sum::<f64>() / 4.0;
+        assert!((mean - p.pmax_bar).abs() < 2e-3, "{p:?}: {peaks:?}");
+    }
+    // The answer against the truth: the simulator's own bearing tables of the same holds.
+    for stage in ["full", "no_pistons"] {
+        assert_eq!(stages.iter().filter(|s| **s == stage).count(), 12);
+        let (tc, truth) = numeric_csv(&out.join(format!("bearings-{stage}.csv")));
+        let (sc, answer) = numeric_csv(&simulated.join(format!("bearings-{stage}.csv")));
+        assert_eq!(answer.len(), 12);
+        for a in &answer {
+            let h = truth
+                .iter()
+                .filter(|h| {
+                    (h[tc["speed_rpm"]] - a[sc["speed_rpm"]]).abs() < 100.0
+                        && (h[tc["oil_temperature_c"]] - a[sc["oil_temperature_c"]]).abs() < 3.0
+                })
+                .min_by(|x, y| {
+                    let d = |h: &Vec<f64>| (h[tc["pmax_bar"]] - a[sc["pmax_bar"]]).abs();
+                    d(x).total_cmp(&d(y))
+                })
+                .unwrap_or_else(|| panic!("{stage}: no hold for {a:?}"));
+            let (f, t) = (a[sc["fmep_bearing_bar"]], h[tc["fmep_bearing_truth_bar"]]);
+            eprintln!("bearing hand-off {stage}: {a:?}: {f:.4} bar against the truth {t:.4} bar");
+            assert!(
+                (f - t).abs() <= 0.01 * t,
+                "{stage}: simulated {f} bar against the truth {t} bar: {a:?}"
+            );
+        }
+    }
 }

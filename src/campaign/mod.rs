@@ -12,6 +12,7 @@
 //! thin edge in this file and in the `read_*`/`write_*` helpers of the submodules, which read
 //! recordings and CSV files and write the outputs.
 
+pub mod bearing_inputs;
 pub mod breakdown;
 pub mod map;
 pub mod plot;

@@ -6,6 +6,7 @@
 //! key path and the line); and [`Config::compile`] checks every value and reports *all*
 //! problems at once, each with its key path, the offending value and its unit.
 
+pub mod bearings;
 pub mod overrides;
 pub mod raw;
 mod sections;
@@ -151,6 +152,7 @@ pub struct Config {
     pub sim: crate::sim::SimParams,
     pub http: HttpSpec,
     pub foxglove: FoxgloveSpec,
+    pub bearings: bearings::BearingSpec,
     /// The texts of the `can.dbc_files`, one per entry and in its order. Empty when the
     /// config was compiled without them ([`Config::from_toml_str`]).
     pub dbc: Vec<DbcSource>,
@@ -422,6 +424,7 @@ impl Config {
             p.push("points.cycles", "= 0: a point averages at least one cycle");
         }
         let foxglove = compile_foxglove(&raw.foxglove, &mut p);
+        let bearings = bearings::compile_bearings(&raw.bearings, &channels, &mut p);
 
         let geometry = match geometry {
             Ok(g) if p.0.is_empty() => g,
@@ -469,6 +472,7 @@ impl Config {
             sim: raw.sim.clone(),
             http,
             foxglove,
+            bearings,
             raw,
             dbc: dbc_sources,
         })

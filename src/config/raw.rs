@@ -54,6 +54,44 @@ pub struct RawConfig {
     /// dataset files its cycles and points (`export --dataset`).
     #[serde(default, skip_serializing_if = "RawRig::is_empty")]
     pub rig: RawRig,
+    /// What `bearing-inputs` hands a journal-bearing simulation.
+    #[serde(default, skip_serializing_if = "RawBearings::is_default")]
+    pub bearings: RawBearings,
+}
+
+/// `[bearings]`: the channels of the bearing-simulation hand-off and the weighting of its
+/// equivalent temperatures.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RawBearings {
+    /// The oil supply's temperature channel.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub supply_temperature: Option<String>,
+    /// The main-bearing shells' temperature channels.
+    pub shell_temperatures: Vec<String>,
+    /// Weight of the shells' mean in the main bearings' equivalent temperature (0 to 1):
+    /// `T_main = (1 - w) T_supply + w T_shell`. 0.5 is the film's mean between inlet and
+    /// shell.
+    pub shell_weight: f64,
+    /// The big-end bearings' temperature above the main bearings' equivalent one (K).
+    pub big_end_offset_k: f64,
+}
+
+impl Default for RawBearings {
+    fn default() -> Self {
+        RawBearings {
+            supply_temperature: None,
+            shell_temperatures: Vec::new(),
+            shell_weight: 0.5,
+            big_end_offset_k: 7.0,
+        }
+    }
+}
+
+impl RawBearings {
+    pub fn is_default(&self) -> bool {
+        *self == RawBearings::default()
+    }
 }
 
 /// `[rig]`: the names of the test cell and of its campaign.
@@ -350,7 +388,7 @@ impl Default for RawEncoder {
 #[serde(deny_unknown_fields)]
 pub struct RawChannel {
     pub name: String,
-    /// "cylinder_pressure", "manifold_pressure", "reference_pressure", "torque",
+    /// "cylinder_pressure", "manifold_pressure", "reference_pressure", "torque", "oil_pressure",
     /// "temperature", "speed", "cam_torque", "tdc_probe".
     pub kind: String,
     #[serde(default)]

@@ -817,6 +817,7 @@ fn parse_channel_kind(s: &str) -> Option<(ChannelKind, &'static str)> {
         "speed" => (ChannelKind::Speed, "rpm"),
         "cam_torque" => (ChannelKind::CamTorque, "nm"),
         "tdc_probe" => (ChannelKind::TdcProbe, "v"),
+        "oil_pressure" => (ChannelKind::OilPressure, "bar"),
         _ => return None,
     })
 }

@@ -900,7 +900,9 @@ impl Core {
             .chain((0..self.spec.channels.len()).filter(|&ch| {
                 matches!(
                     self.spec.channels[ch].kind,
-                    ChannelKind::Temperature | ChannelKind::ManifoldPressure
+                    ChannelKind::Temperature
+                        | ChannelKind::ManifoldPressure
+                        | ChannelKind::OilPressure
                 )
             }));
         let edge_ns = (t_end - t_start) as f64 / n as f64;
@@ -1062,6 +1064,13 @@ impl Core {
             Some(ch) => self.slow_mean(&p, ch, &mut flags, &mut slow).0,
             None => None,
         };
+        // The oil supply pressure: the first oil-pressure channel's cycle mean.
+        let oil = (0..self.spec.channels.len())
+            .find(|&ch| self.spec.channels[ch].kind == ChannelKind::OilPressure);
+        let oil_pressure_bar = match oil {
+            Some(ch) => self.slow_mean(&p, ch, &mut flags, &mut slow).0,
+            None => None,
+        };
         if let Some((ch, c)) = p.cam_coverage {
             let limit = self.spec.cycle.slow_gap_intervals;
             let entry = edge_slow_coverage(self.spec.channels[ch].name.clone(), &c, limit);
@@ -1148,6 +1157,7 @@ impl Core {
             friction_power_kw: fr.map(|f| f.friction_power_kw),
             pmax_bar: p.pmax,
             intake_pressure_bar,
+            oil_pressure_bar,
             cam_torque_mean_nm: p.cam.map(|c| c.mean_nm),
             cam_torque_event_mean_nm: p.cam.map(|c| c.event_mean_nm),
             cam_drive_fmep_bar: p.cam.map(|c| c.drive_fmep_bar),

@@ -115,6 +115,7 @@ struct Running {
     torque: Acc,
     pmax: Acc,
     intake: Acc,
+    oil_pressure: Acc,
     cam_mean: Acc,
     cam_event: Acc,
     cam_fmep: Acc,
@@ -143,6 +144,7 @@ impl Running {
             torque: Acc::default(),
             pmax: Acc::default(),
             intake: Acc::default(),
+            oil_pressure: Acc::default(),
             cam_mean: Acc::default(),
             cam_event: Acc::default(),
             cam_fmep: Acc::default(),
@@ -174,6 +176,7 @@ impl Running {
         self.torque.add(r.torque_nm);
         self.pmax.add(r.pmax_bar);
         self.intake.add(r.intake_pressure_bar);
+        self.oil_pressure.add(r.oil_pressure_bar);
         self.cam_mean.add(r.cam_torque_mean_nm);
         self.cam_event.add(r.cam_torque_event_mean_nm);
         self.cam_fmep.add(r.cam_drive_fmep_bar);
@@ -213,6 +216,7 @@ impl Running {
             torque_nm: self.torque.mean_ci(),
             pmax_bar: self.pmax.mean_ci(),
             intake_pressure_bar: self.intake.mean_ci(),
+            oil_pressure_bar: self.oil_pressure.mean_ci(),
             cam_torque_mean_nm: self.cam_mean.mean_ci(),
             cam_torque_event_mean_nm: self.cam_event.mean_ci(),
             cam_drive_fmep_bar: self.cam_fmep.mean_ci(),

@@ -24,6 +24,8 @@ pub enum ChannelKind {
     CamTorque,
     /// A capacitive TDC probe in one cylinder (V), sampled per edge; `tdc.method = "probe"`.
     TdcProbe,
+    /// The oil supply (gallery) pressure (bar gauge), a slow channel averaged per cycle.
+    OilPressure,
 }
 
 /// A measured channel: raw value * gain + offset gives the engineering unit.

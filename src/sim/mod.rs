@@ -299,6 +299,9 @@ enum Slow {
     Oil,
     Coolant,
     Speed,
+    /// A main-bearing shell: the supply plus the shells' rise times this factor.
+    Shell(f64),
+    OilPressure,
 }
 
 #[derive(Debug, Clone)]
@@ -505,6 +508,11 @@ impl Simulator {
         let mut fast = Vec::new();
         let mut torque_channels = Vec::new();
         let mut slow = Vec::new();
+        let is_shell = |ch: &crate::core::spec::Channel| {
+            ch.kind == ChannelKind::Temperature && ch.name.to_ascii_lowercase().contains("bearing")
+        };
+        let shells = rig.channels.iter().filter(|c| is_shell(c)).count();
+        let mut shell = 0;
         for (i, ch) in rig.channels.iter().enumerate() {
             let index = i as u16;
             let what = match ch.kind {
@@ -536,13 +544,27 @@ impl Simulator {
                 }
                 ChannelKind::Temperature => {
                     let name = ch.name.to_ascii_lowercase();
-                    let what = if name.contains("coolant") {
+                    let what = if is_shell(ch) {
+                        // Spread -10 % to +10 % over the shells, so their mean rise is the
+                        // model's.
+                        let f = if shells > 1 {
+                            0.9 + 0.2 * shell as f64 / (shells - 1) as f64
+                        } else {
+                            1.0
+                        };
+                        shell += 1;
+                        Slow::Shell(f)
+                    } else if name.contains("coolant") {
                         Slow::Coolant
                     } else {
                         Slow::Oil
                     };
+                    // A thermocouple starts at the temperature it settles to.
                     let lagged = match what {
                         Slow::Coolant => p.coolant_temperature_c,
+                        Slow::Shell(f) => {
+                            p.oil_temperature_c + f * p.bearing_shell_rise_k(p.speed_rpm)
+                        }
                         _ => p.oil_temperature_c,
                     };
                     let open_ns = p
@@ -563,6 +585,17 @@ impl Simulator {
                         offset: ch.offset,
                         lagged,
                         open_ns,
+                    });
+                    None
+                }
+                ChannelKind::OilPressure => {
+                    slow.push(SlowChannel {
+                        index,
+                        what: Slow::OilPressure,
+                        gain: ch.gain,
+                        offset: ch.offset,
+                        lagged: 0.0,
+                        open_ns: Vec::new(),
                     });
                     None
                 }
@@ -898,10 +931,12 @@ impl Simulator {
                 0.0
             }
         };
+        // The bearings' oil film runs warmer than the supply: between it and the shells.
+        let film_c = op.oil_c + p.bearing_film_weight * p.bearing_shell_rise_k(speed);
         let components_bar = [
             part("piston", pistons),
             part("valvetrain", p.stage.valvetrain()),
-            part("bearing", true),
+            p.bearing_fmep_bar(speed, load, film_c),
         ];
         let model_fmep_bar = components_bar[0] + components_bar[1] + components_bar[2];
         let mut friction_nm = model_fmep_bar * 1e5 * self.vd_total_m3 / (4.0 * PI);
@@ -1195,6 +1230,13 @@ impl Simulator {
                         Slow::Oil => (cur.op.oil_c, true),
                         Slow::Coolant => (cur.op.coolant_c, true),
                         Slow::Speed => (cur.speed_rpm, false),
+                        Slow::Shell(f) => (
+                            cur.op.oil_c + f * self.p.bearing_shell_rise_k(cur.speed_rpm),
+                            true,
+                        ),
+                        Slow::OilPressure => {
+                            (self.p.oil_pressure_bar(cur.speed_rpm, cur.op.oil_c), false)
+                        }
                     };
                     let ch = &mut self.slow[si];
                     let mut v = if noisy {

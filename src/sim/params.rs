@@ -130,6 +130,19 @@ pub struct SimParams {
     pub oil_temperature_c: f64,
     /// Coolant temperature (C): drives the head and liner wall temperatures.
     pub coolant_temperature_c: f64,
+    /// Oil supply (gallery) pressure, read by an `oil_pressure` channel (bar gauge):
+    /// `base + per_krpm * n`, thinner oil passing more easily (`exp(-0.01 (T_oil - 90 C))`),
+    /// capped by the relief valve.
+    pub oil_pressure_base_bar: f64,
+    pub oil_pressure_bar_per_krpm: f64,
+    pub oil_pressure_relief_bar: f64,
+    /// Main-bearing shell temperature above the oil supply (K per 1000 rpm): the film's shear
+    /// heating. Temperature channels whose name contains "bearing" read the supply plus this
+    /// rise, spread by -10 % to +10 % from the first such channel to the last.
+    pub bearing_shell_rise_k_per_krpm: f64,
+    /// The bearing friction's viscosity is taken at the film temperature
+    /// `(1 - w) T_supply + w T_shell` (the shells' mean rise), not at the supply.
+    pub bearing_film_weight: f64,
 
     // Cylinder model.
     /// Effective blow-by orifice area per cylinder (mm^2); 0 switches blow-by off.
@@ -268,6 +281,11 @@ impl Default for SimParams {
             crankcase_pressure_bar: 1.0,
             oil_temperature_c: 90.0,
             coolant_temperature_c: 90.0,
+            oil_pressure_base_bar: 0.6,
+            oil_pressure_bar_per_krpm: 1.4,
+            oil_pressure_relief_bar: 5.0,
+            bearing_shell_rise_k_per_krpm: 3.0,
+            bearing_film_weight: 0.5,
             blowby_area_mm2: 0.25,
             heat_transfer_factor: 2.0,
             gamma: None,
@@ -322,6 +340,29 @@ impl Default for SimParams {
 
 impl SimParams {
     /// The coefficients of the friction component `"piston"`, `"valvetrain"` or `"bearing"`.
+    /// The main-bearing shells' mean temperature rise above the oil supply (K).
+    pub fn bearing_shell_rise_k(&self, speed_rpm: f64) -> f64 {
+        self.bearing_shell_rise_k_per_krpm * speed_rpm / 1000.0
+    }
+
+    /// The oil supply pressure (bar gauge) at a speed and oil temperature.
+    pub fn oil_pressure_bar(&self, speed_rpm: f64, oil_c: f64) -> f64 {
+        let flow = self.oil_pressure_base_bar + self.oil_pressure_bar_per_krpm * speed_rpm / 1000.0;
+        (flow * (-0.01 * (oil_c - 90.0)).exp()).min(self.oil_pressure_relief_bar)
+    }
+
+    /// The crankshaft bearings' friction (bar) at a speed, a mean peak cylinder pressure (0
+    /// without pistons) and the bearings' film temperature (C): the friction model that the
+    /// simulated rig runs, and what a bearing simulation handed the rig's inputs stands in for.
+    pub fn bearing_fmep_bar(&self, speed_rpm: f64, pmax_bar: f64, film_c: f64) -> f64 {
+        self.component("bearing").fmep_bar(
+            speed_rpm / 1000.0,
+            pmax_bar,
+            film_c,
+            self.fmep_reference_temperature_c,
+        )
+    }
+
     pub fn component(&self, name: &str) -> Component {
         match name {
             "piston" => Component {
@@ -463,6 +504,35 @@ fn check_conditions(p: &SimParams, c: &mut Checker) {
         130.0,
         "C",
     );
+    c.range(
+        "oil_pressure_base_bar",
+        p.oil_pressure_base_bar,
+        0.0,
+        10.0,
+        "bar",
+    );
+    c.range(
+        "oil_pressure_bar_per_krpm",
+        p.oil_pressure_bar_per_krpm,
+        0.0,
+        10.0,
+        "bar/krpm",
+    );
+    c.range(
+        "oil_pressure_relief_bar",
+        p.oil_pressure_relief_bar,
+        0.0,
+        20.0,
+        "bar",
+    );
+    c.range(
+        "bearing_shell_rise_k_per_krpm",
+        p.bearing_shell_rise_k_per_krpm,
+        0.0,
+        20.0,
+        "K/krpm",
+    );
+    c.range("bearing_film_weight", p.bearing_film_weight, 0.0, 1.0, "");
     c.range("blowby_area_mm2", p.blowby_area_mm2, 0.0, 5.0, "mm^2");
     c.range(
         "heat_transfer_factor",

@@ -448,7 +448,7 @@ const CYLINDER_FIELDS: [(&str, ColumnType); 14] = [
 ];
 
 /// The engine-level fields of a cycle, in order.
-const CYCLE_FIELDS: [(&str, ColumnType); 21] = [
+const CYCLE_FIELDS: [(&str, ColumnType); 22] = [
     ("cycle", ColumnType::Int),
     ("t_end_ns", ColumnType::Int),
     ("speed_rpm", ColumnType::Float),
@@ -466,6 +466,7 @@ const CYCLE_FIELDS: [(&str, ColumnType); 21] = [
     ("friction_power_kw", ColumnType::Float),
     ("pmax_bar", ColumnType::Float),
     ("intake_pressure_bar", ColumnType::Float),
+    ("oil_pressure_bar", ColumnType::Float),
     ("cam_torque_mean_nm", ColumnType::Float),
     ("cam_torque_event_mean_nm", ColumnType::Float),
     ("cam_drive_fmep_bar", ColumnType::Float),
@@ -544,6 +545,7 @@ impl CycleTable {
             r.friction_power_kw.into(),
             r.pmax_bar.into(),
             r.intake_pressure_bar.into(),
+            r.oil_pressure_bar.into(),
             r.cam_torque_mean_nm.into(),
             r.cam_torque_event_mean_nm.into(),
             r.cam_drive_fmep_bar.into(),
@@ -603,7 +605,7 @@ pub struct PointTable {
 }
 
 /// The mean-and-interval quantities of a point, in order.
-const POINT_QUANTITIES: [&str; 12] = [
+const POINT_QUANTITIES: [&str; 13] = [
     "speed_rpm",
     "fmep_bar",
     "friction_torque_nm",
@@ -613,6 +615,7 @@ const POINT_QUANTITIES: [&str; 12] = [
     "torque_nm",
     "pmax_bar",
     "intake_pressure_bar",
+    "oil_pressure_bar",
     "cam_torque_mean_nm",
     "cam_torque_event_mean_nm",
     "cam_drive_fmep_bar",
@@ -718,6 +721,7 @@ impl PointTable {
             &p.torque_nm,
             &p.pmax_bar,
             &p.intake_pressure_bar,
+            &p.oil_pressure_bar,
             &p.cam_torque_mean_nm,
             &p.cam_torque_event_mean_nm,
             &p.cam_drive_fmep_bar,

@@ -232,8 +232,9 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
         .iter()
         .filter(|r| matches!(r, Record::Can(_)))
         .count();
-    // Every slow sample of the demo config is CAN-mapped: none stays a scalar, and oil and
-    // coolant temperature of one tick share a TEMPERATURES frame.
+    // Every slow sample of the demo config is CAN-mapped: none stays a scalar; oil and
+    // coolant temperature of one tick share a TEMPERATURES frame, the two main-bearing shells
+    // a TEMP_MUX frame.
     assert!(!frames.iter().any(|r| matches!(r, Record::Scalar(_))));
     let scalars = records
         .iter()
@@ -241,7 +242,7 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
         .count();
     let temps = frames
         .iter()
-        .filter(|r| matches!(r, Record::Can(f) if f.id == 0x200))
+        .filter(|r| matches!(r, Record::Can(f) if f.id == 0x200 || f.id == 0x300))
         .count();
     assert!(temps > 0);
     assert_eq!(n_frames + temps, scalars);
@@ -262,14 +263,17 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
     assert!(notices.is_empty(), "{notices:?}");
 
     // Torque: 0.001 N m per bit, rounded to nearest, so each sample and every mean of
-    // samples is within half a bit; temperatures 0.01 C per bit. BMEP and FMEP are linear
-    // in the torque: 4 pi dT / Vd_total.
+    // samples is within half a bit; temperatures 0.01 C per bit, the main-bearing shells 0.1 C,
+    // the oil pressure 0.001 bar. BMEP and FMEP are linear in the torque: 4 pi dT / Vd_total.
     let torque_tol = 0.0005 + 1e-9;
     let temp_tol = 0.005 + 1e-9;
+    let shell_tol = 0.05 + 1e-9;
+    let oil_tol = 0.0005 + 1e-9;
     let vd = config.core.engine.displacement_total_m3();
     let mep_tol = 4.0 * PI * torque_tol / vd * 1e-5;
     assert_eq!(a.len(), b.len());
     let (mut dt_max, mut dtemp_max, mut dmep_max) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut dshell_max, mut doil_max) = (0.0f64, 0.0f64);
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.cycle, y.cycle);
         assert_eq!(x.valid, y.valid);
@@ -291,10 +295,16 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
         ] {
             dmep_max = dmep_max.max((m.0.unwrap() - m.1.unwrap()).abs());
         }
-        assert_eq!(x.temperatures_c.len(), 2);
+        assert_eq!(x.temperatures_c.len(), 4);
         for (k, v) in &x.temperatures_c {
-            dtemp_max = dtemp_max.max((v - y.temperatures_c[k]).abs());
+            let d = (v - y.temperatures_c[k]).abs();
+            if k.starts_with("main_bearing") {
+                dshell_max = dshell_max.max(d);
+            } else {
+                dtemp_max = dtemp_max.max(d);
+            }
         }
+        doil_max = doil_max.max((x.oil_pressure_bar.unwrap() - y.oil_pressure_bar.unwrap()).abs());
     }
     eprintln!(
         "CAN vs scalar: torque {dt_max:.2e} N m (tolerance {torque_tol:.1e}), temperature {dtemp_max:.2e} C (tolerance {temp_tol:.1e}), BMEP/FMEP {dmep_max:.2e} bar (tolerance {mep_tol:.2e})"
@@ -302,6 +312,8 @@ fn the_rig_over_can_matches_the_scalar_path_within_the_dbc_quantization() {
     assert!(dt_max > 0.0, "the quantization is visible");
     assert!(dt_max <= torque_tol);
     assert!(dtemp_max <= temp_tol);
+    assert!(dshell_max <= shell_tol, "shells {dshell_max}");
+    assert!(doil_max <= oil_tol, "oil pressure {doil_max}");
     assert!(dmep_max <= mep_tol * (1.0 + 1e-9));
 }
 
@@ -432,7 +444,7 @@ fn dbc_problems_name_the_file_line_and_key() {
     let c = Config::load(&cfg, &[]).unwrap();
     assert_eq!(c.dbc.len(), 1);
     assert_eq!(c.dbc[0].name, "frictiond.dbc");
-    assert_eq!(c.core.signal_map.as_ref().unwrap().mapped_signals(), 3);
+    assert_eq!(c.core.signal_map.as_ref().unwrap().mapped_signals(), 6);
 
     std::fs::write(
         dir.path().join("frictiond.dbc"),

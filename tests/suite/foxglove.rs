@@ -197,6 +197,7 @@ fn result(cycle: u64) -> CycleResult {
         friction_power_kw: Some(4.73),
         pmax_bar: Some(101.3),
         intake_pressure_bar: None,
+        oil_pressure_bar: None,
         cam_torque_mean_nm: None,
         cam_torque_event_mean_nm: None,
         cam_drive_fmep_bar: None,

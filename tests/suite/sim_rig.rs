@@ -752,9 +752,10 @@ fn stages_remove_their_friction_components_and_compression() {
                 t.fmep_bar,
                 t.model_fmep_bar
             );
-            // No gas load on the bearings.
-            let b = c.sim.component("bearing");
-            let want = b.fmep_bar(t.model_speed_rpm / 1000.0, 0.0, 90.0, 90.0);
+            // No gas load on the bearings, whose film runs warmer than the supply.
+            let film_c =
+                90.0 + c.sim.bearing_film_weight * c.sim.bearing_shell_rise_k(t.model_speed_rpm);
+            let want = c.sim.bearing_fmep_bar(t.model_speed_rpm, 0.0, film_c);
             assert!((t.fmep_bearing_bar - want).abs() < 1e-12);
         }
     }

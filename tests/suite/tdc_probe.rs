@@ -186,7 +186,7 @@ fn probe_method_without_a_probe_channel_names_the_key() {
 fn probe_channel_needs_a_cylinder_and_one_per_cylinder() {
     let text = text_with_probe(1).replacen("cylinder = 1\nunit = \"v\"", "unit = \"v\"", 1);
     let err = config(&text, &[]).unwrap_err().to_string();
-    assert!(err.contains("channels[9].cylinder"), "{err}");
+    assert!(err.contains("channels[12].cylinder"), "{err}");
     assert!(err.contains("tdc_probe channel needs a cylinder"), "{err}");
     let twice = text_with_probe(2).replacen(
         "[filter.pressure]",

@@ -284,6 +284,21 @@ pub enum Command {
         #[command(flatten)]
         bins: MapArgs,
     },
+    /// What a journal-bearing simulation needs, per operating point of the recordings: the
+    /// mean cylinder pressure over crank angle per cylinder, speed, oil supply temperature and
+    /// pressure, the main-bearing shell temperatures and the main and big-end bearings'
+    /// equivalent temperatures (`[bearings]`).
+    BearingInputs {
+        /// The recordings (MCAP); consecutive files with the same config are one run.
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
+        /// Overrides one key of the recorded config, e.g. `--set bearings.shell_weight=0.7`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// The output folder (`points.csv` and one pressure file per point).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The strip-down breakdown: valve train and piston group from the maps of the full
     /// engine and stage 0 and the simulated bearing friction.
     Breakdown {

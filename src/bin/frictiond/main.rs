@@ -20,8 +20,8 @@ use frictiond::config::Config;
 
 use args::{Cli, Command};
 use commands::{
-    analyze, calibrate_tdc, campaign, demo, export, import, replay, run as run_cmd, sim, turbo,
-    validate,
+    analyze, bearing_inputs, calibrate_tdc, campaign, demo, export, import, replay, run as run_cmd,
+    sim, turbo, validate,
 };
 use failure::{message_of, runtime, usage, Failure};
 
@@ -205,6 +205,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             out,
             bins,
         } => campaign::campaign_map(&recordings, &out, &bins),
+        Command::BearingInputs {
+            recordings,
+            sets,
+            out,
+        } => bearing_inputs::bearing_inputs(&recordings, &sets, &out),
         Command::Breakdown { inputs, out } => campaign::campaign_breakdown(&inputs, &out),
         Command::Report {
             recordings,

@@ -1,6 +1,7 @@
 //! One module per command.
 
 pub mod analyze;
+pub mod bearing_inputs;
 pub mod calibrate_tdc;
 pub mod campaign;
 pub mod demo;
