@@ -12,7 +12,7 @@ done
 
 # The SocketCAN tests boot a Debian kernel under qemu (tests/vcan/guest.sh, which also installs
 # these when run alone); the systemd tests use systemd's own tools.
-echo "== system packages"
+echo "== system packages (at ${SECONDS} s)"
 need=()
 command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
 dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
@@ -32,17 +32,48 @@ fi
 
 # The independent MCAP reader test uses the PyPI `mcap` package, the export and dataset tests
 # `duckdb`, the DAQ front-end test `iceoryx2` (the version of the Rust crate in Cargo.lock).
-echo "== python packages"; python3 -m pip install -q mcap duckdb iceoryx2==0.10.0 2>&1 | grep -v "Running pip as the 'root' user" || true
+echo "== python packages (at ${SECONDS} s)"; python3 -m pip install -q mcap duckdb iceoryx2==0.10.0 2>&1 | grep -v "Running pip as the 'root' user" || true
 python3 -c "import mcap" || { echo "error: the Python mcap package could not be installed" >&2; exit 1; }
 python3 -c "import duckdb" || { echo "error: the Python duckdb package could not be installed" >&2; exit 1; }
 python3 -c "import iceoryx2" || { echo "error: the Python iceoryx2 package could not be installed" >&2; exit 1; }
 
-echo "== format";  cargo fmt --all -- --check && cargo fmt --manifest-path tests/fuzz/Cargo.toml -- --check
-echo "== lint";    cargo clippy --release --all-targets -- -D warnings
-echo "== dependencies (licenses, bans, sources)"; bash tests/deny.sh
-echo "== tests";   cargo test --release
-echo "== bench builds"; cargo bench --no-run
+phase() { echo "== $1 (at ${SECONDS} s)"; }
+phase "format";  cargo fmt --all -- --check && cargo fmt --manifest-path tests/fuzz/Cargo.toml -- --check
+phase "lint";    cargo clippy --release --all-targets -- -D warnings
+phase "dependencies (licenses, bans, sources)"; bash tests/deny.sh
+phase "test builds"; cargo test --release --no-run
+
+# The qemu guests (one core each, emulated) and the headless browser mostly wait on processes
+# of their own, so they run beside the rest instead of after it; every other test binary runs
+# in the main line, found from tests/ so that a new one cannot be left out.
+side=(browser vcan vcan_daemon)
+main=(--lib --bins)
+for f in tests/*.rs tests/suite/main.rs; do
+    name=$(basename "$f" .rs)
+    [ "$f" = tests/suite/main.rs ] && name=suite
+    [[ " ${side[*]} " == *" $name "* ]] || main+=(--test "$name")
+done
+side_args=()
+for name in "${side[@]}"; do side_args+=(--test "$name"); done
+phase "tests beside: ${side[*]} (their output follows the main line's)"
+side_log=target/tests-beside.log
+cargo test --release "${side_args[@]}" >"$side_log" 2>&1 &
+side_pid=$!
+phase "tests"
+main_status=0
+cargo test --release "${main[@]}" || main_status=$?
+side_status=0
+wait "$side_pid" || side_status=$?
+phase "tests beside, as they ran"
+cat "$side_log"
+[ "$main_status" = 0 ] && [ "$side_status" = 0 ] || {
+    echo "error: tests failed (main line exit $main_status, beside exit $side_status)" >&2
+    exit 1
+}
+
+phase "bench builds"; cargo bench --no-run
 # The fuzz targets' inputs run in `cargo test` (tests/suite/fuzz_inputs.rs); the coverage-guided
 # libFuzzer runs are `bash tests/fuzz/run.sh SECONDS` of their own (README "Fuzzing"). Here the
 # targets are only built and linted, on the main build's artifacts.
-echo "== fuzz targets (lint)"; cargo clippy --release --manifest-path tests/fuzz/Cargo.toml --target-dir target -- -D warnings
+phase "fuzz targets (lint)"; cargo clippy --release --manifest-path tests/fuzz/Cargo.toml --target-dir target -- -D warnings
+phase "done"
