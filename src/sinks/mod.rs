@@ -7,4 +7,5 @@ pub mod foxglove;
 pub mod http;
 pub mod jsonl;
 pub mod mcap_logger;
+pub mod mdf4;
 pub mod table;

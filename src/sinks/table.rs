@@ -1,4 +1,5 @@
-//! Flat tables of results for spreadsheets, pandas and DuckDB: CSV or Parquet, one writer.
+//! Flat tables of results for spreadsheets, pandas, DuckDB and MDF4 tools: CSV, Parquet or
+//! MDF4, one writer.
 //!
 //! A table has a fixed list of typed columns, given when it is created, and is written row by
 //! row, so a campaign of millions of cycles streams through in constant memory (Parquet rows
@@ -12,7 +13,8 @@
 //!
 //! # API
 //! - [`TableWriter::create`]`(path, columns)` picks the format from the file name (`.csv`,
-//!   `.parquet`; [`TableFormat::from_path`]); [`TableWriter::create_as`] takes it explicitly.
+//!   `.parquet`, `.mf4`; [`TableFormat::from_path`]); [`TableWriter::create_as`] takes it
+//!   explicitly, [`TableWriter::create_described`] with an MDF4 header comment.
 //!   [`TableWriter::write_row`] takes one [`Value`] per column, in column order
 //!   ([`Value::Null`] fits any column; an [`Value::Int`] fits a float column; any other
 //!   mismatch is [`TableError::Type`] naming the column). [`TableWriter::finish`] closes the
@@ -29,6 +31,9 @@
 //! - **Parquet**: one column per column, nullable, `INT64`, `DOUBLE`, `BYTE_ARRAY` (UTF-8) or
 //!   `BOOLEAN`, uncompressed (the `parquet` crate built without codecs, to keep the build small);
 //!   a null is a Parquet null.
+//! - **MDF4** ([`super::mdf4`]): one channel group with the master `time_s` (from `t_end_ns`);
+//!   floats as doubles (null: NaN), integers and booleans as 64-bit integers with an
+//!   invalidation bit for a null; text columns are left out and named in the group comment.
 //!
 //! # Flattening
 //! Nested fields join their path with `_`: cylinder `k`'s fields are `cyl{k}_imep_net_bar`,
@@ -49,6 +54,7 @@ use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 use thiserror::Error;
 
+use super::mdf4::{Mdf4Error, Mdf4Header, Mdf4Table, Mdf4Type, Mdf4Value};
 use crate::core::spec::{ChannelKind, CoreSpec};
 use crate::result::{CycleResult, Flag, MeanCi, OperatingPoint, PointTrigger};
 
@@ -107,10 +113,12 @@ impl From<Option<String>> for Value {
 pub enum TableFormat {
     Csv,
     Parquet,
+    /// ASAM MDF4 (`.mf4`, [`super::mdf4`]): one channel group; text columns left out.
+    Mdf4,
 }
 
 impl TableFormat {
-    /// The format a file name asks for: `.csv` or `.parquet` (any case).
+    /// The format a file name asks for: `.csv`, `.parquet` or `.mf4` (any case).
     pub fn from_path(path: &Path) -> Result<TableFormat, TableError> {
         match path
             .extension()
@@ -120,6 +128,7 @@ impl TableFormat {
         {
             Some("csv") => Ok(TableFormat::Csv),
             Some("parquet") => Ok(TableFormat::Parquet),
+            Some("mf4") => Ok(TableFormat::Mdf4),
             _ => Err(TableError::Format {
                 path: path.to_owned(),
             }),
@@ -129,7 +138,7 @@ impl TableFormat {
 
 #[derive(Debug, Error)]
 pub enum TableError {
-    #[error("{path}: the file name must end in .csv or .parquet")]
+    #[error("{path}: the file name must end in .csv, .parquet or .mf4")]
     Format { path: PathBuf },
     #[error("{path}: {source}")]
     Io {
@@ -153,6 +162,8 @@ pub enum TableError {
     },
     #[error("{path}: column {column} appears twice")]
     DuplicateColumn { path: PathBuf, column: String },
+    #[error(transparent)]
+    Mdf4(#[from] Mdf4Error),
 }
 
 /// One column's buffered values (Parquet).
@@ -191,6 +202,8 @@ enum Sink {
         builders: Vec<Builder>,
         buffered: usize,
     },
+    /// Boxed: the crate's writer is large beside the others.
+    Mdf4(Box<Mdf4Table>),
 }
 
 /// Writes one table, row by row, as CSV or Parquet.
@@ -214,6 +227,17 @@ impl TableWriter {
         path: &Path,
         format: TableFormat,
         columns: Vec<Column>,
+    ) -> Result<TableWriter, TableError> {
+        TableWriter::create_described(path, format, columns, &Mdf4Header::default())
+    }
+
+    /// Creates `path` (replacing it) as `format`; an MDF4 file's header comment says
+    /// `header` (the other formats have no place for it).
+    pub fn create_described(
+        path: &Path,
+        format: TableFormat,
+        columns: Vec<Column>,
+        header: &Mdf4Header,
     ) -> Result<TableWriter, TableError> {
         for (i, c) in columns.iter().enumerate() {
             if columns[..i].iter().any(|d| d.name == c.name) {
@@ -258,6 +282,35 @@ impl TableWriter {
                     builders: columns.iter().map(|c| Builder::new(c.ty)).collect(),
                     buffered: 0,
                 }
+            }
+            TableFormat::Mdf4 => {
+                drop(file);
+                let group = if header.group.is_empty() {
+                    path.file_stem()
+                        .map_or("table".into(), |s| s.to_string_lossy().into_owned())
+                } else {
+                    header.group.clone()
+                };
+                let channels: Vec<(String, Mdf4Type)> = columns
+                    .iter()
+                    .filter_map(|c| {
+                        let ty = match c.ty {
+                            ColumnType::Int => Mdf4Type::Int,
+                            ColumnType::Float => Mdf4Type::Float,
+                            ColumnType::Bool => Mdf4Type::Bool,
+                            ColumnType::Text => return None,
+                        };
+                        Some((c.name.clone(), ty))
+                    })
+                    .collect();
+                let skipped: Vec<String> = columns
+                    .iter()
+                    .filter(|c| c.ty == ColumnType::Text)
+                    .map(|c| c.name.clone())
+                    .collect();
+                Sink::Mdf4(Box::new(Mdf4Table::create(
+                    path, &group, &channels, &skipped, header,
+                )?))
             }
         };
         Ok(TableWriter {
@@ -340,6 +393,21 @@ impl TableWriter {
                     self.flush_batch()?;
                 }
             }
+            Sink::Mdf4(t) => {
+                let values: Vec<Mdf4Value> = self
+                    .columns
+                    .iter()
+                    .zip(row)
+                    .filter(|(c, _)| c.ty != ColumnType::Text)
+                    .map(|(_, v)| match v {
+                        Value::Int(i) => Mdf4Value::Int(*i),
+                        Value::Float(f) => Mdf4Value::Float(*f),
+                        Value::Bool(b) => Mdf4Value::Bool(*b),
+                        Value::Null | Value::Text(_) => Mdf4Value::Null,
+                    })
+                    .collect();
+                t.row(&values)?;
+            }
         }
         self.rows += 1;
         Ok(())
@@ -382,6 +450,9 @@ impl TableWriter {
             })?,
             Sink::Parquet { writer, .. } => {
                 writer.close().map_err(|e| parquet_error(&self.path, e))?;
+            }
+            Sink::Mdf4(t) => {
+                t.finish()?;
             }
         }
         Ok(self.rows)

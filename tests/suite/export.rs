@@ -72,6 +72,9 @@ fn record(config: &Config, dir: &Path, cycles: usize) -> (PathBuf, usize) {
             for r in results.drain(..) {
                 rec.write_result(&r).unwrap();
             }
+            for t in core.drain_traces() {
+                rec.write_trace(&t).unwrap();
+            }
             for p in core.drain_points() {
                 rec.write_point(&p).unwrap();
                 points += 1;
@@ -183,6 +186,70 @@ fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
     assert!(stdout.contains("all checks passed"), "{stdout}");
 }
 
+/// Cycles, points and traces as MDF4, read back by asammdf (`tests/read_mdf4.py`, which
+/// `tests/all.sh` installs with it): names, units, comments, masters and the recording's
+/// metadata in the header, the values equal to the JSON of a replay and the traces to those
+/// the core logged.
+#[test]
+fn mdf4_reads_back_with_asammdf_equal_to_the_json_and_the_logged_traces() {
+    let config = config();
+    let dir = tempfile::tempdir().unwrap();
+    let (file, _) = record(&config, dir.path(), 120);
+    let d = dir.path();
+    let p = |name: &str| d.join(name).display().to_string();
+    let rec = file.display().to_string();
+    let out = frictiond(&[
+        "export",
+        &rec,
+        "--cycles",
+        &p("cycles.mf4"),
+        "--points",
+        &p("points.mf4"),
+        "--traces",
+        &p("traces.mf4"),
+    ]);
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains(" cycles to"), "{e}");
+    assert!(e.contains("cylinder traces to"), "{e}");
+    // The spooled traces are gone.
+    let left: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".part"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    frictiond(&[
+        "replay",
+        &rec,
+        "--results",
+        &p("results.jsonl"),
+        "--points",
+        &p("points.jsonl"),
+    ]);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mdf4.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(d)
+        .arg(&file)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run python3 ({e}): the test needs asammdf"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains("all checks passed"),
+        "tests/read_mdf4.py failed (status {:?}; `pip install asammdf mcap`)\nstdout:\n{stdout}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    eprintln!("{stdout}");
+    // The traces need an .mf4 name.
+    let bad = Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args(["export", &rec, "--traces", &p("traces.csv")])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("must end in .mf4"));
+}
+
 #[test]
 fn export_refuses_an_unknown_format_and_nothing_to_do() {
     let config = config();
@@ -199,7 +266,7 @@ fn export_refuses_an_unknown_format_and_nothing_to_do() {
     let bad = run(&["export", &rec, "--cycles", &xlsx]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(
-        String::from_utf8_lossy(&bad.stderr).contains("must end in .csv or .parquet"),
+        String::from_utf8_lossy(&bad.stderr).contains("must end in .csv, .parquet or .mf4"),
         "{}",
         String::from_utf8_lossy(&bad.stderr)
     );

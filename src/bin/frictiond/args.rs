@@ -214,12 +214,16 @@ pub enum Command {
         config: Option<PathBuf>,
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
-        /// The per-cycle table (`.csv` or `.parquet`).
+        /// The per-cycle table (`.csv`, `.parquet` or `.mf4`).
         #[arg(long)]
         cycles: Option<PathBuf>,
-        /// The operating-point table (`.csv` or `.parquet`).
+        /// The operating-point table (`.csv`, `.parquet` or `.mf4`).
         #[arg(long)]
         points: Option<PathBuf>,
+        /// The processed pressure traces of the replay (`record.trace_every_cycles`) as ASAM
+        /// MDF4 (`.mf4`): a channel group per cylinder over crank angle.
+        #[arg(long)]
+        traces: Option<PathBuf>,
         /// Export the points the live run logged (`/results/operating_point`) instead of
         /// those of the replay (which equal them unless --config or --set change the
         /// processing).

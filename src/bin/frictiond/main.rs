@@ -145,6 +145,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             sets,
             cycles,
             points,
+            traces,
             recorded_points,
             dataset,
         } => export::export(
@@ -154,6 +155,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             &export::ExportTo {
                 cycles,
                 points,
+                traces,
                 dataset,
                 recorded_points,
             },

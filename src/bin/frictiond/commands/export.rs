@@ -1,11 +1,14 @@
-//! `export`: recordings as flat tables (CSV or Parquet) and into a fleet dataset.
+//! `export`: recordings as flat tables (CSV, Parquet or MDF4), their traces as MDF4, and
+//! into a fleet dataset.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::anyhow;
 use frictiond::config::Config;
+use frictiond::replay::Completed;
 use frictiond::result::OperatingPoint;
 use frictiond::sinks::dataset::{DatasetFile, Table};
+use frictiond::sinks::mdf4::{Mdf4Header, Mdf4Traces};
 use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
 
 use crate::failure::{runtime, usage, Failure};
@@ -14,6 +17,8 @@ use crate::failure::{runtime, usage, Failure};
 pub struct ExportTo {
     pub cycles: Option<PathBuf>,
     pub points: Option<PathBuf>,
+    /// The replay's processed traces, as MDF4.
+    pub traces: Option<PathBuf>,
     pub dataset: Option<PathBuf>,
     /// The points the live run logged instead of those of the replay.
     pub recorded_points: bool,
@@ -27,20 +32,38 @@ pub fn export(
     sets: &[String],
     to: &ExportTo,
 ) -> Result<(), Failure> {
-    if to.cycles.is_none() && to.points.is_none() && to.dataset.is_none() {
+    if to.cycles.is_none() && to.points.is_none() && to.traces.is_none() && to.dataset.is_none() {
         return Err(usage(anyhow!(
-            "nothing to export: give --cycles OUT, --points OUT and/or --dataset DIR"
+            "nothing to export: give --cycles OUT, --points OUT, --traces OUT.mf4 and/or --dataset DIR"
         )));
     }
     for path in to.cycles.iter().chain(&to.points) {
         TableFormat::from_path(path).map_err(usage)?;
     }
+    if let Some(path) = &to.traces {
+        if TableFormat::from_path(path).ok() != Some(TableFormat::Mdf4) {
+            return Err(usage(anyhow!(
+                "{}: the traces are written as MDF4: the file name must end in .mf4",
+                path.display()
+            )));
+        }
+    }
     let config = frictiond::replay::replay_config(files, config_file, sets).map_err(usage)?;
     let cycle_table = CycleTable::new(&config.core);
     let mut cycles_out = match &to.cycles {
-        Some(path) => Some(TableWriter::create(path, cycle_table.columns()).map_err(runtime)?),
+        Some(path) => Some(create_table(
+            path,
+            cycle_table.columns(),
+            &config,
+            files,
+            "cycles",
+        )?),
         None => None,
     };
+    let mut traces_out = to
+        .traces
+        .as_ref()
+        .map(|p| Mdf4Traces::create(p, &header(&config, files, "processed pressure traces")));
     // The dataset and its cycles file, opened before the replay.
     let mut dataset = match &to.dataset {
         Some(root) => {
@@ -53,8 +76,9 @@ pub fn export(
     let mut write_error = None;
     let mut replayed_points = Vec::new();
     let mut summary = None;
-    if cycles_out.is_some() || dataset.is_some() || !to.recorded_points {
-        let mut s = frictiond::replay::replay(
+    if cycles_out.is_some() || dataset.is_some() || traces_out.is_some() || !to.recorded_points {
+        let mut trace_error = None;
+        let mut s = frictiond::replay::replay_observed(
             files,
             &config,
             &frictiond::replay::ReplayOptions::default(),
@@ -74,10 +98,20 @@ pub fn export(
                     }
                 }
             },
+            |c| {
+                if let (Completed::Trace(t), Some(w), None) = (c, &mut traces_out, &trace_error) {
+                    if let Err(e) = w.push(t) {
+                        trace_error = Some(e);
+                    }
+                }
+            },
             |_| {},
         )
         .map_err(runtime)?;
         if let Some(e) = write_error {
+            return Err(runtime(e));
+        }
+        if let Some(e) = trace_error {
             return Err(runtime(e));
         }
         replayed_points = std::mem::take(&mut s.points);
@@ -101,9 +135,13 @@ pub fn export(
     } else {
         "replayed"
     };
+    if let (Some(w), Some(path)) = (traces_out, &to.traces) {
+        let n = w.finish().map_err(runtime)?;
+        eprintln!("export: {n} cylinder traces to {}", path.display());
+    }
     let table = PointTable::for_points(&config.core, &points);
     if let Some(path) = &to.points {
-        let mut w = TableWriter::create(path, table.columns()).map_err(runtime)?;
+        let mut w = create_table(path, table.columns(), &config, files, "operating points")?;
         for p in &points {
             w.write_row(&table.row(p)).map_err(runtime)?;
         }
@@ -131,6 +169,35 @@ pub fn export(
         }
     }
     Ok(())
+}
+
+/// The header comment of an MDF4 file: what it holds and the recording's metadata (software
+/// versions, engine, the effective config) as `record.key` properties.
+fn header(config: &Config, files: &[PathBuf], what: &str) -> Mdf4Header {
+    let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    Mdf4Header {
+        text: format!("frictiond export: {what} of {}", names.join(", ")),
+        group: what.to_string(),
+        properties: config
+            .recording_metadata()
+            .records
+            .into_iter()
+            .flat_map(|(r, kv)| kv.into_iter().map(move |(k, v)| (format!("{r}.{k}"), v)))
+            .collect(),
+    }
+}
+
+/// A table file in the format its name asks for, MDF4 with the recording's header.
+fn create_table(
+    path: &Path,
+    columns: Vec<frictiond::sinks::table::Column>,
+    config: &Config,
+    files: &[PathBuf],
+    what: &str,
+) -> Result<TableWriter, Failure> {
+    let format = TableFormat::from_path(path).map_err(usage)?;
+    TableWriter::create_described(path, format, columns, &header(config, files, what))
+        .map_err(runtime)
 }
 
 /// The dataset a recording goes into: its root, the rig's partition and the file name.
