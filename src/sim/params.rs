@@ -161,9 +161,9 @@ pub struct SimParams {
     //   FMEP_c = (base + speed * n + speed2 * n^2 + pmax * p_load) * exp(viscosity * (ref - oil)),
     // with n in 1000 rpm and p_load the mean peak cylinder pressure (bar; 0 in the stages
     // without pistons, where no gas force reaches the crank train). The defaults split the
-    // demo engine's motored FMEP at 2000 rpm, 100 bar, 90 C (1.54 bar) into piston group
-    // 0.69 bar (45 %), crankshaft bearings 0.47 bar (30 %) and valve train 0.38 bar (25 %);
-    // the sums of the coefficients are those of the former single model.
+    // demo engine's motored FMEP at 2000 rpm, 100 bar, 90 C oil supply (1.53 bar) into piston
+    // group 0.69 bar (45 %), crankshaft bearings 0.46 bar (30 %, their film 3 K above the
+    // supply) and valve train 0.38 bar (25 %).
     /// Piston group (rings, skirt, pin: the part removed with pistons and conrods) (bar).
     pub fmep_piston_base_bar: f64,
     pub fmep_piston_speed_bar_per_krpm: f64,
