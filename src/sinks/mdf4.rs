@@ -92,13 +92,13 @@ const SYNC_INDEX: u8 = 4;
 /// The unit of a column or channel, from the suffix of its name.
 pub fn unit_of(name: &str) -> &'static str {
     // A point's statistics of a quantity carry its unit; its count is a count.
+    if name.ends_with("_n") {
+        return "";
+    }
     let base = ["_mean", "_std", "_ci95"]
         .iter()
         .find_map(|s| name.strip_suffix(s))
         .unwrap_or(name);
-    if name.ends_with("_n") {
-        return "";
-    }
     const UNITS: &[(&str, &str)] = &[
         ("_bar_per_deg", "bar/deg"),
         ("_bar", "bar"),
@@ -338,7 +338,6 @@ impl Writer {
 
     /// A 64-bit channel after `prev` with its unit and comment; `master` makes it the group's
     /// master with that sync type, `invalidation` gives it that invalidation bit.
-    #[allow(clippy::too_many_arguments)]
     fn channel(
         &mut self,
         cg: &str,
@@ -626,8 +625,8 @@ impl Mdf4Traces {
                 path: s.path.clone(),
                 source,
             };
-            let file = s.file.into_inner().map_err(|e| io(e.into_error()))?;
-            drop(file);
+            // Flushed and closed before it is read back.
+            s.file.into_inner().map_err(|e| io(e.into_error()))?;
             let mut r = BufReader::new(File::open(&s.path).map_err(io)?);
             w.w.start_data_block_for_cg(cg, 0).map_err(|e| w.err(e))?;
             let mut rec = [0u8; 32];

@@ -99,6 +99,19 @@ fn frictiond(args: &[&str]) -> Output {
     out
 }
 
+/// `replay --results --points` of `rec` into `results.jsonl` and `points.jsonl` in `dir`.
+fn replay_to_jsonl(rec: &str, dir: &Path) {
+    let p = |name: &str| dir.join(name).display().to_string();
+    frictiond(&[
+        "replay",
+        rec,
+        "--results",
+        &p("results.jsonl"),
+        "--points",
+        &p("points.jsonl"),
+    ]);
+}
+
 #[test]
 fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
     let config = config();
@@ -120,14 +133,7 @@ fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
         let e = String::from_utf8_lossy(&out.stderr);
         assert!(e.contains("120 cycles") || e.contains(" cycles to "), "{e}");
     }
-    frictiond(&[
-        "replay",
-        &rec,
-        "--results",
-        &p("results.jsonl"),
-        "--points",
-        &p("points.jsonl"),
-    ]);
+    replay_to_jsonl(&rec, d);
     // The replayed points are the logged ones (same settings), so export's choice of the
     // replay's points loses nothing; the mark's text survives with its comma and quotes.
     let jsonl = std::fs::read_to_string(d.join("points.jsonl")).unwrap();
@@ -218,14 +224,7 @@ fn mdf4_reads_back_with_asammdf_equal_to_the_json_and_the_logged_traces() {
         .filter(|n| n.ends_with(".part"))
         .collect();
     assert!(left.is_empty(), "{left:?}");
-    frictiond(&[
-        "replay",
-        &rec,
-        "--results",
-        &p("results.jsonl"),
-        "--points",
-        &p("points.jsonl"),
-    ]);
+    replay_to_jsonl(&rec, d);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mdf4.py");
     let out = Command::new("python3")
         .arg(&script)
