@@ -7,6 +7,7 @@
 //! problems at once, each with its key path, the offending value and its unit.
 
 pub mod bearings;
+mod mqtt;
 pub mod overrides;
 pub mod raw;
 mod sections;
@@ -153,6 +154,8 @@ pub struct Config {
     pub http: HttpSpec,
     pub foxglove: FoxgloveSpec,
     pub bearings: bearings::BearingSpec,
+    /// `[mqtt]` when enabled.
+    pub mqtt: Option<crate::sinks::mqtt::MqttSpec>,
     /// The texts of the `can.dbc_files`, one per entry and in its order. Empty when the
     /// config was compiled without them ([`Config::from_toml_str`]).
     pub dbc: Vec<DbcSource>,
@@ -338,6 +341,9 @@ impl Config {
         {
             *t = path.parent().unwrap_or(Path::new("")).join(&*t);
         }
+        if let Some(t) = raw.mqtt.password_file.as_mut().filter(|t| t.is_relative()) {
+            *t = path.parent().unwrap_or(Path::new("")).join(&*t);
+        }
         let files = dbc_paths(path, &raw.can);
         let mut dbc = Vec::with_capacity(files.len());
         for (name, file) in raw.can.dbc_files.iter().zip(files) {
@@ -425,6 +431,7 @@ impl Config {
         }
         let foxglove = compile_foxglove(&raw.foxglove, &mut p);
         let bearings = bearings::compile_bearings(&raw.bearings, &channels, &mut p);
+        let mqtt = mqtt::compile_mqtt(&raw.mqtt, raw.rig.name.as_deref(), &mut p);
 
         let geometry = match geometry {
             Ok(g) if p.0.is_empty() => g,
@@ -473,6 +480,7 @@ impl Config {
             http,
             foxglove,
             bearings,
+            mqtt,
             raw,
             dbc: dbc_sources,
         })

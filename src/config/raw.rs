@@ -57,6 +57,61 @@ pub struct RawConfig {
     /// What `bearing-inputs` hands a journal-bearing simulation.
     #[serde(default, skip_serializing_if = "RawBearings::is_default")]
     pub bearings: RawBearings,
+    /// Results to an MQTT broker (off by default).
+    #[serde(default, skip_serializing_if = "RawMqtt::is_default")]
+    pub mqtt: RawMqtt,
+}
+
+/// `[mqtt]`: cycles, operating points, alarms and the status to a broker. The password lives
+/// in its own file, because the effective config is written into every recording.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RawMqtt {
+    pub enabled: bool,
+    /// `"host:port"`.
+    pub broker: String,
+    /// Default `frictiond/<rig name>` (`[rig] name`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub topic_prefix: Option<String>,
+    /// Default `frictiond-<rig name>`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client_id: Option<String>,
+    /// QoS of `<prefix>/cycle` (0 or 1); points and alarms are always QoS 1.
+    pub qos: u8,
+    /// At most one `<prefix>/cycle` per interval (ms), the newest; 0 sends every cycle.
+    pub cycle_interval_ms: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub username: Option<String>,
+    /// A file holding the password (relative to the config's folder).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub password_file: Option<std::path::PathBuf>,
+    /// Points and alarms kept while the broker is away.
+    pub queue_len: usize,
+    /// MQTT keep-alive (s).
+    pub keep_alive_s: f64,
+}
+
+impl Default for RawMqtt {
+    fn default() -> Self {
+        RawMqtt {
+            enabled: false,
+            broker: "127.0.0.1:1883".into(),
+            topic_prefix: None,
+            client_id: None,
+            qos: 0,
+            cycle_interval_ms: 1000.0,
+            username: None,
+            password_file: None,
+            queue_len: 10_000,
+            keep_alive_s: 5.0,
+        }
+    }
+}
+
+impl RawMqtt {
+    pub fn is_default(&self) -> bool {
+        *self == RawMqtt::default()
+    }
 }
 
 /// `[bearings]`: the channels of the bearing-simulation hand-off and the weighting of its

@@ -1,13 +1,15 @@
 //! The sink fan-out of a live run (`frictiond run`, `frictiond demo`): one [`Observer`] that
 //! hands every record, result, trace, point and status to the sinks that are on.
 
+use std::collections::BTreeMap;
 use std::io::{self, Write};
 use std::time::{Duration, Instant};
 
 use super::Observer;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
 use crate::sequencer::Sequenced;
-use crate::sinks::{console, foxglove, http, jsonl::JsonlSink};
+use crate::sinks::http::alarms::{Alarm, AlarmTracker};
+use crate::sinks::{console, foxglove, http, jsonl::JsonlSink, mqtt};
 use crate::status::LiveStatus;
 
 /// The sinks of a live run behind one [`Observer`]: a console line a second and the summary
@@ -26,6 +28,74 @@ pub struct SinkFanout<F: FnMut()> {
     pub http: Option<http::HttpFeed>,
     /// The Foxglove server's feed, when it runs.
     pub foxglove: Option<foxglove::FoxgloveFeed>,
+    /// The MQTT sink's feed, when `[mqtt]` is on.
+    pub mqtt: Option<MqttOut>,
+}
+
+/// What goes to the MQTT sink: every result (the sink rate-limits them), every point, the
+/// status once a second, and each alarm when it is raised and when it clears.
+pub struct MqttOut {
+    feed: mqtt::MqttFeed,
+    alarms: AlarmTracker,
+    on: BTreeMap<&'static str, Alarm>,
+    last_status: Option<Instant>,
+}
+
+/// An alarm's change of state on `<prefix>/alarm`.
+#[derive(serde::Serialize)]
+struct AlarmChange<'a> {
+    state: &'static str,
+    #[serde(flatten)]
+    alarm: &'a Alarm,
+}
+
+impl MqttOut {
+    pub fn new(feed: mqtt::MqttFeed) -> MqttOut {
+        MqttOut {
+            feed,
+            alarms: AlarmTracker::default(),
+            on: BTreeMap::new(),
+            last_status: None,
+        }
+    }
+
+    fn status(&mut self, status: &LiveStatus, now: Instant) {
+        self.alarms.status(status, now);
+        if self
+            .last_status
+            .is_some_and(|t| now.saturating_duration_since(t) < Duration::from_secs(1))
+        {
+            return;
+        }
+        self.last_status = Some(now);
+        self.feed.status(status);
+        let alarms = self.alarms.alarms(now, None, 0);
+        for a in &alarms {
+            if !self.on.contains_key(a.code) {
+                self.feed.alarm(&AlarmChange {
+                    state: "raised",
+                    alarm: a,
+                });
+            }
+        }
+        let cleared: Vec<&'static str> = self
+            .on
+            .keys()
+            .filter(|c| !alarms.iter().any(|a| a.code == **c))
+            .copied()
+            .collect();
+        for code in cleared {
+            if let Some(a) = self.on.remove(code) {
+                self.feed.alarm(&AlarmChange {
+                    state: "cleared",
+                    alarm: &a,
+                });
+            }
+        }
+        for a in alarms {
+            self.on.insert(a.code, a);
+        }
+    }
 }
 
 impl<F: FnMut()> SinkFanout<F> {
@@ -44,6 +114,7 @@ impl<F: FnMut()> SinkFanout<F> {
             watchdog: None,
             http: None,
             foxglove: None,
+            mqtt: None,
         }
     }
 
@@ -76,6 +147,9 @@ impl<F: FnMut()> Observer for SinkFanout<F> {
     }
 
     fn status(&mut self, status: &LiveStatus) {
+        if let Some(m) = &mut self.mqtt {
+            m.status(status, Instant::now());
+        }
         if let Some(h) = &self.http {
             h.status(status);
         }
@@ -97,6 +171,9 @@ impl<F: FnMut()> Observer for SinkFanout<F> {
     }
 
     fn point(&mut self, p: &OperatingPoint) {
+        if let Some(m) = &self.mqtt {
+            m.feed.point(p);
+        }
         if let Some(f) = &mut self.foxglove {
             f.point(p);
         }
@@ -109,8 +186,12 @@ impl<F: FnMut()> Observer for SinkFanout<F> {
         }
     }
 
-    fn result(&mut self, r: &CycleResult, _completed: Instant) {
+    fn result(&mut self, r: &CycleResult, completed: Instant) {
         self.summary.add(r);
+        if let Some(m) = &mut self.mqtt {
+            m.alarms.result(r, completed);
+            m.feed.cycle(r);
+        }
         if let Some(f) = &mut self.foxglove {
             f.result(r);
         }

@@ -8,4 +8,5 @@ pub mod http;
 pub mod jsonl;
 pub mod mcap_logger;
 pub mod mdf4;
+pub mod mqtt;
 pub mod table;

@@ -7,7 +7,7 @@ use anyhow::anyhow;
 use frictiond::config::Config;
 use frictiond::daemon;
 use frictiond::daemon::fanout::SinkFanout;
-use frictiond::sinks::{console, foxglove, http};
+use frictiond::sinks::{console, foxglove, http, mqtt};
 use frictiond::sources::can::{self, CanPort};
 
 use crate::failure::{runtime, usage, Failure};
@@ -125,6 +125,45 @@ pub fn start_foxglove<F: FnMut()>(
     eprintln!("foxglove: {}", server.url());
     console.foxglove = Some(feed);
     Ok(Some(server))
+}
+
+/// Starts the MQTT sink of `[mqtt]` (unless it is off); its feed goes to the fan-out. A broker
+/// that is down or refuses the credentials does not stop the run: the sink retries and says so.
+pub fn start_mqtt<F: FnMut()>(
+    config: &Config,
+    console: &mut SinkFanout<F>,
+) -> Result<Option<mqtt::MqttClient>, Failure> {
+    let Some(spec) = &config.mqtt else {
+        return Ok(None);
+    };
+    let (client, feed) = mqtt::start(spec).map_err(usage)?;
+    eprintln!(
+        "mqtt: publishing to {} under {}/ (cycle, point, alarm, status)",
+        spec.broker, spec.topic_prefix
+    );
+    console.mqtt = Some(frictiond::daemon::fanout::MqttOut::new(feed));
+    Ok(Some(client))
+}
+
+/// Stops the MQTT sink (the retained status goes offline) and prints what it sent.
+pub fn stop_mqtt(client: Option<mqtt::MqttClient>) {
+    let Some(client) = client else {
+        return;
+    };
+    let c = client.counters();
+    client.stop();
+    eprintln!(
+        "mqtt: {} cycles, {} points, {} alarms sent; {} points dropped, {} waiting; {} connects{}",
+        c.cycles_sent,
+        c.points_sent,
+        c.alarms_sent,
+        c.points_dropped,
+        c.points_queued_now,
+        c.connects,
+        c.last_error
+            .map(|e| format!("; last error: {e}"))
+            .unwrap_or_default()
+    );
 }
 
 /// The run's summary once the fan-out has flushed its results, or why they could not be

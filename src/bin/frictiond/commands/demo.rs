@@ -17,7 +17,9 @@ use frictiond::sinks::console;
 use frictiond::sources::can::{self, CanPort};
 
 use crate::failure::{runtime, usage, Failure};
-use crate::live_sinks::{finish_results, print_run_summary, start_foxglove, start_http};
+use crate::live_sinks::{
+    finish_results, print_run_summary, start_foxglove, start_http, start_mqtt, stop_mqtt,
+};
 use crate::outputs::results_sink;
 use crate::process::shutdown_on_signals;
 use frictiond::daemon::fanout::SinkFanout;
@@ -79,6 +81,7 @@ pub fn demo_fast(
         false,
     )?;
     let fox = start_foxglove(config, &mut console)?;
+    let mqtt = start_mqtt(config, &mut console)?;
     let mut observed = WithTruth {
         inner: &mut console,
         bearings: BearingTable::new(),
@@ -95,6 +98,7 @@ pub fn demo_fast(
     if let Some(f) = fox {
         f.stop();
     }
+    stop_mqtt(mqtt);
     let all = finish_results(console)?;
     let _ = io::stdout().flush();
     eprint!("\nfrictiond demo summary: {}", all.render());
@@ -228,6 +232,7 @@ pub fn demo(
     let (server, control) = start_http(config, sources, &mut console, true)?;
     inputs.control = control;
     let fox = start_foxglove(config, &mut console)?;
+    let mqtt = start_mqtt(config, &mut console)?;
     let summary = daemon::run(config, &inputs, &options, &shutdown, &mut console);
     shutdown.trigger();
     if let Some(s) = server {
@@ -236,6 +241,7 @@ pub fn demo(
     if let Some(f) = fox {
         f.stop();
     }
+    stop_mqtt(mqtt);
     let all = finish_results(console);
     let rig = rig_thread.take().map(|h| h.join());
     let _ = std::fs::remove_dir_all(&shm_root);
@@ -275,6 +281,9 @@ impl<O: daemon::Observer> daemon::Observer for WithTruth<'_, O> {
     }
     fn trace(&mut self, trace: &frictiond::result::ProcessedTrace) {
         self.inner.trace(trace)
+    }
+    fn point(&mut self, point: &frictiond::result::OperatingPoint) {
+        self.inner.point(point)
     }
     fn tick(&mut self, now: Instant) {
         self.inner.tick(now)

@@ -10,6 +10,7 @@ use frictiond::systemd;
 use crate::failure::{runtime, usage, Failure};
 use crate::live_sinks::{
     can_ports, finish_results, kernel_port, print_run_summary, start_foxglove, start_http,
+    start_mqtt, stop_mqtt,
 };
 use crate::outputs::{results_sink, write_summary_json};
 use crate::process::{init_logging, shutdown_on_signals};
@@ -91,6 +92,7 @@ pub fn run_daemon(
     let (server, control) = start_http(config, sources, &mut console, true)?;
     inputs.control = control;
     let fox = start_foxglove(config, &mut console)?;
+    let mqtt = start_mqtt(config, &mut console)?;
     tracing::info!(
         shm_service = %config.raw.live.shm_service,
         can = ?config.raw.live.can_interfaces,
@@ -103,6 +105,7 @@ pub fn run_daemon(
     if let Some(f) = fox {
         f.stop();
     }
+    stop_mqtt(mqtt);
     let all = finish_results(console);
     let _ = systemd::Notifier::from_env().map(|n| n.stopping());
     let summary = summary.map_err(runtime)?;

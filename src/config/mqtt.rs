@@ -1,0 +1,98 @@
+//! `[mqtt]` checked into the sink's spec: the broker's address, the topics' prefix and client
+//! id (from `[rig] name` unless given), the password read from its file.
+
+use std::time::Duration;
+
+use super::raw::RawMqtt;
+use super::Problems;
+use crate::sinks::mqtt::MqttSpec;
+
+/// The rig's name in the default prefix and client id when `[rig] name` is unset.
+const UNNAMED: &str = "unnamed-rig";
+
+/// The sink's spec when `[mqtt]` is enabled; every problem is pushed with its key.
+pub(super) fn compile_mqtt(
+    m: &RawMqtt,
+    rig_name: Option<&str>,
+    p: &mut Problems,
+) -> Option<MqttSpec> {
+    if !m.enabled {
+        return None;
+    }
+    let port_ok = m
+        .broker
+        .rsplit_once(':')
+        .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0));
+    if !port_ok {
+        p.push(
+            "mqtt.broker",
+            format!("= {:?}: write HOST:PORT, e.g. \"127.0.0.1:1883\"", m.broker),
+        );
+    }
+    let rig = rig_name.unwrap_or(UNNAMED);
+    let topic_prefix = m
+        .topic_prefix
+        .clone()
+        .unwrap_or_else(|| format!("frictiond/{rig}"));
+    if topic_prefix.is_empty()
+        || topic_prefix.ends_with('/')
+        || topic_prefix.contains(['+', '#', '\0'])
+    {
+        p.push(
+            "mqtt.topic_prefix",
+            format!("= {topic_prefix:?}: topic levels without a trailing '/', '+' or '#'"),
+        );
+    }
+    if m.qos > 1 {
+        p.push("mqtt.qos", format!("= {}: 0 or 1", m.qos));
+    }
+    if !(m.cycle_interval_ms.is_finite() && m.cycle_interval_ms >= 0.0) {
+        p.push(
+            "mqtt.cycle_interval_ms",
+            format!("= {}: 0 or more ms", m.cycle_interval_ms),
+        );
+    }
+    if m.queue_len == 0 {
+        p.push("mqtt.queue_len", "= 0: keep at least one point");
+    }
+    if !(m.keep_alive_s.is_finite() && m.keep_alive_s >= 1.0) {
+        p.push(
+            "mqtt.keep_alive_s",
+            format!("= {}: at least 1 s", m.keep_alive_s),
+        );
+    }
+    let password = match (&m.username, &m.password_file) {
+        (None, Some(_)) => {
+            p.push(
+                "mqtt.password_file",
+                "given without mqtt.username: set the user the password belongs to",
+            );
+            None
+        }
+        (_, None) => None,
+        (Some(_), Some(path)) => match std::fs::read_to_string(path) {
+            Ok(t) => Some(t.trim_end_matches(['\r', '\n']).to_string()),
+            Err(e) => {
+                p.push(
+                    "mqtt.password_file",
+                    format!("= {:?}: cannot read it: {e}", path.display().to_string()),
+                );
+                None
+            }
+        },
+    };
+    Some(MqttSpec {
+        broker: m.broker.clone(),
+        topic_prefix,
+        client_id: m
+            .client_id
+            .clone()
+            .unwrap_or_else(|| format!("frictiond-{rig}")),
+        qos_cycle: m.qos.min(1),
+        cycle_interval: Duration::from_secs_f64(m.cycle_interval_ms.max(0.0) / 1000.0),
+        username: m.username.clone(),
+        password,
+        queue_len: m.queue_len.max(1),
+        keep_alive: Duration::from_secs_f64(m.keep_alive_s.max(1.0)),
+    })
+}
