@@ -15,9 +15,9 @@ use frictiond::campaign::breakdown::{self, BearingRow};
 use frictiond::campaign::map::{self, MapRow, MapSpec};
 use frictiond::result::{MeanCi, OperatingPoint, PointTrigger};
 
-fn bin() -> &'static str {
-    env!("CARGO_BIN_EXE_frictiond")
-}
+mod common;
+
+use common::{bin, example};
 
 fn run(args: &[&str]) -> String {
     let out = Command::new(bin()).args(args).output().unwrap();
@@ -911,24 +911,6 @@ fn check_breakdown(out: &Path, breakdown: &Path) {
             g("fmep_piston_group_u_bar")
         );
     }
-}
-
-/// The examples are built next to the test binaries (`cargo test` builds them).
-fn example(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let path = exe
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("examples")
-        .join(name);
-    assert!(
-        path.exists(),
-        "{} is not built: cargo test builds the examples",
-        path.display()
-    );
-    path
 }
 
 /// `bearing-inputs` of the campaign in `out` and the simulation's answer to it: the

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use super::raw::RawMqtt;
 use super::Problems;
-use crate::sinks::mqtt::MqttSpec;
+use crate::sinks::mqtt::{self, MqttSpec};
 
 /// The rig's name in the default prefix and client id when `[rig] name` is unset.
 const UNNAMED: &str = "unnamed-rig";
@@ -19,14 +19,13 @@ pub(super) fn compile_mqtt(
     if !m.enabled {
         return None;
     }
-    let port_ok = m
-        .broker
-        .rsplit_once(':')
-        .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0));
-    if !port_ok {
+    if let Some(why) = mqtt::broker_problem(&m.broker) {
         p.push(
             "mqtt.broker",
-            format!("= {:?}: write HOST:PORT, e.g. \"127.0.0.1:1883\"", m.broker),
+            format!(
+                "= {:?}: {why}; write HOST:PORT, e.g. \"127.0.0.1:1883\"",
+                m.broker
+            ),
         );
     }
     let rig = rig_name.unwrap_or(UNNAMED);
@@ -34,10 +33,7 @@ pub(super) fn compile_mqtt(
         .topic_prefix
         .clone()
         .unwrap_or_else(|| format!("frictiond/{rig}"));
-    if topic_prefix.is_empty()
-        || topic_prefix.ends_with('/')
-        || topic_prefix.contains(['+', '#', '\0'])
-    {
+    if !mqtt::topic_prefix_ok(&topic_prefix) {
         p.push(
             "mqtt.topic_prefix",
             format!("= {topic_prefix:?}: topic levels without a trailing '/', '+' or '#'"),

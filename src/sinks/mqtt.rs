@@ -245,9 +245,8 @@ pub fn start(spec: &MqttSpec) -> Result<(MqttClient, MqttFeed), MqttError> {
 /// The checks of a spec besides the broker address; each one guards a panic in rumqttc or a
 /// topic the broker would refuse on every publish.
 fn check(spec: &MqttSpec) -> Result<(), MqttError> {
-    let p = &spec.topic_prefix;
-    if p.is_empty() || p.ends_with('/') || p.contains(['+', '#', '\0']) {
-        return Err(MqttError::TopicPrefix(p.clone()));
+    if !topic_prefix_ok(&spec.topic_prefix) {
+        return Err(MqttError::TopicPrefix(spec.topic_prefix.clone()));
     }
     if spec.qos_cycle > 1 {
         return Err(MqttError::QosCycle(spec.qos_cycle));
@@ -262,6 +261,19 @@ fn check(spec: &MqttSpec) -> Result<(), MqttError> {
         return Err(MqttError::PasswordWithoutUser);
     }
     Ok(())
+}
+
+/// Whether `prefix` can lead every topic: non-empty, no trailing `/`, no wildcard or NUL.
+pub fn topic_prefix_ok(prefix: &str) -> bool {
+    !(prefix.is_empty() || prefix.ends_with('/') || prefix.contains(['+', '#', '\0']))
+}
+
+/// Why `broker` is not a `"host:port"` the sink can connect to, if it is not.
+pub fn broker_problem(broker: &str) -> Option<&'static str> {
+    match BrokerAddr::parse(broker) {
+        Err(MqttError::BrokerAddress { reason, .. }) => Some(reason),
+        _ => None,
+    }
 }
 
 /// A broker address split for rumqttc, which takes the host and the port apart.

@@ -11,6 +11,25 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+/// An example's binary: the examples are built next to the test binaries (`cargo test`
+/// builds them).
+pub fn example(name: &str) -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let path = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: cargo test builds the examples",
+        path.display()
+    );
+    path
+}
+
 /// Every result of a core built from `config` fed `records`, the last cycles flushed.
 pub fn core_results(
     config: &frictiond::config::Config,

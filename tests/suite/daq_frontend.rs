@@ -29,19 +29,6 @@ const ENCODER: [&str; 6] = [
     "cycle.start_deg=-180",
 ];
 
-/// The examples are built next to the test binaries (`cargo test` builds them).
-fn example(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap().join("examples");
-    let path = dir.join(name);
-    assert!(
-        path.exists(),
-        "{} is not built: cargo test builds the examples",
-        path.display()
-    );
-    path
-}
-
 /// `frictiond run` on `service` under `root`, up and subscribed, with its HTTP status.
 fn start_run(
     root: &Path,
@@ -161,7 +148,7 @@ fn python_and_rust_front_ends_give_what_analyze_gives() {
             c.arg(&script);
             c
         }),
-        ("rust", Command::new(example("daq_frontend"))),
+        ("rust", Command::new(common::example("daq_frontend"))),
     ] {
         let (got, log) = feed(d, name, &mut cmd);
         assert!(
