@@ -75,16 +75,19 @@ fn verify(unit: &Path, bin: &Path) -> Output {
 
 /// The service with the real-time drop-in in its `.d` folder, as installed.
 fn units_with_dropin(extra_dropin_line: &str) -> (tempfile::TempDir, PathBuf) {
+    units_with_dropins(&[("frictiond-realtime.conf", extra_dropin_line)])
+}
+
+/// The service with these shipped drop-ins in its `.d` folder, each with an extra line.
+fn units_with_dropins(dropins: &[(&str, &str)]) -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let unit = dir.path().join("frictiond.service");
     std::fs::write(&unit, read("frictiond.service")).unwrap();
-    let dropins = dir.path().join("frictiond.service.d");
-    std::fs::create_dir(&dropins).unwrap();
-    std::fs::write(
-        dropins.join("frictiond-realtime.conf"),
-        read("frictiond-realtime.conf") + extra_dropin_line,
-    )
-    .unwrap();
+    let folder = dir.path().join("frictiond.service.d");
+    std::fs::create_dir(&folder).unwrap();
+    for (name, extra) in dropins {
+        std::fs::write(folder.join(name), read(name) + extra).unwrap();
+    }
     (dir, unit)
 }
 
@@ -95,6 +98,15 @@ fn service_and_realtime_dropin_verify_without_warnings() {
     let output = verify(&unit, bin.path());
     let all = text(&output);
     println!("systemd-analyze verify:\n{all}");
+    assert!(output.status.success(), "verify failed:\n{all}");
+    let ours: Vec<&str> = all.lines().filter(|l| l.contains("frictiond")).collect();
+    assert!(ours.is_empty(), "verify complains about our units:\n{all}");
+
+    // Both drop-ins at once, as on a rig with real-time scheduling and a remote broker.
+    let (_dir, unit) =
+        units_with_dropins(&[("frictiond-realtime.conf", ""), ("frictiond-mqtt.conf", "")]);
+    let output = verify(&unit, bin.path());
+    let all = text(&output);
     assert!(output.status.success(), "verify failed:\n{all}");
     let ours: Vec<&str> = all.lines().filter(|l| l.contains("frictiond")).collect();
     assert!(ours.is_empty(), "verify complains about our units:\n{all}");
@@ -167,6 +179,87 @@ fn security_exposure_is_at_most_2() {
     assert!(
         rt_score <= 2.0,
         "exposure with the drop-in {rt_score} > 2.0:\n{rt_report}"
+    );
+
+    // With the broker drop-in too. Its only change is the allow list, which systemd's report
+    // shows in the IPAddressDeny= line.
+    let ip_line = |report: &str| {
+        report
+            .lines()
+            .find(|l| l.contains("IPAddressDeny="))
+            .unwrap_or_else(|| panic!("no IPAddressDeny= line in:\n{report}"))
+            .to_string()
+    };
+    assert!(
+        ip_line(&report).contains("allow list with only localhost entries"),
+        "{report}"
+    );
+    for dropins in [
+        &[("frictiond-mqtt.conf", "")][..],
+        &[("frictiond-realtime.conf", ""), ("frictiond-mqtt.conf", "")],
+    ] {
+        let (_dir, unit) = units_with_dropins(dropins);
+        let (mqtt_score, mqtt_report) = exposure(&unit);
+        let names: Vec<&str> = dropins.iter().map(|d| d.0).collect();
+        println!("frictiond.service with {names:?}: overall exposure {mqtt_score:.1}");
+        assert!(
+            ip_line(&mqtt_report).contains("allow list with non-localhost entries"),
+            "the broker drop-in was not applied:\n{mqtt_report}"
+        );
+        assert!(
+            mqtt_score <= 2.0,
+            "exposure with {names:?} {mqtt_score} > 2.0:\n{mqtt_report}"
+        );
+    }
+}
+
+/// The broker drop-in opens one address and changes nothing else: its only setting is one
+/// IPAddressAllow= of a single host, and the main unit's deny-all stays.
+#[test]
+fn the_broker_dropin_opens_one_address_and_nothing_else() {
+    let dropin = read("frictiond-mqtt.conf");
+    let mut section = "";
+    let mut settings = Vec::new();
+    for line in dropin.lines().map(str::trim) {
+        if line.is_empty() || line.starts_with('#') || line.starts_with(';') {
+            continue;
+        }
+        if let Some(name) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            section = name;
+            continue;
+        }
+        let (key, value) = line.split_once('=').expect("key=value");
+        settings.push((
+            section.to_owned(),
+            key.trim().to_owned(),
+            value.trim().to_owned(),
+        ));
+    }
+    assert_eq!(settings.len(), 1, "{settings:?}");
+    let (section, key, value) = &settings[0];
+    assert_eq!(
+        (section.as_str(), key.as_str()),
+        ("Service", "IPAddressAllow")
+    );
+    let (address, prefix) = value
+        .split_once('/')
+        .expect("an address with its prefix length");
+    let address: std::net::IpAddr = address.parse().expect("an IP address");
+    let host = if address.is_ipv4() { "32" } else { "128" };
+    assert_eq!(prefix, host, "one host, not a network: {value}");
+    assert!(
+        !address.is_unspecified() && !address.is_loopback(),
+        "{value}"
+    );
+
+    let unit = read("frictiond.service");
+    assert_eq!(
+        ini_value(&unit, "Service", "IPAddressDeny").as_deref(),
+        Some("any")
+    );
+    assert_eq!(
+        ini_value(&unit, "Service", "IPAddressAllow").as_deref(),
+        Some("localhost")
     );
 }
 
