@@ -23,8 +23,10 @@ command -v ip >/dev/null || need+=(iproute2)
 command -v faketime >/dev/null || need+=(faketime)
 { command -v objcopy && command -v readelf && command -v nm && command -v addr2line; } >/dev/null || need+=(binutils)
 [ -x /usr/bin/chromium ] || need+=(chromium)
-# The MQTT tests start private brokers of their own (tests/mqtt.rs).
+# The MQTT tests start private brokers of their own (tests/mqtt.rs); the TLS test makes its
+# certificates with the openssl command.
 { command -v mosquitto && command -v mosquitto_passwd; } >/dev/null || need+=(mosquitto)
+command -v openssl >/dev/null || need+=(openssl)
 dpkg -s fonts-dejavu-core >/dev/null 2>&1 || need+=(fonts-dejavu-core)
 if [ ${#need[@]} -gt 0 ]; then
     echo "installing ${need[*]}"

@@ -10,8 +10,8 @@ mod broker;
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use broker::{capture_logs, logs_mentioning, wait_until, Broker, BrokerConf, Subscriber};
-use frictiond::sinks::mqtt::{self, MqttSpec};
+use broker::{capture_logs, logs_mentioning, wait_until, Broker, BrokerConf, Pki, Subscriber};
+use frictiond::sinks::mqtt::{self, MqttSpec, MqttTls};
 use serde::Serialize;
 use serde_json::json;
 
@@ -26,6 +26,7 @@ fn spec(port: u16, prefix: &str) -> MqttSpec {
         password: None,
         queue_len: 1000,
         keep_alive: Duration::from_secs(5),
+        tls: None,
     }
 }
 
@@ -406,5 +407,203 @@ fn the_demo_publishes_cycles_points_alarms_and_its_status() {
     assert_eq!(
         status.last().map(String::as_str),
         Some(r#"{"state":"offline"}"#)
+    );
+}
+
+/// A TLS spec that trusts `ca`, with the test client certificate when `client`.
+fn tls(ca: &std::path::Path, pki: &Pki, client: bool) -> Option<MqttTls> {
+    let read = |p: &std::path::Path| std::fs::read(p).unwrap();
+    Some(MqttTls {
+        ca_pem: read(ca),
+        client: client.then(|| (read(&pki.client_cert), read(&pki.client_key))),
+    })
+}
+
+/// Starts a sink on `spec`, waits for its first connection error and returns its text,
+/// checking that nothing was delivered and that it was logged once, as an error.
+fn first_error(spec: &MqttSpec) -> String {
+    let (client, feed) = mqtt::start(spec).unwrap();
+    feed.point(&json!({"seq": 0}));
+    assert!(wait_until(WAIT, || feed.counters().last_error.is_some()));
+    let c = feed.counters();
+    let text = c.last_error.clone().unwrap();
+    eprintln!("{}: {text}", spec.client_id);
+    assert!(!c.connected, "{c:?}");
+    assert_eq!((c.points_sent, c.points_queued_now), (0, 1), "{c:?}");
+    let logged: Vec<_> = logs_mentioning(&text)
+        .into_iter()
+        .filter(|(l, _)| matches!(*l, tracing::Level::ERROR | tracing::Level::WARN))
+        .collect();
+    assert_eq!(logged.len(), 1, "{logged:?}");
+    assert_eq!(logged[0].0, tracing::Level::ERROR, "{logged:?}");
+    client.stop();
+    text
+}
+
+/// TLS to a broker that requires a client certificate: points arrive with the broker's CA
+/// and our certificate, by its address and by its name; a foreign CA, a missing client
+/// certificate and the plain port are each refused with the key to check, and nothing is
+/// delivered without TLS on the TLS port.
+#[test]
+fn tls_delivers_with_the_brokers_ca_and_names_what_is_wrong_otherwise() {
+    capture_logs();
+    let broker = Broker::start(BrokerConf::Tls);
+    let pki = broker.pki.as_ref().unwrap();
+    let tls_port = broker.tls_port.unwrap();
+    let sub = Subscriber::start(broker.port, "rig-t/#", None);
+    sub.wait_subscribed();
+    for host in ["127.0.0.1", "localhost"] {
+        let good = MqttSpec {
+            broker: format!("{host}:{tls_port}"),
+            client_id: format!("frictiond-tls-{host}"),
+            tls: tls(&pki.ca, pki, true),
+            ..spec(broker.port, "rig-t")
+        };
+        let before = sub.count("rig-t/point");
+        let (client, feed) = mqtt::start(&good).unwrap();
+        for seq in 0..3 {
+            feed.point(&json!({ "seq": seq, "host": host }));
+        }
+        assert!(
+            wait_until(WAIT, || sub.count("rig-t/point") == before + 3),
+            "{:?}\n{}",
+            feed.counters(),
+            broker.log_text()
+        );
+        assert_eq!(feed.counters().connection_errors, 0);
+        client.stop();
+    }
+    let tls_spec = |id: &str, t| MqttSpec {
+        broker: format!("127.0.0.1:{tls_port}"),
+        client_id: id.into(),
+        tls: t,
+        ..spec(broker.port, "rig-t")
+    };
+    let at = format!("mqtt broker 127.0.0.1:{tls_port}: TLS: ");
+
+    let text = first_error(&tls_spec("foreign-ca", tls(&pki.other_ca, pki, true)));
+    assert!(text.starts_with(&at), "{text}");
+    assert!(
+        text.contains("the broker's certificate was not issued by a CA of mqtt.ca_file"),
+        "{text}"
+    );
+
+    let text = first_error(&tls_spec("no-client-cert", tls(&pki.ca, pki, false)));
+    assert!(text.starts_with(&at), "{text}");
+    assert!(
+        text.contains(
+            "the broker wants a client certificate: set mqtt.cert_file and mqtt.key_file"
+        ),
+        "{text}"
+    );
+
+    let plain = MqttSpec {
+        tls: tls(&pki.ca, pki, true),
+        client_id: "tls-to-plain".into(),
+        ..spec(broker.port, "rig-t")
+    };
+    let text = first_error(&plain);
+    assert!(
+        text.starts_with(&format!("mqtt broker 127.0.0.1:{}: TLS: ", broker.port)),
+        "{text}"
+    );
+    assert!(text.contains("TLS listener?"), "{text}");
+
+    // Without TLS the TLS listener never answers an MQTT CONNECT.
+    let (client, feed) = mqtt::start(&tls_spec("plain-to-tls", None)).unwrap();
+    feed.point(&json!({"seq": 0}));
+    assert!(wait_until(WAIT, || feed.counters().connection_errors >= 1));
+    assert_eq!(feed.counters().points_sent, 0);
+    eprintln!("plain-to-tls: {:?}", feed.counters().last_error);
+    client.stop();
+    assert_eq!(sub.count("rig-t/point"), 6);
+
+    // The daemon's own path: `[mqtt]` with its TLS files, in `frictiond demo --fast`.
+    let set = |k: &str, p: &std::path::Path| format!("mqtt.{k}={:?}", p.display().to_string());
+    let demo = Subscriber::start(broker.port, "frictiond/cell-tls/#", None);
+    demo.wait_subscribed();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_frictiond"))
+        .args(["demo", "--fast", "--duration-s", "40", "--no-record"])
+        .args(["--set", "mqtt.enabled=true", "--set", "mqtt.tls=true"])
+        .args(["--set", &format!("mqtt.broker=\"localhost:{tls_port}\"")])
+        .args(["--set", &set("ca_file", &pki.ca)])
+        .args(["--set", &set("cert_file", &pki.client_cert)])
+        .args(["--set", &set("key_file", &pki.client_key)])
+        .args(["--set", "rig.name=\"cell-tls\""])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        wait_until(WAIT, || demo.count("frictiond/cell-tls/point") == 1),
+        "{stderr}\n{:?}",
+        demo.received()
+    );
+}
+
+/// `frictiond validate` names the key and file of every TLS problem.
+#[test]
+fn validate_names_each_tls_problem_with_its_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let pki = Pki::new(dir.path());
+    let validate = |sets: &[String]| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_frictiond"));
+        c.args(["validate", "--config"])
+            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/config/demo.toml"))
+            .args(["--set", "mqtt.enabled=true", "--set", "mqtt.tls=true"]);
+        for s in sets {
+            c.args(["--set", s]);
+        }
+        let out = c.output().unwrap();
+        let text = String::from_utf8_lossy(&out.stderr).to_string()
+            + &String::from_utf8_lossy(&out.stdout);
+        (out.status.success(), text)
+    };
+    let file = |k: &str, p: &std::path::Path| format!("mqtt.{k}={:?}", p.display().to_string());
+
+    let (ok, text) = validate(&[
+        file("ca_file", &pki.ca),
+        file("cert_file", &pki.client_cert),
+        file("key_file", &pki.client_key),
+    ]);
+    assert!(ok, "{text}");
+
+    let (ok, text) = validate(&[]);
+    assert!(
+        !ok && text.contains("mqtt.ca_file: required with mqtt.tls = true"),
+        "{text}"
+    );
+
+    let (ok, text) = validate(&[file("ca_file", &pki.client_key)]);
+    assert!(
+        !ok && text.contains("mqtt.ca_file") && text.contains("holds no certificate"),
+        "{text}"
+    );
+
+    let (ok, text) = validate(&[
+        file("ca_file", &pki.ca),
+        file("cert_file", &pki.client_cert),
+    ]);
+    assert!(
+        !ok && text.contains("mqtt.key_file: required with mqtt.cert_file"),
+        "{text}"
+    );
+
+    // The key of another certificate.
+    let (ok, text) = validate(&[
+        file("ca_file", &pki.ca),
+        file("cert_file", &pki.client_cert),
+        file("key_file", &pki.server_key),
+    ]);
+    assert!(
+        !ok && text.contains("mqtt.key_file") && text.contains("does not go with the certificate"),
+        "{text}"
+    );
+
+    let missing = dir.path().join("nope.crt");
+    let (ok, text) = validate(&[file("ca_file", &missing)]);
+    assert!(
+        !ok && text.contains("mqtt.ca_file") && text.contains("cannot read it"),
+        "{text}"
     );
 }

@@ -341,8 +341,16 @@ impl Config {
         {
             *t = path.parent().unwrap_or(Path::new("")).join(&*t);
         }
-        if let Some(t) = raw.mqtt.password_file.as_mut().filter(|t| t.is_relative()) {
-            *t = path.parent().unwrap_or(Path::new("")).join(&*t);
+        let m = &mut raw.mqtt;
+        for t in [
+            &mut m.password_file,
+            &mut m.ca_file,
+            &mut m.cert_file,
+            &mut m.key_file,
+        ] {
+            if let Some(t) = t.as_mut().filter(|t| t.is_relative()) {
+                *t = path.parent().unwrap_or(Path::new("")).join(&*t);
+            }
         }
         let files = dbc_paths(path, &raw.can);
         let mut dbc = Vec::with_capacity(files.len());

@@ -1,11 +1,13 @@
 //! `[mqtt]` checked into the sink's spec: the broker's address, the topics' prefix and client
-//! id (from `[rig] name` unless given), the password read from its file.
+//! id (from `[rig] name` unless given), the password and the TLS files read, and the TLS
+//! configuration built once here, so that `validate` reports a bad certificate or key.
 
+use std::path::Path;
 use std::time::Duration;
 
 use super::raw::RawMqtt;
 use super::Problems;
-use crate::sinks::mqtt::{self, MqttSpec};
+use crate::sinks::mqtt::{self, MqttSpec, MqttTls};
 
 /// The rig's name in the default prefix and client id when `[rig] name` is unset.
 const UNNAMED: &str = "unnamed-rig";
@@ -77,6 +79,7 @@ pub(super) fn compile_mqtt(
             }
         },
     };
+    let tls = compile_tls(m, p);
     Some(MqttSpec {
         broker: m.broker.clone(),
         topic_prefix,
@@ -90,5 +93,90 @@ pub(super) fn compile_mqtt(
         password,
         queue_len: m.queue_len.max(1),
         keep_alive: Duration::from_secs_f64(m.keep_alive_s.max(1.0)),
+        tls,
     })
+}
+
+/// A file's bytes, or a problem under `key`.
+fn read(p: &mut Problems, key: &str, file: &Path) -> Option<Vec<u8>> {
+    match std::fs::read(file) {
+        Ok(bytes) => Some(bytes),
+        Err(e) => {
+            p.push(
+                key,
+                format!("= {:?}: cannot read it: {e}", file.display().to_string()),
+            );
+            None
+        }
+    }
+}
+
+/// The TLS files of `[mqtt]` read and checked; `None` without `tls = true` or on a problem.
+fn compile_tls(m: &RawMqtt, p: &mut Problems) -> Option<MqttTls> {
+    if !m.tls {
+        for (key, file) in [
+            ("mqtt.ca_file", &m.ca_file),
+            ("mqtt.cert_file", &m.cert_file),
+            ("mqtt.key_file", &m.key_file),
+        ] {
+            if file.is_some() {
+                p.push(
+                    key,
+                    "given without mqtt.tls = true: set it, or remove the file",
+                );
+            }
+        }
+        return None;
+    }
+    let ca_pem = match &m.ca_file {
+        Some(f) => read(p, "mqtt.ca_file", f),
+        None => {
+            p.push(
+                "mqtt.ca_file",
+                "required with mqtt.tls = true: the PEM file of the CA that issued the broker's certificate (for a public CA, the system's bundle, e.g. /etc/ssl/certs/ca-certificates.crt)",
+            );
+            None
+        }
+    };
+    let client = match (&m.cert_file, &m.key_file) {
+        (None, None) => Some(None),
+        (Some(c), Some(k)) => match (read(p, "mqtt.cert_file", c), read(p, "mqtt.key_file", k)) {
+            (Some(c), Some(k)) => Some(Some((c, k))),
+            _ => None,
+        },
+        (Some(_), None) => {
+            p.push(
+                "mqtt.key_file",
+                "required with mqtt.cert_file: the certificate's private key",
+            );
+            None
+        }
+        (None, Some(_)) => {
+            p.push(
+                "mqtt.cert_file",
+                "required with mqtt.key_file: the key's certificate",
+            );
+            None
+        }
+    };
+    let tls = MqttTls {
+        ca_pem: ca_pem?,
+        client: client?,
+    };
+    // Built here once to report a file that is not what its key says; the sink builds it
+    // again when it starts.
+    if let Err(e) = mqtt::tls_client_config(&tls) {
+        let file = match e.part {
+            mqtt::TlsPart::Ca => &m.ca_file,
+            mqtt::TlsPart::Cert => &m.cert_file,
+            mqtt::TlsPart::Key => &m.key_file,
+        };
+        let shown = file
+            .as_deref()
+            .map(|f| f.display().to_string())
+            .unwrap_or_default();
+        p.push(e.part.key(), format!("= {shown:?}: {}", e.reason));
+        return None;
+    }
+    Some(tls)
 }

@@ -89,6 +89,18 @@ pub struct RawMqtt {
     pub queue_len: usize,
     /// MQTT keep-alive (s).
     pub keep_alive_s: f64,
+    /// TLS to the broker; then `ca_file` is required.
+    pub tls: bool,
+    /// PEM certificates of the CAs that may issue the broker's certificate (relative to the
+    /// config's folder).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ca_file: Option<std::path::PathBuf>,
+    /// A PEM client certificate chain, for a broker that checks its clients' certificates.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cert_file: Option<std::path::PathBuf>,
+    /// The PEM private key of `cert_file`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub key_file: Option<std::path::PathBuf>,
 }
 
 impl Default for RawMqtt {
@@ -104,6 +116,10 @@ impl Default for RawMqtt {
             password_file: None,
             queue_len: 10_000,
             keep_alive_s: 5.0,
+            tls: false,
+            ca_file: None,
+            cert_file: None,
+            key_file: None,
         }
     }
 }

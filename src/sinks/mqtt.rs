@@ -60,7 +60,8 @@ use std::time::{Duration, Instant};
 
 use rumqttc::{
     AsyncClient, ConnectReturnCode, ConnectionError, Event, EventLoop, Incoming, LastWill,
-    MqttOptions, NetworkOptions, Outgoing, QoS, Request, StateError,
+    MqttOptions, NetworkOptions, Outgoing, QoS, Request, StateError, TlsConfiguration, TlsError,
+    Transport,
 };
 use serde::Serialize;
 use thiserror::Error;
@@ -113,6 +114,57 @@ pub struct MqttSpec {
     pub queue_len: usize,
     /// MQTT keep-alive: zero (off) or at least one second.
     pub keep_alive: Duration,
+    /// TLS to the broker; `None` is plain TCP.
+    pub tls: Option<MqttTls>,
+}
+
+/// TLS to the broker: whom to trust, and who we are if the broker asks. The PEM texts are read
+/// by the caller (`[mqtt] ca_file`, `cert_file`, `key_file`), so that the sink does no file I/O
+/// and the key stays out of every log.
+#[derive(Clone, PartialEq)]
+pub struct MqttTls {
+    /// The certificates (PEM) of the CAs that may have issued the broker's certificate.
+    pub ca_pem: Vec<u8>,
+    /// A client certificate chain and its private key (both PEM), for a broker that checks
+    /// its clients' certificates.
+    pub client: Option<(Vec<u8>, Vec<u8>)>,
+}
+
+impl fmt::Debug for MqttTls {
+    /// The sizes only: the key must never reach a log.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("MqttTls")
+            .field("ca_pem_bytes", &self.ca_pem.len())
+            .field("client_certificate", &self.client.is_some())
+            .finish()
+    }
+}
+
+/// The part of [`MqttTls`] that is wrong, named by its config key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TlsPart {
+    Ca,
+    Cert,
+    Key,
+}
+
+impl TlsPart {
+    /// The `[mqtt]` key the part comes from.
+    pub fn key(self) -> &'static str {
+        match self {
+            TlsPart::Ca => "mqtt.ca_file",
+            TlsPart::Cert => "mqtt.cert_file",
+            TlsPart::Key => "mqtt.key_file",
+        }
+    }
+}
+
+/// Why an [`MqttTls`] cannot become a TLS client configuration.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{}: {reason}", part.key())]
+pub struct TlsProblem {
+    pub part: TlsPart,
+    pub reason: String,
 }
 
 impl fmt::Debug for MqttSpec {
@@ -128,6 +180,7 @@ impl fmt::Debug for MqttSpec {
             .field("password", &self.password.as_ref().map(|_| "<redacted>"))
             .field("queue_len", &self.queue_len)
             .field("keep_alive", &self.keep_alive)
+            .field("tls", &self.tls)
             .finish()
     }
 }
@@ -153,6 +206,8 @@ pub enum MqttError {
     QueueLen,
     #[error("mqtt: a password needs a username (MQTT 3.1.1 sends no password alone)")]
     PasswordWithoutUser,
+    #[error("{0}")]
+    Tls(#[from] TlsProblem),
     #[error("cannot start the MQTT runtime: {0}")]
     Runtime(std::io::Error),
 }
@@ -205,6 +260,7 @@ pub struct MqttCounters {
 pub fn start(spec: &MqttSpec) -> Result<(MqttClient, MqttFeed), MqttError> {
     let broker = BrokerAddr::parse(&spec.broker)?;
     check(spec)?;
+    let tls = spec.tls.as_ref().map(tls_client_config).transpose()?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .thread_name("frictiond-mqtt")
@@ -213,7 +269,7 @@ pub fn start(spec: &MqttSpec) -> Result<(MqttClient, MqttFeed), MqttError> {
         .map_err(MqttError::Runtime)?;
     let topics = Topics::new(&spec.topic_prefix);
     let (client, mut eventloop) =
-        AsyncClient::new(options(spec, &broker, &topics), REQUEST_CHANNEL);
+        AsyncClient::new(options(spec, &broker, &topics, tls), REQUEST_CHANNEL);
     eventloop.set_network_options(network_options());
     let shared = Arc::new(Shared {
         outbox: Mutex::new(Outbox::new(spec)),
@@ -227,6 +283,7 @@ pub fn start(spec: &MqttSpec) -> Result<(MqttClient, MqttFeed), MqttError> {
         broker: spec.broker.clone(),
         username: spec.username.clone(),
         client_id: spec.client_id.clone(),
+        client_certificate: spec.tls.as_ref().is_some_and(|t| t.client.is_some()),
     };
     let connection = runtime.spawn(run_connection(eventloop, shared.clone(), who));
     runtime.spawn(run_feeder(shared.clone(), client.clone()));
@@ -317,7 +374,12 @@ impl BrokerAddr {
 
 /// rumqttc's options: a clean session (the outbox replays, not the broker), our window, and the
 /// offline status as the last will.
-fn options(spec: &MqttSpec, broker: &BrokerAddr, topics: &Topics) -> MqttOptions {
+fn options(
+    spec: &MqttSpec,
+    broker: &BrokerAddr,
+    topics: &Topics,
+    tls: Option<rustls::ClientConfig>,
+) -> MqttOptions {
     let mut o = MqttOptions::new(&spec.client_id, &broker.host, broker.port);
     o.set_keep_alive(spec.keep_alive)
         .set_clean_session(true)
@@ -334,12 +396,72 @@ fn options(spec: &MqttSpec, broker: &BrokerAddr, topics: &Topics) -> MqttOptions
         // An empty password is not sent at all, which is what a spec without one means.
         o.set_credentials(user, spec.password.clone().unwrap_or_default());
     }
-    // TLS: with rumqttc's `use-rustls-no-provider` feature and rustls (`ring` provider, no
-    // aws-lc-rs), build a `rustls::ClientConfig` with the broker's CA (and a client
-    // certificate, if the broker wants one) and set it here:
-    // o.set_transport(Transport::tls_with_config(TlsConfiguration::Rustls(Arc::new(config))));
-    // The broker address then names the host the certificate was issued for.
+    if let Some(config) = tls {
+        // rumqttc checks the broker's certificate against the host of `mqtt.broker`, so that
+        // host must be one the certificate was issued for (a DNS name or an IP address).
+        o.set_transport(Transport::tls_with_config(TlsConfiguration::Rustls(
+            Arc::new(config),
+        )));
+    }
     o
+}
+
+/// The rustls client configuration of `tls`, on the `ring` provider (built here rather than by
+/// rumqttc, whose own builder needs a process-wide default provider), TLS 1.2 and 1.3.
+pub fn tls_client_config(tls: &MqttTls) -> Result<rustls::ClientConfig, TlsProblem> {
+    use rustls::pki_types::pem::PemObject;
+    use rustls::pki_types::{CertificateDer, PrivateKeyDer};
+
+    let problem = |part, reason: String| TlsProblem { part, reason };
+    let certificates = |part, pem: &[u8]| -> Result<Vec<CertificateDer<'static>>, TlsProblem> {
+        let certs = CertificateDer::pem_slice_iter(pem)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| problem(part, format!("not a PEM certificate file ({e})")))?;
+        if certs.is_empty() {
+            return Err(problem(
+                part,
+                "holds no certificate (no -----BEGIN CERTIFICATE----- block)".into(),
+            ));
+        }
+        Ok(certs)
+    };
+    let mut roots = rustls::RootCertStore::empty();
+    for (i, cert) in certificates(TlsPart::Ca, &tls.ca_pem)?
+        .into_iter()
+        .enumerate()
+    {
+        roots.add(cert).map_err(|e| {
+            problem(
+                TlsPart::Ca,
+                format!("certificate {} is not a usable CA certificate ({e})", i + 1),
+            )
+        })?;
+    }
+    // rustls deprecates `ring` for its lack of post-quantum key exchange; the alternative,
+    // aws-lc-rs, needs CMake and a C toolchain on every rig. A classical key exchange is the
+    // one Mosquitto and most plant brokers offer today.
+    #[allow(deprecated)]
+    let provider = Arc::new(rustls::crypto::ring::default_provider());
+    let builder = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .map_err(|e| problem(TlsPart::Ca, format!("no TLS version to offer ({e})")))?
+        .with_root_certificates(roots);
+    let Some((cert_pem, key_pem)) = &tls.client else {
+        return Ok(builder.with_no_client_auth());
+    };
+    let chain = certificates(TlsPart::Cert, cert_pem)?;
+    let key = PrivateKeyDer::from_pem_slice(key_pem).map_err(|e| {
+        problem(
+            TlsPart::Key,
+            format!("no private key in it (PKCS#8, PKCS#1 or SEC1 PEM): {e}"),
+        )
+    })?;
+    builder.with_client_auth_cert(chain, key).map_err(|e| {
+        problem(
+            TlsPart::Key,
+            format!("does not go with the certificate of mqtt.cert_file ({e})"),
+        )
+    })
 }
 
 fn network_options() -> NetworkOptions {
@@ -383,6 +505,8 @@ struct Who {
     broker: String,
     username: Option<String>,
     client_id: String,
+    /// Whether we present a client certificate.
+    client_certificate: bool,
 }
 
 /// The state both runtime tasks and the feed share.
@@ -1177,6 +1301,9 @@ enum Failure {
     Credentials,
     /// The broker refused the connection for another reason (client id, protocol).
     Refused,
+    /// The TLS handshake failed: a certificate that is not trusted, or not for this host, or a
+    /// client certificate the broker refused. Not a network fault, so it is logged as an error.
+    Tls,
     /// No connection, or it broke.
     Network,
 }
@@ -1212,7 +1339,7 @@ impl Retry {
         }
         let delay = match failure {
             Failure::Credentials => AUTH_RETRY,
-            Failure::Refused | Failure::Network => self.backoff,
+            Failure::Refused | Failure::Network | Failure::Tls => self.backoff,
         };
         self.backoff = (self.backoff * 2).min(BACKOFF_MAX);
         (log, delay)
@@ -1308,7 +1435,7 @@ fn on_error(
     shared.connected.store(false, Ordering::Release);
     let (log, delay) = retry.failed(failure, was_connected);
     match (log, failure) {
-        (true, Failure::Credentials) => tracing::error!("{text}"),
+        (true, Failure::Credentials | Failure::Tls) => tracing::error!("{text}"),
         (true, _) => tracing::warn!("{text} ({queued} points and alarms queued)"),
         (false, _) => tracing::debug!("{text}"),
     }
@@ -1326,14 +1453,46 @@ fn failure_text(who: &Who, failure: Failure, detail: &str) -> String {
             "mqtt broker {b} refused an anonymous connection ({detail}): set mqtt.username and mqtt.password_file"
         ),
         (Failure::Refused, _) => format!("mqtt broker {b} refused the connection: {detail}"),
+        (Failure::Tls, _) => format!("mqtt broker {b}: TLS: {detail}; retrying"),
         (Failure::Network, _) => format!("mqtt broker {b}: {detail}; retrying"),
     }
 }
 
 /// The class of a connection error and the words for it.
 fn describe(who: &Who, e: &ConnectionError) -> (Failure, String) {
+    let io = match e {
+        ConnectionError::Io(io)
+        | ConnectionError::Tls(TlsError::Io(io))
+        | ConnectionError::MqttState(StateError::Io(io))
+        | ConnectionError::MqttState(StateError::Deserialization(rumqttc::Error::Io(io))) => {
+            Some(io)
+        }
+        _ => None,
+    };
+    // tokio-rustls reports a failed handshake, and an alert the broker sends after it (TLS 1.3
+    // checks the client's certificate only then), as an I/O error around the rustls error.
+    if let Some(tls) = io.and_then(|io| io.get_ref()?.downcast_ref::<rustls::Error>()) {
+        return (Failure::Tls, describe_tls(who, tls));
+    }
     match e {
         ConnectionError::ConnectionRefused(code) => describe_refusal(who, *code),
+        // A plain MQTT listener reads the ClientHello as a broken packet and hangs up.
+        ConnectionError::Tls(TlsError::Io(io))
+            if matches!(
+                io.kind(),
+                std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
+            ) =>
+        {
+            (
+            Failure::Tls,
+            "the broker closed the connection during the handshake (is the port of mqtt.broker its TLS listener?)".into(),
+        )
+        }
+        ConnectionError::Tls(TlsError::DNSName(_)) => (
+            Failure::Tls,
+            "the host of mqtt.broker is not a DNS name or an IP address a certificate can name".into(),
+        ),
+        ConnectionError::Tls(other) => (Failure::Tls, other.to_string()),
         ConnectionError::Io(io) if io.kind() == std::io::ErrorKind::ConnectionRefused => {
             (Failure::Network, "connection refused".into())
         }
@@ -1356,6 +1515,52 @@ fn describe(who: &Who, e: &ConnectionError) -> (Failure, String) {
         ),
         ConnectionError::MqttState(s) => (Failure::Network, format!("protocol error: {s}")),
         other => (Failure::Network, other.to_string()),
+    }
+}
+
+/// The words for a failed TLS handshake, with the key to check.
+fn describe_tls(who: &Who, e: &rustls::Error) -> String {
+    use rustls::{AlertDescription as Alert, CertificateError as Cert, Error as E};
+    let host = who
+        .broker
+        .rsplit_once(':')
+        .map_or(who.broker.as_str(), |(h, _)| h);
+    match e {
+        E::InvalidCertificate(Cert::UnknownIssuer | Cert::BadSignature) => {
+            format!("the broker's certificate was not issued by a CA of mqtt.ca_file ({e})")
+        }
+        E::InvalidCertificate(Cert::NotValidForName | Cert::NotValidForNameContext { .. }) => {
+            format!("the broker's certificate is not issued for {host}: mqtt.broker must name a host or address the certificate lists ({e})")
+        }
+        E::InvalidCertificate(Cert::Expired | Cert::ExpiredContext { .. }) => {
+            format!("the broker's certificate has expired ({e})")
+        }
+        E::InvalidCertificate(_) => format!("the broker's certificate is not valid ({e})"),
+        E::AlertReceived(Alert::CertificateRequired | Alert::HandshakeFailure)
+            if !who.client_certificate =>
+        {
+            format!(
+                "the broker wants a client certificate: set mqtt.cert_file and mqtt.key_file ({e})"
+            )
+        }
+        E::AlertReceived(
+            Alert::BadCertificate
+            | Alert::UnknownCA
+            | Alert::CertificateUnknown
+            | Alert::CertificateExpired
+            | Alert::CertificateRevoked
+            | Alert::UnsupportedCertificate
+            | Alert::AccessDenied
+            | Alert::HandshakeFailure,
+        ) if who.client_certificate => {
+            format!("the broker refused the client certificate of mqtt.cert_file ({e})")
+        }
+        E::InvalidMessage(_)
+        | E::InappropriateHandshakeMessage { .. }
+        | E::InappropriateMessage { .. } => format!(
+            "the broker does not answer in TLS; is the port of mqtt.broker its TLS listener? ({e})"
+        ),
+        other => other.to_string(),
     }
 }
 
@@ -1398,6 +1603,7 @@ mod tests {
             password: None,
             queue_len: 100,
             keep_alive: Duration::from_secs(5),
+            tls: None,
         }
     }
 
@@ -1742,6 +1948,7 @@ mod tests {
             broker: "127.0.0.1:1883".into(),
             username: Some("x".into()),
             client_id: "c".into(),
+            client_certificate: false,
         };
         let (f, d) = describe(
             &who,

@@ -47,12 +47,108 @@ pub enum BrokerConf {
         user: &'static str,
         password: &'static str,
     },
+    /// Anyone on the plain port (for the test subscriber), and a second listener on
+    /// [`Broker::tls_port`] that speaks TLS only, with the server certificate of a [`Pki`]
+    /// made in the broker's folder, and that requires a client certificate of its CA.
+    Tls,
+}
+
+/// A test CA in a folder, with what it issued (PEM files, elliptic-curve P-256 keys, valid for
+/// two days), made by the `openssl` command, and a second CA that issued nothing here.
+pub struct Pki {
+    pub ca: PathBuf,
+    pub server_cert: PathBuf,
+    pub server_key: PathBuf,
+    pub client_cert: PathBuf,
+    pub client_key: PathBuf,
+    pub other_ca: PathBuf,
+}
+
+impl Pki {
+    /// The broker's certificate names `localhost` and `127.0.0.1`.
+    pub fn new(dir: &std::path::Path) -> Pki {
+        let openssl = |args: &[&str]| {
+            let out = Command::new("openssl")
+                .args(args)
+                .current_dir(dir)
+                .output()
+                .unwrap_or_else(|e| panic!("cannot run openssl ({e}): install Debian's openssl"));
+            assert!(
+                out.status.success(),
+                "openssl {args:?}: {}\n{}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            );
+        };
+        let key = [
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+        ];
+        for (name, cn) in [("ca", "frictiond test CA"), ("other-ca", "another CA")] {
+            let (k, c) = (format!("{name}.key"), format!("{name}.crt"));
+            let mut args = vec!["req", "-x509", "-days", "2", "-subj"];
+            let subj = format!("/CN={cn}");
+            args.extend([subj.as_str(), "-keyout", &k, "-out", &c]);
+            args.extend(key);
+            openssl(&args);
+        }
+        std::fs::write(
+            dir.join("server.ext"),
+            "subjectAltName=DNS:localhost,IP:127.0.0.1\nextendedKeyUsage=serverAuth\n",
+        )
+        .unwrap();
+        std::fs::write(dir.join("client.ext"), "extendedKeyUsage=clientAuth\n").unwrap();
+        for name in ["server", "client"] {
+            let (k, r, c) = (
+                format!("{name}.key"),
+                format!("{name}.csr"),
+                format!("{name}.crt"),
+            );
+            let subj = format!("/CN=frictiond test {name}");
+            let mut args = vec!["req", "-subj", subj.as_str(), "-keyout", &k, "-out", &r];
+            args.extend(key);
+            openssl(&args);
+            let ext = format!("{name}.ext");
+            openssl(&[
+                "x509",
+                "-req",
+                "-in",
+                &r,
+                "-CA",
+                "ca.crt",
+                "-CAkey",
+                "ca.key",
+                "-CAcreateserial",
+                "-days",
+                "2",
+                "-extfile",
+                &ext,
+                "-out",
+                &c,
+            ]);
+        }
+        Pki {
+            ca: dir.join("ca.crt"),
+            server_cert: dir.join("server.crt"),
+            server_key: dir.join("server.key"),
+            client_cert: dir.join("client.crt"),
+            client_key: dir.join("client.key"),
+            other_ca: dir.join("other-ca.crt"),
+        }
+    }
 }
 
 /// A mosquitto process on 127.0.0.1 with its config, password file, database and log in a
 /// temporary directory; killed on drop.
 pub struct Broker {
     pub port: u16,
+    /// The TLS listener of [`BrokerConf::Tls`].
+    pub tls_port: Option<u16>,
+    /// The certificates of [`BrokerConf::Tls`].
+    pub pki: Option<Pki>,
     conf: PathBuf,
     log: PathBuf,
     child: Option<Child>,
@@ -76,8 +172,22 @@ impl Broker {
              connection_messages true\n\
              set_tcp_nodelay true\n"
         );
+        let (mut tls_port, mut pki) = (None, None);
         match conf {
             BrokerConf::Anonymous => text.push_str("allow_anonymous true\npersistence false\n"),
+            BrokerConf::Tls => {
+                let p = Pki::new(dir.path());
+                let port = free_port();
+                text.push_str(&format!(
+                    "allow_anonymous true\npersistence false\n\
+                     listener {port} 127.0.0.1\n\
+                     cafile {}\ncertfile {}\nkeyfile {}\nrequire_certificate true\n",
+                    p.ca.display(),
+                    p.server_cert.display(),
+                    p.server_key.display()
+                ));
+                (tls_port, pki) = (Some(port), Some(p));
+            }
             BrokerConf::Persistent => text.push_str(&format!(
                 "allow_anonymous true\npersistence true\npersistence_location {}/\nautosave_interval 1\n",
                 dir.path().display()
@@ -104,6 +214,8 @@ impl Broker {
         std::fs::write(&conf, text).expect("write mosquitto.conf");
         let mut broker = Broker {
             port,
+            tls_port,
+            pki,
             log: dir.path().join("broker.log"),
             conf,
             child: None,
@@ -138,7 +250,10 @@ impl Broker {
             {
                 panic!("mosquitto exited ({status}):\n{}", self.log_text());
             }
-            TcpStream::connect(("127.0.0.1", self.port)).is_ok()
+            [Some(self.port), self.tls_port]
+                .into_iter()
+                .flatten()
+                .all(|p| TcpStream::connect(("127.0.0.1", p)).is_ok())
         });
         assert!(
             up,
