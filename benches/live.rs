@@ -22,6 +22,14 @@
 //!   (`sinks::http::start` on 127.0.0.1:0) and 10 WebSocket clients on `/api/v1/stream` in
 //!   this process (their own runtime): from the arrival of the record that completes a cycle
 //!   to its result on each client, p50 / p99 / max over all clients' updates.
+//! - `mqtt`: the demo rig at real time for 30 s, every result through the daemon's fan-out to
+//!   its MQTT sink (`mqtt.cycle_interval_ms = 0`, `mqtt.qos = 1`: every cycle, acknowledged
+//!   like a point) and a private mosquitto broker on loopback (Debian's `mosquitto`), to a
+//!   subscriber in this process: from the arrival of the record that completes a cycle, and
+//!   from the hand-over of its result to the fan-out, to its delivery to the subscriber. The
+//!   floor, in the same run and on the same broker and subscriber: each result also published
+//!   by a bare rumqttc client (its own runtime thread, as the sink has), from serialising it
+//!   to its delivery; who goes first alternates from cycle to cycle.
 //! - `load` (only when named): the heaviest rig of the shipped configs (0.5 deg, 6000 rpm, six
 //!   channels sampled at every edge: 432,000 samples and 50 cycles a second; on CAN 1 kHz of
 //!   flange torque and 10 Hz of temperatures) at ten times its rate for 600 s: 4.32 M
@@ -52,7 +60,7 @@ use frictiond::can_codec::dbc::{Dbc, SignalMap};
 use frictiond::config::dbc_paths;
 use frictiond::config::Config;
 use frictiond::core::spec::ChannelKind;
-use frictiond::daemon::fanout::SinkFanout;
+use frictiond::daemon::fanout::{MqttOut, SinkFanout};
 use frictiond::daemon::record_to::RecordTo;
 use frictiond::daemon::rig::{run_rig, RigOptions};
 use frictiond::daemon::{self, Inputs, Observer, RunOptions, RunSummary, ShmInput, Shutdown};
@@ -65,6 +73,9 @@ use frictiond::sources::shm::{ShmPublisher, HEADER_LEN};
 use futures_util::StreamExt;
 
 const DEMO: &str = include_str!("../config/demo.toml");
+
+#[path = "../tests/mqtt/broker.rs"]
+mod broker;
 
 /// The CAN mapping of the `can` run: every decoded signal of the shipped DBC, with channels
 /// for those the demo config has none for (as `tests/suite/dbc.rs` maps them).
@@ -922,6 +933,225 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
     (row, ws)
 }
 
+/// The `mqtt` run's observer: the daemon's own fan-out with only its MQTT sink, as `frictiond
+/// run` has it, and when each cycle was completed and handed over; and the floor's bare
+/// client, with when it was handed each result.
+struct ToMqtt {
+    fanout: SinkFanout<fn()>,
+    completed: Arc<Mutex<HashMap<u64, (Instant, Instant)>>>,
+    bare: rumqttc::AsyncClient,
+    floor_topic: String,
+    floor_sent: Arc<Mutex<HashMap<u64, Instant>>>,
+}
+
+impl ToMqtt {
+    fn ours(&mut self, result: &CycleResult, completed: Instant) {
+        lock(&self.completed).insert(result.cycle, (completed, Instant::now()));
+        self.fanout.result(result, completed);
+    }
+    fn floor(&mut self, result: &CycleResult) {
+        lock(&self.floor_sent).insert(result.cycle, Instant::now());
+        let payload = serde_json::to_vec(result).expect("result JSON");
+        // A full request channel would only lose a floor sample, which the counts show.
+        let _ = self.bare.try_publish(
+            self.floor_topic.as_str(),
+            rumqttc::QoS::AtLeastOnce,
+            false,
+            payload,
+        );
+    }
+}
+
+impl Observer for ToMqtt {
+    fn result(&mut self, result: &CycleResult, completed: Instant) {
+        if result.cycle % 2 == 0 {
+            self.ours(result, completed);
+            self.floor(result);
+        } else {
+            self.floor(result);
+            self.ours(result, completed);
+        }
+    }
+    fn status(&mut self, status: &daemon::LiveStatus) {
+        self.fanout.status(status);
+    }
+}
+
+/// p50, p99 and max of `v` (sorted here), in ms.
+fn quantiles_ms(v: &mut [f64]) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| {
+        v.get(((v.len() as f64 * p).ceil() as usize).saturating_sub(1))
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    (q(0.5), q(0.99), v.last().copied().unwrap_or(f64::NAN))
+}
+
+/// The numbers of the `mqtt` run, in ms.
+struct MqttRow {
+    seconds: f64,
+    delivered: usize,
+    sent: u64,
+    /// From the record that completes a cycle to the subscriber.
+    from_record: (f64, f64, f64),
+    /// From the hand-over of the result to the fan-out to the subscriber.
+    from_handover: (f64, f64, f64),
+    /// A bare rumqttc client's publish call to the subscriber.
+    floor: (f64, f64, f64),
+    floor_messages: usize,
+    core_latency: String,
+}
+
+/// The demo rig at real time into `daemon::run` with the MQTT sink on a private broker; the
+/// floor with a bare client afterwards. See the module's documentation.
+fn mqtt(root: &Path, rec: &Path, seconds: f64) -> (Row, MqttRow) {
+    let broker = broker::Broker::start(broker::BrokerConf::Anonymous);
+    let address = format!("mqtt.broker=\"127.0.0.1:{}\"", broker.port);
+    let config = config(
+        DEMO,
+        &[
+            "sim.torque_over_can=false",
+            "mqtt.enabled=true",
+            &address,
+            "mqtt.cycle_interval_ms=0",
+            "mqtt.qos=1",
+            "rig.name=\"bench\"",
+        ],
+    );
+    let spec = config.mqtt.clone().expect("[mqtt] on");
+    let cycle_topic = format!("{}/cycle", spec.topic_prefix);
+    let floor_topic = format!("{}/floor", spec.topic_prefix);
+    let sub = broker::Subscriber::start(broker.port, &format!("{}/#", spec.topic_prefix), None);
+    sub.wait_subscribed();
+    let (client, feed) = frictiond::sinks::mqtt::start(&spec).expect("MQTT sink");
+    assert!(
+        broker::wait_until(Duration::from_secs(10), || client.is_connected()),
+        "the sink did not connect: {:?}",
+        client.counters()
+    );
+    let shm = shm_input(root, "mqtt");
+    let inputs = Inputs {
+        shm: Some(shm.clone()),
+        can: Vec::new(),
+        control: None,
+    };
+    let mut fanout = SinkFanout::new(None, true, (|| {}) as fn());
+    fanout.mqtt = Some(MqttOut::new(feed));
+    let completed = Arc::new(Mutex::new(HashMap::new()));
+    let floor_sent = Arc::new(Mutex::new(HashMap::new()));
+    let floor_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("bench-mqtt-floor")
+        .enable_all()
+        .build()
+        .expect("floor runtime");
+    let mut options = rumqttc::MqttOptions::new("bench-floor", "127.0.0.1", broker.port);
+    options
+        .set_max_packet_size(1 << 20, 1 << 20)
+        .set_inflight(64);
+    let (bare, mut eventloop) = rumqttc::AsyncClient::new(options, 256);
+    let mut net = rumqttc::NetworkOptions::new();
+    net.set_tcp_nodelay(true);
+    eventloop.set_network_options(net);
+    let floor_up = Arc::new(AtomicBool::new(false));
+    let up = floor_up.clone();
+    floor_rt.spawn(async move {
+        while let Ok(event) = eventloop.poll().await {
+            if matches!(event, rumqttc::Event::Incoming(rumqttc::Packet::ConnAck(_))) {
+                up.store(true, Ordering::SeqCst);
+            }
+        }
+    });
+    assert!(
+        broker::wait_until(Duration::from_secs(10), || floor_up.load(Ordering::SeqCst)),
+        "the floor's client did not connect"
+    );
+    let mut observer = ToMqtt {
+        fanout,
+        completed: completed.clone(),
+        bare: bare.clone(),
+        floor_topic: floor_topic.clone(),
+        floor_sent: floor_sent.clone(),
+    };
+    let (s, fed, w) = drive_observed(&config, &inputs, rec, "mqtt", &mut observer, || {
+        run_demo_rig(&config, &shm, seconds)
+    });
+    let handed = lock(&completed).len();
+    broker::wait_until(Duration::from_secs(5), || {
+        sub.count(&cycle_topic) >= handed && sub.count(&floor_topic) >= handed
+    });
+    let sent = client.counters().cycles_sent;
+    client.stop();
+    let _ = bare.try_disconnect();
+    floor_rt.shutdown_timeout(Duration::from_millis(500));
+
+    let cycle_of = |payload: &str| {
+        serde_json::from_str::<serde_json::Value>(payload)
+            .ok()
+            .and_then(|v| v["cycle"].as_u64())
+            .expect("a result with its cycle")
+    };
+    let received: Vec<_> = sub
+        .received()
+        .into_iter()
+        .filter(|r| r.topic == cycle_topic)
+        .collect();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let (mut from_record, mut from_handover): (Vec<f64>, Vec<f64>) = {
+        let completed = lock(&completed);
+        received
+            .iter()
+            .filter_map(|r| {
+                let (c, h) = completed.get(&cycle_of(&r.payload))?;
+                Some((
+                    ms(r.at.saturating_duration_since(*c)),
+                    ms(r.at.saturating_duration_since(*h)),
+                ))
+            })
+            .unzip()
+    };
+
+    let mut floor: Vec<f64> = {
+        let sent = lock(&floor_sent);
+        sub.received()
+            .iter()
+            .filter(|r| r.topic == floor_topic)
+            .filter_map(|r| {
+                let at = sent.get(&cycle_of(&r.payload))?;
+                Some(ms(r.at.saturating_duration_since(*at)))
+            })
+            .collect()
+    };
+
+    let row_m = MqttRow {
+        seconds: w.wall_s,
+        delivered: from_record.len(),
+        sent,
+        from_record: quantiles_ms(&mut from_record),
+        from_handover: quantiles_ms(&mut from_handover),
+        floor_messages: floor.len(),
+        floor: quantiles_ms(&mut floor),
+        core_latency: latency(&s),
+    };
+    print_run(
+        "mqtt: demo rig at real time, every cycle to a broker at QoS 1",
+        &s,
+        &fed,
+        &w,
+    );
+    let rate = fed.samples as f64 / w.wall_s / 1e6;
+    let row = row(
+        "mqtt demo rig",
+        &s,
+        &fed,
+        &w,
+        "real time".into(),
+        format!("{rate:.2} M samples/s"),
+    );
+    (row, row_m)
+}
+
 /// Runs the demo rig at real time; counts what it published.
 fn run_demo_rig(config: &Config, shm: &ShmInput, seconds: f64) -> Fed {
     let options = RigOptions {
@@ -1667,6 +1897,13 @@ fn main() {
         rows.push(sustained(&root, &rec, "soak", factor, seconds, 120.0, true));
         let _ = std::fs::remove_dir_all(rec.join("soak"));
     }
+    let mut mq = None;
+    if wanted("mqtt") {
+        let (row, m) = mqtt(&root, &rec, cap(30.0));
+        rows.push(row);
+        mq = Some(m);
+        let _ = std::fs::remove_dir_all(rec.join("mqtt"));
+    }
     let mut ws = None;
     if wanted("websocket") {
         let (row, w) = websocket(&root, &rec, cap(30.0), 10);
@@ -1724,6 +1961,33 @@ fn main() {
             w.missed_last,
             w.quiet,
             w.core_latency
+        );
+    }
+    if let Some(m) = mq {
+        println!();
+        println!(
+            "mqtt: cycle -> delivery to a subscriber through mosquitto on loopback, QoS 1, every cycle ({} delivered of {} acknowledged, {:.1} s)",
+            m.delivered, m.sent, m.seconds
+        );
+        println!(
+            "{:<44} {:>9} {:>9} {:>9}",
+            "from", "p50 ms", "p99 ms", "max ms"
+        );
+        for (name, q) in [
+            ("the record that completes the cycle", m.from_record),
+            ("the result handed to the fan-out", m.from_handover),
+            (
+                &*format!("floor: a bare rumqttc client ({} msgs)", m.floor_messages),
+                m.floor,
+            ),
+        ] {
+            println!("{name:<44} {:>9.3} {:>9.3} {:>9.3}", q.0, q.1, q.2);
+        }
+        println!(
+            "hand-over to delivery against the floor: p50 {:.2}x, p99 {:.2}x; core p50/p99/max {} us",
+            m.from_handover.0 / m.floor.0,
+            m.from_handover.1 / m.floor.1,
+            m.core_latency
         );
     }
 }
