@@ -1483,14 +1483,12 @@ fn describe(who: &Who, e: &ConnectionError) -> (Failure, String) {
                 std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
             ) =>
         {
-            (
-            Failure::Tls,
-            "the broker closed the connection during the handshake (is the port of mqtt.broker its TLS listener?)".into(),
-        )
+            (Failure::Tls, HUNG_UP_IN_HANDSHAKE.into())
         }
         ConnectionError::Tls(TlsError::DNSName(_)) => (
             Failure::Tls,
-            "the host of mqtt.broker is not a DNS name or an IP address a certificate can name".into(),
+            "the host of mqtt.broker is not a DNS name or an IP address a certificate can name"
+                .into(),
         ),
         ConnectionError::Tls(other) => (Failure::Tls, other.to_string()),
         ConnectionError::Io(io) if io.kind() == std::io::ErrorKind::ConnectionRefused => {
@@ -1517,6 +1515,8 @@ fn describe(who: &Who, e: &ConnectionError) -> (Failure, String) {
         other => (Failure::Network, other.to_string()),
     }
 }
+
+const HUNG_UP_IN_HANDSHAKE: &str = "the broker closed the connection during the handshake (is the port of mqtt.broker its TLS listener?)";
 
 /// The words for a failed TLS handshake, with the key to check.
 fn describe_tls(who: &Who, e: &rustls::Error) -> String {
@@ -1940,6 +1940,44 @@ mod tests {
         assert_eq!(r.failed(Failure::Network, false).1, BACKOFF_MAX);
         assert_eq!(r.connected(), 15);
         assert_eq!(r.failed(Failure::Network, true), (true, BACKOFF_FIRST));
+    }
+
+    #[test]
+    fn tls_error_texts_name_the_key_to_check() {
+        use rustls::{AlertDescription as Alert, CertificateError as Cert, Error as E};
+        let who = |client_certificate| Who {
+            broker: "broker.lab:8883".into(),
+            username: None,
+            client_id: "c".into(),
+            client_certificate,
+        };
+        let text = |client, e: E| {
+            let io = std::io::Error::new(std::io::ErrorKind::InvalidData, e);
+            let (f, d) = describe(&who(client), &ConnectionError::Tls(TlsError::Io(io)));
+            assert_eq!(f, Failure::Tls);
+            failure_text(&who(client), f, &d)
+        };
+        let t = text(false, E::InvalidCertificate(Cert::NotValidForName));
+        assert!(
+            t.starts_with("mqtt broker broker.lab:8883: TLS: the broker's certificate is not issued for broker.lab: mqtt.broker must name"),
+            "{t}"
+        );
+        let t = text(false, E::InvalidCertificate(Cert::Expired));
+        assert!(t.contains("the broker's certificate has expired"), "{t}");
+        let t = text(true, E::AlertReceived(Alert::BadCertificate));
+        assert!(
+            t.contains("the broker refused the client certificate of mqtt.cert_file"),
+            "{t}"
+        );
+        let t = text(false, E::AlertReceived(Alert::HandshakeFailure));
+        assert!(t.contains("set mqtt.cert_file and mqtt.key_file"), "{t}");
+        // After the handshake (TLS 1.3), the alert comes with the first read.
+        let io = std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            E::AlertReceived(Alert::CertificateRequired),
+        );
+        let (f, _) = describe(&who(false), &ConnectionError::MqttState(StateError::Io(io)));
+        assert_eq!(f, Failure::Tls);
     }
 
     #[test]
