@@ -871,11 +871,6 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
         .unzip();
     delays.sort_by(f64::total_cmp);
     from_feed.sort_by(f64::total_cmp);
-    let quantile = |v: &[f64], p: f64| {
-        v.get(((v.len() as f64 * p).ceil() as usize).saturating_sub(1))
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
     let q = |p: f64| quantile(&delays, p);
     let period_ms = 1e3 / options.max_updates_hz;
     let quiet = delays.iter().filter(|&&d| d >= period_ms).count();
@@ -977,15 +972,18 @@ impl Observer for ToMqtt {
     }
 }
 
-/// p50, p99 and max of `v` (sorted here), in ms.
-fn quantiles_ms(v: &mut [f64]) -> (f64, f64, f64) {
+/// The `p` quantile of `sorted` (the nearest rank), NaN for none.
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    sorted
+        .get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1))
+        .copied()
+        .unwrap_or(f64::NAN)
+}
+
+/// p50, p99 and max of `v` (sorted here).
+fn quantiles(v: &mut [f64]) -> (f64, f64, f64) {
     v.sort_by(f64::total_cmp);
-    let q = |p: f64| {
-        v.get(((v.len() as f64 * p).ceil() as usize).saturating_sub(1))
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
-    (q(0.5), q(0.99), v.last().copied().unwrap_or(f64::NAN))
+    (quantile(v, 0.5), quantile(v, 0.99), quantile(v, 1.0))
 }
 
 /// The numbers of the `mqtt` run, in ms.
@@ -1128,10 +1126,10 @@ fn mqtt(root: &Path, rec: &Path, seconds: f64) -> (Row, MqttRow) {
         seconds: w.wall_s,
         delivered: from_record.len(),
         sent,
-        from_record: quantiles_ms(&mut from_record),
-        from_handover: quantiles_ms(&mut from_handover),
+        from_record: quantiles(&mut from_record),
+        from_handover: quantiles(&mut from_handover),
         floor_messages: floor.len(),
-        floor: quantiles_ms(&mut floor),
+        floor: quantiles(&mut floor),
         core_latency: latency(&s),
     };
     print_run(
