@@ -420,8 +420,8 @@ fn tls(ca: &std::path::Path, pki: &Pki, client: bool) -> Option<MqttTls> {
 }
 
 /// Starts a sink on `spec`, waits for its first connection error and returns its text,
-/// checking that nothing was delivered and that it was logged once, as an error.
-fn first_error(spec: &MqttSpec) -> String {
+/// checking that nothing was delivered and that it was logged once, at `level`.
+fn first_error(spec: &MqttSpec, level: tracing::Level) -> String {
     let (client, feed) = mqtt::start(spec).unwrap();
     feed.point(&json!({"seq": 0}));
     assert!(wait_until(WAIT, || feed.counters().last_error.is_some()));
@@ -435,7 +435,7 @@ fn first_error(spec: &MqttSpec) -> String {
         .filter(|(l, _)| matches!(*l, tracing::Level::ERROR | tracing::Level::WARN))
         .collect();
     assert_eq!(logged.len(), 1, "{logged:?}");
-    assert_eq!(logged[0].0, tracing::Level::ERROR, "{logged:?}");
+    assert_eq!(logged[0].0, level, "{logged:?}");
     client.stop();
     text
 }
@@ -481,14 +481,18 @@ fn tls_delivers_with_the_brokers_ca_and_names_what_is_wrong_otherwise() {
     };
     let at = format!("mqtt broker 127.0.0.1:{tls_port}: TLS: ");
 
-    let text = first_error(&tls_spec("foreign-ca", tls(&pki.other_ca, pki, true)));
+    let error = tracing::Level::ERROR;
+    let text = first_error(
+        &tls_spec("foreign-ca", tls(&pki.other_ca, pki, true)),
+        error,
+    );
     assert!(text.starts_with(&at), "{text}");
     assert!(
         text.contains("the broker's certificate was not issued by a CA of mqtt.ca_file"),
         "{text}"
     );
 
-    let text = first_error(&tls_spec("no-client-cert", tls(&pki.ca, pki, false)));
+    let text = first_error(&tls_spec("no-client-cert", tls(&pki.ca, pki, false)), error);
     assert!(text.starts_with(&at), "{text}");
     assert!(
         text.contains(
@@ -502,12 +506,12 @@ fn tls_delivers_with_the_brokers_ca_and_names_what_is_wrong_otherwise() {
         client_id: "tls-to-plain".into(),
         ..spec(broker.port, "rig-t")
     };
-    let text = first_error(&plain);
-    assert!(
-        text.starts_with(&format!("mqtt broker 127.0.0.1:{}: TLS: ", broker.port)),
-        "{text}"
+    // A hang-up in the handshake may also be a broker going down: a warning, with the hint.
+    let text = first_error(&plain, tracing::Level::WARN);
+    assert_eq!(
+        text,
+        format!("mqtt broker 127.0.0.1:{}: the broker closed the connection during the TLS handshake (is the port of mqtt.broker its TLS listener?); retrying", broker.port)
     );
-    assert!(text.contains("TLS listener?"), "{text}");
 
     // Without TLS the TLS listener never answers an MQTT CONNECT.
     let (client, feed) = mqtt::start(&tls_spec("plain-to-tls", None)).unwrap();
@@ -597,6 +601,16 @@ fn validate_names_each_tls_problem_with_its_key() {
     ]);
     assert!(
         !ok && text.contains("mqtt.key_file") && text.contains("does not go with the certificate"),
+        "{text}"
+    );
+
+    // rumqttc would check the certificate against "[::1]", brackets included.
+    let (ok, text) = validate(&[
+        file("ca_file", &pki.ca),
+        "mqtt.broker=\"[::1]:8883\"".into(),
+    ]);
+    assert!(
+        !ok && text.contains("mqtt.broker") && text.contains("give the broker's DNS name"),
         "{text}"
     );
 

@@ -128,6 +128,9 @@ fn compile_tls(m: &RawMqtt, p: &mut Problems) -> Option<MqttTls> {
         }
         return None;
     }
+    if let Some(why) = mqtt::tls_broker_problem(&m.broker) {
+        p.push("mqtt.broker", format!("= {:?}: {why}", m.broker));
+    }
     let ca_pem = match &m.ca_file {
         Some(f) => read(p, "mqtt.ca_file", f),
         None => {

@@ -206,6 +206,8 @@ pub enum MqttError {
     QueueLen,
     #[error("mqtt: a password needs a username (MQTT 3.1.1 sends no password alone)")]
     PasswordWithoutUser,
+    #[error("mqtt.broker = \"{0}\": {TLS_IPV6}")]
+    TlsIpv6(String),
     #[error("{0}")]
     Tls(#[from] TlsProblem),
     #[error("cannot start the MQTT runtime: {0}")]
@@ -260,6 +262,9 @@ pub struct MqttCounters {
 pub fn start(spec: &MqttSpec) -> Result<(MqttClient, MqttFeed), MqttError> {
     let broker = BrokerAddr::parse(&spec.broker)?;
     check(spec)?;
+    if spec.tls.is_some() && tls_broker_problem(&spec.broker).is_some() {
+        return Err(MqttError::TlsIpv6(spec.broker.clone()));
+    }
     let tls = spec.tls.as_ref().map(tls_client_config).transpose()?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -324,6 +329,15 @@ fn check(spec: &MqttSpec) -> Result<(), MqttError> {
 pub fn topic_prefix_ok(prefix: &str) -> bool {
     !(prefix.is_empty() || prefix.ends_with('/') || prefix.contains(['+', '#', '\0']))
 }
+
+/// Why `broker` cannot be reached over TLS, if it cannot: rumqttc checks the certificate
+/// against the host as written, brackets included, which no certificate can list.
+pub fn tls_broker_problem(broker: &str) -> Option<&'static str> {
+    broker.starts_with('[').then_some(TLS_IPV6)
+}
+
+const TLS_IPV6: &str =
+    "an IPv6 address cannot be checked against the broker's certificate; with mqtt.tls, give the broker's DNS name";
 
 /// Why `broker` is not a `"host:port"` the sink can connect to, if it is not.
 pub fn broker_problem(broker: &str) -> Option<&'static str> {
@@ -426,16 +440,15 @@ pub fn tls_client_config(tls: &MqttTls) -> Result<rustls::ClientConfig, TlsProbl
         Ok(certs)
     };
     let mut roots = rustls::RootCertStore::empty();
-    for (i, cert) in certificates(TlsPart::Ca, &tls.ca_pem)?
-        .into_iter()
-        .enumerate()
-    {
-        roots.add(cert).map_err(|e| {
-            problem(
-                TlsPart::Ca,
-                format!("certificate {} is not a usable CA certificate ({e})", i + 1),
-            )
-        })?;
+    // A system bundle may hold a certificate webpki cannot use; the others still count, as in
+    // rustls-native-certs.
+    let (added, _unusable) =
+        roots.add_parsable_certificates(certificates(TlsPart::Ca, &tls.ca_pem)?);
+    if added == 0 {
+        return Err(problem(
+            TlsPart::Ca,
+            "holds no usable CA certificate".into(),
+        ));
     }
     // rustls deprecates `ring` for its lack of post-quantum key exchange; the alternative,
     // aws-lc-rs, needs CMake and a C toolchain on every rig. A classical key exchange is the
@@ -456,12 +469,15 @@ pub fn tls_client_config(tls: &MqttTls) -> Result<rustls::ClientConfig, TlsProbl
             format!("no private key in it (PKCS#8, PKCS#1 or SEC1 PEM): {e}"),
         )
     })?;
-    builder.with_client_auth_cert(chain, key).map_err(|e| {
-        problem(
-            TlsPart::Key,
-            format!("does not go with the certificate of mqtt.cert_file ({e})"),
-        )
-    })
+    builder
+        .with_client_auth_cert(chain, key)
+        .map_err(|e| match e {
+            rustls::Error::InconsistentKeys(_) => problem(
+                TlsPart::Key,
+                format!("does not go with the certificate of mqtt.cert_file ({e})"),
+            ),
+            e => problem(TlsPart::Key, format!("cannot be used ({e})")),
+        })
 }
 
 fn network_options() -> NetworkOptions {
@@ -1460,50 +1476,42 @@ fn failure_text(who: &Who, failure: Failure, detail: &str) -> String {
 
 /// The class of a connection error and the words for it.
 fn describe(who: &Who, e: &ConnectionError) -> (Failure, String) {
-    let io = match e {
-        ConnectionError::Io(io)
-        | ConnectionError::Tls(TlsError::Io(io))
-        | ConnectionError::MqttState(StateError::Io(io))
-        | ConnectionError::MqttState(StateError::Deserialization(rumqttc::Error::Io(io))) => {
-            Some(io)
+    if let Some(io) = io_error(e) {
+        // tokio-rustls reports a failed handshake, and an alert the broker sends after it (TLS
+        // 1.3 checks the client's certificate only then), as an I/O error around the rustls
+        // error.
+        if let Some(tls) = io.get_ref().and_then(|i| i.downcast_ref::<rustls::Error>()) {
+            return (Failure::Tls, describe_tls(who, tls));
         }
-        _ => None,
-    };
-    // tokio-rustls reports a failed handshake, and an alert the broker sends after it (TLS 1.3
-    // checks the client's certificate only then), as an I/O error around the rustls error.
-    if let Some(tls) = io.and_then(|io| io.get_ref()?.downcast_ref::<rustls::Error>()) {
-        return (Failure::Tls, describe_tls(who, tls));
+        let kind = io.kind();
+        // A plain MQTT listener reads the ClientHello as a broken packet and hangs up; so may
+        // a broker that is going down, so this stays a network failure, with the hint.
+        if matches!(e, ConnectionError::Tls(_))
+            && matches!(
+                kind,
+                std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
+            )
+        {
+            return (Failure::Network, HUNG_UP_IN_HANDSHAKE.into());
+        }
+        if kind == std::io::ErrorKind::ConnectionRefused {
+            return (Failure::Network, "connection refused".into());
+        }
+        return (Failure::Network, io.to_string());
     }
     match e {
         ConnectionError::ConnectionRefused(code) => describe_refusal(who, *code),
-        // A plain MQTT listener reads the ClientHello as a broken packet and hangs up.
-        ConnectionError::Tls(TlsError::Io(io))
-            if matches!(
-                io.kind(),
-                std::io::ErrorKind::UnexpectedEof | std::io::ErrorKind::ConnectionReset
-            ) =>
-        {
-            (Failure::Tls, HUNG_UP_IN_HANDSHAKE.into())
-        }
         ConnectionError::Tls(TlsError::DNSName(_)) => (
             Failure::Tls,
             "the host of mqtt.broker is not a DNS name or an IP address a certificate can name"
                 .into(),
         ),
         ConnectionError::Tls(other) => (Failure::Tls, other.to_string()),
-        ConnectionError::Io(io) if io.kind() == std::io::ErrorKind::ConnectionRefused => {
-            (Failure::Network, "connection refused".into())
-        }
-        ConnectionError::Io(io) => (Failure::Network, io.to_string()),
         ConnectionError::NetworkTimeout => (
             Failure::Network,
             format!("no answer within {CONNECT_TIMEOUT_S} s"),
         ),
         ConnectionError::FlushTimeout => (Failure::Network, "sending timed out".into()),
-        ConnectionError::MqttState(StateError::Io(io))
-        | ConnectionError::MqttState(StateError::Deserialization(rumqttc::Error::Io(io))) => {
-            (Failure::Network, io.to_string())
-        }
         ConnectionError::MqttState(StateError::ConnectionAborted) => {
             (Failure::Network, "the broker closed the connection".into())
         }
@@ -1516,7 +1524,20 @@ fn describe(who: &Who, e: &ConnectionError) -> (Failure, String) {
     }
 }
 
-const HUNG_UP_IN_HANDSHAKE: &str = "the broker closed the connection during the handshake (is the port of mqtt.broker its TLS listener?)";
+/// The I/O error inside a connection error, wherever rumqttc put it.
+fn io_error(e: &ConnectionError) -> Option<&std::io::Error> {
+    match e {
+        ConnectionError::Io(io)
+        | ConnectionError::Tls(TlsError::Io(io))
+        | ConnectionError::MqttState(StateError::Io(io))
+        | ConnectionError::MqttState(StateError::Deserialization(rumqttc::Error::Io(io))) => {
+            Some(io)
+        }
+        _ => None,
+    }
+}
+
+const HUNG_UP_IN_HANDSHAKE: &str = "the broker closed the connection during the TLS handshake (is the port of mqtt.broker its TLS listener?)";
 
 /// The words for a failed TLS handshake, with the key to check.
 fn describe_tls(who: &Who, e: &rustls::Error) -> String {
@@ -1532,17 +1553,23 @@ fn describe_tls(who: &Who, e: &rustls::Error) -> String {
         E::InvalidCertificate(Cert::NotValidForName | Cert::NotValidForNameContext { .. }) => {
             format!("the broker's certificate is not issued for {host}: mqtt.broker must name a host or address the certificate lists ({e})")
         }
-        E::InvalidCertificate(Cert::Expired | Cert::ExpiredContext { .. }) => {
-            format!("the broker's certificate has expired ({e})")
-        }
+        // A rig without a battery-backed clock may boot into 1970 or into the past.
+        E::InvalidCertificate(
+            Cert::Expired
+            | Cert::ExpiredContext { .. }
+            | Cert::NotValidYet
+            | Cert::NotValidYetContext { .. },
+        ) => format!(
+            "the broker's certificate is not valid at this machine's time; check the clock, then the certificate ({e})"
+        ),
         E::InvalidCertificate(_) => format!("the broker's certificate is not valid ({e})"),
-        E::AlertReceived(Alert::CertificateRequired | Alert::HandshakeFailure)
-            if !who.client_certificate =>
-        {
-            format!(
-                "the broker wants a client certificate: set mqtt.cert_file and mqtt.key_file ({e})"
-            )
-        }
+        E::AlertReceived(Alert::CertificateRequired) if !who.client_certificate => format!(
+            "the broker wants a client certificate: set mqtt.cert_file and mqtt.key_file ({e})"
+        ),
+        // Also what a broker sends when it shares no TLS version or cipher suite with us.
+        E::AlertReceived(Alert::HandshakeFailure) if !who.client_certificate => format!(
+            "the broker refused the handshake: it may want a client certificate (mqtt.cert_file and mqtt.key_file), or share no TLS version or cipher suite with us (TLS 1.2 or 1.3, ECDHE) ({e})"
+        ),
         E::AlertReceived(
             Alert::BadCertificate
             | Alert::UnknownCA
@@ -1550,11 +1577,13 @@ fn describe_tls(who: &Who, e: &rustls::Error) -> String {
             | Alert::CertificateExpired
             | Alert::CertificateRevoked
             | Alert::UnsupportedCertificate
-            | Alert::AccessDenied
-            | Alert::HandshakeFailure,
+            | Alert::AccessDenied,
         ) if who.client_certificate => {
             format!("the broker refused the client certificate of mqtt.cert_file ({e})")
         }
+        E::AlertReceived(Alert::HandshakeFailure) => format!(
+            "the broker refused the handshake: it may refuse the client certificate of mqtt.cert_file, or share no TLS version or cipher suite with us (TLS 1.2 or 1.3, ECDHE) ({e})"
+        ),
         E::InvalidMessage(_)
         | E::InappropriateHandshakeMessage { .. }
         | E::InappropriateMessage { .. } => format!(
@@ -1963,20 +1992,33 @@ mod tests {
             "{t}"
         );
         let t = text(false, E::InvalidCertificate(Cert::Expired));
-        assert!(t.contains("the broker's certificate has expired"), "{t}");
+        assert!(
+            t.contains("not valid at this machine's time; check the clock"),
+            "{t}"
+        );
         let t = text(true, E::AlertReceived(Alert::BadCertificate));
         assert!(
             t.contains("the broker refused the client certificate of mqtt.cert_file"),
             "{t}"
         );
         let t = text(false, E::AlertReceived(Alert::HandshakeFailure));
-        assert!(t.contains("set mqtt.cert_file and mqtt.key_file"), "{t}");
+        assert!(
+            t.contains("it may want a client certificate (mqtt.cert_file and mqtt.key_file), or share no TLS version"),
+            "{t}"
+        );
+        // An I/O error in the handshake that is not the hang-up is a network failure.
+        let io = std::io::Error::from(std::io::ErrorKind::TimedOut);
+        let (f, _) = describe(&who(false), &ConnectionError::Tls(TlsError::Io(io)));
+        assert_eq!(f, Failure::Network);
         // After the handshake (TLS 1.3), the alert comes with the first read.
         let io = std::io::Error::new(
             std::io::ErrorKind::InvalidData,
             E::AlertReceived(Alert::CertificateRequired),
         );
-        let (f, _) = describe(&who(false), &ConnectionError::MqttState(StateError::Io(io)));
+        let (f, _) = describe(
+            &who(false),
+            &ConnectionError::MqttState(StateError::Deserialization(rumqttc::Error::Io(io))),
+        );
         assert_eq!(f, Failure::Tls);
     }
 
