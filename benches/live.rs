@@ -937,6 +937,8 @@ struct ToMqtt {
     bare: rumqttc::AsyncClient,
     floor_topic: String,
     floor_sent: Arc<Mutex<HashMap<u64, Instant>>>,
+    /// Results the bare client's request channel refused.
+    floor_refused: u64,
 }
 
 impl ToMqtt {
@@ -947,13 +949,19 @@ impl ToMqtt {
     fn floor(&mut self, result: &CycleResult) {
         lock(&self.floor_sent).insert(result.cycle, Instant::now());
         let payload = serde_json::to_vec(result).expect("result JSON");
-        // A full request channel would only lose a floor sample, which the counts show.
-        let _ = self.bare.try_publish(
-            self.floor_topic.as_str(),
-            rumqttc::QoS::AtLeastOnce,
-            false,
-            payload,
-        );
+        // A full request channel loses a floor sample; it is counted and printed.
+        if self
+            .bare
+            .try_publish(
+                self.floor_topic.as_str(),
+                rumqttc::QoS::AtLeastOnce,
+                false,
+                payload,
+            )
+            .is_err()
+        {
+            self.floor_refused += 1;
+        }
     }
 }
 
@@ -998,11 +1006,13 @@ struct MqttRow {
     /// A bare rumqttc client's publish call to the subscriber.
     floor: (f64, f64, f64),
     floor_messages: usize,
+    handed: usize,
+    floor_refused: u64,
     core_latency: String,
 }
 
-/// The demo rig at real time into `daemon::run` with the MQTT sink on a private broker; the
-/// floor with a bare client afterwards. See the module's documentation.
+/// The demo rig at real time into `daemon::run` with the MQTT sink on a private broker, and
+/// the floor's bare client beside it. See the module's documentation.
 fn mqtt(root: &Path, rec: &Path, seconds: f64) -> (Row, MqttRow) {
     let broker = broker::Broker::start(broker::BrokerConf::Anonymous);
     let address = format!("mqtt.broker=\"127.0.0.1:{}\"", broker.port);
@@ -1071,14 +1081,24 @@ fn mqtt(root: &Path, rec: &Path, seconds: f64) -> (Row, MqttRow) {
         bare: bare.clone(),
         floor_topic: floor_topic.clone(),
         floor_sent: floor_sent.clone(),
+        floor_refused: 0,
     };
     let (s, fed, w) = drive_observed(&config, &inputs, rec, "mqtt", &mut observer, || {
         run_demo_rig(&config, &shm, seconds)
     });
     let handed = lock(&completed).len();
-    broker::wait_until(Duration::from_secs(5), || {
+    let all_in = broker::wait_until(Duration::from_secs(5), || {
         sub.count(&cycle_topic) >= handed && sub.count(&floor_topic) >= handed
     });
+    if !all_in {
+        // The missing ones would be the slowest: the quantiles below leave them out.
+        println!(
+            "  NOT ALL DELIVERED within 5 s of the run's end: {} of {handed} cycles, {} of {handed} floor messages ({} refused by the bare client)",
+            sub.count(&cycle_topic),
+            sub.count(&floor_topic),
+            observer.floor_refused
+        );
+    }
     let sent = client.counters().cycles_sent;
     client.stop();
     let _ = bare.try_disconnect();
@@ -1129,6 +1149,8 @@ fn mqtt(root: &Path, rec: &Path, seconds: f64) -> (Row, MqttRow) {
         from_record: quantiles(&mut from_record),
         from_handover: quantiles(&mut from_handover),
         floor_messages: floor.len(),
+        handed,
+        floor_refused: observer.floor_refused,
         floor: quantiles(&mut floor),
         core_latency: latency(&s),
     };
@@ -1964,8 +1986,8 @@ fn main() {
     if let Some(m) = mq {
         println!();
         println!(
-            "mqtt: cycle -> delivery to a subscriber through mosquitto on loopback, QoS 1, every cycle ({} delivered of {} acknowledged, {:.1} s)",
-            m.delivered, m.sent, m.seconds
+            "mqtt: cycle -> delivery to a subscriber through mosquitto on loopback, QoS 1, every cycle ({} of {} results delivered, {} acknowledged; floor: {} delivered, {} refused; {:.1} s)",
+            m.delivered, m.handed, m.sent, m.floor_messages, m.floor_refused, m.seconds
         );
         println!(
             "{:<44} {:>9} {:>9} {:>9}",
