@@ -723,12 +723,17 @@ fn realtime(root: &Path, rec: &Path, seconds: f64) -> Row {
         &fed,
         &w,
     );
+    realtime_row("realtime demo rig", &s, &fed, &w)
+}
+
+/// The table row of a run at real time, with the sample rate it reached.
+fn realtime_row(name: &str, s: &RunSummary, fed: &Fed, w: &Window) -> Row {
     let rate = fed.samples as f64 / w.wall_s / 1e6;
     row(
-        "realtime demo rig",
-        &s,
-        &fed,
-        &w,
+        name,
+        s,
+        fed,
+        w,
         "real time".into(),
         format!("{rate:.2} M samples/s"),
     )
@@ -916,15 +921,7 @@ fn websocket(root: &Path, rec: &Path, seconds: f64, clients: usize) -> (Row, WsR
         ws.p50_ms, ws.p99_ms, ws.max_ms, ws.updates, ws.per_client_per_s, counts.published, counts.updates_sent, ws.skipped, ws.dropped_slow, ws.missed_last, ws.quiet, quantile(&from_feed, 0.5), quantile(&from_feed, 0.99),
         at_once.len(), quantile(&at_once, 0.99), at_once.last().copied().unwrap_or(f64::NAN)
     );
-    let rate = fed.samples as f64 / w.wall_s / 1e6;
-    let row = row(
-        "websocket demo rig",
-        &s,
-        &fed,
-        &w,
-        "real time".into(),
-        format!("{rate:.2} M samples/s"),
-    );
+    let row = realtime_row("websocket demo rig", &s, &fed, &w);
     (row, ws)
 }
 
@@ -1160,15 +1157,7 @@ fn mqtt(root: &Path, rec: &Path, seconds: f64) -> (Row, MqttRow) {
         &fed,
         &w,
     );
-    let rate = fed.samples as f64 / w.wall_s / 1e6;
-    let row = row(
-        "mqtt demo rig",
-        &s,
-        &fed,
-        &w,
-        "real time".into(),
-        format!("{rate:.2} M samples/s"),
-    );
+    let row = realtime_row("mqtt demo rig", &s, &fed, &w);
     (row, row_m)
 }
 

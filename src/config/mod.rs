@@ -331,18 +331,11 @@ impl Config {
             source,
         })?;
         let mut raw = overrides::parse_with_overrides(&text, path, sets)?;
-        // Like the DBC files, a relative token file is relative to the config's folder.
-        if let Some(t) = raw
-            .http
-            .control
-            .token_file
-            .as_mut()
-            .filter(|t| t.is_relative())
-        {
-            *t = path.parent().unwrap_or(Path::new("")).join(&*t);
-        }
+        // Like the DBC files, the secret and certificate files are relative to the config's
+        // folder.
         let m = &mut raw.mqtt;
         for t in [
+            &mut raw.http.control.token_file,
             &mut m.password_file,
             &mut m.ca_file,
             &mut m.cert_file,

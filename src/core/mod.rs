@@ -1057,20 +1057,15 @@ impl Core {
             }
         }
 
-        // The intake pressure: the first manifold-pressure channel's cycle mean.
-        let intake = (0..self.spec.channels.len())
-            .find(|&ch| self.spec.channels[ch].kind == ChannelKind::ManifoldPressure);
-        let intake_pressure_bar = match intake {
-            Some(ch) => self.slow_mean(&p, ch, &mut flags, &mut slow).0,
-            None => None,
+        // The intake and oil supply pressures: the cycle mean of the first channel of each
+        // kind.
+        let mut first_mean = |kind| {
+            let ch =
+                (0..self.spec.channels.len()).find(|&ch| self.spec.channels[ch].kind == kind)?;
+            self.slow_mean(&p, ch, &mut flags, &mut slow).0
         };
-        // The oil supply pressure: the first oil-pressure channel's cycle mean.
-        let oil = (0..self.spec.channels.len())
-            .find(|&ch| self.spec.channels[ch].kind == ChannelKind::OilPressure);
-        let oil_pressure_bar = match oil {
-            Some(ch) => self.slow_mean(&p, ch, &mut flags, &mut slow).0,
-            None => None,
-        };
+        let intake_pressure_bar = first_mean(ChannelKind::ManifoldPressure);
+        let oil_pressure_bar = first_mean(ChannelKind::OilPressure);
         if let Some((ch, c)) = p.cam_coverage {
             let limit = self.spec.cycle.slow_gap_intervals;
             let entry = edge_slow_coverage(self.spec.channels[ch].name.clone(), &c, limit);

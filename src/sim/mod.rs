@@ -562,9 +562,7 @@ impl Simulator {
                     // A thermocouple starts at the temperature it settles to.
                     let lagged = match what {
                         Slow::Coolant => p.coolant_temperature_c,
-                        Slow::Shell(f) => {
-                            p.oil_temperature_c + f * p.bearing_shell_rise_k(p.speed_rpm)
-                        }
+                        Slow::Shell(f) => p.bearing_shell_c(p.oil_temperature_c, p.speed_rpm, f),
                         _ => p.oil_temperature_c,
                     };
                     let open_ns = p
@@ -932,7 +930,7 @@ impl Simulator {
             }
         };
         // The bearings' oil film runs warmer than the supply: between it and the shells.
-        let film_c = op.oil_c + p.bearing_film_weight * p.bearing_shell_rise_k(speed);
+        let film_c = p.bearing_shell_c(op.oil_c, speed, p.bearing_film_weight);
         let components_bar = [
             part("piston", pistons),
             part("valvetrain", p.stage.valvetrain()),
@@ -1230,10 +1228,9 @@ impl Simulator {
                         Slow::Oil => (cur.op.oil_c, true),
                         Slow::Coolant => (cur.op.coolant_c, true),
                         Slow::Speed => (cur.speed_rpm, false),
-                        Slow::Shell(f) => (
-                            cur.op.oil_c + f * self.p.bearing_shell_rise_k(cur.speed_rpm),
-                            true,
-                        ),
+                        Slow::Shell(f) => {
+                            (self.p.bearing_shell_c(cur.op.oil_c, cur.speed_rpm, f), true)
+                        }
                         Slow::OilPressure => {
                             (self.p.oil_pressure_bar(cur.speed_rpm, cur.op.oil_c), false)
                         }

@@ -339,10 +339,14 @@ impl Default for SimParams {
 }
 
 impl SimParams {
-    /// The coefficients of the friction component `"piston"`, `"valvetrain"` or `"bearing"`.
     /// The main-bearing shells' mean temperature rise above the oil supply (K).
     pub fn bearing_shell_rise_k(&self, speed_rpm: f64) -> f64 {
         self.bearing_shell_rise_k_per_krpm * speed_rpm / 1000.0
+    }
+
+    /// A main-bearing shell's temperature (C): the supply plus `factor` times the mean rise.
+    pub fn bearing_shell_c(&self, oil_c: f64, speed_rpm: f64, factor: f64) -> f64 {
+        oil_c + factor * self.bearing_shell_rise_k(speed_rpm)
     }
 
     /// The oil supply pressure (bar gauge) at a speed and oil temperature.
@@ -363,6 +367,7 @@ impl SimParams {
         )
     }
 
+    /// The coefficients of the friction component `"piston"`, `"valvetrain"` or `"bearing"`.
     pub fn component(&self, name: &str) -> Component {
         match name {
             "piston" => Component {
