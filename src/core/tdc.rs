@@ -682,16 +682,27 @@ impl TdcEstimate {
 /// Fewest cycles with an estimate that make a calibration.
 pub const MIN_CALIBRATION_CYCLES: usize = 10;
 
+/// Implied loss angle (deg) at which the model fit's offset is unbiased on the tuning set.
+pub const MODEL_FIT_UNBIASED_LOSS_DEG: f64 = 0.48;
+
+/// Largest expanded uncertainty (deg, k = 2) of a model-fit calibration: beyond it the
+/// method is not known to this accuracy and `calibrate-tdc` refuses the calibration.
+pub const MODEL_FIT_MAX_U_DEG: f64 = 0.3;
+
 /// Systematic standard uncertainty (deg) of the model fit's offset at an implied loss angle.
 ///
-/// The fit's heat-loss model is simpler than an engine's: on an independent motored reference
-/// (Hohenberg heat transfer, blow-by, a crevice volume, c_p(T) of air; 800 to 4000 rpm,
-/// compression ratio 15 to 22, heat transfer x0.5 to x3) it underestimates large loss angles
-/// by up to about a quarter (+0.44 deg at a true 1.9 deg) and errs by up to 0.1 deg at small
-/// ones. The systematic part is therefore 0.05 deg plus 20 % of the loss angle, added in
-/// quadrature.
+/// The fit's motored model keeps the mass constant and has one heat-loss shape. A crevice
+/// (gas stored at the wall temperature and the cylinder's pressure) and heat loss beyond that
+/// shape bias it: on the motored tuning reference the offset comes out early below an implied
+/// loss angle of [`MODEL_FIT_UNBIASED_LOSS_DEG`] and late above it, by 0.28 deg per deg of
+/// the distance (noiseless; switching the reference's crevice off halves the late part), and
+/// noise at fine resolution adds up to 0.2 deg at the largest loss angles. A correction by
+/// that line does not transfer to the holdout, so the bias is stated instead: 0.05 deg in
+/// quadrature with 0.3 deg per deg of the distance, the smallest slope that covers every case
+/// of the tuning set.
 pub fn model_fit_systematic_deg(loss_angle_deg: f64) -> f64 {
-    (0.05f64.powi(2) + (0.2 * loss_angle_deg).powi(2)).sqrt()
+    let trend = 0.3 * (loss_angle_deg - MODEL_FIT_UNBIASED_LOSS_DEG);
+    (0.05f64.powi(2) + trend.powi(2)).sqrt()
 }
 
 /// A rolling window of per-cycle TDC results, and the count of refused cycles by reason.

@@ -127,3 +127,36 @@ fn model_fit_prints_the_offset_the_implied_loss_angle_and_their_uncertainty() {
     // The demo rig's loss angle at 2000 rpm is about 0.5 deg.
     assert!((0.3..0.8).contains(&loss), "{loss}");
 }
+
+#[test]
+fn a_model_fit_beyond_its_bound_is_refused_and_says_why() {
+    // Five times the demo's heat transfer puts the implied loss angle near 1.2 deg, where the
+    // stated U exceeds the 0.3 deg the model fit is checked to.
+    let out = frictiond(&[
+        "calibrate-tdc",
+        "--config",
+        "config/demo.toml",
+        "--method",
+        "model-fit",
+        "--set",
+        "tdc.offset_deg=0",
+        "--set",
+        "sim.heat_transfer_factor=5",
+        "--cycles",
+        "20",
+    ]);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    // The estimate and its U are shown, the calibration is not given.
+    assert_eq!(text.matches("no calibration: U 0.").count(), 4, "{text}");
+    assert!(
+        text.contains("is above the 0.3 deg the model fit is checked to"),
+        "{text}"
+    );
+    assert!(text.contains("use a TDC probe"), "{text}");
+    assert!(!text.contains("offset_deg = ["), "{text}");
+}

@@ -107,11 +107,19 @@ fn calibrate(c: &Case, systematic: fn(f64) -> f64) -> Option<(f64, f64, f64, usi
 /// The fewest cycles of a case's 40 that must give an estimate.
 const MIN_ACCEPTED: usize = 36;
 
+/// The systematic term before the holdout: 0.05 deg and 20 % of the loss angle, fitted on the
+/// tuning set's largest loss angles. With it U exceeds the bound on three cases.
+fn old_systematic_deg(loss_angle_deg: f64) -> f64 {
+    (0.05f64.powi(2) + (0.2 * loss_angle_deg).powi(2)).sqrt()
+}
+
 #[test]
 fn model_fit_on_the_holdout() {
     let cases = holdout();
     let n = cases.len();
     let (mut covered, mut within, mut bounded, mut covered_by_statistics) = (0, 0, 0, 0);
+    let mut bounded_by_old_term = 0;
+    let bound = tdc::MODEL_FIT_MAX_U_DEG;
     eprintln!(
         "case                                                          loss  implied   error      U  cycles"
     );
@@ -120,9 +128,11 @@ fn model_fit_on_the_holdout() {
             calibrate(c, tdc::model_fit_systematic_deg).expect("a calibration");
         covered += usize::from(err.abs() <= u);
         within += usize::from(err.abs() <= 0.1);
-        bounded += usize::from(u <= 0.3);
+        bounded += usize::from(u <= bound);
         let (_, u_statistical, _, _) = calibrate(c, |_| 0.0).unwrap();
         covered_by_statistics += usize::from(err.abs() <= u_statistical);
+        let (_, u_old, _, _) = calibrate(c, old_systematic_deg).unwrap();
+        bounded_by_old_term += usize::from(u_old <= bound);
         eprintln!(
             "{i:2} {:<58} {:5.3}  {:6.3}  {:+6.3}  {:5.3}  {accepted}",
             c.label, c.loss_true_deg, implied, err, u
@@ -134,7 +144,7 @@ fn model_fit_on_the_holdout() {
         );
     }
     eprintln!(
-        "U covers {covered} of {n}; within 0.1 deg {within} of {n}; U <= 0.3 deg on {bounded} of {n}; without its systematic term U would cover {covered_by_statistics} of {n}"
+        "U covers {covered} of {n}; within 0.1 deg {within} of {n}; U <= {bound} deg on {bounded} of {n}; without its systematic term U would cover {covered_by_statistics} of {n}; with the old one (0.05 deg and 20 % of the loss angle) U <= {bound} deg on {bounded_by_old_term} of {n}"
     );
     assert!(
         covered as f64 >= 0.95 * n as f64,
@@ -144,6 +154,8 @@ fn model_fit_on_the_holdout() {
         within as f64 >= 0.80 * n as f64,
         "within 0.1 deg: {within} of {n}"
     );
+    // Every case must calibrate: a method that refused these engines would pass the bound.
+    assert_eq!(bounded, n, "U <= {bound} deg on {bounded} of {n}");
 }
 
 #[test]

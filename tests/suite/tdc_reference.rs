@@ -9,8 +9,10 @@
 
 use crate::reference;
 
+use frictiond::core::kinematics::Geometry;
 use frictiond::core::tdc::{self, TdcEstimator};
 use reference::cases::{self, mean_std, median, trace, Case};
+use reference::motored::{Cycle, Engine};
 
 /// The fewest cycles of a case's 100 that must give an estimate: a method that refuses most
 /// cycles and calibrates on the rest would otherwise pass.
@@ -168,4 +170,67 @@ fn a_constant_uncertainty_would_not_cover_the_reference() {
         grid.len()
     );
     assert!(uncovered as f64 > 0.05 * grid.len() as f64);
+}
+
+/// The model fit's error (deg) and implied loss angle on one noiseless cycle of the tuning
+/// engine at 0.1 deg, with the given blow-by area (mm²) and crevice (fraction of the
+/// clearance volume).
+fn noiseless(
+    (rpm, p_intake_bar, compression_ratio): (f64, f64, f64),
+    heat_scale: f64,
+    blowby_mm2: f64,
+    crevice_fraction: f64,
+) -> (f64, f64) {
+    let mut e = Engine::yanmar(compression_ratio, rpm, p_intake_bar, heat_scale);
+    e.blowby_mm2 = blowby_mm2;
+    e.crevice_fraction = crevice_fraction;
+    let cycle = Cycle::integrate(&e, e.p_intake_bar, e.t_ivc_k);
+    let p = cycle.record(0.0, 0.1, 0.3, || 0.0);
+    let g = Geometry::new(86.0, 75.0, 118.0, 0.0, compression_ratio).expect("a valid engine");
+    let c = tdc::model_fit(&trace(&p, 0.1), &g, 0.0).expect("a noiseless cycle gives an estimate");
+    (c.offset_deg, c.loss_angle_deg)
+}
+
+#[test]
+fn the_crevice_and_strong_heat_loss_cause_the_shortfall() {
+    // The cause of the loss-angle shortfall, found by switching the reference's losses off one
+    // at a time on noiseless cycles: the crevice makes the fit early at weak heat loss and late
+    // at strong, blow-by hardly matters, and with both the error follows the straight line in
+    // the implied loss angle that `model_fit_systematic_deg` states.
+    let engines = [
+        (800.0, 1.0, 21.2),
+        (800.0, 3.0, 15.0),
+        (2000.0, 1.0, 21.2),
+        (4000.0, 3.0, 22.0),
+    ];
+    eprintln!("engine                 heat  error  implied  no blow-by  no crevice  line");
+    for engine in engines {
+        for heat in [0.5, 1.0, 2.0, 3.0] {
+            let (err, implied) = noiseless(engine, heat, 0.15, 0.02);
+            let (no_blowby, _) = noiseless(engine, heat, 0.0, 0.02);
+            let (no_crevice, _) = noiseless(engine, heat, 0.15, 0.0);
+            let line = 0.28 * (implied - tdc::MODEL_FIT_UNBIASED_LOSS_DEG);
+            eprintln!(
+                "{:4} rpm {} bar CR {:4}  x{heat:.1}  {err:+.3}  {implied:.3}    {no_blowby:+.3}      {no_crevice:+.3}     {line:+.3}",
+                engine.0, engine.1, engine.2
+            );
+            assert!(
+                (err - no_blowby).abs() < 0.035,
+                "blow-by: {err} vs {no_blowby}"
+            );
+            assert!((err - line).abs() < 0.03, "line: {err} vs {line}");
+            if heat == 0.5 {
+                assert!(
+                    err < no_crevice - 0.02,
+                    "crevice early: {err} vs {no_crevice}"
+                );
+            }
+            if heat == 3.0 {
+                assert!(
+                    err > no_crevice + 0.04,
+                    "crevice late: {err} vs {no_crevice}"
+                );
+            }
+        }
+    }
 }

@@ -116,6 +116,20 @@ pub fn calibrate_tdc(
                 {
                     println!("      dIMEPn/dtheta {s:.3} bar/deg");
                 }
+                // Beyond its bound the model fit is not known to be right within U.
+                if matches!(method, TdcMethodArg::ModelFit) && u_offset > tdc::MODEL_FIT_MAX_U_DEG {
+                    println!(
+                        "      no calibration: U {u_offset:.3} deg is above the {} deg the model fit is checked to; its bias grows with the implied loss angle's distance from {} deg (strong heat loss, a large crevice): use a TDC probe, or the loss-angle method with a known loss angle",
+                        tdc::MODEL_FIT_MAX_U_DEG,
+                        tdc::MODEL_FIT_UNBIASED_LOSS_DEG,
+                    );
+                    failed.push(format!(
+                        "cylinder {number} (U {u_offset:.3} deg above {} deg at a loss angle of {:.3} deg)",
+                        tdc::MODEL_FIT_MAX_U_DEG,
+                        e.loss_angle_deg
+                    ));
+                    continue;
+                }
                 offsets.push(format!("{:.3}", e.offset_deg));
                 losses.push((e.loss_angle_deg, u_loss / 2.0));
             }
