@@ -124,10 +124,75 @@ mod tests {
 
     #[test]
     fn t_quantiles() {
+        assert_eq!(student_t_975(0), f64::INFINITY);
         assert_eq!(student_t_975(1), 12.706);
-        assert!((student_t_975(40) - 2.021).abs() < 1e-3);
-        assert!((student_t_975(120) - 1.980).abs() < 1e-3);
+        assert_eq!(student_t_975(30), 2.042);
+        // Beyond the table the expansion holds the published quantiles to 1e-4, which its
+        // second-order term is needed for (without it 31 degrees are 0.003 off).
+        for (df, t) in [
+            (31, 2.039513),
+            (40, 2.021075),
+            (60, 2.000298),
+            (120, 1.979930),
+        ] {
+            assert!(
+                (student_t_975(df) - t).abs() < 1e-4,
+                "{df}: {}",
+                student_t_975(df)
+            );
+        }
         assert!((student_t_975(100000) - 1.96).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_uncertainty_combines_the_mean_the_flange_and_tdc() {
+        // 1 bar of FMEP is 1e5 * vd / (4 pi) N m: with vd = 2 l the flange's 0.5 N m is
+        // 0.5 / 15.915 bar.
+        let vd = 2e-3;
+        let sys = Systematics {
+            flange_u_nm: 0.5,
+            vd_total_m3: vd,
+        };
+        let mut r = Rolling::new(10, sys);
+        r.push(1.0, 5.0, 4.0, 0.02);
+        assert!(r.stats().is_none(), "one cycle has no spread");
+        r.push(1.2, 5.4, 4.2, 0.04);
+        let s = r.stats().expect("two cycles make statistics");
+        let std = 0.02f64.sqrt();
+        let sem = std / 2f64.sqrt();
+        let flange_bar = 0.5 / (1e5 * vd / (4.0 * std::f64::consts::PI));
+        let u = 2.0 * (sem * sem + flange_bar * flange_bar + 0.03f64 * 0.03).sqrt();
+        assert_eq!(s.cycles, 2);
+        assert!((s.fmep_std_bar - std).abs() < 1e-12);
+        assert!((s.fmep_ci95_bar - 12.706 * sem).abs() < 1e-12);
+        assert!(
+            (s.fmep_uncertainty_bar - u).abs() < 1e-12,
+            "{}",
+            s.fmep_uncertainty_bar
+        );
+        assert!((s.fmep_cov_pct - 100.0 * std / 1.1).abs() < 1e-9);
+        assert!((s.imep_net_mean_bar - 5.2).abs() < 1e-12);
+        assert!((s.bmep_mean_bar - 4.1).abs() < 1e-12);
+        let to_nm = 1e5 * vd / (4.0 * std::f64::consts::PI);
+        assert!((s.friction_torque_uncertainty_nm - u * to_nm).abs() < 1e-9);
+        assert!((s.friction_torque_mean_nm - 1.1 * to_nm).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_cov_is_of_the_magnitude_and_zero_at_a_zero_mean() {
+        let sys = Systematics {
+            flange_u_nm: 0.0,
+            vd_total_m3: 2e-3,
+        };
+        let mut r = Rolling::new(10, sys);
+        r.push(-1.0, 0.0, 1.0, 0.0);
+        r.push(-1.2, 0.0, 1.2, 0.0);
+        let cov = r.stats().unwrap().fmep_cov_pct;
+        assert!((cov - 100.0 * 0.02f64.sqrt() / 1.1).abs() < 1e-9, "{cov}");
+        let mut r = Rolling::new(10, sys);
+        r.push(-1.0, 0.0, 1.0, 0.0);
+        r.push(1.0, 0.0, -1.0, 0.0);
+        assert_eq!(r.stats().unwrap().fmep_cov_pct, 0.0);
     }
 
     #[test]
