@@ -234,6 +234,50 @@ mod tests {
         assert!(ind.pmax_deg.abs() < 1e-6, "{}", ind.pmax_deg);
     }
 
+    /// A parabolic peak between two samples is found exactly, value and angle.
+    #[test]
+    fn the_peak_is_refined_between_samples() {
+        let g = geometry();
+        let vol = table(&g, -360.0, 1.0);
+        let p: Vec<f64> = (0..vol.len())
+            .map(|j| (50.0 - 0.1 * (vol.angle_deg(j) - 3.3).powi(2)).max(1.0))
+            .collect();
+        let ind = indicated(&p, &vol, &g, &windows());
+        assert!((ind.pmax_bar - 50.0).abs() < 1e-9, "{}", ind.pmax_bar);
+        assert!((ind.pmax_deg - 3.3).abs() < 1e-9, "{}", ind.pmax_deg);
+    }
+
+    /// On a tie the first of the equal samples is the peak, refined with its neighbours.
+    #[test]
+    fn a_tied_maximum_takes_the_first_sample() {
+        let g = geometry();
+        let vol = table(&g, -360.0, 1.0);
+        let mut p = vec![1.0; vol.len()];
+        let j = vol.range([10.0, 10.0]).start;
+        p[j - 1..=j + 2].copy_from_slice(&[40.0, 50.0, 50.0, 30.0]);
+        let ind = indicated(&p, &vol, &g, &windows());
+        // The parabola through 40, 50, 50 peaks half a step on at 50 + 1.25.
+        assert!((ind.pmax_bar - 51.25).abs() < 1e-9, "{}", ind.pmax_bar);
+        assert!((ind.pmax_deg - 10.5).abs() < 1e-9, "{}", ind.pmax_deg);
+    }
+
+    /// A trace that does not hold [-180, 180] deg takes its maximum over the whole cycle
+    /// but the closing sample, which repeats the first; a maximum at either end is not refined.
+    #[test]
+    fn without_the_high_pressure_window_the_whole_cycle_is_searched() {
+        let g = geometry();
+        let vol = table(&g, 181.0, 1.0);
+        let n = vol.len();
+        let rising: Vec<f64> = (0..n).map(|j| 1.0 + j as f64).collect();
+        let ind = indicated(&rising, &vol, &g, &windows());
+        assert_eq!(ind.pmax_bar, (n - 1) as f64);
+        assert_eq!(ind.pmax_deg, vol.angle_deg(n - 2));
+        let falling: Vec<f64> = (0..n).map(|j| 1000.0 - j as f64).collect();
+        let ind = indicated(&falling, &vol, &g, &windows());
+        assert_eq!(ind.pmax_bar, 1000.0);
+        assert_eq!(ind.pmax_deg, 181.0);
+    }
+
     /// A constant pressure offset does not change IMEP: the cycle is closed in volume.
     #[test]
     fn constant_offset_does_not_change_imep() {

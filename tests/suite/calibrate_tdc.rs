@@ -96,9 +96,9 @@ fn too_few_estimates_are_refused() {
     assert!(!text.contains("offset_deg = ["), "{text}");
 }
 
-#[test]
-fn model_fit_prints_the_offset_the_implied_loss_angle_and_their_uncertainty() {
-    let out = frictiond(&[
+/// `calibrate-tdc --method model-fit` on the demo rig's simulator, with `extra` arguments.
+fn demo_model_fit(extra: &[&str]) -> Output {
+    let mut args = vec![
         "calibrate-tdc",
         "--config",
         "config/demo.toml",
@@ -106,9 +106,14 @@ fn model_fit_prints_the_offset_the_implied_loss_angle_and_their_uncertainty() {
         "model-fit",
         "--set",
         "tdc.offset_deg=0",
-        "--cycles",
-        "40",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    frictiond(&args)
+}
+
+#[test]
+fn model_fit_prints_the_offset_the_implied_loss_angle_and_their_uncertainty() {
+    let out = demo_model_fit(&["--cycles", "40"]);
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
@@ -132,19 +137,7 @@ fn model_fit_prints_the_offset_the_implied_loss_angle_and_their_uncertainty() {
 fn a_model_fit_beyond_its_bound_is_refused_and_says_why() {
     // Five times the demo's heat transfer puts the implied loss angle near 1.2 deg, where the
     // stated U exceeds the 0.3 deg the model fit is checked to.
-    let out = frictiond(&[
-        "calibrate-tdc",
-        "--config",
-        "config/demo.toml",
-        "--method",
-        "model-fit",
-        "--set",
-        "tdc.offset_deg=0",
-        "--set",
-        "sim.heat_transfer_factor=5",
-        "--cycles",
-        "20",
-    ]);
+    let out = demo_model_fit(&["--set", "sim.heat_transfer_factor=5", "--cycles", "20"]);
     let text = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
