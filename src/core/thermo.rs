@@ -238,7 +238,7 @@ mod tests {
     #[test]
     fn the_peak_is_refined_between_samples() {
         let g = geometry();
-        let vol = table(&g, -360.0, 1.0);
+        let vol = table(&g, -360.0, 0.5);
         let p: Vec<f64> = (0..vol.len())
             .map(|j| (50.0 - 0.1 * (vol.angle_deg(j) - 3.3).powi(2)).max(1.0))
             .collect();
@@ -276,6 +276,26 @@ mod tests {
         let ind = indicated(&falling, &vol, &g, &windows());
         assert_eq!(ind.pmax_bar, 1000.0);
         assert_eq!(ind.pmax_deg, 181.0);
+    }
+
+    /// A trace that starts after -180 deg (a positive TDC offset) takes the missing start of
+    /// the gross window from one cycle later, so the gross IMEP is the same as from -360 deg.
+    #[test]
+    fn the_gross_window_wraps_into_the_next_cycle() {
+        let g = geometry();
+        let vd = g.displacement_m3();
+        let p_of =
+            |a: f64, v: f64| (vd / v).powf(1.35) * (1.0 + 0.2 * (a.to_radians() / 2.0).sin());
+        let gross = |start: f64| {
+            let vol = table(&g, start, 0.5);
+            let p: Vec<f64> = (0..vol.len())
+                .map(|j| p_of(vol.angle_deg(j), vol.v_m3[j]))
+                .collect();
+            indicated(&p, &vol, &g, &windows()).imep_gross_bar
+        };
+        let (from_start, late) = (gross(-360.0), gross(-170.0));
+        assert!(from_start.abs() > 0.1, "{from_start}");
+        assert!((late - from_start).abs() < 1e-9, "{late} vs {from_start}");
     }
 
     /// A constant pressure offset does not change IMEP: the cycle is closed in volume.
