@@ -279,7 +279,8 @@ mod tests {
     }
 
     /// A trace that starts after -180 deg (a positive TDC offset) takes the missing start of
-    /// the gross window from one cycle later, so the gross IMEP is the same as from -360 deg.
+    /// the gross window from one cycle later, and one that starts a cycle early takes the
+    /// window a cycle back, so the gross IMEP is the same as from -360 deg.
     #[test]
     fn the_gross_window_wraps_into_the_next_cycle() {
         let g = geometry();
@@ -293,9 +294,11 @@ mod tests {
                 .collect();
             indicated(&p, &vol, &g, &windows()).imep_gross_bar
         };
-        let (from_start, late) = (gross(-360.0), gross(-170.0));
+        let (from_start, late, early) = (gross(-360.0), gross(-170.0), gross(-1000.0));
         assert!(from_start.abs() > 0.1, "{from_start}");
         assert!((late - from_start).abs() < 1e-9, "{late} vs {from_start}");
+        // A trace more than a cycle early takes the window a whole cycle back.
+        assert!((early - from_start).abs() < 1e-9, "{early} vs {from_start}");
     }
 
     /// A constant pressure offset does not change IMEP: the cycle is closed in volume.
