@@ -87,69 +87,25 @@ pub fn calibrate_tdc(
         });
         match estimate {
             Some(e) if e.cycles >= tdc::MIN_CALIBRATION_CYCLES => {
-                let n = e.cycles as f64;
-                let sys = systematic_deg(&e);
-                let u_offset = e.expanded_uncertainty_deg(sys);
-                let u_loss = 2.0 * (sys.powi(2) + e.loss_angle_std_deg.powi(2) / n).sqrt();
-                println!(
-                    "  cylinder {number}: offset {:+.3} deg (std {:.3} deg per cycle, standard error {:.4} deg, U {:.3} deg at k = 2), {} of {total} cycles",
-                    e.offset_deg,
-                    e.std_deg,
-                    e.std_deg / n.sqrt(),
-                    u_offset,
-                    e.cycles,
-                );
-                // The probe measures no loss angle.
-                if method_name != "probe" {
-                    println!(
-                        "      loss angle {:+.3} deg (peak before TDC; std {:.3} deg per cycle, U {:.3} deg at k = 2)",
-                        e.loss_angle_deg, e.loss_angle_std_deg, u_loss,
-                    );
-                }
-                if !refused.is_empty() {
-                    println!("      refused: {refused}");
-                }
-                if let Some(s) = results
+                let sensitivity = results
                     .last()
                     .and_then(|r| r.cylinders.iter().find(|c| c.cylinder == number))
-                    .and_then(|c| c.tdc_sensitivity_bar_per_deg)
-                {
-                    println!("      dIMEPn/dtheta {s:.3} bar/deg");
+                    .and_then(|c| c.tdc_sensitivity_bar_per_deg);
+                let sys = systematic_deg(&e);
+                match report_calibration(number, &e, total, &refused, method, sys, sensitivity) {
+                    Ok((offset, loss)) => {
+                        offsets.push(offset);
+                        losses.push(loss);
+                    }
+                    Err(why) => failed.push(why),
                 }
-                // Beyond its bound the model fit is not known to be right within U.
-                if matches!(method, TdcMethodArg::ModelFit) && u_offset > tdc::MODEL_FIT_MAX_U_DEG {
-                    println!(
-                        "      no calibration: U {u_offset:.3} deg is above the {} deg the model fit is checked to; its bias grows with the implied loss angle's distance from {} deg (strong heat loss, a large crevice): use a TDC probe, or the loss-angle method with a known loss angle",
-                        tdc::MODEL_FIT_MAX_U_DEG,
-                        tdc::MODEL_FIT_UNBIASED_LOSS_DEG,
-                    );
-                    failed.push(format!(
-                        "cylinder {number} (U {u_offset:.3} deg above {} deg at a loss angle of {:.3} deg)",
-                        tdc::MODEL_FIT_MAX_U_DEG,
-                        e.loss_angle_deg
-                    ));
-                    continue;
-                }
-                offsets.push(format!("{:.3}", e.offset_deg));
-                losses.push((e.loss_angle_deg, u_loss / 2.0));
             }
-            e => {
-                let got = e.map_or(0, |e| e.cycles);
-                println!(
-                    "  cylinder {number}: no calibration: {got} of {total} cycles gave an estimate, at least {} are needed; refused: {}",
-                    tdc::MIN_CALIBRATION_CYCLES,
-                    if refused.is_empty() { "none".to_string() } else { refused.clone() },
-                );
-                failed.push(format!(
-                    "cylinder {number} ({got} of {total} cycles{}{})",
-                    if refused.is_empty() {
-                        ""
-                    } else {
-                        "; refused: "
-                    },
-                    refused
-                ));
-            }
+            e => failed.push(no_calibration(
+                number,
+                e.map_or(0, |e| e.cycles),
+                total,
+                &refused,
+            )),
         }
     }
     if !failed.is_empty() {
@@ -170,4 +126,77 @@ pub fn calibrate_tdc(
         );
     }
     Ok(())
+}
+
+/// Prints one cylinder's calibration and returns its config offset and its loss angle with the
+/// loss angle's standard uncertainty; or, where the model fit's U is above the bound it is
+/// checked to, says so and returns the reason.
+fn report_calibration(
+    number: u32,
+    e: &tdc::TdcEstimate,
+    total: u64,
+    refused: &str,
+    method: TdcMethodArg,
+    sys: f64,
+    sensitivity: Option<f64>,
+) -> Result<(String, (f64, f64)), String> {
+    let n = e.cycles as f64;
+    let u_offset = e.expanded_uncertainty_deg(sys);
+    let u_loss = 2.0 * (sys.powi(2) + e.loss_angle_std_deg.powi(2) / n).sqrt();
+    println!(
+        "  cylinder {number}: offset {:+.3} deg (std {:.3} deg per cycle, standard error {:.4} deg, U {:.3} deg at k = 2), {} of {total} cycles",
+        e.offset_deg,
+        e.std_deg,
+        e.std_deg / n.sqrt(),
+        u_offset,
+        e.cycles,
+    );
+    // The probe measures no loss angle.
+    if !matches!(method, TdcMethodArg::Probe) {
+        println!(
+            "      loss angle {:+.3} deg (peak before TDC; std {:.3} deg per cycle, U {:.3} deg at k = 2)",
+            e.loss_angle_deg, e.loss_angle_std_deg, u_loss,
+        );
+    }
+    if !refused.is_empty() {
+        println!("      refused: {refused}");
+    }
+    if let Some(s) = sensitivity {
+        println!("      dIMEPn/dtheta {s:.3} bar/deg");
+    }
+    // Beyond its bound the model fit is not known to be right within U.
+    if matches!(method, TdcMethodArg::ModelFit) && u_offset > tdc::MODEL_FIT_MAX_U_DEG {
+        println!(
+            "      no calibration: U {u_offset:.3} deg is above the {} deg the model fit is checked to; its bias grows with the implied loss angle's distance from {} deg (strong heat loss, a large crevice): use a TDC probe, or the loss-angle method with a known loss angle",
+            tdc::MODEL_FIT_MAX_U_DEG,
+            tdc::MODEL_FIT_UNBIASED_LOSS_DEG,
+        );
+        return Err(format!(
+            "cylinder {number} (U {u_offset:.3} deg above {} deg at a loss angle of {:.3} deg)",
+            tdc::MODEL_FIT_MAX_U_DEG,
+            e.loss_angle_deg
+        ));
+    }
+    Ok((
+        format!("{:.3}", e.offset_deg),
+        (e.loss_angle_deg, u_loss / 2.0),
+    ))
+}
+
+/// Prints why a cylinder has too few estimates for a calibration and returns the reason.
+fn no_calibration(number: u32, got: usize, total: u64, refused: &str) -> String {
+    println!(
+        "  cylinder {number}: no calibration: {got} of {total} cycles gave an estimate, at least {} are needed; refused: {}",
+        tdc::MIN_CALIBRATION_CYCLES,
+        if refused.is_empty() { "none" } else { refused },
+    );
+    format!(
+        "cylinder {number} ({got} of {total} cycles{}{})",
+        if refused.is_empty() {
+            ""
+        } else {
+            "; refused: "
+        },
+        refused
+    )
 }
