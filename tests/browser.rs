@@ -213,9 +213,11 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     );
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results.jsonl");
+    // The run is ended by SIGINT below; its duration only has to outlast the checks, also on a
+    // loaded machine where they took more than a minute.
     let mut demo = Killed(
         Command::new(env!("CARGO_BIN_EXE_frictiond"))
-            .args(["demo", "--duration-s", "60", "--no-record", "--results"])
+            .args(["demo", "--duration-s", "600", "--no-record", "--results"])
             .arg(&results)
             .args(["--set", "http.listen=127.0.0.1:0"])
             // The oil thermocouple opens late in the run, for the INVALID check below.
