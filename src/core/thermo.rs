@@ -299,6 +299,13 @@ mod tests {
         assert!((late - from_start).abs() < 1e-9, "{late} vs {from_start}");
         // A trace more than a cycle early takes the window a whole cycle back.
         assert!((early - from_start).abs() < 1e-9, "{early} vs {from_start}");
+        // Off the sample grid (a TDC offset of 0.2 deg) the same work to the trapezoid's
+        // accuracy.
+        let off_grid = gross(-359.8);
+        assert!(
+            (off_grid - from_start).abs() < 1e-4,
+            "{off_grid} vs {from_start}"
+        );
     }
 
     /// A constant pressure offset does not change IMEP: the cycle is closed in volume.
