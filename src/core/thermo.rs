@@ -152,6 +152,10 @@ fn work_between(p: &[f64], vol: &VolumeTable, geometry: &Geometry, lo: f64, hi: 
 #[inline]
 fn trapezoid(p: &[f64], x: &[f64]) -> f64 {
     let m = p.len().min(x.len()).saturating_sub(1);
+    if m == 0 {
+        // Fewer than two points enclose no area (and an empty slice has no p[1..]).
+        return 0.0;
+    }
     let (p0, p1, x0, x1) = (&p[..m], &p[1..=m], &x[..m], &x[1..=m]);
     let mut acc = [0.0f64; 4];
     let whole = m / 4 * 4;
@@ -422,5 +426,51 @@ mod tests {
                 "{} {}", predicted, actual
             );
         }
+    }
+
+    /// A window shorter than one step: both ends between the same two samples, or one sample
+    /// inside. The work of a constant pressure is p times the change of volume, whatever path
+    /// the ends take; a pressure raised at the one sample inside must count.
+    #[test]
+    fn work_over_less_than_a_step() {
+        let g = geometry();
+        let vol = table(&g, -360.0, 1.0);
+        let flat = vec![3.0; vol.v_m3.len()];
+        let dv = |lo: f64, hi: f64| g.volume_m3(hi) - g.volume_m3(lo);
+        for (lo, hi) in [(-90.7, -90.2), (-90.7, -89.6), (100.1, 100.9)] {
+            let w = work_between(&flat, &vol, &g, lo, hi);
+            assert!((w - 3.0 * dv(lo, hi)).abs() < 1e-15, "{lo} {hi}: {w}");
+        }
+        // One sample (-90 deg true) inside [-90.5, -89.5]: its pressure weighs in.
+        let mut bump = vec![1.0; vol.v_m3.len()];
+        bump[270] = 2.0;
+        let w = work_between(&bump, &vol, &g, -90.5, -89.5);
+        let expected = 0.5 * (1.5 + 2.0) * dv(-90.5, -90.0) + 0.5 * (2.0 + 1.5) * dv(-90.0, -89.5);
+        assert!((w - expected).abs() < 1e-15, "{w} vs {expected}");
+    }
+
+    /// The blocked sum equals the plain trapezoid for every length, short slices included.
+    #[test]
+    fn trapezoid_of_every_length_is_the_plain_sum() {
+        for n in 0..=13usize {
+            let x: Vec<f64> = (0..n).map(|j| (j as f64).powi(2) * 0.1).collect();
+            let p: Vec<f64> = (0..n).map(|j| 1.0 + (j as f64).sin()).collect();
+            let plain: f64 = (1..n)
+                .map(|j| 0.5 * (p[j - 1] + p[j]) * (x[j] - x[j - 1]))
+                .sum();
+            let blocked = trapezoid(&p, &x);
+            assert!((blocked - plain).abs() < 1e-12, "{n}: {blocked} vs {plain}");
+        }
+    }
+
+    /// Three samples make a straight line in log p over log V; two are too few.
+    #[test]
+    fn the_exponent_needs_three_samples() {
+        let g = geometry();
+        let vol = table(&g, -360.0, 1.0);
+        let p: Vec<f64> = vol.v_m3.iter().map(|v| v.powf(-1.35) * 1e-6).collect();
+        let n = polytropic_exponent(&p, &vol, [-100.0, -98.0]).expect("three samples");
+        assert!((n - 1.35).abs() < 1e-9, "{n}");
+        assert_eq!(polytropic_exponent(&p, &vol, [-100.0, -99.0]), None);
     }
 }
