@@ -930,5 +930,23 @@ mod tests {
         // Errors print with their values.
         let text = err(&manifold([400.0, 410.0]), Some(&good_ref)).to_string();
         assert!(text.contains("400") && text.contains("410"), "{text}");
+        // A trace of the table's length but another step does not fit it, however close the
+        // steps (the tolerance is relative: 1e-9 of the step).
+        let unpegged = Pegging::None;
+        for step in [0.6, 0.5 + 1e-9] {
+            let other = CycleTrace {
+                step_deg: step,
+                ..t
+            };
+            assert!(matches!(
+                peg(&unpegged, &other, &vol, None),
+                Err(PegError::LayoutMismatch { .. })
+            ));
+        }
+        let same = CycleTrace {
+            step_deg: 0.5 + 1e-10,
+            ..t
+        };
+        assert!(peg(&unpegged, &same, &vol, None).is_ok());
     }
 }
