@@ -674,8 +674,18 @@ impl TdcEstimate {
     /// Expanded uncertainty (deg, coverage factor 2) of the mean offset: the method's
     /// systematic standard uncertainty `systematic_deg` and the standard error of the mean.
     pub fn expanded_uncertainty_deg(&self, systematic_deg: f64) -> f64 {
+        self.expanded(systematic_deg, self.std_deg)
+    }
+
+    /// Expanded uncertainty (deg, k = 2) of the mean loss angle, with the same systematic
+    /// term: the implied loss angle and the offset share their error up to the sign.
+    pub fn loss_angle_expanded_uncertainty_deg(&self, systematic_deg: f64) -> f64 {
+        self.expanded(systematic_deg, self.loss_angle_std_deg)
+    }
+
+    fn expanded(&self, systematic_deg: f64, std_deg: f64) -> f64 {
         let n = self.cycles.max(1) as f64;
-        2.0 * (systematic_deg.powi(2) + self.std_deg.powi(2) / n).sqrt()
+        2.0 * (systematic_deg.powi(2) + std_deg.powi(2) / n).sqrt()
     }
 }
 
@@ -1211,6 +1221,17 @@ pub(crate) mod tests {
         assert!((e.std_deg - 1.0).abs() < 1e-12);
         assert!((e.loss_angle_deg - 1.5).abs() < 1e-12);
         assert!((e.loss_angle_std_deg - 0.5).abs() < 1e-12);
+        // U = 2 sqrt(sys^2 + std^2 / n): with sys 0.1 and n 3, std 1 and std 0.5.
+        let u = e.expanded_uncertainty_deg(0.1);
+        assert!(
+            (u - 2.0 * (0.01f64 + 1.0 / 3.0).sqrt()).abs() < 1e-12,
+            "{u}"
+        );
+        let u_loss = e.loss_angle_expanded_uncertainty_deg(0.1);
+        assert!(
+            (u_loss - 2.0 * (0.01f64 + 0.25 / 3.0).sqrt()).abs() < 1e-12,
+            "{u_loss}"
+        );
         let r = est.refusals();
         assert_eq!(r.get(TdcRefusal::NoPeak), 2);
         assert_eq!(r.get(TdcRefusal::NonFinite), 1);

@@ -53,7 +53,6 @@ fn run(case: &Case, seed: u64, systematic: impl Fn(f64) -> f64) -> Outcome {
     let e = est.estimate().expect("the model fit gives estimates");
     assert!(e.cycles >= tdc::MIN_CALIBRATION_CYCLES);
     let sys = systematic(e.loss_angle_deg);
-    let n = e.cycles as f64;
     let loss_method: Vec<f64> = recs
         .iter()
         .filter_map(|r| {
@@ -68,7 +67,7 @@ fn run(case: &Case, seed: u64, systematic: impl Fn(f64) -> f64) -> Outcome {
         std_deg: std,
         u_deg: e.expanded_uncertainty_deg(sys),
         loss_error_deg: e.loss_angle_deg - loss_true,
-        u_loss_deg: 2.0 * (sys * sys + e.loss_angle_std_deg.powi(2) / n).sqrt(),
+        u_loss_deg: e.loss_angle_expanded_uncertainty_deg(sys),
         loss_true_deg: loss_true,
         accepted: e.cycles,
         refused: est

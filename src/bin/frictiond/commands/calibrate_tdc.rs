@@ -142,7 +142,7 @@ fn report_calibration(
 ) -> Result<(String, (f64, f64)), String> {
     let n = e.cycles as f64;
     let u_offset = e.expanded_uncertainty_deg(sys);
-    let u_loss = 2.0 * (sys.powi(2) + e.loss_angle_std_deg.powi(2) / n).sqrt();
+    let u_loss = e.loss_angle_expanded_uncertainty_deg(sys);
     println!(
         "  cylinder {number}: offset {:+.3} deg (std {:.3} deg per cycle, standard error {:.4} deg, U {:.3} deg at k = 2), {} of {total} cycles",
         e.offset_deg,
