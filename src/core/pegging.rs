@@ -768,6 +768,67 @@ mod tests {
         );
     }
 
+    /// A window may reach the trace's ends, within 1e-9 of a step, and no further; a window
+    /// of no width is refused, and one that holds exactly the one sample the manifold method
+    /// needs is not.
+    #[test]
+    fn windows_reach_the_ends_of_the_trace_and_no_further() {
+        let m = engine();
+        let mut rng = Rng::new(5);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.05, &mut rng);
+        let vol = table(&m);
+        let t = trace(&p);
+        let reference = absolute(&m, 0.0, &mut rng);
+        let (first, last) = (vol.angle_deg(0), vol.angle_deg(vol.len() - 1));
+        let tol = 1e-9 * 0.5;
+        let manifold = |w: [f64; 2]| {
+            peg_offset_bar(
+                &Pegging::Manifold { window_deg: w },
+                &t,
+                &vol,
+                Some(&reference),
+            )
+        };
+        for w in [
+            [first, first + 10.0],
+            [last - 10.0, last],
+            [first - tol, first + 10.0],
+            [last - 10.0, last + tol],
+        ] {
+            assert!(manifold(w).is_ok(), "{w:?}");
+        }
+        // Beyond by twice the tolerance, 1e-9 deg (a tolerance of 1e-9 / step would allow it).
+        for w in [
+            [first - 2.0 * tol, first + 10.0],
+            [last - 10.0, last + 2.0 * tol],
+        ] {
+            assert!(
+                matches!(manifold(w), Err(PegError::WindowOutside { .. })),
+                "{w:?}"
+            );
+        }
+        assert!(matches!(
+            manifold([-100.0, -100.0]),
+            Err(PegError::BadWindow { .. })
+        ));
+        // One sample is enough for the manifold, and its offset is that sample's difference.
+        let j = 500;
+        let a = vol.angle_deg(j);
+        assert_eq!(manifold([a - 0.1, a + 0.1]), Ok(reference[j] - p[j]));
+        // Least squares needs five samples (and a change of volume that five samples at
+        // 0.5 deg do not make, so only the refusal of four is checked here).
+        let j0 = vol.range([-100.0, -60.0]).start;
+        let w = [vol.angle_deg(j0), vol.angle_deg(j0 + 3)];
+        assert!(matches!(
+            peg(&Pegging::LeastSquares { window_deg: w }, &t, &vol, None),
+            Err(PegError::TooFewSamples {
+                samples: 4,
+                needed: 5,
+                ..
+            })
+        ));
+    }
+
     #[test]
     fn bad_input_gives_errors() {
         let m = engine();
