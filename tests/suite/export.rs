@@ -223,9 +223,7 @@ fn mdf4_reads_back_with_asammdf_equal_to_the_json_and_the_logged_traces() {
         "--traces",
         &p("traces.mf4"),
     ]);
-    let e = String::from_utf8_lossy(&out.stderr);
-    assert!(e.contains(" cycles to"), "{e}");
-    assert!(e.contains("cylinder traces to"), "{e}");
+    let e = String::from_utf8_lossy(&out.stderr).into_owned();
     // The spooled traces are gone.
     let left: Vec<_> = std::fs::read_dir(d)
         .unwrap()
@@ -234,6 +232,17 @@ fn mdf4_reads_back_with_asammdf_equal_to_the_json_and_the_logged_traces() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
     replay_to_jsonl(&rec, d);
+    // Export says how many cycles it wrote: every one the replay gives.
+    let replayed_cycles = std::fs::read_to_string(d.join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .count();
+    for said in [
+        format!("export: {replayed_cycles} cycles to {}", p("cycles.mf4")),
+        format!(" cylinder traces to {}", p("traces.mf4")),
+    ] {
+        assert!(e.contains(&said), "no `{said}` in:\n{e}");
+    }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mdf4.py");
     let out = Command::new("python3")
         .arg(&script)
