@@ -768,6 +768,52 @@ mod tests {
         );
     }
 
+    /// The pressure and volume at an exact angle: linear in p, cubic Hermite in V (within
+    /// 1e-9 of the exact volume between samples 0.5 deg apart), to both ends of the table and
+    /// not beyond, on tables of one and two samples too; a non-finite neighbour is named.
+    #[test]
+    fn at_angle_interpolates_to_the_ends_of_the_table_and_no_further() {
+        let g = engine().geometry;
+        let vol = table(&engine());
+        let n = vol.len();
+        let ramp: Vec<f64> = (0..n).map(|j| j as f64).collect();
+        let (first, last) = (vol.angle_deg(0), vol.angle_deg(n - 1));
+        for (deg, x) in [
+            (first, 0.0),
+            (last, (n - 1) as f64),
+            (vol.angle_deg(10) + 0.125, 10.25),
+            (vol.angle_deg(700) + 0.4, 700.8),
+        ] {
+            let (p, v) = at_angle(&ramp, &vol, deg).unwrap();
+            assert!((p - x).abs() < 1e-9, "{deg}: p {p} vs {x}");
+            let exact = g.volume_m3(deg);
+            assert!((v - exact).abs() < 1e-9 * exact, "{deg}: V {v} vs {exact}");
+        }
+        for deg in [first - 0.01, last + 0.01, last + 0.5, f64::NAN] {
+            assert!(
+                matches!(
+                    at_angle(&ramp, &vol, deg),
+                    Err(PegError::AngleOutside { .. })
+                ),
+                "{deg}"
+            );
+        }
+        // The sample after the angle is not finite: the error names it.
+        let mut holed = ramp.clone();
+        holed[11] = f64::NAN;
+        assert!(matches!(
+            at_angle(&holed, &vol, vol.angle_deg(10) + 0.25),
+            Err(PegError::NonFinite { index: 11, .. })
+        ));
+        // One sample: its own values at its angle. Two: interpolated between them.
+        let one = VolumeTable::new(&g, -100.0, 0.5, 1);
+        assert_eq!(at_angle(&[2.0], &one, -100.0), Ok((2.0, one.v_m3[0])));
+        let two = VolumeTable::new(&g, -100.0, 0.5, 2);
+        let (p, v) = at_angle(&[2.0, 4.0], &two, -99.75).unwrap();
+        assert!((p - 3.0).abs() < 1e-12, "{p}");
+        assert!((v - g.volume_m3(-99.75)).abs() < 1e-9 * v, "{v}");
+    }
+
     /// A window may reach the trace's ends, within 1e-9 of a step, and no further; a window
     /// of no width is refused, and one that holds exactly the one sample the manifold method
     /// needs is not.
