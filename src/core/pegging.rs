@@ -948,17 +948,22 @@ mod tests {
                 "{method:?}"
             );
         }
-        // Bad exponents and angles.
-        assert!(matches!(
-            err(
-                &Pegging::Polytropic {
-                    angles_deg: [-100.0, -60.0],
-                    n: Some(f64::NAN)
-                },
-                None
-            ),
-            PegError::BadExponent { .. }
-        ));
+        // Bad exponents (not finite, or not positive: zero too) and angles.
+        for n in [f64::NAN, f64::INFINITY, 0.0, -1.3] {
+            assert!(
+                matches!(
+                    err(
+                        &Pegging::Polytropic {
+                            angles_deg: [-100.0, -60.0],
+                            n: Some(n)
+                        },
+                        None
+                    ),
+                    PegError::BadExponent { .. }
+                ),
+                "n = {n}"
+            );
+        }
         assert!(matches!(
             err(
                 &Pegging::Polytropic {
