@@ -509,6 +509,15 @@ mod tests {
         m.record(OFFSET, 0.5, 0.0, noise_bar, rng)
     }
 
+    /// One noisy cycle of the standard engine, its volume table and a noise-free reference.
+    fn noisy_cycle_and_reference() -> (Vec<f64>, VolumeTable, Vec<f64>) {
+        let m = engine();
+        let mut rng = Rng::new(5);
+        let p = m.record(OFFSET, 0.5, SENSOR, 0.05, &mut rng);
+        let reference = absolute(&m, 0.0, &mut rng);
+        (p, table(&m), reference)
+    }
+
     /// Mean and standard deviation of the pegging error (estimate - truth) over cycles.
     fn peg_errors(
         m: &Motored,
@@ -819,12 +828,8 @@ mod tests {
     /// needs is not.
     #[test]
     fn windows_reach_the_ends_of_the_trace_and_no_further() {
-        let m = engine();
-        let mut rng = Rng::new(5);
-        let p = m.record(OFFSET, 0.5, SENSOR, 0.05, &mut rng);
-        let vol = table(&m);
+        let (p, vol, reference) = noisy_cycle_and_reference();
         let t = trace(&p);
-        let reference = absolute(&m, 0.0, &mut rng);
         let (first, last) = (vol.angle_deg(0), vol.angle_deg(vol.len() - 1));
         let tol = 1e-9 * 0.5;
         let manifold = |w: [f64; 2]| {
@@ -877,12 +882,8 @@ mod tests {
 
     #[test]
     fn bad_input_gives_errors() {
-        let m = engine();
-        let mut rng = Rng::new(5);
-        let p = m.record(OFFSET, 0.5, SENSOR, 0.05, &mut rng);
-        let vol = table(&m);
+        let (p, vol, good_ref) = noisy_cycle_and_reference();
         let t = trace(&p);
-        let good_ref = absolute(&m, 0.0, &mut rng);
         let manifold = |w: [f64; 2]| Pegging::Manifold { window_deg: w };
         let err =
             |method: &Pegging, r: Option<&[f64]>| peg_offset_bar(method, &t, &vol, r).unwrap_err();
@@ -1011,7 +1012,7 @@ mod tests {
             Err(PegError::LayoutMismatch { .. })
         ));
         let empty = trace(&[]);
-        let empty_vol = VolumeTable::new(&m.geometry, 0.0, 0.5, 0);
+        let empty_vol = VolumeTable::new(&engine().geometry, 0.0, 0.5, 0);
         assert!(matches!(
             peg_offset_bar(&manifold([-190.0, -170.0]), &empty, &empty_vol, Some(&[])),
             Err(PegError::LayoutMismatch { .. })
