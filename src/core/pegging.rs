@@ -777,6 +777,28 @@ mod tests {
         );
     }
 
+    /// The isentrope's temperature keeps the entropy of air constant: with c_p a cubic in T,
+    /// s(T) = (a0 - R) ln T + a1 x + a2 x^2 / 2 + a3 x^3 / 3 (x = T / 1000 K) in closed form,
+    /// and s(T1) - s(T0) = -R ln(V1 / V0), here over a compression of 18:1 and back.
+    #[test]
+    fn the_isentrope_keeps_the_entropy() {
+        let [a0, a1, a2, a3] = CP_AIR;
+        let s = |t: f64| {
+            let x = t * 1e-3;
+            (a0 - R_AIR) * t.ln() + x * (a1 + x * (a2 / 2.0 + x * a3 / 3.0))
+        };
+        let t0 = 330.0;
+        for du in [-(18.0f64.ln()), -0.01, 0.5] {
+            let t1 = isentrope_step(t0, du);
+            let ds = s(t1) - s(t0);
+            assert!((ds + R_AIR * du).abs() < 1e-6, "du {du}: T {t1}, ds {ds}");
+        }
+        // Compressed 18:1 from 330 K: about 950 K (the exponent falls from 1.40).
+        let t1 = isentrope_step(t0, -(18.0f64.ln()));
+        assert!((900.0..1000.0).contains(&t1), "{t1}");
+        assert!((isentrope_step(t1, 18.0f64.ln()) - t0).abs() < 1e-6);
+    }
+
     /// The pressure and volume at an exact angle: linear in p, cubic Hermite in V (within
     /// 1e-9 of the exact volume between samples 0.5 deg apart), to both ends of the table and
     /// not beyond, on tables of one and two samples too; a non-finite neighbour is named.
