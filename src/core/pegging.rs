@@ -777,6 +777,55 @@ mod tests {
         );
     }
 
+    /// Least squares checks its window's volumes: finite and positive, strictly falling or
+    /// strictly rising, and changing by at least [`LEAST_SQUARES_MIN_VOLUME_RATIO`] (exactly
+    /// that ratio is enough). On a table of 11 volumes 1 deg apart, given here.
+    #[test]
+    fn least_squares_checks_the_volumes_of_its_window() {
+        // The pressure of an isentrope-like compression over the volumes `clean`.
+        let fit = |v: &[f64], clean: &[f64]| {
+            let n = v.len();
+            let vol = VolumeTable {
+                theta0_true_deg: -100.0,
+                step_deg: 1.0,
+                v_m3: v.to_vec(),
+                dv_m3_per_deg: vec![0.0; n],
+                ln_v: v.iter().map(|x| x.ln()).collect(),
+            };
+            let p: Vec<f64> = clean.iter().map(|x| 2.0 * x.powf(-1.4) - 0.5).collect();
+            least_squares(&p, &vol, [-100.0, -100.0 + (n - 1) as f64])
+        };
+        let reason = |r: Result<(f64, f64), PegError>| match r {
+            Err(PegError::FitFailed { reason, .. }) => reason,
+            other => panic!("{other:?}"),
+        };
+        // From 1.1 to 1.0: the ratio is exactly 1.1.
+        let falling: Vec<f64> = (0..11)
+            .map(|j| if j == 10 { 1.0 } else { 1.1 - 0.01 * j as f64 })
+            .collect();
+        assert_eq!(falling[0] / falling[10], LEAST_SQUARES_MIN_VOLUME_RATIO);
+        let rising: Vec<f64> = falling.iter().rev().copied().collect();
+        assert!(fit(&falling, &falling).is_ok());
+        assert!(fit(&rising, &rising).is_ok());
+        let monotonic = "the volume must change monotonically by at least 10 % over the window";
+        for clean in [&falling, &rising] {
+            let mut v = clean.clone();
+            v[5] = v[4];
+            assert_eq!(reason(fit(&v, clean)), monotonic, "{v:?}");
+        }
+        let small: Vec<f64> = falling.iter().map(|v| 1.0 + (v - 1.0) / 2.0).collect();
+        assert_eq!(reason(fit(&small, &small)), monotonic);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let mut v = falling.clone();
+            v[3] = bad;
+            assert_eq!(
+                reason(fit(&v, &falling)),
+                "non-positive volume in the window",
+                "{bad}"
+            );
+        }
+    }
+
     /// The isentrope's temperature keeps the entropy of air constant: with c_p a cubic in T,
     /// s(T) = (a0 - R) ln T + a1 x + a2 x^2 / 2 + a3 x^3 / 3 (x = T / 1000 K) in closed form,
     /// and s(T1) - s(T0) = -R ln(V1 / V0), here over a compression of 18:1 and back.
