@@ -826,6 +826,55 @@ mod tests {
         }
     }
 
+    /// Least squares states the intercept's standard error of ordinary least squares: here
+    /// recomputed from the normal equations, s^2 [(X'X)^-1]_00 with s^2 = RSS / (m - 2), on
+    /// an 11-sample window whose pressure is a line in the isentrope's regressor plus a
+    /// known scatter.
+    #[test]
+    fn least_squares_states_the_standard_error_of_its_offset() {
+        let v: Vec<f64> = (0..11)
+            .map(|j| if j == 10 { 1.0 } else { 1.1 - 0.01 * j as f64 })
+            .collect();
+        let vol = VolumeTable {
+            theta0_true_deg: -100.0,
+            step_deg: 1.0,
+            v_m3: v.clone(),
+            dv_m3_per_deg: vec![0.0; v.len()],
+            ln_v: v.iter().map(|x| x.ln()).collect(),
+        };
+        // The regressor: the isentrope's T / T_first times V_first / V.
+        let mut t = CHARGE_T_BDC_K;
+        let x: Vec<f64> = (0..v.len())
+            .map(|j| {
+                if j > 0 {
+                    t = isentrope_step(t, (v[j] / v[j - 1]).ln());
+                }
+                t / CHARGE_T_BDC_K * v[0] / v[j]
+            })
+            .collect();
+        let p: Vec<f64> = x
+            .iter()
+            .enumerate()
+            .map(|(j, xj)| 2.0 * xj - 0.5 + 0.01 * (7.0 * j as f64).sin())
+            .collect();
+        let (offset, se) = least_squares(&p, &vol, [-100.0, -90.0]).unwrap();
+        let m = x.len() as f64;
+        let (s1, sx, sxx) = (
+            m,
+            x.iter().sum::<f64>(),
+            x.iter().map(|a| a * a).sum::<f64>(),
+        );
+        let sy: f64 = p.iter().sum();
+        let sxy: f64 = x.iter().zip(&p).map(|(a, b)| a * b).sum();
+        let det = s1 * sxx - sx * sx;
+        let b = (sxx * sy - sx * sxy) / det;
+        let k = (s1 * sxy - sx * sy) / det;
+        let rss: f64 = x.iter().zip(&p).map(|(a, y)| (y - b - k * a).powi(2)).sum();
+        let se_ref = (rss / (m - 2.0) * sxx / det).sqrt();
+        assert!((offset + b).abs() < 1e-9, "{offset} vs {}", -b);
+        assert!((se - se_ref).abs() < 1e-6 * se_ref, "{se} vs {se_ref}");
+    }
+
     /// The isentrope's temperature keeps the entropy of air constant: with c_p a cubic in T,
     /// s(T) = (a0 - R) ln T + a1 x + a2 x^2 / 2 + a3 x^3 / 3 (x = T / 1000 K) in closed form,
     /// and s(T1) - s(T0) = -R ln(V1 / V0), here over a compression of 18:1 and back.
