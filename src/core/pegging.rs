@@ -777,6 +777,24 @@ mod tests {
         );
     }
 
+    /// Eleven volumes falling from 1.1 to 1.0, so that their ratio is exactly 1.1.
+    fn falling_volumes() -> Vec<f64> {
+        (0..11)
+            .map(|j| if j == 10 { 1.0 } else { 1.1 - 0.01 * j as f64 })
+            .collect()
+    }
+
+    /// A table of the given volumes, 1 deg apart from -100 deg.
+    fn table_of(v: &[f64]) -> VolumeTable {
+        VolumeTable {
+            theta0_true_deg: -100.0,
+            step_deg: 1.0,
+            v_m3: v.to_vec(),
+            dv_m3_per_deg: vec![0.0; v.len()],
+            ln_v: v.iter().map(|x| x.ln()).collect(),
+        }
+    }
+
     /// Least squares checks its window's volumes: finite and positive, strictly falling or
     /// strictly rising, and changing by at least [`LEAST_SQUARES_MIN_VOLUME_RATIO`] (exactly
     /// that ratio is enough). On a table of 11 volumes 1 deg apart, given here.
@@ -784,25 +802,14 @@ mod tests {
     fn least_squares_checks_the_volumes_of_its_window() {
         // The pressure of an isentrope-like compression over the volumes `clean`.
         let fit = |v: &[f64], clean: &[f64]| {
-            let n = v.len();
-            let vol = VolumeTable {
-                theta0_true_deg: -100.0,
-                step_deg: 1.0,
-                v_m3: v.to_vec(),
-                dv_m3_per_deg: vec![0.0; n],
-                ln_v: v.iter().map(|x| x.ln()).collect(),
-            };
             let p: Vec<f64> = clean.iter().map(|x| 2.0 * x.powf(-1.4) - 0.5).collect();
-            least_squares(&p, &vol, [-100.0, -100.0 + (n - 1) as f64])
+            least_squares(&p, &table_of(v), [-100.0, -100.0 + (v.len() - 1) as f64])
         };
         let reason = |r: Result<(f64, f64), PegError>| match r {
             Err(PegError::FitFailed { reason, .. }) => reason,
             other => panic!("{other:?}"),
         };
-        // From 1.1 to 1.0: the ratio is exactly 1.1.
-        let falling: Vec<f64> = (0..11)
-            .map(|j| if j == 10 { 1.0 } else { 1.1 - 0.01 * j as f64 })
-            .collect();
+        let falling = falling_volumes();
         assert_eq!(falling[0] / falling[10], LEAST_SQUARES_MIN_VOLUME_RATIO);
         let rising: Vec<f64> = falling.iter().rev().copied().collect();
         assert!(fit(&falling, &falling).is_ok());
@@ -832,16 +839,7 @@ mod tests {
     /// known scatter.
     #[test]
     fn least_squares_states_the_standard_error_of_its_offset() {
-        let v: Vec<f64> = (0..11)
-            .map(|j| if j == 10 { 1.0 } else { 1.1 - 0.01 * j as f64 })
-            .collect();
-        let vol = VolumeTable {
-            theta0_true_deg: -100.0,
-            step_deg: 1.0,
-            v_m3: v.clone(),
-            dv_m3_per_deg: vec![0.0; v.len()],
-            ln_v: v.iter().map(|x| x.ln()).collect(),
-        };
+        let v = falling_volumes();
         // The regressor: the isentrope's T / T_first times V_first / V.
         let mut t = CHARGE_T_BDC_K;
         let x: Vec<f64> = (0..v.len())
@@ -857,18 +855,15 @@ mod tests {
             .enumerate()
             .map(|(j, xj)| 2.0 * xj - 0.5 + 0.01 * (7.0 * j as f64).sin())
             .collect();
-        let (offset, se) = least_squares(&p, &vol, [-100.0, -90.0]).unwrap();
+        let (offset, se) = least_squares(&p, &table_of(&v), [-100.0, -90.0]).unwrap();
         let m = x.len() as f64;
-        let (s1, sx, sxx) = (
-            m,
-            x.iter().sum::<f64>(),
-            x.iter().map(|a| a * a).sum::<f64>(),
-        );
+        let sx: f64 = x.iter().sum();
+        let sxx: f64 = x.iter().map(|a| a * a).sum();
         let sy: f64 = p.iter().sum();
         let sxy: f64 = x.iter().zip(&p).map(|(a, b)| a * b).sum();
-        let det = s1 * sxx - sx * sx;
+        let det = m * sxx - sx * sx;
         let b = (sxx * sy - sx * sxy) / det;
-        let k = (s1 * sxy - sx * sy) / det;
+        let k = (m * sxy - sx * sy) / det;
         let rss: f64 = x.iter().zip(&p).map(|(a, y)| (y - b - k * a).powi(2)).sum();
         let se_ref = (rss / (m - 2.0) * sxx / det).sqrt();
         assert!((offset + b).abs() < 1e-9, "{offset} vs {}", -b);
