@@ -897,8 +897,8 @@ mod tests {
     /// not beyond, on tables of one and two samples too; a non-finite neighbour is named.
     #[test]
     fn at_angle_interpolates_to_the_ends_of_the_table_and_no_further() {
-        let g = engine().geometry;
-        let vol = table(&engine());
+        let m = engine();
+        let (g, vol) = (m.geometry, table(&m));
         let n = vol.len();
         let ramp: Vec<f64> = (0..n).map(|j| j as f64).collect();
         let (first, last) = (vol.angle_deg(0), vol.angle_deg(n - 1));
