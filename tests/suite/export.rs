@@ -99,8 +99,9 @@ fn frictiond(args: &[&str]) -> Output {
     out
 }
 
-/// `replay --results --points` of `rec` into `results.jsonl` and `points.jsonl` in `dir`.
-fn replay_to_jsonl(rec: &str, dir: &Path) {
+/// `replay --results --points` of `rec` into `results.jsonl` and `points.jsonl` in `dir`;
+/// the number of cycles it gave.
+fn replay_to_jsonl(rec: &str, dir: &Path) -> usize {
     let p = |name: &str| dir.join(name).display().to_string();
     frictiond(&[
         "replay",
@@ -110,6 +111,10 @@ fn replay_to_jsonl(rec: &str, dir: &Path) {
         "--points",
         &p("points.jsonl"),
     ]);
+    std::fs::read_to_string(dir.join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .count()
 }
 
 #[test]
@@ -121,12 +126,8 @@ fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
     let d = dir.path();
     let p = |name: &str| d.join(name).display().to_string();
     let rec = file.display().to_string();
-    replay_to_jsonl(&rec, d);
     // Export writes every cycle that the replay gives.
-    let replayed_cycles = std::fs::read_to_string(d.join("results.jsonl"))
-        .unwrap()
-        .lines()
-        .count();
+    let replayed_cycles = replay_to_jsonl(&rec, d);
     for ext in ["csv", "parquet"] {
         let out = frictiond(&[
             "export",
@@ -223,7 +224,7 @@ fn mdf4_reads_back_with_asammdf_equal_to_the_json_and_the_logged_traces() {
         "--traces",
         &p("traces.mf4"),
     ]);
-    let e = String::from_utf8_lossy(&out.stderr).into_owned();
+    let e = String::from_utf8_lossy(&out.stderr);
     // The spooled traces are gone.
     let left: Vec<_> = std::fs::read_dir(d)
         .unwrap()
@@ -231,12 +232,8 @@ fn mdf4_reads_back_with_asammdf_equal_to_the_json_and_the_logged_traces() {
         .filter(|n| n.ends_with(".part"))
         .collect();
     assert!(left.is_empty(), "{left:?}");
-    replay_to_jsonl(&rec, d);
     // Export says how many cycles it wrote: every one the replay gives.
-    let replayed_cycles = std::fs::read_to_string(d.join("results.jsonl"))
-        .unwrap()
-        .lines()
-        .count();
+    let replayed_cycles = replay_to_jsonl(&rec, d);
     for said in [
         format!("export: {replayed_cycles} cycles to {}", p("cycles.mf4")),
         format!(" cylinder traces to {}", p("traces.mf4")),
