@@ -41,6 +41,7 @@
 //! The binary (`src/bin/frictiond/`) parses the command line and drives a source through a
 //! [`core::Core`] into sinks; pacing and signals live there, never in the core.
 
+pub mod analyze;
 pub mod campaign;
 pub mod can_codec;
 pub mod config;

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use thiserror::Error;
 
-use crate::config::{overrides, Config, DbcSource, LoadError};
+use crate::config::{overrides, Config, ConfigSource, DbcSource, LoadError};
 use crate::core::{Core, CoreError, Counters, Notice};
 use crate::pipeline::{Outputs, Pipeline};
 use crate::recording::reader::{Item, ReadError, Reader};
@@ -88,9 +88,19 @@ pub fn replay_config(
     config_file: Option<&Path>,
     sets: &[String],
 ) -> Result<Config, ReplayError> {
+    let source = config_file.map(|p| ConfigSource::File(p.to_path_buf()));
+    replay_config_from(files, source.as_ref(), sets)
+}
+
+/// [`replay_config`] with the config from a file or from text.
+pub fn replay_config_from(
+    files: &[PathBuf],
+    config: Option<&ConfigSource>,
+    sets: &[String],
+) -> Result<Config, ReplayError> {
     let first = files.first().ok_or(ReplayError::NoFiles)?;
-    Ok(match config_file {
-        Some(path) => Config::load(path, sets)?,
+    Ok(match config {
+        Some(source) => source.load(sets)?,
         None => {
             let (text, attached) = recorded_config(first)?;
             let name = PathBuf::from(format!("{}#config", first.display()));

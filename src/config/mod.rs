@@ -92,6 +92,24 @@ pub enum LoadError {
     },
 }
 
+/// Where a config comes from: a TOML file, or TOML text (a Python dict, say) that `origin`
+/// names in messages and whose relative file names are taken from the folder of `origin`.
+#[derive(Debug, Clone)]
+pub enum ConfigSource {
+    File(PathBuf),
+    Text { text: String, origin: PathBuf },
+}
+
+impl ConfigSource {
+    /// Reads, overrides and compiles the config ([`Config::load`]).
+    pub fn load(&self, sets: &[String]) -> Result<Config, LoadError> {
+        match self {
+            ConfigSource::File(path) => Config::load(path, sets),
+            ConfigSource::Text { text, origin } => Config::load_text(text, origin, sets),
+        }
+    }
+}
+
 /// One DBC file's text as the config carries it, so that the core decodes CAN frames without
 /// reading a file, and a replay decodes them with the text the recording was made with.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -334,7 +352,13 @@ impl Config {
             path: path.to_owned(),
             source,
         })?;
-        let mut raw = overrides::parse_with_overrides(&text, path, sets)?;
+        Config::load_text(&text, path, sets)
+    }
+
+    /// [`Config::load`] of config text that `path` names in messages: its DBC, secret and
+    /// certificate files are read relative to the folder of `path`.
+    pub fn load_text(text: &str, path: &Path, sets: &[String]) -> Result<Config, LoadError> {
+        let mut raw = overrides::parse_with_overrides(text, path, sets)?;
         // Like the DBC files, the secret and certificate files are relative to the config's
         // folder.
         let m = &mut raw.mqtt;

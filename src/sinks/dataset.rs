@@ -95,6 +95,37 @@ pub fn file(root: &Path, table: Table, partition: &Partition, name: &str) -> Pat
     folder(root, table, partition).join(format!("{name}.parquet"))
 }
 
+/// One recording's place in a dataset: the root, the rig's partition and the file name.
+#[derive(Debug, Clone)]
+pub struct Entry {
+    pub root: PathBuf,
+    pub partition: Partition,
+    pub name: String,
+}
+
+impl Entry {
+    /// The entry of the recording `name` (its file stem) in `partition`; refused when either
+    /// table has it already, so that an export never adds one table alone.
+    pub fn open(root: &Path, partition: Partition, name: &str) -> Result<Entry, DatasetError> {
+        for table in [Table::Cycles, Table::Points] {
+            let path = file(root, table, &partition, name);
+            if path.exists() {
+                return Err(DatasetError::Exists { path });
+            }
+        }
+        Ok(Entry {
+            root: root.to_path_buf(),
+            partition,
+            name: name.to_string(),
+        })
+    }
+
+    /// Starts the entry's file of `table`.
+    pub fn create(&self, table: Table, columns: Vec<Column>) -> Result<DatasetFile, DatasetError> {
+        DatasetFile::create(&self.root, table, &self.partition, &self.name, columns)
+    }
+}
+
 /// One table file of the dataset being written.
 pub struct DatasetFile {
     writer: Option<TableWriter>,

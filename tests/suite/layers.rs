@@ -33,6 +33,7 @@ const LAYERS: &[(&str, u8)] = &[
     ("daemon", 5),
     ("simulated", 5),
     ("replay", 5),
+    ("analyze", 5),
     ("campaign", 6),
 ];
 

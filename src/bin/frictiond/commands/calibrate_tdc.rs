@@ -32,7 +32,7 @@ pub fn calibrate_tdc(
         let mut input = Input::open(cfg, input, trace, &sets)?;
         let mut core = Core::new(&input.config.core).map_err(usage)?;
         input.each_record(|r| core.push(r, &mut results))?;
-        (input.config, core)
+        (input.into_inner().config, core)
     } else {
         let mut all = cfg.sets.clone();
         all.extend(sets);

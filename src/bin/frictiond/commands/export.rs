@@ -7,7 +7,7 @@ use anyhow::anyhow;
 use frictiond::config::Config;
 use frictiond::replay::Completed;
 use frictiond::result::OperatingPoint;
-use frictiond::sinks::dataset::{DatasetFile, Table};
+use frictiond::sinks::dataset::{Entry, Table};
 use frictiond::sinks::mdf4::{Mdf4Header, Mdf4Traces};
 use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
 
@@ -67,8 +67,10 @@ pub fn export(
     // The dataset and its cycles file, opened before the replay.
     let mut dataset = match &to.dataset {
         Some(root) => {
-            let d = Dataset::open(root, &config, files)?;
-            let cycles = d.create(Table::Cycles, cycle_table.columns())?;
+            let d = dataset_entry(root, &config, files)?;
+            let cycles = d
+                .create(Table::Cycles, cycle_table.columns())
+                .map_err(usage)?;
             Some((d, cycles))
         }
         None => None,
@@ -154,7 +156,7 @@ pub fn export(
     if let Some((d, w)) = dataset {
         let (rows, path) = w.finish().map_err(runtime)?;
         eprintln!("export: {rows} cycles to {}", path.display());
-        let (rows, path) = d.points(&table, &points)?;
+        let (rows, path) = dataset_points(&d, &table, &points)?;
         eprintln!(
             "export: {rows} operating points ({kind}) to {}",
             path.display()
@@ -200,62 +202,34 @@ fn create_table(
         .map_err(runtime)
 }
 
-/// The dataset a recording goes into: its root, the rig's partition and the file name.
-struct Dataset {
-    root: PathBuf,
-    partition: frictiond::sinks::dataset::Partition,
-    name: String,
+/// The dataset entry of the recordings: the rig's partition, named after the first file.
+fn dataset_entry(root: &Path, config: &Config, files: &[PathBuf]) -> Result<Entry, Failure> {
+    let partition = config.partition().ok_or_else(|| {
+        usage(anyhow!(
+            "{}: the recording's config names no rig and campaign for the dataset: give \
+             --set 'rig.name=\"cell-3\"' --set 'rig.campaign=\"oil-ageing\"' (and record \
+             them with [rig] name and campaign from now on)",
+            files[0].display()
+        ))
+    })?;
+    let name = files[0]
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("recording");
+    Entry::open(root, partition, name).map_err(usage)
 }
 
-impl Dataset {
-    fn open(root: &Path, config: &Config, files: &[PathBuf]) -> Result<Dataset, Failure> {
-        let partition = config.partition().ok_or_else(|| {
-            usage(anyhow!(
-                "{}: the recording's config names no rig and campaign for the dataset: give \
-                 --set 'rig.name=\"cell-3\"' --set 'rig.campaign=\"oil-ageing\"' (and record \
-                 them with [rig] name and campaign from now on)",
-                files[0].display()
-            ))
-        })?;
-        let name = files[0]
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("recording")
-            .to_string();
-        // Both tables are checked before the replay, so that an export never adds one of them
-        // alone.
-        for table in [Table::Cycles, Table::Points] {
-            let path = frictiond::sinks::dataset::file(root, table, &partition, &name);
-            if path.exists() {
-                return Err(usage(frictiond::sinks::dataset::DatasetError::Exists {
-                    path,
-                }));
-            }
-        }
-        Ok(Dataset {
-            root: root.to_path_buf(),
-            partition,
-            name,
-        })
+/// The points table of a dataset entry.
+fn dataset_points(
+    entry: &Entry,
+    table: &PointTable,
+    points: &[OperatingPoint],
+) -> Result<(u64, PathBuf), Failure> {
+    let mut w = entry
+        .create(Table::Points, table.columns())
+        .map_err(usage)?;
+    for p in points {
+        w.write_row(&table.row(p)).map_err(runtime)?;
     }
-
-    fn create(
-        &self,
-        table: Table,
-        columns: Vec<frictiond::sinks::table::Column>,
-    ) -> Result<DatasetFile, Failure> {
-        DatasetFile::create(&self.root, table, &self.partition, &self.name, columns).map_err(usage)
-    }
-
-    fn points(
-        &self,
-        table: &PointTable,
-        points: &[OperatingPoint],
-    ) -> Result<(u64, PathBuf), Failure> {
-        let mut w = self.create(Table::Points, table.columns())?;
-        for p in points {
-            w.write_row(&table.row(p)).map_err(runtime)?;
-        }
-        w.finish().map_err(runtime)
-    }
+    w.finish().map_err(runtime)
 }
