@@ -63,17 +63,25 @@ for f in tests/*.rs tests/suite/main.rs; do
 done
 side_args=()
 for name in "${side[@]}"; do side_args+=(--test "$name"); done
-phase "tests beside: ${side[*]} (their output follows the main line's)"
+phase "tests beside: ${side[*]} and the Python bindings (their output follows the main line's)"
 side_log=target/tests-beside.log
 cargo test --release "${side_args[@]}" >"$side_log" 2>&1 &
 side_pid=$!
+# The Python bindings build their own crate and then mostly run the release binary, so they
+# too run beside the main line.
+bindings_log=target/tests-bindings.log
+bash tests/bindings.sh >"$bindings_log" 2>&1 &
+bindings_pid=$!
 phase "tests"
 main_status=0
 cargo test --release "${main[@]}" || main_status=$?
 side_status=0
 wait "$side_pid" || side_status=$?
+wait "$bindings_pid" || side_status=$?
 phase "tests beside, as they ran"
 cat "$side_log"
+phase "python bindings (tests/bindings.sh), as they ran"
+cat "$bindings_log"
 alone_status=0
 phase "tests alone: ${alone[*]}"
 for name in "${alone[@]}"; do
