@@ -8,8 +8,8 @@ cd "$(dirname "$0")/.."
 export PATH="$HOME/.cargo/bin:$PATH"
 quiet() { grep -v "Running pip as the 'root' user" || true; }
 
-python3 -m pip install -q pyarrow polars pandas numpy pytest mypy duckdb mcap asammdf "dask[distributed]" 2>&1 | quiet
-for m in pyarrow polars pytest mypy duckdb mcap dask.distributed; do
+python3 -m pip install -q pyarrow polars pandas numpy pytest mypy duckdb mcap asammdf matplotlib "dask[distributed]" 2>&1 | quiet
+for m in pyarrow polars pytest mypy duckdb mcap matplotlib dask.distributed; do
     python3 -c "import $m" || { echo "error: the Python package $m could not be installed" >&2; exit 1; }
 done
 cargo clippy --release -p frictiond-python -- -D warnings
