@@ -22,6 +22,7 @@ use pyo3::create_exception;
 use pyo3::prelude::*;
 
 use error::Failure;
+use pyo3::marker::Ungil;
 use run::Output;
 
 create_exception!(_native, NativeError, pyo3::exceptions::PyException);
@@ -31,19 +32,29 @@ fn raise(f: Failure) -> PyErr {
     NativeError::new_err((f.kind, f.message, f.details.to_string()))
 }
 
-/// A config from a TOML file, or from TOML text (a dict) named `origin` in messages.
-fn source(
-    path: Option<PathBuf>,
-    text: Option<String>,
-    origin: Option<PathBuf>,
-) -> Option<ConfigSource> {
-    match (path, text) {
-        (Some(p), _) => Some(ConfigSource::File(p)),
-        (None, Some(text)) => Some(ConfigSource::Text {
-            text,
-            origin: origin.unwrap_or_else(|| PathBuf::from("<config>")),
-        }),
-        (None, None) => None,
+/// The config as Python passes it: `(path, text, origin)`: a TOML file, TOML text (a dict)
+/// that `origin` names in messages, or neither.
+#[derive(FromPyObject)]
+struct ConfigArg(Option<PathBuf>, Option<String>, Option<PathBuf>);
+
+impl ConfigArg {
+    fn source(self) -> Option<ConfigSource> {
+        match self {
+            ConfigArg(Some(path), _, _) => Some(ConfigSource::File(path)),
+            ConfigArg(None, Some(text), origin) => Some(ConfigSource::Text {
+                text,
+                origin: origin.unwrap_or_else(|| PathBuf::from("<config>")),
+            }),
+            ConfigArg(None, None, _) => None,
+        }
+    }
+
+    fn required(self, what: &str) -> PyResult<ConfigSource> {
+        self.source().ok_or_else(|| {
+            raise(Failure::argument(format!(
+                "{what} needs a config: a TOML path or a dict"
+            )))
+        })
     }
 }
 
@@ -66,10 +77,13 @@ type PyOutput<'py> = (
     Option<(&'static str, String, String)>,
 );
 
-fn output<'py, T>(
-    out: Output<T>,
+/// Runs `work` with the GIL released and hands its output to Python, the value by `value`.
+fn detached<'py, T: Send>(
+    py: Python<'py>,
+    work: impl Ungil + FnOnce() -> Result<Output<T>, Failure>,
     value: impl FnOnce(T) -> PyResult<Bound<'py, PyAny>>,
 ) -> PyResult<PyOutput<'py>> {
+    let out = py.detach(work).map_err(raise)?;
     Ok((
         value(out.value)?,
         out.notes,
@@ -79,25 +93,19 @@ fn output<'py, T>(
 }
 
 #[pyfunction]
-#[pyo3(signature = (csv, mdf4, config_path, config_text, config_origin, sets, layout, speed_rpm, torque_nm))]
+#[pyo3(signature = (csv, mdf4, config, sets, layout, speed_rpm, torque_nm))]
 #[allow(clippy::too_many_arguments)]
 fn analyze(
     py: Python<'_>,
     csv: Option<PathBuf>,
     mdf4: Vec<PathBuf>,
-    config_path: Option<PathBuf>,
-    config_text: Option<String>,
-    config_origin: Option<PathBuf>,
+    config: ConfigArg,
     sets: Vec<String>,
     layout: Option<String>,
     speed_rpm: Option<f64>,
     torque_nm: Option<f64>,
 ) -> PyResult<PyOutput<'_>> {
-    let config = source(config_path, config_text, config_origin).ok_or_else(|| {
-        raise(Failure::argument(
-            "analyze needs a config: a TOML path or a dict",
-        ))
-    })?;
+    let config = config.required("analyze")?;
     let layout = match layout.as_deref() {
         None => None,
         Some("wide") => Some(CsvLayout::Wide),
@@ -115,45 +123,42 @@ fn analyze(
         speed_rpm,
         torque_nm,
     };
-    let out = py
-        .detach(|| run::analyze(&files, &config, &sets, &options))
-        .map_err(raise)?;
-    output(out, |b| to_pyarrow(py, b))
+    detached(
+        py,
+        || run::analyze(&files, &config, &sets, &options),
+        |b| to_pyarrow(py, b),
+    )
 }
 
 #[pyfunction]
-#[pyo3(signature = (recordings, config_path, config_text, config_origin, sets))]
 fn replay(
     py: Python<'_>,
     recordings: Vec<PathBuf>,
-    config_path: Option<PathBuf>,
-    config_text: Option<String>,
-    config_origin: Option<PathBuf>,
+    config: ConfigArg,
     sets: Vec<String>,
 ) -> PyResult<PyOutput<'_>> {
-    let config = source(config_path, config_text, config_origin);
-    let out = py
-        .detach(|| run::replay(&recordings, config.as_ref(), &sets))
-        .map_err(raise)?;
-    output(out, |b| to_pyarrow(py, b))
+    let config = config.source();
+    detached(
+        py,
+        || run::replay(&recordings, config.as_ref(), &sets),
+        |b| to_pyarrow(py, b),
+    )
 }
 
 #[pyfunction]
-#[pyo3(signature = (recordings, config_path, config_text, config_origin, sets, cylinder, cycles))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (recordings, config, sets, cylinder, cycles))]
 fn traces(
     py: Python<'_>,
     recordings: Vec<PathBuf>,
-    config_path: Option<PathBuf>,
-    config_text: Option<String>,
-    config_origin: Option<PathBuf>,
+    config: ConfigArg,
     sets: Vec<String>,
     cylinder: Option<u32>,
     cycles: Option<Vec<u64>>,
 ) -> PyResult<PyOutput<'_>> {
-    let config = source(config_path, config_text, config_origin);
-    let out = py
-        .detach(|| {
+    let config = config.source();
+    detached(
+        py,
+        || {
             run::traces(
                 &recordings,
                 config.as_ref(),
@@ -161,44 +166,31 @@ fn traces(
                 cylinder,
                 cycles.as_deref(),
             )
-        })
-        .map_err(raise)?;
-    output(out, |b| to_pyarrow(py, Some(b)))
+        },
+        |b| to_pyarrow(py, Some(b)),
+    )
 }
 
 #[pyfunction]
-#[pyo3(signature = (recordings, config_path, config_text, config_origin, sets, recorded))]
 fn points(
     py: Python<'_>,
     recordings: Vec<PathBuf>,
-    config_path: Option<PathBuf>,
-    config_text: Option<String>,
-    config_origin: Option<PathBuf>,
+    config: ConfigArg,
     sets: Vec<String>,
     recorded: bool,
 ) -> PyResult<PyOutput<'_>> {
-    let config = source(config_path, config_text, config_origin);
-    let out = py
-        .detach(|| run::points(&recordings, config.as_ref(), &sets, recorded))
-        .map_err(raise)?;
-    output(out, |b| to_pyarrow(py, b))
+    let config = config.source();
+    detached(
+        py,
+        || run::points(&recordings, config.as_ref(), &sets, recorded),
+        |b| to_pyarrow(py, b),
+    )
 }
 
 /// Returns what a valid config describes, as JSON text.
 #[pyfunction]
-#[pyo3(signature = (config_path, config_text, config_origin, sets))]
-fn validate(
-    py: Python<'_>,
-    config_path: Option<PathBuf>,
-    config_text: Option<String>,
-    config_origin: Option<PathBuf>,
-    sets: Vec<String>,
-) -> PyResult<String> {
-    let config = source(config_path, config_text, config_origin).ok_or_else(|| {
-        raise(Failure::argument(
-            "validate needs a config: a TOML path or a dict",
-        ))
-    })?;
+fn validate(py: Python<'_>, config: ConfigArg, sets: Vec<String>) -> PyResult<String> {
+    let config = config.required("validate")?;
     py.detach(|| run::validate(&config, &sets))
         .map(|v| v.to_string())
         .map_err(raise)
@@ -206,23 +198,19 @@ fn validate(
 
 /// Returns `(summary_json, notes, stopped_by)`.
 #[pyfunction]
-#[pyo3(signature = (recordings, root, config_path, config_text, config_origin, sets))]
 fn export_dataset(
     py: Python<'_>,
     recordings: Vec<PathBuf>,
     root: PathBuf,
-    config_path: Option<PathBuf>,
-    config_text: Option<String>,
-    config_origin: Option<PathBuf>,
+    config: ConfigArg,
     sets: Vec<String>,
 ) -> PyResult<PyOutput<'_>> {
-    let config = source(config_path, config_text, config_origin);
-    let out = py
-        .detach(|| run::export_dataset(&recordings, &root, config.as_ref(), &sets))
-        .map_err(raise)?;
-    output(out, |v| {
-        Ok(pyo3::types::PyString::new(py, &v.to_string()).into_any())
-    })
+    let config = config.source();
+    detached(
+        py,
+        || run::export_dataset(&recordings, &root, config.as_ref(), &sets),
+        |v| Ok(pyo3::types::PyString::new(py, &v.to_string()).into_any()),
+    )
 }
 
 #[pymodule]

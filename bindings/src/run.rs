@@ -8,7 +8,7 @@ use frictiond::analyze::{Input, InputFiles, TraceOptions};
 use frictiond::config::{Config, ConfigSource};
 use frictiond::replay::{self, Completed, ReplayOptions};
 use frictiond::result::ProcessedTrace;
-use frictiond::sinks::dataset::{Entry, Table};
+use frictiond::sinks::dataset::{self, Entry, Table};
 use frictiond::sinks::table::{CycleTable, PointTable};
 use serde_json::json;
 
@@ -210,11 +210,7 @@ pub fn export_dataset(
             files[0].display()
         ))
     })?;
-    let name = files[0]
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("recording");
-    let entry = Entry::open(root, partition, name)?;
+    let entry = Entry::open(root, partition, dataset::recording_name(&files[0]))?;
     let cycle_table = CycleTable::new(&config.core);
     let mut cycles = entry.create(Table::Cycles, cycle_table.columns())?;
     let mut write_error = None;

@@ -95,6 +95,13 @@ pub fn file(root: &Path, table: Table, partition: &Partition, name: &str) -> Pat
     folder(root, table, partition).join(format!("{name}.parquet"))
 }
 
+/// The name a recording's files get in a dataset: its file stem.
+pub fn recording_name(path: &Path) -> &str {
+    path.file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("recording")
+}
+
 /// One recording's place in a dataset: the root, the rig's partition and the file name.
 #[derive(Debug, Clone)]
 pub struct Entry {

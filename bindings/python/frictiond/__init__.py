@@ -233,7 +233,7 @@ def analyze(
         _native.analyze,
         csv[0] if csv else None,
         mdf4,
-        *_config_args(config),
+        _config_args(config),
         _sets(overrides),
         layout,
         speed_rpm,
@@ -252,7 +252,7 @@ def replay(
     recording's own (the same rig); ``overrides`` change it (a new TDC calibration, say).
     A truncated recording raises :class:`ReadError` with the cycles before its end in
     ``partial``."""
-    out = _call(_native.replay, _paths(recording), *_config_args(config), _sets(overrides))
+    out = _call(_native.replay, _paths(recording), _config_args(config), _sets(overrides))
     return _finish(out)
 
 
@@ -284,7 +284,7 @@ def traces(
     out = _call(
         _native.traces,
         _paths(recording),
-        *_config_args(config),
+        _config_args(config),
         _sets(overrides),
         int(cylinder),
         wanted,
@@ -321,7 +321,7 @@ def points(
     or with ``recorded=True`` those the live run logged (config and overrides then do not
     apply)."""
     out = _call(
-        _native.points, _paths(recording), *_config_args(config), _sets(overrides), bool(recorded)
+        _native.points, _paths(recording), _config_args(config), _sets(overrides), bool(recorded)
     )
     return _finish(out)
 
@@ -331,7 +331,7 @@ def validate(config: Config, overrides: Optional[Mapping[str, Any]] = None) -> d
     rig). Raises :class:`ConfigError` with every problem and its key path."""
     if config is None:
         raise TypeError("validate needs a config: a TOML file path or a dict")
-    return json.loads(_call(_native.validate, *_config_args(config), _sets(overrides)))
+    return json.loads(_call(_native.validate, _config_args(config), _sets(overrides)))
 
 
 def export_dataset(
@@ -349,7 +349,7 @@ def export_dataset(
         _native.export_dataset,
         _paths(recording),
         os.fspath(root),
-        *_config_args(config),
+        _config_args(config),
         _sets(overrides),
     )
     return json.loads(_finish(out))

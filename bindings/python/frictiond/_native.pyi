@@ -21,15 +21,15 @@ class NativeError(Exception):
     """`(kind, message, details_json)`; the package raises its own exception classes."""
 
 # (value, notes, stopped_by): stopped_by is None or (kind, message, details_json).
+# A TOML file, TOML text (a dict) with the path that names it in messages, or neither.
+_Config = tuple[Optional[str], Optional[str], Optional[str]]
 _Output = tuple[pyarrow.Table, list[str], Optional[tuple[str, str, str]]]
 _TextOutput = tuple[str, list[str], Optional[tuple[str, str, str]]]
 
 def analyze(
     csv: Optional[str],
     mdf4: list[str],
-    config_path: Optional[str],
-    config_text: Optional[str],
-    config_origin: Optional[str],
+    config: _Config,
     sets: list[str],
     layout: Optional[str],
     speed_rpm: Optional[float],
@@ -37,39 +37,29 @@ def analyze(
 ) -> _Output: ...
 def replay(
     recordings: list[str],
-    config_path: Optional[str],
-    config_text: Optional[str],
-    config_origin: Optional[str],
+    config: _Config,
     sets: list[str],
 ) -> _Output: ...
 def traces(
     recordings: list[str],
-    config_path: Optional[str],
-    config_text: Optional[str],
-    config_origin: Optional[str],
+    config: _Config,
     sets: list[str],
     cylinder: Optional[int],
     cycles: Optional[list[int]],
 ) -> _Output: ...
 def points(
     recordings: list[str],
-    config_path: Optional[str],
-    config_text: Optional[str],
-    config_origin: Optional[str],
+    config: _Config,
     sets: list[str],
     recorded: bool,
 ) -> _Output: ...
 def validate(
-    config_path: Optional[str],
-    config_text: Optional[str],
-    config_origin: Optional[str],
+    config: _Config,
     sets: list[str],
 ) -> str: ...
 def export_dataset(
     recordings: list[str],
     root: str,
-    config_path: Optional[str],
-    config_text: Optional[str],
-    config_origin: Optional[str],
+    config: _Config,
     sets: list[str],
 ) -> _TextOutput: ...

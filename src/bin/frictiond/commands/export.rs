@@ -7,7 +7,7 @@ use anyhow::anyhow;
 use frictiond::config::Config;
 use frictiond::replay::Completed;
 use frictiond::result::OperatingPoint;
-use frictiond::sinks::dataset::{Entry, Table};
+use frictiond::sinks::dataset::{self, Entry, Table};
 use frictiond::sinks::mdf4::{Mdf4Header, Mdf4Traces};
 use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
 
@@ -212,11 +212,7 @@ fn dataset_entry(root: &Path, config: &Config, files: &[PathBuf]) -> Result<Entr
             files[0].display()
         ))
     })?;
-    let name = files[0]
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("recording");
-    Entry::open(root, partition, name).map_err(usage)
+    Entry::open(root, partition, dataset::recording_name(&files[0])).map_err(usage)
 }
 
 /// The points table of a dataset entry.
