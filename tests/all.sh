@@ -45,7 +45,8 @@ python3 -c "import iceoryx2" || { echo "error: the Python iceoryx2 package could
 
 phase() { echo "== $1 (at ${SECONDS} s)"; }
 phase "format";  cargo fmt --all -- --check && cargo fmt --manifest-path tests/fuzz/Cargo.toml -- --check
-phase "lint";    cargo clippy --release --all-targets -- -D warnings
+# The workspace: the library, the binary, their tests and benches, and the Python bindings.
+phase "lint";    cargo clippy --release --workspace --all-targets -- -D warnings
 phase "dependencies (licenses, bans, sources)"; bash tests/deny.sh
 phase "test builds"; cargo test --release --no-run
 

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The Python bindings (bindings/): lint the crate, install the package with pip from the
-# repository (maturin builds it into target/), and run its pytest suite against the release
-# binary, including the campaign re-processing on a local Dask cluster. Installs the PyPI
-# packages it needs. Usage: bash tests/bindings.sh [PYTEST ARGS]
+# The Python bindings (bindings/): install the package with pip from the repository (maturin
+# builds it into target/) and run its pytest suite against the release binary, including the
+# campaign re-processing on a local Dask cluster. Installs the PyPI packages it needs. The
+# crate is linted with the workspace by tests/all.sh. Usage: bash tests/bindings.sh [PYTEST ARGS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$HOME/.cargo/bin:$PATH"
@@ -12,7 +12,6 @@ python3 -m pip install -q pyarrow polars pandas numpy pytest mypy duckdb mcap as
 for m in pyarrow polars pytest mypy duckdb mcap matplotlib dask.distributed; do
     python3 -c "import $m" || { echo "error: the Python package $m could not be installed" >&2; exit 1; }
 done
-cargo clippy --release -p frictiond-python -- -D warnings
 [ -x target/release/frictiond ] || cargo build --release
 # The wheel is built from the repository as a user would install it.
 python3 -m pip install -q --force-reinstall --no-deps ./bindings 2>&1 | quiet
