@@ -49,6 +49,7 @@ phase "format";  cargo fmt --all -- --check && cargo fmt --manifest-path tests/f
 phase "lint";    cargo clippy --release --workspace --all-targets -- -D warnings
 phase "dependencies (licenses, bans, sources)"; bash tests/deny.sh
 phase "test builds"; cargo test --release --no-run
+phase "python bindings build"; bash tests/bindings.sh install
 
 # The qemu guests (one core each, emulated) and the headless browser mostly wait on processes
 # of their own, so they run beside the rest instead of after it. The load test compares a run
@@ -68,10 +69,10 @@ phase "tests beside: ${side[*]} and the Python bindings (their output follows th
 side_log=target/tests-beside.log
 cargo test --release "${side_args[@]}" >"$side_log" 2>&1 &
 side_pid=$!
-# The Python bindings build their own crate and then mostly run the release binary, so they
-# too run beside the main line.
+# The Python bindings' tests mostly run the release binary, so they too run beside the main
+# line.
 bindings_log=target/tests-bindings.log
-bash tests/bindings.sh >"$bindings_log" 2>&1 &
+bash tests/bindings.sh test >"$bindings_log" 2>&1 &
 bindings_pid=$!
 phase "tests"
 main_status=0
