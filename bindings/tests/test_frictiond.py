@@ -326,3 +326,12 @@ def test_two_threads_replay_side_by_side(recording):
     both = time.perf_counter() - t0
     print(f"\nGIL: one replay {single:.3f} s, two in two threads {both:.3f} s ({both / single:.2f}x one)")
     assert out[0].equals(one) and out[1].equals(one)
+
+
+def test_a_config_dict_is_written_as_the_toml_it_came_from():
+    """The dict goes to the core as TOML text: read back with tomllib it is the same dict,
+    strings with quotes, backslashes and characters beyond ASCII included."""
+    config = demo_dict()
+    config["sim"]["note"] = 'Prüfstand "3" \\ 🔧'
+    config["x y"] = {"ä": [1.5, float("inf"), {"k": True}]}
+    assert tomllib.loads(frictiond._toml_text(config)) == config

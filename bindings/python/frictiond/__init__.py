@@ -117,8 +117,9 @@ def _toml_value(v: Any) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(v, (str, os.PathLike)):
-        # A JSON string is a valid TOML basic string.
-        return json.dumps(os.fspath(v))
+        # A JSON string is a valid TOML basic string (non-ASCII characters kept as they are:
+        # TOML has no surrogate-pair escapes).
+        return json.dumps(os.fspath(v), ensure_ascii=False)
     if isinstance(v, Mapping):
         return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
     if isinstance(v, (list, tuple)):
@@ -127,9 +128,9 @@ def _toml_value(v: Any) -> str:
 
 
 def _toml_key(k: str) -> str:
-    if k and all(c.isalnum() or c in "_-" for c in k):
+    if k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k):
         return k
-    return json.dumps(k)
+    return json.dumps(k, ensure_ascii=False)
 
 
 def _toml_text(config: Mapping[str, Any]) -> str:
@@ -184,11 +185,11 @@ def _paths(recordings: Union[PathLike, Iterable[PathLike]]) -> list[str]:
         return [os.fspath(recordings)]
     paths = [os.fspath(p) for p in recordings]
     if not paths:
-        raise ValueError("no recording given")
+        raise InputError("no recording given")
     return paths
 
 
-def _finish(out, notes_to=None):
+def _finish(out):
     """The value of a native output; raises its error with the partial value attached."""
     value, notes, stopped = out
     if isinstance(value, pa.Table):
