@@ -404,6 +404,11 @@ pub struct RawEngine {
     #[serde(default)]
     pub pin_offset_mm: f64,
     pub compression_ratio: f64,
+    /// Crevice volume of one cylinder (cm^3): the top land and ring pack, which hold gas at
+    /// the wall temperature, from the piston drawing. The TDC model fit accounts for that gas
+    /// when it is given; 0 (the default) when it is not known.
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub crevice_volume_cm3: f64,
     /// Defaults to 1..=cylinders in order.
     #[serde(default)]
     pub firing_order: Option<Vec<u32>>,
@@ -415,6 +420,10 @@ pub struct RawEngine {
 
 fn four() -> u32 {
     4
+}
+
+fn is_zero_f64(v: &f64) -> bool {
+    *v == 0.0
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]

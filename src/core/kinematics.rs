@@ -27,6 +27,10 @@ pub struct Geometry {
     clearance_m3: f64,
     /// Piston position (crank centre to pin, along the axis) at TDC (m).
     x_tdc_m: f64,
+    /// Crevice volume (m^3): the top-land and ring-pack volume that holds gas at the wall
+    /// temperature and the cylinder's pressure. It adds nothing to V(theta); only the TDC model
+    /// fit uses it. Zero unless set with [`Geometry::with_crevice_volume_cm3`].
+    crevice_m3: f64,
 }
 
 /// Why a geometry cannot be built. Every variant carries the offending value.
@@ -46,6 +50,11 @@ pub enum GeometryError {
     CompressionRatio { compression_ratio: f64 },
     #[error("pin offset {pin_offset_mm} mm must be finite")]
     PinOffset { pin_offset_mm: f64 },
+    #[error("crevice volume {crevice_volume_cm3} cm^3 must be finite, not negative and smaller than the clearance volume {clearance_volume_cm3} cm^3")]
+    Crevice {
+        crevice_volume_cm3: f64,
+        clearance_volume_cm3: f64,
+    },
 }
 
 impl Geometry {
@@ -97,7 +106,22 @@ impl Geometry {
             displacement_m3: displacement,
             clearance_m3: clearance,
             x_tdc_m: x_tdc,
+            crevice_m3: 0.0,
         })
+    }
+
+    /// The same geometry with a crevice volume (cm^3), for example the top-land volume from
+    /// the piston drawing. Refused unless it is finite, not negative and smaller than the
+    /// clearance volume; 0 (the default) means no crevice is known.
+    pub fn with_crevice_volume_cm3(self, crevice_volume_cm3: f64) -> Result<Self, GeometryError> {
+        let crevice_m3 = crevice_volume_cm3 * 1e-6;
+        if !(crevice_m3.is_finite() && crevice_m3 >= 0.0 && crevice_m3 < self.clearance_m3) {
+            return Err(GeometryError::Crevice {
+                crevice_volume_cm3,
+                clearance_volume_cm3: self.clearance_m3 * 1e6,
+            });
+        }
+        Ok(Geometry { crevice_m3, ..self })
     }
 
     pub fn bore_m(&self) -> f64 {
@@ -125,6 +149,10 @@ impl Geometry {
     /// Clearance (TDC) volume of one cylinder (m^3).
     pub fn clearance_m3(&self) -> f64 {
         self.clearance_m3
+    }
+    /// Crevice volume of one cylinder (m^3); 0 when none is known.
+    pub fn crevice_m3(&self) -> f64 {
+        self.crevice_m3
     }
 
     /// Piston position x (crank centre to pin, along the cylinder axis) and dx/dphi.
@@ -235,5 +263,25 @@ mod tests {
         assert!(Geometry::new(-1.0, 90.0, 150.0, 0.0, 16.0).is_err());
         assert!(Geometry::new(86.0, 90.0, 150.0, 0.0, 1.0).is_err());
         assert!(Geometry::new(86.0, f64::NAN, 150.0, 0.0, 16.0).is_err());
+    }
+
+    #[test]
+    fn crevice_volume_is_checked_and_leaves_the_volume_alone() {
+        let g = demo();
+        assert_eq!(g.crevice_m3(), 0.0);
+        let c = g.with_crevice_volume_cm3(0.6).unwrap();
+        assert!((c.crevice_m3() - 0.6e-6).abs() < 1e-18);
+        assert_eq!(c.volume_m3(10.0), g.volume_m3(10.0));
+        assert_eq!(g.with_crevice_volume_cm3(0.0).unwrap(), g);
+        let vc_cm3 = g.clearance_m3() * 1e6;
+        for bad in [-0.1, f64::NAN, f64::INFINITY, vc_cm3, 2.0 * vc_cm3] {
+            assert!(
+                matches!(
+                    g.with_crevice_volume_cm3(bad),
+                    Err(GeometryError::Crevice { .. })
+                ),
+                "{bad}"
+            );
+        }
     }
 }

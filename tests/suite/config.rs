@@ -42,6 +42,24 @@ fn impossible_geometry_names_key_value_and_unit() {
 }
 
 #[test]
+fn crevice_volume_is_read_and_checked() {
+    let demo = load(DEMO, &[]).unwrap();
+    assert_eq!(demo.core.engine.geometry.crevice_m3(), 0.0);
+    let c = load(DEMO, &["engine.crevice_volume_cm3=0.9"]).unwrap();
+    assert!((c.core.engine.geometry.crevice_m3() - 0.9e-6).abs() < 1e-15);
+    for bad in ["-1.0", "1000.0", "nan"] {
+        let err = load(DEMO, &[&format!("engine.crevice_volume_cm3={bad}")])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("engine.crevice_volume_cm3 = ")
+                && err.contains("smaller than the clearance volume"),
+            "{bad}: {err}"
+        );
+    }
+}
+
+#[test]
 fn every_problem_is_reported_at_once() {
     let text = DEMO
         .replace("conrod_mm = 145.0", "conrod_mm = 30.0")
