@@ -8,8 +8,8 @@
 //! - [`loss_angle_offset_deg`] places the measured pressure peak ([`peak_angle_deg`]) at
 //!   `-loss_angle_deg` true crank angle; it needs the loss angle from elsewhere.
 //! - [`model_fit_offset_deg`] needs no loss angle: it fits a single-zone motored model with
-//!   wall heat transfer to the closed phase around TDC and chooses the offset that explains
-//!   the trace best.
+//!   wall heat transfer (and, when the geometry states one, a crevice) to the closed phase
+//!   around TDC and chooses the offset that explains the trace best.
 //!
 //! [`TdcEstimator`] averages the per-cycle estimates over a rolling window of cycles.
 //!
@@ -383,6 +383,85 @@ struct ModelFit<'a> {
     ln_pp: Vec<f64>,
     c_nl_bar: f64,
     step_deg: f64,
+    /// Recorded angle (deg) of the measured pressure maximum: the crevice fills before it and
+    /// empties after it.
+    peak_deg: f64,
+}
+
+/// The weighted least-squares problem of one model evaluation, reduced row by row with Givens
+/// rotations so that the rows need not be stored.
+struct Givens {
+    r: [[f64; NP + 1]; NP],
+    rss: f64,
+}
+
+impl Givens {
+    fn new() -> Self {
+        Givens {
+            r: [[0.0; NP + 1]; NP],
+            rss: 0.0,
+        }
+    }
+
+    /// Adds one row: the `NP` regressors, then the observation.
+    fn push(&mut self, mut row: [f64; NP + 1]) {
+        let r = &mut self.r;
+        for i in 0..NP {
+            let b = row[i];
+            if b == 0.0 {
+                continue;
+            }
+            let a = r[i][i];
+            let rr = (a * a + b * b).sqrt();
+            let (c, s) = (a / rr, b / rr);
+            for kk in i..=NP {
+                let (x, y) = (r[i][kk], row[kk]);
+                r[i][kk] = c * x + s * y;
+                row[kk] = c * y - s * x;
+            }
+        }
+        self.rss += row[NP] * row[NP];
+    }
+
+    /// The coefficients by back substitution (directions the data do not determine get a zero
+    /// coefficient); None when the problem is empty or not finite.
+    fn solve(&self) -> Option<[f64; NP]> {
+        let r = &self.r;
+        let dmax = (0..NP).fold(0.0f64, |m, i| m.max(r[i][i].abs()));
+        if !(dmax.is_finite() && dmax > 0.0 && self.rss.is_finite()) {
+            return None;
+        }
+        let mut x = [0.0; NP];
+        for i in (0..NP).rev() {
+            if r[i][i].abs() <= 1e-13 * dmax {
+                continue;
+            }
+            let mut s = r[i][NP];
+            for kk in i + 1..NP {
+                s -= r[i][kk] * x[kk];
+            }
+            x[i] = s / r[i][i];
+        }
+        Some(x)
+    }
+}
+
+/// The model's outcome from its solved coefficients: the pressure offset from the coefficient
+/// of V, (a0 + 1) c, and the window's mean 1 / (gamma - 1). Where the gas departs from the
+/// model (a crevice, say) the intercept a0 can come out unphysical; the mean then stands in
+/// for it. None when the mean is not positive.
+fn model_eval(x: &[f64; NP], rss: f64, pv_mean: f64) -> Option<ModelEval> {
+    let a0 = x[0];
+    let a_mean = a0 + 2.0 * x[2] * 1e-4 * pv_mean;
+    if !(a_mean.is_finite() && a_mean > 0.0) {
+        return None;
+    }
+    let a_c = if a0 > 1.0 && a0 < 5.0 { a0 } else { a_mean };
+    Some(ModelEval {
+        rss,
+        c_bar: x[1] / (a_c + 1.0),
+        a_mean,
+    })
 }
 
 impl ModelFit<'_> {
@@ -413,8 +492,7 @@ impl ModelFit<'_> {
         let vc = g.clearance_m3();
         let ap2 = 2.0 * g.piston_area_m2();
         let liner = 4.0 * vc / g.bore_m() / ap2;
-        let mut r = [[0.0f64; NP + 1]; NP];
-        let mut rss = 0.0;
+        let mut lsq = Givens::new();
         let mut int_pdv = 0.0;
         let mut g1_int = 0.0;
         let mut g2_int = 0.0;
@@ -444,7 +522,7 @@ impl ModelFit<'_> {
             pv_sum += pv;
             prev = (v, p, g1, g2);
             let w = 1.0 / v;
-            let mut row = [
+            lsq.push([
                 w * p * v,
                 w * v,
                 w * pv * pv * 1e-4,
@@ -452,56 +530,118 @@ impl ModelFit<'_> {
                 w * g2_int * 1e-2,
                 w,
                 -w * int_pdv,
-            ];
-            for i in 0..NP {
-                let b = row[i];
-                if b == 0.0 {
-                    continue;
-                }
-                let a = r[i][i];
-                let rr = (a * a + b * b).sqrt();
-                let (c, s) = (a / rr, b / rr);
-                for kk in i..=NP {
-                    let (x, y) = (r[i][kk], row[kk]);
-                    r[i][kk] = c * x + s * y;
-                    row[kk] = c * y - s * x;
-                }
-            }
-            rss += row[NP] * row[NP];
+            ]);
         }
-        // Back substitution; directions the data do not determine get a zero coefficient.
-        let dmax = (0..NP).fold(0.0f64, |m, i| m.max(r[i][i].abs()));
-        if !(dmax.is_finite() && dmax > 0.0 && rss.is_finite()) {
+        let x = lsq.solve()?;
+        model_eval(&x, lsq.rss, pv_sum / self.p_bar.len() as f64)
+    }
+
+    /// Fits the motored energy balance with a crevice of `fraction` of the clearance volume at
+    /// trial offset `offset_deg`.
+    ///
+    /// The crevice holds `m_cr = p V_cr / (R T_w)` at the cylinder's pressure and the wall
+    /// temperature. The cylinder gas's internal energy is still `a0 p V + b (p V)^2` whatever
+    /// its mass (it is `m c_v T` and `m R T = p V`), so the crevice enters only through the
+    /// enthalpy that its flow carries: gas at the cylinder's temperature T flows in while the
+    /// pressure rises (before the measured maximum), gas at the wall temperature flows back
+    /// while it falls. With `h - u = R T` that adds
+    /// `(a0 + 1) x int phi dp + b x int phi' dp` to the work, where x is the crevice fraction,
+    /// `phi = T / T_w` and `phi' = T^2 / T_w` while filling, `phi = 1` and `phi' = T_w` while
+    /// emptying (temperatures in the fit's p V units). The known x keeps the problem linear:
+    /// the terms join the columns of a0 and b and the observation. The crevice also holds part
+    /// of the charge, so the cylinder's gas is hotter for a given p V, by the factor
+    /// `1 / (1 - x p / (p V)_w)`, which the heat-loss terms use.
+    ///
+    /// The wall temperature is taken as the gas temperature at the first sample of the window
+    /// (60 deg before TDC): in a motored compression the charge passes the wall temperature
+    /// about there. The fit's own ratio of its heat-loss coefficients would do instead, but fed
+    /// back into the crevice term it does not converge when the stated crevice is too large.
+    /// The heat flux follows Hohenberg's pressure and temperature dependence,
+    /// `h ~ p^0.8 T^-0.4`, chosen on the tuning set: with Woschni's `T^-0.55`, which the
+    /// crevice-free fit keeps, the crevice-aware fit stays later at the strongest heat loss.
+    fn eval_crevice(&self, offset_deg: f64, c_nl_bar: f64, fraction: f64) -> Option<ModelEval> {
+        let g = self.geometry;
+        let vc = g.clearance_m3();
+        let ap2 = 2.0 * g.piston_area_m2();
+        let liner = 4.0 * vc / g.bore_m() / ap2;
+        let (&th0, &p0) = self.rec_deg.first().zip(self.p_bar.first())?;
+        let pv_wall = (p0 + c_nl_bar) * g.volume_m3(th0 + offset_deg) / vc;
+        if !(pv_wall.is_finite() && pv_wall > 0.0) {
             return None;
         }
-        let mut x = [0.0; NP];
-        for i in (0..NP).rev() {
-            if r[i][i].abs() <= 1e-13 * dmax {
-                continue;
+        let mut lsq = Givens::new();
+        let (mut int_pdv, mut g1_int, mut g2_int) = (0.0, 0.0, 0.0);
+        // The crevice's enthalpy integrals int phi dp and int phi' dp.
+        let (mut cr1, mut cr2) = (0.0, 0.0);
+        // v, p, g1, g2, phi, phi' and the filling flag of the previous sample.
+        let mut prev = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, false);
+        let mut pv_sum = 0.0;
+        let h = self.step_deg;
+        for (k, (&th, &p)) in self.rec_deg.iter().zip(&self.p_bar).enumerate() {
+            let v = g.volume_m3(th + offset_deg) / vc;
+            let pp = p + c_nl_bar;
+            if !(pp > 0.0 && v > 0.0) {
+                return None;
             }
-            let mut s = r[i][NP];
-            for kk in i + 1..NP {
-                s -= r[i][kk] * x[kk];
+            let area = 1.0 + liner * v;
+            let pv = pp * v;
+            let in_cylinder = 1.0 - fraction * pp / pv_wall;
+            if !(in_cylinder.is_finite() && in_cylinder > 0.0) {
+                return None;
             }
-            x[i] = s / r[i][i];
+            let t = pv / in_cylinder;
+            let g1 = area * pp.powf(CREVICE_FIT_HEAT_P_EXP) * t.powf(1.0 + CREVICE_FIT_HEAT_T_EXP);
+            let g2 = g1 / t;
+            let filling = th < self.peak_deg;
+            let (phi, phi2) = if filling {
+                (t / pv_wall, t * t / pv_wall)
+            } else {
+                (1.0, pv_wall)
+            };
+            if k > 0 {
+                int_pdv += 0.5 * (p + prev.1) * (v - prev.0);
+                g1_int += 0.5 * (g1 + prev.2) * h;
+                g2_int += 0.5 * (g2 + prev.3) * h;
+                let dp = p - prev.1;
+                // The step across the maximum takes the branch of its end.
+                let (q, q2) = if filling == prev.6 {
+                    (0.5 * (phi + prev.4), 0.5 * (phi2 + prev.5))
+                } else {
+                    (phi, phi2)
+                };
+                cr1 += q * dp;
+                cr2 += q2 * dp;
+            }
+            pv_sum += pv;
+            prev = (v, p, g1, g2, phi, phi2, filling);
+            let w = 1.0 / v;
+            lsq.push([
+                w * (p * v + fraction * cr1),
+                w * v,
+                w * (pv * pv + fraction * cr2) * 1e-4,
+                w * g1_int * 1e-4,
+                w * g2_int * 1e-2,
+                w,
+                -w * (int_pdv + fraction * cr1),
+            ]);
         }
-        let a0 = x[0];
-        let pv_mean = pv_sum / self.p_bar.len() as f64;
-        let a_mean = a0 + 2.0 * x[2] * 1e-4 * pv_mean;
-        // The pressure offset from the coefficient of V, (a0 + 1) c. Where the gas departs
-        // from the model (a crevice, say) the intercept a0 can come out unphysical; the
-        // window's mean 1 / (gamma - 1) then stands in for it.
-        if !(a_mean.is_finite() && a_mean > 0.0) {
-            return None;
-        }
-        let a_c = if a0 > 1.0 && a0 < 5.0 { a0 } else { a_mean };
-        Some(ModelEval {
-            rss,
-            c_bar: x[1] / (a_c + 1.0),
-            a_mean,
-        })
+        let x = lsq.solve()?;
+        model_eval(&x, lsq.rss, pv_sum / self.p_bar.len() as f64)
     }
 }
+
+/// Pressure exponent of the wall heat-transfer coefficient in the crevice-aware fit
+/// (Hohenberg's correlation).
+const CREVICE_FIT_HEAT_P_EXP: f64 = 0.8;
+
+/// Temperature exponent of the wall heat-transfer coefficient in the crevice-aware fit
+/// (Hohenberg's correlation).
+const CREVICE_FIT_HEAT_T_EXP: f64 = -0.4;
+
+/// Half-width (deg) of the crevice-aware fit's search around the crevice-free fit's offset.
+/// The crevice-aware residual has its own early minimum at strong heat loss, which a search
+/// over the whole physical range can land in.
+pub const CREVICE_FIT_SEARCH_HALF_DEG: f64 = 1.0;
 
 /// TDC offset (deg) from a least-squares fit of a motored model with wall heat loss.
 ///
@@ -514,6 +654,13 @@ impl ModelFit<'_> {
 /// are chosen with the prior, so an accurate prior (the static offset) helps. Refused when
 /// the trace is unusable, the best offset lies at the edge of the search range or the fitted
 /// exponent is unphysical.
+///
+/// When the geometry states a crevice volume ([`Geometry::with_crevice_volume_cm3`]) the fit
+/// then refits, within [`CREVICE_FIT_SEARCH_HALF_DEG`] of that offset, a model that carries
+/// the gas the crevice stores: the crevice-free model cannot represent it and comes out late
+/// at strong heat loss (its implied loss angle up to a quarter short). The crevice's size is
+/// an input because a motored trace cannot tell it from a TDC shift. Without a crevice the
+/// result is the crevice-free fit's.
 pub fn model_fit_offset_deg(
     trace: &CycleTrace,
     geometry: &Geometry,
@@ -561,6 +708,7 @@ pub fn model_fit(
         ln_pp: Vec::with_capacity(m),
         c_nl_bar: f64::NAN,
         step_deg: view.step,
+        peak_deg,
     };
     // The pressure offset used in the nonlinear terms, from two fits at a typical loss angle;
     // it is kept where the offset pressure stays positive (the terms take its logarithm).
@@ -584,8 +732,27 @@ pub fn model_fit(
         return Err(TdcRefusal::FitAtEdge);
     }
     fit.prepare(c_nl);
-    let est = search_min(|d| fit.eval(d, c_nl).map(|e| e.rss), lo, hi)?;
-    let check = fit.eval(est, c_nl).ok_or(failed)?;
+    let mut est = search_min(|d| fit.eval(d, c_nl).map(|e| e.rss), lo, hi, false)?;
+    let fraction = geometry.crevice_m3() / geometry.clearance_m3();
+    let check = if fraction > 0.0 {
+        // The crevice-aware fit starts from the crevice-free one and searches near it; the
+        // pressure offset is refined at each estimate.
+        let lo = (est - CREVICE_FIT_SEARCH_HALF_DEG).max(lo);
+        let hi = (est + CREVICE_FIT_SEARCH_HALF_DEG).min(hi);
+        let mut c = c_nl;
+        for _ in 0..2 {
+            c = keep_positive(fit.eval_crevice(est, c, fraction).ok_or(failed)?.c_bar);
+            est = search_min(
+                |d| fit.eval_crevice(d, c, fraction).map(|e| e.rss),
+                lo,
+                hi,
+                true,
+            )?;
+        }
+        fit.eval_crevice(est, c, fraction).ok_or(failed)?
+    } else {
+        fit.eval(est, c_nl).ok_or(failed)?
+    };
     // 1 / (gamma - 1) must be physical (gamma between about 1.2 and 2).
     if !(check.a_mean > 1.0 && check.a_mean < 5.0) {
         return Err(TdcRefusal::UnphysicalExponent);
@@ -607,20 +774,37 @@ pub const MIN_LOSS_ANGLE_DEG: f64 = -0.3;
 
 /// Minimum of `f` over `[lo, hi]`: a coarse scan, then two parabolic refinements on shrinking
 /// stencils (the residual is a smooth, nearly quadratic function of the offset near its
-/// minimum). Refused when the minimum lies at an end of the range.
-fn search_min(f: impl Fn(f64) -> Option<f64>, lo: f64, hi: f64) -> Result<f64, TdcRefusal> {
+/// minimum). Refused when the minimum lies at an end of the range, unless `interior` asks for
+/// the lowest interior local minimum of the scan in that case (the crevice-aware fit searches
+/// a narrow range whose end can lie on the slope towards the early minimum).
+fn search_min(
+    f: impl Fn(f64) -> Option<f64>,
+    lo: f64,
+    hi: f64,
+    interior: bool,
+) -> Result<f64, TdcRefusal> {
     let failed = TdcRefusal::FitFailed;
     let rss = |d: f64| f(d).unwrap_or(f64::INFINITY);
     let n = ((hi - lo) / MODEL_FIT_COARSE_DEG).ceil().max(2.0) as usize;
     let h0 = (hi - lo) / n as f64;
     let coarse: Vec<f64> = (0..=n).map(|k| rss(lo + k as f64 * h0)).collect();
-    let (i, &fbest) = coarse
+    let (mut i, &fbest) = coarse
         .iter()
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(b.1))
         .ok_or(failed)?;
     if !fbest.is_finite() {
         return Err(failed);
+    }
+    if interior && (i == 0 || i == n) {
+        let local = (1..n)
+            .filter(|&k| {
+                coarse[k].is_finite() && coarse[k] <= coarse[k - 1] && coarse[k] <= coarse[k + 1]
+            })
+            .min_by(|&a, &b| coarse[a].total_cmp(&coarse[b]));
+        if let Some(k) = local {
+            i = k;
+        }
     }
     if i == 0 || i == n {
         return Err(TdcRefusal::FitAtEdge);
@@ -710,6 +894,10 @@ pub const MODEL_FIT_MAX_U_DEG: f64 = 0.3;
 /// that line does not transfer to the holdout, so the bias is stated instead: 0.05 deg in
 /// quadrature with 0.3 deg per deg of the distance, the smallest slope that covers every case
 /// of the tuning set.
+///
+/// With the crevice stated the fit's errors are smaller (on the tuning set at most 0.28 deg,
+/// at an implied loss angle of 1.66 deg); the same term is kept for it, which covers every
+/// case of the tuning set and of the holdout.
 pub fn model_fit_systematic_deg(loss_angle_deg: f64) -> f64 {
     let trend = 0.3 * (loss_angle_deg - MODEL_FIT_UNBIASED_LOSS_DEG);
     (0.05f64.powi(2) + trend.powi(2)).sqrt()

@@ -90,9 +90,18 @@ fn generate() -> Vec<Case> {
 /// (with the systematic term `systematic` of the implied loss angle), the implied loss angle
 /// and the cycles that gave an estimate; `None` when every cycle was refused.
 fn calibrate(c: &Case, systematic: fn(f64) -> f64) -> Option<(f64, f64, f64, usize)> {
+    calibrate_with(c, &c.nominal, systematic)
+}
+
+/// [`calibrate`] with the geometry `g` given to the method.
+fn calibrate_with(
+    c: &Case,
+    g: &Geometry,
+    systematic: fn(f64) -> f64,
+) -> Option<(f64, f64, f64, usize)> {
     let mut est = TdcEstimator::new(c.cycles.len());
     for (p, _) in &c.cycles {
-        est.push(tdc::model_fit(&trace(p, c.step_deg), &c.nominal, 0.0));
+        est.push(tdc::model_fit(&trace(p, c.step_deg), g, 0.0));
     }
     let e = est.estimate()?;
     let u = e.expanded_uncertainty_deg(systematic(e.loss_angle_deg));
@@ -214,5 +223,72 @@ fn pegging_on_the_holdout() {
     );
     for c in covered {
         assert!(c as f64 >= 0.95 * n as f64, "{covered:?} of {n}");
+    }
+}
+
+/// The nominal crevice stated to the method: 2 % of the nominal clearance volume. The
+/// holdout's engines have 1 to 3 %, each its own, which the method is not told.
+const NOMINAL_CREVICE_FRACTION: f64 = 0.02;
+
+/// The holdout's three requirements with a crevice of `fraction` of the clearance volume
+/// stated for every engine: (U covers, within 0.1 deg, U <= 0.3 deg) counts, and the range of
+/// the errors (deg).
+fn with_stated_crevice(fraction: f64) -> ((usize, usize, usize), (f64, f64)) {
+    let cases = holdout();
+    let (mut covered, mut within, mut bounded) = (0, 0, 0);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (i, c) in cases.iter().enumerate() {
+        let vc_cm3 = c.nominal.clearance_m3() * 1e6;
+        let g = c
+            .nominal
+            .with_crevice_volume_cm3(fraction * vc_cm3)
+            .unwrap();
+        let (err, u, implied, accepted) =
+            calibrate_with(c, &g, tdc::model_fit_systematic_deg).expect("a calibration");
+        covered += usize::from(err.abs() <= u);
+        within += usize::from(err.abs() <= 0.1);
+        bounded += usize::from(u <= tdc::MODEL_FIT_MAX_U_DEG);
+        lo = lo.min(err);
+        hi = hi.max(err);
+        eprintln!(
+            "{i:2} {:<58} {:5.3}  {:6.3}  {:+6.3}  {:5.3}  {accepted}",
+            c.label, c.loss_true_deg, implied, err, u
+        );
+        assert!(
+            accepted >= MIN_ACCEPTED,
+            "case {i}: only {accepted} of {} cycles gave an estimate",
+            c.cycles.len()
+        );
+    }
+    let n = cases.len();
+    eprintln!(
+        "stated crevice {:.1} % of the clearance volume: U covers {covered} of {n}; within 0.1 deg {within} of {n}; U <= {} deg on {bounded} of {n}; errors {lo:+.3} to {hi:+.3} deg",
+        fraction * 100.0,
+        tdc::MODEL_FIT_MAX_U_DEG
+    );
+    ((covered, within, bounded), (lo, hi))
+}
+
+#[test]
+fn model_fit_with_a_stated_crevice_on_the_holdout() {
+    // The nominal crevice (2 %) against the engines' 1 to 3 %: the holdout's requirements
+    // hold, and they still hold when the nominal is 1 % off either way.
+    let n = holdout().len();
+    for fraction in [NOMINAL_CREVICE_FRACTION, 0.01, 0.03] {
+        let ((covered, within, bounded), (lo, hi)) = with_stated_crevice(fraction);
+        assert!(
+            covered as f64 >= 0.95 * n as f64,
+            "{fraction}: U covers {covered} of {n}"
+        );
+        assert!(
+            within as f64 >= 0.80 * n as f64,
+            "{fraction}: within 0.1 deg: {within} of {n}"
+        );
+        assert_eq!(bounded, n, "{fraction}: U <= 0.3 deg on {bounded} of {n}");
+        if fraction == NOMINAL_CREVICE_FRACTION {
+            // At the nominal every engine is within 0.1 deg (the crevice-free fit: 19 of 20).
+            assert_eq!(within, n, "within 0.1 deg: {within} of {n}");
+            assert!(lo > -0.1 && hi < 0.1, "{lo} to {hi}");
+        }
     }
 }

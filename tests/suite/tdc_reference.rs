@@ -2,10 +2,11 @@
 //! Hohenberg heat transfer, blow-by and a crevice volume; see `reference/motored.rs`), over a
 //! grid of speed, intake pressure, compression ratio, heat transfer, resolution and noise.
 //!
-//! The method's constants (search window, crevice fallback, systematic term) were fitted on
-//! this grid, so its figures are in-family: they show that the fit and its stated U keep what
-//! they were tuned to, and that at least [`MIN_ACCEPTED`] of the [`cases::CYCLES`] cycles of
-//! every case give an estimate.
+//! The method's constants (search window, crevice fallback, systematic term, and for a stated
+//! crevice the heat-loss shape, the wall temperature's angle and the refit's search range)
+//! were fitted on this grid, so its figures are in-family: they show that the fit and its
+//! stated U keep what they were tuned to, and that at least [`MIN_ACCEPTED`] of the
+//! [`cases::CYCLES`] cycles of every case give an estimate.
 
 use crate::reference;
 
@@ -36,9 +37,21 @@ struct Outcome {
     loss_method_error_deg: f64,
 }
 
-fn run(case: &Case, seed: u64, systematic: impl Fn(f64) -> f64) -> Outcome {
-    let loss_true = -case.nominal().peak_true_deg();
+/// The tuning engine's crevice, as a fraction of the clearance volume (`Engine::yanmar`).
+const CREVICE_FRACTION: f64 = 0.02;
+
+/// The case's geometry with a stated crevice of `crevice_fraction` of its clearance volume.
+fn geometry_with_crevice(case: &Case, crevice_fraction: f64) -> Geometry {
     let g = case.geometry();
+    g.with_crevice_volume_cm3(crevice_fraction * g.clearance_m3() * 1e6)
+        .expect("a crevice smaller than the clearance volume")
+}
+
+/// The model fit on one case, with a stated crevice of `crevice_fraction` of the clearance
+/// volume (0: none stated, the crevice-free fit).
+fn run(case: &Case, seed: u64, crevice_fraction: f64, systematic: impl Fn(f64) -> f64) -> Outcome {
+    let loss_true = -case.nominal().peak_true_deg();
+    let g = geometry_with_crevice(case, crevice_fraction);
     let recs = cases::record(case, seed);
     let step = case.step_deg;
     let mut est = TdcEstimator::new(cases::CYCLES);
@@ -80,17 +93,29 @@ fn run(case: &Case, seed: u64, systematic: impl Fn(f64) -> f64) -> Outcome {
     }
 }
 
-#[test]
-fn model_fit_holds_on_the_independent_reference() {
+/// The grid's figures for one stated crevice: cases within 0.1 deg, cases whose error U
+/// covers, and the worst absolute median error (deg). Asserts what holds for every case.
+fn grid_figures(crevice_fraction: f64) -> (usize, usize, f64) {
     let grid = cases::grid();
     let mut within = 0;
     let mut covered = 0;
     let mut loss_covered = 0;
+    let mut worst: f64 = 0.0;
+    eprintln!(
+        "stated crevice: {:.1} % of the clearance volume",
+        crevice_fraction * 100.0
+    );
     eprintln!(
         "case                                                   loss   median   mean    std      U  | loss err  U_loss | cycles"
     );
     for (i, case) in grid.iter().enumerate() {
-        let o = run(case, 100 + i as u64, tdc::model_fit_systematic_deg);
+        let o = run(
+            case,
+            100 + i as u64,
+            crevice_fraction,
+            tdc::model_fit_systematic_deg,
+        );
+        worst = worst.max(o.median_error_deg.abs());
         let ok_tol = o.median_error_deg.abs() <= 0.1;
         let ok_u = o.median_error_deg.abs() <= o.u_deg && o.mean_error_deg.abs() <= o.u_deg;
         within += ok_tol as usize;
@@ -141,7 +166,7 @@ fn model_fit_holds_on_the_independent_reference() {
     }
     let n = grid.len();
     eprintln!(
-        "{within} of {n} cases within 0.1 deg (median); U covers the error on {covered} of {n}, U_loss the loss-angle error on {loss_covered} of {n}"
+        "{within} of {n} cases within 0.1 deg (median), worst {worst:.3} deg; U covers the error on {covered} of {n}, U_loss the loss-angle error on {loss_covered} of {n}"
     );
     // Coverage: the stated U holds on at least 95 % of the cases.
     assert!(covered as f64 >= 0.95 * n as f64, "{covered} of {n}");
@@ -149,6 +174,26 @@ fn model_fit_holds_on_the_independent_reference() {
         loss_covered as f64 >= 0.95 * n as f64,
         "{loss_covered} of {n}"
     );
+    (within, covered, worst)
+}
+
+#[test]
+fn model_fit_holds_on_the_independent_reference() {
+    let (within, _, worst) = grid_figures(0.0);
+    // Without a stated crevice the fit is the crevice-free one: 10 of 16 within 0.1 deg, the
+    // strongest heat loss +0.52 deg late.
+    assert!(within >= 10, "{within} of 16 within 0.1 deg");
+    assert!(worst < 0.55, "worst {worst} deg");
+}
+
+#[test]
+fn a_stated_crevice_removes_most_of_the_shortfall() {
+    // With the tuning engine's crevice stated (2 % of the clearance volume) the fit accounts
+    // for the crevice's gas and takes Hohenberg's heat-loss shape: the large-loss cases come
+    // out less late, and more cases fall within 0.1 deg than without.
+    let (within, _, worst) = grid_figures(CREVICE_FRACTION);
+    assert!(within >= 12, "{within} of 16 within 0.1 deg");
+    assert!(worst < 0.3, "worst {worst} deg");
 }
 
 #[test]
@@ -160,7 +205,7 @@ fn a_constant_uncertainty_would_not_cover_the_reference() {
         .iter()
         .enumerate()
         .filter(|(i, case)| {
-            let o = run(case, 100 + *i as u64, |_| 0.05);
+            let o = run(case, 100 + *i as u64, 0.0, |_| 0.05);
             o.mean_error_deg.abs() > o.u_deg
         })
         .count();
@@ -175,10 +220,21 @@ fn a_constant_uncertainty_would_not_cover_the_reference() {
 /// engine at 0.1 deg, with the given blow-by area (mm²) and crevice (fraction of the
 /// clearance volume).
 fn noiseless(
+    engine: (f64, f64, f64),
+    heat_scale: f64,
+    blowby_mm2: f64,
+    crevice_fraction: f64,
+) -> (f64, f64) {
+    noiseless_stated(engine, heat_scale, blowby_mm2, crevice_fraction, 0.0)
+}
+
+/// [`noiseless`] with a crevice of `stated_fraction` of the clearance volume given to the fit.
+fn noiseless_stated(
     (rpm, p_intake_bar, compression_ratio): (f64, f64, f64),
     heat_scale: f64,
     blowby_mm2: f64,
     crevice_fraction: f64,
+    stated_fraction: f64,
 ) -> (f64, f64) {
     let mut e = Engine::yanmar(compression_ratio, rpm, p_intake_bar, heat_scale);
     e.blowby_mm2 = blowby_mm2;
@@ -186,6 +242,9 @@ fn noiseless(
     let cycle = Cycle::integrate(&e, e.p_intake_bar, e.t_ivc_k);
     let p = cycle.record(0.0, 0.1, 0.3, || 0.0);
     let g = Geometry::new(86.0, 75.0, 118.0, 0.0, compression_ratio).expect("a valid engine");
+    let g = g
+        .with_crevice_volume_cm3(stated_fraction * g.clearance_m3() * 1e6)
+        .expect("a crevice smaller than the clearance volume");
     let c = tdc::model_fit(&trace(&p, 0.1), &g, 0.0).expect("a noiseless cycle gives an estimate");
     (c.offset_deg, c.loss_angle_deg)
 }
@@ -232,4 +291,35 @@ fn the_crevice_and_strong_heat_loss_cause_the_shortfall() {
             }
         }
     }
+}
+
+#[test]
+fn a_stated_crevice_fixes_the_noiseless_cycles_of_the_cause_check() {
+    // The engines of the cause check above, noiseless, with their crevice stated: the error
+    // at three times the heat transfer falls from up to +0.32 deg to below 0.1 deg.
+    let engines = [
+        (800.0, 1.0, 21.2),
+        (800.0, 3.0, 15.0),
+        (2000.0, 1.0, 21.2),
+        (4000.0, 3.0, 22.0),
+    ];
+    eprintln!("engine                 heat  crevice-free fit  stated crevice");
+    let mut worst: f64 = 0.0;
+    for engine in engines {
+        for heat in [0.5, 1.0, 2.0, 3.0] {
+            let (free, _) = noiseless(engine, heat, 0.15, CREVICE_FRACTION);
+            let (stated, _) =
+                noiseless_stated(engine, heat, 0.15, CREVICE_FRACTION, CREVICE_FRACTION);
+            eprintln!(
+                "{:4} rpm {} bar CR {:4}  x{heat:.1}  {free:+.3}            {stated:+.3}",
+                engine.0, engine.1, engine.2
+            );
+            worst = worst.max(stated.abs());
+            if heat == 3.0 {
+                assert!(stated < free - 0.02, "x3 heat: {stated} vs {free}");
+            }
+        }
+    }
+    eprintln!("worst error with the crevice stated: {worst:.3} deg");
+    assert!(worst < 0.1, "{worst}");
 }
