@@ -323,3 +323,27 @@ fn a_stated_crevice_fixes_the_noiseless_cycles_of_the_cause_check() {
     eprintln!("worst error with the crevice stated: {worst:.3} deg");
     assert!(worst < 0.1, "{worst}");
 }
+
+#[test]
+fn a_stated_crevice_does_not_depend_much_on_the_prior() {
+    // The window and the pressure offset are chosen at the prior, and the crevice-aware refit
+    // searches near the crevice-free offset: the estimate must still not follow the prior.
+    let grid = cases::grid();
+    let mut worst: f64 = 0.0;
+    for i in [0, 9, 15] {
+        let case = &grid[i];
+        let g = geometry_with_crevice(case, CREVICE_FRACTION);
+        let step = case.step_deg;
+        for r in cases::record(case, 100 + i as u64).iter().take(10) {
+            let t = trace(&r.pressure_bar, step);
+            let at = |prior: f64| tdc::model_fit(&t, &g, prior).map(|c| c.offset_deg);
+            let base = at(case.tdc_offset_deg).expect("an estimate at the true offset");
+            for shift in [-1.5, -0.5, 0.5, 1.5] {
+                let x = at(case.tdc_offset_deg + shift).expect("an estimate");
+                worst = worst.max((x - base).abs());
+            }
+        }
+    }
+    eprintln!("largest change with the prior: {worst:.4} deg");
+    assert!(worst < 0.05, "{worst}");
+}
