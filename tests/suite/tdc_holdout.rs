@@ -155,16 +155,27 @@ fn model_fit_on_the_holdout() {
     eprintln!(
         "U covers {covered} of {n}; within 0.1 deg {within} of {n}; U <= {bound} deg on {bounded} of {n}; without its systematic term U would cover {covered_by_statistics} of {n}; with the old one (0.05 deg and 20 % of the loss angle) U <= {bound} deg on {bounded_by_old_term} of {n}"
     );
+    assert_requirements("", n, (covered, within, bounded));
+}
+
+/// The holdout's three requirements on `n` cases: U covers at least 95 %, at least 80 % are
+/// within 0.1 deg, and U is at most [`tdc::MODEL_FIT_MAX_U_DEG`] on every case (a method that
+/// refused these engines would pass the other two). `what` names the run in the messages.
+fn assert_requirements(what: &str, n: usize, (covered, within, bounded): (usize, usize, usize)) {
     assert!(
         covered as f64 >= 0.95 * n as f64,
-        "U covers {covered} of {n}"
+        "{what}U covers {covered} of {n}"
     );
     assert!(
         within as f64 >= 0.80 * n as f64,
-        "within 0.1 deg: {within} of {n}"
+        "{what}within 0.1 deg: {within} of {n}"
     );
-    // Every case must calibrate: a method that refused these engines would pass the bound.
-    assert_eq!(bounded, n, "U <= {bound} deg on {bounded} of {n}");
+    assert_eq!(
+        bounded,
+        n,
+        "{what}U <= {} deg on {bounded} of {n}",
+        tdc::MODEL_FIT_MAX_U_DEG
+    );
 }
 
 #[test]
@@ -275,16 +286,9 @@ fn model_fit_with_a_stated_crevice_on_the_holdout() {
     // hold, and they still hold when the nominal is 1 % off either way.
     let n = holdout().len();
     for fraction in [NOMINAL_CREVICE_FRACTION, 0.01, 0.03] {
-        let ((covered, within, bounded), (lo, hi)) = with_stated_crevice(fraction);
-        assert!(
-            covered as f64 >= 0.95 * n as f64,
-            "{fraction}: U covers {covered} of {n}"
-        );
-        assert!(
-            within as f64 >= 0.80 * n as f64,
-            "{fraction}: within 0.1 deg: {within} of {n}"
-        );
-        assert_eq!(bounded, n, "{fraction}: U <= 0.3 deg on {bounded} of {n}");
+        let (figures, (lo, hi)) = with_stated_crevice(fraction);
+        assert_requirements(&format!("{fraction}: "), n, figures);
+        let within = figures.1;
         if fraction == NOMINAL_CREVICE_FRACTION {
             // At the nominal every engine is within 0.1 deg (the crevice-free fit: 19 of 20).
             assert_eq!(within, n, "within 0.1 deg: {within} of {n}");
