@@ -142,20 +142,26 @@ fn model_fit_on_the_holdout() {
         covered_by_statistics += usize::from(err.abs() <= u_statistical);
         let (_, u_old, _, _) = calibrate(c, old_systematic_deg).unwrap();
         bounded_by_old_term += usize::from(u_old <= bound);
-        eprintln!(
-            "{i:2} {:<58} {:5.3}  {:6.3}  {:+6.3}  {:5.3}  {accepted}",
-            c.label, c.loss_true_deg, implied, err, u
-        );
-        assert!(
-            accepted >= MIN_ACCEPTED,
-            "case {i}: only {accepted} of {} cycles gave an estimate",
-            c.cycles.len()
-        );
+        case_line(i, c, (err, u, implied, accepted));
     }
     eprintln!(
         "U covers {covered} of {n}; within 0.1 deg {within} of {n}; U <= {bound} deg on {bounded} of {n}; without its systematic term U would cover {covered_by_statistics} of {n}; with the old one (0.05 deg and 20 % of the loss angle) U <= {bound} deg on {bounded_by_old_term} of {n}"
     );
     assert_requirements("", n, (covered, within, bounded));
+}
+
+/// Prints one case's line of the table and asserts that enough of its cycles gave an
+/// estimate.
+fn case_line(i: usize, c: &Case, (err, u, implied, accepted): (f64, f64, f64, usize)) {
+    eprintln!(
+        "{i:2} {:<58} {:5.3}  {:6.3}  {:+6.3}  {:5.3}  {accepted}",
+        c.label, c.loss_true_deg, implied, err, u
+    );
+    assert!(
+        accepted >= MIN_ACCEPTED,
+        "case {i}: only {accepted} of {} cycles gave an estimate",
+        c.cycles.len()
+    );
 }
 
 /// The holdout's three requirements on `n` cases: U covers at least 95 %, at least 80 % are
@@ -261,15 +267,7 @@ fn with_stated_crevice(fraction: f64) -> ((usize, usize, usize), (f64, f64)) {
         bounded += usize::from(u <= tdc::MODEL_FIT_MAX_U_DEG);
         lo = lo.min(err);
         hi = hi.max(err);
-        eprintln!(
-            "{i:2} {:<58} {:5.3}  {:6.3}  {:+6.3}  {:5.3}  {accepted}",
-            c.label, c.loss_true_deg, implied, err, u
-        );
-        assert!(
-            accepted >= MIN_ACCEPTED,
-            "case {i}: only {accepted} of {} cycles gave an estimate",
-            c.cycles.len()
-        );
+        case_line(i, c, (err, u, implied, accepted));
     }
     let n = cases.len();
     eprintln!(
