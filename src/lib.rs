@@ -34,7 +34,9 @@
 //!   CAN tasks feed one bounded queue, the core thread runs the step; [`daemon::emit`] puts
 //!   records back onto the transports for `frictiond sim` and `replay --to-can`);
 //!   [`simulated`] runs the simulated rig in process (`demo --fast`, the determinism test);
-//!   [`replay`] drives recordings through the same step.
+//!   [`replay`] drives recordings through the same step; [`analyze`] drives trace files
+//!   (CSV, MDF4) through a core, for `analyze`, `import`, `calibrate-tdc` and the Python
+//!   bindings (`bindings/`).
 //! - [`campaign`] turns recordings into friction campaigns: operating points, the friction map
 //!   over speed x load x temperature, the strip-down breakdown, pictures and the HTML report.
 //!
