@@ -386,6 +386,9 @@ struct ModelFit<'a> {
     /// Recorded angle (deg) of the measured pressure maximum: the crevice fills before it and
     /// empties after it.
     peak_deg: f64,
+    /// The wetted area per unit of volume, in units of twice the piston area per clearance
+    /// volume: the area is `1 + liner V`.
+    liner: f64,
 }
 
 /// The weighted least-squares problem of one model evaluation, reduced row by row with Givens
@@ -465,6 +468,19 @@ fn model_eval(x: &[f64; NP], rss: f64, pv_mean: f64) -> Option<ModelEval> {
 }
 
 impl ModelFit<'_> {
+    /// One sample at trial offset `offset_deg`: the volume (in clearance volumes), the
+    /// pressure with the offset `c_nl_bar`, and the wetted area; None where either of the
+    /// first two is not positive.
+    #[inline]
+    fn state(&self, th: f64, p: f64, offset_deg: f64, c_nl_bar: f64) -> Option<(f64, f64, f64)> {
+        let v = self.geometry.volume_m3(th + offset_deg) / self.geometry.clearance_m3();
+        let pp = p + c_nl_bar;
+        if !(pp > 0.0 && v > 0.0) {
+            return None;
+        }
+        Some((v, pp, 1.0 + self.liner * v))
+    }
+
     /// Caches ln(p + c) at every sample for the pressure offset `c_nl_bar`.
     fn prepare(&mut self, c_nl_bar: f64) {
         self.c_nl_bar = c_nl_bar;
@@ -488,10 +504,6 @@ impl ModelFit<'_> {
     /// gives equal residual variance. The least-squares problem is solved by Givens rotations
     /// without storing the rows.
     fn eval(&self, offset_deg: f64, c_nl_bar: f64) -> Option<ModelEval> {
-        let g = self.geometry;
-        let vc = g.clearance_m3();
-        let ap2 = 2.0 * g.piston_area_m2();
-        let liner = 4.0 * vc / g.bore_m() / ap2;
         let mut lsq = Givens::new();
         let mut int_pdv = 0.0;
         let mut g1_int = 0.0;
@@ -500,12 +512,7 @@ impl ModelFit<'_> {
         let mut pv_sum = 0.0;
         let h = self.step_deg;
         for (k, (&th, &p)) in self.rec_deg.iter().zip(&self.p_bar).enumerate() {
-            let v = g.volume_m3(th + offset_deg) / vc;
-            let pp = p + c_nl_bar;
-            if !(pp > 0.0 && v > 0.0) {
-                return None;
-            }
-            let area = 1.0 + liner * v;
+            let (v, pp, area) = self.state(th, p, offset_deg, c_nl_bar)?;
             let pv = pp * v;
             let ln_pp = if c_nl_bar == self.c_nl_bar {
                 self.ln_pp[k]
@@ -562,8 +569,6 @@ impl ModelFit<'_> {
     fn eval_crevice(&self, offset_deg: f64, c_nl_bar: f64, fraction: f64) -> Option<ModelEval> {
         let g = self.geometry;
         let vc = g.clearance_m3();
-        let ap2 = 2.0 * g.piston_area_m2();
-        let liner = 4.0 * vc / g.bore_m() / ap2;
         let (&th0, &p0) = self.rec_deg.first().zip(self.p_bar.first())?;
         let pv_wall = (p0 + c_nl_bar) * g.volume_m3(th0 + offset_deg) / vc;
         if !(pv_wall.is_finite() && pv_wall > 0.0) {
@@ -578,12 +583,7 @@ impl ModelFit<'_> {
         let mut pv_sum = 0.0;
         let h = self.step_deg;
         for (k, (&th, &p)) in self.rec_deg.iter().zip(&self.p_bar).enumerate() {
-            let v = g.volume_m3(th + offset_deg) / vc;
-            let pp = p + c_nl_bar;
-            if !(pp > 0.0 && v > 0.0) {
-                return None;
-            }
-            let area = 1.0 + liner * v;
+            let (v, pp, area) = self.state(th, p, offset_deg, c_nl_bar)?;
             let pv = pp * v;
             let in_cylinder = 1.0 - fraction * pp / pv_wall;
             if !(in_cylinder.is_finite() && in_cylinder > 0.0) {
@@ -709,6 +709,9 @@ pub fn model_fit(
         c_nl_bar: f64::NAN,
         step_deg: view.step,
         peak_deg,
+        liner: 4.0 * geometry.clearance_m3()
+            / geometry.bore_m()
+            / (2.0 * geometry.piston_area_m2()),
     };
     // The pressure offset used in the nonlinear terms, from two fits at a typical loss angle;
     // it is kept where the offset pressure stays positive (the terms take its logarithm).

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::anyhow;
 use frictiond::config::Config;
-use frictiond::replay::Completed;
+use frictiond::replay::{Completed, ReplaySummary};
 use frictiond::result::OperatingPoint;
-use frictiond::sinks::dataset::{self, Entry, Table};
+use frictiond::sinks::dataset::{self, DatasetFile, Entry, Table};
 use frictiond::sinks::mdf4::{Mdf4Header, Mdf4Traces};
 use frictiond::sinks::table::{CycleTable, PointTable, TableFormat, TableWriter};
 
@@ -75,50 +75,24 @@ pub fn export(
         }
         None => None,
     };
-    let mut write_error = None;
-    let mut replayed_points = Vec::new();
-    let mut summary = None;
-    if cycles_out.is_some() || dataset.is_some() || traces_out.is_some() || !to.recorded_points {
-        let mut trace_error = None;
-        let mut s = frictiond::replay::replay_observed(
-            files,
-            &config,
-            &frictiond::replay::ReplayOptions::default(),
-            |r| {
-                if write_error.is_some() {
-                    return;
-                }
-                let row = cycle_table.row(r);
-                if let Some(w) = &mut cycles_out {
-                    if let Err(e) = w.write_row(&row) {
-                        write_error = Some(anyhow!(e));
-                    }
-                }
-                if let Some((_, w)) = &mut dataset {
-                    if let Err(e) = w.write_row(&row) {
-                        write_error = Some(anyhow!(e));
-                    }
-                }
-            },
-            |c| {
-                if let (Completed::Trace(t), Some(w), None) = (c, &mut traces_out, &trace_error) {
-                    if let Err(e) = w.push(t) {
-                        trace_error = Some(e);
-                    }
-                }
-            },
-            |_| {},
-        )
-        .map_err(runtime)?;
-        if let Some(e) = write_error {
-            return Err(runtime(e));
-        }
-        if let Some(e) = trace_error {
-            return Err(runtime(e));
-        }
-        replayed_points = std::mem::take(&mut s.points);
-        summary = Some(s);
-    }
+    let mut summary =
+        if cycles_out.is_some() || dataset.is_some() || traces_out.is_some() || !to.recorded_points
+        {
+            Some(replay_rows(
+                files,
+                &config,
+                &cycle_table,
+                cycles_out.as_mut(),
+                dataset.as_mut().map(|(_, w)| w),
+                traces_out.as_mut(),
+            )?)
+        } else {
+            None
+        };
+    let replayed_points = summary
+        .as_mut()
+        .map(|s| std::mem::take(&mut s.points))
+        .unwrap_or_default();
     if let Some(w) = cycles_out {
         let rows = w.finish().map_err(runtime)?;
         if let Some(path) = &to.cycles {
@@ -171,6 +145,60 @@ pub fn export(
         }
     }
     Ok(())
+}
+
+/// The replay of an export: each cycle's row to the cycles table and the dataset's cycles
+/// file, each processed trace to the MDF4 traces. The first write error ends the writing and
+/// is returned after the replay.
+fn replay_rows(
+    files: &[PathBuf],
+    config: &Config,
+    cycle_table: &CycleTable,
+    mut cycles_out: Option<&mut TableWriter>,
+    mut dataset_cycles: Option<&mut DatasetFile>,
+    mut traces_out: Option<&mut Mdf4Traces>,
+) -> Result<ReplaySummary, Failure> {
+    let mut write_error = None;
+    let mut trace_error = None;
+    let s = frictiond::replay::replay_observed(
+        files,
+        config,
+        &frictiond::replay::ReplayOptions::default(),
+        |r| {
+            if write_error.is_some() {
+                return;
+            }
+            let row = cycle_table.row(r);
+            if let Some(w) = cycles_out.as_deref_mut() {
+                if let Err(e) = w.write_row(&row) {
+                    write_error = Some(anyhow!(e));
+                }
+            }
+            if let Some(w) = dataset_cycles.as_deref_mut() {
+                if let Err(e) = w.write_row(&row) {
+                    write_error = Some(anyhow!(e));
+                }
+            }
+        },
+        |c| {
+            if let (Completed::Trace(t), Some(w), None) =
+                (c, traces_out.as_deref_mut(), &trace_error)
+            {
+                if let Err(e) = w.push(t) {
+                    trace_error = Some(e);
+                }
+            }
+        },
+        |_| {},
+    )
+    .map_err(runtime)?;
+    if let Some(e) = write_error {
+        return Err(runtime(e));
+    }
+    if let Some(e) = trace_error {
+        return Err(runtime(e));
+    }
+    Ok(s)
 }
 
 /// The header comment of an MDF4 file: what it holds and the recording's metadata (software
