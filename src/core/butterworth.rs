@@ -263,23 +263,30 @@ fn tdf2_step(c: &[f64; 6], z: &mut [f64; 2], x: f64) -> f64 {
     y
 }
 
-/// One step of one section for `N` independent channels at once.
-#[inline(always)]
-fn tdf2_step_multi<const N: usize>(c: &[f64; 6], z: &mut [[f64; 2]; N], v: &mut [f64; N]) {
-    for ch in 0..N {
-        v[ch] = tdf2_step(c, &mut z[ch], v[ch]);
-    }
+/// The state of one section for `N` channels, each state variable across the channels in one
+/// array, so that a step is one vector operation per term when the channels fit a register.
+#[derive(Clone, Copy)]
+struct LaneState<const N: usize> {
+    z0: [f64; N],
+    z1: [f64; N],
 }
 
-/// One step of a whole cascade of `S` sections for `N` independent channels at once.
+/// One step of a whole cascade of `S` sections for `N` independent channels at once: per
+/// channel exactly the operations of [`tdf2_step`], in the same order.
 #[inline(always)]
 fn cascade_step_multi<const S: usize, const N: usize>(
     coef: &[[f64; 6]; S],
-    z: &mut [[[f64; 2]; N]; S],
+    z: &mut [LaneState<N>; S],
     v: &mut [f64; N],
 ) {
     for (c, zs) in coef.iter().zip(z.iter_mut()) {
-        tdf2_step_multi(c, zs, v);
+        for ch in 0..N {
+            let x = v[ch];
+            let y = c[0] * x + zs.z0[ch];
+            zs.z0[ch] = (c[1] * x + zs.z1[ch]) - c[4] * y;
+            zs.z1[ch] = c[2] * x - c[5] * y;
+            v[ch] = y;
+        }
     }
 }
 
@@ -575,10 +582,12 @@ impl Sos {
         }
         let scratch = &mut scratch[..need];
         match self.sections.as_slice() {
-            [s0] => zero_phase::<1, N>(&[*s0], x, margin, out, scratch),
-            [s0, s1] => zero_phase::<2, N>(&[*s0, *s1], x, margin, out, scratch),
-            [s0, s1, s2] => zero_phase::<3, N>(&[*s0, *s1, *s2], x, margin, out, scratch),
-            [s0, s1, s2, s3] => zero_phase::<4, N>(&[*s0, *s1, *s2, *s3], x, margin, out, scratch),
+            [s0] => zero_phase_best::<1, N>(&[*s0], x, margin, out, scratch),
+            [s0, s1] => zero_phase_best::<2, N>(&[*s0, *s1], x, margin, out, scratch),
+            [s0, s1, s2] => zero_phase_best::<3, N>(&[*s0, *s1, *s2], x, margin, out, scratch),
+            [s0, s1, s2, s3] => {
+                zero_phase_best::<4, N>(&[*s0, *s1, *s2, *s3], x, margin, out, scratch)
+            }
             // A Sos always has one to four sections; an empty cascade would be the identity.
             _ => {
                 for (xc, oc) in x.iter().zip(out) {
@@ -588,6 +597,39 @@ impl Sos {
         }
         Ok(())
     }
+}
+
+/// The zero-phase kernel built for the widest vector unit the processor has: with AVX2 the
+/// four channels of a step are one 256-bit operation per term. Both builds do the same
+/// operations in the same order (Rust never fuses a multiply and an add on its own), so the
+/// results agree bit for bit.
+fn zero_phase_best<const S: usize, const N: usize>(
+    coef: &[[f64; 6]; S],
+    x: [&[f64]; N],
+    margin: usize,
+    out: [&mut [f64]; N],
+    scratch: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor has AVX2, the only feature the function is built for.
+        unsafe { zero_phase_avx2::<S, N>(coef, x, margin, out, scratch) };
+        return;
+    }
+    zero_phase::<S, N>(coef, x, margin, out, scratch)
+}
+
+/// [`zero_phase`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn zero_phase_avx2<const S: usize, const N: usize>(
+    coef: &[[f64; 6]; S],
+    x: [&[f64]; N],
+    margin: usize,
+    out: [&mut [f64]; N],
+    scratch: &mut [f64],
+) {
+    zero_phase::<S, N>(coef, x, margin, out, scratch)
 }
 
 /// The zero-phase kernel for `S` sections and `N` channels. The caller has checked that every
@@ -604,13 +646,17 @@ fn zero_phase<const S: usize, const N: usize>(
     let len = scratch.len() / N + margin;
     let mut zi = [[0.0; 2]; S];
     cascade_zi(coef, &mut zi);
-    let mut z = [[[0.0; 2]; N]; S];
+    let mut z = [LaneState {
+        z0: [0.0; N],
+        z1: [0.0; N],
+    }; S];
 
     // The forward pass starts in the steady state for the first sample.
     for ch in 0..N {
         let x0 = x[ch][0];
         for s in 0..S {
-            z[s][ch] = [zi[s][0] * x0, zi[s][1] * x0];
+            z[s].z0[ch] = zi[s][0] * x0;
+            z[s].z1[ch] = zi[s][1] * x0;
         }
     }
     // The leading margin only advances the state.
@@ -630,7 +676,8 @@ fn zero_phase<const S: usize, const N: usize>(
     for ch in 0..N {
         let y0 = scratch[last_start + ch];
         for s in 0..S {
-            z[s][ch] = [zi[s][0] * y0, zi[s][1] * y0];
+            z[s].z0[ch] = zi[s][0] * y0;
+            z[s].z1[ch] = zi[s][1] * y0;
         }
     }
     let wanted = len - 2 * margin;
