@@ -58,7 +58,7 @@ impl Default for CamshaftSpec {
 impl CamshaftSpec {
     /// Whether the true crank angle `theta_deg` (cylinder 1's frame) lies in the cam event.
     pub fn in_event(&self, theta_deg: f64) -> bool {
-        (theta_deg - self.event_start_deg).rem_euclid(720.0) < self.event_length_deg
+        rem_720(theta_deg - self.event_start_deg) < self.event_length_deg
     }
 
     /// Every problem with the table, as (key under `camshaft.`, message).
@@ -89,6 +89,36 @@ impl CamshaftSpec {
     }
 }
 
+/// `x.rem_euclid(720.0)`, bit for bit, without the software remainder's loop: with the right
+/// whole number of cycles k, `x - 720 k` is exact whenever the remainder is representable, and
+/// the quotient's rounding can only make k one too large or too small, which the two
+/// corrections undo. A negative x whose remainder rounds up to 720 keeps 720, as
+/// `rem_euclid` does.
+#[inline]
+pub fn rem_720(x: f64) -> f64 {
+    if !x.is_finite() || x.abs() >= 1e15 {
+        return x.rem_euclid(720.0);
+    }
+    let k = (x / 720.0).floor();
+    let mut r = x - 720.0 * k;
+    if r < 0.0 {
+        // k was one too large.
+        r = x - 720.0 * (k - 1.0);
+    } else if r >= 720.0 {
+        // k was one too small, unless the remainder itself rounds to 720.
+        let r1 = x - 720.0 * (k + 1.0);
+        if r1 >= 0.0 {
+            r = r1;
+        }
+    }
+    // A whole number of cycles leaves a zero with the sign of x, as the remainder does.
+    if r == 0.0 {
+        0.0f64.copysign(x)
+    } else {
+        r
+    }
+}
+
 /// The camshaft torque of one cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CamTorque {
@@ -113,14 +143,34 @@ pub fn cycle_means(
     if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
         return None;
     }
-    let mean_nm = values.iter().sum::<f64>() / values.len() as f64;
-    let (mut sum, mut n) = (0.0, 0usize);
+    // One pass for both sums. The angles only grow along the window, so the whole number of
+    // cycles taken off each is carried from sample to sample instead of divided out: the
+    // remainder is the one `in_event` takes (a zero's sign aside, which no comparison sees).
+    // `Iterator::sum` starts from -0.0, so `all` does too.
+    let (mut all, mut sum, mut n) = (-0.0, 0.0, 0usize);
+    let x0 = theta0_deg - spec.event_start_deg;
+    let mut k = (x0 / 720.0).floor();
+    if x0 - 720.0 * k < 0.0 {
+        k -= 1.0;
+    }
     for (j, v) in values.iter().enumerate() {
-        if spec.in_event(theta0_deg + j as f64 * step_deg) {
+        all += v;
+        let x = (theta0_deg + j as f64 * step_deg) - spec.event_start_deg;
+        let mut r = x - 720.0 * k;
+        while r >= 720.0 {
+            let r1 = x - 720.0 * (k + 1.0);
+            if r1 < 0.0 {
+                break;
+            }
+            k += 1.0;
+            r = r1;
+        }
+        if r < spec.event_length_deg {
             sum += v;
             n += 1;
         }
     }
+    let mean_nm = all / values.len() as f64;
     (n > 0).then(|| CamTorque {
         mean_nm,
         event_mean_nm: sum / n as f64,
@@ -137,6 +187,97 @@ pub fn drive_fmep_bar(torque_nm: f64, speed_ratio: f64, displacement_total_m3: f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_one_pass_means_are_those_of_the_event_test_per_sample() {
+        let reference = |values: &[f64], theta0: f64, step: f64, spec: &CamshaftSpec| {
+            let mean = values.iter().sum::<f64>() / values.len() as f64;
+            let (mut sum, mut n) = (0.0, 0usize);
+            for (j, v) in values.iter().enumerate() {
+                if spec.in_event(theta0 + j as f64 * step) {
+                    sum += v;
+                    n += 1;
+                }
+            }
+            (n > 0).then(|| (mean, sum / n as f64))
+        };
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut unit = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..3000 {
+            let step = [0.5, 0.1, 1.0, 0.25, 0.2][case % 5];
+            let n = (720.0 / step) as usize;
+            let theta0 = (unit() - 0.5) * 2000.0;
+            let spec = CamshaftSpec {
+                event_start_deg: (unit() - 0.5) * 3000.0,
+                event_length_deg: [720.0, 450.0, 0.5, 1e-9, 719.9][case % 5],
+                speed_ratio: 0.5,
+            };
+            let values: Vec<f64> = (0..n).map(|_| unit() * 30.0 - 5.0).collect();
+            let got = cycle_means(&values, theta0, step, &spec, 1e-3);
+            let want = reference(&values, theta0, step, &spec);
+            assert_eq!(
+                got.map(|c| (c.mean_nm.to_bits(), c.event_mean_nm.to_bits())),
+                want.map(|(a, b)| (a.to_bits(), b.to_bits())),
+                "case {case}: theta0 {theta0}, start {}",
+                spec.event_start_deg
+            );
+        }
+    }
+
+    #[test]
+    fn the_fast_remainder_is_rem_euclid_bit_for_bit() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut xs: Vec<f64> = vec![
+            0.0,
+            -0.0,
+            720.0,
+            -720.0,
+            1440.0,
+            -1e-15,
+            -1e-300,
+            1e-300,
+            719.999_999_999_999_9,
+            -719.999_999_999_999_9,
+            360.0,
+            -360.0,
+            1e14,
+            -1e14,
+            5e15,
+            f64::NAN,
+            f64::INFINITY,
+        ];
+        for k in -40i32..40 {
+            let b = 720.0 * f64::from(k);
+            xs.extend([b, b.next_up(), b.next_down(), b + 0.25, b - 0.25]);
+        }
+        for _ in 0..200_000 {
+            let u = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            let scale = [1.0, 1e3, 1e4, 1e6, 1e9][(next() % 5) as usize];
+            xs.push((u - 0.5) * 2.0 * scale);
+            // Angles as the cycle loop makes them: a start plus a whole number of steps.
+            let theta0 = (u - 0.5) * 1440.0;
+            let j = (next() % 2000) as f64;
+            xs.push(theta0 + j * 0.5 - 120.0);
+        }
+        for x in xs {
+            let (a, b) = (rem_720(x), x.rem_euclid(720.0));
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{x:e}: {a:e} against {b:e}"
+            );
+        }
+    }
 
     #[test]
     fn a_spring_lobe_cancels_over_the_cycle_and_not_over_half_of_it() {

@@ -110,36 +110,36 @@ impl BaseVolumes {
         }
     }
 
-    /// Writes the table at `offset` into `out`.
-    fn shifted(&self, offset: f64, out: &mut VolumeTable) {
+    /// Writes the table at `offset` into `out`: volumes and their derivatives everywhere,
+    /// `ln V` only at the samples of `ln_windows_deg` (true angles), the only ones read (the
+    /// polytropic exponents), NaN elsewhere.
+    fn shifted(&self, offset: f64, out: &mut VolumeTable, ln_windows_deg: [[f64; 2]; 2]) {
         let d = offset - self.offset_deg;
         out.theta0_true_deg = self.table.theta0_true_deg + d;
         out.step_deg = self.table.step_deg;
         let t = &self.table;
-        out.v_m3.clear();
-        out.v_m3.extend(
-            t.v_m3
-                .iter()
-                .zip(&t.dv_m3_per_deg)
-                .zip(&self.d2v)
-                .map(|((v, dv), d2)| v + d * (dv + 0.5 * d * d2)),
-        );
-        out.dv_m3_per_deg.clear();
-        out.dv_m3_per_deg.extend(
-            t.dv_m3_per_deg
-                .iter()
-                .zip(&self.d2v)
-                .map(|(dv, d2)| dv + d * d2),
-        );
+        let len = t.v_m3.len();
+        out.v_m3.resize(len, 0.0);
+        out.dv_m3_per_deg.resize(len, 0.0);
+        for ((((v, dv), v0), dv0), d2) in out
+            .v_m3
+            .iter_mut()
+            .zip(out.dv_m3_per_deg.iter_mut())
+            .zip(&t.v_m3)
+            .zip(&t.dv_m3_per_deg)
+            .zip(&self.d2v)
+        {
+            *v = v0 + d * (dv0 + 0.5 * d * d2);
+            *dv = dv0 + d * d2;
+        }
         // First order is plenty for a straight-line fit of log p over log V.
         out.ln_v.clear();
-        out.ln_v.extend(
-            t.ln_v
-                .iter()
-                .zip(&t.dv_m3_per_deg)
-                .zip(&t.v_m3)
-                .map(|((l, dv), v)| l + d * dv / v),
-        );
+        out.ln_v.resize(len, f64::NAN);
+        for window in ln_windows_deg {
+            for j in out.range(window) {
+                out.ln_v[j] = t.ln_v[j] + d * t.dv_m3_per_deg[j] / t.v_m3[j];
+            }
+        }
     }
 }
 
@@ -321,8 +321,26 @@ enum Gather {
     Missing,
     /// The window cannot be evaluated (non-finite samples, dropout); the flags say why.
     Bad(Vec<Flag>),
-    /// The window is in `Core::bufs`; the flags so far.
-    Ready(Vec<Flag>),
+    /// The window is ready; the flags so far. It lies in the slot stream from the given
+    /// buffer position (margins included) where the stream holds it whole, else in
+    /// `Core::bufs`.
+    Ready(Vec<Flag>, Option<usize>),
+}
+
+/// Whether every sample of `window` is finite, and whether every one lies within `[lo, hi]`,
+/// in one pass.
+fn screen(window: &[f64], [lo, hi]: [f64; 2]) -> (bool, bool) {
+    let (mut finite, mut inside) = (true, true);
+    for chunk in window.chunks(64) {
+        for &x in chunk {
+            finite &= x.is_finite();
+            inside &= !(x < lo || x > hi);
+        }
+        if !finite {
+            break;
+        }
+    }
+    (finite, inside)
 }
 
 /// The result of a cylinder that could not be evaluated.
@@ -855,7 +873,7 @@ impl Core {
                     0.0,
                 ),
                 Gather::Bad(flags) => (empty_cylinder(&self.cylinders[k], &self.spec, flags), 0.0),
-                Gather::Ready(flags) => self.evaluate(k, s0, t_last, flags, &windows),
+                Gather::Ready(flags, _) => self.evaluate(k, s0, t_last, flags, &windows),
             };
             if let Some(s) = r.0.tdc_sensitivity_bar_per_deg {
                 sens_sum += s;
@@ -911,7 +929,8 @@ impl Core {
             let m = if self.angle.stream.values[ch].is_empty() {
                 SlowMean::Scalar
             } else {
-                SlowMean::Edge(self.edge_mean(ch, s0), self.edge_cov(ch, s0, edge_ns))
+                let (mean, cov) = self.edge_mean_cov(ch, s0, edge_ns);
+                SlowMean::Edge(mean, cov)
             };
             means.push((ch, m));
         }
@@ -1170,14 +1189,37 @@ impl Core {
     }
 
     /// The angle mean of a channel sampled per edge over cylinder 1's window starting at slot
-    /// `s0` (work = integral of T dtheta).
-    fn edge_mean(&self, ch: usize, s0: i64) -> Option<f64> {
+    /// `s0` (work = integral of T dtheta), and the window's coverage by the channel, in one
+    /// pass: [`Core::edge_cov`] and the plain sum, whose order it keeps.
+    fn edge_mean_cov(&self, ch: usize, s0: i64, edge_ns: f64) -> (Option<f64>, EdgeCoverage) {
         let n = self.n;
         let st = &self.angle.stream;
-        let v = &st.values[ch];
-        let p0 = st.pos(s0)?;
-        let mean = v.get(p0..p0 + n)?.iter().sum::<f64>() / n as f64;
-        mean.is_finite().then_some(mean)
+        let Some(values) = st.pos(s0).and_then(|p0| st.values[ch].get(p0..p0 + n)) else {
+            return (None, self.edge_cov(ch, s0, edge_ns));
+        };
+        // `Iterator::sum` starts from -0.0.
+        let mut sum = -0.0;
+        let (mut samples, mut run, mut longest) = (0u32, 0u32, 0u32);
+        for &v in values {
+            sum += v;
+            if v.is_finite() {
+                samples += 1;
+                run = 0;
+            } else {
+                run += 1;
+                longest = longest.max(run);
+            }
+        }
+        let mean = sum / n as f64;
+        let mut c = EdgeCoverage {
+            samples,
+            max_gap_edges: longest + 1,
+            edge_ns,
+        };
+        if values.is_empty() {
+            c.max_gap_edges = self.n as u32;
+        }
+        (mean.is_finite().then_some(mean), c)
     }
 
     /// Adds the cycle at slot `s0` of every TDC probe to its estimator: the raw samples of the
@@ -1273,9 +1315,10 @@ impl Core {
         if avail_hi <= avail_lo {
             return Gather::Bad(vec![Flag::SensorDropout]);
         }
+        let mut at = None;
         if lo >= avail_lo && lo + total as i64 <= avail_hi {
-            let p = (lo - avail_lo) as usize;
-            buf.extend_from_slice(&values[p..p + total]);
+            // The usual case: the filter reads the stream itself, no copy.
+            at = Some((lo - avail_lo) as usize);
         } else {
             let get = |s: i64| values[(s - avail_lo) as usize];
             let last = avail_hi - 1;
@@ -1294,23 +1337,26 @@ impl Core {
                 buf[margin + n] = buf[margin];
             }
         }
-        let window = &buf[margin..margin + n + 1];
+        let window = match at {
+            Some(p) => &values[p + margin..p + margin + n + 1],
+            None => &buf[margin..margin + n + 1],
+        };
         let mut flags = Vec::new();
         if st.faults_in(start, start + n as i64) & SLOT_DROPOUT != 0 {
             flags.push(Flag::SensorDropout);
         }
-        if window.iter().any(|x| !x.is_finite()) {
+        let range = self.spec.channels[ch].range;
+        let (finite, inside) = screen(window, range.unwrap_or([f64::NEG_INFINITY, f64::INFINITY]));
+        if !finite {
             if !flags.contains(&Flag::SensorDropout) {
                 flags.push(Flag::NonFinite);
             }
             return Gather::Bad(flags);
         }
-        if let Some([lo, hi]) = self.spec.channels[ch].range {
-            if window.iter().any(|&x| x < lo || x > hi) {
-                flags.push(Flag::OutOfRange);
-            }
+        if range.is_some() && !inside {
+            flags.push(Flag::OutOfRange);
         }
-        Gather::Ready(flags)
+        Gather::Ready(flags, at)
     }
 
     /// Filters the gathered windows of the ready cylinders into `self.filtered`, four
@@ -1319,8 +1365,16 @@ impl Core {
         let n = self.n;
         let margin = self.filter.as_ref().map_or(0, |f| f.margin);
         let ready: Vec<usize> = (0..gathers.len())
-            .filter(|&k| matches!(gathers[k], Gather::Ready(_)))
+            .filter(|&k| matches!(gathers[k], Gather::Ready(..)))
             .collect();
+        let total = n + 1 + 2 * margin;
+        let (stream, bufs, cylinders) = (&self.angle.stream, &self.bufs, &self.cylinders);
+        let input = |k: usize| -> &[f64] {
+            match (&gathers[k], cylinders[k].channel) {
+                (Gather::Ready(_, Some(p)), Some(ch)) => &stream.values[ch][*p..*p + total],
+                _ => bufs[k].as_slice(),
+            }
+        };
         for &k in &ready {
             self.filtered[k].resize(n + 1, 0.0);
         }
@@ -1331,7 +1385,7 @@ impl Core {
                     let idx = [a, b, c, d];
                     let mut outs: [Vec<f64>; 4] =
                         std::array::from_fn(|i| std::mem::take(&mut self.filtered[idx[i]]));
-                    let ins: [&[f64]; 4] = std::array::from_fn(|i| self.bufs[idx[i]].as_slice());
+                    let ins: [&[f64]; 4] = std::array::from_fn(|i| input(idx[i]));
                     let ok = f
                         .sos
                         .filtfilt_window_multi::<4>(
@@ -1350,7 +1404,7 @@ impl Core {
                         done[k] = f
                             .sos
                             .filtfilt_window(
-                                &self.bufs[k],
+                                input(k),
                                 margin,
                                 &mut self.filtered[k],
                                 &mut self.scratch,
@@ -1362,7 +1416,7 @@ impl Core {
         }
         for &k in &ready {
             if !done[k] {
-                let (buf, out) = (&self.bufs[k], &mut self.filtered[k]);
+                let (buf, out) = (input(k), &mut self.filtered[k]);
                 out.copy_from_slice(&buf[margin..margin + n + 1]);
             }
         }
@@ -1435,7 +1489,11 @@ impl Core {
         let vol: &VolumeTable = if base.offset_deg == offset {
             &base.table
         } else {
-            base.shifted(offset, &mut self.vol);
+            base.shifted(
+                offset,
+                &mut self.vol,
+                [windows.compression_deg, windows.expansion_deg],
+            );
             &self.vol
         };
 

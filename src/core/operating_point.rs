@@ -263,7 +263,7 @@ impl PointDetector {
     /// Takes a cycle; returns a point when this cycle completes one.
     pub fn push(&mut self, r: &CycleResult) -> Option<OperatingPoint> {
         self.steady.push(r);
-        let steady = self.steady.steadiness().steady;
+        let steady = self.steady.is_steady();
         if !steady {
             self.armed = true;
             // A steady point that stops being steady while it is averaged is dropped; a

@@ -11,7 +11,7 @@
 //! on a strip-down stage without pistons, where the peak pressure is the crankcase's, it is
 //! what tells load steps apart.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 
 use crate::result::CycleResult;
 
@@ -89,7 +89,17 @@ struct Point {
     speed_rpm: Option<f64>,
     pmax_bar: Option<f64>,
     intake_pressure_bar: Option<f64>,
-    temperatures_c: BTreeMap<String, f64>,
+    /// (index into `SteadyDetector::names`, value), in the order of the names.
+    temperatures_c: Vec<(usize, f64)>,
+}
+
+impl Point {
+    fn temperature(&self, name: usize) -> Option<f64> {
+        self.temperatures_c
+            .iter()
+            .find(|&&(n, _)| n == name)
+            .map(|&(_, v)| v)
+    }
 }
 
 /// The window of the last cycles and the verdict over it.
@@ -97,6 +107,9 @@ struct Point {
 pub struct SteadyDetector {
     bands: SteadyBands,
     window: VecDeque<Point>,
+    /// Every temperature channel name seen, each once: a cycle refers to them by index, so
+    /// that a cycle in the window costs no string of its own.
+    names: Vec<String>,
 }
 
 impl SteadyDetector {
@@ -104,21 +117,79 @@ impl SteadyDetector {
         SteadyDetector {
             window: VecDeque::with_capacity(bands.cycles as usize + 1),
             bands,
+            names: Vec::new(),
         }
     }
 
     /// Adds a cycle; the oldest leaves the window once it is full.
     pub fn push(&mut self, r: &CycleResult) {
-        self.window.push_back(Point {
+        let mut temperatures_c = Vec::with_capacity(r.temperatures_c.len());
+        for (name, &v) in &r.temperatures_c {
+            let i = match self.names.iter().position(|n| n == name) {
+                Some(i) => i,
+                None => {
+                    self.names.push(name.clone());
+                    self.names.len() - 1
+                }
+            };
+            temperatures_c.push((i, v));
+        }
+        let point = Point {
             valid: r.valid,
             speed_rpm: r.speed_rpm,
             pmax_bar: r.pmax_bar,
             intake_pressure_bar: r.intake_pressure_bar,
-            temperatures_c: r.temperatures_c.clone(),
-        });
-        while self.window.len() > self.bands.cycles.max(1) as usize {
+            temperatures_c,
+        };
+        if self.window.len() >= self.bands.cycles.max(1) as usize {
+            // The leaving cycle's storage is reused for the new one.
             self.window.pop_front();
         }
+        self.window.push_back(point);
+    }
+
+    /// The temperature channels of the cycles in the window, in the order of their names.
+    fn window_names(&self) -> Vec<usize> {
+        let mut ids: Vec<usize> = Vec::new();
+        for p in &self.window {
+            for &(i, _) in &p.temperatures_c {
+                if !ids.contains(&i) {
+                    ids.push(i);
+                }
+            }
+        }
+        ids.sort_by(|&a, &b| self.names[a].cmp(&self.names[b]));
+        ids
+    }
+
+    /// Whether the window is steady: [`SteadyDetector::steadiness`]'s `steady`, without its
+    /// words (the operating-point detector asks every cycle).
+    pub fn is_steady(&self) -> bool {
+        let b = &self.bands;
+        if (self.window.len() as u32) < b.cycles || self.window.iter().any(|p| !p.valid) {
+            return false;
+        }
+        let within = |s: Option<f64>, band: f64| matches!(s, Some(s) if !(s > band));
+        if !within(
+            span(self.window.iter().map(|p| p.speed_rpm)),
+            b.speed_band_rpm,
+        ) || !within(
+            span(self.window.iter().map(|p| p.pmax_bar)),
+            b.pmax_band_bar,
+        ) {
+            return false;
+        }
+        let has_intake = self.window.iter().any(|p| p.intake_pressure_bar.is_some());
+        if has_intake {
+            let intake = span(self.window.iter().map(|p| p.intake_pressure_bar));
+            if !within(intake, b.intake_pressure_band_bar) {
+                return false;
+            }
+        }
+        self.window_names().into_iter().all(|name| {
+            let s = span(self.window.iter().map(|p| p.temperature(name)));
+            within(s, b.temperature_band_c)
+        })
     }
 
     /// The verdict over the window now.
@@ -129,19 +200,11 @@ impl SteadyDetector {
         let pmax = span(self.window.iter().map(|p| p.pmax_bar));
         let has_intake = self.window.iter().any(|p| p.intake_pressure_bar.is_some());
         let intake = span(self.window.iter().map(|p| p.intake_pressure_bar));
-        let names: std::collections::BTreeSet<&String> = self
-            .window
-            .iter()
-            .flat_map(|p| p.temperatures_c.keys())
-            .collect();
         let mut temperature: Option<f64> = Some(0.0);
         let mut widest = "";
-        for name in names {
-            let s = span(
-                self.window
-                    .iter()
-                    .map(|p| p.temperatures_c.get(name).copied()),
-            );
+        for id in self.window_names() {
+            let name = self.names[id].as_str();
+            let s = span(self.window.iter().map(|p| p.temperature(id)));
             // The first channel missing in the window is the one named; otherwise the widest.
             temperature = match (temperature, s) {
                 (Some(t), Some(s)) if s > t => {
@@ -239,6 +302,51 @@ mod tests {
             cycles: 10,
             ..SteadyBands::default()
         }
+    }
+
+    #[test]
+    fn the_quick_verdict_is_the_worded_one() {
+        let mut d = SteadyDetector::new(bands());
+        let mut state = 7u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) % 100
+        };
+        let (mut steady, mut unsteady) = (0, 0);
+        for i in 0..2000 {
+            let mut c = cycle(2000.0 + (next() % 4) as f64, Some(40.0), 90.0);
+            match next() {
+                0..=2 => c.valid = false,
+                3..=5 => c.pmax_bar = None,
+                6..=8 => c.speed_rpm = Some(2100.0),
+                9..=11 => c.intake_pressure_bar = Some(1.0 + (next() % 2) as f64 * 0.1),
+                12..=14 => {
+                    c.temperatures_c.remove("oil_supply");
+                }
+                15..=17 => {
+                    c.temperatures_c
+                        .insert(format!("coolant_{}", i % 3), 80.0 + (next() % 3) as f64);
+                }
+                18 => {
+                    c.temperatures_c.insert("oil_supply".into(), f64::NAN);
+                }
+                _ => {}
+            }
+            d.push(&c);
+            let worded = d.steadiness().steady;
+            assert_eq!(d.is_steady(), worded, "cycle {i}: {:?}", d.steadiness());
+            if worded {
+                steady += 1
+            } else {
+                unsteady += 1
+            }
+        }
+        assert!(
+            steady > 50 && unsteady > 50,
+            "{steady} steady, {unsteady} not"
+        );
     }
 
     #[test]

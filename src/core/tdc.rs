@@ -188,7 +188,20 @@ impl<'a> TdcView<'a> {
     #[inline]
     fn at(&self, j: i64) -> Option<f64> {
         let idx = match self.period {
-            Some(n) => j.rem_euclid(n as i64) as usize,
+            // The indices asked for lie within a period of the window, so one addition or
+            // subtraction usually wraps them; the division is for the rest.
+            Some(n) => {
+                let n = n as i64;
+                if (0..n).contains(&j) {
+                    j as usize
+                } else if (-n..0).contains(&j) {
+                    (j + n) as usize
+                } else if (n..2 * n).contains(&j) {
+                    (j - n) as usize
+                } else {
+                    j.rem_euclid(n) as usize
+                }
+            }
             None => usize::try_from(j).ok()?,
         };
         self.p.get(idx).copied()

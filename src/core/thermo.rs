@@ -45,8 +45,7 @@ pub fn indicated(
     let v = &vol.v_m3;
     let dv = &vol.dv_m3_per_deg;
     let n = p_bar.len();
-    let work = trapezoid(p_bar, v);
-    let dwork = trapezoid(p_bar, dv);
+    let (work, dwork) = trapezoid_pair(p_bar, v, dv);
     let imep_net = work / vd;
     let imep_gross = gross_work(p_bar, vol, geometry) / vd;
 
@@ -56,10 +55,7 @@ pub fn indicated(
         high = 0..n - 1;
     }
     let (jmax, pmax) =
-        high.map(|j| (j, p_bar[j])).fold(
-            (0, f64::MIN),
-            |acc, (j, x)| if x > acc.1 { (j, x) } else { acc },
-        );
+        first_max(&p_bar[high.clone()]).map_or((0, f64::MIN), |(j, x)| (high.start + j, x));
     let (pmax_bar, pmax_deg) = refine_peak(p_bar, jmax, pmax, vol);
 
     Indicated {
@@ -72,6 +68,28 @@ pub fn indicated(
         n_exp: polytropic_exponent(p_bar, vol, windows.expansion_deg),
         sensitivity_bar_per_deg: dwork / vd,
     }
+}
+
+/// The first sample with the largest value above `f64::MIN` and its position: the maximum in
+/// four lanes, so that the comparisons do not wait for each other, then its first occurrence.
+/// The samples are finite (the caller checks).
+fn first_max(p: &[f64]) -> Option<(usize, f64)> {
+    let mut m = [f64::MIN; 4];
+    let mut lanes = p.chunks_exact(4);
+    for x in &mut lanes {
+        for l in 0..4 {
+            m[l] = if x[l] > m[l] { x[l] } else { m[l] };
+        }
+    }
+    for &x in lanes.remainder() {
+        m[0] = if x > m[0] { x } else { m[0] };
+    }
+    let m = m
+        .into_iter()
+        .fold(f64::MIN, |a, x| if x > a { x } else { a });
+    p.iter()
+        .position(|&x| x == m && x > f64::MIN)
+        .map(|j| (j, p[j]))
 }
 
 /// Parabolic refinement of a sample maximum: value and true angle.
@@ -168,6 +186,36 @@ fn trapezoid(p: &[f64], x: &[f64]) -> f64 {
         acc[0] += (p0[j] + p1[j]) * (x1[j] - x0[j]);
     }
     0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
+}
+
+/// `(trapezoid(p, x), trapezoid(p, y))` in one pass over `p`, each sum in the same order as
+/// [`trapezoid`]'s, so both agree with it bit for bit.
+#[inline]
+fn trapezoid_pair(p: &[f64], x: &[f64], y: &[f64]) -> (f64, f64) {
+    let m = p.len().min(x.len()).min(y.len()).saturating_sub(1);
+    if m == 0 || x.len() != y.len() {
+        return (trapezoid(p, x), trapezoid(p, y));
+    }
+    let (p0, p1) = (&p[..m], &p[1..=m]);
+    let (x0, x1, y0, y1) = (&x[..m], &x[1..=m], &y[..m], &y[1..=m]);
+    let (mut ax, mut ay) = ([0.0f64; 4], [0.0f64; 4]);
+    let whole = m / 4 * 4;
+    for j in (0..whole).step_by(4) {
+        for l in 0..4 {
+            let s = p0[j + l] + p1[j + l];
+            ax[l] += s * (x1[j + l] - x0[j + l]);
+            ay[l] += s * (y1[j + l] - y0[j + l]);
+        }
+    }
+    for j in whole..m {
+        let s = p0[j] + p1[j];
+        ax[0] += s * (x1[j] - x0[j]);
+        ay[0] += s * (y1[j] - y0[j]);
+    }
+    (
+        0.5 * ((ax[0] + ax[1]) + (ax[2] + ax[3])),
+        0.5 * ((ay[0] + ay[1]) + (ay[2] + ay[3])),
+    )
 }
 
 /// Polytropic exponent n of p V^n = const by a least-squares fit of ln p over ln V.
@@ -450,6 +498,48 @@ mod tests {
     }
 
     /// The blocked sum equals the plain trapezoid for every length, short slices included.
+    #[test]
+    fn the_first_maximum_is_the_plain_scans() {
+        let plain = |p: &[f64]| {
+            let (j, x) =
+                p.iter().enumerate().fold(
+                    (0, f64::MIN),
+                    |acc, (j, &x)| if x > acc.1 { (j, x) } else { acc },
+                );
+            (x > f64::MIN).then_some((j, x))
+        };
+        for m in 0..40usize {
+            for ties in [false, true] {
+                let p: Vec<f64> = (0..m)
+                    .map(|j| {
+                        let v = (j as f64 * 0.7).sin() * 10.0;
+                        if ties {
+                            v.round()
+                        } else {
+                            v
+                        }
+                    })
+                    .collect();
+                assert_eq!(first_max(&p), plain(&p), "{m} {ties}");
+            }
+        }
+        assert_eq!(first_max(&[f64::MIN, f64::MIN]), None);
+    }
+
+    #[test]
+    fn the_pair_is_two_trapezoids_bit_for_bit() {
+        for m in 0..40usize {
+            let p: Vec<f64> = (0..m)
+                .map(|j| 1.0 + (j as f64 * 0.37).sin() * 40.0)
+                .collect();
+            let x: Vec<f64> = (0..m).map(|j| (j as f64 * 0.11).cos() * 3e-4).collect();
+            let y: Vec<f64> = (0..m).map(|j| (j as f64 * 0.05).sin() * 1e-6).collect();
+            let (a, b) = trapezoid_pair(&p, &x, &y);
+            assert_eq!(a.to_bits(), trapezoid(&p, &x).to_bits(), "{m}");
+            assert_eq!(b.to_bits(), trapezoid(&p, &y).to_bits(), "{m}");
+        }
+    }
+
     #[test]
     fn trapezoid_of_every_length_is_the_plain_sum() {
         for n in 0..=13usize {
