@@ -183,6 +183,8 @@ pub struct AngleDomain {
     pending_gap: bool,
     pub stream: SlotStream,
     pub counters: AngleCounters,
+    /// Scratch: one channel of a block in engineering units.
+    scaled: Vec<f64>,
 }
 
 impl AngleDomain {
@@ -225,6 +227,7 @@ impl AngleDomain {
                 values: vec![Vec::new(); n],
             },
             counters: AngleCounters::default(),
+            scaled: Vec::new(),
         }
     }
 
@@ -352,8 +355,13 @@ impl AngleDomain {
                         && (first_edge - self.pend_base) as usize == buf.len()
                         && buf.len() + data.len() <= 64 * self.edges_per_rev
                     {
-                        buf.extend(data.iter().map(|&raw| raw as f64 * gain + offset));
-                        present.extend(std::iter::repeat_n(true, data.len()));
+                        // Scaled in a plain buffer first, where the conversion runs in vector
+                        // registers; the ring then takes the values as one copy.
+                        self.scaled.clear();
+                        self.scaled
+                            .extend(data.iter().map(|&raw| raw as f64 * gain + offset));
+                        buf.extend(&self.scaled);
+                        present.resize(present.len() + data.len(), true);
                         self.filled_to[ch] = self.filled_to[ch].max(first_edge + data.len() as u64);
                         continue;
                     }

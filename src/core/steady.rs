@@ -169,7 +169,7 @@ impl SteadyDetector {
         if (self.window.len() as u32) < b.cycles || self.window.iter().any(|p| !p.valid) {
             return false;
         }
-        let within = |s: Option<f64>, band: f64| matches!(s, Some(s) if !(s > band));
+        let within = |s: Option<f64>, band: f64| matches!(s, Some(s) if s <= band);
         if !within(
             span(self.window.iter().map(|p| p.speed_rpm)),
             b.speed_band_rpm,

@@ -45,3 +45,4 @@ mod systemd;
 mod tdc_holdout;
 mod tdc_probe;
 mod tdc_reference;
+mod tidy;
