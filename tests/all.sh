@@ -34,11 +34,13 @@ if [ ${#need[@]} -gt 0 ]; then
     DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${need[@]}" >/dev/null
 fi
 
-# The independent MCAP reader test uses the PyPI `mcap` package, the export and dataset tests
+# The independent MCAP reader test uses the PyPI `mcap` package and `mcap-protobuf-support`
+# (the raw topics are protobuf), the export and dataset tests
 # `duckdb` and (MDF4) `asammdf`, the DAQ front-end test `iceoryx2` (the version of the Rust
 # crate in Cargo.lock).
-echo "== python packages (at ${SECONDS} s)"; python3 -m pip install -q mcap duckdb asammdf iceoryx2==0.10.0 2>&1 | grep -v "Running pip as the 'root' user" || true
+echo "== python packages (at ${SECONDS} s)"; python3 -m pip install -q mcap mcap-protobuf-support duckdb asammdf iceoryx2==0.10.0 2>&1 | grep -v "Running pip as the 'root' user" || true
 python3 -c "import mcap" || { echo "error: the Python mcap package could not be installed" >&2; exit 1; }
+python3 -c "import mcap_protobuf.decoder" || { echo "error: the Python mcap-protobuf-support package could not be installed" >&2; exit 1; }
 python3 -c "import duckdb" || { echo "error: the Python duckdb package could not be installed" >&2; exit 1; }
 python3 -c "import asammdf" || { echo "error: the Python asammdf package could not be installed" >&2; exit 1; }
 python3 -c "import iceoryx2" || { echo "error: the Python iceoryx2 package could not be installed" >&2; exit 1; }

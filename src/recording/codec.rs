@@ -3,25 +3,55 @@
 //!
 //! # Topics
 //!
-//! | topic | content | `message_encoding` | schema encoding |
+//! | topic | content | `message_encoding` | schema (encoding: name) |
 //! |---|---|---|---|
-//! | `/raw/encoder` | [`EncoderBlock`] | `x-frictiond-le` (binary, below) | `x-frictiond-layout` (this layout as text) |
-//! | `/raw/samples` | [`SampleBlock`] | `x-frictiond-le` (binary, below) | `x-frictiond-layout` |
-//! | `/raw/scalar` | [`ScalarSample`] | `json` | `jsonschema` |
-//! | `/raw/can` | [`CanFrame`] | `json` | `jsonschema` |
-//! | `/raw/event` | [`OperatorEvent`] | `json` | `jsonschema` |
-//! | `/results/cycle` | [`CycleResult`] | `json` | `jsonschema` |
+//! | `/raw/encoder` | [`EncoderBlock`] | `protobuf` | `protobuf`: `frictiond.raw.EncoderBlock` |
+//! | `/raw/samples` | [`SampleBlock`] | `protobuf` | `protobuf`: `frictiond.raw.SampleBlock` |
+//! | `/raw/scalar` | [`ScalarSample`] | `protobuf` | `protobuf`: `frictiond.raw.ScalarSample` |
+//! | `/raw/can` | [`CanFrame`] | `protobuf` | `protobuf`: `frictiond.raw.CanFrame` |
+//! | `/raw/event` | [`OperatorEvent`] | `protobuf` | `protobuf`: `frictiond.raw.OperatorEvent` |
+//! | `/results/cycle` | [`CycleResult`] | `json` | `jsonschema`: `frictiond.CycleResult` |
+//! | `/results/trace` | [`ProcessedTrace`](crate::result::ProcessedTrace) | `json` | `jsonschema`: `frictiond.ProcessedTrace` |
+//! | `/results/operating_point` | [`OperatingPoint`] | `json` | `jsonschema`: `frictiond.OperatingPoint` |
 //!
 //! Every raw message carries the sequencer's record number `seq` in its payload (the MCAP
-//! `sequence` field holds only its low 32 bits). The slow topics are JSON described by a
-//! hand-written JSON Schema, so Foxglove plots them and any JSON reader decodes them. The MCAP
-//! registry has no well-known encoding for a flat array of numbers with a small header (its
-//! binary encodings, protobuf, flatbuffer, CDR and ros1, would all need generated code and none
-//! carries a channel-major f32 array without a per-element tag or a copy), so the two high-rate
-//! topics use a custom encoding, `x-frictiond-le`, whose layout is written out here and in the
-//! schema data of the file itself ([`ENCODER_LAYOUT`], [`SAMPLES_LAYOUT`]).
+//! `sequence` field holds only its low 32 bits).
 //!
-//! # Binary layouts (`x-frictiond-le`)
+//! # Raw format 2: protobuf
+//!
+//! The raw topics are protobuf messages, MCAP's well-known `protobuf` encoding: the schema
+//! data of each raw topic is a serialized `google.protobuf.FileDescriptorSet` of the file below
+//! ([`proto::descriptor_set`]) and the schema name its fully qualified message name, so
+//! Foxglove and any MCAP library with protobuf support decode them from the file alone. The
+//! sample values are a packed `repeated float` and the edge times a packed `repeated sfixed64`:
+//! exactly the f32 and i64 values, 4 and 8 bytes each, which the decoder copies in one pass
+//! (see [`proto`]). The lengths of the arrays are their own, and `samples_per_channel` is a
+//! field of its own, so a malformed block (marks shorter than the timestamps, fewer values
+//! than channels times samples) is recorded and replayed exactly as it arrived. NaN and
+//! infinities keep their bits in `float` and `double` fields.
+//!
+//! All five raw topics use it, not only the two block topics. CAN frames are most of a
+//! recording's messages, and as JSON their parsing took about 15 % of a replay; the scalars
+//! and events cost nothing to move along, and one encoding for every raw topic keeps one
+//! decoder and one schema for the readers. The results stay JSON: the replay does not decode
+//! them ([`super::reader::Reader::raw_only`]), and JSON keeps them readable by any tool.
+//!
+//! The messages (`src/recording/raw.proto`, [`proto::PROTO`]):
+//!
+//! ```proto
+#![doc = include_str!("raw.proto")]
+//! ```
+//!
+//! A file of raw format 2 says so in its `frictiond` metadata record: `raw_format` = `2`
+//! ([`RAW_FORMAT`]).
+//!
+//! # Raw format 1 (read only)
+//!
+//! Recordings made before raw format 2 have no `raw_format` key. Their two block topics use a
+//! custom encoding, `x-frictiond-le` (schema encoding `x-frictiond-layout`, schema data the
+//! layout as text, [`ENCODER_LAYOUT`], [`SAMPLES_LAYOUT`]), and the other raw topics are JSON
+//! with a JSON Schema. The reader picks the decoder by each channel's `message_encoding`
+//! ([`decode_as`]), so such files replay as they always did; nothing writes them any more.
 //!
 //! All integers and floats are little-endian, with no padding and no alignment.
 //!
@@ -53,18 +83,17 @@
 //! | h + 20 | u16 × c | channel indices (into the config's `channels`) |
 //! | h + 20 + 2c | f32 × v | the samples, channel-major, in the sensor's raw unit |
 //!
-//! with h = 27 for angle-clocked and 35 for time-based blocks. The counts are written
-//! separately from the data so that a malformed block is recorded exactly as it arrived.
+//! with h = 27 for angle-clocked and 35 for time-based blocks.
 //!
-//! # JSON messages
-//!
-//! Integers (`seq`, `t_ns`) are JSON integers: exact in any 64-bit reader, but JavaScript (and
-//! so Foxglove) rounds those above 2^53. A scalar's `value` is a JSON number when finite; a
-//! NaN or infinity is written as `null` with its exact bit pattern in `value_bits` (hex), so
-//! the round trip is bit for bit.
+//! In raw format 1's JSON messages (and the results' JSON), integers (`seq`, `t_ns`) are JSON
+//! integers: exact in any 64-bit reader, but JavaScript (and so Foxglove) rounds those above
+//! 2^53. A scalar's `value` is a JSON number when finite; a NaN or infinity is written as
+//! `null` with its exact bit pattern in `value_bits` (hex), so the round trip is bit for bit.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+use super::proto;
 
 use crate::record::{
     CanFrame, EncoderBlock, OperatorEvent, Record, SampleBlock, SampleClock, ScalarSample,
@@ -88,21 +117,30 @@ pub const TOPIC_TRACE: &str = "/results/trace";
 /// Operating points (JSON): steady holds and operator marks averaged (`[points]`).
 pub const TOPIC_POINT: &str = "/results/operating_point";
 
-/// The custom message encoding of the binary topics.
+/// The message and schema encoding of the raw topics (raw format 2).
+pub const PROTOBUF_ENCODING: &str = "protobuf";
+/// The raw format this code writes, as the `frictiond` metadata record's `raw_format` key
+/// gives it ([`RAW_FORMAT_KEY`]); files without the key are raw format 1.
+pub const RAW_FORMAT: &str = "2";
+/// The key of [`RAW_FORMAT`] in the `frictiond` metadata record.
+pub const RAW_FORMAT_KEY: &str = "raw_format";
+
+/// Raw format 1: the custom message encoding of the two block topics.
 pub const BINARY_ENCODING: &str = "x-frictiond-le";
-/// The schema encoding of the binary topics: the schema data is the layout as text.
+/// Raw format 1: the schema encoding of the block topics (the schema data is the layout as
+/// text).
 pub const BINARY_SCHEMA_ENCODING: &str = "x-frictiond-layout";
 
-/// Format version of the encoder layout.
+/// Raw format 1: format version of the encoder layout.
 pub const ENCODER_VERSION: u16 = 1;
-/// Format version of the samples layout.
+/// Raw format 1: format version of the samples layout.
 pub const SAMPLES_VERSION: u16 = 1;
 
 const ENCODER_HEADER_LEN: usize = 34;
 const CLOCK_ANGLE: u8 = 0;
 const CLOCK_TIME: u8 = 1;
 
-/// The encoder layout as stored in the schema record.
+/// Raw format 1: the encoder layout as stored in the schema record.
 pub const ENCODER_LAYOUT: &str = "\
 frictiond encoder edge block, version 1, little-endian, no padding:
 u16 version (1); u64 seq; u64 first_edge; u64 n (timestamps); u64 m (marks);
@@ -110,7 +148,7 @@ i64 t_ns[n]; u8 marks[m] (bit 0 = index pulse, bit 1 = cam).
 Edge first_edge + i has timestamp t_ns[i] (ns) and marks[i].
 ";
 
-/// The samples layout as stored in the schema record.
+/// Raw format 1: the samples layout as stored in the schema record.
 pub const SAMPLES_LAYOUT: &str = "\
 frictiond sample block, version 1, little-endian, no padding:
 u16 version (1); u8 clock (0 = angle-clocked, 1 = time-based); u64 seq; u64 block_seq;
@@ -126,7 +164,7 @@ in the sensor's raw unit (engineering value = raw * gain + offset from the confi
 /// a recording holds only `/raw/scalar` samples of the bench's channels and no engine config.
 pub const TURBO_METADATA: &str = "turbo_bench";
 
-/// JSON Schema of `/raw/scalar`.
+/// Raw format 1: JSON Schema of `/raw/scalar`.
 pub const SCALAR_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "frictiond.ScalarSample",
@@ -142,7 +180,7 @@ pub const SCALAR_SCHEMA: &str = r#"{
   "required": ["seq", "t_ns", "channel", "value"]
 }"#;
 
-/// JSON Schema of `/raw/can`.
+/// Raw format 1: JSON Schema of `/raw/can`.
 pub const CAN_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "frictiond.CanFrame",
@@ -160,7 +198,7 @@ pub const CAN_SCHEMA: &str = r#"{
   "required": ["seq", "interface", "id", "flags", "data", "t_ns", "hw_t_ns"]
 }"#;
 
-/// JSON Schema of `/raw/event`.
+/// Raw format 1: JSON Schema of `/raw/event`.
 pub const EVENT_SCHEMA: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
   "title": "frictiond.OperatorEvent",
@@ -273,66 +311,109 @@ pub struct TopicSpec {
     pub topic: &'static str,
     pub schema_name: &'static str,
     pub schema_encoding: &'static str,
-    pub schema_data: &'static str,
+    pub schema_data: SchemaData,
     pub message_encoding: &'static str,
+}
+
+/// The data of a topic's schema record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SchemaData {
+    /// A schema as text: a JSON Schema, or a raw format 1 layout.
+    Text(&'static str),
+    /// The raw topics' serialized `FileDescriptorSet` ([`proto::descriptor_set`]), built at
+    /// run time, once.
+    RawDescriptorSet,
+}
+
+impl SchemaData {
+    /// The bytes of the schema record's data.
+    pub fn bytes(self) -> &'static [u8] {
+        match self {
+            SchemaData::Text(t) => t.as_bytes(),
+            SchemaData::RawDescriptorSet => proto::descriptor_set(),
+        }
+    }
+}
+
+const fn raw_topic(topic: &'static str, schema_name: &'static str) -> TopicSpec {
+    TopicSpec {
+        topic,
+        schema_name,
+        schema_encoding: PROTOBUF_ENCODING,
+        schema_data: SchemaData::RawDescriptorSet,
+        message_encoding: PROTOBUF_ENCODING,
+    }
 }
 
 /// Every topic a recording has, in channel order.
 pub const TOPICS: [TopicSpec; 8] = [
+    raw_topic(TOPIC_ENCODER, proto::ENCODER_MESSAGE),
+    raw_topic(TOPIC_SAMPLES, proto::SAMPLES_MESSAGE),
+    raw_topic(TOPIC_SCALAR, proto::SCALAR_MESSAGE),
+    raw_topic(TOPIC_CAN, proto::CAN_MESSAGE),
+    raw_topic(TOPIC_EVENT, proto::EVENT_MESSAGE),
+    TOPICS_V1[5],
+    TOPICS_V1[6],
+    TOPICS_V1[7],
+];
+
+/// The topics of raw format 1, in the same order: what a file made before raw format 2
+/// declares, and what `recover` declares for the messages of such a file.
+pub const TOPICS_V1: [TopicSpec; 8] = [
     TopicSpec {
         topic: TOPIC_ENCODER,
         schema_name: "frictiond.EncoderBlock",
         schema_encoding: BINARY_SCHEMA_ENCODING,
-        schema_data: ENCODER_LAYOUT,
+        schema_data: SchemaData::Text(ENCODER_LAYOUT),
         message_encoding: BINARY_ENCODING,
     },
     TopicSpec {
         topic: TOPIC_SAMPLES,
         schema_name: "frictiond.SampleBlock",
         schema_encoding: BINARY_SCHEMA_ENCODING,
-        schema_data: SAMPLES_LAYOUT,
+        schema_data: SchemaData::Text(SAMPLES_LAYOUT),
         message_encoding: BINARY_ENCODING,
     },
     TopicSpec {
         topic: TOPIC_SCALAR,
         schema_name: "frictiond.ScalarSample",
         schema_encoding: "jsonschema",
-        schema_data: SCALAR_SCHEMA,
+        schema_data: SchemaData::Text(SCALAR_SCHEMA),
         message_encoding: "json",
     },
     TopicSpec {
         topic: TOPIC_CAN,
         schema_name: "frictiond.CanFrame",
         schema_encoding: "jsonschema",
-        schema_data: CAN_SCHEMA,
+        schema_data: SchemaData::Text(CAN_SCHEMA),
         message_encoding: "json",
     },
     TopicSpec {
         topic: TOPIC_EVENT,
         schema_name: "frictiond.OperatorEvent",
         schema_encoding: "jsonschema",
-        schema_data: EVENT_SCHEMA,
+        schema_data: SchemaData::Text(EVENT_SCHEMA),
         message_encoding: "json",
     },
     TopicSpec {
         topic: TOPIC_CYCLE,
         schema_name: "frictiond.CycleResult",
         schema_encoding: "jsonschema",
-        schema_data: CYCLE_SCHEMA,
+        schema_data: SchemaData::Text(CYCLE_SCHEMA),
         message_encoding: "json",
     },
     TopicSpec {
         topic: TOPIC_TRACE,
         schema_name: "frictiond.ProcessedTrace",
         schema_encoding: "jsonschema",
-        schema_data: TRACE_SCHEMA,
+        schema_data: SchemaData::Text(TRACE_SCHEMA),
         message_encoding: "json",
     },
     TopicSpec {
         topic: TOPIC_POINT,
         schema_name: "frictiond.OperatingPoint",
         schema_encoding: "jsonschema",
-        schema_data: POINT_SCHEMA,
+        schema_data: SchemaData::Text(POINT_SCHEMA),
         message_encoding: "json",
     },
 ];
@@ -458,7 +539,7 @@ pub enum CodecError {
         actual: u16,
     },
     #[error("{topic}: clock kind {actual}, expected 0 (angle) or 1 (time)")]
-    BadClockKind { topic: &'static str, actual: u8 },
+    BadClockKind { topic: &'static str, actual: u64 },
     #[error("{topic}: {field} = {actual} does not fit this machine's usize")]
     TooLarge {
         topic: &'static str,
@@ -474,6 +555,26 @@ pub enum CodecError {
     BadValueBits { topic: &'static str, actual: String },
     #[error("{topic}: value is null but value_bits is missing")]
     MissingValueBits { topic: &'static str },
+    // The variants below keep to the size of the others (a `ReadError` carries one, and the
+    // campaign errors carry that): hence the u32 offset and maximum.
+    #[error("{topic}: invalid protobuf message: {problem} (the field at byte {offset})")]
+    Protobuf {
+        topic: &'static str,
+        offset: u32,
+        problem: String,
+    },
+    #[error("{topic}: {field} = {actual}, expected at most {max}")]
+    OutOfRange {
+        topic: &'static str,
+        field: &'static str,
+        actual: u64,
+        max: u32,
+    },
+    #[error("{topic}: message encoding {encoding:?}, expected \"protobuf\" (or, in a recording of raw format 1, \"x-frictiond-le\" for the blocks and \"json\" for the other raw topics)")]
+    UnknownEncoding {
+        topic: &'static str,
+        encoding: String,
+    },
 }
 
 #[derive(Serialize, Deserialize)]
@@ -540,9 +641,18 @@ pub fn encode(seq: u64, record: &Record) -> (&'static str, Vec<u8>) {
 /// Like [`encode`], into a reused buffer (cleared first); returns the topic.
 pub fn encode_into(seq: u64, record: &Record, out: &mut Vec<u8>) -> &'static str {
     out.clear();
+    proto::encode_into(seq, record, out);
+    topic_of(record)
+}
+
+/// Encodes a raw record in raw format 1, as files were written before raw format 2: for the
+/// tests of the format 1 decoder, which nothing else writes any more.
+#[cfg(test)]
+pub(crate) fn encode_v1(seq: u64, record: &Record) -> Vec<u8> {
+    let mut out = Vec::new();
     match record {
-        Record::Encoder(b) => encode_encoder(seq, b, out),
-        Record::Samples(b) => encode_samples(seq, b, out),
+        Record::Encoder(b) => encode_encoder(seq, b, &mut out),
+        Record::Samples(b) => encode_samples(seq, b, &mut out),
         Record::Scalar(s) => {
             let finite = s.value.is_finite();
             let wire = ScalarWire {
@@ -552,7 +662,7 @@ pub fn encode_into(seq: u64, record: &Record, out: &mut Vec<u8>) -> &'static str
                 value: finite.then_some(s.value),
                 value_bits: (!finite).then(|| format!("{:016x}", s.value.to_bits())),
             };
-            json_into(&wire, out);
+            json_into(&wire, &mut out);
         }
         Record::Can(f) => json_into(
             &CanWire {
@@ -564,7 +674,7 @@ pub fn encode_into(seq: u64, record: &Record, out: &mut Vec<u8>) -> &'static str
                 t_ns: f.t_ns,
                 hw_t_ns: f.hw_t_ns,
             },
-            out,
+            &mut out,
         ),
         Record::Event(e) => json_into(
             &EventWire {
@@ -573,10 +683,10 @@ pub fn encode_into(seq: u64, record: &Record, out: &mut Vec<u8>) -> &'static str
                 kind: e.kind.clone(),
                 text: e.text.clone(),
             },
-            out,
+            &mut out,
         ),
     }
-    topic_of(record)
+    out
 }
 
 fn json_into<T: Serialize>(value: &T, out: &mut Vec<u8>) {
@@ -587,6 +697,7 @@ fn json_into<T: Serialize>(value: &T, out: &mut Vec<u8>) {
     }
 }
 
+#[cfg(test)]
 fn encode_encoder(seq: u64, b: &EncoderBlock, out: &mut Vec<u8>) {
     out.reserve(ENCODER_HEADER_LEN + 9 * b.t_ns.len());
     out.extend_from_slice(&ENCODER_VERSION.to_le_bytes());
@@ -600,6 +711,7 @@ fn encode_encoder(seq: u64, b: &EncoderBlock, out: &mut Vec<u8>) {
     out.extend_from_slice(&b.marks);
 }
 
+#[cfg(test)]
 fn encode_samples(seq: u64, b: &SampleBlock, out: &mut Vec<u8>) {
     out.reserve(40 + 2 * b.channels.len() + 4 * b.data.len());
     out.extend_from_slice(&SAMPLES_VERSION.to_le_bytes());
@@ -653,8 +765,19 @@ pub enum Decoded {
     Point(Box<OperatingPoint>),
 }
 
-/// Decodes the payload of a message on any of the recording's topics.
+/// Decodes the payload of a message on any of the recording's topics, as this code writes
+/// them (raw format 2).
 pub fn decode_message(topic: &str, bytes: &[u8]) -> Result<Decoded, CodecError> {
+    decode_message_as(topic, PROTOBUF_ENCODING, bytes)
+}
+
+/// Decodes the payload of a message on any of the recording's topics, whose channel has the
+/// `message_encoding` given: raw format 2 or 1 for the raw topics, JSON for the results.
+pub fn decode_message_as(
+    topic: &str,
+    message_encoding: &str,
+    bytes: &[u8],
+) -> Result<Decoded, CodecError> {
     if topic == TOPIC_CYCLE {
         return decode_result(bytes).map(|r| Decoded::Result(Box::new(r)));
     }
@@ -664,11 +787,45 @@ pub fn decode_message(topic: &str, bytes: &[u8]) -> Result<Decoded, CodecError> 
     if topic == TOPIC_POINT {
         return decode_point(bytes).map(|p| Decoded::Point(Box::new(p)));
     }
-    decode(topic, bytes).map(|(seq, record)| Decoded::Raw { seq, record })
+    decode_as(topic, message_encoding, bytes).map(|(seq, record)| Decoded::Raw { seq, record })
 }
 
-/// Decodes the payload of a raw topic into its sequence number and record.
+/// Decodes the payload of a raw topic as this code writes it (raw format 2, protobuf) into
+/// its sequence number and record.
 pub fn decode(topic: &str, bytes: &[u8]) -> Result<(u64, Record), CodecError> {
+    proto::decode(topic, bytes)
+}
+
+/// Decodes the payload of a raw topic whose channel has the `message_encoding` given: raw
+/// format 2 (`protobuf`) or raw format 1 (`x-frictiond-le` blocks, `json` otherwise).
+pub fn decode_as(
+    topic: &str,
+    message_encoding: &str,
+    bytes: &[u8],
+) -> Result<(u64, Record), CodecError> {
+    let v1_encoding = match topic {
+        TOPIC_ENCODER | TOPIC_SAMPLES => BINARY_ENCODING,
+        _ => "json",
+    };
+    if message_encoding == PROTOBUF_ENCODING {
+        proto::decode(topic, bytes)
+    } else if message_encoding == v1_encoding {
+        decode_v1(topic, bytes)
+    } else {
+        match topic_index(topic) {
+            Some(i) => Err(CodecError::UnknownEncoding {
+                topic: TOPICS[i].topic,
+                encoding: message_encoding.to_string(),
+            }),
+            None => Err(CodecError::UnknownTopic {
+                topic: topic.to_string(),
+            }),
+        }
+    }
+}
+
+/// Decodes the payload of a raw topic in raw format 1.
+pub fn decode_v1(topic: &str, bytes: &[u8]) -> Result<(u64, Record), CodecError> {
     match topic {
         TOPIC_ENCODER => decode_encoder(bytes),
         TOPIC_SAMPLES => decode_samples(bytes),
@@ -876,7 +1033,12 @@ fn decode_samples(bytes: &[u8]) -> Result<(u64, Record), CodecError> {
     let header: u128 = match kind {
         CLOCK_ANGLE => 47,
         CLOCK_TIME => 55,
-        actual => return Err(CodecError::BadClockKind { topic, actual }),
+        actual => {
+            return Err(CodecError::BadClockKind {
+                topic,
+                actual: actual.into(),
+            })
+        }
     };
     let seq = c.u64(header)?;
     let block_seq = c.u64(header)?;
@@ -920,7 +1082,7 @@ fn decode_samples(bytes: &[u8]) -> Result<(u64, Record), CodecError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::result::{CylinderResult, Flag};
 
@@ -950,7 +1112,7 @@ mod tests {
         })
     }
 
-    fn all_records() -> Vec<Record> {
+    pub(crate) fn all_records() -> Vec<Record> {
         vec![
             Record::Encoder(EncoderBlock {
                 first_edge: u64::MAX - 3,
@@ -1009,6 +1171,14 @@ mod tests {
                 hw_t_ns: Some(42),
             }),
             Record::Can(CanFrame {
+                interface: "can1".into(),
+                id: 0x7ff,
+                flags: 2,
+                data: vec![0; 8],
+                t_ns: -1,
+                hw_t_ns: Some(0),
+            }),
+            Record::Can(CanFrame {
                 interface: "can\"0\u{e9}".into(),
                 id: 0x123,
                 flags: 0,
@@ -1025,7 +1195,7 @@ mod tests {
     }
 
     /// Compares records bit for bit (floats by their bits, so NaN equals itself).
-    fn same(a: &Record, b: &Record) -> bool {
+    pub(crate) fn same(a: &Record, b: &Record) -> bool {
         match (a, b) {
             (Record::Samples(x), Record::Samples(y)) => {
                 x.seq == y.seq
@@ -1054,6 +1224,19 @@ mod tests {
             let (s, back) = decode(topic, &bytes).unwrap();
             assert_eq!(s, seq);
             assert!(same(r, &back), "{r:?} came back as {back:?}");
+            // The reader's dispatch by the channel's encoding, for both raw formats.
+            let spec = TOPICS[topic_index_of(r)];
+            let (s, back) = decode_as(topic, spec.message_encoding, &bytes).unwrap();
+            assert!(s == seq && same(r, &back));
+            let v1 = encode_v1(seq, r);
+            let encoding = TOPICS_V1[topic_index_of(r)].message_encoding;
+            let (s, back) = decode_as(topic, encoding, &v1).unwrap();
+            assert_eq!(s, seq);
+            assert!(same(r, &back), "raw format 1: {r:?} came back as {back:?}");
+            assert!(matches!(
+                decode_as(topic, "cbor", &bytes).unwrap_err(),
+                CodecError::UnknownEncoding { .. }
+            ));
         }
         let nan = Record::Scalar(ScalarSample {
             t_ns: 0,
@@ -1167,7 +1350,8 @@ mod tests {
 
     #[test]
     fn errors_name_expected_and_actual() {
-        let (_, mut bytes) = encode(1, &samples(SampleClock::Angle { first_edge: 0 }));
+        let decode = decode_v1;
+        let mut bytes = encode_v1(1, &samples(SampleClock::Angle { first_edge: 0 }));
         bytes[0] = 9;
         assert_eq!(
             decode(TOPIC_SAMPLES, &bytes).unwrap_err(),
@@ -1197,7 +1381,7 @@ mod tests {
                 actual: full - 1
             }
         );
-        let (_, mut enc) = encode(
+        let mut enc = encode_v1(
             1,
             &Record::Encoder(EncoderBlock {
                 first_edge: 0,
@@ -1218,10 +1402,20 @@ mod tests {
     }
 
     #[test]
+    fn the_error_stays_small() {
+        // The reader's and the campaigns' errors carry it; clippy's result_large_err limit
+        // on them is 128 bytes.
+        assert!(std::mem::size_of::<CodecError>() <= 48);
+    }
+
+    #[test]
     fn random_bytes_never_panic() {
         let mut state = 1;
         let topics = TOPICS.map(|t| t.topic);
-        let seeds: Vec<Vec<u8>> = all_records().iter().map(|r| encode(5, r).1).collect();
+        let seeds: Vec<Vec<u8>> = all_records()
+            .iter()
+            .flat_map(|r| [encode(5, r).1, encode_v1(5, r)])
+            .collect();
         for round in 0..20_000u64 {
             let topic = topics[(round % topics.len() as u64) as usize];
             let mut bytes = if round % 2 == 0 {
@@ -1240,9 +1434,13 @@ mod tests {
                 b.truncate(b.len() - cut / 4);
                 b
             };
-            let _ = decode_message(topic, &bytes);
+            for encoding in [PROTOBUF_ENCODING, BINARY_ENCODING, "json"] {
+                let _ = decode_message_as(topic, encoding, &bytes);
+            }
             bytes.insert(0, 1);
-            let _ = decode_message(topic, &bytes);
+            for encoding in [PROTOBUF_ENCODING, BINARY_ENCODING, "json"] {
+                let _ = decode_message_as(topic, encoding, &bytes);
+            }
         }
     }
 }

@@ -1,7 +1,8 @@
 //! MCAP recording: raw records and per-cycle results written to, and read back from, MCAP
 //! files.
 //!
-//! - [`codec`] is the sans-IO part: topics, schemas and the payload of every message.
+//! - [`codec`] is the sans-IO part: topics, schemas and the payload of every message; [`proto`]
+//!   is its protobuf half, the raw topics' messages and their descriptor.
 //! - [`writer`] is the [`Recorder`]: chunked, zstd-compressed files that are flushed at least
 //!   once a second of record time and rotated by size and by duration.
 //! - [`reader`] reads one file or a campaign of files in the order they were written, which
@@ -13,6 +14,7 @@
 //! the `mcap` crate's writer swallows errors when it is dropped unfinished.
 
 pub mod codec;
+pub mod proto;
 pub mod reader;
 pub mod recover;
 pub mod writer;

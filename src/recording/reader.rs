@@ -631,18 +631,22 @@ impl Iterator for Reader {
             RawItem::Message(m) if !self.decode_results && m.topic.starts_with("/results/") => {
                 Ok(Item::Undecoded { topic: m.topic })
             }
-            RawItem::Message(m) => match codec::decode_message(&m.topic, &m.data) {
-                Ok(Decoded::Raw { seq, record }) => Ok(Item::Raw { seq, record }),
-                Ok(Decoded::Result(r)) => Ok(Item::Result(r)),
-                Ok(Decoded::Trace(t)) => Ok(Item::Trace(t)),
-                Ok(Decoded::Point(p)) => Ok(Item::Point(p)),
-                Err(source) => Err(ReadError::Decode {
-                    path: self.current_path.clone(),
-                    offset: m.offset,
-                    topic: m.topic,
-                    source,
-                }),
-            },
+            // The channel's encoding says the raw format: recordings of raw format 1 decode
+            // as well as the protobuf of raw format 2.
+            RawItem::Message(m) => {
+                match codec::decode_message_as(&m.topic, &m.message_encoding, &m.data) {
+                    Ok(Decoded::Raw { seq, record }) => Ok(Item::Raw { seq, record }),
+                    Ok(Decoded::Result(r)) => Ok(Item::Result(r)),
+                    Ok(Decoded::Trace(t)) => Ok(Item::Trace(t)),
+                    Ok(Decoded::Point(p)) => Ok(Item::Point(p)),
+                    Err(source) => Err(ReadError::Decode {
+                        path: self.current_path.clone(),
+                        offset: m.offset,
+                        topic: m.topic,
+                        source,
+                    }),
+                }
+            }
             RawItem::Metadata { name, entries } => Ok(Item::Metadata { name, entries }),
             RawItem::Attachment {
                 name,

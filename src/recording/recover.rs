@@ -3,7 +3,9 @@
 //! ones) is written into a new, finished file with a summary section and indexes.
 //!
 //! Messages are copied as stored (payload, `sequence`, `log_time`, `publish_time`), in file
-//! order, together with the metadata records and attachments.
+//! order, together with the metadata records and attachments. Since the payloads are not
+//! re-encoded, the output declares the channels of the input's raw format (see
+//! [`super::codec`]): a file of raw format 1 is recovered as a file of raw format 1.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -30,6 +32,8 @@ pub struct RecoverReport {
     pub attachments: u64,
     /// Messages on topics that are not a recording's (not copied).
     pub skipped_unknown_topic: u64,
+    /// Messages whose channel's encoding is not that of the input's raw format (not copied).
+    pub skipped_other_encoding: u64,
     /// What could not be read from the input (truncation, corrupt chunks, ...).
     pub read_errors: Vec<ReadError>,
     /// Size of the recovered file (bytes).
@@ -62,7 +66,13 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
             })
         }
     };
-    let mut out = McapFile::create(output, &RecorderOptions::default(), &Metadata::default())?;
+    let topics = input_topics(input);
+    let mut out = McapFile::create_with(
+        output,
+        &RecorderOptions::default(),
+        &Metadata::default(),
+        topics,
+    )?;
     let mut report = RecoverReport {
         input: input.to_owned(),
         input_bytes,
@@ -72,6 +82,9 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
     for item in RawReader::new([input]) {
         match item {
             Ok(RawItem::Message(m)) => match codec::topic_index(&m.topic) {
+                Some(index) if m.message_encoding != topics[index].message_encoding => {
+                    report.skipped_other_encoding += 1
+                }
                 Some(index) => {
                     out.write(index, m.sequence, m.log_time, m.publish_time, &m.data)?;
                     report.messages += 1;
@@ -97,6 +110,23 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
     }
     report.bytes = out.finish()?.bytes;
     Ok(report)
+}
+
+/// The topics of the input's raw format: that of its first raw message (raw format 2 when it
+/// has none, or none can be read). Only the start of the file is read.
+fn input_topics(input: &Path) -> &'static [codec::TopicSpec; codec::TOPICS.len()] {
+    for item in RawReader::new([input]) {
+        if let Ok(RawItem::Message(m)) = item {
+            if m.topic.starts_with("/raw/") && codec::topic_index(&m.topic).is_some() {
+                return if m.message_encoding == codec::PROTOBUF_ENCODING {
+                    &codec::TOPICS
+                } else {
+                    &codec::TOPICS_V1
+                };
+            }
+        }
+    }
+    &codec::TOPICS
 }
 
 /// The report as a person reads it: what was copied, by topic, and where and why the input
@@ -125,6 +155,13 @@ impl fmt::Display for RecoverReport {
                 f,
                 "  {} messages on topics that are not a recording's: not copied",
                 self.skipped_unknown_topic
+            )?;
+        }
+        if self.skipped_other_encoding > 0 {
+            writeln!(
+                f,
+                "  {} messages in another encoding than the file's first raw message: not copied",
+                self.skipped_other_encoding
             )?;
         }
         if self.read_errors.is_empty() {

@@ -255,6 +255,17 @@ impl McapFile {
         options: &RecorderOptions,
         metadata: &Metadata,
     ) -> Result<McapFile, RecordingError> {
+        McapFile::create_with(path, options, metadata, &TOPICS)
+    }
+
+    /// Like [`McapFile::create`], with the channels of `topics` (in the order of [`TOPICS`]):
+    /// `recover` copies the messages of a file of raw format 1 under that format's channels.
+    pub(crate) fn create_with(
+        path: &Path,
+        options: &RecorderOptions,
+        metadata: &Metadata,
+        topics: &[codec::TopicSpec; TOPICS.len()],
+    ) -> Result<McapFile, RecordingError> {
         let io_err = |source| RecordingError::Io {
             path: path.to_owned(),
             source,
@@ -295,12 +306,12 @@ impl McapFile {
             .create(sink)
             .map_err(mcap_err)?;
         let mut channels = [0u16; TOPICS.len()];
-        for (slot, spec) in channels.iter_mut().zip(TOPICS.iter()) {
+        for (slot, spec) in channels.iter_mut().zip(topics.iter()) {
             let schema = writer
                 .add_schema(
                     spec.schema_name,
                     spec.schema_encoding,
-                    spec.schema_data.as_bytes(),
+                    spec.schema_data.bytes(),
                 )
                 .map_err(mcap_err)?;
             *slot = writer

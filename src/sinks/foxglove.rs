@@ -10,7 +10,8 @@
 //!
 //! Built on the official SDK (the `foxglove` crate, its `websocket` feature). Every topic of
 //! [`codec::TOPICS`] is one channel with the recording's schema name, schema encoding, schema
-//! text and message encoding, and every payload is the recording's bytes
+//! data (the raw topics' protobuf descriptor set, the results' JSON Schema) and message
+//! encoding, and every payload is the recording's bytes
 //! ([`codec::encode_into`], [`codec::encode_result`], [`codec::encode_trace`]). A message's
 //! timestamp is the `log_time` the recorder gives it ([`MessageClock`]): the record's own time,
 //! `t_end_ns` for results and traces.
@@ -177,7 +178,7 @@ pub fn start(options: &FoxgloveOptions) -> Result<(FoxgloveServer, FoxgloveFeed)
             .schema(Schema::new(
                 spec.schema_name,
                 spec.schema_encoding,
-                spec.schema_data.as_bytes(),
+                spec.schema_data.bytes(),
             ))
             .build_raw()
     });

@@ -287,7 +287,22 @@ fn advertises_the_recording_topics_and_streams_results_and_traces() {
             assert_eq!(c["encoding"], spec.message_encoding, "{}", spec.topic);
             assert_eq!(c["schemaName"], spec.schema_name, "{}", spec.topic);
             assert_eq!(c["schemaEncoding"], spec.schema_encoding, "{}", spec.topic);
-            assert_eq!(c["schema"], spec.schema_data, "{}", spec.topic);
+            // The SDK sends binary schemas (protobuf's descriptor set) in base64, text as it is.
+            let schema = c["schema"].as_str().unwrap();
+            if spec.schema_encoding == "protobuf" {
+                use base64::Engine as _;
+                let data = base64::engine::general_purpose::STANDARD
+                    .decode(schema)
+                    .unwrap();
+                assert_eq!(data, spec.schema_data.bytes(), "{}", spec.topic);
+            } else {
+                assert_eq!(
+                    schema.as_bytes(),
+                    spec.schema_data.bytes(),
+                    "{}",
+                    spec.topic
+                );
+            }
         }
         let cycle = &client.channels[TOPIC_CYCLE];
         assert_eq!(cycle["encoding"], "json");
@@ -295,7 +310,11 @@ fn advertises_the_recording_topics_and_streams_results_and_traces() {
         assert_eq!(cycle["schema"], codec::CYCLE_SCHEMA);
         assert_eq!(
             client.channels["/raw/samples"]["encoding"],
-            codec::BINARY_ENCODING
+            codec::PROTOBUF_ENCODING
+        );
+        assert_eq!(
+            client.channels["/raw/samples"]["schemaName"],
+            "frictiond.raw.SampleBlock"
         );
 
         client

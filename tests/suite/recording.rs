@@ -569,38 +569,77 @@ fn an_independent_python_reader_decodes_every_topic() {
         &items,
     );
     let file = &summary.files[0].path;
-    let first_encoder = items
-        .iter()
-        .find_map(|w| match w {
-            Written::Raw(_, Record::Encoder(b)) => Some(b.clone()),
-            _ => None,
-        })
-        .unwrap();
-    let first_samples = items
-        .iter()
-        .find_map(|w| match w {
-            Written::Raw(_, Record::Samples(b)) => Some(b.clone()),
-            _ => None,
-        })
-        .unwrap();
-    let last_cycle = items
-        .iter()
-        .rev()
-        .find_map(|w| match w {
-            Written::Result(r) => Some(r.clone()),
-            _ => None,
-        })
-        .unwrap();
-    let expected = serde_json::json!({
-        "messages_per_topic": summary.messages_per_topic,
-        "first_encoder_first_edge": first_encoder.first_edge,
-        "first_encoder_first_t_ns": first_encoder.t_ns[0],
-        "first_samples_first_sample": first_samples.data[0],
-        "last_cycle_fmep_bar": last_cycle.fmep_bar,
+    let raw = items.iter().filter_map(|w| match w {
+        Written::Raw(seq, r) => Some((*seq, r)),
+        _ => None,
     });
-    let expected_path = dir.path().join("EXPECTED.json");
-    std::fs::write(&expected_path, expected.to_string()).unwrap();
+    let last_fmep = items.iter().rev().find_map(|w| match w {
+        Written::Result(r) => Some(r.fmep_bar),
+        _ => None,
+    });
+    let expected = python_expectations(
+        "2",
+        raw,
+        serde_json::to_value(&summary.messages_per_topic).unwrap(),
+        last_fmep.expect("a result"),
+    );
+    println!("{}", read_with_python(dir.path(), file, &expected));
+}
 
+/// What tests/read_mcap.py checks a file against: the message count per topic (as the
+/// recording summary gives it), the first encoder block, sample block, CAN frame and scalar
+/// of `raw` (the file's raw records in write order, with their sequence numbers), and the
+/// last cycle's fmep_bar.
+pub(crate) fn python_expectations<'a>(
+    raw_format: &str,
+    raw: impl Iterator<Item = (u64, &'a Record)> + Clone,
+    messages_per_topic: serde_json::Value,
+    last_cycle_fmep_bar: Option<f64>,
+) -> serde_json::Value {
+    let first = |want: fn(&Record) -> bool| raw.clone().find(|(_, r)| want(r));
+    let (seq, Record::Encoder(enc)) = first(|r| matches!(r, Record::Encoder(_))).unwrap() else {
+        unreachable!()
+    };
+    let first_encoder = serde_json::json!({
+        "seq": seq, "first_edge": enc.first_edge, "t_ns": enc.t_ns, "marks": enc.marks,
+    });
+    let (seq, Record::Samples(b)) = first(|r| matches!(r, Record::Samples(_))).unwrap() else {
+        unreachable!()
+    };
+    let mut first_samples = serde_json::json!({
+        "seq": seq, "block_seq": b.seq, "channels": b.channels,
+        "samples_per_channel": b.samples_per_channel, "count": b.data.len(),
+        "first": b.data[0], "last": b.data[b.data.len() - 1],
+    });
+    if let SampleClock::Angle { first_edge } = b.clock {
+        first_samples["first_edge"] = first_edge.into();
+    }
+    let first_can = first(|r| matches!(r, Record::Can(_))).map(|(seq, r)| {
+        let Record::Can(f) = r else { unreachable!() };
+        serde_json::json!({
+            "seq": seq, "interface": f.interface, "id": f.id, "flags": f.flags,
+            "data": f.data, "t_ns": f.t_ns, "hw_t_ns": f.hw_t_ns,
+        })
+    });
+    let first_scalar = first(|r| matches!(r, Record::Scalar(_))).map(|(seq, r)| {
+        let Record::Scalar(s) = r else { unreachable!() };
+        serde_json::json!({"seq": seq, "t_ns": s.t_ns, "channel": s.channel, "value": s.value})
+    });
+    serde_json::json!({
+        "raw_format": raw_format,
+        "messages_per_topic": messages_per_topic,
+        "first_encoder": first_encoder,
+        "first_samples": first_samples,
+        "first_can": first_can,
+        "first_scalar": first_scalar,
+        "last_cycle_fmep_bar": last_cycle_fmep_bar,
+    })
+}
+
+/// Runs tests/read_mcap.py on `file` against `expected` (written into `dir`); its stdout.
+pub(crate) fn read_with_python(dir: &Path, file: &Path, expected: &serde_json::Value) -> String {
+    let expected_path = dir.join("EXPECTED.json");
+    std::fs::write(&expected_path, expected.to_string()).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
     let out = std::process::Command::new("python3")
         .arg(&script)
@@ -608,15 +647,15 @@ fn an_independent_python_reader_decodes_every_topic() {
         .arg(&expected_path)
         .output()
         .unwrap_or_else(|e| {
-            panic!("python3 could not be run ({e}): install Python 3 and `pip install mcap`")
+            panic!("python3 could not be run ({e}): install Python 3 and `pip install mcap mcap-protobuf-support`")
         });
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success(),
-        "tests/read_mcap.py failed (status {:?}; if the mcap package is missing: `pip install mcap`)\n\
+        "tests/read_mcap.py failed (status {:?}; if a package is missing: `pip install mcap mcap-protobuf-support`)\n\
          stdout:\n{stdout}\nstderr:\n{stderr}",
         out.status.code()
     );
-    println!("{stdout}");
+    stdout.into_owned()
 }
