@@ -34,6 +34,7 @@ mod kinematics_reference;
 mod layers;
 mod mdf4_reader;
 mod pegging_reference;
+mod raw_format;
 mod raw_inputs;
 mod real_measurement;
 mod recording;
