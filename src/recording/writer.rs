@@ -84,17 +84,17 @@ pub struct Metadata {
 }
 
 impl Metadata {
-    /// The metadata every recording carries: `frictiond`, the software and codec versions.
-    /// The caller adds what the recording was made with (the config layer: `config`,
-    /// `engine_geometry`, `tdc_calibration`).
+    /// The metadata every recording carries: `frictiond`, the software version and the raw
+    /// format ([`codec::RAW_FORMAT`]; files of raw format 1 have `encoder_format_version` and
+    /// `samples_format_version` instead). The caller adds what the recording was made with
+    /// (the config layer: `config`, `engine_geometry`, `tdc_calibration`).
     pub fn with_versions() -> Metadata {
         let mut m = Metadata::default();
         m.insert(
             "frictiond",
             [
-                ("software_version", env!("CARGO_PKG_VERSION").to_string()),
-                ("encoder_format_version", codec::ENCODER_VERSION.to_string()),
-                ("samples_format_version", codec::SAMPLES_VERSION.to_string()),
+                ("software_version", env!("CARGO_PKG_VERSION")),
+                (codec::RAW_FORMAT_KEY, codec::RAW_FORMAT),
             ],
         );
         m

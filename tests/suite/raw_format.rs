@@ -220,12 +220,17 @@ fn a_new_demo_recording_holds_the_fixtures_raw_records_and_python_reads_it() {
     let old = read(&fixture(FIXTURE));
     assert_eq!(raw(&items).len(), raw(&old).len());
     assert!(raw(&items) == raw(&old), "the raw records differ");
+    // The file says which raw format it is.
     let frictiond = items.iter().find_map(|i| match i {
         Item::Metadata { name, entries } if name == "frictiond" => Some(entries),
         _ => None,
     });
+    assert_eq!(
+        frictiond.and_then(|f| f.get(codec::RAW_FORMAT_KEY)),
+        Some(&codec::RAW_FORMAT.to_string())
+    );
     println!(
-        "{FIXTURE}: {} bytes in raw format 1, {} bytes in raw format 2; frictiond metadata {frictiond:?}",
+        "{FIXTURE}: {} bytes in raw format 1, {} bytes in raw format 2",
         std::fs::metadata(fixture(FIXTURE)).unwrap().len(),
         std::fs::metadata(&file).unwrap().len()
     );
