@@ -1,16 +1,14 @@
 //! The angle-domain part of an engine cycle: speed, encoder faults, every cylinder's
 //! window through the stages, and the means of the channels sampled per edge.
 
-use crate::result::CylinderResult;
-use crate::result::Flag;
-use crate::result::ProcessedTrace;
+use crate::result::{CylinderResult, Flag, ProcessedTrace};
 
-use super::angle::SLOT_ENCODER_FAULT;
-use super::angle::SLOT_SEQUENCE_GAP;
+use super::angle::{SLOT_ENCODER_FAULT, SLOT_SEQUENCE_GAP};
 use super::camshaft;
 use super::cylinder::empty_cylinder;
 use super::slow::{EdgeCoverage, SlowMean};
 use super::spec::ChannelKind;
+use super::speed;
 use super::tdc_probe;
 use super::thermo::ExponentWindows;
 use super::window::Gather;
@@ -59,39 +57,12 @@ impl Core {
         let t_start = t_at(s0).unwrap_or(0);
         let t_last = t_at(s0 + n as i64 - 1).unwrap_or(t_start);
         let t_close = t_at(s0 + n as i64);
-        let (speed_rpm, speed_min, speed_max) = {
-            let span = match t_close {
-                Some(t) => (t - t_start, n),
-                None => (t_last - t_start, n - 1),
-            };
-            let rpm = if span.0 > 0 {
-                span.1 as f64 * step / 360.0 / (span.0 as f64 * 1e-9) * 60.0
-            } else {
-                f64::NAN
-            };
-            // Instantaneous speed from edge to edge: the shortest interval is the fastest.
-            let times = &st.t_ns[st.range(s0, s0 + n as i64 + 1)];
-            // Four lanes, so that the comparisons do not wait for each other.
-            let (mut lo, mut hi) = ([i64::MAX; 4], [0i64; 4]);
-            let dts = times.windows(2).map(|w| w[1] - w[0]);
-            for (i, dt) in dts.enumerate() {
-                let lane = i % 4;
-                if dt > 0 {
-                    lo[lane] = lo[lane].min(dt);
-                    hi[lane] = hi[lane].max(dt);
-                }
-            }
-            let (dt_min, dt_max) = (
-                lo.into_iter().min().unwrap_or(i64::MAX),
-                hi.into_iter().max().unwrap_or(0),
-            );
-            let rpm_of = |dt: i64| step / 360.0 / (dt as f64 * 1e-9) * 60.0;
-            if dt_max > 0 {
-                (rpm, rpm_of(dt_max), rpm_of(dt_min))
-            } else {
-                (rpm, f64::NAN, f64::NAN)
-            }
-        };
+        let (speed_rpm, speed_min, speed_max) = speed::of_window(
+            &st.t_ns[st.range(s0, s0 + n as i64 + 1)],
+            (t_start, t_last, t_close),
+            n,
+            step,
+        );
         let speed_ok = speed_rpm.is_finite() && speed_rpm >= self.spec.limits.speed_min_rpm;
         if !speed_ok {
             flags.push(Flag::SpeedLow);
@@ -163,35 +134,9 @@ impl Core {
             0.0
         };
 
-        // Torque and temperatures: the angle mean over cylinder 1's window when sampled per
-        // edge (work = integral of T dtheta), taken now while the stream holds the window;
-        // the time mean of the slow samples within the cycle when the cycle is released.
         let t_end = t_close.unwrap_or(t_last);
-        let slow = self
-            .spec
-            .friction
-            .torque_channel
-            .map(usize::from)
-            .into_iter()
-            .chain((0..self.spec.channels.len()).filter(|&ch| {
-                matches!(
-                    self.spec.channels[ch].kind,
-                    ChannelKind::Temperature
-                        | ChannelKind::ManifoldPressure
-                        | ChannelKind::OilPressure
-                )
-            }));
         let edge_ns = (t_end - t_start) as f64 / n as f64;
-        let mut means = Vec::new();
-        for ch in slow {
-            let m = if self.angle.stream.values[ch].is_empty() {
-                SlowMean::Scalar
-            } else {
-                let (mean, cov) = self.edge_mean_cov(ch, s0, edge_ns);
-                SlowMean::Edge(mean, cov)
-            };
-            means.push((ch, m));
-        }
+        let means = self.slow_means(s0, edge_ns);
         let cam = self.cam_torque(s0, &cyl_results);
         let cam_coverage = (0..self.spec.channels.len())
             .find(|&ch| self.spec.channels[ch].kind == ChannelKind::CamTorque)

@@ -1,22 +1,24 @@
 //! One cylinder's cycle: its TDC offset, the volumes at the true angles, pegging, the
 //! extremes and the indicated values, and its processed trace.
 
-use crate::result::CylinderResult;
-use crate::result::Flag;
-use crate::result::ProcessedTrace;
+//!
+//! The stages run in this order on the filtered window, each a function of its own with only
+//! the state it needs: [`tdc_offset`], [`volume_table`], [`peg`], [`peg_in_place`], then the
+//! indicated values ([`thermo::indicated`]) and the trace. A stage that works on the pegged
+//! pressure and the volumes (a combustion analysis, say) is one more call after
+//! [`thermo::indicated`] and one more part of the result; the others do not change.
 
+use crate::result::{CylinderResult, Flag, ProcessedTrace};
+
+use super::kinematics::Geometry;
 use super::pegging;
-use super::spec::CoreSpec;
-use super::spec::Pegging;
-use super::spec::TdcMethod;
-use super::tdc;
-use super::tdc::TdcEstimator;
-use super::thermo;
-use super::thermo::ExponentWindows;
-use super::trace::CycleTrace;
-use super::trace::VolumeTable;
+use super::spec::{ChannelKind, CoreSpec, Pegging, TdcMethod, TdcSpec};
+use super::tdc::{self, TdcEstimator};
+use super::tdc_probe::ProbeTdc;
+use super::thermo::{self, ExponentWindows};
+use super::trace::{CycleTrace, VolumeTable};
 use super::volumes::{BaseVolumes, TAYLOR_LIMIT_DEG};
-use super::Core;
+use super::{Core, CoreError};
 
 pub(super) struct Cylinder {
     pub(super) number: u32,
@@ -26,6 +28,44 @@ pub(super) struct Cylinder {
     pub(super) reference: Option<usize>,
     pub(super) tdc: Option<TdcEstimator>,
     pub(super) base: Option<BaseVolumes>,
+}
+
+impl Cylinder {
+    /// Cylinder `k` (from 1) of the engine: its pressure channel, its firing TDC on the slot
+    /// grid of `step` deg, its pegging reference and its TDC estimator.
+    pub(super) fn new(spec: &CoreSpec, k: u32, step: f64) -> Result<Cylinder, CoreError> {
+        let phase = spec.engine.tdc_phase_deg[k as usize - 1];
+        let slots = phase / step;
+        if (slots - slots.round()).abs() > 1e-9 {
+            return Err(CoreError::FiringAngleOffGrid {
+                cylinder: k,
+                phase_deg: phase,
+                step_deg: step,
+            });
+        }
+        let reference = match &spec.pegging {
+            Pegging::Manifold { .. } => spec
+                .channel_of(ChannelKind::ManifoldPressure, None)
+                .map(usize::from),
+            Pegging::Reference { channels, .. } => {
+                channels.get(k as usize - 1).map(|&c| c as usize)
+            }
+            _ => None,
+        };
+        Ok(Cylinder {
+            number: k,
+            channel: spec
+                .channel_of(ChannelKind::CylinderPressure, Some(k))
+                .map(usize::from),
+            phase_slots: slots.round() as i64,
+            reference,
+            tdc: match spec.tdc.method {
+                TdcMethod::Static | TdcMethod::Probe => None,
+                _ => Some(TdcEstimator::new(spec.tdc.window_cycles as usize)),
+            },
+            base: None,
+        })
+    }
 }
 
 /// The result of a cylinder that could not be evaluated.
@@ -62,122 +102,52 @@ impl Core {
     ) -> (CylinderResult, f64) {
         let n = self.n;
         let step = self.angle.step_deg();
-        let number = self.cylinders[k].number;
-        let prior = self.spec.tdc.offset_deg[k];
         let start = s0 + self.cylinders[k].phase_slots;
-
-        // TDC.
         let trace = CycleTrace {
             theta0_deg: self.theta0_deg,
             step_deg: step,
             pressure_bar: &self.filtered[k],
         };
-        // The rolling estimate of the automatic method (the probe's, or this cylinder's own,
-        // fed with this cycle first); None for the static method.
-        let spec = &self.spec.tdc;
-        let estimate = match &mut self.cylinders[k].tdc {
-            None => self.probe.as_ref().map(|p| p.offset(k, spec)),
-            Some(est) => {
-                est.push(match spec.method {
-                    TdcMethod::LossAngle => tdc::loss_angle_cycle(&trace, spec.loss_angle_deg),
-                    _ => tdc::model_fit(&trace, &self.geometry, prior),
-                });
-                Some(est.estimate())
+        let (offset, offset_std, u_deg) = tdc_offset(
+            &mut self.cylinders[k],
+            k,
+            self.probe.as_ref(),
+            &self.spec.tdc,
+            &trace,
+            &self.geometry,
+            &mut flags,
+        );
+        let (number, reference_channel) = (self.cylinders[k].number, self.cylinders[k].reference);
+        let layout = WindowLayout {
+            theta0_deg: self.theta0_deg,
+            step_deg: step,
+            len: n + 1,
+        };
+        let vol = volume_table(
+            &mut self.cylinders[k].base,
+            &mut self.vol,
+            &self.geometry,
+            layout,
+            offset,
+            windows,
+            &mut self.counters.volume_tables,
+        );
+        let reference = reference_channel.map(|rc| {
+            let st = &self.angle.stream;
+            self.reference_buf.clear();
+            match st.values[rc].get(st.range(start, start + n as i64 + 1)) {
+                Some(x) if x.len() == n + 1 => self.reference_buf.extend_from_slice(x),
+                // Where the stream starts late or ends early the reference is missing:
+                // pegging fails for this cycle.
+                _ => self.reference_buf.resize(n + 1, f64::NAN),
             }
-        };
-        let (offset, offset_std, u_deg) = match estimate {
-            Some(Some(e)) if e.cycles >= (spec.window_cycles as usize).min(10) => {
-                let u = (spec.uncertainty_deg.powi(2) + e.std_deg.powi(2) / e.cycles as f64).sqrt();
-                (e.offset_deg, e.std_deg, u)
-            }
-            // An automatic method that has too few cycles yet uses the prior, flagged.
-            Some(_) => {
-                flags.push(Flag::TdcUncalibrated);
-                (prior, 0.0, spec.uncertainty_deg)
-            }
-            None => (prior, 0.0, spec.uncertainty_deg),
-        };
-
-        // Volumes at the true angles.
-        let rebuild = match &self.cylinders[k].base {
-            Some(b) => (offset - b.offset_deg).abs() > TAYLOR_LIMIT_DEG,
-            None => true,
-        };
-        if rebuild {
-            self.counters.volume_tables += 1;
-            self.cylinders[k].base = Some(BaseVolumes::new(
-                &self.geometry,
-                self.theta0_deg,
-                step,
-                n + 1,
-                offset,
-            ));
-        }
-        let base = self.cylinders[k].base.as_ref().expect("built above");
-        let vol: &VolumeTable = if base.offset_deg == offset {
-            &base.table
-        } else {
-            base.shifted(
-                offset,
-                &mut self.vol,
-                [windows.compression_deg, windows.expansion_deg],
-            );
-            &self.vol
-        };
-
-        // Pegging.
-        let reference = match self.cylinders[k].reference {
-            Some(rc) => {
-                let st = &self.angle.stream;
-                let v = &st.values[rc];
-                self.reference_buf.clear();
-                let r = st.range(start, start + n as i64 + 1);
-                match v.get(r) {
-                    Some(x) if x.len() == n + 1 => self.reference_buf.extend_from_slice(x),
-                    // Where the stream starts late or ends early the reference is missing:
-                    // pegging fails for this cycle.
-                    _ => self.reference_buf.resize(n + 1, f64::NAN),
-                }
-                Some(self.reference_buf.as_slice())
-            }
-            None => None,
-        };
-        let peg = match &self.spec.pegging {
-            Pegging::None => Some(pegging::Peg {
-                offset_bar: 0.0,
-                u_bar: None,
-            }),
-            method => match pegging::peg(method, &trace, vol, reference) {
-                Ok(pg) if pg.offset_bar.is_finite() => Some(pg),
-                _ => None,
-            },
-        };
+            self.reference_buf.as_slice()
+        });
+        let peg = peg(&self.spec.pegging, &trace, vol, reference);
         if peg.is_none() {
             flags.push(Flag::PeggingFailed);
         }
-        let c = peg.map_or(0.0, |pg| pg.offset_bar);
-        // Peg and find the extremes in one pass, in four lanes so that the comparisons do not
-        // wait for each other (a NaN is skipped in every lane alike).
-        let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
-        let mut lanes = self.filtered[k].chunks_exact_mut(4);
-        for x in &mut lanes {
-            for i in 0..4 {
-                x[i] += c;
-                lo[i] = if x[i] < lo[i] { x[i] } else { lo[i] };
-                hi[i] = if x[i] > hi[i] { x[i] } else { hi[i] };
-            }
-        }
-        for x in lanes.into_remainder() {
-            *x += c;
-            lo[0] = if *x < lo[0] { *x } else { lo[0] };
-            hi[0] = if *x > hi[0] { *x } else { hi[0] };
-        }
-        let lo = lo
-            .into_iter()
-            .fold(f64::INFINITY, |m, x| if x < m { x } else { m });
-        let hi = hi
-            .into_iter()
-            .fold(f64::NEG_INFINITY, |m, x| if x > m { x } else { m });
+        let (lo, hi) = peg_in_place(&mut self.filtered[k], peg.map_or(0.0, |pg| pg.offset_bar));
         let lim = &self.spec.limits;
         if (lo < lim.pressure_min_bar || hi > lim.pressure_max_bar)
             && !flags.contains(&Flag::OutOfRange)
@@ -188,25 +158,8 @@ impl Core {
         let every = self.spec.traces.every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {
             let d = self.spec.traces.decimation.max(1) as usize;
-            self.cycle_traces.push(ProcessedTrace {
-                cycle: self.next_cycle,
-                cylinder: self.cylinders[k].number,
-                t_end_ns,
-                angle_start_deg: vol.theta0_true_deg,
-                angle_step_deg: vol.step_deg * d as f64,
-                pressure_bar: self.filtered[k]
-                    .iter()
-                    .step_by(d)
-                    .map(|&p| p as f32)
-                    .collect(),
-                volume_cm3: vol
-                    .v_m3
-                    .iter()
-                    .step_by(d)
-                    .map(|&v| (v * 1e6) as f32)
-                    .collect(),
-                cam_torque_nm: Vec::new(),
-            });
+            let t = processed_trace(&self.filtered[k], vol, d, self.next_cycle, number, t_end_ns);
+            self.cycle_traces.push(t);
         }
         let finite = |x: f64| x.is_finite().then_some(x);
         flags.sort();
@@ -231,5 +184,162 @@ impl Core {
             },
             u_deg,
         )
+    }
+}
+
+/// The TDC offset of cylinder `k` this cycle, its spread over the estimator's window and its
+/// standard uncertainty (deg): the rolling estimate of the automatic method (the probe's, or
+/// the cylinder's own, fed with this cycle first), or the prior of the static method; an
+/// automatic method with too few cycles yet uses the prior, flagged `tdc_uncalibrated`.
+fn tdc_offset(
+    cylinder: &mut Cylinder,
+    k: usize,
+    probe: Option<&ProbeTdc>,
+    spec: &TdcSpec,
+    trace: &CycleTrace,
+    geometry: &Geometry,
+    flags: &mut Vec<Flag>,
+) -> (f64, f64, f64) {
+    let prior = spec.offset_deg[k];
+    let estimate = match &mut cylinder.tdc {
+        None => probe.map(|p| p.offset(k, spec)),
+        Some(est) => {
+            est.push(match spec.method {
+                TdcMethod::LossAngle => tdc::loss_angle_cycle(trace, spec.loss_angle_deg),
+                _ => tdc::model_fit(trace, geometry, prior),
+            });
+            Some(est.estimate())
+        }
+    };
+    match estimate {
+        Some(Some(e)) if e.cycles >= (spec.window_cycles as usize).min(10) => {
+            let u = (spec.uncertainty_deg.powi(2) + e.std_deg.powi(2) / e.cycles as f64).sqrt();
+            (e.offset_deg, e.std_deg, u)
+        }
+        Some(_) => {
+            flags.push(Flag::TdcUncalibrated);
+            (prior, 0.0, spec.uncertainty_deg)
+        }
+        None => (prior, 0.0, spec.uncertainty_deg),
+    }
+}
+
+/// Where a cylinder's window lies on the recorded angle grid.
+#[derive(Debug, Clone, Copy)]
+struct WindowLayout {
+    theta0_deg: f64,
+    step_deg: f64,
+    len: usize,
+}
+
+/// The volumes of the window at the true angles of `offset`: the cylinder's base table when
+/// the offset is its own, the base moved by a Taylor step into `shifted` when it is near, and
+/// a new base (counted) when it is not.
+fn volume_table<'a>(
+    base: &'a mut Option<BaseVolumes>,
+    shifted: &'a mut VolumeTable,
+    geometry: &Geometry,
+    layout: WindowLayout,
+    offset: f64,
+    windows: &ExponentWindows,
+    built: &mut u64,
+) -> &'a VolumeTable {
+    let rebuild = match base {
+        Some(b) => (offset - b.offset_deg).abs() > TAYLOR_LIMIT_DEG,
+        None => true,
+    };
+    if rebuild {
+        *built += 1;
+        *base = Some(BaseVolumes::new(
+            geometry,
+            layout.theta0_deg,
+            layout.step_deg,
+            layout.len,
+            offset,
+        ));
+    }
+    let base = base.as_ref().expect("built above");
+    if base.offset_deg == offset {
+        &base.table
+    } else {
+        base.shifted(
+            offset,
+            shifted,
+            [windows.compression_deg, windows.expansion_deg],
+        );
+        shifted
+    }
+}
+
+/// The pegging offset of the window by the configured method; None when it fails or is not
+/// finite.
+fn peg(
+    method: &Pegging,
+    trace: &CycleTrace,
+    vol: &VolumeTable,
+    reference: Option<&[f64]>,
+) -> Option<pegging::Peg> {
+    match method {
+        Pegging::None => Some(pegging::Peg {
+            offset_bar: 0.0,
+            u_bar: None,
+        }),
+        method => match pegging::peg(method, trace, vol, reference) {
+            Ok(pg) if pg.offset_bar.is_finite() => Some(pg),
+            _ => None,
+        },
+    }
+}
+
+/// Adds the pegging offset `c` to every sample and returns the extremes, in one pass and in
+/// four lanes so that the comparisons do not wait for each other (a NaN is skipped in every
+/// lane alike).
+fn peg_in_place(p: &mut [f64], c: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+    let mut lanes = p.chunks_exact_mut(4);
+    for x in &mut lanes {
+        for i in 0..4 {
+            x[i] += c;
+            lo[i] = if x[i] < lo[i] { x[i] } else { lo[i] };
+            hi[i] = if x[i] > hi[i] { x[i] } else { hi[i] };
+        }
+    }
+    for x in lanes.into_remainder() {
+        *x += c;
+        lo[0] = if *x < lo[0] { *x } else { lo[0] };
+        hi[0] = if *x > hi[0] { *x } else { hi[0] };
+    }
+    let lo = lo
+        .into_iter()
+        .fold(f64::INFINITY, |m, x| if x < m { x } else { m });
+    let hi = hi
+        .into_iter()
+        .fold(f64::NEG_INFINITY, |m, x| if x > m { x } else { m });
+    (lo, hi)
+}
+
+/// The processed trace of a cylinder's window, every `d`-th sample.
+fn processed_trace(
+    p: &[f64],
+    vol: &VolumeTable,
+    d: usize,
+    cycle: u64,
+    cylinder: u32,
+    t_end_ns: i64,
+) -> ProcessedTrace {
+    ProcessedTrace {
+        cycle,
+        cylinder,
+        t_end_ns,
+        angle_start_deg: vol.theta0_true_deg,
+        angle_step_deg: vol.step_deg * d as f64,
+        pressure_bar: p.iter().step_by(d).map(|&x| x as f32).collect(),
+        volume_cm3: vol
+            .v_m3
+            .iter()
+            .step_by(d)
+            .map(|&v| (v * 1e6) as f32)
+            .collect(),
+        cam_torque_nm: Vec::new(),
     }
 }

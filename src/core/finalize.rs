@@ -3,8 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::result::CycleResult;
-use crate::result::Flag;
+use crate::result::{CycleResult, Flag, ProcessedTrace, SlowCoverage};
 
 use super::cycle::Pending;
 use super::friction;
@@ -91,26 +90,10 @@ impl Core {
                 self.rolling.push(f.fmep_bar, i, f.bmep_bar, p.tdc_u_bar);
             }
         } else {
-            self.counters.invalid_cycles += 1;
-            for f in &flags {
-                *self.counters.invalid_by_flag.entry(*f).or_default() += 1;
-            }
-            for c in slow.iter().filter(|c| c.slow_gap) {
-                *self
-                    .counters
-                    .slow_gap_by_channel
-                    .entry(c.channel.clone())
-                    .or_default() += 1;
-            }
+            self.count_invalid(&flags, &slow);
         }
         self.counters.cycles += 1;
-        for t in p.traces {
-            // A driver that never takes the traces (analyze, tests) keeps only the latest.
-            if self.traces.len() >= 256 {
-                self.traces.remove(0);
-            }
-            self.traces.push(t);
-        }
+        self.keep_traces(p.traces);
         let finite = |x: f64| x.is_finite().then_some(x);
         // This cycle's own FMEP uncertainty: where the torque samples lie in the window, the
         // flange class and the TDC, independent of each other. The rolling mean's U keeps the
@@ -149,6 +132,33 @@ impl Core {
             temperatures_c,
             slow,
             stats: self.rolling.stats(),
+        }
+    }
+
+    /// Counts an invalid cycle under each of its flags, and under each slow channel that had
+    /// a gap.
+    fn count_invalid(&mut self, flags: &[Flag], slow: &[SlowCoverage]) {
+        self.counters.invalid_cycles += 1;
+        for f in flags {
+            *self.counters.invalid_by_flag.entry(*f).or_default() += 1;
+        }
+        for c in slow.iter().filter(|c| c.slow_gap) {
+            *self
+                .counters
+                .slow_gap_by_channel
+                .entry(c.channel.clone())
+                .or_default() += 1;
+        }
+    }
+
+    /// Keeps a cycle's processed traces for the driver to take.
+    fn keep_traces(&mut self, traces: Vec<ProcessedTrace>) {
+        for t in traces {
+            // A driver that never takes the traces (analyze, tests) keeps only the latest.
+            if self.traces.len() >= 256 {
+                self.traces.remove(0);
+            }
+            self.traces.push(t);
         }
     }
 }

@@ -1,9 +1,20 @@
 //! The pipeline core: a pure, deterministic state machine from raw records to per-cycle results.
 //!
+//! This file is the orchestrator: [`Core::push`] hands each record to its stage and cuts a
+//! cycle when the slot stream holds one whole; the stages live in files of their own:
+//!
 //! ```text
-//! Record ─► angle domain ─► cycle assembly ─► filter ─► TDC ─► pegging ─► thermo ─► friction ─► stats
-//!           (angle.rs)      (this file)      (butterworth) (tdc) (pegging) (thermo) (friction) (stats)
+//! Record ─► angle.rs ─► cycle.rs ─► per cylinder: window.rs ─► filter.rs ─► cylinder.rs ─► finalize.rs
+//!  slow samples, CAN ─► slow.rs (means when a cycle is released)  (tdc, volumes, pegging, thermo)
 //! ```
+//!
+//! Each cycle's samples are walked once per stage that needs them, with no buffer of its own
+//! where a running sum will do: the filter reads the slot stream in place and writes the
+//! cylinder's window once; pegging adds its offset and finds the extremes in the same pass;
+//! both work integrals share one. A new per-cylinder stage (a combustion analysis) is a
+//! function called in `cylinder.rs` after the indicated values, on the pegged pressure and the
+//! volumes, with its own part of the result; no other stage changes. `cargo bench --bench
+//! core` shows each stage's cost by switching them on one after the other.
 //!
 //! **Architecture invariant:** nothing below this module does I/O or reads a clock. Time comes
 //! only from the records' own timestamps, so the same records always give the same results,
@@ -32,6 +43,7 @@ mod cylinder;
 mod filter;
 mod finalize;
 mod slow;
+mod speed;
 mod volumes;
 mod window;
 
@@ -50,7 +62,7 @@ use cylinder::Cylinder;
 use filter::FilterState;
 use kinematics::Geometry;
 use slow::SlowMean;
-use spec::{ChannelKind, CoreSpec, Pegging, TdcMethod};
+use spec::{CoreSpec, TdcMethod};
 use tdc::TdcEstimator;
 use trace::VolumeTable;
 
@@ -79,12 +91,10 @@ pub struct Counters {
     /// Raw CAN frames seen; what became of them is in `can`.
     pub can_frames: u64,
     pub can: CanCounters,
-    /// Cycles emitted when `cycle.scalar_wait_ms` ran out while a slow channel had not yet
-    /// delivered a sample at or after the cycle's end.
+    /// Cycles emitted when `cycle.scalar_wait_ms` ran out before a slow channel caught up.
     pub scalar_wait_timeouts: u64,
     pub filter_redesigns: u64,
-    /// Volume tables built (once per cylinder, and again when the TDC offset moves by more
-    /// than the Taylor step covers).
+    /// Volume tables built (per cylinder, and when the TDC offset moves past the Taylor step).
     pub volume_tables: u64,
     pub angle: angle::AngleCounters,
 }
@@ -155,40 +165,9 @@ impl Core {
         let angle = AngleDomain::new(spec);
         let step = angle.step_deg();
         let n = angle.edges_per_rev() * 2;
-        let mut cylinders = Vec::new();
-        for k in 1..=spec.engine.cylinders {
-            let phase = spec.engine.tdc_phase_deg[k as usize - 1];
-            let slots = phase / step;
-            if (slots - slots.round()).abs() > 1e-9 {
-                return Err(CoreError::FiringAngleOffGrid {
-                    cylinder: k,
-                    phase_deg: phase,
-                    step_deg: step,
-                });
-            }
-            let reference = match &spec.pegging {
-                Pegging::Manifold { .. } => spec
-                    .channel_of(ChannelKind::ManifoldPressure, None)
-                    .map(usize::from),
-                Pegging::Reference { channels, .. } => {
-                    channels.get(k as usize - 1).map(|&c| c as usize)
-                }
-                _ => None,
-            };
-            cylinders.push(Cylinder {
-                number: k,
-                channel: spec
-                    .channel_of(ChannelKind::CylinderPressure, Some(k))
-                    .map(usize::from),
-                phase_slots: slots.round() as i64,
-                reference,
-                tdc: match spec.tdc.method {
-                    TdcMethod::Static | TdcMethod::Probe => None,
-                    _ => Some(TdcEstimator::new(spec.tdc.window_cycles as usize)),
-                },
-                base: None,
-            });
-        }
+        let cylinders = (1..=spec.engine.cylinders)
+            .map(|k| Cylinder::new(spec, k, step))
+            .collect::<Result<Vec<_>, _>>()?;
         let flange_u_nm = spec.friction.flange_accuracy_class_pct / 100.0
             * spec.friction.flange_nominal_nm
             / 3f64.sqrt();

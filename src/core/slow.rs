@@ -1,15 +1,12 @@
 //! The slow channels (torque, temperatures, intake and oil pressure): decoded CAN signals
 //! and slow samples in, each channel's cycle mean and its coverage out.
 
-use crate::record::can_flag;
-use crate::record::CanFrame;
-use crate::record::ScalarSample;
-use crate::result::Flag;
-use crate::result::IntervalSource;
-use crate::result::SlowCoverage;
+use crate::record::{can_flag, CanFrame, ScalarSample};
+use crate::result::{Flag, IntervalSource, SlowCoverage};
 
 use super::coverage;
 use super::cycle::Pending;
+use super::spec::ChannelKind;
 use super::Core;
 /// How a slow channel's cycle mean is taken.
 #[derive(Debug, Clone, Copy)]
@@ -81,6 +78,38 @@ pub(super) fn edge_slow_coverage(channel: String, c: &EdgeCoverage, limit: f64) 
 pub(super) const HOLD_NS: i64 = 2_000_000_000;
 
 impl Core {
+    /// The torque channel's and each temperature, intake and oil pressure channel's mean
+    /// over cylinder 1's window starting at slot `s0`: the angle mean when sampled per edge
+    /// (work = integral of T dtheta), taken now while the stream holds the window; for slow
+    /// samples, the time mean within the cycle, taken when the cycle is released.
+    pub(super) fn slow_means(&self, s0: i64, edge_ns: f64) -> Vec<(usize, SlowMean)> {
+        let slow = self
+            .spec
+            .friction
+            .torque_channel
+            .map(usize::from)
+            .into_iter()
+            .chain((0..self.spec.channels.len()).filter(|&ch| {
+                matches!(
+                    self.spec.channels[ch].kind,
+                    ChannelKind::Temperature
+                        | ChannelKind::ManifoldPressure
+                        | ChannelKind::OilPressure
+                )
+            }));
+        let mut means = Vec::new();
+        for ch in slow {
+            let m = if self.angle.stream.values[ch].is_empty() {
+                SlowMean::Scalar
+            } else {
+                let (mean, cov) = self.edge_mean_cov(ch, s0, edge_ns);
+                SlowMean::Edge(mean, cov)
+            };
+            means.push((ch, m));
+        }
+        means
+    }
+
     /// Decodes a CAN frame through the config's DBC mapping into slow samples.
     pub(super) fn push_can(&mut self, frame: &CanFrame) {
         if frame.flags & can_flag::ERROR != 0 {

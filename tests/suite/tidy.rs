@@ -1,5 +1,6 @@
 //! Room sizes of the pipeline core, as rust-analyzer's tidy tests keep them: no file of
-//! `src/core/` over [`MAX_FILE_LINES`] lines and no function there over [`MAX_FN_LINES`], so
+//! `src/core/` over [`MAX_FILE_LINES`] lines (the orchestrator `mod.rs` over
+//! [`MAX_ORCHESTRATOR_LINES`]) and no function there over [`MAX_FN_LINES`], so
 //! that every stage stays small enough to read in one sitting. The reader below finds each
 //! `fn` item and its body by matching braces outside comments, strings and character
 //! literals; a test of its own checks it on a text whose answer is known.
@@ -8,6 +9,8 @@ use std::path::{Path, PathBuf};
 
 const MAX_FILE_LINES: usize = 1000;
 const MAX_FN_LINES: usize = 120;
+/// `src/core/mod.rs` is the orchestrator a reader follows top to bottom.
+const MAX_ORCHESTRATOR_LINES: usize = 400;
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for e in std::fs::read_dir(dir).unwrap() {
@@ -216,6 +219,11 @@ fn no_core_file_or_function_is_oversized() {
             .display()
             .to_string();
         let lines = text.lines().count();
+        if rel.ends_with("src/core/mod.rs") && lines > MAX_ORCHESTRATOR_LINES {
+            problems.push(format!(
+                "{rel}: {lines} lines (the orchestrator: at most {MAX_ORCHESTRATOR_LINES})"
+            ));
+        }
         if lines > MAX_FILE_LINES {
             problems.push(format!("{rel}: {lines} lines (at most {MAX_FILE_LINES})"));
         }

@@ -591,6 +591,16 @@ fn bad_input_gives_errors() {
             "{method:?}"
         );
     }
+}
+
+#[test]
+fn bad_exponents_angles_and_layouts_give_errors() {
+    let (p, vol, good_ref) = noisy_cycle_and_reference();
+    let t = trace(&p);
+    let manifold = |w: [f64; 2]| Pegging::Manifold { window_deg: w };
+    let err =
+        |method: &Pegging, r: Option<&[f64]>| peg_offset_bar(method, &t, &vol, r).unwrap_err();
+
     // Bad exponents (not finite, or not positive: zero too) and angles.
     for n in [f64::NAN, f64::INFINITY, 0.0, -1.3] {
         assert!(

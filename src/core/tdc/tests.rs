@@ -1,6 +1,7 @@
 //! Tests of the TDC methods on synthetic motored traces of known offset, and of the estimator.
 
 use super::*;
+use crate::core::kinematics::Geometry;
 
 /// A tiny deterministic random source: splitmix64 with Box-Muller normals.
 pub(crate) struct Rng(u64);
