@@ -91,7 +91,14 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(stages.len());
-    for (name, sets) in stages.into_iter().take(only) {
+    // FRICTIOND_BENCH_ONLY=k runs only the k-th configuration (from 1), for a profile of one.
+    let one: Option<usize> = std::env::var("FRICTIOND_BENCH_ONLY")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    for (i, (name, sets)) in stages.into_iter().enumerate().take(only) {
+        if one.is_some_and(|k| k != i + 1) {
+            continue;
+        }
         let c = config(sets);
         let reps = if sets.contains(&"tdc.method=\"model_fit\"") {
             1
