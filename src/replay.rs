@@ -222,6 +222,7 @@ pub fn replay_observed(
         .map(|(i, _)| i as u16)
         .collect();
     let mut tally = Tally::default();
+    let mut taken = 0u64;
     for (seq, record) in raw_records(files, &mut tally) {
         if let crate::record::Record::Samples(b) = &record {
             let n = b
@@ -249,7 +250,9 @@ pub fn replay_observed(
             cycles: &mut summary.cycles,
         };
         pipeline.push_sequenced(&Sequenced { seq, record }, &mut step)?;
-        if last_progress.elapsed() >= Duration::from_millis(250) {
+        // The clock is asked every 256 records, not every record.
+        taken += 1;
+        if taken % 256 == 0 && last_progress.elapsed() >= Duration::from_millis(250) {
             on_progress(&Progress {
                 record_s,
                 cycles: summary.cycles,
@@ -407,11 +410,40 @@ impl Tally {
 /// The raw records of `files` in file order, with their sequence numbers. Results recorded
 /// live are counted, problems the reader skipped past are kept, and a truncated file ends the
 /// records (every complete chunk before it was read).
+///
+/// The files are read, decompressed and decoded on a thread of their own, in batches handed
+/// over in file order, so that the core works on one batch while the next is read: the order,
+/// and so every result, is that of one thread. The thread stops when the records are taken no
+/// further.
 fn raw_records<'a>(
     files: &'a [PathBuf],
     tally: &'a mut Tally,
 ) -> impl Iterator<Item = (u64, crate::record::Record)> + 'a {
-    Reader::raw_only(files)
+    const BATCH: usize = 256;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Result<Item, ReadError>>>(4);
+    let files = files.to_vec();
+    std::thread::Builder::new()
+        .name("replay-read".into())
+        .spawn(move || {
+            let mut batch = Vec::with_capacity(BATCH);
+            for item in Reader::raw_only(&files) {
+                let last = matches!(item, Err(ReadError::Truncated { .. }));
+                batch.push(item);
+                if batch.len() == BATCH || last {
+                    if tx.send(std::mem::take(&mut batch)).is_err() {
+                        return;
+                    }
+                    batch.reserve(BATCH);
+                }
+                if last {
+                    return;
+                }
+            }
+            let _ = tx.send(batch);
+        })
+        .expect("a thread for the reader");
+    rx.into_iter()
+        .flatten()
         .map_while(move |item| match item {
             Ok(Item::Raw { seq, record }) => {
                 tally.records += 1;
