@@ -20,6 +20,8 @@ use super::trace::{CycleTrace, VolumeTable};
 use super::volumes::{BaseVolumes, TAYLOR_LIMIT_DEG};
 use super::{Core, CoreError};
 
+/// One cylinder of the engine: where its pressure and pegging reference come from, where its
+/// firing TDC lies, and the state its stages keep from cycle to cycle.
 pub(super) struct Cylinder {
     pub(super) number: u32,
     pub(super) channel: Option<usize>,

@@ -1,12 +1,12 @@
 //! The pressure filter stage: the Butterworth design for the engine's speed and the
 //! zero-phase pass over each cylinder's window, four cylinders at a time.
 
-use super::butterworth;
-use super::butterworth::Sos;
+use super::butterworth::{self, Sos};
 use super::spec::Cutoff;
 use super::window::Gather;
 use super::Core;
 
+/// The filter designed for the current speed and its look-ahead (samples).
 pub(super) struct FilterState {
     pub(super) sos: Sos,
     pub(super) margin: usize,

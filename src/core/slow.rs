@@ -8,6 +8,7 @@ use super::coverage;
 use super::cycle::Pending;
 use super::spec::ChannelKind;
 use super::Core;
+
 /// How a slow channel's cycle mean is taken.
 #[derive(Debug, Clone, Copy)]
 pub(super) enum SlowMean {
@@ -42,23 +43,42 @@ pub(super) struct ScalarMean {
     pub(super) nominal: Option<(i64, IntervalSource)>,
 }
 
-/// The coverage of a window by the finite values of a channel sampled per edge.
-pub(super) fn edge_coverage(values: &[f64], edge_ns: f64) -> EdgeCoverage {
-    let (mut samples, mut run, mut longest) = (0u32, 0u32, 0u32);
-    for v in values {
+/// The finite samples of a window sampled per edge and its longest stretch without one,
+/// counted sample by sample.
+#[derive(Default)]
+struct FiniteRuns {
+    samples: u32,
+    run: u32,
+    longest: u32,
+}
+
+impl FiniteRuns {
+    fn push(&mut self, v: f64) {
         if v.is_finite() {
-            samples += 1;
-            run = 0;
+            self.samples += 1;
+            self.run = 0;
         } else {
-            run += 1;
-            longest = longest.max(run);
+            self.run += 1;
+            self.longest = self.longest.max(self.run);
         }
     }
-    EdgeCoverage {
-        samples,
-        max_gap_edges: longest + 1,
-        edge_ns,
+
+    fn coverage(&self, edge_ns: f64) -> EdgeCoverage {
+        EdgeCoverage {
+            samples: self.samples,
+            max_gap_edges: self.longest + 1,
+            edge_ns,
+        }
     }
+}
+
+/// The coverage of a window by the finite values of a channel sampled per edge.
+pub(super) fn edge_coverage(values: &[f64], edge_ns: f64) -> EdgeCoverage {
+    let mut runs = FiniteRuns::default();
+    for &v in values {
+        runs.push(v);
+    }
+    runs.coverage(edge_ns)
 }
 
 /// The coverage entry of a channel sampled per edge.
@@ -334,23 +354,13 @@ impl Core {
         };
         // `Iterator::sum` starts from -0.0.
         let mut sum = -0.0;
-        let (mut samples, mut run, mut longest) = (0u32, 0u32, 0u32);
+        let mut runs = FiniteRuns::default();
         for &v in values {
             sum += v;
-            if v.is_finite() {
-                samples += 1;
-                run = 0;
-            } else {
-                run += 1;
-                longest = longest.max(run);
-            }
+            runs.push(v);
         }
         let mean = sum / n as f64;
-        let mut c = EdgeCoverage {
-            samples,
-            max_gap_edges: longest + 1,
-            edge_ns,
-        };
+        let mut c = runs.coverage(edge_ns);
         if values.is_empty() {
             c.max_gap_edges = self.n as u32;
         }

@@ -3,6 +3,7 @@
 
 use super::kinematics::Geometry;
 use super::trace::VolumeTable;
+
 /// Volumes of one cylinder's window at a base TDC offset, with the second derivative so that
 /// a small change of the offset is applied by a Taylor step instead of a new table.
 #[derive(Debug, Clone)]

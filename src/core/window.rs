@@ -5,6 +5,7 @@ use crate::result::Flag;
 
 use super::angle::SLOT_DROPOUT;
 use super::Core;
+
 /// One cylinder's window, gathered for evaluation.
 pub(super) enum Gather {
     /// The cylinder has no pressure channel.
@@ -35,7 +36,8 @@ pub(super) fn screen(window: &[f64], [lo, hi]: [f64; 2]) -> (bool, bool) {
 
 impl Core {
     /// Gathers cylinder `k`'s window of the cycle at slot `s0`, with the filter's margins on
-    /// both sides (an odd reflection where the stream ends), into `self.bufs[k]`.
+    /// both sides: in place where the stream holds it whole, else into `self.bufs[k]` with an
+    /// odd reflection where the stream ends.
     pub(super) fn gather(&mut self, k: usize, s0: i64) -> Gather {
         let n = self.n;
         let Some(ch) = self.cylinders[k].channel else {
