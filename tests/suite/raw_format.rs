@@ -29,6 +29,25 @@ fn read(path: &Path) -> Vec<Item> {
     items
 }
 
+/// What the independent Python reader must find in a file whose items are `items`, read in
+/// raw format `format`.
+fn expectations_of(format: &str, items: &[Item]) -> serde_json::Value {
+    let raw = items.iter().filter_map(|i| match i {
+        Item::Raw { seq, record } => Some((*seq, record)),
+        _ => None,
+    });
+    let last_fmep = items.iter().rev().find_map(|i| match i {
+        Item::Result(r) => Some(r.fmep_bar),
+        _ => None,
+    });
+    python_expectations(
+        format,
+        raw,
+        serde_json::to_value(counts(items)).unwrap(),
+        last_fmep.expect("a result"),
+    )
+}
+
 /// Messages per topic of read items, as a recording summary counts them.
 fn counts(items: &[Item]) -> BTreeMap<String, u64> {
     let mut counts = BTreeMap::new();
@@ -136,20 +155,7 @@ fn the_reader_decodes_every_raw_topic_of_raw_format_1() {
 fn an_independent_python_reader_decodes_raw_format_1() {
     let file = fixture(FIXTURE);
     let items = read(&file);
-    let raw = items.iter().filter_map(|i| match i {
-        Item::Raw { seq, record } => Some((*seq, record)),
-        _ => None,
-    });
-    let last_fmep = items.iter().rev().find_map(|i| match i {
-        Item::Result(r) => Some(r.fmep_bar),
-        _ => None,
-    });
-    let expected = python_expectations(
-        "1",
-        raw,
-        serde_json::to_value(counts(&items)).unwrap(),
-        last_fmep.expect("a result"),
-    );
+    let expected = expectations_of("1", &items);
     let dir = tempfile::tempdir().unwrap();
     println!("{}", read_with_python(dir.path(), &file, &expected));
 }
@@ -235,20 +241,7 @@ fn a_new_demo_recording_holds_the_fixtures_raw_records_and_python_reads_it() {
         std::fs::metadata(&file).unwrap().len()
     );
 
-    let raw_items = items.iter().filter_map(|i| match i {
-        Item::Raw { seq, record } => Some((*seq, record)),
-        _ => None,
-    });
-    let last_fmep = items.iter().rev().find_map(|i| match i {
-        Item::Result(r) => Some(r.fmep_bar),
-        _ => None,
-    });
-    let expected = python_expectations(
-        "2",
-        raw_items,
-        serde_json::to_value(counts(&items)).unwrap(),
-        last_fmep.expect("a result"),
-    );
+    let expected = expectations_of("2", &items);
     let out = read_with_python(dir.path(), &file, &expected);
     assert!(
         out.contains("/raw/can 2151") && out.contains("/raw/scalar 66"),
