@@ -462,148 +462,160 @@ impl<'a> Fields<'a> {
 
 /// Decodes the message of a raw topic into its sequence number and record.
 pub fn decode(topic: &str, bytes: &[u8]) -> Result<(u64, Record), CodecError> {
-    let topic = match topic {
-        TOPIC_ENCODER => TOPIC_ENCODER,
-        TOPIC_SAMPLES => TOPIC_SAMPLES,
-        TOPIC_SCALAR => TOPIC_SCALAR,
-        TOPIC_CAN => TOPIC_CAN,
-        TOPIC_EVENT => TOPIC_EVENT,
+    let mut seq = 0;
+    let fields = |topic| Fields::new(topic, bytes);
+    let record = match topic {
+        TOPIC_ENCODER => encoder_block(&mut fields(TOPIC_ENCODER), &mut seq)?,
+        TOPIC_SAMPLES => sample_block(&mut fields(TOPIC_SAMPLES), &mut seq)?,
+        TOPIC_SCALAR => scalar_sample(&mut fields(TOPIC_SCALAR), &mut seq)?,
+        TOPIC_CAN => can_frame(&mut fields(TOPIC_CAN), &mut seq)?,
+        TOPIC_EVENT => operator_event(&mut fields(TOPIC_EVENT), &mut seq)?,
         other => {
             return Err(CodecError::UnknownTopic {
                 topic: other.to_string(),
             })
         }
     };
-    let mut m = Fields::new(topic, bytes);
-    let mut seq = 0;
-    let record = match topic {
-        TOPIC_ENCODER => {
-            let mut b = EncoderBlock {
-                first_edge: 0,
-                t_ns: Vec::new(),
-                marks: Vec::new(),
-            };
-            while let Some((n, v)) = m.next()? {
-                match n {
-                    1 => seq = m.uint("seq", v)?,
-                    2 => b.first_edge = m.uint("first_edge", v)?,
-                    3 => m.words("t_ns", v, &mut b.t_ns, i64::from_le_bytes)?,
-                    4 => b.marks = m.len("marks", v)?.to_vec(),
-                    _ => {}
-                }
-            }
-            Record::Encoder(b)
+    Ok((seq, record))
+}
+
+/// An encoder edge block's fields; the sequence number goes to `seq`.
+fn encoder_block(m: &mut Fields<'_>, seq: &mut u64) -> Result<Record, CodecError> {
+    let mut b = EncoderBlock {
+        first_edge: 0,
+        t_ns: Vec::new(),
+        marks: Vec::new(),
+    };
+    while let Some((n, v)) = m.next()? {
+        match n {
+            1 => *seq = m.uint("seq", v)?,
+            2 => b.first_edge = m.uint("first_edge", v)?,
+            3 => m.words("t_ns", v, &mut b.t_ns, i64::from_le_bytes)?,
+            4 => b.marks = m.len("marks", v)?.to_vec(),
+            _ => {}
         }
-        TOPIC_SAMPLES => {
-            let (mut block_seq, mut clock, mut first_edge, mut t0_ns, mut dt_ns) = (0, 0, 0, 0, 0);
-            let mut channels = Vec::new();
-            let mut spc = 0;
-            let mut data = Vec::new();
-            while let Some((n, v)) = m.next()? {
-                match n {
-                    1 => seq = m.uint("seq", v)?,
-                    2 => block_seq = m.uint("block_seq", v)?,
-                    3 => clock = m.uint("clock", v)?,
-                    4 => first_edge = m.uint("first_edge", v)?,
-                    5 => t0_ns = m.int("t0_ns", v)?,
-                    6 => dt_ns = m.int("dt_ns", v)?,
-                    7 => match v {
-                        Value::Len(packed) => {
-                            let mut p = Fields::new(topic, packed);
-                            while p.pos < packed.len() {
-                                let c = Value::Varint(p.varint()?);
-                                let c = p.small("channels", c, 65535)?;
-                                channels.push(c as u16);
-                            }
-                        }
-                        _ => channels.push(m.small("channels", v, 65535)? as u16),
-                    },
-                    8 => spc = m.uint("samples_per_channel", v)?,
-                    9 => m.words("data", v, &mut data, f32::from_le_bytes)?,
-                    _ => {}
+    }
+    Ok(Record::Encoder(b))
+}
+
+/// A sample block's fields; the sequence number goes to `seq`.
+fn sample_block(m: &mut Fields<'_>, seq: &mut u64) -> Result<Record, CodecError> {
+    let (mut block_seq, mut clock, mut first_edge, mut t0_ns, mut dt_ns) = (0, 0, 0, 0, 0);
+    let mut channels = Vec::new();
+    let mut spc = 0;
+    let mut data = Vec::new();
+    while let Some((n, v)) = m.next()? {
+        match n {
+            1 => *seq = m.uint("seq", v)?,
+            2 => block_seq = m.uint("block_seq", v)?,
+            3 => clock = m.uint("clock", v)?,
+            4 => first_edge = m.uint("first_edge", v)?,
+            5 => t0_ns = m.int("t0_ns", v)?,
+            6 => dt_ns = m.int("dt_ns", v)?,
+            7 => match v {
+                Value::Len(packed) => {
+                    let mut p = Fields::new(m.topic, packed);
+                    while p.pos < packed.len() {
+                        let c = Value::Varint(p.varint()?);
+                        let c = p.small("channels", c, 65535)?;
+                        channels.push(c as u16);
+                    }
                 }
-            }
-            let clock = match clock {
-                CLOCK_ANGLE => SampleClock::Angle { first_edge },
-                CLOCK_TIME => SampleClock::Time { t0_ns, dt_ns },
-                actual => return Err(CodecError::BadClockKind { topic, actual }),
-            };
-            let samples_per_channel = usize::try_from(spc).map_err(|_| CodecError::TooLarge {
-                topic,
-                field: "samples_per_channel",
-                actual: spc,
-            })?;
-            Record::Samples(SampleBlock {
-                seq: block_seq,
-                clock,
-                channels,
-                samples_per_channel,
-                data,
+                _ => channels.push(m.small("channels", v, 65535)? as u16),
+            },
+            8 => spc = m.uint("samples_per_channel", v)?,
+            9 => m.words("data", v, &mut data, f32::from_le_bytes)?,
+            _ => {}
+        }
+    }
+    let clock = match clock {
+        CLOCK_ANGLE => SampleClock::Angle { first_edge },
+        CLOCK_TIME => SampleClock::Time { t0_ns, dt_ns },
+        actual => {
+            return Err(CodecError::BadClockKind {
+                topic: m.topic,
+                actual,
             })
         }
-        TOPIC_SCALAR => {
-            let mut s = ScalarSample {
-                t_ns: 0,
-                channel: 0,
-                value: 0.0,
-            };
-            while let Some((n, v)) = m.next()? {
-                match n {
-                    1 => seq = m.uint("seq", v)?,
-                    2 => s.t_ns = m.int("t_ns", v)?,
-                    3 => s.channel = m.small("channel", v, 65535)? as u16,
-                    4 => match v {
-                        Value::I64(b) => s.value = f64::from_le_bytes(b),
-                        _ => return Err(m.wrong("value", v, I64)),
-                    },
-                    _ => {}
-                }
-            }
-            Record::Scalar(s)
-        }
-        TOPIC_CAN => {
-            let mut f = CanFrame {
-                interface: String::new(),
-                id: 0,
-                flags: 0,
-                data: Vec::new(),
-                t_ns: 0,
-                hw_t_ns: None,
-            };
-            while let Some((n, v)) = m.next()? {
-                match n {
-                    1 => seq = m.uint("seq", v)?,
-                    2 => f.interface = m.string("interface", v)?,
-                    3 => f.id = m.small("id", v, u32::MAX)? as u32,
-                    4 => f.flags = m.small("flags", v, 255)? as u8,
-                    5 => f.data = m.len("data", v)?.to_vec(),
-                    6 => f.t_ns = m.int("t_ns", v)?,
-                    7 => f.hw_t_ns = Some(m.int("hw_t_ns", v)?),
-                    _ => {}
-                }
-            }
-            Record::Can(f)
-        }
-        TOPIC_EVENT => {
-            let mut e = OperatorEvent {
-                t_ns: 0,
-                kind: String::new(),
-                text: String::new(),
-            };
-            while let Some((n, v)) = m.next()? {
-                match n {
-                    1 => seq = m.uint("seq", v)?,
-                    2 => e.t_ns = m.int("t_ns", v)?,
-                    3 => e.kind = m.string("kind", v)?,
-                    4 => e.text = m.string("text", v)?,
-                    _ => {}
-                }
-            }
-            Record::Event(e)
-        }
-        _ => unreachable!("the topic was matched above"),
     };
-    Ok((seq, record))
+    let samples_per_channel = usize::try_from(spc).map_err(|_| CodecError::TooLarge {
+        topic: m.topic,
+        field: "samples_per_channel",
+        actual: spc,
+    })?;
+    Ok(Record::Samples(SampleBlock {
+        seq: block_seq,
+        clock,
+        channels,
+        samples_per_channel,
+        data,
+    }))
+}
+
+/// A slow scalar sample's fields; the sequence number goes to `seq`.
+fn scalar_sample(m: &mut Fields<'_>, seq: &mut u64) -> Result<Record, CodecError> {
+    let mut s = ScalarSample {
+        t_ns: 0,
+        channel: 0,
+        value: 0.0,
+    };
+    while let Some((n, v)) = m.next()? {
+        match n {
+            1 => *seq = m.uint("seq", v)?,
+            2 => s.t_ns = m.int("t_ns", v)?,
+            3 => s.channel = m.small("channel", v, 65535)? as u16,
+            4 => match v {
+                Value::I64(b) => s.value = f64::from_le_bytes(b),
+                _ => return Err(m.wrong("value", v, I64)),
+            },
+            _ => {}
+        }
+    }
+    Ok(Record::Scalar(s))
+}
+
+/// A CAN frame's fields; the sequence number goes to `seq`.
+fn can_frame(m: &mut Fields<'_>, seq: &mut u64) -> Result<Record, CodecError> {
+    let mut f = CanFrame {
+        interface: String::new(),
+        id: 0,
+        flags: 0,
+        data: Vec::new(),
+        t_ns: 0,
+        hw_t_ns: None,
+    };
+    while let Some((n, v)) = m.next()? {
+        match n {
+            1 => *seq = m.uint("seq", v)?,
+            2 => f.interface = m.string("interface", v)?,
+            3 => f.id = m.small("id", v, u32::MAX)? as u32,
+            4 => f.flags = m.small("flags", v, 255)? as u8,
+            5 => f.data = m.len("data", v)?.to_vec(),
+            6 => f.t_ns = m.int("t_ns", v)?,
+            7 => f.hw_t_ns = Some(m.int("hw_t_ns", v)?),
+            _ => {}
+        }
+    }
+    Ok(Record::Can(f))
+}
+
+/// An operator event's fields; the sequence number goes to `seq`.
+fn operator_event(m: &mut Fields<'_>, seq: &mut u64) -> Result<Record, CodecError> {
+    let mut e = OperatorEvent {
+        t_ns: 0,
+        kind: String::new(),
+        text: String::new(),
+    };
+    while let Some((n, v)) = m.next()? {
+        match n {
+            1 => *seq = m.uint("seq", v)?,
+            2 => e.t_ns = m.int("t_ns", v)?,
+            3 => e.kind = m.string("kind", v)?,
+            4 => e.text = m.string("text", v)?,
+            _ => {}
+        }
+    }
+    Ok(Record::Event(e))
 }
 
 #[cfg(test)]
