@@ -63,17 +63,15 @@ pub(super) fn compile_engine(
         e.pin_offset_mm,
         e.compression_ratio,
     );
-    let geometry = match geometry {
-        Ok(g) => g
-            .with_crevice_volume_cm3(e.crevice_volume_cm3)
+    let geometry = geometry.and_then(|g| {
+        g.with_crevice_volume_cm3(e.crevice_volume_cm3)
             .inspect_err(|err| {
                 p.push(
                     "engine.crevice_volume_cm3",
                     format!("= {}: {err}", e.crevice_volume_cm3),
                 );
-            }),
-        Err(err) => Err(err),
-    };
+            })
+    });
     let n_cyl = e.cylinders.clamp(1, 24);
     let firing_order = e
         .firing_order

@@ -183,8 +183,6 @@ pub struct AngleDomain {
     pending_gap: bool,
     pub stream: SlotStream,
     pub counters: AngleCounters,
-    /// Scratch: one channel of a block in engineering units.
-    scaled: Vec<f64>,
 }
 
 impl AngleDomain {
@@ -227,7 +225,6 @@ impl AngleDomain {
                 values: vec![Vec::new(); n],
             },
             counters: AngleCounters::default(),
-            scaled: Vec::new(),
         }
     }
 
@@ -355,12 +352,7 @@ impl AngleDomain {
                         && (first_edge - self.pend_base) as usize == buf.len()
                         && buf.len() + data.len() <= 64 * self.edges_per_rev
                     {
-                        // Scaled in a plain buffer first, where the conversion runs in vector
-                        // registers; the ring then takes the values as one copy.
-                        self.scaled.clear();
-                        self.scaled
-                            .extend(data.iter().map(|&raw| raw as f64 * gain + offset));
-                        buf.extend(&self.scaled);
+                        buf.extend(data.iter().map(|&raw| raw as f64 * gain + offset));
                         present.resize(present.len() + data.len(), true);
                         self.filled_to[ch] = self.filled_to[ch].max(first_edge + data.len() as u64);
                         continue;

@@ -58,7 +58,7 @@ impl Default for CamshaftSpec {
 impl CamshaftSpec {
     /// Whether the true crank angle `theta_deg` (cylinder 1's frame) lies in the cam event.
     pub fn in_event(&self, theta_deg: f64) -> bool {
-        rem_720(theta_deg - self.event_start_deg) < self.event_length_deg
+        (theta_deg - self.event_start_deg).rem_euclid(720.0) < self.event_length_deg
     }
 
     /// Every problem with the table, as (key under `camshaft.`, message).
@@ -86,36 +86,6 @@ impl CamshaftSpec {
             ));
         }
         p
-    }
-}
-
-/// `x.rem_euclid(720.0)`, bit for bit, without the software remainder's loop: with the right
-/// whole number of cycles k, `x - 720 k` is exact whenever the remainder is representable, and
-/// the quotient's rounding can only make k one too large or too small, which the two
-/// corrections undo. A negative x whose remainder rounds up to 720 keeps 720, as
-/// `rem_euclid` does.
-#[inline]
-pub fn rem_720(x: f64) -> f64 {
-    if !x.is_finite() || x.abs() >= 1e15 {
-        return x.rem_euclid(720.0);
-    }
-    let k = (x / 720.0).floor();
-    let mut r = x - 720.0 * k;
-    if r < 0.0 {
-        // k was one too large.
-        r = x - 720.0 * (k - 1.0);
-    } else if r >= 720.0 {
-        // k was one too small, unless the remainder itself rounds to 720.
-        let r1 = x - 720.0 * (k + 1.0);
-        if r1 >= 0.0 {
-            r = r1;
-        }
-    }
-    // A whole number of cycles leaves a zero with the sign of x, as the remainder does.
-    if r == 0.0 {
-        0.0f64.copysign(x)
-    } else {
-        r
     }
 }
 
@@ -225,56 +195,6 @@ mod tests {
                 want.map(|(a, b)| (a.to_bits(), b.to_bits())),
                 "case {case}: theta0 {theta0}, start {}",
                 spec.event_start_deg
-            );
-        }
-    }
-
-    #[test]
-    fn the_fast_remainder_is_rem_euclid_bit_for_bit() {
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
-        let mut xs: Vec<f64> = vec![
-            0.0,
-            -0.0,
-            720.0,
-            -720.0,
-            1440.0,
-            -1e-15,
-            -1e-300,
-            1e-300,
-            719.999_999_999_999_9,
-            -719.999_999_999_999_9,
-            360.0,
-            -360.0,
-            1e14,
-            -1e14,
-            5e15,
-            f64::NAN,
-            f64::INFINITY,
-        ];
-        for k in -40i32..40 {
-            let b = 720.0 * f64::from(k);
-            xs.extend([b, b.next_up(), b.next_down(), b + 0.25, b - 0.25]);
-        }
-        for _ in 0..200_000 {
-            let u = (next() >> 11) as f64 / (1u64 << 53) as f64;
-            let scale = [1.0, 1e3, 1e4, 1e6, 1e9][(next() % 5) as usize];
-            xs.push((u - 0.5) * 2.0 * scale);
-            // Angles as the cycle loop makes them: a start plus a whole number of steps.
-            let theta0 = (u - 0.5) * 1440.0;
-            let j = (next() % 2000) as f64;
-            xs.push(theta0 + j * 0.5 - 120.0);
-        }
-        for x in xs {
-            let (a, b) = (rem_720(x), x.rem_euclid(720.0));
-            assert!(
-                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
-                "{x:e}: {a:e} against {b:e}"
             );
         }
     }

@@ -73,7 +73,7 @@ impl Core {
                     let idx = [a, b, c, d];
                     let mut outs: [Vec<f64>; 4] =
                         std::array::from_fn(|i| std::mem::take(&mut self.filtered[idx[i]]));
-                    let ins: [&[f64]; 4] = std::array::from_fn(|i| input(idx[i]));
+                    let ins: [&[f64]; 4] = idx.map(input);
                     let ok = f
                         .sos
                         .filtfilt_window_multi::<4>(

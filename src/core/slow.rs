@@ -72,15 +72,6 @@ impl FiniteRuns {
     }
 }
 
-/// The coverage of a window by the finite values of a channel sampled per edge.
-pub(super) fn edge_coverage(values: &[f64], edge_ns: f64) -> EdgeCoverage {
-    let mut runs = FiniteRuns::default();
-    for &v in values {
-        runs.push(v);
-    }
-    runs.coverage(edge_ns)
-}
-
 /// The coverage entry of a channel sampled per edge.
 pub(super) fn edge_slow_coverage(channel: String, c: &EdgeCoverage, limit: f64) -> SlowCoverage {
     SlowCoverage {
@@ -347,11 +338,10 @@ impl Core {
         s0: i64,
         edge_ns: f64,
     ) -> (Option<f64>, EdgeCoverage) {
-        let n = self.n;
-        let st = &self.angle.stream;
-        let Some(values) = st.pos(s0).and_then(|p0| st.values[ch].get(p0..p0 + n)) else {
+        let values = self.edge_window(ch, s0);
+        if values.is_empty() {
             return (None, self.edge_cov(ch, s0, edge_ns));
-        };
+        }
         // `Iterator::sum` starts from -0.0.
         let mut sum = -0.0;
         let mut runs = FiniteRuns::default();
@@ -359,26 +349,31 @@ impl Core {
             sum += v;
             runs.push(v);
         }
-        let mean = sum / n as f64;
-        let mut c = runs.coverage(edge_ns);
-        if values.is_empty() {
-            c.max_gap_edges = self.n as u32;
-        }
-        (mean.is_finite().then_some(mean), c)
+        let mean = sum / values.len() as f64;
+        (mean.is_finite().then_some(mean), runs.coverage(edge_ns))
     }
 
     /// The coverage of cylinder 1's window starting at slot `s0` by a channel sampled per edge;
     /// a window the stream does not hold has no sample.
     pub(super) fn edge_cov(&self, ch: usize, s0: i64, edge_ns: f64) -> EdgeCoverage {
-        let st = &self.angle.stream;
-        let values = st
-            .pos(s0)
-            .and_then(|p0| st.values[ch].get(p0..p0 + self.n))
-            .unwrap_or(&[]);
-        let mut c = edge_coverage(values, edge_ns);
+        let values = self.edge_window(ch, s0);
+        let mut runs = FiniteRuns::default();
+        for &v in values {
+            runs.push(v);
+        }
+        let mut c = runs.coverage(edge_ns);
         if values.is_empty() {
             c.max_gap_edges = self.n as u32;
         }
         c
+    }
+
+    /// Cylinder 1's window starting at slot `s0` of a channel sampled per edge; empty where
+    /// the stream does not hold it whole.
+    fn edge_window(&self, ch: usize, s0: i64) -> &[f64] {
+        let st = &self.angle.stream;
+        st.pos(s0)
+            .and_then(|p0| st.values[ch].get(p0..p0 + self.n))
+            .unwrap_or(&[])
     }
 }

@@ -162,44 +162,8 @@ impl SteadyDetector {
         ids
     }
 
-    /// Whether the window is steady: [`SteadyDetector::steadiness`]'s `steady`, without its
-    /// words (the operating-point detector asks every cycle).
-    pub fn is_steady(&self) -> bool {
-        let b = &self.bands;
-        if (self.window.len() as u32) < b.cycles || self.window.iter().any(|p| !p.valid) {
-            return false;
-        }
-        let within = |s: Option<f64>, band: f64| matches!(s, Some(s) if s <= band);
-        if !within(
-            span(self.window.iter().map(|p| p.speed_rpm)),
-            b.speed_band_rpm,
-        ) || !within(
-            span(self.window.iter().map(|p| p.pmax_bar)),
-            b.pmax_band_bar,
-        ) {
-            return false;
-        }
-        let has_intake = self.window.iter().any(|p| p.intake_pressure_bar.is_some());
-        if has_intake {
-            let intake = span(self.window.iter().map(|p| p.intake_pressure_bar));
-            if !within(intake, b.intake_pressure_band_bar) {
-                return false;
-            }
-        }
-        self.window_names().into_iter().all(|name| {
-            let s = span(self.window.iter().map(|p| p.temperature(name)));
-            within(s, b.temperature_band_c)
-        })
-    }
-
-    /// The verdict over the window now.
-    pub fn steadiness(&self) -> Steadiness {
-        let b = &self.bands;
-        let n = self.window.len() as u32;
-        let speed = span(self.window.iter().map(|p| p.speed_rpm));
-        let pmax = span(self.window.iter().map(|p| p.pmax_bar));
-        let has_intake = self.window.iter().any(|p| p.intake_pressure_bar.is_some());
-        let intake = span(self.window.iter().map(|p| p.intake_pressure_bar));
+    /// The spans over the window, the cycles in it and how many of them are invalid.
+    fn spans(&self) -> Spans<'_> {
         let mut temperature: Option<f64> = Some(0.0);
         let mut widest = "";
         for id in self.window_names() {
@@ -219,41 +183,97 @@ impl SteadyDetector {
                 (None, _) => None,
             };
         }
+        Spans {
+            cycles: self.window.len() as u32,
+            invalid: self.window.iter().filter(|p| !p.valid).count(),
+            speed: span(self.window.iter().map(|p| p.speed_rpm)),
+            pmax: span(self.window.iter().map(|p| p.pmax_bar)),
+            has_intake: self.window.iter().any(|p| p.intake_pressure_bar.is_some()),
+            intake: span(self.window.iter().map(|p| p.intake_pressure_bar)),
+            temperature,
+            widest,
+        }
+    }
+
+    /// Whether the window is steady: [`SteadyDetector::steadiness`]'s `steady`, without its
+    /// words (the operating-point detector asks every cycle).
+    pub fn is_steady(&self) -> bool {
+        let b = &self.bands;
+        let s = self.spans();
+        let within = |s: Option<f64>, band: f64| matches!(s, Some(s) if s <= band);
+        s.cycles >= b.cycles
+            && s.invalid == 0
+            && within(s.speed, b.speed_band_rpm)
+            && within(s.pmax, b.pmax_band_bar)
+            && (!s.has_intake || within(s.intake, b.intake_pressure_band_bar))
+            && within(s.temperature, b.temperature_band_c)
+    }
+
+    /// The verdict over the window now.
+    pub fn steadiness(&self) -> Steadiness {
+        let b = &self.bands;
+        let s = self.spans();
+        let n = s.cycles;
         let mut reasons = Vec::new();
         if n < b.cycles {
             reasons.push(format!("{n} of {} cycles seen", b.cycles));
         }
-        let invalid = self.window.iter().filter(|p| !p.valid).count();
-        if invalid > 0 {
-            reasons.push(format!("{invalid} invalid cycles in the window"));
+        if s.invalid > 0 {
+            reasons.push(format!("{} invalid cycles in the window", s.invalid));
         }
-        check(&mut reasons, "speed", speed, b.speed_band_rpm, "rpm");
-        check(&mut reasons, "peak pressure", pmax, b.pmax_band_bar, "bar");
-        if has_intake {
+        check(&mut reasons, "speed", s.speed, b.speed_band_rpm, "rpm");
+        check(
+            &mut reasons,
+            "peak pressure",
+            s.pmax,
+            b.pmax_band_bar,
+            "bar",
+        );
+        if s.has_intake {
             check(
                 &mut reasons,
                 "intake pressure",
-                intake,
+                s.intake,
                 b.intake_pressure_band_bar,
                 "bar",
             );
         }
-        let what = if widest.is_empty() {
+        let what = if s.widest.is_empty() {
             "temperature".to_string()
         } else {
-            format!("temperature {widest}")
+            format!("temperature {}", s.widest)
         };
-        check(&mut reasons, &what, temperature, b.temperature_band_c, "C");
+        check(
+            &mut reasons,
+            &what,
+            s.temperature,
+            b.temperature_band_c,
+            "C",
+        );
         Steadiness {
             steady: reasons.is_empty(),
             cycles: n,
-            speed_span_rpm: speed,
-            pmax_span_bar: pmax,
-            intake_pressure_span_bar: intake,
-            temperature_span_c: temperature,
+            speed_span_rpm: s.speed,
+            pmax_span_bar: s.pmax,
+            intake_pressure_span_bar: s.intake,
+            temperature_span_c: s.temperature,
             reasons,
         }
     }
+}
+
+/// What the verdict is made of: the window's spans and counts.
+struct Spans<'a> {
+    cycles: u32,
+    invalid: usize,
+    speed: Option<f64>,
+    pmax: Option<f64>,
+    has_intake: bool,
+    intake: Option<f64>,
+    /// The widest temperature span, or None when a channel is missing in the window.
+    temperature: Option<f64>,
+    /// The channel `temperature` names: the widest, or the first one missing.
+    widest: &'a str,
 }
 
 /// Highest minus lowest; `None` if any value is missing or there are none.

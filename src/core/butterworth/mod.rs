@@ -272,7 +272,7 @@ struct LaneState<const N: usize> {
 }
 
 /// One step of a whole cascade of `S` sections for `N` independent channels at once: per
-/// channel exactly the operations of [`tdf2_step`], in the same order.
+/// channel [`tdf2_step`] itself.
 #[inline(always)]
 fn cascade_step_multi<const S: usize, const N: usize>(
     coef: &[[f64; 6]; S],
@@ -281,11 +281,9 @@ fn cascade_step_multi<const S: usize, const N: usize>(
 ) {
     for (c, zs) in coef.iter().zip(z.iter_mut()) {
         for ((v, z0), z1) in v.iter_mut().zip(&mut zs.z0).zip(&mut zs.z1) {
-            let x = *v;
-            let y = c[0] * x + *z0;
-            *z0 = (c[1] * x + *z1) - c[4] * y;
-            *z1 = c[2] * x - c[5] * y;
-            *v = y;
+            let mut z = [*z0, *z1];
+            *v = tdf2_step(c, &mut z, *v);
+            [*z0, *z1] = z;
         }
     }
 }
@@ -619,10 +617,10 @@ fn zero_phase_best<const S: usize, const N: usize>(
     zero_phase::<S, N>(coef, x, margin, out, scratch)
 }
 
-/// [`zero_phase`] compiled for AVX2.
+/// [`zero_phase`] compiled for AVX2. Unsafe to call unless the processor has AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn zero_phase_avx2<const S: usize, const N: usize>(
+unsafe fn zero_phase_avx2<const S: usize, const N: usize>(
     coef: &[[f64; 6]; S],
     x: [&[f64]; N],
     margin: usize,
