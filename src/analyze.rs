@@ -96,9 +96,10 @@ pub struct Input {
 }
 
 enum Kind {
-    /// Angle-resolved traces, converted with a synthetic encoder at `speed_rpm`.
+    /// Angle-resolved traces, converted with a synthetic encoder at `speed_rpm`; the cycles of
+    /// a wide CSV file may still be arriving.
     Traces {
-        traces: csv::Traces,
+        traces: csv::TraceStream,
         speed_rpm: f64,
         torque_nm: Option<f64>,
     },
@@ -152,7 +153,7 @@ impl Input {
                         _ => CsvLayout::Wide,
                     },
                 };
-                let layout = match layout {
+                let traces = match layout {
                     CsvLayout::Time => {
                         return Ok(Input {
                             config: base,
@@ -161,10 +162,11 @@ impl Input {
                             kind: Kind::TimeCsv,
                         })
                     }
-                    CsvLayout::Long => csv::Layout::Long,
-                    CsvLayout::Wide => csv::Layout::Wide,
+                    CsvLayout::Long => {
+                        csv::TraceStream::whole(csv::read_file(path, csv::Layout::Long)?)
+                    }
+                    CsvLayout::Wide => csv::TraceStream::open(path)?,
                 };
-                let traces = csv::read_file(path, layout)?;
                 Input::traces(config, sets, trace, extra_sets, traces, Vec::new())
             }
             (None, paths) if !paths.is_empty() => {
@@ -196,6 +198,7 @@ impl Input {
                                 file.path.display()
                             ));
                         }
+                        let traces = csv::TraceStream::whole(traces);
                         Input::traces(config, sets, trace, extra_sets, traces, notes)
                     }
                     located => Ok(Input {
@@ -217,14 +220,14 @@ impl Input {
         sets: &[String],
         trace: &TraceOptions,
         extra_sets: &[String],
-        traces: csv::Traces,
+        traces: csv::TraceStream,
         notes: Vec<String>,
     ) -> Result<Input, AnalyzeError> {
-        let mut all_sets = traces::encoder_overrides(&traces);
+        let mut all_sets = traces::encoder_overrides(&traces.traces);
         all_sets.extend_from_slice(extra_sets);
         all_sets.extend(sets.iter().cloned());
         let config = config.load(&all_sets)?;
-        let path = traces.path.clone();
+        let path = traces.traces.path.clone();
         let speed_rpm = trace
             .speed_rpm
             .or(config.raw.csv.speed_rpm)
@@ -242,9 +245,13 @@ impl Input {
         })
     }
 
-    /// Gives every record to `f` in order and reports progress over the bytes of
+    /// Gives every record to `f` in order, once (a trace file's samples are let go as their
+    /// records are made), and reports progress over the bytes of
     /// time-sampled files. A file damaged part way is [`Summary::stopped_by`], after the
-    /// records read before the damage went to `f`.
+    /// records read before the damage went to `f`. An error is an input that cannot be
+    /// analysed; it may come after records went to `f`, since a wide CSV file is still being
+    /// read while its first cycles are given on (see [`Input::read_all`]), and then nothing
+    /// given on counts.
     pub fn each_record(
         &mut self,
         mut f: impl FnMut(&Record),
@@ -262,24 +269,37 @@ impl Input {
                 )]
             }
         };
-        match &self.kind {
+        match &mut self.kind {
             Kind::Traces {
                 traces,
                 speed_rpm,
                 torque_nm,
             } => {
-                let (mut records, mapping) =
-                    traces::TraceRecords::new(traces, &self.config.core, *speed_rpm, *torque_nm)?;
+                let (mut records, mapping) = traces::TraceRecords::new(
+                    &traces.traces,
+                    &self.config.core,
+                    *speed_rpm,
+                    *torque_nm,
+                )?;
                 let notes = ignored(&self.path, &mapping.ignored);
-                // One revolution of records at a time: the file's samples are never held twice.
-                while let Some(record) = records.next_record() {
-                    f(record);
+                // One revolution of records at a time, and each cycle's samples let go once
+                // its records are made: the file's samples are never held twice. The cycles
+                // of a wide file still being read come band by band.
+                let mut samples = 0;
+                let mut released = 0;
+                loop {
+                    while let Some(record) = records.next_record(&traces.traces) {
+                        f(record);
+                        for cycle in &mut traces.traces.cycles[released..records.cycles_done()] {
+                            samples += cycle.samples() as u64;
+                            cycle.data = Vec::new();
+                        }
+                        released = released.max(records.cycles_done());
+                    }
+                    if !traces.more()? {
+                        break;
+                    }
                 }
-                let samples = traces
-                    .cycles
-                    .iter()
-                    .map(|c| (c.data.len() * traces.angles_deg.len()) as u64)
-                    .sum();
                 Ok(Summary {
                     samples,
                     signals: None,
@@ -296,6 +316,15 @@ impl Input {
                 let records = SampledRecords::mdf4(files, located, &spec)?;
                 drive(records, f, on_progress, Vec::new())
             }
+        }
+    }
+
+    /// Reads the whole input before the first record is given on, for a caller that writes
+    /// records as they come: an error of the file is then found before anything was written.
+    pub fn read_all(&mut self) -> Result<(), AnalyzeError> {
+        match &mut self.kind {
+            Kind::Traces { traces, .. } => Ok(traces.read_all()?),
+            Kind::TimeCsv | Kind::Mdf4 { .. } => Ok(()),
         }
     }
 

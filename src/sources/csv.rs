@@ -28,6 +28,12 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
+mod bands;
+pub use bands::TraceStream;
+
+/// The UTF-8 byte order mark that some exports put first.
+const BOM: &[u8] = b"\xEF\xBB\xBF";
+
 /// How the traces are laid out in the file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Layout {
@@ -70,6 +76,13 @@ pub struct TraceCycle {
     pub data: Vec<Vec<f64>>,
     /// First line number of this cycle in the file (1-based).
     pub line: usize,
+}
+
+impl TraceCycle {
+    /// The values of the cycle, every column.
+    pub fn samples(&self) -> usize {
+        self.data.iter().map(Vec::len).sum()
+    }
 }
 
 /// A column of the file, named in error messages by its 1-based index and its header name.
@@ -265,9 +278,30 @@ const GRID_TOLERANCE: f64 = 1e-3;
 /// Cell text longer than this is shortened in error messages.
 const MAX_SHOWN_CELL: usize = 40;
 
-/// Reads and parses a trace file. A regular file is mapped, not copied: its pages come
-/// straight from the page cache (a read into a fresh buffer cost as much as the parse).
+/// Reads and parses a trace file.
 pub fn read_file(path: &Path, layout: Layout) -> Result<Traces, CsvError> {
+    parse_bytes(&load(path)?, path, layout)
+}
+
+/// A trace file's bytes: mapped, or read whole from a pipe or a device.
+enum Bytes {
+    Mapped(memmap2::Mmap),
+    Read(Vec<u8>),
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Mapped(map) => map,
+            Bytes::Read(bytes) => bytes,
+        }
+    }
+}
+
+/// The bytes of a trace file. A regular file is mapped, not copied: its pages come straight
+/// from the page cache (a read into a fresh buffer cost as much as the parse).
+fn load(path: &Path) -> Result<Bytes, CsvError> {
     let io = |source| CsvError::Io {
         path: path.to_path_buf(),
         source,
@@ -275,16 +309,16 @@ pub fn read_file(path: &Path, layout: Layout) -> Result<Traces, CsvError> {
     let file = std::fs::File::open(path).map_err(io)?;
     let regular = file.metadata().map_err(io)?.is_file();
     if !regular {
-        // A pipe or a device: read it whole.
         let mut bytes = Vec::new();
         std::io::Read::read_to_end(&mut &file, &mut bytes).map_err(io)?;
-        return parse_bytes(&bytes, path, layout);
+        return Ok(Bytes::Read(bytes));
     }
-    // SAFETY: the map is only read, and only while `file` is open. Another process that
-    // truncates the file while it is parsed makes the read fault (SIGBUS), as with any
-    // program that maps its input; trace files are complete before they are analysed.
-    let map = unsafe { memmap2::MmapOptions::new().populate().map(&file) }.map_err(io)?;
-    parse_bytes(&map, path, layout)
+    // SAFETY: the map is only read, and only while the mapping lives (it keeps the file
+    // open). Another process that truncates the file while it is parsed makes the read fault
+    // (SIGBUS), as with any program that maps its input; trace files are complete before they
+    // are analysed.
+    let map = unsafe { memmap2::MmapOptions::new().map(&file) }.map_err(io)?;
+    Ok(Bytes::Mapped(map))
 }
 
 /// Parses the raw bytes of a trace file; invalid UTF-8 is an error naming the byte offset.
@@ -306,7 +340,7 @@ pub fn parse_bytes(bytes: &[u8], path: &Path, layout: Layout) -> Result<Traces, 
 /// Parses the text of a trace file; `path` is only used in error messages and the result.
 pub fn parse(text: &str, path: &Path, layout: Layout) -> Result<Traces, CsvError> {
     let bytes = text.as_bytes();
-    let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    let bytes = bytes.strip_prefix(BOM).unwrap_or(bytes);
     let mut parser = Parser::new(bytes, path, layout)?;
     match layout {
         Layout::Wide => parser.wide(),
@@ -395,6 +429,7 @@ const POW10: [f64; 23] = [
 /// 22 fraction digits, both `m` and `10^k` are exact in f64 and one IEEE division gives the
 /// correctly rounded result, identical to `str::parse`. Anything else (exponents, more digits,
 /// `nan`, stray characters) returns `None` and the caller falls back to `str::parse`.
+#[inline(always)]
 fn fast_decimal(bytes: &[u8], start: usize, sep: u8, comma_decimal: bool) -> Option<(f64, usize)> {
     let mut i = start;
     let at = |i: usize| bytes.get(i).copied();
@@ -412,6 +447,35 @@ fn fast_decimal(bytes: &[u8], start: usize, sep: u8, comma_decimal: bool) -> Opt
         }
         _ => false,
     };
+    let (mantissa, digits, fraction, after) = match eight_at_a_time(bytes, i, comma_decimal) {
+        Some(parts) => parts,
+        None => digit_by_digit(bytes, i, comma_decimal)?,
+    };
+    i = after;
+    if digits == 0 || mantissa > (1u64 << 53) || fraction >= POW10.len() {
+        return None;
+    }
+    while at(i) == Some(b' ') {
+        i += 1;
+    }
+    match at(i) {
+        None => {}
+        Some(b) if b == sep || b == b'\n' => {}
+        Some(b'\r') if matches!(at(i + 1), None | Some(b'\n')) => i += 1,
+        Some(_) => return None,
+    }
+    let magnitude = mantissa as f64 / POW10[fraction];
+    Some((if negative { -magnitude } else { magnitude }, i))
+}
+
+/// The digits of a decimal from `i`: its mantissa, the count of its digits and of those
+/// after the point, and where it ends; None past 19 digits.
+fn digit_by_digit(
+    bytes: &[u8],
+    mut i: usize,
+    comma_decimal: bool,
+) -> Option<(u64, u32, usize, usize)> {
+    let at = |i: usize| bytes.get(i).copied();
     let mut mantissa: u64 = 0;
     let mut digits = 0u32;
     let mut fraction = 0usize;
@@ -435,20 +499,70 @@ fn fast_decimal(bytes: &[u8], start: usize, sep: u8, comma_decimal: bool) -> Opt
             i += 1;
         }
     }
-    if digits == 0 || mantissa > (1u64 << 53) || fraction >= POW10.len() {
+    Some((mantissa, digits, fraction, i))
+}
+
+/// What [`digit_by_digit`] gives, eight bytes at a time, for the usual cell of at most seven
+/// digits before the point and seven after it (the printed values of DAQ exports); None for
+/// anything longer, or too near the end of the bytes to load eight.
+#[inline(always)]
+fn eight_at_a_time(
+    bytes: &[u8],
+    i: usize,
+    comma_decimal: bool,
+) -> Option<(u64, u32, usize, usize)> {
+    let load = |at: usize| -> Option<u64> {
+        let chunk = bytes.get(at..at + 8)?;
+        Some(u64::from_le_bytes(chunk.try_into().ok()?))
+    };
+    let whole = load(i)?;
+    let n_whole = leading_digits(whole);
+    if n_whole == 8 {
         return None;
     }
-    while at(i) == Some(b' ') {
-        i += 1;
+    let point = bytes[i + n_whole];
+    if !(point == b'.' || (comma_decimal && point == b',')) {
+        return Some((digits_value(whole, n_whole), n_whole as u32, 0, i + n_whole));
     }
-    match at(i) {
-        None => {}
-        Some(b) if b == sep || b == b'\n' => {}
-        Some(b'\r') if matches!(at(i + 1), None | Some(b'\n')) => i += 1,
-        Some(_) => return None,
+    let part = load(i + n_whole + 1)?;
+    let n_part = leading_digits(part);
+    if n_part == 8 {
+        return None;
     }
-    let magnitude = mantissa as f64 / POW10[fraction];
-    Some((if negative { -magnitude } else { magnitude }, i))
+    let mantissa = digits_value(whole, n_whole) * POW10_INT[n_part] + digits_value(part, n_part);
+    let end = i + n_whole + 1 + n_part;
+    Some((mantissa, (n_whole + n_part) as u32, n_part, end))
+}
+
+/// 10^k for the digits after the point that [`eight_at_a_time`] reads.
+const POW10_INT: [u64; 8] = [1, 10, 100, 1000, 10_000, 100_000, 1_000_000, 10_000_000];
+
+/// How many of the eight bytes of `w` (first byte lowest) are ASCII digits before the first
+/// that is not.
+#[inline(always)]
+fn leading_digits(w: u64) -> usize {
+    const LOW: u64 = 0x0F0F_0F0F_0F0F_0F0F;
+    let x = w ^ 0x3030_3030_3030_3030;
+    // A byte is a digit when its high nibble is now 0 and its low nibble at most 9 (adding 6
+    // carries into bit 4 from 10 on); no sum carries into the next byte.
+    let other = (x & !LOW) | (((x & LOW) + 0x0606_0606_0606_0606) & 0x1010_1010_1010_1010);
+    let flags =
+        (((other & 0x7F7F_7F7F_7F7F_7F7F) + 0x7F7F_7F7F_7F7F_7F7F) | other) & 0x8080_8080_8080_8080;
+    (flags.trailing_zeros() / 8) as usize
+}
+
+/// The value of the first `n` (< 8) bytes of `w`, all digits, as a decimal number.
+#[inline(always)]
+fn digits_value(w: u64, n: usize) -> u64 {
+    if n == 0 {
+        return 0;
+    }
+    // The digits to the top bytes, zeros (leading digits) below them; then pairs, fours and
+    // eights of digits combined by multiplication.
+    let v = (w & 0x0F0F_0F0F_0F0F_0F0F) << (8 * (8 - n));
+    let v = (v.wrapping_mul(10 * 256 + 1) >> 8) & 0x00FF_00FF_00FF_00FF;
+    let v = (v.wrapping_mul(100 * 65536 + 1) >> 16) & 0x0000_FFFF_0000_FFFF;
+    v.wrapping_mul(10000 * (1 << 32) + 1) >> 32
 }
 
 /// What one cell holds.
@@ -861,7 +975,7 @@ impl<'a> Parser<'a> {
                 .map(|w| {
                     let piece = &self.bytes[w[0]..w[1]];
                     scope.spawn(move || {
-                        let ends = piece.iter().filter(|&&b| b == b'\n').count();
+                        let ends = memchr::memchr_iter(b'\n', piece).count();
                         ends + usize::from(piece.last().is_some_and(|&b| b != b'\n'))
                     })
                 })
@@ -1291,10 +1405,16 @@ mod tests {
         }
     }
 
-    /// Checks that the reader agrees bit for bit with `str::parse` on `text`.
+    /// Checks that the reader agrees bit for bit with `str::parse` on `text`, alone and with a
+    /// cell after it (where the eight-byte path has bytes to load).
     fn agrees(text: &str) {
+        agrees_as(text, text);
+        agrees_as(text, &format!("{text}\t12345678.9"));
+    }
+
+    fn agrees_as(text: &str, row: &str) {
         let expected = text.trim().parse::<f64>().ok();
-        let actual = cell_value(text, b'\t', false);
+        let actual = cell_value(row, b'\t', false);
         match (expected, actual) {
             (Some(e), Some(a)) => assert!(
                 e.to_bits() == a.to_bits() || (e.is_nan() && a.is_nan()),
@@ -1320,6 +1440,28 @@ mod tests {
             agrees(&digits);
         }
         assert!(checked > 1_000_000);
+    }
+
+    #[test]
+    fn eight_bytes_at_a_time_match_str_parse_for_every_split_of_digits() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        for whole in 0..=9 {
+            for part in 0..=9 {
+                for _ in 0..300 {
+                    let mut digit = || {
+                        state ^= state << 13;
+                        state ^= state >> 7;
+                        state ^= state << 17;
+                        char::from(b'0' + (state % 10) as u8)
+                    };
+                    let int: String = (0..whole).map(|_| digit()).collect();
+                    let frac: String = (0..part).map(|_| digit()).collect();
+                    agrees(&format!("{int}.{frac}"));
+                    agrees(&format!("-{int}.{frac}"));
+                    agrees(&int);
+                }
+            }
+        }
     }
 
     #[test]

@@ -44,7 +44,7 @@ pub fn to_records(
 ) -> Result<(Vec<Record>, Mapping), TraceError> {
     let (mut stream, mapping) = TraceRecords::new(traces, spec, speed_rpm, torque_nm)?;
     let mut records = Vec::with_capacity(traces.cycles.len() * 4);
-    while let Some(record) = stream.next_record() {
+    while let Some(record) = stream.next_record(traces) {
         records.push(record.clone());
     }
     Ok((records, mapping))
@@ -52,8 +52,11 @@ pub fn to_records(
 
 /// The records of [`to_records`] one at a time, each built in the same two buffers: a caller
 /// that pushes them straight into a core holds one revolution of records, not the whole file.
-pub struct TraceRecords<'a> {
-    traces: &'a Traces,
+/// The traces are given to each call, so that cycles may still be arriving: the records stop
+/// at the last cycle there is and go on when more have come.
+pub struct TraceRecords {
+    /// Rows per cycle.
+    per_cycle: usize,
     /// (column, channel, offset, gain) of every column that feeds a channel.
     columns: Vec<(usize, u16, f64, f64)>,
     /// The torque channel and its constant raw value, when a constant fills it.
@@ -70,10 +73,10 @@ pub struct TraceRecords<'a> {
     samples_next: bool,
 }
 
-impl<'a> TraceRecords<'a> {
+impl TraceRecords {
     /// Checks the file against the encoder and maps its columns onto channels.
     pub fn new(
-        traces: &'a Traces,
+        traces: &Traces,
         spec: &CoreSpec,
         speed_rpm: f64,
         torque_nm: Option<f64>,
@@ -137,7 +140,7 @@ impl<'a> TraceRecords<'a> {
             _ => None,
         };
         let stream = TraceRecords {
-            traces,
+            per_cycle,
             columns,
             torque_fill,
             edges_per_rev: spec.encoder.edges_per_rev as usize,
@@ -163,9 +166,16 @@ impl<'a> TraceRecords<'a> {
         Ok((stream, Mapping { ignored }))
     }
 
-    /// The next record: a revolution's encoder block, then its sample block.
-    pub fn next_record(&mut self) -> Option<&Record> {
-        let per_cycle = self.traces.angles_deg.len();
+    /// The cycles whose records have all been made.
+    pub fn cycles_done(&self) -> usize {
+        self.cycle
+    }
+
+    /// The next record: a revolution's encoder block, then its sample block; None at the end
+    /// of the cycles in `traces`, which are those given to [`TraceRecords::new`] and any that
+    /// have arrived since.
+    pub fn next_record(&mut self, traces: &Traces) -> Option<&Record> {
+        let per_cycle = self.per_cycle;
         let lo = self.rev * self.edges_per_rev;
         let hi = (lo + self.edges_per_rev).min(per_cycle);
         let len = hi - lo;
@@ -174,7 +184,7 @@ impl<'a> TraceRecords<'a> {
             let Record::Samples(block) = &mut self.samples else {
                 unreachable!("the sample buffer holds a sample block");
             };
-            let cycle = &self.traces.cycles[self.cycle];
+            let cycle = &traces.cycles[self.cycle];
             block.seq = self.seq;
             self.seq += 1;
             block.clock = SampleClock::Angle {
@@ -185,11 +195,16 @@ impl<'a> TraceRecords<'a> {
             block.data.clear();
             for &(c, ch, offset, gain) in &self.columns {
                 block.channels.push(ch);
-                block.data.extend(
-                    cycle.data[c][lo..hi]
-                        .iter()
-                        .map(|&x| to_raw(x, offset, gain)),
-                );
+                let values = &cycle.data[c][lo..hi];
+                if is_identity(offset, gain) {
+                    // `(x - 0) / 1` is `x` for every value the reader gives (-0 and NaN
+                    // included), without a division per sample.
+                    block.data.extend(values.iter().map(|&x| x as f32));
+                } else {
+                    block
+                        .data
+                        .extend(values.iter().map(|&x| to_raw(x, offset, gain)));
+                }
             }
             if let Some((ch, raw)) = self.torque_fill {
                 block.channels.push(ch);
@@ -203,7 +218,7 @@ impl<'a> TraceRecords<'a> {
             }
             return Some(&self.samples);
         }
-        if self.cycle >= self.traces.cycles.len() {
+        if self.cycle >= traces.cycles.len() {
             return None;
         }
         let Record::Encoder(block) = &mut self.encoder else {
@@ -214,13 +229,37 @@ impl<'a> TraceRecords<'a> {
         block.t_ns.clear();
         block
             .t_ns
-            .extend((0..len).map(|i| ((edge + i as u64) as f64 * dt_ns).round() as i64));
+            .extend((0..len as u64).map(|i| round_ns(edge_index(edge + i) * dt_ns)));
         block.marks.clear();
         block.marks.resize(len, 0);
         block.marks[0] = mark::INDEX | if self.rev % 2 == 0 { mark::CAM } else { 0 };
         self.samples_next = true;
         Some(&self.encoder)
     }
+}
+
+/// An edge's index as a float, through `i64`: the same value below 2^53 (any trace), in one
+/// instruction where `u64` takes several on x86-64.
+fn edge_index(edge: u64) -> f64 {
+    i64::try_from(edge).map_or(edge as f64, |e| e as f64)
+}
+
+/// `t.round() as i64` for a time `0 <= t < 2^53`, without the library call that `round` is
+/// on baseline x86-64 (3 % of `analyze`). The truncation and the difference `t - trunc(t)`
+/// are exact in that range, so the result is the same, halves rounded up.
+fn round_ns(t: f64) -> i64 {
+    let whole = t as i64;
+    if t - whole as f64 >= 0.5 {
+        whole + 1
+    } else {
+        whole
+    }
+}
+
+/// Whether [`to_raw`] is the plain conversion: an offset of +0 (not -0, which turns -0 into
+/// +0) and a gain of 1.
+fn is_identity(offset: f64, gain: f64) -> bool {
+    offset.to_bits() == 0 && gain == 1.0
 }
 
 /// The raw value that a channel's `gain` and `offset` turn into `value`.
@@ -241,4 +280,62 @@ pub fn encoder_overrides(traces: &Traces) -> Vec<String> {
         "encoder.phase=\"cam\"".into(),
         format!("cycle.start_deg={a0}"),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{is_identity, round_ns, to_raw};
+
+    #[test]
+    fn the_identity_conversion_equals_to_raw_on_every_kind_of_value() {
+        let values = [
+            0.0,
+            -0.0,
+            1.5,
+            -2.25,
+            1e300,
+            -1e-300,
+            5e-324,
+            f64::MAX,
+            f64::INFINITY,
+        ];
+        let values = values
+            .iter()
+            .copied()
+            .chain([f64::NEG_INFINITY, f64::NAN, 3.4e38, 3.5e38]);
+        for x in values.chain((0..10_000).map(|k| (k as f64 - 5000.0) * 0.012345678901)) {
+            assert_eq!((x as f32).to_bits(), to_raw(x, 0.0, 1.0).to_bits(), "{x:?}");
+        }
+        assert!(is_identity(0.0, 1.0));
+        assert!(!is_identity(-0.0, 1.0), "-0 offset turns -0 into +0");
+        assert_ne!(to_raw(-0.0, -0.0, 1.0).to_bits(), (-0.0f32).to_bits());
+        assert!(!is_identity(0.0, 2.0) && !is_identity(1e-300, 1.0));
+    }
+
+    #[test]
+    fn round_ns_equals_round_on_halves_edges_and_the_trace_grid() {
+        let mut xs = vec![0.0, 0.49999999999999994, 0.5, 1.5, 2.5, 4503599627370495.5];
+        xs.extend((0..60).map(|k| 2f64.powi(k) + 0.5));
+        xs.extend((0..60).map(|k| 2f64.powi(k) - 0.5));
+        xs.extend(
+            (0..60)
+                .map(|k| 2f64.powi(k))
+                .map(|x| f64::from_bits(x.to_bits() - 1)),
+        );
+        // The edge times of a trace at odd speeds: every fraction occurs.
+        for dt in [
+            1e9 / 54_000.0,
+            1e9 / 5_400_000.0,
+            33333.333333333336,
+            0.3,
+        ] {
+            xs.extend((0..200_000u64).map(|i| i as f64 * dt));
+        }
+        for x in xs
+            .into_iter()
+            .filter(|&x| (0.0..9007199254740992.0).contains(&x))
+        {
+            assert_eq!(round_ns(x), x.round() as i64, "{x:?}");
+        }
+    }
 }

@@ -207,6 +207,44 @@ fn analyze_bad_input_names_file_and_line() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// A wide file is still being read while its first cycles are evaluated: a damaged cell in a
+/// late cycle's column is still the error of the whole file, and nothing is written.
+#[test]
+fn a_damaged_cell_late_in_a_wide_file_fails_it_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let text = std::fs::read_to_string(yanmar()).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut cells: Vec<&str> = lines[1999].split('\t').collect();
+    cells[49] = "1.2.3";
+    lines[1999] = cells.join("\t");
+    let bad = dir.join("bad.csv");
+    std::fs::write(&bad, lines.join("\n") + "\n").unwrap();
+    let results = dir.join("r.jsonl");
+    let recording = dir.join("r.mcap");
+    let commands: [&[&str]; 2] = [
+        &["analyze", "--results", results.to_str().unwrap()],
+        &["import", "--out", recording.to_str().unwrap()],
+    ];
+    for command in commands {
+        let mut args = command.to_vec();
+        args.extend([
+            "--config",
+            "config/yanmar-l100v.toml",
+            "--csv",
+            bad.to_str().unwrap(),
+        ]);
+        let out = frictiond(&args);
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        let e = stderr(&out);
+        assert!(
+            e.contains(r#"bad.csv:2000: column 50: "1.2.3" is not a number"#),
+            "{e}"
+        );
+    }
+    assert!(!results.exists() && !recording.exists());
+}
+
 /// The demo runs the simulated rig and the daemon in one process over the real shared-memory
 /// path and a CAN path; its recording replays to the very same bytes of results.
 #[test]

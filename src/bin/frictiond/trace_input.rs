@@ -69,8 +69,10 @@ impl Input {
         self.0
     }
 
-    /// Gives every record to `f` in order, with a progress bar on a terminal. A damaged file
-    /// is an error after the records read before the damage went to `f`.
+    /// Gives every record to `f` in order, with a progress bar on a terminal. An input whose
+    /// content or settings are wrong is an error, which may come after records went to `f` (a
+    /// wide file is still being read while its first cycles are evaluated): keep nothing then.
+    /// A file damaged part way is [`Summary::stopped_by`]: keep what was read, then [`stopped`].
     pub fn each_record(&mut self, f: impl FnMut(&Record)) -> Result<Summary, Failure> {
         let bar = if std::io::stderr().is_terminal() {
             ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr())
@@ -89,18 +91,29 @@ impl Input {
         };
         let summary = self.0.each_record(f, &mut progress).map_err(failure);
         bar.finish_and_clear();
-        let mut summary = summary?;
+        let summary = summary?;
         for note in &summary.notes {
             eprintln!("note: {note}");
         }
-        match summary.stopped_by.take() {
-            None => Ok(summary),
-            Some(e) => {
-                if let Some(report) = &summary.signals {
-                    eprintln!("{report}");
-                }
-                Err(failure(e))
+        Ok(summary)
+    }
+
+    /// Reads the whole input before the first record is given on, for a caller that writes
+    /// as it goes: a bad file then leaves nothing behind.
+    pub fn read_all(&mut self) -> Result<(), Failure> {
+        self.0.read_all().map_err(failure)
+    }
+}
+
+/// The summary of a reading, or the damage that stopped it part way (after the signal report).
+pub fn stopped(mut summary: Summary) -> Result<Summary, Failure> {
+    match summary.stopped_by.take() {
+        None => Ok(summary),
+        Some(e) => {
+            if let Some(report) = &summary.signals {
+                eprintln!("{report}");
             }
+            Err(failure(e))
         }
     }
 }

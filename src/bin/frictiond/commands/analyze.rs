@@ -8,7 +8,7 @@ use frictiond::sinks::console;
 use crate::args::{ConfigArgs, InputArgs, TraceArgs};
 use crate::failure::{usage, Failure};
 use crate::outputs::write_results;
-use crate::trace_input::Input;
+use crate::trace_input::{stopped, Input};
 
 pub fn analyze(
     cfg: &ConfigArgs,
@@ -23,7 +23,7 @@ pub fn analyze(
     }
     let mut core = Core::new(&input.config.core).map_err(usage)?;
     let mut results = Vec::new();
-    let read = input.each_record(|record| core.push(record, &mut results));
+    let read = input.each_record(|record| core.push(record, &mut results))?;
     // What was read before a damaged part of the file is still evaluated and written.
     core.finish(&mut results);
     write_results(results_to, &results)?;
@@ -31,7 +31,7 @@ pub fn analyze(
     if let Some(line) = console::counters_line(&core.counters()) {
         eprintln!("  {line}");
     }
-    let summary = read?;
+    let summary = stopped(read)?;
     if let Some(report) = &summary.signals {
         eprintln!("{report}");
     }

@@ -8,7 +8,7 @@ use frictiond::sim::Simulator;
 
 use crate::args::{ConfigArgs, InputArgs, TdcMethodArg, TraceArgs};
 use crate::failure::{runtime, usage, Failure};
-use crate::trace_input::Input;
+use crate::trace_input::{stopped, Input};
 
 pub fn calibrate_tdc(
     cfg: &ConfigArgs,
@@ -31,7 +31,7 @@ pub fn calibrate_tdc(
     let (config, mut core) = if input.csv.is_some() || !input.mdf4.is_empty() {
         let mut input = Input::open(cfg, input, trace, &sets)?;
         let mut core = Core::new(&input.config.core).map_err(usage)?;
-        input.each_record(|r| core.push(r, &mut results))?;
+        stopped(input.each_record(|r| core.push(r, &mut results))?)?;
         (input.into_inner().config, core)
     } else {
         let mut all = cfg.sets.clone();

@@ -11,7 +11,7 @@ use frictiond::sequencer::Sequencer;
 
 use crate::args::{ConfigArgs, InputArgs, TraceArgs};
 use crate::failure::{runtime, usage, Failure};
-use crate::trace_input::Input;
+use crate::trace_input::{stopped, Input};
 
 pub fn import(
     cfg: &ConfigArgs,
@@ -33,6 +33,7 @@ pub fn import(
         return Err(usage(anyhow!("give --csv, --mdf4 or --candump")));
     }
     let mut input = Input::open(cfg, input, trace, &[])?;
+    input.read_all()?;
     for note in &input.notes {
         eprintln!("note: {note}");
     }
@@ -50,7 +51,7 @@ pub fn import(
     }
     // What was read before a damaged part of the file is still written.
     let finished = w.finish(out);
-    let summary = read?;
+    let summary = stopped(read?)?;
     if let Some(report) = &summary.signals {
         eprintln!("{}:\n{report}", input.path.display());
     }
