@@ -20,25 +20,103 @@ pub(super) fn of_window(
     } else {
         f64::NAN
     };
-    // Instantaneous speed from edge to edge: the shortest interval is the fastest. Four
-    // lanes, so that the comparisons do not wait for each other.
-    let (mut lo, mut hi) = ([i64::MAX; 4], [0i64; 4]);
-    let dts = times.windows(2).map(|w| w[1] - w[0]);
-    for (i, dt) in dts.enumerate() {
-        let lane = i % 4;
-        if dt > 0 {
-            lo[lane] = lo[lane].min(dt);
-            hi[lane] = hi[lane].max(dt);
-        }
-    }
-    let (dt_min, dt_max) = (
-        lo.into_iter().min().unwrap_or(i64::MAX),
-        hi.into_iter().max().unwrap_or(0),
-    );
+    // Instantaneous speed from edge to edge: the shortest interval is the fastest.
+    let (dt_min, dt_max) = interval_range(times);
     let rpm_of = |dt: i64| step_deg / 360.0 / (dt as f64 * 1e-9) * 60.0;
     if dt_max > 0 {
         (rpm, rpm_of(dt_max), rpm_of(dt_min))
     } else {
         (rpm, f64::NAN, f64::NAN)
+    }
+}
+
+/// The shortest positive and the longest interval between consecutive `times` (`i64::MAX`
+/// and 0 where there are none), built for AVX2 where the processor has it: baseline x86-64
+/// has no 64-bit integer comparison in its vector unit. Minimum and maximum are exact, so
+/// both builds give the same.
+fn interval_range(times: &[i64]) -> (i64, i64) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor has AVX2, the only feature the function is built for.
+        return unsafe { interval_range_avx2(times) };
+    }
+    interval_range_lanes(times)
+}
+
+/// [`interval_range_lanes`] compiled for AVX2. Unsafe to call unless the processor has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn interval_range_avx2(times: &[i64]) -> (i64, i64) {
+    interval_range_lanes(times)
+}
+
+/// [`interval_range`] in four lanes, so that the comparisons do not wait for each other.
+#[inline(always)]
+fn interval_range_lanes(times: &[i64]) -> (i64, i64) {
+    let (mut lo, mut hi) = ([i64::MAX; 4], [0i64; 4]);
+    let Some((_, to)) = times.split_first() else {
+        return (i64::MAX, 0);
+    };
+    let from = &times[..to.len()];
+    let mut take = |lane: usize, dt: i64| {
+        // The longest starts at 0, so a non-positive interval never raises it.
+        lo[lane] = lo[lane].min(if dt > 0 { dt } else { i64::MAX });
+        hi[lane] = hi[lane].max(dt);
+    };
+    let (a, b) = (from.chunks_exact(4), to.chunks_exact(4));
+    let (rest_a, rest_b) = (a.remainder(), b.remainder());
+    for (a, b) in a.zip(b) {
+        for lane in 0..4 {
+            take(lane, b[lane] - a[lane]);
+        }
+    }
+    for (lane, (a, b)) in rest_a.iter().zip(rest_b).enumerate() {
+        take(lane, b - a);
+    }
+    (
+        lo.into_iter().min().unwrap_or(i64::MAX),
+        hi.into_iter().max().unwrap_or(0),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::interval_range;
+
+    /// The intervals as the edge loop took them before the kernel: one by one.
+    fn one_by_one(times: &[i64]) -> (i64, i64) {
+        let (mut lo, mut hi) = (i64::MAX, 0);
+        for w in times.windows(2) {
+            let dt = w[1] - w[0];
+            if dt > 0 {
+                lo = lo.min(dt);
+                hi = hi.max(dt);
+            }
+        }
+        (lo, hi)
+    }
+
+    #[test]
+    fn the_interval_kernel_equals_the_edge_by_edge_extremes() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for len in 0..40 {
+            for _ in 0..200 {
+                let mut t = 0i64;
+                let times: Vec<i64> = (0..len)
+                    .map(|_| {
+                        // Mostly rising, with stalls and steps back.
+                        t += (next() % 2000) as i64 - 200;
+                        t
+                    })
+                    .collect();
+                assert_eq!(interval_range(&times), one_by_one(&times), "{times:?}");
+            }
+        }
     }
 }
