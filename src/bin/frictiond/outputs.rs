@@ -12,11 +12,22 @@ use crate::failure::{runtime, Failure};
 
 pub fn write_results(to: &str, results: &[CycleResult]) -> Result<(), Failure> {
     let write_all = |w: &mut dyn Write| -> io::Result<()> {
-        let mut sink = JsonlSink::new(w);
-        for r in results {
-            sink.write(r)?;
+        // The lines of each block of results are made in two halves side by side and written
+        // in order (formatting the numbers is most of the cost).
+        for block in results.chunks(RESULTS_PER_BLOCK) {
+            let (first, second) = block.split_at(block.len() / 2);
+            let (first, second) = std::thread::scope(|scope| {
+                let first = scope.spawn(|| jsonl_lines(first));
+                let second = jsonl_lines(second);
+                (
+                    first.join().expect("formatting results does not panic"),
+                    second,
+                )
+            });
+            w.write_all(&first?)?;
+            w.write_all(&second?)?;
         }
-        sink.flush()
+        w.flush()
     };
     if to == "-" {
         let stdout = io::stdout();
@@ -33,6 +44,20 @@ pub fn write_results(to: &str, results: &[CycleResult]) -> Result<(), Failure> {
             .with_context(|| format!("{to}: cannot write"))
             .map_err(runtime)
     }
+}
+
+/// Results formatted at a time by [`write_results`]: a few megabytes of text.
+const RESULTS_PER_BLOCK: usize = 4096;
+
+/// The JSON Lines of `results`.
+fn jsonl_lines(results: &[CycleResult]) -> io::Result<Vec<u8>> {
+    let mut lines = Vec::new();
+    let mut sink = JsonlSink::new(&mut lines);
+    for r in results {
+        sink.write(r)?;
+    }
+    drop(sink);
+    Ok(lines)
 }
 
 /// A JSON Lines results file (`-`: stdout).
