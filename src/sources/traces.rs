@@ -323,12 +323,7 @@ mod tests {
                 .map(|x| f64::from_bits(x.to_bits() - 1)),
         );
         // The edge times of a trace at odd speeds: every fraction occurs.
-        for dt in [
-            1e9 / 54_000.0,
-            1e9 / 5_400_000.0,
-            33333.333333333336,
-            0.3,
-        ] {
+        for dt in [1e9 / 54_000.0, 1e9 / 5_400_000.0, 33333.333333333336, 0.3] {
             xs.extend((0..200_000u64).map(|i| i as f64 * dt));
         }
         for x in xs

@@ -4,8 +4,8 @@
 //! A wide file holds one cycle per column, so a cycle is complete only when every row has been
 //! read. The rows' starts are found first (a vector search for the line ends); then every row
 //! is read a few cells further for each band, from where the previous band stopped. The angles
-//! and the first band are read before [`TraceStream::open`] returns, since the encoder the
-//! config needs comes from the angles; the other bands follow from a thread.
+//! are read before [`TraceStream::open`] returns, since the encoder the config needs comes from
+//! them; the bands of cycles follow from a thread.
 //!
 //! The band reader is a strict fast path: it takes a row only as numbers separated by the
 //! separator, ended by the line end (after trailing separators, if any). Anything else (blank
@@ -75,18 +75,12 @@ impl TraceStream {
         let Some(mut reader) = BandReader::start(&bytes, path, band_columns) else {
             return parse_bytes(&bytes, path, Layout::Wide).map(TraceStream::whole);
         };
-        let Some((head, first)) = reader.first_band(&bytes, path) else {
+        let Some(traces) = reader.angles(&bytes, path) else {
             return parse_bytes(&bytes, path, Layout::Wide).map(TraceStream::whole);
         };
-        let mut traces = head;
-        traces.cycles = first;
-        if reader.next_column == reader.cells {
-            return Ok(TraceStream::whole(traces));
-        }
         let (tx, rx) = mpsc::sync_channel(4);
         let path = path.to_path_buf();
-        let sent = traces.cycles.len();
-        std::thread::spawn(move || reader.rest(&bytes, &path, sent, &tx));
+        std::thread::spawn(move || reader.rest(&bytes, &path, &tx));
         Ok(TraceStream {
             traces,
             more: Some(rx),
@@ -194,8 +188,8 @@ impl BandReader {
         })
     }
 
-    /// The angles, checked as a grid, and the first band's cycles.
-    fn first_band(&mut self, bytes: &Bytes, path: &Path) -> Option<(Traces, Vec<TraceCycle>)> {
+    /// The file's traces without their cycles: the angles, checked as a grid.
+    fn angles(&mut self, bytes: &Bytes, path: &Path) -> Option<Traces> {
         let bytes = bytes.strip_prefix(BOM).unwrap_or(bytes);
         let rows = 1 + self.cursors.len();
         let mut angles = Vec::with_capacity(rows);
@@ -210,15 +204,13 @@ impl BandReader {
         }
         let parser = Parser::new(bytes, path, Layout::Wide).ok()?;
         let step_deg = parser.check_grid(&angles, self.first_line, 0).ok()?;
-        let head = Traces {
+        Some(Traces {
             path: path.to_path_buf(),
             angles_deg: angles,
             step_deg,
             columns: vec!["pressure".to_string()],
             cycles: Vec::new(),
-        };
-        let first = self.band(bytes)?;
-        Some((head, first))
+        })
     }
 
     /// The next band's cycles, or None where a row is not for the band reader.
@@ -269,18 +261,19 @@ impl BandReader {
         )
     }
 
-    /// The bands after the first, sent as they are read; the row reader's cycles (or its
-    /// error) from `sent` on where a row is not for the band reader.
+    /// The bands, sent as they are read; where a row is not for the band reader, the row
+    /// reader's cycles after those sent (or its error).
     fn rest(
-        mut self,
+        self,
         bytes: &Bytes,
         path: &Path,
-        mut sent: usize,
         tx: &mpsc::SyncSender<Result<Vec<TraceCycle>, CsvError>>,
     ) {
+        let mut sent = 0;
         let body = bytes.strip_prefix(BOM).unwrap_or(bytes);
-        while self.next_column < self.cells {
-            match self.band(body) {
+        let mut reader = self;
+        while reader.next_column < reader.cells {
+            match reader.band(body) {
                 Some(cycles) => {
                     sent += cycles.len();
                     if tx.send(Ok(cycles)).is_err() {
