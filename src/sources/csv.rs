@@ -20,8 +20,10 @@
 //! `-inf` (any case) are read as those floating-point values; the pipeline flags such cycles.
 //!
 //! Parsing is a single pass over the bytes with no allocation per cell: plain decimals are
-//! converted by an exact fast path (see `fast_decimal`) and anything else falls back to
-//! `str::parse::<f64>` on the cell's slice.
+//! converted by an exact fast path (see `fast_decimal`, eight bytes at a time) and anything
+//! else falls back to `str::parse::<f64>` on the cell's slice. `analyze` reads a wide file in
+//! bands of cycle columns on a thread of its own while the core evaluates the first cycles
+//! ([`TraceStream`], in `csv/bands.rs`), with this reader as its reference.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
