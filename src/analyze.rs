@@ -294,7 +294,7 @@ impl Input {
                             samples += cycle.samples() as u64;
                             cycle.data = Vec::new();
                         }
-                        released = released.max(records.cycles_done());
+                        released = records.cycles_done();
                     }
                     if !traces.more()? {
                         break;

@@ -57,15 +57,20 @@ pub struct TraceStream {
     /// The file's angles, step and columns; [`Traces::cycles`] holds the cycles read so far.
     pub traces: Traces,
     more: Option<mpsc::Receiver<Result<Vec<TraceCycle>, CsvError>>>,
+    reader: Option<std::thread::JoinHandle<()>>,
 }
 
 impl TraceStream {
     /// Traces read whole.
     pub fn whole(traces: Traces) -> TraceStream {
-        TraceStream { traces, more: None }
+        TraceStream {
+            traces,
+            more: None,
+            reader: None,
+        }
     }
 
-    /// Opens a wide file: reads its first band and starts a thread on the others.
+    /// Opens a wide file: reads its angles and starts a thread on the bands of cycles.
     pub fn open(path: &Path) -> Result<TraceStream, CsvError> {
         TraceStream::open_bytes(load(path)?, path, BAND_COLUMNS)
     }
@@ -80,20 +85,16 @@ impl TraceStream {
         };
         let (tx, rx) = mpsc::sync_channel(4);
         let path = path.to_path_buf();
-        std::thread::spawn(move || reader.rest(&bytes, &path, &tx));
+        let reader = std::thread::spawn(move || reader.rest(&bytes, &path, &tx));
         Ok(TraceStream {
             traces,
             more: Some(rx),
+            reader: Some(reader),
         })
     }
 
-    /// Whether every cycle is in [`TraceStream::traces`].
-    pub fn is_complete(&self) -> bool {
-        self.more.is_none()
-    }
-
     /// Waits for the next band of cycles; false when every cycle has arrived. A problem of the
-    /// file found after the first band is an error here, as it would have been at the start.
+    /// file found while the bands are read is an error here, as it would have been at the start.
     pub fn more(&mut self) -> Result<bool, CsvError> {
         let Some(rx) = &self.more else {
             return Ok(false);
@@ -109,6 +110,11 @@ impl TraceStream {
             }
             Err(mpsc::RecvError) => {
                 self.more = None;
+                // The thread has ended: done, or its panic goes on here rather than the cycles
+                // it did not send being lost without a word.
+                if let Some(Err(panic)) = self.reader.take().map(|r| r.join()) {
+                    std::panic::resume_unwind(panic);
+                }
                 Ok(false)
             }
         }
