@@ -16,9 +16,8 @@
 use std::path::Path;
 use std::sync::mpsc;
 
-use super::{
-    fast_decimal, load, parse_bytes, scan_cell, Bytes, Cell, CsvError, Layout, Parser, TraceCycle,
-};
+use super::cells::fast_decimal;
+use super::{load, parse_bytes, scan_cell, Bytes, Cell, CsvError, Layout, Parser, TraceCycle};
 use super::{Traces, BOM};
 
 /// Cycle columns per band: the first cycles reach the core after 1/60 of a 1000-cycle file,
