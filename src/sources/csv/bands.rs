@@ -178,9 +178,6 @@ impl BandReader {
         if cursors.last() == Some(&bytes.len()) {
             cursors.pop();
         }
-        if body == bytes.len() {
-            cursors.clear();
-        }
         Some(BandReader {
             sep: parser.sep,
             comma_decimal: parser.comma_decimal,
@@ -269,16 +266,15 @@ impl BandReader {
     /// The bands, sent as they are read; where a row is not for the band reader, the row
     /// reader's cycles after those sent (or its error).
     fn rest(
-        self,
+        mut self,
         bytes: &Bytes,
         path: &Path,
         tx: &mpsc::SyncSender<Result<Vec<TraceCycle>, CsvError>>,
     ) {
         let mut sent = 0;
         let body = bytes.strip_prefix(BOM).unwrap_or(bytes);
-        let mut reader = self;
-        while reader.next_column < reader.cells {
-            match reader.band(body) {
+        while self.next_column < self.cells {
+            match self.band(body) {
                 Some(cycles) => {
                     sent += cycles.len();
                     if tx.send(Ok(cycles)).is_err() {
