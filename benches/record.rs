@@ -89,7 +89,7 @@ fn main() {
             &config.recording_metadata(),
         )
         .expect("recorder");
-        let logger = Logger::spawn(rec, 4096);
+        let logger = Logger::spawn(rec, 4096, None);
         let mut core = Core::new(&config.core).expect("core");
         let mut seq = Sequencer::new();
         let mut out = Vec::new();

@@ -49,6 +49,7 @@ pub mod can_codec;
 pub mod config;
 pub mod control;
 pub mod core;
+pub mod cpus;
 pub mod daemon;
 pub mod pipeline;
 pub mod record;

@@ -59,7 +59,7 @@ pub fn run(
 ) -> Result<SimulatedSummary, SimulatedError> {
     let mut sim = Simulator::new(&config.core, &config.sim)?;
     let mut pipeline = Pipeline::new(Core::new(&config.core)?);
-    let mut state = LiveState::start(options.record.as_ref(), config)?;
+    let mut state = LiveState::start(options.record.as_ref(), config, None)?;
     // With a DBC mapping, the simulated rig sends its `[can]`-mapped channels as CAN frames,
     // so that the core's decode stage runs as on the rig.
     let mut to_can = config.core.signal_map.as_deref().map(ScalarToCan::new);

@@ -56,6 +56,51 @@ fn sets(root: &Path, service: &str) -> Vec<String> {
     ]
 }
 
+/// The CPUs in a `Cpus_allowed_list` line ("0-1", "3", "0,2-3").
+fn cpu_list(text: &str) -> Vec<usize> {
+    let mut cpus = Vec::new();
+    for part in text.trim().split(',') {
+        let (a, b) = part.split_once('-').unwrap_or((part, part));
+        cpus.extend(a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap());
+    }
+    cpus
+}
+
+/// The daemon's logger runs on the lowest CPU of the process's set and nothing else, and the
+/// core and shared-memory threads on the others (see `frictiond::cpus`); with one CPU nothing
+/// is pinned.
+fn threads_are_placed(pid: u32) {
+    let allowed: Vec<usize> = frictiond::cpus::CpuSet::of_this_thread()
+        .unwrap()
+        .cpus()
+        .collect();
+    let mut seen = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+        let task = task.unwrap().path();
+        let name = std::fs::read_to_string(task.join("comm")).unwrap();
+        let status = std::fs::read_to_string(task.join("status")).unwrap();
+        let list = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap();
+        seen.push((name.trim().to_string(), cpu_list(list)));
+    }
+    let of = |name: &str| {
+        seen.iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no thread {name:?} in {seen:?}"))
+            .1
+            .clone()
+    };
+    let (logger, others) = match allowed.split_first() {
+        Some((first, rest)) if !rest.is_empty() => (vec![*first], rest.to_vec()),
+        _ => (allowed.clone(), allowed.clone()),
+    };
+    assert_eq!(of("frictiond-logge"), logger, "{seen:?}");
+    assert_eq!(of("frictiond-shm"), others, "{seen:?}");
+    assert_eq!(of("frictiond"), others, "{seen:?}");
+}
+
 #[test]
 fn run_takes_sim_blocks_finishes_on_sigterm_and_replays_exactly() {
     let dir = tempfile::tempdir().unwrap();
@@ -78,6 +123,7 @@ fn run_takes_sim_blocks_finishes_on_sigterm_and_replays_exactly() {
         .spawn()
         .unwrap();
     let (_, rest) = wait_for_line(&mut run, "sources up");
+    threads_are_placed(run.id());
 
     let sim = Command::new(bin())
         .args(["sim", "--config", "config/demo.toml"])

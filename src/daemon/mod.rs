@@ -36,6 +36,7 @@ use thiserror::Error;
 use crate::can_codec::results::ResultFrames;
 use crate::config::Config;
 use crate::core::{Core, CoreError, Counters, Notice};
+use crate::cpus::{CpuSet, Placement, Restore};
 use crate::pipeline::Pipeline;
 use crate::record::{OperatorEvent, Record};
 use crate::recording::writer::RecordingError;
@@ -231,7 +232,15 @@ pub fn run(
     observer: &mut impl Observer,
 ) -> Result<RunSummary, DaemonError> {
     let mut pipeline = Pipeline::new(Core::new(&config.core)?);
-    let mut state = LiveState::start(options.record.as_ref(), config)?;
+    // Placed before the other threads start, so that they inherit the run's CPUs.
+    let placement = place_threads();
+    let _restore = placement.as_ref().and_then(|p| {
+        Restore::pin(&p.others)
+            .map_err(|e| tracing::warn!(error = %e, "the core thread stays on all CPUs"))
+            .ok()
+    });
+    let logger_cpus = placement.map(|p| p.logger);
+    let mut state = LiveState::start(options.record.as_ref(), config, logger_cpus)?;
     let (tx, rx) = bounded::<Arrival>(options.queue_records.max(1));
     let dropped = Arc::new(AtomicU64::new(0));
 
@@ -298,9 +307,12 @@ pub fn run(
                     control::Command::StopRecording => {
                         Ok(stop_recording(&mut state.logger, &mut closing))
                     }
-                    control::Command::StartRecording => {
-                        start_recording(&mut state.logger, options.record.as_ref(), config)
-                    }
+                    control::Command::StartRecording => start_recording(
+                        &mut state.logger,
+                        options.record.as_ref(),
+                        config,
+                        logger_cpus,
+                    ),
                 };
                 tracing::info!(?answer, "operator command");
                 let _ = req.reply.send(answer);
@@ -435,11 +447,12 @@ fn start_recording(
     logger: &mut Option<Logger>,
     to: Option<&RecordTo>,
     config: &Config,
+    logger_cpus: Option<CpuSet>,
 ) -> Result<control::Done, control::Refused> {
     match (&logger, to) {
         (Some(_), _) => Ok(control::Done::Unchanged { recording: true }),
         (None, None) => Err(control::Refused::NotRecording),
-        (None, Some(to)) => match to.start_logger(config) {
+        (None, Some(to)) => match to.start_logger(config, logger_cpus) {
             Ok(l) => {
                 *logger = Some(l);
                 Ok(control::Done::RecordingStarted {
@@ -449,6 +462,17 @@ fn start_recording(
             Err(e) => Err(control::Refused::Start(e.to_string())),
         },
     }
+}
+
+/// The run's thread placement (see [`crate::cpus`]) within the CPUs the calling thread may
+/// use, or `None` with one CPU or where the set cannot be read.
+fn place_threads() -> Option<Placement> {
+    let allowed = CpuSet::of_this_thread()
+        .map_err(|e| tracing::warn!(error = %e, "the CPUs of the core thread are unknown"))
+        .ok()?;
+    let placement = Placement::within(&allowed)?;
+    tracing::debug!(logger = ?placement.logger, others = ?placement.others, "thread placement");
+    Some(placement)
 }
 
 /// The CAN sources' counters now, by interface.

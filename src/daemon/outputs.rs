@@ -9,6 +9,7 @@ use super::record_to::RecordTo;
 use super::{LatencyHistogram, Observer, ResultsOut};
 use crate::config::Config;
 use crate::core::Notice;
+use crate::cpus::CpuSet;
 use crate::pipeline::Outputs;
 use crate::recording::writer::RecordingError;
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
@@ -30,10 +31,17 @@ pub(crate) struct LiveState {
 }
 
 impl LiveState {
-    /// The state of a run that starts recording into `record`, if given.
-    pub fn start(record: Option<&RecordTo>, config: &Config) -> Result<LiveState, RecordingError> {
+    /// The state of a run that starts recording into `record`, if given, with its logger on
+    /// `logger_cpus` where given.
+    pub fn start(
+        record: Option<&RecordTo>,
+        config: &Config,
+        logger_cpus: Option<CpuSet>,
+    ) -> Result<LiveState, RecordingError> {
         Ok(LiveState {
-            logger: record.map(|to| to.start_logger(config)).transpose()?,
+            logger: record
+                .map(|to| to.start_logger(config, logger_cpus))
+                .transpose()?,
             ..LiveState::default()
         })
     }

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use crate::config::Config;
+use crate::cpus::CpuSet;
 use crate::recording::writer::{Recorder, RecorderOptions, RecordingError};
 use crate::sinks::mcap_logger::Logger;
 
@@ -26,8 +27,12 @@ pub struct RecordTo {
 
 impl RecordTo {
     /// Creates the recording (metadata, the attachments and the config's DBC files) and
-    /// starts its logger thread.
-    pub fn start_logger(&self, config: &Config) -> Result<Logger, RecordingError> {
+    /// starts its logger thread, on `cpus` where given.
+    pub fn start_logger(
+        &self,
+        config: &Config,
+        cpus: Option<CpuSet>,
+    ) -> Result<Logger, RecordingError> {
         let mut recorder = Recorder::create(
             &self.dir,
             &self.prefix,
@@ -44,6 +49,6 @@ impl RecordTo {
                 recorder.attach(&d.name, DBC_MEDIA_TYPE, d.text.as_bytes())?;
             }
         }
-        Ok(Logger::spawn(recorder, self.queue_capacity))
+        Ok(Logger::spawn(recorder, self.queue_capacity, cpus))
     }
 }

@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TrySendError};
 
+use crate::cpus::CpuSet;
 use crate::record::Record;
 use crate::recording::writer::{Recorder, RecordingSummary};
 use crate::result::{CycleResult, OperatingPoint, ProcessedTrace};
@@ -267,14 +268,20 @@ pub struct Logger {
 }
 
 impl Logger {
-    /// Starts the logger thread with a queue of `capacity` items.
-    pub fn spawn(recorder: Recorder, capacity: usize) -> Logger {
+    /// Starts the logger thread with a queue of `capacity` items, on `cpus` where given (see
+    /// [`crate::cpus`]).
+    pub fn spawn(recorder: Recorder, capacity: usize, cpus: Option<CpuSet>) -> Logger {
         let (tx, rx) = bounded::<Item>(capacity.max(1));
         let shared = Arc::new(Shared::default());
         let counters = shared.clone();
         let handle = std::thread::Builder::new()
             .name("frictiond-logger".into())
             .spawn(move || {
+                if let Some(set) = cpus {
+                    if let Err(e) = set.pin_this_thread() {
+                        tracing::warn!(error = %e, cpus = ?set, "the logger thread stays where the scheduler puts it");
+                    }
+                }
                 let worker = Worker {
                     recorder,
                     counters: counters.clone(),

@@ -20,6 +20,7 @@ const LAYERS: &[(&str, u8)] = &[
     ("sequencer", 0),
     ("shutdown", 0),
     ("control", 0),
+    ("cpus", 0),
     ("can_codec", 1),
     ("core", 2),
     ("sim", 3),
