@@ -123,7 +123,12 @@ fn run_takes_sim_blocks_finishes_on_sigterm_and_replays_exactly() {
         .spawn()
         .unwrap();
     let (_, rest) = wait_for_line(&mut run, "sources up");
-    threads_are_placed(run.id());
+    // A failed check must not leave the daemon running.
+    if let Err(e) = std::panic::catch_unwind(|| threads_are_placed(run.id())) {
+        let _ = run.kill();
+        let _ = run.wait();
+        std::panic::resume_unwind(e);
+    }
 
     let sim = Command::new(bin())
         .args(["sim", "--config", "config/demo.toml"])
