@@ -64,7 +64,7 @@ fn main() {
         t.elapsed().as_secs_f64() * 1e3,
         cycles as f64 / t.elapsed().as_secs_f64()
     );
-    let stages: [(&str, &[&str]); 6] = [
+    let stages: [(&str, &[&str]); 7] = [
         (
             "angle domain + cycle assembly + IMEP/FMEP/stats (no filter, static TDC, no pegging)",
             &["filter.pressure.order=0", "pegging.method=\"none\""],
@@ -74,6 +74,10 @@ fn main() {
         (
             "+ TDC loss-angle method (rolling)",
             &["tdc.method=\"loss_angle\""],
+        ),
+        (
+            "+ combustion: heat release, burn angles, misfire (engine.fired)",
+            &["tdc.method=\"loss_angle\"", "engine.fired=true"],
         ),
         (
             "  (the Butterworth line with a 2 kHz cutoff: longer look-ahead)",

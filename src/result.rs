@@ -37,6 +37,12 @@ pub enum Flag {
     /// FMEP below zero: friction cannot be negative, so IMEPn or the torque is wrong (most
     /// often the TDC offset; `tdc_sensitivity_bar_per_deg` says how many degrees explain it).
     NegativeFmep,
+    /// Fired engines: no combustion was found in the cylinder's window (the pressure never
+    /// rose above the motored pressure by `combustion.misfire_pressure_ratio`).
+    Misfire,
+    /// Fired engines: the cylinder released less heat than `combustion.partial_burn_fraction`
+    /// of its window's median.
+    PartialBurn,
 }
 
 /// Where a slow channel's nominal sample interval comes from.
@@ -99,6 +105,30 @@ pub struct CylinderResult {
     /// for the methods that rest on a reference sensor or a given value.
     #[serde(default)]
     pub peg_u_bar: Option<f64>,
+    /// Fired engines (`[combustion]`): the start of combustion and the mass fractions burnt
+    /// 5, 10, 50 and 90 % (deg after firing TDC) and the burn duration 10-90 (deg), from the
+    /// net apparent heat release; null for a misfire and on a motored engine.
+    #[serde(default)]
+    pub soc_deg: Option<f64>,
+    #[serde(default)]
+    pub mfb5_deg: Option<f64>,
+    #[serde(default)]
+    pub mfb10_deg: Option<f64>,
+    #[serde(default)]
+    pub mfb50_deg: Option<f64>,
+    #[serde(default)]
+    pub mfb90_deg: Option<f64>,
+    #[serde(default)]
+    pub burn_10_90_deg: Option<f64>,
+    /// Net apparent heat released over the combustion window (J).
+    #[serde(default)]
+    pub heat_release_j: Option<f64>,
+    /// The peak pressure rise rate over the combustion window (bar/deg) and its angle (deg
+    /// after firing TDC).
+    #[serde(default)]
+    pub dpdtheta_max_bar_per_deg: Option<f64>,
+    #[serde(default)]
+    pub dpdtheta_max_deg: Option<f64>,
     pub valid: bool,
     pub flags: Vec<Flag>,
 }
@@ -170,6 +200,13 @@ pub struct CycleResult {
     pub cam_drive_fmep_bar: Option<f64>,
     /// Mean over the indicated cylinders of dIMEPn/dtheta (bar/deg).
     pub tdc_sensitivity_bar_per_deg: Option<f64>,
+    /// Fired engines: the coefficient of variation of the engine IMEPn and its lowest
+    /// normalized value (the lowest over the mean), in percent, over the last
+    /// `combustion.window_cycles` cycles, misfires included; null on a motored engine.
+    #[serde(default)]
+    pub imep_net_cov_pct: Option<f64>,
+    #[serde(default)]
+    pub imep_net_lnv_pct: Option<f64>,
     pub cylinders: Vec<CylinderResult>,
     /// Cycle-mean temperature of each temperature channel, by channel name (C).
     pub temperatures_c: BTreeMap<String, f64>,

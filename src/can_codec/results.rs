@@ -53,6 +53,8 @@ pub fn invalid_reason(r: &CycleResult) -> u8 {
         Flag::CylinderMissing => 9,
         Flag::SlowGap => 10,
         Flag::NegativeFmep => 11,
+        Flag::Misfire => 12,
+        Flag::PartialBurn => 13,
     }
 }
 

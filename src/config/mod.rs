@@ -463,6 +463,9 @@ impl Config {
         for (k, m) in raw.camshaft.validate() {
             p.push(format!("camshaft.{k}"), m);
         }
+        for (k, m) in raw.combustion.validate() {
+            p.push(format!("combustion.{k}"), m);
+        }
         if raw.points.cycles == 0 {
             p.push("points.cycles", "= 0: a point averages at least one cycle");
         }
@@ -497,6 +500,7 @@ impl Config {
             cycle,
             limits,
             camshaft: raw.camshaft.clone(),
+            combustion: e.fired.then(|| raw.combustion.clone()),
             steady: raw.steady.clone(),
             points: raw.points.clone(),
             traces: TraceSpec {

@@ -42,6 +42,12 @@ pub struct RawConfig {
     /// The camshaft drive torque channel's cam event and drive ratio.
     #[serde(default)]
     pub camshaft: crate::core::camshaft::CamshaftSpec,
+    /// The heat release and burn angles of a fired engine (used where `engine.fired`).
+    #[serde(
+        default,
+        skip_serializing_if = "crate::core::combustion::CombustionSpec::is_default"
+    )]
+    pub combustion: crate::core::combustion::CombustionSpec,
     /// When the operating point counts as steady.
     #[serde(default)]
     pub steady: crate::core::steady::SteadyBands,
@@ -412,6 +418,10 @@ pub struct RawEngine {
     /// Defaults to 1..=cylinders in order.
     #[serde(default)]
     pub firing_order: Option<Vec<u32>>,
+    /// The engine is fired: each cycle gets its heat release and burn angles (`[combustion]`),
+    /// and misfired or partly burnt cycles are not valid for friction.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub fired: bool,
     /// Firing TDC of each cylinder (in firing-order position) after cylinder 1, crank deg.
     /// Defaults to even firing: position * 720 / cylinders.
     #[serde(default)]
@@ -420,6 +430,10 @@ pub struct RawEngine {
 
 fn four() -> u32 {
     4
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 fn is_zero_f64(v: &f64) -> bool {

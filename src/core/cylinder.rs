@@ -4,12 +4,13 @@
 //!
 //! The stages run in this order on the filtered window, each a function of its own with only
 //! the state it needs: [`tdc_offset`], [`volume_table`], [`peg`], [`peg_in_place`], then the
-//! indicated values ([`thermo::indicated`]) and the trace. A stage that works on the pegged
-//! pressure and the volumes (a combustion analysis, say) is one more call after
-//! [`thermo::indicated`] and one more part of the result; the others do not change.
+//! indicated values ([`thermo::indicated`]), on a fired engine the combustion
+//! ([`combustion::analyze`]), and the trace. A further stage on the pegged pressure and the
+//! volumes is one more call here and one more part of the result; the others do not change.
 
 use crate::result::{CylinderResult, Flag, ProcessedTrace};
 
+use super::combustion::{self, BurnHistory};
 use super::kinematics::Geometry;
 use super::pegging;
 use super::spec::{ChannelKind, CoreSpec, Pegging, TdcMethod, TdcSpec};
@@ -30,6 +31,8 @@ pub(super) struct Cylinder {
     pub(super) reference: Option<usize>,
     pub(super) tdc: Option<TdcEstimator>,
     pub(super) base: Option<BaseVolumes>,
+    /// The heat released by the last cycles, for the partial-burn test of a fired engine.
+    pub(super) burns: BurnHistory,
 }
 
 impl Cylinder {
@@ -66,6 +69,7 @@ impl Cylinder {
                 _ => Some(TdcEstimator::new(spec.tdc.window_cycles as usize)),
             },
             base: None,
+            burns: BurnHistory::default(),
         })
     }
 }
@@ -86,6 +90,15 @@ pub(super) fn empty_cylinder(c: &Cylinder, spec: &CoreSpec, flags: Vec<Flag>) ->
         tdc_sensitivity_bar_per_deg: None,
         peg_offset_bar: None,
         peg_u_bar: None,
+        soc_deg: None,
+        mfb5_deg: None,
+        mfb10_deg: None,
+        mfb50_deg: None,
+        mfb90_deg: None,
+        burn_10_90_deg: None,
+        heat_release_j: None,
+        dpdtheta_max_bar_per_deg: None,
+        dpdtheta_max_deg: None,
         valid: false,
         flags,
     }
@@ -157,13 +170,30 @@ impl Core {
             flags.push(Flag::OutOfRange);
         }
         let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
+        let burn = self.spec.combustion.as_ref().and_then(|spec| {
+            combustion::analyze(
+                &self.filtered[k],
+                vol,
+                ind.n_comp,
+                spec,
+                &mut self.combustion.heat,
+            )
+        });
         let every = self.spec.traces.every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {
             let d = self.spec.traces.decimation.max(1) as usize;
             let t = processed_trace(&self.filtered[k], vol, d, self.next_cycle, number, t_end_ns);
             self.cycle_traces.push(t);
         }
+        if let (Some(b), Some(spec)) = (&burn, &self.spec.combustion) {
+            if b.misfire {
+                flags.push(Flag::Misfire);
+            } else if self.cylinders[k].burns.partial_burn(b, spec) {
+                flags.push(Flag::PartialBurn);
+            }
+        }
         let finite = |x: f64| x.is_finite().then_some(x);
+        let mfb = |i: usize| burn.and_then(|b| b.mfb_deg[i]);
         flags.sort();
         flags.dedup();
         (
@@ -181,6 +211,15 @@ impl Core {
                 tdc_sensitivity_bar_per_deg: finite(ind.sensitivity_bar_per_deg),
                 peg_offset_bar: peg.map(|pg| pg.offset_bar),
                 peg_u_bar: peg.and_then(|pg| pg.u_bar),
+                soc_deg: burn.and_then(|b| b.soc_deg),
+                mfb5_deg: mfb(0),
+                mfb10_deg: mfb(1),
+                mfb50_deg: mfb(2),
+                mfb90_deg: mfb(3),
+                burn_10_90_deg: burn.and_then(|b| b.burn_10_90_deg()),
+                heat_release_j: burn.and_then(|b| finite(b.heat_release_j)),
+                dpdtheta_max_bar_per_deg: burn.and_then(|b| finite(b.dpdtheta_max_bar_per_deg)),
+                dpdtheta_max_deg: burn.map(|b| b.dpdtheta_max_deg),
                 valid: flags.is_empty(),
                 flags,
             },

@@ -58,6 +58,11 @@ impl Core {
         }
 
         let (imep_net, n_ind, cyl_results) = (p.imep_net, p.n_ind, p.cylinders);
+        let stability = self
+            .spec
+            .combustion
+            .as_ref()
+            .and_then(|c| self.combustion.stability.push(imep_net, c.window_cycles));
         let vd_total = self.spec.engine.displacement_total_m3();
         let fr = match (imep_net, torque) {
             (Some(i), Some(t)) if speed_rpm.is_finite() => {
@@ -65,9 +70,7 @@ impl Core {
             }
             _ => None,
         };
-        // A motored or fired engine's friction is positive: a negative FMEP is a measurement
-        // error (TDC, torque zero or sign), and "valid" would promise it.
-        if fr.is_some_and(|f| f.fmep_bar < 0.0) {
+        if fr.is_some_and(|f| f.fmep_bar < 0.0) && !burn_flagged(&cyl_results) {
             flags.push(Flag::NegativeFmep);
         }
         for c in &cyl_results {
@@ -95,15 +98,7 @@ impl Core {
         self.counters.cycles += 1;
         self.keep_traces(p.traces);
         let finite = |x: f64| x.is_finite().then_some(x);
-        // This cycle's own FMEP uncertainty: where the torque samples lie in the window, the
-        // flange class and the TDC, independent of each other. The rolling mean's U keeps the
-        // statistics of the window instead of the placement term.
-        let nm_per_bar = friction::fmep_to_torque_nm(1.0, vd_total);
-        let fmep_u_bar = fr.map(|_| {
-            let torque_u_bar = torque_u_nm / nm_per_bar;
-            let flange_u_bar = self.flange_u_nm / nm_per_bar;
-            (torque_u_bar.powi(2) + flange_u_bar.powi(2) + p.tdc_u_bar.powi(2)).sqrt()
-        });
+        let fmep_u_bar = fr.map(|_| self.fmep_u_bar(torque_u_nm, p.tdc_u_bar));
         CycleResult {
             cycle: p.cycle,
             t_end_ns: p.t_last,
@@ -128,11 +123,23 @@ impl Core {
             cam_torque_event_mean_nm: p.cam.map(|c| c.event_mean_nm),
             cam_drive_fmep_bar: p.cam.map(|c| c.drive_fmep_bar),
             tdc_sensitivity_bar_per_deg: p.sensitivity,
+            imep_net_cov_pct: stability.map(|s| s.0),
+            imep_net_lnv_pct: stability.map(|s| s.1),
             cylinders: cyl_results,
             temperatures_c,
             slow,
             stats: self.rolling.stats(),
         }
+    }
+
+    /// This cycle's own FMEP standard uncertainty (bar): where the torque samples lie in the
+    /// window, the flange class and the TDC, independent of each other. The rolling mean's U
+    /// keeps the statistics of the window instead of the placement term.
+    fn fmep_u_bar(&self, torque_u_nm: f64, tdc_u_bar: f64) -> f64 {
+        let nm_per_bar = friction::fmep_to_torque_nm(1.0, self.spec.engine.displacement_total_m3());
+        let torque_u_bar = torque_u_nm / nm_per_bar;
+        let flange_u_bar = self.flange_u_nm / nm_per_bar;
+        (torque_u_bar.powi(2) + flange_u_bar.powi(2) + tdc_u_bar.powi(2)).sqrt()
     }
 
     /// Counts an invalid cycle under each of its flags, and under each slow channel that had
@@ -161,4 +168,15 @@ impl Core {
             self.traces.push(t);
         }
     }
+}
+
+/// Whether a cylinder misfired or burnt only partly. Friction is positive, so a negative FMEP
+/// is otherwise a measurement error (TDC, torque zero or sign) that "valid" would promise;
+/// such a cycle's FMEP is below zero for a known reason, flagged already.
+fn burn_flagged(cylinders: &[crate::result::CylinderResult]) -> bool {
+    cylinders.iter().any(|c| {
+        c.flags
+            .iter()
+            .any(|f| matches!(f, Flag::Misfire | Flag::PartialBurn))
+    })
 }

@@ -5,16 +5,14 @@
 //!
 //! ```text
 //! Record ─► angle.rs ─► cycle.rs ─► per cylinder: window.rs ─► filter.rs ─► cylinder.rs ─► finalize.rs
-//!  slow samples, CAN ─► slow.rs (means when a cycle is released)  (tdc, volumes, pegging, thermo)
+//!  slow samples, CAN ─► slow.rs (means when a cycle is released)  (tdc, volumes, pegging, thermo, combustion)
 //! ```
 //!
 //! Each cycle's samples are walked once per stage that needs them, with no buffer of its own
 //! where a running sum will do: the filter reads the slot stream in place and writes the
 //! cylinder's window once; pegging adds its offset and finds the extremes in the same pass;
-//! both work integrals share one. A new per-cylinder stage (a combustion analysis) is a
-//! function called in `cylinder.rs` after the indicated values, on the pegged pressure and the
-//! volumes, with its own part of the result; no other stage changes. `cargo bench --bench
-//! core` shows each stage's cost by switching them on one after the other.
+//! both work integrals share one. The combustion stage is one call in `cylinder.rs` after the
+//! indicated values. `cargo bench --bench core` shows each stage's cost.
 //!
 //! **Architecture invariant:** nothing below this module does I/O or reads a clock. Time comes
 //! only from the records' own timestamps, so the same records always give the same results,
@@ -24,6 +22,7 @@ pub mod angle;
 pub mod butterworth;
 pub mod camshaft;
 pub mod can;
+pub mod combustion;
 pub mod coverage;
 pub mod friction;
 pub mod kinematics;
@@ -110,8 +109,7 @@ pub struct Core {
     probe: Option<tdc_probe::ProbeTdc>,
     /// Slots per cycle (720 deg).
     n: usize,
-    /// The latest firing TDC of any cylinder after cylinder 1's, in slots: how far the last
-    /// cylinder's window reaches beyond cylinder 1's.
+    /// How far (slots) the latest cylinder's window reaches beyond cylinder 1's.
     max_phase_slots: i64,
     /// Absolute slot of cylinder 1's window start of the next cycle.
     next_start: Option<i64>,
@@ -119,8 +117,7 @@ pub struct Core {
     theta0_deg: f64,
     next_cycle: u64,
     filter: Option<FilterState>,
-    /// Slow samples per channel: time, value (engineering unit), and whether the value lay
-    /// outside its DBC range.
+    /// Slow samples per channel: time, value (engineering unit), outside its DBC range.
     scalars: Vec<VecDeque<(i64, f64, bool)>>,
     /// The latest slow sample taken into a mean per channel: time, value, and whether it lay
     /// out of range (then it is never held).
@@ -158,6 +155,8 @@ pub struct Core {
     scratch: Vec<f64>,
     vol: VolumeTable,
     reference_buf: Vec<f64>,
+    /// The combustion stage's scratch and IMEPn window (fired engines).
+    combustion: combustion::Stage,
 }
 
 impl Core {
@@ -227,6 +226,7 @@ impl Core {
                 ln_v: Vec::new(),
             },
             reference_buf: Vec::new(),
+            combustion: combustion::Stage::default(),
             spec: spec.clone(),
         })
     }

@@ -6,6 +6,7 @@
 use std::sync::Arc;
 
 use super::camshaft::CamshaftSpec;
+use super::combustion::CombustionSpec;
 use super::kinematics::Geometry;
 use super::operating_point::PointSpec;
 use super::steady::SteadyBands;
@@ -210,6 +211,8 @@ pub struct CoreSpec {
     pub cycle: CycleSpec,
     pub limits: Limits,
     pub camshaft: CamshaftSpec,
+    /// The combustion analysis of a fired engine (`engine.fired = true`); `None` when motored.
+    pub combustion: Option<CombustionSpec>,
     pub steady: SteadyBands,
     pub points: PointSpec,
     pub traces: TraceSpec,

@@ -221,7 +221,7 @@ pub const CYCLE_SCHEMA: &str = r##"{
   "type": "object",
   "$defs": {
     "num": {"type": ["number", "null"]},
-    "flags": {"type": "array", "items": {"type": "string", "enum": ["encoder_fault", "sensor_dropout", "non_finite", "out_of_range", "speed_low", "torque_missing", "pegging_failed", "tdc_uncalibrated", "sequence_gap", "cylinder_missing", "slow_gap", "negative_fmep"]}},
+    "flags": {"type": "array", "items": {"type": "string", "enum": ["encoder_fault", "sensor_dropout", "non_finite", "out_of_range", "speed_low", "torque_missing", "pegging_failed", "tdc_uncalibrated", "sequence_gap", "cylinder_missing", "slow_gap", "negative_fmep", "misfire", "partial_burn"]}},
     "cylinder": {
       "type": "object",
       "properties": {
@@ -238,6 +238,15 @@ pub const CYCLE_SCHEMA: &str = r##"{
         "tdc_sensitivity_bar_per_deg": {"$ref": "#/$defs/num"},
         "peg_offset_bar": {"$ref": "#/$defs/num"},
         "peg_u_bar": {"$ref": "#/$defs/num", "description": "Standard uncertainty of the pegging constant (bar); null where the method rests on a reference sensor or a given value."},
+        "soc_deg": {"$ref": "#/$defs/num", "description": "Fired: start of combustion (deg after firing TDC); null for a misfire or a motored engine."},
+        "mfb5_deg": {"$ref": "#/$defs/num", "description": "Fired: 5 % of the net apparent heat released (deg after firing TDC)."},
+        "mfb10_deg": {"$ref": "#/$defs/num", "description": "Fired: 10 % of the heat released (deg after firing TDC)."},
+        "mfb50_deg": {"$ref": "#/$defs/num", "description": "Fired: 50 % of the heat released (deg after firing TDC)."},
+        "mfb90_deg": {"$ref": "#/$defs/num", "description": "Fired: 90 % of the heat released (deg after firing TDC)."},
+        "burn_10_90_deg": {"$ref": "#/$defs/num", "description": "Fired: MFB90 less MFB10 (deg)."},
+        "heat_release_j": {"$ref": "#/$defs/num", "description": "Fired: net apparent heat released over the combustion window (J)."},
+        "dpdtheta_max_bar_per_deg": {"$ref": "#/$defs/num", "description": "Fired: peak pressure rise rate (bar/deg)."},
+        "dpdtheta_max_deg": {"$ref": "#/$defs/num", "description": "Fired: angle of the peak pressure rise rate (deg after firing TDC)."},
         "valid": {"type": "boolean"},
         "flags": {"$ref": "#/$defs/flags"}
       },
@@ -285,6 +294,8 @@ pub const CYCLE_SCHEMA: &str = r##"{
     "cam_torque_event_mean_nm": {"$ref": "#/$defs/num", "description": "Camshaft drive torque, mean over the cam event (N m)."},
     "cam_drive_fmep_bar": {"$ref": "#/$defs/num", "description": "The cycle mean referred to the crankshaft as a mean effective pressure (bar)."},
     "tdc_sensitivity_bar_per_deg": {"$ref": "#/$defs/num"},
+    "imep_net_cov_pct": {"$ref": "#/$defs/num", "description": "Fired: coefficient of variation of IMEPn over the combustion window of cycles (%)."},
+    "imep_net_lnv_pct": {"$ref": "#/$defs/num", "description": "Fired: lowest IMEPn over the mean over that window (%)."},
     "cylinders": {"type": "array", "items": {"$ref": "#/$defs/cylinder"}},
     "temperatures_c": {"type": "object", "additionalProperties": {"type": "number"}},
     "slow": {"type": "array", "description": "Coverage of each averaged slow channel over the cycle window.", "items": {
@@ -1273,6 +1284,8 @@ pub(crate) mod tests {
             cam_torque_event_mean_nm: Some(7.4),
             cam_drive_fmep_bar: Some(0.19),
             tdc_sensitivity_bar_per_deg: Some(0.5),
+            imep_net_cov_pct: Some(3.1),
+            imep_net_lnv_pct: Some(92.5),
             cylinders: vec![CylinderResult {
                 cylinder: 1,
                 imep_net_bar: Some(-0.6),
@@ -1287,6 +1300,15 @@ pub(crate) mod tests {
                 tdc_sensitivity_bar_per_deg: Some(0.5),
                 peg_offset_bar: Some(0.31),
                 peg_u_bar: Some(0.05),
+                soc_deg: Some(-3.5),
+                mfb5_deg: Some(-1.0),
+                mfb10_deg: Some(0.5),
+                mfb50_deg: Some(8.25),
+                mfb90_deg: Some(24.0),
+                burn_10_90_deg: Some(23.5),
+                heat_release_j: Some(712.5),
+                dpdtheta_max_bar_per_deg: Some(4.75),
+                dpdtheta_max_deg: Some(2.5),
                 valid: true,
                 flags: vec![],
             }],

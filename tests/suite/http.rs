@@ -64,6 +64,8 @@ fn result(cycle: u64, temperatures: usize) -> CycleResult {
         cam_torque_event_mean_nm: None,
         cam_drive_fmep_bar: None,
         tdc_sensitivity_bar_per_deg: None,
+        imep_net_cov_pct: None,
+        imep_net_lnv_pct: None,
         cylinders: vec![],
         temperatures_c,
         slow: vec![],
