@@ -7,4 +7,5 @@
 #![allow(dead_code)]
 
 pub mod cases;
+pub mod fired;
 pub mod motored;

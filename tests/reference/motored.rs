@@ -115,6 +115,8 @@ pub struct Engine {
     pub ivc_deg: f64,
     pub evo_deg: f64,
     pub p_exhaust_bar: f64,
+    /// The fuel's heat release of a fired cycle (see `fired.rs`); `None` when motored.
+    pub fuel: Option<super::fired::FuelBurn>,
 }
 
 impl Engine {
@@ -137,6 +139,7 @@ impl Engine {
             ivc_deg: -140.0,
             evo_deg: 130.0,
             p_exhaust_bar: p_intake_bar.max(1.0) + 0.1,
+            fuel: None,
         }
     }
 
@@ -198,7 +201,8 @@ impl Cycle {
                 * (p / 1e5).powf(0.8)
                 * t.powf(-0.4)
                 * (cm + 1.4).powf(0.8);
-            let dq = -h * area * (t - e.t_wall_k) / deg_per_s;
+            let fuel = e.fuel.map_or(0.0, |f| f.rate_j_per_deg(th));
+            let dq = fuel - h * area * (t - e.t_wall_k) / deg_per_s;
             // Compressible orifice flow out of the cylinder (none when it would run back).
             let cp = cp_air(t);
             let g = cp / (cp - R_GAS);

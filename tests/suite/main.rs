@@ -16,6 +16,7 @@ mod campaign;
 mod can_decode;
 mod can_results;
 mod cli;
+mod combustion_reference;
 mod config;
 mod core_records;
 mod core_slow;

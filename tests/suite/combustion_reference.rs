@@ -1,0 +1,439 @@
+//! The combustion stage on the fired reference (`reference/fired.rs`): the motored reference
+//! engine with a cosine fuel burn of known MFB50, over speed, load and phasing. The library
+//! was never tuned on it.
+//!
+//! The apparent MFB50 comes early, by 0.0 to 0.8 deg for burns of 30 deg and by up to 2.1 deg
+//! for long burns (55 deg) that start well before TDC. The bias is the method's against what
+//! this reference puts in. Switched off one by one, the parts are:
+//!
+//! - the gas properties, the larger part: the reference's charge is air with c_p(T) of N2 and
+//!   O2 throughout, whose gamma at flame temperatures lies above Brunt's gamma(T) of burnt gas.
+//!   With no wall heat, blow-by or crevices the method finds 110 to 120 % of the fuel's energy
+//!   and its MFB50 lies up to 2.7 deg off either way;
+//! - the wall heat loss, which the net apparent heat release leaves in: it grows through a
+//!   long burn, so the cumulative curve peaks before the fuel has burnt. It moves the 50 %
+//!   point early and partly offsets the first part.
+//!
+//! Issue 27 asks for 0.5 deg. That needs a fired reference whose charge turns into burnt gas
+//! (and likely a gross heat release with a wall heat-loss model); until then the test holds
+//! the present bound, [`MFB50_TOLERANCE_DEG`], so that the method cannot get worse unseen.
+
+use crate::reference::fired::FuelBurn;
+use crate::reference::motored::{Cycle, Engine};
+
+use frictiond::core::combustion::{self, Burn, CombustionSpec, HeatRelease};
+use frictiond::core::kinematics::Geometry;
+use frictiond::core::trace::VolumeTable;
+
+/// The apparent MFB50 of every case within this of the fuel's (deg): the present bound, not
+/// issue 27's goal of 0.5 deg (see the module).
+const MFB50_TOLERANCE_DEG: f64 = 2.5;
+
+/// The recorded grid: one sample per edge of a 720 ppr encoder.
+const STEP_DEG: f64 = 0.5;
+
+struct Case {
+    rpm: f64,
+    energy_j: f64,
+    mfb50_deg: f64,
+    duration_deg: f64,
+}
+
+fn cases() -> Vec<Case> {
+    let mut out = Vec::new();
+    for rpm in [1200.0, 1800.0, 3000.0] {
+        for energy_j in [250.0, 600.0, 1000.0] {
+            for mfb50_deg in [-2.0, 6.0, 14.0] {
+                for duration_deg in [30.0, 55.0] {
+                    out.push(Case {
+                        rpm,
+                        energy_j,
+                        mfb50_deg,
+                        duration_deg,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+fn engine(case: &Case) -> Engine {
+    let mut e = Engine::yanmar(17.0, case.rpm, 1.0, 1.0);
+    e.fuel = Some(FuelBurn::centred(
+        case.energy_j,
+        case.mfb50_deg,
+        case.duration_deg,
+    ));
+    e
+}
+
+fn geometry() -> Geometry {
+    Geometry::new(86.0, 75.0, 118.0, 0.0, 17.0).expect("a valid engine")
+}
+
+/// The stage's burn of one recorded cycle (true TDC, no noise): the spec's defaults with the
+/// reference's charge temperature at valve closing.
+fn burn_of(e: &Engine) -> Burn {
+    let cycle = Cycle::integrate(e, e.p_intake_bar, e.t_ivc_k);
+    let p = cycle.record(0.0, STEP_DEG, 0.0, || 0.0);
+    let vol = VolumeTable::new(&geometry(), -360.0, STEP_DEG, p.len());
+    let spec = CombustionSpec {
+        ivc_temperature_c: e.t_ivc_k - 273.15,
+        ..CombustionSpec::default()
+    };
+    combustion::analyze(&p, &vol, None, &spec, &mut HeatRelease::default()).expect("a window")
+}
+
+#[test]
+fn the_apparent_mfb50_lies_close_to_the_fuel_burn() {
+    let mut worst: f64 = 0.0;
+    for case in cases() {
+        let e = engine(&case);
+        let fuel = e.fuel.unwrap();
+        let b = burn_of(&e);
+        assert!(!b.misfire, "a fired case taken for a misfire: {b:?}");
+        let mfb = |i: usize| b.mfb_deg[i].expect("burn angles");
+        let d50 = mfb(2) - fuel.mfb_deg(0.5);
+        println!(
+            "fired reference {:>4} rpm {:>5} J MFB50 {:>+5.1} deg over {:>2} deg: apparent MFB10 {:+.2} MFB50 {:+.2} MFB90 {:+.2} deg (fuel {:+.2} {:+.2} {:+.2}); MFB50 bias {d50:+.3} deg; heat released {:.0} J = {:.1} % of the fuel's",
+            case.rpm,
+            case.energy_j,
+            case.mfb50_deg,
+            case.duration_deg,
+            mfb(1),
+            mfb(2),
+            mfb(3),
+            fuel.mfb_deg(0.1),
+            fuel.mfb_deg(0.5),
+            fuel.mfb_deg(0.9),
+            b.heat_release_j,
+            100.0 * b.heat_release_j / case.energy_j,
+        );
+        worst = worst.max(d50.abs());
+        assert!(
+            d50.abs() <= MFB50_TOLERANCE_DEG,
+            "{} rpm, {} J, MFB50 {} deg over {} deg: apparent MFB50 {:.3} deg, fuel {:.3} deg",
+            case.rpm,
+            case.energy_j,
+            case.mfb50_deg,
+            case.duration_deg,
+            mfb(2),
+            fuel.mfb_deg(0.5)
+        );
+    }
+    println!(
+        "fired reference: largest MFB50 bias {worst:.3} deg (tolerance {MFB50_TOLERANCE_DEG} deg)"
+    );
+}
+
+#[test]
+fn a_motored_cycle_of_the_reference_is_a_misfire() {
+    for rpm in [1200.0, 3000.0] {
+        let e = Engine::yanmar(17.0, rpm, 1.0, 1.0);
+        let b = burn_of(&e);
+        println!(
+            "motored reference {rpm} rpm: pressure ratio at most {:.4}, apparent heat released {:.1} J",
+            b.pressure_ratio_max, b.heat_release_j
+        );
+        assert!(b.misfire, "{rpm} rpm motored: {b:?}");
+        assert_eq!(b.mfb_deg, [None; 4]);
+        assert_eq!(b.soc_deg, None);
+    }
+}
+
+#[test]
+fn a_weak_late_burn_is_still_found() {
+    // 60 J, a tenth of the part load, burning late: the pressure ratio still shows it.
+    let mut e = Engine::yanmar(17.0, 1800.0, 1.0, 1.0);
+    e.fuel = Some(FuelBurn::centred(60.0, 20.0, 40.0));
+    let b = burn_of(&e);
+    println!(
+        "weak late burn: pressure ratio at most {:.3}, heat released {:.1} J, MFB50 {:?} deg",
+        b.pressure_ratio_max, b.heat_release_j, b.mfb_deg[2]
+    );
+    assert!(!b.misfire, "{b:?}");
+}
+
+/// The shared fired Yanmar trace (`../shared/data/`), frictiond's `analyze` against the numpy
+/// evaluation of `tests/reference/heat_release.py`, cycle by cycle.
+mod yanmar {
+    use std::path::Path;
+
+    use serde_json::Value;
+
+    use crate::common::{frictiond, python3};
+
+    const DATA: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/data/yanmar-l100v-fired-1800rpm-18nm.txt"
+    );
+
+    /// The same method in two codes: heat released within this fraction, burn angles within
+    /// this many degrees. They differ in dV/dtheta only: numpy's is a central difference,
+    /// frictiond's the exact derivative of the slider-crank.
+    const SAME_METHOD_HEAT: f64 = 1e-4;
+    const SAME_METHOD_DEG: f64 = 0.01;
+
+    /// Another method: Rassweiler and Withrow's pressure-rise method with a fixed polytropic
+    /// exponent (1.32) against the first law with gamma(T), frictiond's default. Early in the
+    /// burn the two agree (MFB10 within RW_MFB10_DEG on average and RW_MFB10_MAX_DEG in every
+    /// cycle). Later the charge is hot, gamma(T) falls to about 1.27 and the first law weighs
+    /// that part of the burn more than a fixed exponent does: MFB50 comes earlier, by up to
+    /// RW_MFB50_DEG on average and RW_MFB50_MAX_DEG in any cycle (with gamma fixed at 1.32 it is
+    /// 1.2 deg on average). MFB90 is left out: on this unfiltered trace the end of the burn is
+    /// a flat, noisy tail where either method's maximum wanders by tens of degrees.
+    const RW_MFB10_DEG: f64 = 0.5;
+    const RW_MFB10_MAX_DEG: f64 = 1.0;
+    const RW_MFB50_DEG: f64 = 3.0;
+    const RW_MFB50_MAX_DEG: f64 = 4.0;
+
+    fn ours(sets: &[&str]) -> Vec<Value> {
+        let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/yanmar-l100v.toml");
+        let mut args = vec![
+            "analyze",
+            "-c",
+            config.to_str().unwrap(),
+            "--csv",
+            DATA,
+            "--set",
+            "engine.fired=true",
+            // The authors' estimate of the charge temperature at IVC, 307.5 K.
+            "--set",
+            "combustion.ivc_temperature_c=34.35",
+        ];
+        for s in sets {
+            args.extend(["--set", s]);
+        }
+        let o = frictiond(&args);
+        assert!(
+            o.status.success(),
+            "analyze: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8(o.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    }
+
+    fn theirs() -> Vec<Value> {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/heat_release.py");
+        let args = [
+            script.to_str().unwrap(),
+            DATA,
+            "--bore-mm",
+            "86",
+            "--stroke-mm",
+            "75",
+            "--conrod-mm",
+            "118",
+            "--cr",
+            "21.2",
+        ];
+        let args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+        String::from_utf8(python3(&args, "numpy"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    }
+
+    fn num(v: &Value, key: &str) -> f64 {
+        v[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("no number {key} in {v}"))
+    }
+
+    #[test]
+    fn heat_release_and_burn_angles_equal_an_evaluation_in_numpy() {
+        let ours = ours(&["combustion.gamma=1.35"]);
+        let theirs = theirs();
+        assert_eq!(ours.len(), theirs.len(), "cycles");
+        let mut worst = (0.0f64, 0.0f64);
+        for (a, b) in ours.iter().zip(&theirs) {
+            let c = &a["cylinders"][0];
+            let q = num(c, "heat_release_j");
+            let want = num(b, "heat_release_j");
+            let dq = (q - want) / want;
+            worst.0 = worst.0.max(dq.abs());
+            assert!(
+                dq.abs() <= SAME_METHOD_HEAT,
+                "cycle {}: {q} J, numpy {want} J",
+                a["cycle"]
+            );
+            for key in ["mfb10_deg", "mfb50_deg", "mfb90_deg"] {
+                let d = num(c, key) - num(&b["first_law"], key);
+                worst.1 = worst.1.max(d.abs());
+                assert!(
+                    d.abs() <= SAME_METHOD_DEG,
+                    "cycle {}: {key} {d:+.3} deg from numpy's",
+                    a["cycle"]
+                );
+            }
+        }
+        println!(
+            "Yanmar L100V fired, {} cycles, gamma 1.35: heat released within {:.3} % of numpy's, MFB10/50/90 within {:.3} deg",
+            ours.len(),
+            worst.0 * 100.0,
+            worst.1
+        );
+    }
+
+    #[test]
+    fn burn_angles_agree_with_the_rassweiler_withrow_method() {
+        let ours = ours(&[]);
+        let theirs = theirs();
+        let mut d10 = Vec::new();
+        let mut d50 = Vec::new();
+        for (a, b) in ours.iter().zip(&theirs) {
+            let c = &a["cylinders"][0];
+            let rw = &b["rassweiler_withrow"];
+            d10.push(num(c, "mfb10_deg") - num(rw, "mfb10_deg"));
+            d50.push(num(c, "mfb50_deg") - num(rw, "mfb50_deg"));
+        }
+        let stats = |d: &[f64]| {
+            let mean = d.iter().sum::<f64>() / d.len() as f64;
+            let max = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            (mean, max)
+        };
+        let ((m10, x10), (m50, x50)) = (stats(&d10), stats(&d50));
+        println!(
+            "Yanmar L100V fired, {} cycles, gamma(T) against Rassweiler-Withrow (n = 1.32): MFB10 {m10:+.3} deg on average, at most {x10:.3} deg apart; MFB50 {m50:+.3} deg, at most {x50:.3} deg",
+            ours.len()
+        );
+        assert!(
+            m10.abs() <= RW_MFB10_DEG && x10 <= RW_MFB10_MAX_DEG,
+            "MFB10: mean {m10}, max {x10}"
+        );
+        assert!(
+            m50.abs() <= RW_MFB50_DEG && x50 <= RW_MFB50_MAX_DEG,
+            "MFB50: mean {m50}, max {x50}"
+        );
+    }
+}
+
+/// A generated run of the fired reference with known misfired and partly burnt cycles.
+mod misfires {
+    use std::fmt::Write;
+    use std::path::Path;
+
+    use serde_json::Value;
+
+    use crate::common::frictiond;
+    use crate::reference::fired::FuelBurn;
+    use crate::reference::motored::{Cycle, Engine, Rng};
+
+    const CYCLES: usize = 40;
+    const MISFIRES: [usize; 3] = [7, 19, 30];
+    const PARTIAL: usize = 12;
+
+    /// The wide file of the run: -180 to 539.8 deg in 0.2 deg steps, as the Yanmar config
+    /// reads it, one column per cycle of `columns`.
+    fn wide_file(dir: &Path, name: &str, columns: &[usize]) -> String {
+        let mut rng = Rng::new(27);
+        let cycles: Vec<Cycle> = (0..CYCLES)
+            .map(|k| {
+                let mut e = Engine::yanmar(21.2, 1800.0, 1.0, 1.0);
+                let energy = if k == PARTIAL { 250.0 } else { 800.0 };
+                let mfb50 = 8.0 + 1.5 * rng.normal();
+                e.fuel = (!MISFIRES.contains(&k)).then(|| FuelBurn::centred(energy, mfb50, 45.0));
+                Cycle::integrate(&e, e.p_intake_bar, e.t_ivc_k)
+            })
+            .collect();
+        let mut text = String::new();
+        for j in 0..3600 {
+            let th = -180.0 + j as f64 * 0.2;
+            write!(text, "{th:.6}").unwrap();
+            for &k in columns {
+                write!(text, "\t{:.6}", cycles[k].pressure_bar(th)).unwrap();
+            }
+            text.push('\n');
+        }
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path.to_str().unwrap().to_string()
+    }
+
+    fn analyze(file: &str) -> Vec<Value> {
+        let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/yanmar-l100v.toml");
+        let o = frictiond(&[
+            "analyze",
+            "-c",
+            config.to_str().unwrap(),
+            "--csv",
+            file,
+            "--set",
+            "engine.fired=true",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    }
+
+    fn flags(r: &Value) -> Vec<String> {
+        r["flags"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f.as_str().unwrap().to_string())
+            .collect()
+    }
+
+    #[test]
+    fn every_misfire_is_flagged_and_kept_out_of_the_friction_statistics() {
+        let dir = tempfile::tempdir().unwrap();
+        let all: Vec<usize> = (0..CYCLES).collect();
+        let burnt: Vec<usize> = all
+            .iter()
+            .copied()
+            .filter(|k| !MISFIRES.contains(k) && *k != PARTIAL)
+            .collect();
+        let with = analyze(&wide_file(dir.path(), "all.txt", &all));
+        let without = analyze(&wide_file(dir.path(), "burnt.txt", &burnt));
+        assert_eq!(with.len(), CYCLES);
+        for (k, r) in with.iter().enumerate() {
+            let f = flags(r);
+            let want: &[&str] = if MISFIRES.contains(&k) {
+                &["misfire"]
+            } else if k == PARTIAL {
+                &["partial_burn"]
+            } else {
+                &[]
+            };
+            assert_eq!(f, want, "cycle {k}: {r}");
+            assert_eq!(r["valid"], want.is_empty(), "cycle {k}");
+            let c = &r["cylinders"][0];
+            if MISFIRES.contains(&k) {
+                assert!(
+                    c["mfb50_deg"].is_null(),
+                    "a misfire has no burn angles: {c}"
+                );
+            } else {
+                assert!(c["mfb50_deg"].is_number(), "cycle {k}: {c}");
+            }
+        }
+        let (a, b) = (
+            &with[CYCLES - 1]["stats"],
+            &without[burnt.len() - 1]["stats"],
+        );
+        println!(
+            "misfires: {} of {CYCLES} cycles flagged misfire, 1 partial_burn; FMEP statistics with them {} cycles, mean {} bar; without them {} cycles, mean {} bar; COV of IMEPn {} % with them, {} % without",
+            MISFIRES.len(),
+            a["cycles"],
+            a["fmep_mean_bar"],
+            b["cycles"],
+            b["fmep_mean_bar"],
+            with[CYCLES - 1]["imep_net_cov_pct"],
+            without[burnt.len() - 1]["imep_net_cov_pct"],
+        );
+        assert_eq!(
+            a, b,
+            "the FMEP statistics differ with the misfired cycles in the run"
+        );
+    }
+}
