@@ -37,8 +37,8 @@ pub enum Flag {
     /// FMEP below zero: friction cannot be negative, so IMEPn or the torque is wrong (most
     /// often the TDC offset; `tdc_sensitivity_bar_per_deg` says how many degrees explain it).
     NegativeFmep,
-    /// Fired engines: no combustion was found in the cylinder's window (the pressure never
-    /// rose above the motored pressure by `combustion.misfire_pressure_ratio`).
+    /// Fired engines: no combustion was found in the cylinder's window (its pressure ratio
+    /// stayed below `combustion.misfire_pressure_ratio`).
     Misfire,
     /// Fired engines: the cylinder released less heat than `combustion.partial_burn_fraction`
     /// of its window's median.

@@ -29,10 +29,11 @@
 //! 0.008 near TDC.
 //!
 //! **Misfire** means no combustion was found. The test is the pressure ratio: the pressure over
-//! the motored pressure, where the motored pressure is the polytropic extension of the window's
-//! first state with the cycle's compression exponent. A cycle whose highest ratio in the window
-//! stays below `misfire_pressure_ratio` is a misfire: its burn angles are null. The test needs
-//! no other cycle, so the first cycle of a run is judged like any other.
+//! the motored pressure, the polytropic extension of the window's first state (its pressure
+//! the mean of five samples) with the cycle's compression exponent. A cycle whose highest ratio
+//! in the window (on a grid of about 2 deg) stays below `misfire_pressure_ratio` is a misfire:
+//! its burn angles are null. A motored cycle's ratio stays at 1 or just above it; the test
+//! needs no other cycle, so the first cycle of a run is judged like any other.
 //!
 //! **Partial burn**: the heat released is below `partial_burn_fraction` of the median over the
 //! cylinder's last `window_cycles` cycles that were not misfires. It is judged once five such
@@ -122,7 +123,7 @@ impl Default for CombustionSpec {
 }
 
 /// Samples averaged for the pressure at the window's start.
-const START_SAMPLES: usize = 5;
+const STATE_SAMPLES: usize = 5;
 
 /// Cycles of a cylinder that must be in the window before a partial burn is judged.
 const PARTIAL_MIN_CYCLES: usize = 5;
@@ -213,7 +214,8 @@ pub struct Burn {
     pub mfb_deg: [Option<f64>; 4],
     pub dpdtheta_max_bar_per_deg: f64,
     pub dpdtheta_max_deg: f64,
-    /// The highest ratio of the pressure over the motored pressure in the window.
+    /// The highest ratio of the pressure over the motored pressure in the window (on a grid
+    /// of about 2 deg).
     pub pressure_ratio_max: f64,
     pub misfire: bool,
 }
@@ -259,11 +261,10 @@ pub fn analyze(
     let step = vol.step_deg;
     let (v, dv) = (&vol.v_m3, &vol.dv_m3_per_deg);
     let n = n_comp.filter(|x| x.is_finite() && *x > 1.0).unwrap_or(1.32);
-    // The window's first state, its pressure the mean of a few samples: near IVC the
-    // pressure is a bar or two and a single sample's noise would be a large part of it.
-    let around = lo.saturating_sub(START_SAMPLES / 2)..(lo + START_SAMPLES / 2 + 1).min(hi);
-    let p0 = p_bar[around.clone()].iter().sum::<f64>() / around.len() as f64;
-    let v0 = v[lo];
+    // The window's first state, its pressure the mean of a few samples, so that one sample's
+    // noise does not decide the charge temperature or a misfire.
+    let r = lo.saturating_sub(STATE_SAMPLES / 2)..(lo + STATE_SAMPLES / 2 + 1).min(hi);
+    let (p0, v0) = (p_bar[r.clone()].iter().sum::<f64>() / r.len() as f64, v[lo]);
     // The charge's gas constant times its mass (J/K): the window's start at the IVC
     // temperature compressed polytropically from IVC.
     let mr = match spec.gamma {
@@ -278,19 +279,28 @@ pub fn analyze(
     heat.first = lo;
     let rate = &mut heat.rate_j_per_deg;
     rate.clear();
-    let mut dp_max = (f64::NEG_INFINITY, lo);
-    let mut ratio_max = f64::NEG_INFINITY;
-    for j in lo..hi {
-        let dp_bar = (p_bar[j + 1] - p_bar[j - 1]) / (2.0 * step);
-        if dp_bar > dp_max.0 {
-            dp_max = (dp_bar, j);
-        }
-        let motored = p0 * (v0 / v[j]).powf(n);
-        ratio_max = ratio_max.max(p_bar[j] / motored);
-        let p_pa = p_bar[j] * 1e5;
-        let gamma = spec.gamma.unwrap_or_else(|| gamma_brunt(p_pa * v[j] / mr));
-        rate.push((gamma * p_pa * dv[j] + v[j] * dp_bar * 1e5) / (gamma - 1.0));
+    rate.resize(hi - lo, 0.0);
+    let window = Window {
+        p_bar,
+        v,
+        dv,
+        lo,
+        step,
+    };
+    match spec.gamma {
+        Some(g) => window.rates(rate, |_| g),
+        None => window.rates(rate, |t| gamma_brunt(t / mr)),
     }
+    // The peak pressure rise: the largest central difference, on its own pass so that the
+    // rates above run without a branch.
+    let mut dp_max = (f64::NEG_INFINITY, lo);
+    for j in lo..hi {
+        let d = p_bar[j + 1] - p_bar[j - 1];
+        if d > dp_max.0 {
+            dp_max = (d, j);
+        }
+    }
+    let dp_max = (dp_max.0 / (2.0 * step), dp_max.1);
     // The cumulative heat release, its maximum and the minimum before it.
     let cumulative = &mut heat.cumulative_j;
     cumulative.clear();
@@ -311,7 +321,15 @@ pub fn analyze(
         }
     }
     let released = q_max - q_min;
-    let misfire = !(ratio_max >= spec.misfire_pressure_ratio && released > 0.0);
+    // The highest pressure ratio on a grid of about 2 deg: the ratio is smooth, and the
+    // motored pressure is an exponential per point.
+    let stride = ((2.0 / step).round() as usize).max(1);
+    let ln_v0 = vol.ln_v[lo];
+    let ratio = (lo..hi)
+        .step_by(stride)
+        .map(|j| p_bar[j] / (p0 * (n * (ln_v0 - vol.ln_v[j])).exp()))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let misfire = !(ratio >= spec.misfire_pressure_ratio && released > 0.0);
     let angle = |i: f64| vol.angle_deg(lo) + i * step;
     let mfb = |x: f64| {
         if misfire {
@@ -329,7 +347,7 @@ pub fn analyze(
         mfb_deg: MFB_FRACTIONS.map(mfb),
         dpdtheta_max_bar_per_deg: dp_max.0,
         dpdtheta_max_deg: vol.angle_deg(dp_max.1),
-        pressure_ratio_max: ratio_max,
+        pressure_ratio_max: ratio,
         misfire,
     })
 }
@@ -341,8 +359,33 @@ pub struct Stage {
     pub stability: ImepStability,
 }
 
+/// The samples of a heat-release window.
+struct Window<'a> {
+    p_bar: &'a [f64],
+    v: &'a [f64],
+    dv: &'a [f64],
+    lo: usize,
+    step: f64,
+}
+
+impl Window<'_> {
+    /// The heat-release rate (J/deg) at each of the window's samples into `out`, with the
+    /// ratio of specific heats `gamma(p V)` (p in Pa, V in m^3).
+    #[inline(always)]
+    fn rates(&self, out: &mut [f64], gamma: impl Fn(f64) -> f64) {
+        let (p, v, dv) = (self.p_bar, self.v, self.dv);
+        for (i, r) in out.iter_mut().enumerate() {
+            let j = self.lo + i;
+            let dp_bar = (p[j + 1] - p[j - 1]) / (2.0 * self.step);
+            let p_pa = p[j] * 1e5;
+            let g = gamma(p_pa * v[j]);
+            *r = (g * p_pa * dv[j] + v[j] * dp_bar * 1e5) / (g - 1.0);
+        }
+    }
+}
+
 /// The heat released by a cylinder's last cycles that were not misfires: the reference of
-/// the partial-burn test.
+/// the partial-burn test, kept in arrival order and sorted.
 #[derive(Debug, Clone, Default)]
 pub struct BurnHistory {
     released_j: VecDeque<f64>,
@@ -356,21 +399,24 @@ impl BurnHistory {
         if burn.misfire {
             return false;
         }
-        let partial = self.median().is_some_and(|m| {
-            self.released_j.len() >= PARTIAL_MIN_CYCLES
-                && burn.heat_release_j < spec.partial_burn_fraction * m
-        });
+        let partial = self.released_j.len() >= PARTIAL_MIN_CYCLES
+            && self
+                .median()
+                .is_some_and(|m| burn.heat_release_j < spec.partial_burn_fraction * m);
         if self.released_j.len() >= spec.window_cycles as usize {
-            self.released_j.pop_front();
+            if let Some(old) = self.released_j.pop_front() {
+                let at = self.sorted.partition_point(|x| x.total_cmp(&old).is_lt());
+                self.sorted.remove(at);
+            }
         }
-        self.released_j.push_back(burn.heat_release_j);
+        let x = burn.heat_release_j;
+        self.released_j.push_back(x);
+        let at = self.sorted.partition_point(|y| y.total_cmp(&x).is_lt());
+        self.sorted.insert(at, x);
         partial
     }
 
-    fn median(&mut self) -> Option<f64> {
-        self.sorted.clear();
-        self.sorted.extend(self.released_j.iter().copied());
-        self.sorted.sort_by(f64::total_cmp);
+    fn median(&self) -> Option<f64> {
         let n = self.sorted.len();
         match n {
             0 => None,
@@ -550,6 +596,21 @@ mod tests {
             !h.partial_burn(&misfire, &spec),
             "a misfire is not also partial"
         );
+    }
+
+    #[test]
+    fn the_median_follows_the_window() {
+        let spec = CombustionSpec {
+            window_cycles: 3,
+            ..CombustionSpec::default()
+        };
+        let mut h = BurnHistory::default();
+        for q in [5.0, 1.0, 9.0, 7.0, 7.0] {
+            h.partial_burn(&burn(q), &spec);
+        }
+        // The window holds 9, 7, 7.
+        assert_eq!(h.sorted, [7.0, 7.0, 9.0]);
+        assert_eq!(h.median(), Some(7.0));
     }
 
     #[test]
