@@ -322,12 +322,12 @@ pub fn analyze(
     }
     let released = q_max - q_min;
     // The highest pressure ratio on a grid of about 2 deg: the ratio is smooth, and the
-    // motored pressure is an exponential per point.
+    // motored pressure is a power per point. (The volume table's ln V is not used: a table
+    // moved to a new TDC offset holds it only in the exponents' windows.)
     let stride = ((2.0 / step).round() as usize).max(1);
-    let ln_v0 = vol.ln_v[lo];
     let ratio = (lo..hi)
         .step_by(stride)
-        .map(|j| p_bar[j] / (p0 * (n * (ln_v0 - vol.ln_v[j])).exp()))
+        .map(|j| p_bar[j] / (p0 * (n * (v0 / v[j]).ln()).exp()))
         .fold(f64::NEG_INFINITY, f64::max);
     let misfire = !(ratio >= spec.misfire_pressure_ratio && released > 0.0);
     let angle = |i: f64| vol.angle_deg(lo) + i * step;
@@ -558,6 +558,20 @@ mod tests {
             b.dpdtheta_max_deg > start && b.dpdtheta_max_deg < start + d,
             "{b:?}"
         );
+    }
+
+    #[test]
+    fn a_table_moved_to_a_new_tdc_offset_gives_the_same_burn() {
+        // A table shifted by the core holds ln V only in the exponents' windows.
+        let rate = |th: f64| if (0.0..20.0).contains(&th) { 20.0 } else { 0.0 };
+        let (p, vol) = first_law(1.35, rate, 0.5);
+        let mut moved = vol.clone();
+        moved.ln_v.iter_mut().for_each(|x| *x = f64::NAN);
+        let spec = spec(1.35);
+        let a = analyze(&p, &vol, Some(1.35), &spec, &mut HeatRelease::default()).unwrap();
+        let b = analyze(&p, &moved, Some(1.35), &spec, &mut HeatRelease::default()).unwrap();
+        assert!(!a.misfire);
+        assert_eq!(a, b);
     }
 
     #[test]
