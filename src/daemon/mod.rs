@@ -233,13 +233,7 @@ pub fn run(
 ) -> Result<RunSummary, DaemonError> {
     let mut pipeline = Pipeline::new(Core::new(&config.core)?);
     // Placed before the other threads start, so that they inherit the run's CPUs.
-    let placement = place_threads();
-    let _restore = placement.as_ref().and_then(|p| {
-        Restore::pin(&p.others)
-            .map_err(|e| tracing::warn!(error = %e, "the core thread stays on all CPUs"))
-            .ok()
-    });
-    let logger_cpus = placement.map(|p| p.logger);
+    let (_restore, logger_cpus) = place_threads();
     let mut state = LiveState::start(options.record.as_ref(), config, logger_cpus)?;
     let (tx, rx) = bounded::<Arrival>(options.queue_records.max(1));
     let dropped = Arc::new(AtomicU64::new(0));
@@ -464,15 +458,22 @@ fn start_recording(
     }
 }
 
-/// The run's thread placement (see [`crate::cpus`]) within the CPUs the calling thread may
-/// use, or `None` with one CPU or where the set cannot be read.
-fn place_threads() -> Option<Placement> {
-    let allowed = CpuSet::of_this_thread()
+/// Places the run's threads (see [`crate::cpus`]) within the CPUs the calling thread may
+/// use: pins the calling thread to the run's CPUs until the guard drops, and returns the
+/// logger's. Nothing is placed with one CPU or where the set cannot be read.
+fn place_threads() -> (Option<Restore>, Option<CpuSet>) {
+    let Some(placement) = CpuSet::of_this_thread()
         .map_err(|e| tracing::warn!(error = %e, "the CPUs of the core thread are unknown"))
-        .ok()?;
-    let placement = Placement::within(&allowed)?;
+        .ok()
+        .and_then(|allowed| Placement::within(&allowed))
+    else {
+        return (None, None);
+    };
     tracing::debug!(logger = ?placement.logger, others = ?placement.others, "thread placement");
-    Some(placement)
+    let restore = Restore::pin(&placement.others)
+        .map_err(|e| tracing::warn!(error = %e, "the core thread stays on all CPUs"))
+        .ok();
+    (restore, Some(placement.logger))
 }
 
 /// The CAN sources' counters now, by interface.
