@@ -29,14 +29,22 @@ fn measure(config: &Config, records: &[Record], reps: usize) -> (f64, usize) {
     let mut cycles = 0;
     for _ in 0..reps {
         let mut core = Core::new(&config.core).expect("core");
-        let mut out = Vec::with_capacity(1024);
+        // As in the daemon, each result is handed on (here: dropped) as soon as the core
+        // gives it out; results kept for the whole run would make the bench time first-touch
+        // page faults of fresh memory, which a running core does not meet.
+        let mut out = Vec::with_capacity(16);
+        let mut n = 0;
         let t = Instant::now();
         for r in records {
             core.push(r, &mut out);
+            n += out.len();
+            black_box(&out);
+            out.clear();
+            black_box(core.drain_traces().count() + core.drain_points().count());
         }
         core.finish(&mut out);
         let dt = t.elapsed().as_secs_f64();
-        cycles = out.len();
+        cycles = n + out.len();
         if std::env::var("FRICTIOND_BENCH_VERBOSE").is_ok() {
             eprintln!("    counters: {:?}", core.counters());
         }

@@ -125,10 +125,13 @@ impl SlotStream {
             .fold(0, |acc, &f| acc | f)
     }
 
-    /// Drops every slot before `s`.
+    /// Lets go of every slot before `s`: the slots stay readable until the buffers are
+    /// compacted, which they are once the slots let go outnumber those kept three to one.
+    /// Compacting moves the kept slots to the front, so doing it every cycle moved the whole
+    /// look-ahead every cycle; now each slot moves about a third of a time on average.
     pub fn drain_before(&mut self, s: i64) {
         let n = (s - self.first).clamp(0, self.t_ns.len() as i64) as usize;
-        if n == 0 {
+        if n == 0 || n < 3 * (self.t_ns.len() - n) {
             return;
         }
         self.t_ns.drain(..n);

@@ -189,7 +189,7 @@ impl Core {
         {
             let d = self.spec.traces.decimation.max(1) as usize;
             let closed = st.values[ch].get(p0..p0 + self.n + 1).unwrap_or(values);
-            t.cam_torque_nm = closed.iter().step_by(d).map(|&v| v as f32).collect();
+            t.cam_torque_nm = super::cylinder::decimated(closed, d, |v| v as f32);
         }
         camshaft::cycle_means(
             values,

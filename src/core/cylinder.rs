@@ -374,13 +374,18 @@ fn processed_trace(
         t_end_ns,
         angle_start_deg: vol.theta0_true_deg,
         angle_step_deg: vol.step_deg * d as f64,
-        pressure_bar: p.iter().step_by(d).map(|&x| x as f32).collect(),
-        volume_cm3: vol
-            .v_m3
-            .iter()
-            .step_by(d)
-            .map(|&v| (v * 1e6) as f32)
-            .collect(),
+        pressure_bar: decimated(p, d, |x| x as f32),
+        volume_cm3: decimated(&vol.v_m3, d, |v| (v * 1e6) as f32),
         cam_torque_nm: Vec::new(),
+    }
+}
+
+/// Every `d`-th value of `x`, mapped. Without decimation a plain map, which vectorizes where
+/// `step_by` does not.
+pub(super) fn decimated(x: &[f64], d: usize, f: impl Fn(f64) -> f32) -> Vec<f32> {
+    if d == 1 {
+        x.iter().map(|&v| f(v)).collect()
+    } else {
+        x.iter().step_by(d).map(|&v| f(v)).collect()
     }
 }

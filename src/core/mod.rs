@@ -8,11 +8,10 @@
 //!  slow samples, CAN ─► slow.rs (means when a cycle is released)  (tdc, volumes, pegging, thermo, combustion)
 //! ```
 //!
-//! Each cycle's samples are walked once per stage that needs them, with no buffer of its own
-//! where a running sum will do: the filter reads the slot stream in place and writes the
-//! cylinder's window once; pegging adds its offset and finds the extremes in the same pass;
-//! both work integrals share one. The combustion stage is one call in `cylinder.rs` after the
-//! indicated values. `cargo bench --bench core` shows each stage's cost.
+//! Each cycle's samples are walked once per stage that needs them, with no buffer where a
+//! running sum will do: the filter reads the slot stream in place and writes the window once;
+//! pegging adds its offset and finds the extremes in one pass; both work integrals share one.
+//! Combustion is one call after the indicated values. `cargo bench --bench core` shows costs.
 //!
 //! **Architecture invariant:** nothing below this module does I/O or reads a clock. Time comes
 //! only from the records' own timestamps, so the same records always give the same results,
@@ -41,6 +40,7 @@ mod cycle;
 mod cylinder;
 mod filter;
 mod finalize;
+mod simd;
 mod slow;
 mod speed;
 mod volumes;

@@ -1,6 +1,8 @@
 //! The engine speed of a cycle from its encoder edge times: the mean over the window, and the
 //! lowest and highest instantaneous speed from edge to edge.
 
+use super::simd::avx2_dispatch;
+
 /// The mean, lowest and highest speed (rpm) of a window of `n` slots `step_deg` apart whose
 /// edge times are `times` (the window's slots and its closure, as far as the stream holds
 /// them); `(t_start, t_last, t_close)` are the times of the first, the last and the closing
@@ -30,24 +32,11 @@ pub(super) fn of_window(
     }
 }
 
-/// The shortest positive and the longest interval between consecutive `times` (`i64::MAX`
-/// and 0 where there are none), built for AVX2 where the processor has it: baseline x86-64
-/// has no 64-bit integer comparison in its vector unit. Minimum and maximum are exact, so
-/// both builds give the same.
-fn interval_range(times: &[i64]) -> (i64, i64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor has AVX2, the only feature the function is built for.
-        return unsafe { interval_range_avx2(times) };
-    }
-    interval_range_lanes(times)
-}
-
-/// [`interval_range_lanes`] compiled for AVX2. Unsafe to call unless the processor has AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn interval_range_avx2(times: &[i64]) -> (i64, i64) {
-    interval_range_lanes(times)
+avx2_dispatch! {
+    /// The shortest positive and the longest interval between consecutive `times` (`i64::MAX`
+    /// and 0 where there are none). Baseline x86-64 has no 64-bit integer comparison in its
+    /// vector unit; AVX2 has.
+    fn interval_range = interval_range_lanes(times: &[i64]) -> (i64, i64)
 }
 
 /// [`interval_range`] in four lanes, so that the comparisons do not wait for each other.
