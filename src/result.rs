@@ -43,6 +43,10 @@ pub enum Flag {
     /// Fired engines: the cylinder released less heat than `combustion.partial_burn_fraction`
     /// of its window's median.
     PartialBurn,
+    /// Fired engines: the previous cycle misfired or burnt partly in a cylinder whose expansion
+    /// stroke reaches into this cycle's torque window, so this cycle's BMEP lacks that work
+    /// while its IMEP does not.
+    AfterMisfire,
 }
 
 /// Where a slow channel's nominal sample interval comes from.
@@ -236,6 +240,12 @@ pub struct ProcessedTrace {
     /// (N m at the sensor) at the same angles.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub cam_torque_nm: Vec<f32>,
+    /// Fired engines (`[combustion]`): the net apparent heat-release rate (J/deg) over the
+    /// combustion window, from true angle `heat_release_start_deg` at `angle_step_deg`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heat_release_start_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub heat_release_j_per_deg: Vec<f32>,
 }
 
 /// Mean, standard deviation and 95 % confidence half-width of one quantity over the cycles

@@ -19,6 +19,10 @@ use tokio_tungstenite::tungstenite::{self, Message};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 
+/// One page test at a time: each runs a demo and a browser, which together fill this
+/// machine's two cores.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// A GET with `Connection: close`: the status code and the body (by `Content-Length` when
 /// the server gives one, as Chromium's DevTools server does, else up to the close).
 fn get(addr: SocketAddr, path: &str) -> (u16, String) {
@@ -205,34 +209,32 @@ fn target_dir() -> PathBuf {
     exe.ancestors().nth(3).unwrap().to_owned()
 }
 
-#[test]
-fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let results = dir.path().join("results.jsonl");
-    // The run is ended by SIGINT below; its duration only has to outlast the checks, also on a
+/// Starts `frictiond demo` with its page on a free port, writing its results to `results`:
+/// the process, the page's address and URL, and its stderr lines once it ends.
+fn start_demo(
+    results: &Path,
+    extra: &[&str],
+) -> (
+    Killed,
+    SocketAddr,
+    String,
+    std::thread::JoinHandle<Vec<String>>,
+) {
+    // The run is ended by SIGINT; its duration only has to outlast the checks, also on a
     // loaded machine where they took more than a minute.
     let mut demo = Killed(
         Command::new(env!("CARGO_BIN_EXE_frictiond"))
             .args(["demo", "--duration-s", "600", "--no-record", "--results"])
-            .arg(&results)
+            .arg(results)
             .args(["--set", "http.listen=127.0.0.1:0"])
-            // The oil thermocouple opens late in the run, for the INVALID check below.
-            .args([
-                "--set",
-                &format!(
-                    "sim.open_thermocouples=[{{channel = \"oil_supply\", from_s = {OPEN_FROM_S}, to_s = 1000.0}}]"
-                ),
-            ])
+            .args(extra)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap(),
     );
-    let (url_rx, demo_lines) = watch_stderr(&mut demo.0, "http: listening on ");
+    let (url_rx, lines) = watch_stderr(&mut demo.0, "http: listening on ");
     let url = url_rx
         .recv_timeout(Duration::from_secs(60))
         .expect("demo prints the page's address");
@@ -241,8 +243,13 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
         .trim_end_matches('/')
         .parse()
         .unwrap();
+    (demo, addr, url, lines)
+}
 
-    let profile = dir.path().join("chromium-profile");
+/// Headless Chromium at 1920 x 1080 on `url`, with its profile in `dir`: the DevTools session
+/// of its page, the process and its stderr lines once it ends.
+fn open_page(dir: &Path, url: &str) -> (Page, Killed, std::thread::JoinHandle<Vec<String>>) {
+    let profile = dir.join("chromium-profile");
     let mut chromium = Killed(
         Command::new(CHROMIUM)
             .args([
@@ -292,6 +299,24 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     );
     page.call("Performance.enable", json!({}));
     page.call("Page.navigate", json!({ "url": url }));
+    (page, chromium, chromium_lines)
+}
+
+#[test]
+fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
+    );
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results.jsonl");
+    // The oil thermocouple opens late in the run, for the INVALID check below.
+    let open = format!(
+        "sim.open_thermocouples=[{{channel = \"oil_supply\", from_s = {OPEN_FROM_S}, to_s = 1000.0}}]"
+    );
+    let (mut demo, addr, url, demo_lines) = start_demo(&results, &["--set", &open]);
+    let (mut page, chromium, chromium_lines) = open_page(dir.path(), &url);
 
     // Wait until FMEP has updated: two different cycles shown, the second with statistics,
     // and every chart drawn.
@@ -486,4 +511,204 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
         "{} page snapshots, {compared} numbers equal to the results of their cycle; {matched} equal to /api/v1/latest",
         snapshots.len()
     );
+}
+
+/// What the page shows of a fired engine: the burn tiles, the invalid label and how much of
+/// the heat-release chart is drawn.
+const FIRED: &str = r#"(() => {
+  if (!document.body || !document.getElementById("mfb50")) return { cycle: "" };
+  const c = document.getElementById("hrr");
+  const shown = (id) => getComputedStyle(document.getElementById(id).closest(".tile")).display !== "none";
+  return { cycle: document.body.dataset.cycle, fired: document.body.classList.contains("fired"),
+           mfb50: document.getElementById("mfb50").textContent,
+           dpmax: document.getElementById("dpmax").textContent,
+           tiles_shown: shown("mfb50") && shown("dpmax"),
+           hrr_drawn: Number(c.dataset.drawn), hrr_width: c.width,
+           cycle_valid: document.getElementById("cycle_valid").textContent };
+})()"#;
+
+/// The mean MFB50 over the cylinders that burnt and the highest pressure rise of a result.
+fn burn_tiles(r: &Value) -> (Option<f64>, Option<f64>) {
+    let cyl = r["cylinders"].as_array().unwrap();
+    let mfb: Vec<f64> = cyl.iter().filter_map(|c| c["mfb50_deg"].as_f64()).collect();
+    let dp = cyl
+        .iter()
+        .filter_map(|c| c["dpdtheta_max_bar_per_deg"].as_f64())
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+    let mean = (!mfb.is_empty()).then(|| mfb.iter().sum::<f64>() / mfb.len() as f64);
+    (mean, dp)
+}
+
+#[test]
+fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
+    );
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results.jsonl");
+    // One cylinder cycle in ten misfires, so that the check below meets one soon.
+    let (mut demo, addr, url, demo_lines) = start_demo(
+        &results,
+        &[
+            "--config",
+            "config/demo-fired.toml",
+            "--set",
+            "sim.fired.misfire_rate=0.1",
+        ],
+    );
+    let (mut page, chromium, chromium_lines) = open_page(dir.path(), &url);
+
+    // The page against /api/v1/latest, read between two reads of the page of one cycle: the
+    // tiles show the result's burn, and a misfired cycle is INVALID naming its cylinder.
+    let start = Instant::now();
+    let (mut burnt, mut misfired, mut drawn) = (0, 0, 0);
+    while burnt < 3 || misfired < 1 || drawn == 0 {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "within 120 s: {burnt} burning cycles and {misfired} misfired ones checked, heat-release chart drawn {drawn} times"
+        );
+        std::thread::sleep(Duration::from_millis(40));
+        let before = page.eval(FIRED);
+        let (_, body) = get(addr, "/api/v1/latest");
+        let latest: Value = serde_json::from_str(&body).unwrap();
+        let after = page.eval(FIRED);
+        let cycle = latest["cycle"].as_u64().unwrap().to_string();
+        if before["cycle"] != cycle || after["cycle"] != cycle {
+            continue;
+        }
+        assert_eq!(before["fired"], true, "{before}");
+        assert_eq!(before["tiles_shown"], true, "{before}");
+        if before["hrr_drawn"].as_u64().unwrap_or(0) > 0 {
+            drawn += 1;
+        }
+        let (mfb50, dp) = burn_tiles(&latest);
+        let shown = |k: &str| before[k].as_str().unwrap().parse::<f64>().ok();
+        match mfb50 {
+            Some(m) => assert!(
+                (shown("mfb50").unwrap() - m).abs() <= 0.05 + 1e-9,
+                "cycle {cycle}: MFB50 shows {}, the result's mean is {m}",
+                before["mfb50"]
+            ),
+            None => assert_eq!(before["mfb50"], "—"),
+        }
+        if let Some(d) = dp {
+            assert!(
+                (shown("dpmax").unwrap() - d).abs() <= 0.005 + 1e-9,
+                "{before}"
+            );
+        }
+        let misfires: Vec<u64> = latest["cylinders"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| {
+                c["flags"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|f| f == "misfire")
+            })
+            .map(|c| c["cylinder"].as_u64().unwrap())
+            .collect();
+        let text = before["cycle_valid"].as_str().unwrap();
+        if misfires.is_empty() {
+            burnt += 1;
+            continue;
+        }
+        assert_eq!(latest["valid"], false);
+        let names: Vec<String> = misfires.iter().map(|k| k.to_string()).collect();
+        let expected = format!("misfire (cylinder {})", names.join(", "));
+        assert!(
+            text.starts_with("· INVALID: ") && text.contains(&expected),
+            "cycle {cycle}: the page shows {text:?}, expected {expected:?}"
+        );
+        eprintln!("misfired cycle {cycle}: the page shows {text:?}");
+        misfired += 1;
+    }
+    eprintln!("{burnt} burning cycles with MFB50 and the peak pressure rise equal to the results, {misfired} misfired shown invalid");
+
+    // `/metrics` of the same run: each cylinder's MFB50 and the COV of IMEPn of the latest
+    // cycle, read between two reads of `/api/v1/latest` of one cycle.
+    let mut scraped = 0;
+    for _ in 0..200 {
+        let (_, a) = get(addr, "/api/v1/latest");
+        let (_, text) = get(addr, "/metrics");
+        let (_, b) = get(addr, "/api/v1/latest");
+        if a != b {
+            continue;
+        }
+        let latest: Value = serde_json::from_str(&a).unwrap();
+        let scrape =
+            prometheus_parse::Scrape::parse(text.lines().map(|l| Ok(l.to_string()))).unwrap();
+        let gauge = |name: &str, cylinder: Option<&str>| {
+            scrape
+                .samples
+                .iter()
+                .find(|s| s.metric == name && s.labels.get("cylinder") == cylinder)
+                .and_then(|s| match s.value {
+                    prometheus_parse::Value::Gauge(v) => Some(v),
+                    _ => None,
+                })
+        };
+        for c in latest["cylinders"].as_array().unwrap() {
+            let k = c["cylinder"].to_string();
+            assert_eq!(
+                gauge("frictiond_latest_mfb50_deg", Some(&k)),
+                c["mfb50_deg"].as_f64(),
+                "cylinder {k}"
+            );
+        }
+        assert_eq!(
+            gauge("frictiond_imep_net_cov_percent", None),
+            latest["imep_net_cov_pct"].as_f64()
+        );
+        scraped += 1;
+        if scraped == 3 {
+            break;
+        }
+    }
+    assert_eq!(
+        scraped, 3,
+        "/metrics and /api/v1/latest never showed one cycle"
+    );
+
+    let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(shot["data"].as_str().unwrap())
+        .unwrap();
+    let out = target_dir().join("browser");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("operator-page-fired.png"), &png).unwrap();
+
+    drop(chromium);
+    let _ = chromium_lines.join();
+    unsafe { libc::kill(demo.0.id() as i32, libc::SIGINT) };
+    let status = demo.0.wait().unwrap();
+    let lines = demo_lines.join().unwrap();
+    assert!(status.success(), "{}", lines.join("\n"));
+    // A misfired cycle is kept out of the FMEP statistics: the windows count only valid ones.
+    let results: Vec<CycleResult> = std::fs::read_to_string(&results)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let misfired_results = results
+        .iter()
+        .filter(|r| r.flags.contains(&frictiond::result::Flag::Misfire))
+        .count();
+    assert!(misfired_results > 0);
+    for w in results.windows(2) {
+        let grew = match (&w[0].stats, &w[1].stats) {
+            (Some(a), Some(b)) => b.cycles > a.cycles,
+            (None, Some(_)) => true,
+            _ => false,
+        };
+        assert!(
+            w[1].valid || !grew,
+            "cycle {} is invalid but entered the statistics",
+            w[1].cycle
+        );
+    }
 }

@@ -44,6 +44,14 @@ def flat_cycle(r):
         out[f"cyl{k}_imep_net_bar"] = c["imep_net_bar"]
         out[f"cyl{k}_pmax_bar"] = c["pmax_bar"]
         out[f"cyl{k}_valid"] = c["valid"]
+    # A fired engine's tables carry its burn columns as well.
+    if r.get("imep_net_cov_pct") is not None or any(
+            c.get("heat_release_j") is not None for c in r["cylinders"]):
+        out["imep_net_cov_pct"] = r["imep_net_cov_pct"]
+        for c in r["cylinders"]:
+            k = c["cylinder"]
+            for name in ("mfb50_deg", "heat_release_j", "dpdtheta_max_bar_per_deg"):
+                out[f"cyl{k}_{name}"] = c[name]
     for name, v in r["temperatures_c"].items():
         out[f"temp_{name}_c"] = v
     return out

@@ -452,6 +452,8 @@ mod tests {
                 .collect(),
             volume_cm3: Vec::new(),
             cam_torque_nm: Vec::new(),
+            heat_release_start_deg: None,
+            heat_release_j_per_deg: Vec::new(),
         }
     }
 

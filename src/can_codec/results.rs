@@ -55,6 +55,7 @@ pub fn invalid_reason(r: &CycleResult) -> u8 {
         Flag::NegativeFmep => 11,
         Flag::Misfire => 12,
         Flag::PartialBurn => 13,
+        Flag::AfterMisfire => 14,
     }
 }
 

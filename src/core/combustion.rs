@@ -357,6 +357,9 @@ pub fn analyze(
 pub struct Stage {
     pub heat: HeatRelease,
     pub stability: ImepStability,
+    /// The last cycle misfired or burnt partly in a cylinder whose expansion stroke reaches
+    /// past its window: the next cycle's torque lacks that work.
+    pub carries_to_next: bool,
 }
 
 /// The samples of a heat-release window.

@@ -110,6 +110,9 @@ impl Core {
             }
             cyl_results.push(r.0);
         }
+        if self.after_misfire(&cyl_results) {
+            flags.push(Flag::AfterMisfire);
+        }
         let indicated: Vec<&CylinderResult> = cyl_results
             .iter()
             .filter(|c| c.imep_net_bar.is_some())
@@ -161,6 +164,21 @@ impl Core {
             cam_coverage,
             traces: std::mem::take(&mut self.cycle_traces),
         }
+    }
+
+    /// Whether the last cycle left a misfire's missing work in this cycle's torque; notes
+    /// whether this one, of `cylinders`, leaves one in the next. The torque of the cycle that
+    /// holds a cylinder's expansion stroke lacks its work, and where that is the next cycle,
+    /// the next cycle is invalid for friction too.
+    fn after_misfire(&mut self, cylinders: &[CylinderResult]) -> bool {
+        let burn_fault = |c: &CylinderResult| {
+            c.flags
+                .iter()
+                .any(|f| matches!(f, Flag::Misfire | Flag::PartialBurn))
+        };
+        let carries = (cylinders.iter().zip(&self.cylinders))
+            .any(|(r, c)| c.expands_into_next && burn_fault(r));
+        std::mem::replace(&mut self.combustion.carries_to_next, carries)
     }
 
     /// The camshaft torque channel's means over cylinder 1's window starting at slot `s0`, at

@@ -10,7 +10,7 @@
 
 use crate::result::{CylinderResult, Flag, ProcessedTrace};
 
-use super::combustion::{self, BurnHistory};
+use super::combustion::{self, Burn, BurnHistory, CombustionSpec, HeatRelease};
 use super::kinematics::Geometry;
 use super::pegging;
 use super::spec::{ChannelKind, CoreSpec, Pegging, TdcMethod, TdcSpec};
@@ -33,6 +33,10 @@ pub(super) struct Cylinder {
     pub(super) base: Option<BaseVolumes>,
     /// The heat released by the last cycles, for the partial-burn test of a fired engine.
     pub(super) burns: BurnHistory,
+    /// The expansion stroke (to 180 deg after firing TDC) ends past the cycle's window in
+    /// cylinder 1's angle, which is the flange torque's window: part of this cylinder's work
+    /// is in the next cycle's torque.
+    pub(super) expands_into_next: bool,
 }
 
 impl Cylinder {
@@ -70,6 +74,7 @@ impl Cylinder {
             },
             base: None,
             burns: BurnHistory::default(),
+            expands_into_next: phase + 180.0 - spec.cycle.start_deg > 720.0 + 1e-9,
         })
     }
 }
@@ -171,26 +176,24 @@ impl Core {
         }
         let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
         let burn = self.spec.combustion.as_ref().and_then(|spec| {
-            combustion::analyze(
-                &self.filtered[k],
-                vol,
-                ind.n_comp,
-                spec,
-                &mut self.combustion.heat,
-            )
+            let heat = &mut self.combustion.heat;
+            combustion::analyze(&self.filtered[k], vol, ind.n_comp, spec, heat)
         });
         let every = self.spec.traces.every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {
-            let d = self.spec.traces.decimation.max(1) as usize;
-            let t = processed_trace(&self.filtered[k], vol, d, self.next_cycle, number, t_end_ns);
+            let heat = burn.is_some().then_some(&self.combustion.heat);
+            let id = (self.next_cycle, number, t_end_ns);
+            let t = processed_trace(
+                &self.filtered[k],
+                vol,
+                heat,
+                self.spec.traces.decimation,
+                id,
+            );
             self.cycle_traces.push(t);
         }
         if let (Some(b), Some(spec)) = (&burn, &self.spec.combustion) {
-            if b.misfire {
-                flags.push(Flag::Misfire);
-            } else if self.cylinders[k].burns.partial_burn(b, spec) {
-                flags.push(Flag::PartialBurn);
-            }
+            burn_flags(b, spec, &mut self.cylinders[k].burns, &mut flags);
         }
         let finite = |x: f64| x.is_finite().then_some(x);
         let mfb = |i: usize| burn.and_then(|b| b.mfb_deg[i]);
@@ -225,6 +228,21 @@ impl Core {
             },
             u_deg,
         )
+    }
+}
+
+/// Flags a misfire, or a burn that released less than the cylinder's recent ones (`history`)
+/// allow.
+fn burn_flags(
+    burn: &Burn,
+    spec: &CombustionSpec,
+    history: &mut BurnHistory,
+    flags: &mut Vec<Flag>,
+) {
+    if burn.misfire {
+        flags.push(Flag::Misfire);
+    } else if history.partial_burn(burn, spec) {
+        flags.push(Flag::PartialBurn);
     }
 }
 
@@ -360,14 +378,28 @@ fn peg_in_place(p: &mut [f64], c: f64) -> (f64, f64) {
 }
 
 /// The processed trace of a cylinder's window, every `d`-th sample.
+/// `heat`, a fired engine's heat release, goes beside the pressure, on the trace's grid: the
+/// window's samples at multiples of the decimation. `id` is the cycle, the cylinder and the
+/// cycle's end.
 fn processed_trace(
     p: &[f64],
     vol: &VolumeTable,
-    d: usize,
-    cycle: u64,
-    cylinder: u32,
-    t_end_ns: i64,
+    heat: Option<&HeatRelease>,
+    decimation: u32,
+    (cycle, cylinder, t_end_ns): (u64, u32, i64),
 ) -> ProcessedTrace {
+    let d = decimation.max(1) as usize;
+    let (heat_release_start_deg, heat_release_j_per_deg) = match heat {
+        Some(h) => {
+            let skip = h.first.next_multiple_of(d) - h.first;
+            let rate = h.rate_j_per_deg.get(skip..).unwrap_or(&[]);
+            (
+                Some(vol.angle_deg(h.first + skip)),
+                decimated(rate, d, |x| x as f32),
+            )
+        }
+        None => (None, Vec::new()),
+    };
     ProcessedTrace {
         cycle,
         cylinder,
@@ -377,6 +409,8 @@ fn processed_trace(
         pressure_bar: decimated(p, d, |x| x as f32),
         volume_cm3: decimated(&vol.v_m3, d, |v| (v * 1e6) as f32),
         cam_torque_nm: Vec::new(),
+        heat_release_start_deg,
+        heat_release_j_per_deg,
     }
 }
 

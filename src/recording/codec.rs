@@ -221,7 +221,7 @@ pub const CYCLE_SCHEMA: &str = r##"{
   "type": "object",
   "$defs": {
     "num": {"type": ["number", "null"]},
-    "flags": {"type": "array", "items": {"type": "string", "enum": ["encoder_fault", "sensor_dropout", "non_finite", "out_of_range", "speed_low", "torque_missing", "pegging_failed", "tdc_uncalibrated", "sequence_gap", "cylinder_missing", "slow_gap", "negative_fmep", "misfire", "partial_burn"]}},
+    "flags": {"type": "array", "items": {"type": "string", "enum": ["encoder_fault", "sensor_dropout", "non_finite", "out_of_range", "speed_low", "torque_missing", "pegging_failed", "tdc_uncalibrated", "sequence_gap", "cylinder_missing", "slow_gap", "negative_fmep", "misfire", "partial_burn", "after_misfire"]}},
     "cylinder": {
       "type": "object",
       "properties": {
@@ -443,7 +443,9 @@ pub const TRACE_SCHEMA: &str = r#"{
     "angle_step_deg": {"type": "number"},
     "pressure_bar": {"type": "array", "items": {"type": "number"}},
     "volume_cm3": {"type": "array", "items": {"type": "number"}},
-    "cam_torque_nm": {"type": "array", "items": {"type": "number"}, "description": "Cylinder 1 only, with a cam_torque channel: the camshaft drive torque at the same angles (N m)."}
+    "cam_torque_nm": {"type": "array", "items": {"type": "number"}, "description": "Cylinder 1 only, with a cam_torque channel: the camshaft drive torque at the same angles (N m)."},
+    "heat_release_start_deg": {"type": "number", "description": "Fired engines: true angle of the first heat-release sample (deg)."},
+    "heat_release_j_per_deg": {"type": "array", "items": {"type": "number"}, "description": "Fired engines: net apparent heat-release rate over the combustion window, at angle_step_deg (J/deg)."}
   },
   "required": ["cycle", "cylinder", "t_end_ns", "angle_start_deg", "angle_step_deg", "pressure_bar", "volume_cm3"]
 }"#;

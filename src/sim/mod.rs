@@ -26,6 +26,7 @@
 //!   correct calibration sheet.
 
 pub mod bearings;
+mod burn;
 mod camshaft;
 pub mod can_out;
 mod params;
@@ -47,6 +48,8 @@ use crate::core::kinematics::Geometry;
 use crate::core::spec::{ChannelKind, CoreSpec};
 use crate::record::{mark, EncoderBlock, Record, SampleBlock, SampleClock, ScalarSample};
 
+use burn::PressureRise;
+pub use burn::{Burn, FiredParams};
 pub use params::{
     validate, Component, OpenCircuit, Sampling, ScheduleStep, SimParams, SimProblem, Stage,
 };
@@ -97,6 +100,22 @@ pub struct CylinderTruth {
     pub sensor_offset_bar: f64,
     /// Sensor gain factor: measured = gain * true + offset.
     pub gain: f64,
+    /// A fired engine's fuel burn in this cylinder cycle; absent when motored.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub burn: Option<BurnTruth>,
+}
+
+/// The fuel burn of one fired cylinder cycle (`[sim.fired]`): the Wiebe law's burn angles and
+/// heat, which a heat-release analysis of the pressure should find within its method's bias.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BurnTruth {
+    pub misfire: bool,
+    /// Heat released by the fuel (J); 0 for a misfire.
+    pub heat_j: f64,
+    /// Mass fractions burnt 10, 50 and 90 % (deg after firing TDC); absent for a misfire.
+    pub mfb10_deg: Option<f64>,
+    pub mfb50_deg: Option<f64>,
+    pub mfb90_deg: Option<f64>,
 }
 
 /// Ground truth of one engine cycle.
@@ -256,6 +275,9 @@ struct CycleState {
     /// Sensor offset of each cylinder's window of this cycle (bar).
     offsets_bar: Vec<f64>,
     cylinders: Vec<CylinderTruth>,
+    /// Each cylinder's pressure rise from its burn this cycle (fired engines; None for a
+    /// misfire or when motored).
+    rises: Vec<Option<PressureRise>>,
 }
 
 /// The operating point of one cycle: the set point of the schedule (or of `[sim]`).
@@ -390,6 +412,9 @@ pub struct Simulator {
     /// The TDC probe's signal (one model serves every cylinder with a probe).
     probe: tdc_probe::ProbeModel,
     rng_probe: Rng,
+    /// The fuel burn of a fired engine (`engine.fired`), and its random stream.
+    fired: Option<FiredParams>,
+    rng_burn: Rng,
     // Running state.
     cycle: u64,
     speed_dev_rpm: f64,
@@ -411,6 +436,22 @@ pub struct Simulator {
 
 fn rem(a: i64, n: i64) -> i64 {
     a.rem_euclid(n)
+}
+
+/// The motored pressure (Pa) of cylinder class `c` at own true angle `own` (any angle),
+/// Hermite between the fine grid's points.
+fn motored_pa(l: &Layout, blend: &Blend, c: usize, own: f64) -> f64 {
+    let x = (own - l.theta0_deg).rem_euclid(720.0) / l.h_deg;
+    let j = (x.floor() as usize).min(l.n - 1);
+    let s = x - j as f64;
+    let h = l.h_deg;
+    thermo::hermite(
+        blend.p(c, j),
+        blend.p(c, j + 1),
+        blend.dp(c, j) * h,
+        blend.dp(c, j + 1) * h,
+        s,
+    )
 }
 
 impl Simulator {
@@ -644,6 +685,8 @@ impl Simulator {
                 p.tdc_probe_offset_deg,
             ),
             rng_probe: Rng::new(seed, 7),
+            fired: rig.combustion.is_some().then(|| p.fired.clone()),
+            rng_burn: Rng::new(seed, 8),
             vd_total_m3: geometry.displacement_m3() * n_cyl as f64,
             flange_sign: rig.friction.flange_sign,
             geometry,
@@ -870,7 +913,17 @@ impl Simulator {
                 .map(|o| o + p.pressure_drift_bar * self.rng_offset.normal())
                 .collect(),
         };
+        // A fired engine's burns, drawn for every cylinder whether it fires or not, so that a
+        // misfire leaves the other burns as they were.
+        let burns: Vec<Option<Burn>> = match &self.fired {
+            Some(f) if pistons => (0..self.cyls.len())
+                .map(|k| Some(f.draw(&mut self.rng_burn, n, k as u32 + 1)))
+                .collect(),
+            _ => vec![None; self.cyls.len()],
+        };
+        let p = &self.p;
         let mut cylinders = Vec::with_capacity(self.cyls.len());
+        let mut rises = Vec::with_capacity(self.cyls.len());
         for (k, cyl) in self.cyls.iter().enumerate() {
             let c = cyl.class;
             let imep_net = blend.mix(|s| s.imep_net_bar, c);
@@ -900,20 +953,45 @@ impl Simulator {
                     loss_angle_deg: 0.0,
                     sensor_offset_bar: offsets_bar[k],
                     gain: self.gains[k],
+                    burn: None,
                 });
+                rises.push(None);
                 continue;
+            }
+            let fired = self.fired.as_ref().zip(burns[k]);
+            let rise = fired.and_then(|(f, b)| PressureRise::new(f, &b, &self.geometry));
+            // The burn adds its work and moves the peak; the loss angle stays the motored one.
+            let (mut imep_net, mut imep_gross, mut pmax_fired, mut pdeg_fired) =
+                (imep_net, imep_gross, pmax, pdeg);
+            if let Some(r) = &rise {
+                let vd = self.geometry.displacement_m3();
+                imep_net += r.work_j / vd * 1e-5;
+                imep_gross += r.gross_work_j / vd * 1e-5;
+                let l = &self.layouts[c];
+                let (pm, pd) = r.peak(|own| motored_pa(l, &blend, c, own));
+                if pm * 1e-5 > pmax {
+                    (pmax_fired, pdeg_fired) = (pm * 1e-5, pd);
+                }
             }
             cylinders.push(CylinderTruth {
                 cylinder: k as u32 + 1,
                 imep_net_bar: imep_net,
                 imep_gross_bar: imep_gross,
                 pmep_bar: imep_net - imep_gross,
-                pmax_bar: pmax,
-                pmax_deg: pdeg,
+                pmax_bar: pmax_fired,
+                pmax_deg: pdeg_fired,
                 loss_angle_deg: -pdeg,
                 sensor_offset_bar: offsets_bar[k],
                 gain: self.gains[k],
+                burn: fired.map(|(f, b)| BurnTruth {
+                    misfire: b.misfire,
+                    heat_j: b.heat_j,
+                    mfb10_deg: (!b.misfire).then(|| f.angle_at_fraction(&b, 0.1)),
+                    mfb50_deg: (!b.misfire).then(|| f.angle_at_fraction(&b, 0.5)),
+                    mfb90_deg: (!b.misfire).then(|| f.angle_at_fraction(&b, 0.9)),
+                }),
             });
+            rises.push(rise);
         }
         let n_cyl = cylinders.len().max(1) as f64;
         let pmax_mean = cylinders.iter().map(|c| c.pmax_bar).sum::<f64>() / n_cyl;
@@ -953,6 +1031,7 @@ impl Simulator {
             op,
             offsets_bar,
             cylinders,
+            rises,
         }
     }
 
@@ -1100,7 +1179,10 @@ impl Simulator {
         }
         let n = self.layouts[cyl.class].n;
         let j = (cyl.j0 + (i as usize % (2 * self.e as usize)) * self.fine_m) % n;
-        (st.blend.p(cyl.class, j), window)
+        let rise = st.rises[k].as_ref().map_or(0.0, |r| {
+            r.at(self.theta_true0 + i as f64 * self.step_deg - cyl.phase_deg)
+        });
+        (st.blend.p(cyl.class, j) + rise, window)
     }
 
     /// True pressure (Pa) of cylinder `k` at true cylinder-1 angle `theta` (any angle).
@@ -1112,21 +1194,10 @@ impl Simulator {
         if !self.p.stage.pistons() {
             return (self.base.crankcase_pa, window);
         }
-        let l = &self.layouts[cyl.class];
         let own = theta - cyl.phase_deg;
-        let x = (own - l.theta0_deg).rem_euclid(720.0) / l.h_deg;
-        let j = (x.floor() as usize).min(l.n - 1);
-        let s = x - j as f64;
-        let h = l.h_deg;
-        let c = cyl.class;
-        let p = thermo::hermite(
-            st.blend.p(c, j),
-            st.blend.p(c, j + 1),
-            st.blend.dp(c, j) * h,
-            st.blend.dp(c, j + 1) * h,
-            s,
-        );
-        (p, window)
+        let p = motored_pa(&self.layouts[cyl.class], &st.blend, cyl.class, own);
+        let rise = st.rises[k].as_ref().map_or(0.0, |r| r.at(own));
+        (p + rise, window)
     }
 
     fn measured_pressure_bar(&mut self, cur: &CycleState, k: usize, p_pa: f64, window: i64) -> f64 {

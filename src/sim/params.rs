@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::burn::FiredParams;
+
 /// How the fast (pressure, torque) channels are sampled.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -264,6 +266,8 @@ pub struct SimParams {
     pub sampling: Sampling,
     /// Sample rate of `sampling = "time"` (Hz); the sample interval is rounded to whole ns.
     pub time_sample_rate_hz: f64,
+    /// The fuel burn where the engine is fired (`engine.fired = true`), `[sim.fired]`.
+    pub fired: FiredParams,
 }
 
 impl Default for SimParams {
@@ -334,6 +338,7 @@ impl Default for SimParams {
             extra_edges: Vec::new(),
             sampling: Sampling::Angle,
             time_sample_rate_hz: 200_000.0,
+            fired: FiredParams::default(),
         }
     }
 }
@@ -420,6 +425,7 @@ impl SimParams {
             p.tdc_probe_noise_v = 0.0;
             p.temperature_noise_c = 0.0;
             p.missing_edge_probability = 0.0;
+            p.fired = p.fired.noise_free();
         }
         p
     }
@@ -437,9 +443,14 @@ struct Checker(Vec<SimProblem>);
 impl Checker {
     fn range(&mut self, key: &str, v: f64, lo: f64, hi: f64, unit: &str) {
         if !(v.is_finite() && v >= lo && v <= hi) {
+            let unit = if unit.is_empty() {
+                String::new()
+            } else {
+                format!(" {unit}")
+            };
             self.0.push(SimProblem {
                 key: key.into(),
-                message: format!("= {v} {unit}: must be between {lo} and {hi} {unit}"),
+                message: format!("= {v}{unit}: must be between {lo} and {hi}{unit}"),
             });
         }
     }
@@ -458,6 +469,7 @@ pub fn validate(p: &SimParams) -> Vec<SimProblem> {
     check_components(p, &mut c);
     check_schedule(p, &mut c);
     check_sampling_and_faults(p, &mut c);
+    check_fired(&p.fired, &mut c);
     c.0
 }
 
@@ -751,5 +763,23 @@ fn check_sampling_and_faults(p: &SimParams, c: &mut Checker) {
         if sorted.windows(2).any(|w| w[0] == w[1]) {
             c.push(key, format!("= {list:?}: an edge is listed twice"));
         }
+    }
+}
+
+/// The fuel burn of `[sim.fired]` (checked whether or not the engine is fired).
+fn check_fired(f: &FiredParams, c: &mut Checker) {
+    c.range("fired.heat_j", f.heat_j, 0.0, 20_000.0, "J");
+    c.range("fired.mfb50_deg", f.mfb50_deg, -30.0, 60.0, "deg");
+    c.range("fired.duration_deg", f.duration_deg, 5.0, 150.0, "deg");
+    c.range("fired.wiebe_m", f.wiebe_m, 0.0, 5.0, "");
+    c.range("fired.gamma", f.gamma, 1.1, 1.45, "");
+    c.range("fired.mfb50_std_deg", f.mfb50_std_deg, 0.0, 10.0, "deg");
+    c.range("fired.heat_cov_pct", f.heat_cov_pct, 0.0, 30.0, "%");
+    c.range("fired.misfire_rate", f.misfire_rate, 0.0, 1.0, "");
+    if let Some([_, k]) = f.misfires.iter().find(|[_, k]| *k == 0) {
+        c.push(
+            "fired.misfires",
+            format!("names cylinder {k}: cylinders count from 1"),
+        );
     }
 }

@@ -112,6 +112,7 @@ pub fn unit_of(name: &str) -> &'static str {
         ("_s", "s"),
         ("_cm3", "cm³"),
         ("_pct", "%"),
+        ("_j", "J"),
     ];
     UNITS
         .iter()

@@ -56,7 +56,7 @@ use thiserror::Error;
 
 use super::mdf4::{Mdf4Error, Mdf4Header, Mdf4Table, Mdf4Type, Mdf4Value};
 use crate::core::spec::{ChannelKind, CoreSpec};
-use crate::result::{CycleResult, Flag, MeanCi, OperatingPoint, PointTrigger};
+use crate::result::{CycleResult, CylinderResult, Flag, MeanCi, OperatingPoint, PointTrigger};
 
 /// Rows buffered per Parquet record batch.
 pub const BATCH_ROWS: usize = 65_536;
@@ -498,6 +498,8 @@ fn temperature_names(spec: &CoreSpec) -> Vec<String> {
 pub struct CycleTable {
     pub cylinders: u32,
     pub temperatures: Vec<String>,
+    /// A fired engine (`[combustion]`): the burn columns of the cycle and of each cylinder.
+    pub fired: bool,
 }
 
 /// The cylinder fields, after `cyl{k}_`.
@@ -517,6 +519,22 @@ const CYLINDER_FIELDS: [(&str, ColumnType); 14] = [
     ("valid", ColumnType::Bool),
     ("flags", ColumnType::Text),
 ];
+
+/// A fired engine's cylinder fields, after the others of `cyl{k}_`.
+const BURN_FIELDS: [&str; 9] = [
+    "soc_deg",
+    "mfb5_deg",
+    "mfb10_deg",
+    "mfb50_deg",
+    "mfb90_deg",
+    "burn_10_90_deg",
+    "heat_release_j",
+    "dpdtheta_max_bar_per_deg",
+    "dpdtheta_max_deg",
+];
+
+/// A fired engine's cycle fields, after the engine-level ones.
+const STABILITY_FIELDS: [&str; 2] = ["imep_net_cov_pct", "imep_net_lnv_pct"];
 
 /// The engine-level fields of a cycle, in order.
 const CYCLE_FIELDS: [(&str, ColumnType); 22] = [
@@ -566,15 +584,20 @@ impl CycleTable {
         CycleTable {
             cylinders: spec.engine.cylinders,
             temperatures: temperature_names(spec),
+            fired: spec.combustion.is_some(),
         }
     }
 
-    /// The columns: the engine fields, `stats_*`, `cyl{k}_*` per cylinder, `temp_<name>_c`.
+    /// The columns: the engine fields, `stats_*`, `cyl{k}_*` per cylinder, `temp_<name>_c`;
+    /// a fired engine's burn fields after the engine's and each cylinder's own.
     pub fn columns(&self) -> Vec<Column> {
         let mut c: Vec<Column> = CYCLE_FIELDS
             .iter()
             .map(|(n, t)| Column::new(*n, *t))
             .collect();
+        if self.fired {
+            c.extend(STABILITY_FIELDS.map(|n| Column::new(n, ColumnType::Float)));
+        }
         c.extend(
             STATS_FIELDS
                 .iter()
@@ -586,6 +609,11 @@ impl CycleTable {
                     .iter()
                     .map(|(n, t)| Column::new(format!("cyl{k}_{n}"), *t)),
             );
+            if self.fired {
+                c.extend(
+                    BURN_FIELDS.map(|n| Column::new(format!("cyl{k}_{n}"), ColumnType::Float)),
+                );
+            }
         }
         c.extend(
             self.temperatures
@@ -622,6 +650,9 @@ impl CycleTable {
             r.cam_drive_fmep_bar.into(),
             r.tdc_sensitivity_bar_per_deg.into(),
         ];
+        if self.fired {
+            v.extend([r.imep_net_cov_pct.into(), r.imep_net_lnv_pct.into()]);
+        }
         match &r.stats {
             Some(s) => v.extend([
                 Value::Int(i64::from(s.cycles)),
@@ -658,6 +689,21 @@ impl CycleTable {
                     Value::Text(join_flags(&c.flags)),
                 ]),
                 None => v.extend(std::iter::repeat_n(Value::Null, CYLINDER_FIELDS.len())),
+            }
+            if self.fired {
+                let c = r.cylinders.iter().find(|c| c.cylinder == k);
+                let burn = |f: fn(&CylinderResult) -> Option<f64>| c.and_then(f).into();
+                v.extend([
+                    burn(|c| c.soc_deg),
+                    burn(|c| c.mfb5_deg),
+                    burn(|c| c.mfb10_deg),
+                    burn(|c| c.mfb50_deg),
+                    burn(|c| c.mfb90_deg),
+                    burn(|c| c.burn_10_90_deg),
+                    burn(|c| c.heat_release_j),
+                    burn(|c| c.dpdtheta_max_bar_per_deg),
+                    burn(|c| c.dpdtheta_max_deg),
+                ]);
             }
         }
         v.extend(

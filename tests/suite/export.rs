@@ -18,8 +18,12 @@ const MARK: &str = "oil 90 C, \"point 7\"";
 const DBC: &str = include_str!("../../config/frictiond.dbc");
 
 fn config() -> Config {
+    config_of(include_str!("../../config/demo.toml"))
+}
+
+fn config_of(toml: &str) -> Config {
     Config::from_toml_str_with_dbc(
-        include_str!("../../config/demo.toml"),
+        toml,
         Path::new("demo.toml"),
         &[
             "steady.cycles=10".to_string(),
@@ -119,10 +123,37 @@ fn replay_to_jsonl(rec: &str, dir: &Path) -> usize {
 
 #[test]
 fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
-    let config = config();
-    let dir = tempfile::tempdir().unwrap();
-    let (file, logged_points) = record(&config, dir.path(), 120);
+    let (logged_points, columns) = tables_read_back(&config(), 120);
     assert!(logged_points >= 2, "{logged_points} operating points");
+    assert!(!columns.iter().any(|c| c.contains("mfb50")), "{columns:?}");
+}
+
+/// A fired engine's tables hold its burn columns, each cylinder's after its other ones.
+#[test]
+fn a_fired_recording_exports_its_burn_columns() {
+    let config = config_of(include_str!("../../config/demo-fired.toml"));
+    let (_, columns) = tables_read_back(&config, 90);
+    for k in 1..=4 {
+        for name in [
+            "mfb10_deg",
+            "mfb50_deg",
+            "mfb90_deg",
+            "heat_release_j",
+            "dpdtheta_max_bar_per_deg",
+        ] {
+            let col = format!("cyl{k}_{name}");
+            assert!(columns.contains(&col), "no {col} in {columns:?}");
+        }
+    }
+    assert!(columns.contains(&"imep_net_cov_pct".to_string()));
+}
+
+/// Records `cycles` of `config`, replays and exports them as CSV and Parquet and has DuckDB
+/// read them back against the JSON: the operating points logged and the cycle columns.
+fn tables_read_back(config: &Config, cycles: usize) -> (usize, Vec<String>) {
+    let config = config.clone();
+    let dir = tempfile::tempdir().unwrap();
+    let (file, logged_points) = record(&config, dir.path(), cycles);
     let d = dir.path();
     let p = |name: &str| d.join(name).display().to_string();
     let rec = file.display().to_string();
@@ -200,6 +231,13 @@ fn csv_and_parquet_read_back_with_duckdb_equal_to_the_json() {
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("all checks passed"), "{stdout}");
+    let cycle_columns = columns["cycles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap().to_string())
+        .collect();
+    (logged_points, cycle_columns)
 }
 
 /// Cycles, points and traces as MDF4, read back by asammdf (`tests/read_mdf4.py`, which

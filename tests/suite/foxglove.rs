@@ -275,6 +275,8 @@ fn trace(cycle: u64) -> ProcessedTrace {
         pressure_bar: (0..1440).map(|i| 1.0 + (i as f32 * 0.01).sin()).collect(),
         volume_cm3: (0..1440).map(|i| 50.0 + i as f32 * 0.3).collect(),
         cam_torque_nm: Vec::new(),
+        heat_release_start_deg: None,
+        heat_release_j_per_deg: Vec::new(),
     }
 }
 

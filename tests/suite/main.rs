@@ -26,6 +26,7 @@ mod dataset;
 mod dbc;
 mod determinism;
 mod export;
+mod fired_sim;
 mod foxglove;
 mod fuzz_inputs;
 mod golden;

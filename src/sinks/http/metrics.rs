@@ -4,7 +4,7 @@
 use std::fmt::Write;
 
 use super::StreamCounts;
-use crate::result::CycleResult;
+use crate::result::{CycleResult, CylinderResult};
 use crate::status::LiveStatus;
 
 /// What the metrics are made of.
@@ -70,6 +70,7 @@ pub(super) fn render(i: &Inputs) -> String {
     logger_families(&mut o, i.run);
     stream_families(&mut o, i);
     latest_families(&mut o, i.latest);
+    combustion_families(&mut o, i.latest);
     o.0
 }
 
@@ -309,5 +310,59 @@ fn latest_families(o: &mut Out, latest: Option<&CycleResult>) {
         "gauge",
         "Rolling mean friction torque (N m).",
         stats.map(|s| s.friction_torque_mean_nm),
+    );
+}
+
+/// A fired engine's latest burn, per cylinder, and the stability of its IMEP. A motored
+/// engine's results have none of these, so its page of metrics lacks the families.
+fn combustion_families(o: &mut Out, latest: Option<&CycleResult>) {
+    let fired = |r: &&CycleResult| {
+        r.imep_net_cov_pct.is_some() || r.cylinders.iter().any(|c| c.heat_release_j.is_some())
+    };
+    let Some(r) = latest.filter(fired) else {
+        return;
+    };
+    type Get = fn(&CylinderResult) -> Option<f64>;
+    let per_cylinder: [(&str, &str, Get); 4] = [
+        (
+            "frictiond_latest_mfb50_deg",
+            "Crank angle of 50 % mass fraction burnt in the latest cycle (deg after firing TDC); absent for a misfire.",
+            |c| c.mfb50_deg,
+        ),
+        (
+            "frictiond_latest_burn_10_90_deg",
+            "Burn duration from 10 to 90 % mass fraction burnt in the latest cycle (deg).",
+            |c| c.burn_10_90_deg,
+        ),
+        (
+            "frictiond_latest_heat_release_joules",
+            "Net apparent heat released in the latest cycle (J).",
+            |c| c.heat_release_j,
+        ),
+        (
+            "frictiond_latest_dpdtheta_max_bar_per_deg",
+            "Peak pressure rise rate in the latest cycle (bar/deg).",
+            |c| c.dpdtheta_max_bar_per_deg,
+        ),
+    ];
+    for (name, help, get) in per_cylinder {
+        o.family(name, "gauge", help);
+        for c in &r.cylinders {
+            if let Some(v) = get(c).filter(|v| v.is_finite()) {
+                o.sample(name, &format!("cylinder=\"{}\"", c.cylinder), v);
+            }
+        }
+    }
+    o.one(
+        "frictiond_imep_net_cov_percent",
+        "gauge",
+        "Coefficient of variation of the engine IMEPn over the combustion window (%).",
+        r.imep_net_cov_pct,
+    );
+    o.one(
+        "frictiond_imep_net_lnv_percent",
+        "gauge",
+        "Lowest normalized value of the engine IMEPn over the combustion window (%).",
+        r.imep_net_lnv_pct,
     );
 }
