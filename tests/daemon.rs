@@ -74,17 +74,33 @@ fn threads_are_placed(pid: u32) {
         .unwrap()
         .cpus()
         .collect();
-    let mut seen = Vec::new();
-    for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
-        let task = task.unwrap().path();
-        let name = std::fs::read_to_string(task.join("comm")).unwrap();
-        let status = std::fs::read_to_string(task.join("status")).unwrap();
-        let list = status
-            .lines()
-            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-            .unwrap();
-        seen.push((name.trim().to_string(), cpu_list(list)));
-    }
+    // "sources up" may come before the shared-memory thread has started: read the threads
+    // again until it and the logger are there (at most 10 s).
+    let threads = || {
+        let mut seen = Vec::new();
+        for task in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap() {
+            let task = task.unwrap().path();
+            let name = std::fs::read_to_string(task.join("comm")).unwrap();
+            let status = std::fs::read_to_string(task.join("status")).unwrap();
+            let list = status
+                .lines()
+                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+                .unwrap();
+            seen.push((name.trim().to_string(), cpu_list(list)));
+        }
+        seen
+    };
+    let start = std::time::Instant::now();
+    let seen = loop {
+        let seen = threads();
+        let has = |n: &str| seen.iter().any(|(name, _)| name == n);
+        if (has("frictiond-shm") && has("frictiond-logge"))
+            || start.elapsed() > std::time::Duration::from_secs(10)
+        {
+            break seen;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
     let of = |name: &str| {
         seen.iter()
             .find(|(n, _)| n == name)

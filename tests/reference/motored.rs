@@ -26,32 +26,32 @@ const R_U: f64 = 8314.462;
 /// Molar mass of the 79/21 N2/O2 mixture (kg/kmol).
 const M_AIR: f64 = 0.79 * 28.0134 + 0.21 * 31.9988;
 /// Gas constant of the mixture (J/(kg K)).
-const R_GAS: f64 = R_U / M_AIR;
+pub(super) const R_GAS: f64 = R_U / M_AIR;
 
 /// NASA 7-coefficient polynomials (first five coefficients), low range (200 or 300 to
 /// 1000 K) and high range (1000 to 5000 K): c_p / R = a1 + a2 T + a3 T^2 + a4 T^3 + a5 T^4.
-const N2_LOW: [f64; 5] = [
+pub(super) const N2_LOW: [f64; 5] = [
     3.298677,
     1.4082404e-3,
     -3.963222e-6,
     5.641515e-9,
     -2.444854e-12,
 ];
-const N2_HIGH: [f64; 5] = [
+pub(super) const N2_HIGH: [f64; 5] = [
     2.92664,
     1.4879768e-3,
     -5.68476e-7,
     1.0097038e-10,
     -6.753351e-15,
 ];
-const O2_LOW: [f64; 5] = [
+pub(super) const O2_LOW: [f64; 5] = [
     3.78245636,
     -2.99673416e-3,
     9.84730201e-6,
     -9.68129509e-9,
     3.24372837e-12,
 ];
-const O2_HIGH: [f64; 5] = [
+pub(super) const O2_HIGH: [f64; 5] = [
     3.28253784,
     1.48308754e-3,
     -7.57966669e-7,
@@ -59,12 +59,12 @@ const O2_HIGH: [f64; 5] = [
     -2.16717794e-14,
 ];
 
-fn poly_cp(a: &[f64; 5], t: f64) -> f64 {
+pub(super) fn poly_cp(a: &[f64; 5], t: f64) -> f64 {
     a[0] + t * (a[1] + t * (a[2] + t * (a[3] + t * a[4])))
 }
 
 /// Integral of c_p / R dT from 0 to T (the enthalpy up to a constant), one range.
-fn poly_h(a: &[f64; 5], t: f64) -> f64 {
+pub(super) fn poly_h(a: &[f64; 5], t: f64) -> f64 {
     t * (a[0] + t * (a[1] / 2.0 + t * (a[2] / 3.0 + t * (a[3] / 4.0 + t * a[4] / 5.0))))
 }
 
@@ -79,7 +79,7 @@ pub fn cp_air(t_k: f64) -> f64 {
 }
 
 /// Specific enthalpy of air (J/kg) up to a constant, continuous across 1000 K.
-fn h_air(t_k: f64) -> f64 {
+pub(super) fn h_air(t_k: f64) -> f64 {
     let mix = |n2: &[f64; 5], o2: &[f64; 5], t: f64| {
         (0.79 * poly_h(n2, t) + 0.21 * poly_h(o2, t)) * R_GAS
     };
@@ -190,6 +190,13 @@ impl Cycle {
         let k_cr = v_cr / (R_GAS * e.t_wall_k);
         let a_bb = e.blowby_mm2 * 1e-6 * e.blowby_cd;
         let p_cc = 1.0e5;
+        // The equivalence ratio of a fired charge: the fuel of the burn's energy in the air
+        // trapped at valve closing.
+        let (v_ivc, _) = e.volume(e.ivc_deg);
+        let m_ivc = p_ivc_bar * 1e5 * v_ivc / (R_GAS * t_ivc_k);
+        let phi = e
+            .fuel
+            .map_or(0.0, |f| super::fired::equivalence_ratio(f.energy_j, m_ivc));
         // d/dtheta of (T, m) for the cylinder gas, and the blow-by mass flow (kg/deg).
         let rhs = |th: f64, t: f64, m: f64| -> (f64, f64, f64) {
             let (v, dv) = e.volume(th);
@@ -202,9 +209,19 @@ impl Cycle {
                 * t.powf(-0.4)
                 * (cm + 1.4).powf(0.8);
             let fuel = e.fuel.map_or(0.0, |f| f.rate_j_per_deg(th));
-            let dq = fuel - h * area * (t - e.t_wall_k) / deg_per_s;
+            let mut dq = fuel - h * area * (t - e.t_wall_k) / deg_per_s;
+            // A fired charge turns into burnt gas as the fuel burns: its c_p is the mixture's,
+            // and the sensible energy of the part that changes composition goes into the
+            // balance (it is zero at 298 K, where the fuel's heating value is defined).
+            let cp = match e.fuel {
+                None => cp_air(t),
+                Some(f) => {
+                    let x = f.burnt_fraction(th);
+                    dq -= m * super::fired::sensible_u_change_j_per_kg(t, phi) * fuel / f.energy_j;
+                    (1.0 - x) * cp_air(t) + x * super::fired::cp_products(t, phi)
+                }
+            };
             // Compressible orifice flow out of the cylinder (none when it would run back).
-            let cp = cp_air(t);
             let g = cp / (cp - R_GAS);
             let pr = (p_cc / p).min(1.0);
             let crit = (2.0 / (g + 1.0)).powf(g / (g - 1.0));

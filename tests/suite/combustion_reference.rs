@@ -2,21 +2,19 @@
 //! engine with a cosine fuel burn of known MFB50, over speed, load and phasing. The library
 //! was never tuned on it.
 //!
-//! The apparent MFB50 comes early, by 0.0 to 0.8 deg for burns of 30 deg and by up to 2.1 deg
-//! for long burns (55 deg) that start well before TDC. The bias is the method's against what
-//! this reference puts in. Switched off one by one, the parts are:
+//! The reference's charge turns into the lean products of its fuel as it burns (c_p of CO2,
+//! H2O, O2 and N2, and the sensible energy of the change of composition). The apparent MFB50
+//! comes early: by 0.15 to 0.6 deg for 30 deg burns centred at 6 and 14 deg, 0.5 to 1.1 deg
+//! for those at -2 deg, and up to 2.1 deg for 55 deg burns that start well before TDC; the
+//! heat released is 77 to 96 % of the fuel's. The bias is the net method's: the wall heat loss, which the net apparent heat
+//! release leaves in, grows through a long burn, so the cumulative curve peaks before the fuel
+//! has burnt. (With the charge kept as air the bias was as large, both ways: the gamma of air
+//! at flame temperatures lies above Brunt's gamma(T).)
 //!
-//! - the gas properties, the larger part: the reference's charge is air with c_p(T) of N2 and
-//!   O2 throughout, whose gamma at flame temperatures lies above Brunt's gamma(T) of burnt gas.
-//!   With no wall heat, blow-by or crevices the method finds 110 to 120 % of the fuel's energy
-//!   and its MFB50 lies up to 2.7 deg off either way;
-//! - the wall heat loss, which the net apparent heat release leaves in: it grows through a
-//!   long burn, so the cumulative curve peaks before the fuel has burnt. It moves the 50 %
-//!   point early and partly offsets the first part.
-//!
-//! Issue 27 asks for 0.5 deg. That needs a fired reference whose charge turns into burnt gas
-//! (and likely a gross heat release with a wall heat-loss model); until then the test holds
-//! the present bound, [`MFB50_TOLERANCE_DEG`], so that the method cannot get worse unseen.
+//! Issue 27 asks for 0.5 deg. That needs a gross heat release (the net one plus a wall
+//! heat-loss model) or a comparison with the reference's own net release; until then the test
+//! holds the present bound, [`MFB50_TOLERANCE_DEG`], so that the method cannot get worse
+//! unseen.
 
 use crate::reference::fired::FuelBurn;
 use crate::reference::motored::{Cycle, Engine};
