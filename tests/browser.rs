@@ -302,6 +302,20 @@ fn open_page(dir: &Path, url: &str) -> (Page, Killed, std::thread::JoinHandle<Ve
     (page, chromium, chromium_lines)
 }
 
+/// Saves what the page shows as `target/browser/<name>`.
+fn screenshot(page: &mut Page, name: &str) {
+    let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
+    let png = base64::engine::general_purpose::STANDARD
+        .decode(shot["data"].as_str().unwrap())
+        .unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let out = target_dir().join("browser");
+    std::fs::create_dir_all(&out).unwrap();
+    let path = out.join(name);
+    std::fs::write(&path, &png).unwrap();
+    eprintln!("screenshot: {} ({} bytes)", path.display(), png.len());
+}
+
 #[test]
 fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     assert!(
@@ -475,16 +489,7 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
         latest["cycle"]
     );
 
-    let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
-    let png = base64::engine::general_purpose::STANDARD
-        .decode(shot["data"].as_str().unwrap())
-        .unwrap();
-    assert_eq!(&png[1..4], b"PNG");
-    let out = target_dir().join("browser");
-    std::fs::create_dir_all(&out).unwrap();
-    let path = out.join("operator-page.png");
-    std::fs::write(&path, &png).unwrap();
-    eprintln!("screenshot: {} ({} bytes)", path.display(), png.len());
+    screenshot(&mut page, "operator-page.png");
 
     // Every page snapshot against the run's results of the same cycle.
     drop(chromium);
@@ -674,13 +679,7 @@ fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
         "/metrics and /api/v1/latest never showed one cycle"
     );
 
-    let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
-    let png = base64::engine::general_purpose::STANDARD
-        .decode(shot["data"].as_str().unwrap())
-        .unwrap();
-    let out = target_dir().join("browser");
-    std::fs::create_dir_all(&out).unwrap();
-    std::fs::write(out.join("operator-page-fired.png"), &png).unwrap();
+    screenshot(&mut page, "operator-page-fired.png");
 
     drop(chromium);
     let _ = chromium_lines.join();

@@ -30,6 +30,18 @@ pub fn example(name: &str) -> std::path::PathBuf {
     path
 }
 
+/// A shipped config (its text and its file name under `config/`) with the shipped DBC and
+/// `sets` as `--set` would give them.
+pub fn shipped_config(toml: &str, name: &str, sets: &[&str]) -> frictiond::config::Config {
+    let dbc = [frictiond::config::DbcSource {
+        name: "frictiond.dbc".into(),
+        origin: "config/frictiond.dbc".into(),
+        text: include_str!("../../config/frictiond.dbc").into(),
+    }];
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    frictiond::config::Config::from_toml_str_with_dbc(toml, Path::new(name), &sets, &dbc).unwrap()
+}
+
 /// Every result of a core built from `config` fed `records`, the last cycles flushed.
 pub fn core_results(
     config: &frictiond::config::Config,

@@ -4,16 +4,13 @@
 //! from it by the method (Brunt's gamma(T) against the simulator's constant 1.32 of the burning
 //! charge, and the motored heat loss, which the net heat release keeps).
 
-use std::path::Path;
-
-use super::common::core_results;
-use frictiond::config::{Config, DbcSource};
+use super::common::{core_results, shipped_config};
+use frictiond::config::Config;
 use frictiond::record::Record;
 use frictiond::result::{CycleResult, Flag};
 use frictiond::sim::{CycleTruth, Simulator};
 
 const FIRED: &str = include_str!("../../config/demo-fired.toml");
-const DBC: &str = include_str!("../../config/frictiond.dbc");
 
 /// The stage's MFB50 against the simulator's: the mean bias and the spread of the difference
 /// over cycles and cylinders (deg).
@@ -21,13 +18,7 @@ const MFB50_BIAS_DEG: f64 = 1.5;
 const MFB50_SPREAD_DEG: f64 = 0.3;
 
 fn config(sets: &[&str]) -> Config {
-    let dbc = [DbcSource {
-        name: "frictiond.dbc".into(),
-        origin: "config/frictiond.dbc".into(),
-        text: DBC.into(),
-    }];
-    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    Config::from_toml_str_with_dbc(FIRED, Path::new("demo-fired.toml"), &sets, &dbc).unwrap()
+    shipped_config(FIRED, "demo-fired.toml", sets)
 }
 
 fn run(sets: &[&str], cycles: usize) -> (Vec<CycleResult>, Vec<CycleTruth>) {
