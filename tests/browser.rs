@@ -302,6 +302,16 @@ fn open_page(dir: &Path, url: &str) -> (Page, Killed, std::thread::JoinHandle<Ve
     (page, chromium, chromium_lines)
 }
 
+/// The start of a page test: Chromium is there, no other page test runs, a folder of its own.
+fn one_page_test() -> (std::sync::MutexGuard<'static, ()>, tempfile::TempDir) {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
+    );
+    let one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    (one, tempfile::tempdir().unwrap())
+}
+
 /// Saves what the page shows as `target/browser/<name>`.
 fn screenshot(page: &mut Page, name: &str) {
     let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
@@ -318,12 +328,7 @@ fn screenshot(page: &mut Page, name: &str) {
 
 #[test]
 fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
-    );
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
+    let (_one, dir) = one_page_test();
     let results = dir.path().join("results.jsonl");
     // The oil thermocouple opens late in the run, for the INVALID check below.
     let open = format!(
@@ -546,12 +551,7 @@ fn burn_tiles(r: &Value) -> (Option<f64>, Option<f64>) {
 
 #[test]
 fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: install Debian's chromium (`apt-get install chromium`; tests/all.sh does it)"
-    );
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
+    let (_one, dir) = one_page_test();
     let results = dir.path().join("results.jsonl");
     // One cylinder cycle in ten misfires, so that the check below meets one soon.
     let (mut demo, addr, url, demo_lines) = start_demo(
