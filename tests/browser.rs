@@ -312,6 +312,22 @@ fn one_page_test() -> (std::sync::MutexGuard<'static, ()>, tempfile::TempDir) {
     (one, tempfile::tempdir().unwrap())
 }
 
+/// Ends a page test's browser, then its demo with SIGINT, so that the demo's results file is
+/// complete; the demo must have exited cleanly.
+fn stop(
+    mut demo: Killed,
+    demo_lines: std::thread::JoinHandle<Vec<String>>,
+    chromium: Killed,
+    chromium_lines: std::thread::JoinHandle<Vec<String>>,
+) {
+    drop(chromium);
+    let _ = chromium_lines.join();
+    unsafe { libc::kill(demo.0.id() as i32, libc::SIGINT) };
+    let status = demo.0.wait().unwrap();
+    let lines = demo_lines.join().unwrap();
+    assert!(status.success(), "{}", lines.join("\n"));
+}
+
 /// Saves what the page shows as `target/browser/<name>`.
 fn screenshot(page: &mut Page, name: &str) {
     let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
@@ -334,7 +350,7 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     let open = format!(
         "sim.open_thermocouples=[{{channel = \"oil_supply\", from_s = {OPEN_FROM_S}, to_s = 1000.0}}]"
     );
-    let (mut demo, addr, url, demo_lines) = start_demo(&results, &["--set", &open]);
+    let (demo, addr, url, demo_lines) = start_demo(&results, &["--set", &open]);
     let (mut page, chromium, chromium_lines) = open_page(dir.path(), &url);
 
     // Wait until FMEP has updated: two different cycles shown, the second with statistics,
@@ -497,13 +513,7 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     screenshot(&mut page, "operator-page.png");
 
     // Every page snapshot against the run's results of the same cycle.
-    drop(chromium);
-    let _ = chromium_lines.join();
-    // SIGINT ends the demo cleanly, so the results file is complete.
-    unsafe { libc::kill(demo.0.id() as i32, libc::SIGINT) };
-    let status = demo.0.wait().unwrap();
-    let lines = demo_lines.join().unwrap();
-    assert!(status.success(), "{}", lines.join("\n"));
+    stop(demo, demo_lines, chromium, chromium_lines);
     let by_cycle: BTreeMap<u64, Value> = std::fs::read_to_string(&results)
         .unwrap()
         .lines()
@@ -554,7 +564,7 @@ fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
     let (_one, dir) = one_page_test();
     let results = dir.path().join("results.jsonl");
     // One cylinder cycle in ten misfires, so that the check below meets one soon.
-    let (mut demo, addr, url, demo_lines) = start_demo(
+    let (demo, addr, url, demo_lines) = start_demo(
         &results,
         &[
             "--config",
@@ -681,12 +691,7 @@ fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
 
     screenshot(&mut page, "operator-page-fired.png");
 
-    drop(chromium);
-    let _ = chromium_lines.join();
-    unsafe { libc::kill(demo.0.id() as i32, libc::SIGINT) };
-    let status = demo.0.wait().unwrap();
-    let lines = demo_lines.join().unwrap();
-    assert!(status.success(), "{}", lines.join("\n"));
+    stop(demo, demo_lines, chromium, chromium_lines);
     // A misfired cycle is kept out of the FMEP statistics: the windows count only valid ones.
     let results: Vec<CycleResult> = std::fs::read_to_string(&results)
         .unwrap()
