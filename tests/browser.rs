@@ -328,6 +328,30 @@ fn stop(
     assert!(status.success(), "{}", lines.join("\n"));
 }
 
+/// Reads the page (with `js`), `/api/v1/latest` and the page again, keeping every cycle the
+/// endpoint showed in `seen`. Under load the page may trail the endpoint by a cycle or more, so
+/// this gives the page's snapshot with the endpoint's result of the same cycle when both reads
+/// of the page show one cycle that the endpoint has shown, now or before.
+fn page_with_latest(
+    page: &mut Page,
+    addr: std::net::SocketAddr,
+    js: &str,
+    seen: &mut BTreeMap<String, Value>,
+) -> Option<(Value, Value)> {
+    let before = page.eval(js);
+    let (code, body) = get(addr, "/api/v1/latest");
+    assert_eq!(code, 200);
+    let latest: Value = serde_json::from_str(&body).unwrap();
+    seen.insert(latest["cycle"].as_u64().unwrap().to_string(), latest);
+    let after = page.eval(js);
+    let cycle = before["cycle"].as_str()?;
+    if after["cycle"] != cycle {
+        return None;
+    }
+    let latest = seen.get(cycle)?.clone();
+    Some((before, latest))
+}
+
 /// Saves what the page shows as `target/browser/<name>`.
 fn screenshot(page: &mut Page, name: &str) {
     let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
@@ -405,32 +429,34 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     }
     assert_eq!(snapshot["state"], "LIVE");
 
-    // The page against /api/v1/latest: read the page, the endpoint, and the page again; when
-    // all three are one cycle, the numbers must be those of the endpoint.
+    // The page against /api/v1/latest: read the page, the endpoint, and the page again. Under
+    // load the page may trail the endpoint by a cycle or more, so every cycle the endpoint
+    // showed is kept; when both reads of the page are one cycle that the endpoint has shown,
+    // the page's numbers must be that cycle's.
+    let mut latest_by_cycle: BTreeMap<String, Value> = BTreeMap::new();
+    let mut compared = std::collections::BTreeSet::new();
     let mut snapshots = Vec::new();
-    let mut matched = 0;
     for _ in 0..300 {
-        let before = page.eval(SNAPSHOT);
-        let (code, body) = get(addr, "/api/v1/latest");
-        assert_eq!(code, 200);
-        let latest: Value = serde_json::from_str(&body).unwrap();
-        let after = page.eval(SNAPSHOT);
-        let cycle = latest["cycle"].as_u64().unwrap().to_string();
-        if before["cycle"] == cycle && after["cycle"] == cycle {
-            let n = check_numbers(&before, &latest);
+        if let Some((shown, latest)) =
+            page_with_latest(&mut page, addr, SNAPSHOT, &mut latest_by_cycle)
+        {
+            let n = check_numbers(&shown, &latest);
             assert!(n >= 12, "only {n} numbers compared");
-            matched += 1;
+            compared.insert(latest["cycle"].as_u64().unwrap());
+            snapshots.push(shown);
         }
-        snapshots.push(before);
-        if matched >= 3 {
+        if compared.len() >= 3 {
             break;
         }
         std::thread::sleep(Duration::from_millis(37));
     }
     assert!(
-        matched >= 3,
-        "the page and /api/v1/latest never showed the same cycle"
+        compared.len() >= 3,
+        "the page showed only {} of the {} cycles /api/v1/latest showed",
+        compared.len(),
+        latest_by_cycle.len()
     );
+    let matched = compared.len();
 
     // The page's own CPU use at the stream's 10 updates a second, over 10 s.
     let metrics = |page: &mut Page| -> BTreeMap<String, f64> {
@@ -469,13 +495,12 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
             start.elapsed() < Duration::from_secs(60),
             "no invalid cycle reached the page within 60 s"
         );
-        let before = page.eval(SNAPSHOT);
-        let (_, body) = get(addr, "/api/v1/latest");
-        let latest: Value = serde_json::from_str(&body).unwrap();
-        let after = page.eval(SNAPSHOT);
-        let cycle = latest["cycle"].as_u64().unwrap().to_string();
-        if latest["valid"] == false && before["cycle"] == cycle && after["cycle"] == cycle {
-            break (before, latest);
+        if let Some((shown, latest)) =
+            page_with_latest(&mut page, addr, SNAPSHOT, &mut latest_by_cycle)
+        {
+            if latest["valid"] == false {
+                break (shown, latest);
+            }
         }
         std::thread::sleep(Duration::from_millis(50));
     };
@@ -579,20 +604,17 @@ fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
     // tiles show the result's burn, and a misfired cycle is INVALID naming its cylinder.
     let start = Instant::now();
     let (mut burnt, mut misfired, mut drawn) = (0, 0, 0);
+    let mut seen = BTreeMap::new();
     while burnt < 3 || misfired < 1 || drawn == 0 {
         assert!(
             start.elapsed() < Duration::from_secs(120),
             "within 120 s: {burnt} burning cycles and {misfired} misfired ones checked, heat-release chart drawn {drawn} times"
         );
         std::thread::sleep(Duration::from_millis(40));
-        let before = page.eval(FIRED);
-        let (_, body) = get(addr, "/api/v1/latest");
-        let latest: Value = serde_json::from_str(&body).unwrap();
-        let after = page.eval(FIRED);
-        let cycle = latest["cycle"].as_u64().unwrap().to_string();
-        if before["cycle"] != cycle || after["cycle"] != cycle {
+        let Some((before, latest)) = page_with_latest(&mut page, addr, FIRED, &mut seen) else {
             continue;
-        }
+        };
+        let cycle = latest["cycle"].as_u64().unwrap();
         assert_eq!(before["fired"], true, "{before}");
         assert_eq!(before["tiles_shown"], true, "{before}");
         if before["hrr_drawn"].as_u64().unwrap_or(0) > 0 {
