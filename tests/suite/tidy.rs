@@ -3,7 +3,8 @@
 //! [`MAX_ORCHESTRATOR_LINES`]) and no function there over [`MAX_FN_LINES`], so
 //! that every stage stays small enough to read in one sitting. The reader below finds each
 //! `fn` item and its body by matching braces outside comments, strings and character
-//! literals; a test of its own checks it on a text whose answer is known.
+//! literals; a test of its own checks it on a text whose answer is known. A last check keeps
+//! the test build and the Python wheel on one feature set, so that CI compiles the library once.
 
 use std::path::{Path, PathBuf};
 
@@ -274,4 +275,60 @@ trait Tr {
             ("inner".to_string(), 13, 1),
         ]
     );
+}
+
+/// Each shared crate's features in `cargo tree` of `package` over the given edges.
+fn features(package: &str, edges: &str) -> std::collections::BTreeMap<String, Vec<String>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let o = std::process::Command::new(cargo)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["tree", "--locked", "--prefix", "none", "-p", package, "-e"])
+        .arg(format!("{edges},features"))
+        .output()
+        .expect("cargo tree runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut out: std::collections::BTreeMap<String, Vec<String>> = Default::default();
+    for line in String::from_utf8(o.stdout).unwrap().lines() {
+        let line = line.trim_end_matches(" (*)");
+        let name = line.split(' ').next().unwrap_or("").to_string();
+        let entry = out.entry(name).or_default();
+        if let Some(f) = line.split(" feature \"").nth(1) {
+            let f = f.trim_end_matches('"').to_string();
+            if !entry.contains(&f) {
+                entry.push(f);
+            }
+        }
+    }
+    for v in out.values_mut() {
+        v.sort();
+    }
+    out
+}
+
+/// The library is compiled once in CI: the test build (with the dev-dependencies) and the
+/// Python wheel (`bindings/`, without them) must ask for the same features of every crate
+/// they share, or the wheel compiles tokio, arrow and the library again (four minutes here).
+/// `Cargo.toml`'s dev-dependencies and `bindings/Cargo.toml` carry what each side lacks.
+#[test]
+fn the_test_build_and_the_python_wheel_share_one_feature_set() {
+    let tests = features("frictiond", "normal,build,dev");
+    let wheel = features("frictiond-python", "normal,build");
+    let mut differ = Vec::new();
+    for (name, f) in &wheel {
+        // The root package's implicit `default` is no feature of its own build.
+        if name == "frictiond" {
+            continue;
+        }
+        if let Some(g) = tests.get(name) {
+            if f != g {
+                differ.push(format!("{name}: the wheel {f:?}, the tests {g:?}"));
+            }
+        }
+    }
+    println!(
+        "{} crates shared by the test build and the wheel, {} with other features",
+        wheel.keys().filter(|k| tests.contains_key(*k)).count(),
+        differ.len()
+    );
+    assert!(differ.is_empty(), "{}", differ.join("\n"));
 }
