@@ -3,14 +3,15 @@
 Reads the wide CSV with pandas, low-pass filters every cycle zero-phase (4th-order
 Butterworth, scipy.signal.sosfiltfilt, vectorised over all cycles), computes the slider-crank
 volume, and integrates p dV by the trapezoid rule (net over 720 deg, gross over -180..180),
-then BMEP and FMEP. Run: python3 benches/analyze_pandas.py [FILE]; it prints the best of 5
+then BMEP and FMEP. Run: python3 benches/analyze_pandas.py [FILE]; it prints the best of 7
 wall-clock times of the whole job (parse included) and the mean IMEPn for comparison.
 
 python3 benches/analyze_pandas.py --wide-cycles 1000 runs both side by side on a wide file of
 1000 cycles (3.6 M samples, 33 MB) that it writes under target/bench from the shared trace's 60
 measured cycles (cycle k is measured cycle k mod 60, scaled by 1 + 0.0005 (k div 60) so that no
-two are equal): the peer in process (interpreter start and imports not counted), then the
-release binary's `frictiond analyze` as a whole process, best of 5 each, and prints the ratio.
+two are equal): the peer in process (interpreter start and imports not counted), and the
+release binary's `frictiond analyze` as a whole process, taking turns, best of 7 each, and
+prints the ratio.
 It builds the binary when it is missing (cargo build --release --bin frictiond).
 """
 
@@ -73,39 +74,46 @@ def write_wide(path, cycles):
     os.replace(path + ".part", path)
 
 
-def frictiond(path):
-    """Best of 5 wall-clock seconds of `frictiond analyze` on the file, its own in-process
-    time (ms, as it prints it) and its mean IMEPn (bar)."""
+def frictiond_once(path):
+    """Wall-clock seconds of one `frictiond analyze` of the file and its own in-process time
+    (ms, as it prints it)."""
     binary = "target/release/frictiond"
     if not os.path.exists(binary):
         subprocess.run(["cargo", "build", "--release", "--bin", "frictiond"], check=True)
-    out = "target/bench/analyze-wide.jsonl"
     cmd = [binary, "analyze", "--config", "config/yanmar-l100v.toml",
            "--set", "filter.pressure.order=4", "--set", "filter.pressure.cutoff_orders=180",
-           "--csv", path, "--results", out]
-    best, inner = float("inf"), float("inf")
-    for _ in range(5):
-        t = time.perf_counter()
-        run = subprocess.run(cmd, check=True, capture_output=True, text=True)
-        best = min(best, time.perf_counter() - t)
-        line = [x for x in run.stderr.splitlines() if " samples in " in x][-1]
-        inner = min(inner, float(line.split(" samples in ")[1].split()[0]))
-
-    imep = [json.loads(x)["imep_net_bar"] for x in open(out)]
-    return best, inner, float(np.nanmean([v for v in imep if v is not None]))
+           "--csv", path, "--results", RESULTS]
+    t = time.perf_counter()
+    run = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    line = [x for x in run.stderr.splitlines() if " samples in " in x][-1]
+    return wall, float(line.split(" samples in ")[1].split()[0])
 
 
-if WIDE and not os.path.exists(PATH):
-    write_wide(PATH, CYCLES)
-best = float("inf")
-for _ in range(5):
+def peer_once():
     t = time.perf_counter()
     imep_net, imep_gross, fmep, n = job()
-    best = min(best, time.perf_counter() - t)
+    return time.perf_counter() - t, (imep_net, fmep, n)
+
+
+RESULTS = "target/bench/analyze-wide.jsonl"
+RUNS = 7
+if WIDE and not os.path.exists(PATH):
+    write_wide(PATH, CYCLES)
+# The peer and frictiond take turns, so that both meet the same phases of a machine whose
+# speed drifts by tens of percent within minutes; each side's best run counts.
+best, wall, inner = float("inf"), float("inf"), float("inf")
+for _ in range(RUNS):
+    t, (imep_net, fmep, n) = peer_once()
+    best = min(best, t)
+    if WIDE:
+        w, i = frictiond_once(PATH)
+        wall, inner = min(wall, w), min(inner, i)
 print(f"pandas {pd.__version__} + scipy: {n} samples in {best * 1e3:.1f} ms "
       f"({n / best / 1e6:.1f} M samples/s); mean IMEPn {imep_net.mean():.4f} bar, FMEP {fmep.mean():.4f} bar")
 if WIDE:
-    wall, inner, imep = frictiond(PATH)
+    imep = [json.loads(x)["imep_net_bar"] for x in open(RESULTS)]
+    imep = float(np.nanmean([v for v in imep if v is not None]))
     print(f"frictiond analyze: {wall * 1e3:.1f} ms wall ({inner:.1f} ms in process, "
           f"{n / wall / 1e6:.1f} M samples/s); mean IMEPn {imep:.4f} bar")
-    print(f"ratio (pandas in process / frictiond wall): {best / wall:.2f}x")
+    print(f"ratio (pandas in process / frictiond wall, best of {RUNS} turns each): {best / wall:.2f}x")
