@@ -2,7 +2,8 @@
 //!
 //! The simulator produces a few hundred cycles of a four-cylinder engine at 0.5 deg (records
 //! in memory); the core then processes them on one thread under configurations that switch on
-//! one stage after the other. The difference between two lines is the cost of the stage.
+//! one stage after the other. The difference between two lines is the cost of the stage. The
+//! combustion stage runs on a fired engine's records, against the line before it on those.
 //! The numbers are pressure samples (cylinders x samples per cycle) per second. Last, two
 //! floors on the same samples in the same run: one pass that reads every sample of the
 //! records once, and the zero-phase Butterworth kernel alone over each cycle's four windows.
@@ -61,17 +62,11 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(400u64);
     let base = config(&[]);
-    let mut sim = Simulator::new(&base.core, &base.sim).expect("simulator");
-    let mut records = Vec::new();
-    let t = Instant::now();
-    for _ in 0..cycles {
-        sim.next_cycle(&mut records);
-    }
-    println!(
-        "simulator: {cycles} cycles of 4 x 1440 samples in {:.1} ms ({:.0} cycles/s)",
-        t.elapsed().as_secs_f64() * 1e3,
-        cycles as f64 / t.elapsed().as_secs_f64()
-    );
+    let records = simulate(&base, cycles);
+    // The combustion stage is timed on a fired engine's records (the simulator's Wiebe burns
+    // and misfires), where it finds the burn angles, against the line before it on the same
+    // records.
+    let fired = simulate(&config(&["engine.fired=true"]), cycles);
     let stages: [(&str, &[&str]); 7] = [
         (
             "angle domain + cycle assembly + IMEP/FMEP/stats (no filter, static TDC, no pegging)",
@@ -84,7 +79,7 @@ fn main() {
             &["tdc.method=\"loss_angle\""],
         ),
         (
-            "+ combustion: heat release, burn angles, misfire (engine.fired)",
+            "+ combustion: heat release, burn angles, misfire (a fired engine)",
             &["tdc.method=\"loss_angle\"", "engine.fired=true"],
         ),
         (
@@ -117,7 +112,13 @@ fn main() {
         } else {
             5
         };
-        let (rate, n) = measure(&c, &records, reps);
+        let on_fired = sets.contains(&"engine.fired=true");
+        if on_fired {
+            // The line before, on the fired records: a motored core's work on them.
+            let before = config(&["tdc.method=\"loss_angle\""]);
+            previous = Some(measure(&before, &fired, reps).0);
+        }
+        let (rate, n) = measure(&c, if on_fired { &fired } else { &records }, reps);
         let per_cycle_us = 1e6 * 4.0 * 1440.0 / rate;
         let stage = match previous {
             Some(p) if !name.starts_with("  ") => {
@@ -139,6 +140,27 @@ fn main() {
         }
     }
     floors(&base, &records, cycles);
+}
+
+/// `cycles` cycles of the simulator under `config`, as records in memory.
+fn simulate(config: &Config, cycles: u64) -> Vec<Record> {
+    let mut sim = Simulator::new(&config.core, &config.sim).expect("simulator");
+    let mut records = Vec::new();
+    let t = Instant::now();
+    for _ in 0..cycles {
+        sim.next_cycle(&mut records);
+    }
+    let fired = if config.core.combustion.is_some() {
+        "fired"
+    } else {
+        "motored"
+    };
+    println!(
+        "simulator ({fired}): {cycles} cycles of 4 x 1440 samples in {:.1} ms ({:.0} cycles/s)",
+        t.elapsed().as_secs_f64() * 1e3,
+        cycles as f64 / t.elapsed().as_secs_f64()
+    );
+    records
 }
 
 /// The floors the core's figures stand beside: reading every sample of the records once, and

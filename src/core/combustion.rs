@@ -215,7 +215,8 @@ pub struct Burn {
     pub dpdtheta_max_bar_per_deg: f64,
     pub dpdtheta_max_deg: f64,
     /// The highest ratio of the pressure over the motored pressure in the window (on a grid
-    /// of about 2 deg).
+    /// of about 2 deg), up to the first that reaches `misfire_pressure_ratio`: for a cycle
+    /// that burns, that first ratio; for a misfire, the window's highest.
     pub pressure_ratio_max: f64,
     pub misfire: bool,
 }
@@ -324,27 +325,40 @@ pub fn analyze(
     // The highest pressure ratio on a grid of about 2 deg: the ratio is smooth, and the
     // motored pressure is a power per point. (The volume table's ln V is not used: a table
     // moved to a new TDC offset holds it only in the exponents' windows.)
+    // The scan stops at the first ratio that shows combustion: the flag needs no more, and a
+    // burning cycle then pays for a third of the window's powers.
     let stride = ((2.0 / step).round() as usize).max(1);
-    let ratio = (lo..hi)
-        .step_by(stride)
-        .map(|j| p_bar[j] / (p0 * (n * (v0 / v[j]).ln()).exp()))
-        .fold(f64::NEG_INFINITY, f64::max);
+    let mut ratio = f64::NEG_INFINITY;
+    for j in (lo..hi).step_by(stride) {
+        ratio = ratio.max(p_bar[j] / (p0 * (n * (v0 / v[j]).ln()).exp()));
+        if ratio >= spec.misfire_pressure_ratio {
+            break;
+        }
+    }
     let misfire = !(ratio >= spec.misfire_pressure_ratio && released > 0.0);
     let angle = |i: f64| vol.angle_deg(lo) + i * step;
-    let mfb = |x: f64| {
-        if misfire {
-            return None;
+    // The start holds Q's minimum, so the first sample at a target lies after it; the targets
+    // rise with the fraction, so one scan finds them all.
+    let mut mfb_deg = [None; 4];
+    if !misfire {
+        let mut i = j_min + 1;
+        for (out, x) in mfb_deg.iter_mut().zip(MFB_FRACTIONS) {
+            let target = q_min + x * released;
+            let reached = |i: usize| cumulative[i] >= target;
+            while i <= j_max && !reached(i) {
+                i += 1;
+            }
+            if i > j_max {
+                break;
+            }
+            let (a, b) = (cumulative[i - 1], cumulative[i]);
+            *out = Some(angle((i - 1) as f64 + (target - a) / (b - a)));
         }
-        // The start holds Q's minimum, so the first sample at the target lies after it.
-        let target = q_min + x * released;
-        let i = (j_min + 1..=j_max).find(|&i| cumulative[i] >= target)?;
-        let (a, b) = (cumulative[i - 1], cumulative[i]);
-        Some(angle((i - 1) as f64 + (target - a) / (b - a)))
-    };
+    }
     Some(Burn {
         heat_release_j: released,
         soc_deg: (!misfire).then(|| angle(j_min as f64)),
-        mfb_deg: MFB_FRACTIONS.map(mfb),
+        mfb_deg,
         dpdtheta_max_bar_per_deg: dp_max.0,
         dpdtheta_max_deg: vol.angle_deg(dp_max.1),
         pressure_ratio_max: ratio,

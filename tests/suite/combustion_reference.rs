@@ -147,7 +147,7 @@ fn a_weak_late_burn_is_still_found() {
     e.fuel = Some(FuelBurn::centred(60.0, 20.0, 40.0));
     let b = burn_of(&e);
     println!(
-        "weak late burn: pressure ratio at most {:.3}, heat released {:.1} J, MFB50 {:?} deg",
+        "weak late burn: pressure ratio {:.3} (the first at the misfire threshold or above), heat released {:.1} J, MFB50 {:?} deg",
         b.pressure_ratio_max, b.heat_release_j, b.mfb_deg[2]
     );
     assert!(!b.misfire, "{b:?}");
