@@ -66,7 +66,7 @@ fn main() {
     // The combustion stage is timed on a fired engine's records (the simulator's Wiebe burns
     // and misfires), where it finds the burn angles, against the line before it on the same
     // records.
-    let fired = simulate(&config(&["engine.fired=true"]), cycles);
+    let mut fired: Option<Vec<Record>> = None;
     let stages: [(&str, &[&str]); 7] = [
         (
             "angle domain + cycle assembly + IMEP/FMEP/stats (no filter, static TDC, no pegging)",
@@ -113,12 +113,17 @@ fn main() {
             5
         };
         let on_fired = sets.contains(&"engine.fired=true");
-        if on_fired {
+        let input = if on_fired {
+            let fired =
+                fired.get_or_insert_with(|| simulate(&config(&["engine.fired=true"]), cycles));
             // The line before, on the fired records: a motored core's work on them.
             let before = config(&["tdc.method=\"loss_angle\""]);
-            previous = Some(measure(&before, &fired, reps).0);
-        }
-        let (rate, n) = measure(&c, if on_fired { &fired } else { &records }, reps);
+            previous = Some(measure(&before, fired, reps).0);
+            &*fired
+        } else {
+            &records
+        };
+        let (rate, n) = measure(&c, input, reps);
         let per_cycle_us = 1e6 * 4.0 * 1440.0 / rate;
         let stage = match previous {
             Some(p) if !name.starts_with("  ") => {
