@@ -330,26 +330,25 @@ fn stop(
 
 /// Reads the page (with `js`), `/api/v1/latest` and the page again, keeping every cycle the
 /// endpoint showed in `seen`. Under load the page may trail the endpoint by a cycle or more, so
-/// this gives the page's snapshot with the endpoint's result of the same cycle when both reads
-/// of the page show one cycle that the endpoint has shown, now or before.
+/// this gives the page's first snapshot, and the endpoint's result of the same cycle when both
+/// reads of the page show one cycle that the endpoint has shown, now or before.
 fn page_with_latest(
     page: &mut Page,
     addr: std::net::SocketAddr,
     js: &str,
     seen: &mut BTreeMap<String, Value>,
-) -> Option<(Value, Value)> {
+) -> (Value, Option<Value>) {
     let before = page.eval(js);
     let (code, body) = get(addr, "/api/v1/latest");
     assert_eq!(code, 200);
     let latest: Value = serde_json::from_str(&body).unwrap();
     seen.insert(latest["cycle"].as_u64().unwrap().to_string(), latest);
     let after = page.eval(js);
-    let cycle = before["cycle"].as_str()?;
-    if after["cycle"] != cycle {
-        return None;
-    }
-    let latest = seen.get(cycle)?.clone();
-    Some((before, latest))
+    let same = match before["cycle"].as_str() {
+        Some(cycle) if after["cycle"] == cycle => seen.get(cycle).cloned(),
+        _ => None,
+    };
+    (before, same)
 }
 
 /// Saves what the page shows as `target/browser/<name>`.
@@ -434,29 +433,28 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
     // showed is kept; when both reads of the page are one cycle that the endpoint has shown,
     // the page's numbers must be that cycle's.
     let mut latest_by_cycle: BTreeMap<String, Value> = BTreeMap::new();
-    let mut compared = std::collections::BTreeSet::new();
+    let mut matched_cycles = std::collections::BTreeSet::new();
     let mut snapshots = Vec::new();
     for _ in 0..300 {
-        if let Some((shown, latest)) =
-            page_with_latest(&mut page, addr, SNAPSHOT, &mut latest_by_cycle)
-        {
+        let (shown, latest) = page_with_latest(&mut page, addr, SNAPSHOT, &mut latest_by_cycle);
+        if let Some(latest) = latest {
             let n = check_numbers(&shown, &latest);
             assert!(n >= 12, "only {n} numbers compared");
-            compared.insert(latest["cycle"].as_u64().unwrap());
-            snapshots.push(shown);
+            matched_cycles.insert(latest["cycle"].as_u64().unwrap());
         }
-        if compared.len() >= 3 {
+        snapshots.push(shown);
+        if matched_cycles.len() >= 3 {
             break;
         }
         std::thread::sleep(Duration::from_millis(37));
     }
     assert!(
-        compared.len() >= 3,
+        matched_cycles.len() >= 3,
         "the page showed only {} of the {} cycles /api/v1/latest showed",
-        compared.len(),
+        matched_cycles.len(),
         latest_by_cycle.len()
     );
-    let matched = compared.len();
+    let matched = matched_cycles.len();
 
     // The page's own CPU use at the stream's 10 updates a second, over 10 s.
     let metrics = |page: &mut Page| -> BTreeMap<String, f64> {
@@ -495,7 +493,7 @@ fn operator_page_in_headless_chromium_shows_the_live_numbers_and_both_charts() {
             start.elapsed() < Duration::from_secs(60),
             "no invalid cycle reached the page within 60 s"
         );
-        if let Some((shown, latest)) =
+        if let (shown, Some(latest)) =
             page_with_latest(&mut page, addr, SNAPSHOT, &mut latest_by_cycle)
         {
             if latest["valid"] == false {
@@ -611,7 +609,7 @@ fn the_fired_demo_shows_mfb50_live_and_its_misfires_as_invalid() {
             "within 120 s: {burnt} burning cycles and {misfired} misfired ones checked, heat-release chart drawn {drawn} times"
         );
         std::thread::sleep(Duration::from_millis(40));
-        let Some((before, latest)) = page_with_latest(&mut page, addr, FIRED, &mut seen) else {
+        let (before, Some(latest)) = page_with_latest(&mut page, addr, FIRED, &mut seen) else {
             continue;
         };
         let cycle = latest["cycle"].as_u64().unwrap();

@@ -324,9 +324,9 @@ pub fn analyze(
     let released = q_max - q_min;
     // The highest pressure ratio on a grid of about 2 deg: the ratio is smooth, and the
     // motored pressure is a power per point. (The volume table's ln V is not used: a table
-    // moved to a new TDC offset holds it only in the exponents' windows.)
-    // The scan stops at the first ratio that shows combustion: the flag needs no more, and a
-    // burning cycle then pays for a third of the window's powers.
+    // moved to a new TDC offset holds it only in the exponents' windows.) The scan stops at
+    // the first ratio that shows combustion: the flag needs no more, and a burning cycle then
+    // pays for about a third of the window's powers.
     let stride = ((2.0 / step).round() as usize).max(1);
     let mut ratio = f64::NEG_INFINITY;
     for j in (lo..hi).step_by(stride) {
