@@ -116,9 +116,13 @@ fn main() {
         let input = if on_fired {
             let fired =
                 fired.get_or_insert_with(|| simulate(&config(&["engine.fired=true"]), cycles));
-            // The line before, on the fired records: a motored core's work on them.
-            let before = config(&["tdc.method=\"loss_angle\""]);
-            previous = Some(measure(&before, fired, reps).0);
+            // The line before, on the fired records: the same core without the stage.
+            let motored: Vec<&str> = sets
+                .iter()
+                .copied()
+                .filter(|s| *s != "engine.fired=true")
+                .collect();
+            previous = Some(measure(&config(&motored), fired, reps).0);
             &*fired
         } else {
             &records

@@ -334,7 +334,7 @@ fn stop(
 /// reads of the page show one cycle that the endpoint has shown, now or before.
 fn page_with_latest(
     page: &mut Page,
-    addr: std::net::SocketAddr,
+    addr: SocketAddr,
     js: &str,
     seen: &mut BTreeMap<String, Value>,
 ) -> (Value, Option<Value>) {

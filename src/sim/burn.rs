@@ -156,19 +156,20 @@ impl PressureRise {
             let m1 = params.wiebe_m + 1.0;
             WIEBE_A * m1 / params.duration_deg * y.powf(m1 - 1.0) * (-WIEBE_A * y.powf(m1)).exp()
         };
-        let integrand =
-            |theta: f64| geometry.volume_m3(theta).powf(g - 1.0) * burn.heat_j * rate(theta);
+        // The volume at each step, once for the integral, the rise and the work.
+        let v: Vec<f64> = (0..n).map(|j| geometry.volume_m3(angle(j))).collect();
+        let integrand = |j: usize| v[j].powf(g - 1.0) * burn.heat_j * rate(angle(j));
         let mut rise_pa = Vec::with_capacity(n);
         let mut integral = 0.0;
-        let mut previous = integrand(angle(0));
-        for j in 0..n {
+        let mut previous = integrand(0);
+        for (j, vj) in v.iter().enumerate() {
             let theta = angle(j);
             if j > 0 {
-                let f = integrand(theta);
+                let f = integrand(j);
                 integral += 0.5 * (previous + f) * RISE_STEP_DEG;
                 previous = f;
             }
-            let mut d = (g - 1.0) * integral / geometry.volume_m3(theta).powf(g);
+            let mut d = (g - 1.0) * integral / vj.powf(g);
             if theta > EVO_DEG {
                 let s = ((theta - EVO_DEG) / BLOWDOWN_DEG).min(1.0);
                 d *= (0.5 * std::f64::consts::PI * s).cos().powi(2);
@@ -177,12 +178,9 @@ impl PressureRise {
         }
         let (mut work_j, mut gross_work_j) = (0.0, 0.0);
         for j in 1..n {
-            let (a, b) = (angle(j - 1), angle(j));
-            let w = 0.5
-                * (rise_pa[j - 1] + rise_pa[j])
-                * (geometry.volume_m3(b) - geometry.volume_m3(a));
+            let w = 0.5 * (rise_pa[j - 1] + rise_pa[j]) * (v[j] - v[j - 1]);
             work_j += w;
-            if b <= 180.0 + 1e-9 {
+            if angle(j) <= 180.0 + 1e-9 {
                 gross_work_j += w;
             }
         }

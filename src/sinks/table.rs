@@ -520,17 +520,18 @@ const CYLINDER_FIELDS: [(&str, ColumnType); 14] = [
     ("flags", ColumnType::Text),
 ];
 
-/// A fired engine's cylinder fields, after the others of `cyl{k}_`.
-const BURN_FIELDS: [&str; 9] = [
-    "soc_deg",
-    "mfb5_deg",
-    "mfb10_deg",
-    "mfb50_deg",
-    "mfb90_deg",
-    "burn_10_90_deg",
-    "heat_release_j",
-    "dpdtheta_max_bar_per_deg",
-    "dpdtheta_max_deg",
+/// A fired engine's cylinder fields, after the others of `cyl{k}_`, with their values.
+type BurnField = (&'static str, fn(&CylinderResult) -> Option<f64>);
+const BURN_FIELDS: [BurnField; 9] = [
+    ("soc_deg", |c| c.soc_deg),
+    ("mfb5_deg", |c| c.mfb5_deg),
+    ("mfb10_deg", |c| c.mfb10_deg),
+    ("mfb50_deg", |c| c.mfb50_deg),
+    ("mfb90_deg", |c| c.mfb90_deg),
+    ("burn_10_90_deg", |c| c.burn_10_90_deg),
+    ("heat_release_j", |c| c.heat_release_j),
+    ("dpdtheta_max_bar_per_deg", |c| c.dpdtheta_max_bar_per_deg),
+    ("dpdtheta_max_deg", |c| c.dpdtheta_max_deg),
 ];
 
 /// A fired engine's cycle fields, after the engine-level ones.
@@ -611,7 +612,7 @@ impl CycleTable {
             );
             if self.fired {
                 c.extend(
-                    BURN_FIELDS.map(|n| Column::new(format!("cyl{k}_{n}"), ColumnType::Float)),
+                    BURN_FIELDS.map(|(n, _)| Column::new(format!("cyl{k}_{n}"), ColumnType::Float)),
                 );
             }
         }
@@ -671,7 +672,8 @@ impl CycleTable {
             None => v.extend(std::iter::repeat_n(Value::Null, STATS_FIELDS.len())),
         }
         for k in 1..=self.cylinders {
-            match r.cylinders.iter().find(|c| c.cylinder == k) {
+            let cylinder = r.cylinders.iter().find(|c| c.cylinder == k);
+            match cylinder {
                 Some(c) => v.extend([
                     c.imep_net_bar.into(),
                     c.imep_gross_bar.into(),
@@ -691,19 +693,7 @@ impl CycleTable {
                 None => v.extend(std::iter::repeat_n(Value::Null, CYLINDER_FIELDS.len())),
             }
             if self.fired {
-                let c = r.cylinders.iter().find(|c| c.cylinder == k);
-                let burn = |f: fn(&CylinderResult) -> Option<f64>| c.and_then(f).into();
-                v.extend([
-                    burn(|c| c.soc_deg),
-                    burn(|c| c.mfb5_deg),
-                    burn(|c| c.mfb10_deg),
-                    burn(|c| c.mfb50_deg),
-                    burn(|c| c.mfb90_deg),
-                    burn(|c| c.burn_10_90_deg),
-                    burn(|c| c.heat_release_j),
-                    burn(|c| c.dpdtheta_max_bar_per_deg),
-                    burn(|c| c.dpdtheta_max_deg),
-                ]);
+                v.extend(BURN_FIELDS.map(|(_, get)| cylinder.and_then(get).into()));
             }
         }
         v.extend(

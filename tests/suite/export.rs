@@ -22,21 +22,15 @@ fn config() -> Config {
 }
 
 fn config_of(toml: &str) -> Config {
-    Config::from_toml_str_with_dbc(
+    crate::common::shipped_config(
         toml,
-        Path::new("demo.toml"),
+        "demo.toml",
         &[
-            "steady.cycles=10".to_string(),
-            "points.cycles=20".to_string(),
-            "points.stage=\"full\"".to_string(),
+            "steady.cycles=10",
+            "points.cycles=20",
+            "points.stage=\"full\"",
         ],
-        &[frictiond::config::DbcSource {
-            name: "frictiond.dbc".into(),
-            origin: "frictiond.dbc".into(),
-            text: DBC.into(),
-        }],
     )
-    .expect("the demo config is valid")
 }
 
 /// `cycles` simulated cycles written like the live logger does (raw first, then results,
@@ -151,9 +145,8 @@ fn a_fired_recording_exports_its_burn_columns() {
 /// Records `cycles` of `config`, replays and exports them as CSV and Parquet and has DuckDB
 /// read them back against the JSON: the operating points logged and the cycle columns.
 fn tables_read_back(config: &Config, cycles: usize) -> (usize, Vec<String>) {
-    let config = config.clone();
     let dir = tempfile::tempdir().unwrap();
-    let (file, logged_points) = record(&config, dir.path(), cycles);
+    let (file, logged_points) = record(config, dir.path(), cycles);
     let d = dir.path();
     let p = |name: &str| d.join(name).display().to_string();
     let rec = file.display().to_string();
