@@ -730,6 +730,11 @@ fn check_sampling_and_faults(p: &SimParams, c: &mut Checker) {
         5000.0,
         "C",
     );
+    check_encoder_and_sampling(p, c);
+}
+
+/// The encoder's faults and the time-sampled rate of `[sim]`.
+fn check_encoder_and_sampling(p: &SimParams, c: &mut Checker) {
     c.range(
         "encoder_offset_deg",
         p.encoder_offset_deg,
