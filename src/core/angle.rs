@@ -776,6 +776,21 @@ fn first_marked(marks: &VecDeque<u8>, from: usize, bits: u8) -> Option<usize> {
     find(a, from).or_else(|| find(b, from.saturating_sub(a.len())).map(|i| a.len() + i))
 }
 
+/// The latest of a block's edge times, in four lanes so that the comparisons do not wait for
+/// each other (a block holds a revolution's edges or more).
+pub(super) fn latest_edge_ns(t_ns: &[i64]) -> Option<i64> {
+    let first = *t_ns.first()?;
+    let mut m = [first; 4];
+    let mut lanes = t_ns.chunks_exact(4);
+    for x in &mut lanes {
+        for l in 0..4 {
+            m[l] = m[l].max(x[l]);
+        }
+    }
+    let tail = lanes.remainder().iter().copied();
+    Some(m.into_iter().chain(tail).fold(first, i64::max))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

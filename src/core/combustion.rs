@@ -595,7 +595,7 @@ mod tests {
 
     #[test]
     fn a_table_moved_to_a_new_tdc_offset_gives_the_same_burn() {
-        // A table shifted by the core holds ln V only in the exponents' windows.
+        // A table the core writes for a shifted view holds no ln V.
         let rate = |th: f64| if (0.0..20.0).contains(&th) { 20.0 } else { 0.0 };
         let (p, vol) = first_law(1.35, rate, 0.5);
         let mut moved = vol.clone();

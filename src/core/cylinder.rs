@@ -13,11 +13,12 @@ use crate::result::{CylinderResult, Flag, ProcessedTrace};
 use super::combustion::{self, Burn, BurnHistory, CombustionSpec, HeatRelease};
 use super::kinematics::Geometry;
 use super::pegging;
+use super::simd::avx2_dispatch;
 use super::spec::{ChannelKind, CoreSpec, Pegging, TdcMethod, TdcSpec};
 use super::tdc::{self, TdcEstimator};
 use super::tdc_probe::ProbeTdc;
 use super::thermo::{self, ExponentWindows};
-use super::trace::{CycleTrace, VolumeTable};
+use super::trace::{CycleTrace, Volumes};
 use super::volumes::{BaseVolumes, TAYLOR_LIMIT_DEG};
 use super::{Core, CoreError};
 
@@ -145,11 +146,9 @@ impl Core {
         };
         let vol = volume_table(
             &mut self.cylinders[k].base,
-            &mut self.vol,
             &self.geometry,
             layout,
             offset,
-            windows,
             &mut self.counters.volume_tables,
         );
         let reference = reference_channel.map(|rc| {
@@ -163,7 +162,7 @@ impl Core {
             }
             self.reference_buf.as_slice()
         });
-        let peg = peg(&self.spec.pegging, &trace, vol, reference);
+        let peg = peg(&self.spec.pegging, &trace, &vol, reference);
         if peg.is_none() {
             flags.push(Flag::PeggingFailed);
         }
@@ -174,10 +173,11 @@ impl Core {
         {
             flags.push(Flag::OutOfRange);
         }
-        let ind = thermo::indicated(&self.filtered[k], vol, &self.geometry, windows);
+        let ind = thermo::indicated(&self.filtered[k], &vol, &self.geometry, windows);
         let burn = self.spec.combustion.as_ref().and_then(|spec| {
             let heat = &mut self.combustion.heat;
-            combustion::analyze(&self.filtered[k], vol, ind.n_comp, spec, heat)
+            let table = vol.table(&mut self.vol);
+            combustion::analyze(&self.filtered[k], table, ind.n_comp, spec, heat)
         });
         let every = self.spec.traces.every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {
@@ -185,7 +185,7 @@ impl Core {
             let id = (self.next_cycle, number, t_end_ns);
             let t = processed_trace(
                 &self.filtered[k],
-                vol,
+                &vol,
                 heat,
                 self.spec.traces.decimation,
                 id,
@@ -291,18 +291,16 @@ struct WindowLayout {
     len: usize,
 }
 
-/// The volumes of the window at the true angles of `offset`: the cylinder's base table when
-/// the offset is its own, the base moved by a Taylor step into `shifted` when it is near, and
-/// a new base (counted) when it is not.
+/// The volumes of the window at the true angles of `offset`: the cylinder's base table, read
+/// through a Taylor step when the offset is near its own, and a new base (counted) when it is
+/// not.
 fn volume_table<'a>(
     base: &'a mut Option<BaseVolumes>,
-    shifted: &'a mut VolumeTable,
     geometry: &Geometry,
     layout: WindowLayout,
     offset: f64,
-    windows: &ExponentWindows,
     built: &mut u64,
-) -> &'a VolumeTable {
+) -> Volumes<'a> {
     let rebuild = match base {
         Some(b) => (offset - b.offset_deg).abs() > TAYLOR_LIMIT_DEG,
         None => true,
@@ -317,17 +315,7 @@ fn volume_table<'a>(
             offset,
         ));
     }
-    let base = base.as_ref().expect("built above");
-    if base.offset_deg == offset {
-        &base.table
-    } else {
-        base.shifted(
-            offset,
-            shifted,
-            [windows.compression_deg, windows.expansion_deg],
-        );
-        shifted
-    }
+    base.as_ref().expect("built above").at(offset)
 }
 
 /// The pegging offset of the window by the configured method; None when it fails or is not
@@ -335,7 +323,7 @@ fn volume_table<'a>(
 fn peg(
     method: &Pegging,
     trace: &CycleTrace,
-    vol: &VolumeTable,
+    vol: &Volumes,
     reference: Option<&[f64]>,
 ) -> Option<pegging::Peg> {
     match method {
@@ -350,10 +338,15 @@ fn peg(
     }
 }
 
-/// Adds the pegging offset `c` to every sample and returns the extremes, in one pass and in
-/// four lanes so that the comparisons do not wait for each other (a NaN is skipped in every
-/// lane alike).
-fn peg_in_place(p: &mut [f64], c: f64) -> (f64, f64) {
+avx2_dispatch! {
+    /// Adds the pegging offset `c` to every sample and returns the extremes, in one pass and in
+    /// four lanes so that the comparisons do not wait for each other (a NaN is skipped in every
+    /// lane alike).
+    fn peg_in_place = peg_in_place_lanes(p: &mut [f64], c: f64) -> (f64, f64)
+}
+
+#[inline(always)]
+fn peg_in_place_lanes(p: &mut [f64], c: f64) -> (f64, f64) {
     let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
     let mut lanes = p.chunks_exact_mut(4);
     for x in &mut lanes {
@@ -383,7 +376,7 @@ fn peg_in_place(p: &mut [f64], c: f64) -> (f64, f64) {
 /// cycle's end.
 fn processed_trace(
     p: &[f64],
-    vol: &VolumeTable,
+    vol: &Volumes,
     heat: Option<&HeatRelease>,
     decimation: u32,
     (cycle, cylinder, t_end_ns): (u64, u32, i64),
@@ -407,7 +400,13 @@ fn processed_trace(
         angle_start_deg: vol.theta0_true_deg,
         angle_step_deg: vol.step_deg * d as f64,
         pressure_bar: decimated(p, d, |x| x as f32),
-        volume_cm3: decimated(&vol.v_m3, d, |v| (v * 1e6) as f32),
+        volume_cm3: match vol.parts() {
+            (t, None) => decimated(&t.v_m3, d, |v| (v * 1e6) as f32),
+            _ => (0..vol.len())
+                .step_by(d)
+                .map(|j| (vol.v(j) * 1e6) as f32)
+                .collect(),
+        },
         cam_torque_nm: Vec::new(),
         heat_release_start_deg,
         heat_release_j_per_deg,

@@ -285,7 +285,7 @@ impl Core {
         self.counters.records += 1;
         match record {
             Record::Encoder(b) => {
-                if let Some(&t) = b.t_ns.iter().max() {
+                if let Some(t) = angle::latest_edge_ns(&b.t_ns) {
                     self.stream_t_ns = Some(self.stream_t_ns.map_or(t, |s| s.max(t)));
                 }
                 self.angle.push_edges(b)

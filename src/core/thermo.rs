@@ -5,8 +5,11 @@
 //! For a constant pressure the sum telescopes to `p (V_end - V_start)`, which is zero for a closed
 //! cycle, so a pegging offset never changes IMEP — by construction, not by approximation.
 
+use std::ops::Range;
+
 use super::kinematics::Geometry;
-use super::trace::VolumeTable;
+use super::simd::avx2_dispatch;
+use super::trace::{Shift, Volumes};
 
 /// Indicated values of one cylinder cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,16 +39,14 @@ pub struct ExponentWindows {
 /// caller checks that every pressure is finite.
 pub fn indicated(
     p_bar: &[f64],
-    vol: &VolumeTable,
+    vol: &Volumes,
     geometry: &Geometry,
     windows: &ExponentWindows,
 ) -> Indicated {
     debug_assert_eq!(p_bar.len(), vol.len());
     let vd = geometry.displacement_m3();
-    let v = &vol.v_m3;
-    let dv = &vol.dv_m3_per_deg;
     let n = p_bar.len();
-    let (work, dwork) = trapezoid_pair(p_bar, v, dv);
+    let (work, dwork) = work_and_sensitivity(p_bar, vol);
     let imep_net = work / vd;
     let imep_gross = gross_work(p_bar, vol, geometry) / vd;
 
@@ -70,10 +71,15 @@ pub fn indicated(
     }
 }
 
-/// The first sample with the largest value above `f64::MIN` and its position: the maximum in
-/// four lanes, so that the comparisons do not wait for each other, then its first occurrence.
-/// The samples are finite (the caller checks).
-fn first_max(p: &[f64]) -> Option<(usize, f64)> {
+avx2_dispatch! {
+    /// The first sample with the largest value above `f64::MIN` and its position: the maximum in
+    /// four lanes, so that the comparisons do not wait for each other, then its first occurrence.
+    /// The samples are finite (the caller checks).
+    fn first_max = first_max_lanes(p: &[f64]) -> Option<(usize, f64)>
+}
+
+#[inline(always)]
+fn first_max_lanes(p: &[f64]) -> Option<(usize, f64)> {
     let mut m = [f64::MIN; 4];
     let mut lanes = p.chunks_exact(4);
     for x in &mut lanes {
@@ -93,7 +99,7 @@ fn first_max(p: &[f64]) -> Option<(usize, f64)> {
 }
 
 /// Parabolic refinement of a sample maximum: value and true angle.
-fn refine_peak(p: &[f64], j: usize, pj: f64, vol: &VolumeTable) -> (f64, f64) {
+fn refine_peak(p: &[f64], j: usize, pj: f64, vol: &Volumes) -> (f64, f64) {
     if j == 0 || j + 1 >= p.len() {
         return (pj, vol.angle_deg(j));
     }
@@ -112,7 +118,7 @@ fn refine_peak(p: &[f64], j: usize, pj: f64, vol: &VolumeTable) -> (f64, f64) {
 /// When the trace's window does not contain -180 deg (it starts later, e.g. a file that starts
 /// at -180 recorded with a positive TDC offset), the missing start is taken from the same angle
 /// one cycle later (+540 deg), which is the periodic continuation of the cycle.
-fn gross_work(p: &[f64], vol: &VolumeTable, geometry: &Geometry) -> f64 {
+fn gross_work(p: &[f64], vol: &Volumes, geometry: &Geometry) -> f64 {
     let a0 = vol.angle_deg(0);
     let a_end = vol.angle_deg(p.len() - 1);
     // Shift the window by whole cycles until it starts inside the trace.
@@ -133,7 +139,7 @@ fn gross_work(p: &[f64], vol: &VolumeTable, geometry: &Geometry) -> f64 {
 }
 
 /// Work between two true angles inside the trace (bar m^3).
-fn work_between(p: &[f64], vol: &VolumeTable, geometry: &Geometry, lo: f64, hi: f64) -> f64 {
+fn work_between(p: &[f64], vol: &Volumes, geometry: &Geometry, lo: f64, hi: f64) -> f64 {
     if hi <= lo {
         return 0.0;
     }
@@ -151,75 +157,166 @@ fn work_between(p: &[f64], vol: &VolumeTable, geometry: &Geometry, lo: f64, hi: 
     // First and last whole samples inside [lo, hi].
     let jlo = (xlo - 1e-9).ceil() as usize;
     let jhi = (xhi + 1e-9).floor() as usize;
-    let v = &vol.v_m3;
     let v_lo = geometry.volume_m3(lo);
     let v_hi = geometry.volume_m3(hi);
     if jlo > jhi {
         // Both ends fall between the same two samples.
         return 0.5 * (interp(xlo) + interp(xhi)) * (v_hi - v_lo);
     }
-    0.5 * (interp(xlo) + p[jlo]) * (v[jlo] - v_lo)
-        + trapezoid(&p[jlo..=jhi], &v[jlo..=jhi])
-        + 0.5 * (p[jhi] + interp(xhi)) * (v_hi - v[jhi])
+    0.5 * (interp(xlo) + p[jlo]) * (vol.v(jlo) - v_lo)
+        + work(p, vol, jlo..jhi + 1)
+        + 0.5 * (p[jhi] + interp(xhi)) * (v_hi - vol.v(jhi))
 }
 
-/// `sum 0.5 (p_j + p_j+1) (x_j+1 - x_j)` over two slices of equal length.
-///
-/// Four partial sums break the dependency chain of one long sum so that the processor can
-/// overlap the additions; the result is deterministic (the same order every time).
-#[inline]
-fn trapezoid(p: &[f64], x: &[f64]) -> f64 {
-    let m = p.len().min(x.len()).saturating_sub(1);
-    if m == 0 {
-        // Fewer than two points enclose no area (and an empty slice has no p[1..]).
-        return 0.0;
-    }
-    let (p0, p1, x0, x1) = (&p[..m], &p[1..=m], &x[..m], &x[1..=m]);
-    let mut acc = [0.0f64; 4];
-    let whole = m / 4 * 4;
-    for j in (0..whole).step_by(4) {
-        for l in 0..4 {
-            acc[l] += (p0[j + l] + p1[j + l]) * (x1[j + l] - x0[j + l]);
+/// The trapezoidal work over the samples `r` (bar m^3), the Taylor step of a shifted view
+/// taken out of the sum as in [`work_and_sensitivity`].
+fn work(p: &[f64], vol: &Volumes, r: Range<usize>) -> f64 {
+    let (t, shift) = vol.parts();
+    let (p, v) = (&p[r.clone()], &t.v_m3[r.clone()]);
+    match shift {
+        None => trapezoid(p, v),
+        Some(Shift { d_deg: d, d2v }) => {
+            let [a, b, c] = trapezoid_triple_by_parts(p, [v, &t.dv_m3_per_deg[r.clone()], &d2v[r]]);
+            a + d * (b + 0.5 * d * c)
         }
     }
-    for j in whole..m {
-        acc[0] += (p0[j] + p1[j]) * (x1[j] - x0[j]);
-    }
-    0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
 }
 
-/// `(trapezoid(p, x), trapezoid(p, y))` in one pass over `p`, each sum in the same order as
-/// [`trapezoid`]'s, so both agree with it bit for bit.
-#[inline]
-fn trapezoid_pair(p: &[f64], x: &[f64], y: &[f64]) -> (f64, f64) {
-    let m = p.len().min(x.len()).min(y.len()).saturating_sub(1);
-    if m == 0 || x.len() != y.len() {
-        return (trapezoid(p, x), trapezoid(p, y));
+/// The trapezoidal work `sum 0.5 (p_j + p_j+1) (V_j+1 - V_j)` (bar m^3) and its derivative
+/// by the TDC offset, `sum 0.5 (p_j + p_j+1) (dV_j+1 - dV_j)` (bar m^3/deg).
+///
+/// On a shifted view the Taylor step is taken out of the sums: with the table's V0, dV0 and
+/// d2V and their sums A, B and C, the work at the step d is A + d (B + d C / 2) and its
+/// derivative B + d C. One pass over the table, and no shifted table is written.
+fn work_and_sensitivity(p: &[f64], vol: &Volumes) -> (f64, f64) {
+    let (t, shift) = vol.parts();
+    match shift {
+        None => trapezoid_pair(p, &t.v_m3, &t.dv_m3_per_deg),
+        Some(Shift { d_deg: d, d2v }) => {
+            let [a, b, c] = trapezoid_triple_by_parts(p, [&t.v_m3, &t.dv_m3_per_deg, d2v]);
+            (a + d * (b + 0.5 * d * c), b + d * c)
+        }
+    }
+}
+
+// The sums compiled for AVX2 where the processor has it: each lane does the same operations
+// in the same order at either width, so the results are the same bit for bit.
+avx2_dispatch! {
+    /// `sum 0.5 (p_j + p_j+1) (x_j+1 - x_j)` over two slices of equal length.
+    fn trapezoid = trapezoid_lanes(p: &[f64], x: &[f64]) -> f64
+}
+
+avx2_dispatch! {
+    /// `(trapezoid(p, x), trapezoid(p, y))` in one pass over `p`, each sum in the same order
+    /// as [`trapezoid`]'s, so both agree with it bit for bit.
+    fn trapezoid_pair = trapezoid_pair_lanes(p: &[f64], x: &[f64], y: &[f64]) -> (f64, f64)
+}
+
+avx2_dispatch! {
+    /// [`trapezoid_sums_by_parts`] of three columns.
+    fn trapezoid_triple_by_parts = trapezoid_triple_lanes(p: &[f64], xs: [&[f64]; 3]) -> [f64; 3]
+}
+
+#[inline(always)]
+fn trapezoid_lanes(p: &[f64], x: &[f64]) -> f64 {
+    trapezoid_sums(p, [x])[0]
+}
+
+#[inline(always)]
+fn trapezoid_pair_lanes(p: &[f64], x: &[f64], y: &[f64]) -> (f64, f64) {
+    if x.len() != y.len() {
+        return (trapezoid_lanes(p, x), trapezoid_lanes(p, y));
+    }
+    let [a, b] = trapezoid_sums(p, [x, y]);
+    (a, b)
+}
+
+#[inline(always)]
+fn trapezoid_triple_lanes(p: &[f64], xs: [&[f64]; 3]) -> [f64; 3] {
+    trapezoid_sums_by_parts(p, xs)
+}
+
+/// `sum 0.5 (p_j + p_j+1) (x_j+1 - x_j)` for each of `xs`, in one pass over `p`, over the
+/// samples that all of them hold.
+///
+/// Four partial sums per column break the dependency chain of one long sum so that the
+/// processor can overlap the additions; the result is deterministic (the same order every
+/// time, whatever the number of columns).
+#[inline(always)]
+fn trapezoid_sums<const K: usize>(p: &[f64], xs: [&[f64]; K]) -> [f64; K] {
+    let m = xs
+        .iter()
+        .fold(p.len(), |m, x| m.min(x.len()))
+        .saturating_sub(1);
+    if m == 0 {
+        // Fewer than two points enclose no area (and an empty slice has no p[1..]).
+        return [0.0; K];
     }
     let (p0, p1) = (&p[..m], &p[1..=m]);
-    let (x0, x1, y0, y1) = (&x[..m], &x[1..=m], &y[..m], &y[1..=m]);
-    let (mut ax, mut ay) = ([0.0f64; 4], [0.0f64; 4]);
+    let x0 = xs.map(|x| &x[..m]);
+    let x1 = xs.map(|x| &x[1..=m]);
+    let mut acc = [[0.0f64; 4]; K];
     let whole = m / 4 * 4;
     for j in (0..whole).step_by(4) {
         for l in 0..4 {
             let s = p0[j + l] + p1[j + l];
-            ax[l] += s * (x1[j + l] - x0[j + l]);
-            ay[l] += s * (y1[j + l] - y0[j + l]);
+            for c in 0..K {
+                acc[c][l] += s * (x1[c][j + l] - x0[c][j + l]);
+            }
         }
     }
     for j in whole..m {
         let s = p0[j] + p1[j];
-        ax[0] += s * (x1[j] - x0[j]);
-        ay[0] += s * (y1[j] - y0[j]);
+        for c in 0..K {
+            acc[c][0] += s * (x1[c][j] - x0[c][j]);
+        }
     }
-    (
-        0.5 * ((ax[0] + ax[1]) + (ax[2] + ax[3])),
-        0.5 * ((ay[0] + ay[1]) + (ay[2] + ay[3])),
-    )
+    acc.map(|a| 0.5 * ((a[0] + a[1]) + (a[2] + a[3])))
+}
+
+/// The sums of [`trapezoid_sums`] summed by parts, `sum x_j (p_j-1 - p_j+1)` plus the ends,
+/// so that each column costs one multiply-add per sample: for the shifted view, whose three
+/// columns would otherwise cost more than the table they replace.
+#[inline(always)]
+fn trapezoid_sums_by_parts<const K: usize>(p: &[f64], xs: [&[f64]; K]) -> [f64; K] {
+    let m = xs
+        .iter()
+        .fold(p.len(), |m, x| m.min(x.len()))
+        .saturating_sub(1);
+    if m == 0 {
+        return [0.0; K];
+    }
+    // Interior samples 1..m: q_j = p_j-1 - p_j+1.
+    let (pm, pp) = (&p[..m - 1], &p[2..=m]);
+    let xi = xs.map(|x| &x[1..m]);
+    let mut acc = [[0.0f64; 4]; K];
+    let n = m - 1;
+    let whole = n / 4 * 4;
+    for j in (0..whole).step_by(4) {
+        for l in 0..4 {
+            let q = pm[j + l] - pp[j + l];
+            for c in 0..K {
+                acc[c][l] += q * xi[c][j + l];
+            }
+        }
+    }
+    for j in whole..n {
+        let q = pm[j] - pp[j];
+        for c in 0..K {
+            acc[c][0] += q * xi[c][j];
+        }
+    }
+    let mut out = [0.0; K];
+    for c in 0..K {
+        let a = acc[c];
+        let ends = xs[c][m] * (p[m - 1] + p[m]) - xs[c][0] * (p[0] + p[1]);
+        out[c] = 0.5 * (((a[0] + a[1]) + (a[2] + a[3])) + ends);
+    }
+    out
 }
 
 /// Polytropic exponent n of p V^n = const by a least-squares fit of ln p over ln V.
-pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -> Option<f64> {
+pub fn polytropic_exponent(p: &[f64], vol: &Volumes, window_deg: [f64; 2]) -> Option<f64> {
     let r = vol.range(window_deg);
     if r.len() < 3 {
         return None;
@@ -233,7 +330,7 @@ pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -
         if p[j].is_nan() || p[j] <= 0.0 {
             return None;
         }
-        let x = vol.ln_v[j];
+        let x = vol.ln_v(j);
         let y = p[j].ln();
         sx += x;
         sy += y;
@@ -252,6 +349,7 @@ pub fn polytropic_exponent(p: &[f64], vol: &VolumeTable, window_deg: [f64; 2]) -
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::trace::VolumeTable;
 
     fn geometry() -> Geometry {
         Geometry::new(86.0, 86.0, 145.0, 0.0, 16.5).unwrap()
@@ -278,7 +376,7 @@ mod tests {
             .iter()
             .map(|v| 1.0 * (g.displacement_m3() / v).powf(1.35))
             .collect();
-        let ind = indicated(&p, &vol, &g, &windows());
+        let ind = indicated(&p, &vol.view(), &g, &windows());
         assert!(ind.imep_net_bar.abs() < 1e-9, "{}", ind.imep_net_bar);
         assert!(ind.imep_gross_bar.abs() < 1e-9);
         assert!((ind.n_comp.unwrap() - 1.35).abs() < 1e-9);
@@ -294,7 +392,7 @@ mod tests {
         let p: Vec<f64> = (0..vol.len())
             .map(|j| (50.0 - 0.1 * (vol.angle_deg(j) - 3.3).powi(2)).max(1.0))
             .collect();
-        let ind = indicated(&p, &vol, &g, &windows());
+        let ind = indicated(&p, &vol.view(), &g, &windows());
         assert!((ind.pmax_bar - 50.0).abs() < 1e-9, "{}", ind.pmax_bar);
         assert!((ind.pmax_deg - 3.3).abs() < 1e-9, "{}", ind.pmax_deg);
     }
@@ -307,7 +405,7 @@ mod tests {
         let mut p = vec![1.0; vol.len()];
         let j = vol.range([10.0, 10.0]).start;
         p[j - 1..=j + 2].copy_from_slice(&[40.0, 50.0, 50.0, 30.0]);
-        let ind = indicated(&p, &vol, &g, &windows());
+        let ind = indicated(&p, &vol.view(), &g, &windows());
         // The parabola through 40, 50, 50 peaks half a step on at 50 + 1.25.
         assert!((ind.pmax_bar - 51.25).abs() < 1e-9, "{}", ind.pmax_bar);
         assert!((ind.pmax_deg - 10.5).abs() < 1e-9, "{}", ind.pmax_deg);
@@ -321,11 +419,11 @@ mod tests {
         let vol = table(&g, 181.0, 1.0);
         let n = vol.len();
         let rising: Vec<f64> = (0..n).map(|j| 1.0 + j as f64).collect();
-        let ind = indicated(&rising, &vol, &g, &windows());
+        let ind = indicated(&rising, &vol.view(), &g, &windows());
         assert_eq!(ind.pmax_bar, (n - 1) as f64);
         assert_eq!(ind.pmax_deg, vol.angle_deg(n - 2));
         let falling: Vec<f64> = (0..n).map(|j| 1000.0 - j as f64).collect();
-        let ind = indicated(&falling, &vol, &g, &windows());
+        let ind = indicated(&falling, &vol.view(), &g, &windows());
         assert_eq!(ind.pmax_bar, 1000.0);
         assert_eq!(ind.pmax_deg, 181.0);
     }
@@ -344,7 +442,7 @@ mod tests {
             let p: Vec<f64> = (0..vol.len())
                 .map(|j| p_of(vol.angle_deg(j), vol.v_m3[j]))
                 .collect();
-            indicated(&p, &vol, &g, &windows()).imep_gross_bar
+            indicated(&p, &vol.view(), &g, &windows()).imep_gross_bar
         };
         let (from_start, late, early) = (gross(-360.0), gross(-170.0), gross(-1000.0));
         assert!(from_start.abs() > 0.1, "{from_start}");
@@ -369,9 +467,9 @@ mod tests {
             let p: Vec<f64> = (0..vol.len())
                 .map(|j| 3.0 + (vol.angle_deg(j) * 0.013).sin() * 40.0)
                 .collect();
-            let a = indicated(&p, &vol, &g, &windows());
+            let a = indicated(&p, &vol.view(), &g, &windows());
             let q: Vec<f64> = p.iter().map(|x| x + 0.77).collect();
-            let b = indicated(&q, &vol, &g, &windows());
+            let b = indicated(&q, &vol.view(), &g, &windows());
             assert!((a.imep_net_bar - b.imep_net_bar).abs() < 1e-12);
             assert!(
                 (a.imep_gross_bar - b.imep_gross_bar).abs() < 1e-12,
@@ -399,7 +497,7 @@ mod tests {
                 }
             })
             .collect();
-        let ind = indicated(&p, &vol, &g, &windows());
+        let ind = indicated(&p, &vol.view(), &g, &windows());
         // The trapezoid smears the step at 0 deg over one sample, where dV is tiny.
         assert!(
             (ind.imep_gross_bar - 9.0).abs() < 1e-3,
@@ -420,9 +518,9 @@ mod tests {
                 1.0 + 90.0 * (-(a + 0.7) * (a + 0.7) / 800.0).exp()
             })
             .collect();
-        let base = indicated(&p, &table(&g, -360.0, 0.5), &g, &windows());
+        let base = indicated(&p, &table(&g, -360.0, 0.5).view(), &g, &windows());
         let d = 0.02;
-        let moved = indicated(&p, &table(&g, -360.0 + d, 0.5), &g, &windows());
+        let moved = indicated(&p, &table(&g, -360.0 + d, 0.5).view(), &g, &windows());
         let predicted = base.sensitivity_bar_per_deg * d;
         let actual = moved.imep_net_bar - base.imep_net_bar;
         assert!(base.sensitivity_bar_per_deg.abs() > 0.1);
@@ -456,16 +554,16 @@ mod tests {
                 })
                 .collect();
             let vol = table(&g, start + tdc, 0.5);
-            let base = indicated(&p, &vol, &g, &windows());
+            let base = indicated(&p, &vol.view(), &g, &windows());
             let shifted: Vec<f64> = p.iter().map(|x| x + offset).collect();
-            let o = indicated(&shifted, &vol, &g, &windows());
+            let o = indicated(&shifted, &vol.view(), &g, &windows());
             proptest::prop_assert!((o.imep_net_bar - base.imep_net_bar).abs() < 1e-9);
             proptest::prop_assert!((o.imep_gross_bar - base.imep_gross_bar).abs() < 1e-9);
             let scaled: Vec<f64> = p.iter().map(|x| x * gain).collect();
-            let s = indicated(&scaled, &vol, &g, &windows());
+            let s = indicated(&scaled, &vol.view(), &g, &windows());
             proptest::prop_assert!((s.imep_net_bar - gain * base.imep_net_bar).abs() < 1e-9);
             proptest::prop_assert!((s.imep_gross_bar - gain * base.imep_gross_bar).abs() < 1e-9);
-            let moved = indicated(&p, &table(&g, start + tdc + delta, 0.5), &g, &windows());
+            let moved = indicated(&p, &table(&g, start + tdc + delta, 0.5).view(), &g, &windows());
             let predicted = base.sensitivity_bar_per_deg * delta;
             let actual = moved.imep_net_bar - base.imep_net_bar;
             // Second order in the shift: |error| <= C delta^2.
@@ -486,13 +584,13 @@ mod tests {
         let flat = vec![3.0; vol.v_m3.len()];
         let dv = |lo: f64, hi: f64| g.volume_m3(hi) - g.volume_m3(lo);
         for (lo, hi) in [(-90.7, -90.2), (-90.7, -89.6), (100.1, 100.9)] {
-            let w = work_between(&flat, &vol, &g, lo, hi);
+            let w = work_between(&flat, &vol.view(), &g, lo, hi);
             assert!((w - 3.0 * dv(lo, hi)).abs() < 1e-15, "{lo} {hi}: {w}");
         }
         // One sample (-90 deg true) inside [-90.5, -89.5]: its pressure weighs in.
         let mut bump = vec![1.0; vol.v_m3.len()];
         bump[270] = 2.0;
-        let w = work_between(&bump, &vol, &g, -90.5, -89.5);
+        let w = work_between(&bump, &vol.view(), &g, -90.5, -89.5);
         let expected = 0.5 * (1.5 + 2.0) * dv(-90.5, -90.0) + 0.5 * (2.0 + 1.5) * dv(-90.0, -89.5);
         assert!((w - expected).abs() < 1e-15, "{w} vs {expected}");
     }
@@ -559,8 +657,8 @@ mod tests {
         let g = geometry();
         let vol = table(&g, -360.0, 1.0);
         let p: Vec<f64> = vol.v_m3.iter().map(|v| v.powf(-1.35) * 1e-6).collect();
-        let n = polytropic_exponent(&p, &vol, [-100.0, -98.0]).expect("three samples");
+        let n = polytropic_exponent(&p, &vol.view(), [-100.0, -98.0]).expect("three samples");
         assert!((n - 1.35).abs() < 1e-9, "{n}");
-        assert_eq!(polytropic_exponent(&p, &vol, [-100.0, -99.0]), None);
+        assert_eq!(polytropic_exponent(&p, &vol.view(), [-100.0, -99.0]), None);
     }
 }

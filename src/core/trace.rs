@@ -3,6 +3,7 @@
 use std::ops::Range;
 
 use super::kinematics::Geometry;
+use super::simd::avx2_dispatch;
 
 /// One cylinder's pressure over one 720 deg cycle window, on the recorded angle grid.
 ///
@@ -64,11 +65,157 @@ impl VolumeTable {
 
     /// The samples whose true angle lies within `[lo, hi]` (deg), clipped to the table.
     pub fn range(&self, window_deg: [f64; 2]) -> Range<usize> {
-        let lo = ((window_deg[0] - self.theta0_true_deg) / self.step_deg - 1e-9).ceil();
-        let hi = ((window_deg[1] - self.theta0_true_deg) / self.step_deg + 1e-9).floor() + 1.0;
-        let n = self.len() as f64;
-        let lo = lo.clamp(0.0, n) as usize;
-        let hi = hi.clamp(0.0, n) as usize;
-        lo..hi.max(lo)
+        range_of(self.theta0_true_deg, self.step_deg, self.len(), window_deg)
+    }
+
+    /// The table read as it is, at the offset it was built at.
+    pub fn view(&self) -> Volumes<'_> {
+        Volumes {
+            theta0_true_deg: self.theta0_true_deg,
+            step_deg: self.step_deg,
+            table: self,
+            shift: None,
+        }
+    }
+}
+
+/// The samples of a grid (first true angle, step, length) within `[lo, hi]` (deg).
+fn range_of(theta0_true_deg: f64, step_deg: f64, len: usize, window_deg: [f64; 2]) -> Range<usize> {
+    let lo = ((window_deg[0] - theta0_true_deg) / step_deg - 1e-9).ceil();
+    let hi = ((window_deg[1] - theta0_true_deg) / step_deg + 1e-9).floor() + 1.0;
+    let n = len as f64;
+    let lo = lo.clamp(0.0, n) as usize;
+    let hi = hi.clamp(0.0, n) as usize;
+    lo..hi.max(lo)
+}
+
+/// The volumes of a window at its TDC offset, read through a table built at a nearby offset.
+///
+/// A rolling TDC estimate moves the offset a little every cycle. Instead of writing a new
+/// table per cycle, a shifted view applies the Taylor step `d` deg from the table's offset
+/// sample by sample where a volume is read, and the integrals take the step as a sum of
+/// their own (see `thermo`), so no table is written on the hot path.
+#[derive(Debug, Clone, Copy)]
+pub struct Volumes<'a> {
+    pub theta0_true_deg: f64,
+    pub step_deg: f64,
+    table: &'a VolumeTable,
+    shift: Option<Shift<'a>>,
+}
+
+/// The Taylor step of a shifted view: `d_deg` from the table's offset, with d2V/dtheta2.
+#[derive(Debug, Clone, Copy)]
+pub struct Shift<'a> {
+    pub d_deg: f64,
+    pub d2v: &'a [f64],
+}
+
+impl<'a> Volumes<'a> {
+    /// `table` read `d_deg` from its offset, `d2v` its second derivative at its samples.
+    pub fn shifted(table: &'a VolumeTable, d_deg: f64, d2v: &'a [f64]) -> Self {
+        debug_assert_eq!(d2v.len(), table.len());
+        Volumes {
+            theta0_true_deg: table.theta0_true_deg + d_deg,
+            step_deg: table.step_deg,
+            table,
+            shift: Some(Shift { d_deg, d2v }),
+        }
+    }
+
+    /// The table underneath and the step from it (None: read as it is).
+    pub fn parts(&self) -> (&'a VolumeTable, Option<Shift<'a>>) {
+        (self.table, self.shift)
+    }
+
+    pub fn len(&self) -> usize {
+        self.table.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.table.is_empty()
+    }
+
+    /// True crank angle (deg) of sample `j`.
+    pub fn angle_deg(&self, j: usize) -> f64 {
+        self.theta0_true_deg + j as f64 * self.step_deg
+    }
+
+    /// The samples whose true angle lies within `[lo, hi]` (deg), clipped to the table.
+    pub fn range(&self, window_deg: [f64; 2]) -> Range<usize> {
+        range_of(self.theta0_true_deg, self.step_deg, self.len(), window_deg)
+    }
+
+    /// Volume (m^3) at sample `j`: to second order in the step.
+    #[inline]
+    pub fn v(&self, j: usize) -> f64 {
+        let t = self.table;
+        match self.shift {
+            None => t.v_m3[j],
+            Some(s) => {
+                let d = s.d_deg;
+                t.v_m3[j] + d * (t.dv_m3_per_deg[j] + 0.5 * d * s.d2v[j])
+            }
+        }
+    }
+
+    /// dV/dtheta (m^3/deg) at sample `j`: to first order in the step.
+    #[inline]
+    pub fn dv(&self, j: usize) -> f64 {
+        let t = self.table;
+        match self.shift {
+            None => t.dv_m3_per_deg[j],
+            Some(s) => t.dv_m3_per_deg[j] + s.d_deg * s.d2v[j],
+        }
+    }
+
+    /// ln V at sample `j`: to first order in the step, plenty for a straight-line fit of
+    /// ln p over ln V.
+    #[inline]
+    pub fn ln_v(&self, j: usize) -> f64 {
+        let t = self.table;
+        match self.shift {
+            None => t.ln_v[j],
+            Some(s) => t.ln_v[j] + s.d_deg * t.dv_m3_per_deg[j] / t.v_m3[j],
+        }
+    }
+
+    /// The view as a table: the table itself when it is not shifted, else written into `out`,
+    /// volumes and their derivatives only: its `ln_v` is NaN (what reads a whole table, the
+    /// combustion stage, does not need it, and a logarithm per sample would cost it more than
+    /// its own work).
+    pub fn table<'b>(&self, out: &'b mut VolumeTable) -> &'b VolumeTable
+    where
+        'a: 'b,
+    {
+        let Some(s) = self.shift else {
+            return self.table;
+        };
+        let (t, len) = (self.table, self.len());
+        out.theta0_true_deg = self.theta0_true_deg;
+        out.step_deg = self.step_deg;
+        out.v_m3.resize(len, 0.0);
+        out.dv_m3_per_deg.resize(len, 0.0);
+        taylor_shift(
+            s.d_deg,
+            [&t.v_m3, &t.dv_m3_per_deg, s.d2v],
+            [&mut out.v_m3, &mut out.dv_m3_per_deg],
+        );
+        out.ln_v.clear();
+        out.ln_v.resize(len, f64::NAN);
+        out
+    }
+}
+
+avx2_dispatch! {
+    /// The volumes and their derivatives `d` deg on from `[v, dv, d2v]`, to second and first
+    /// order: [`Volumes::v`] and [`Volumes::dv`] for every sample.
+    fn taylor_shift = taylor_shift_lanes(d: f64, from: [&[f64]; 3], to: [&mut [f64]; 2]) -> ()
+}
+
+#[inline(always)]
+fn taylor_shift_lanes(d: f64, [v0, dv0, d2]: [&[f64]; 3], [v, dv]: [&mut [f64]; 2]) {
+    for ((((v, dv), v0), dv0), d2) in v.iter_mut().zip(dv.iter_mut()).zip(v0).zip(dv0).zip(d2) {
+        *v = v0 + d * (dv0 + 0.5 * d * d2);
+        *dv = dv0 + d * d2;
     }
 }

@@ -4,6 +4,7 @@
 use crate::result::Flag;
 
 use super::angle::SLOT_DROPOUT;
+use super::simd::avx2_dispatch;
 use super::Core;
 
 /// One cylinder's window, gathered for evaluation.
@@ -18,9 +19,14 @@ pub(super) enum Gather {
     Ready(Vec<Flag>, Option<usize>),
 }
 
-/// Whether every sample of `window` is finite, and whether every one lies within `[lo, hi]`,
-/// in one pass.
-pub(super) fn screen(window: &[f64], [lo, hi]: [f64; 2]) -> (bool, bool) {
+avx2_dispatch! {
+    /// Whether every sample of `window` is finite, and whether every one lies within `[lo, hi]`,
+    /// in one pass.
+    pub(super) fn screen = screen_lanes(window: &[f64], range: [f64; 2]) -> (bool, bool)
+}
+
+#[inline(always)]
+fn screen_lanes(window: &[f64], [lo, hi]: [f64; 2]) -> (bool, bool) {
     let (mut finite, mut inside) = (true, true);
     for chunk in window.chunks(64) {
         for &x in chunk {

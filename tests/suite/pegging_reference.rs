@@ -49,7 +49,7 @@ fn bias(
                         step_deg: case.step_deg,
                         pressure_bar: &r.pressure_bar,
                     };
-                    let pg = pegging::peg(method, &t, &vol, None).expect("pegged");
+                    let pg = pegging::peg(method, &t, &vol.view(), None).expect("pegged");
                     (pg.offset_bar - r.sensor_offset_bar, pg.u_bar)
                 })
                 .unzip();

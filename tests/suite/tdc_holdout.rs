@@ -214,7 +214,8 @@ fn pegging_on_the_holdout() {
                 .iter()
                 .map(|(p, sensor)| {
                     // The holdout records p + sensor offset; pegging adds its offset back.
-                    let pg = pegging::peg(method, &trace(p, c.step_deg), &vol, None).unwrap();
+                    let pg =
+                        pegging::peg(method, &trace(p, c.step_deg), &vol.view(), None).unwrap();
                     (
                         pg.offset_bar + sensor,
                         pg.u_bar.expect("the method states u"),

@@ -3,7 +3,7 @@
 //! A piezoelectric sensor measures pressure up to an unknown constant. Pegging finds the
 //! constant `c` (bar) to *add* to the trace so that it reads absolute pressure. Every window
 //! and angle is a *true* crank angle in the cylinder frame (after the TDC offset), resolved
-//! through the [`VolumeTable`] of the trace's sample layout.
+//! through the [`Volumes`] of the trace's sample layout.
 //!
 //! - `Manifold`: the mean cylinder pressure over the window (around intake BDC) equals the
 //!   mean manifold pressure.
@@ -25,7 +25,7 @@
 use thiserror::Error;
 
 use super::spec::Pegging;
-use super::trace::{CycleTrace, VolumeTable};
+use super::trace::{CycleTrace, Volumes};
 
 /// Charge temperature (K) at bottom dead centre that fixes the isentrope of the thermodynamic
 /// methods: intake air of 20 to 60 C warmed by the walls during the intake stroke.
@@ -134,7 +134,7 @@ pub enum PegError {
 pub fn peg(
     method: &Pegging,
     trace: &CycleTrace,
-    vol: &VolumeTable,
+    vol: &Volumes,
     reference: Option<&[f64]>,
 ) -> Result<Peg, PegError> {
     let p = trace.pressure_bar;
@@ -187,13 +187,13 @@ pub fn peg(
 }
 
 /// True angles of the first and last sample of the table.
-fn span(vol: &VolumeTable) -> (f64, f64) {
+fn span(vol: &Volumes) -> (f64, f64) {
     (vol.angle_deg(0), vol.angle_deg(vol.len().saturating_sub(1)))
 }
 
 /// The sample range of a window that must lie inside the trace.
 fn window_range(
-    vol: &VolumeTable,
+    vol: &Volumes,
     window_deg: [f64; 2],
     needed: usize,
 ) -> Result<std::ops::Range<usize>, PegError> {
@@ -227,12 +227,7 @@ fn window_range(
 }
 
 /// Checks that a sample is finite.
-fn finite(
-    channel: &'static str,
-    vol: &VolumeTable,
-    index: usize,
-    value: f64,
-) -> Result<f64, PegError> {
+fn finite(channel: &'static str, vol: &Volumes, index: usize, value: f64) -> Result<f64, PegError> {
     if value.is_finite() {
         Ok(value)
     } else {
@@ -248,7 +243,7 @@ fn finite(
 /// mean(reference) - mean(p) over the window.
 fn mean_difference(
     p: &[f64],
-    vol: &VolumeTable,
+    vol: &Volumes,
     window_deg: [f64; 2],
     reference: Option<&[f64]>,
     method: &'static str,
@@ -273,7 +268,7 @@ fn mean_difference(
 
 /// Pressure (linear between samples) and volume (cubic Hermite from V and dV/dtheta) at an
 /// exact true angle.
-fn at_angle(p: &[f64], vol: &VolumeTable, deg: f64) -> Result<(f64, f64), PegError> {
+fn at_angle(p: &[f64], vol: &Volumes, deg: f64) -> Result<(f64, f64), PegError> {
     let (first, last) = span(vol);
     let outside = PegError::AngleOutside {
         deg,
@@ -292,14 +287,14 @@ fn at_angle(p: &[f64], vol: &VolumeTable, deg: f64) -> Result<(f64, f64), PegErr
     let k = (x.floor().max(0.0) as usize).min(n.saturating_sub(2));
     if n < 2 {
         let p0 = finite("cylinder pressure", vol, 0, p[0])?;
-        return Ok((p0, vol.v_m3[0]));
+        return Ok((p0, vol.v(0)));
     }
     let f = (x - k as f64).clamp(0.0, 1.0);
     let p0 = finite("cylinder pressure", vol, k, p[k])?;
     let p1 = finite("cylinder pressure", vol, k + 1, p[k + 1])?;
     let h = vol.step_deg;
-    let (v0, v1) = (vol.v_m3[k], vol.v_m3[k + 1]);
-    let (d0, d1) = (vol.dv_m3_per_deg[k] * h, vol.dv_m3_per_deg[k + 1] * h);
+    let (v0, v1) = (vol.v(k), vol.v(k + 1));
+    let (d0, d1) = (vol.dv(k) * h, vol.dv(k + 1) * h);
     let f2 = f * f;
     let f3 = f2 * f;
     let v = (2.0 * f3 - 3.0 * f2 + 1.0) * v0
@@ -310,10 +305,9 @@ fn at_angle(p: &[f64], vol: &VolumeTable, deg: f64) -> Result<(f64, f64), PegErr
 }
 
 /// The largest finite volume of the table: BDC, where the isentrope starts.
-fn bdc_volume(vol: &VolumeTable) -> f64 {
-    vol.v_m3
-        .iter()
-        .copied()
+fn bdc_volume(vol: &Volumes) -> f64 {
+    (0..vol.len())
+        .map(|j| vol.v(j))
         .filter(|v| v.is_finite())
         .fold(0.0, f64::max)
 }
@@ -323,7 +317,7 @@ fn bdc_volume(vol: &VolumeTable) -> f64 {
 /// [`CHARGE_T_BDC_K`] at BDC): n = 1 + ln(T2 / T1) / ln(V1 / V2).
 fn polytropic(
     p: &[f64],
-    vol: &VolumeTable,
+    vol: &Volumes,
     angles_deg: [f64; 2],
     n: Option<f64>,
 ) -> Result<f64, PegError> {
@@ -406,11 +400,7 @@ fn isentrope_step(mut t_k: f64, du: f64) -> f64 {
 /// the table (BDC) by `c_v(T) dT / T = -R dV / V`, and only c and K fitted: a straight line in
 /// `x_i = T_s(V_i) / V_i`, solved in closed form. It needs no search and no bounds, so it does
 /// not fail on noisy cycles.
-fn least_squares(
-    p: &[f64],
-    vol: &VolumeTable,
-    window_deg: [f64; 2],
-) -> Result<(f64, f64), PegError> {
+fn least_squares(p: &[f64], vol: &Volumes, window_deg: [f64; 2]) -> Result<(f64, f64), PegError> {
     let r = window_range(vol, window_deg, 5)?;
     let [lo_deg, hi_deg] = window_deg;
     let fail = |reason| PegError::FitFailed {
@@ -420,15 +410,15 @@ fn least_squares(
     };
     for i in r.clone() {
         finite("cylinder pressure", vol, i, p[i])?;
-        let v = vol.v_m3[i];
+        let v = vol.v(i);
         if !(v.is_finite() && v > 0.0) {
             return Err(fail("non-positive volume in the window"));
         }
     }
-    let w = &vol.v_m3[r.clone()];
-    let falling = w.windows(2).all(|s| s[1] < s[0]);
-    let rising = w.windows(2).all(|s| s[1] > s[0]);
-    let (v_first, v_last) = (w[0], w[w.len() - 1]);
+    let steps = || (r.start..r.end - 1).map(|i| (vol.v(i), vol.v(i + 1)));
+    let falling = steps().all(|(a, b)| b < a);
+    let rising = steps().all(|(a, b)| b > a);
+    let (v_first, v_last) = (vol.v(r.start), vol.v(r.end - 1));
     let ratio = v_first.max(v_last) / v_first.min(v_last);
     if !(falling || rising) || ratio < LEAST_SQUARES_MIN_VOLUME_RATIO {
         return Err(fail(
@@ -442,7 +432,7 @@ fn least_squares(
     let (mut t, mut v_prev) = (t_first, v_first);
     let m = r.len() as f64;
     let (mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (&v, &y) in w.iter().zip(&p[r]) {
+    for (v, &y) in r.clone().map(|i| vol.v(i)).zip(&p[r]) {
         t = isentrope_step(t, (v / v_prev).ln());
         v_prev = v;
         let x = (t / t_first) * (v_first / v);

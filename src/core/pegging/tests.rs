@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::core::tdc::tests::{stats, HeatTransfer, Motored, Rng};
+use crate::core::trace::VolumeTable;
 
 /// The offset alone.
 fn peg_offset_bar(
@@ -10,7 +11,7 @@ fn peg_offset_bar(
     vol: &VolumeTable,
     reference: Option<&[f64]>,
 ) -> Result<f64, PegError> {
-    peg(method, trace, vol, reference).map(|p| p.offset_bar)
+    peg(method, trace, &vol.view(), reference).map(|p| p.offset_bar)
 }
 
 const OFFSET: f64 = 0.93;
@@ -149,7 +150,7 @@ fn polytropic_with_the_isentropic_exponent_is_exact_on_an_isentropic_trace() {
         angles_deg: [-100.0, -60.0],
         n: None,
     };
-    let pg = peg(&method, &trace(&shifted), &vol, None).unwrap();
+    let pg = peg(&method, &trace(&shifted), &vol.view(), None).unwrap();
     eprintln!(
         "polytropic, isentropic exponent: noise-free error {:.4} mbar",
         (pg.offset_bar - SENSOR) * 1e3
@@ -162,7 +163,9 @@ fn polytropic_with_the_isentropic_exponent_is_exact_on_an_isentropic_trace() {
         n: Some(1.38),
     };
     assert_eq!(
-        peg(&given, &trace(&shifted), &vol, None).unwrap().u_bar,
+        peg(&given, &trace(&shifted), &vol.view(), None)
+            .unwrap()
+            .u_bar,
         None
     );
 }
@@ -218,7 +221,7 @@ fn least_squares_finds_the_sensor_offset_on_an_isentropic_trace() {
                 .iter()
                 .map(|p| p - SENSOR + 0.05 * rng.normal())
                 .collect();
-            let pg = peg(&method, &trace(&p), &vol, None).unwrap();
+            let pg = peg(&method, &trace(&p), &vol.view(), None).unwrap();
             let u = pg.u_bar.unwrap();
             // The fit's standard error, taken back out of the combined uncertainty.
             let se = (u * u - LEAST_SQUARES_U_BAR * LEAST_SQUARES_U_BAR)
@@ -330,7 +333,11 @@ fn least_squares_checks_the_volumes_of_its_window() {
     // The pressure of an isentrope-like compression over the volumes `clean`.
     let fit = |v: &[f64], clean: &[f64]| {
         let p: Vec<f64> = clean.iter().map(|x| 2.0 * x.powf(-1.4) - 0.5).collect();
-        least_squares(&p, &table_of(v), [-100.0, -100.0 + (v.len() - 1) as f64])
+        least_squares(
+            &p,
+            &table_of(v).view(),
+            [-100.0, -100.0 + (v.len() - 1) as f64],
+        )
     };
     let reason = |r: Result<(f64, f64), PegError>| match r {
         Err(PegError::FitFailed { reason, .. }) => reason,
@@ -382,7 +389,7 @@ fn least_squares_states_the_standard_error_of_its_offset() {
         .enumerate()
         .map(|(j, xj)| 2.0 * xj - 0.5 + 0.01 * (7.0 * j as f64).sin())
         .collect();
-    let (offset, se) = least_squares(&p, &table_of(&v), [-100.0, -90.0]).unwrap();
+    let (offset, se) = least_squares(&p, &table_of(&v).view(), [-100.0, -90.0]).unwrap();
     let m = x.len() as f64;
     let sx: f64 = x.iter().sum();
     let sxx: f64 = x.iter().map(|a| a * a).sum();
@@ -435,7 +442,7 @@ fn at_angle_interpolates_to_the_ends_of_the_table_and_no_further() {
         (vol.angle_deg(10) + 0.125, 10.25),
         (vol.angle_deg(700) + 0.4, 700.8),
     ] {
-        let (p, v) = at_angle(&ramp, &vol, deg).unwrap();
+        let (p, v) = at_angle(&ramp, &vol.view(), deg).unwrap();
         assert!((p - x).abs() < 1e-9, "{deg}: p {p} vs {x}");
         let exact = g.volume_m3(deg);
         assert!((v - exact).abs() < 1e-9 * exact, "{deg}: V {v} vs {exact}");
@@ -443,7 +450,7 @@ fn at_angle_interpolates_to_the_ends_of_the_table_and_no_further() {
     for deg in [first - 0.01, last + 0.01, last + 0.5, f64::NAN] {
         assert!(
             matches!(
-                at_angle(&ramp, &vol, deg),
+                at_angle(&ramp, &vol.view(), deg),
                 Err(PegError::AngleOutside { .. })
             ),
             "{deg}"
@@ -453,14 +460,17 @@ fn at_angle_interpolates_to_the_ends_of_the_table_and_no_further() {
     let mut holed = ramp.clone();
     holed[11] = f64::NAN;
     assert!(matches!(
-        at_angle(&holed, &vol, vol.angle_deg(10) + 0.25),
+        at_angle(&holed, &vol.view(), vol.angle_deg(10) + 0.25),
         Err(PegError::NonFinite { index: 11, .. })
     ));
     // One sample: its own values at its angle. Two: interpolated between them.
     let one = VolumeTable::new(&g, -100.0, 0.5, 1);
-    assert_eq!(at_angle(&[2.0], &one, -100.0), Ok((2.0, one.v_m3[0])));
+    assert_eq!(
+        at_angle(&[2.0], &one.view(), -100.0),
+        Ok((2.0, one.v_m3[0]))
+    );
     let two = VolumeTable::new(&g, -100.0, 0.5, 2);
-    let (p, v) = at_angle(&[2.0, 4.0], &two, -99.75).unwrap();
+    let (p, v) = at_angle(&[2.0, 4.0], &two.view(), -99.75).unwrap();
     assert!((p - 3.0).abs() < 1e-12, "{p}");
     assert!((v - g.volume_m3(-99.75)).abs() < 1e-9 * v, "{v}");
 }
@@ -513,7 +523,12 @@ fn windows_reach_the_ends_of_the_trace_and_no_further() {
     let j0 = vol.range([-100.0, -60.0]).start;
     let w = [vol.angle_deg(j0), vol.angle_deg(j0 + 3)];
     assert!(matches!(
-        peg(&Pegging::LeastSquares { window_deg: w }, &t, &vol, None),
+        peg(
+            &Pegging::LeastSquares { window_deg: w },
+            &t,
+            &vol.view(),
+            None
+        ),
         Err(PegError::TooFewSamples {
             samples: 4,
             needed: 5,
@@ -704,7 +719,7 @@ fn bad_exponents_angles_and_layouts_give_errors() {
             ..t
         };
         assert!(matches!(
-            peg(&unpegged, &other, &vol, None),
+            peg(&unpegged, &other, &vol.view(), None),
             Err(PegError::LayoutMismatch { .. })
         ));
     }
@@ -712,5 +727,5 @@ fn bad_exponents_angles_and_layouts_give_errors() {
         step_deg: 0.5 + 1e-10,
         ..t
     };
-    assert!(peg(&unpegged, &same, &vol, None).is_ok());
+    assert!(peg(&unpegged, &same, &vol.view(), None).is_ok());
 }
