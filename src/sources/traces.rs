@@ -227,14 +227,58 @@ impl TraceRecords {
         let (edge, dt_ns) = (self.edge, self.dt_ns);
         block.first_edge = edge;
         block.t_ns.clear();
-        block
-            .t_ns
-            .extend((0..len as u64).map(|i| round_ns(edge_index(edge + i) * dt_ns)));
+        block.t_ns.resize(len, 0);
+        edge_times(edge, dt_ns, &mut block.t_ns);
         block.marks.clear();
         block.marks.resize(len, 0);
         block.marks[0] = mark::INDEX | if self.rev % 2 == 0 { mark::CAM } else { 0 };
         self.samples_next = true;
         Some(&self.encoder)
+    }
+}
+
+/// `t_ns[i] = round_ns(edge_index(first + i) * dt_ns)`: the times of the edges from `first`
+/// on, at `dt_ns` a step.
+fn edge_times(first: u64, dt_ns: f64, t_ns: &mut [i64]) {
+    // Below 2^52 ns (52 days) every step is exact in f64: the edge index counted as a float,
+    // the truncation, and the integer read from the bits of `x + 2^52`. Those lanes build
+    // for AVX2 and give the same values as the plain loop.
+    let last = first.saturating_add(t_ns.len() as u64);
+    let fits = dt_ns >= 0.0 && edge_index(last) * dt_ns < TWO_52 - 2.0 && last < 1 << 52;
+    #[cfg(target_arch = "x86_64")]
+    if fits && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor has AVX2, the only feature `edge_times_avx2` is built for.
+        unsafe { edge_times_avx2(edge_index(first), dt_ns, t_ns) };
+        return;
+    }
+    if fits {
+        edge_times_lanes(edge_index(first), dt_ns, t_ns);
+        return;
+    }
+    for (i, t) in t_ns.iter_mut().enumerate() {
+        *t = round_ns(edge_index(first + i as u64) * dt_ns);
+    }
+}
+
+const TWO_52: f64 = (1u64 << 52) as f64;
+
+/// [`edge_times_lanes`] compiled for AVX2. Unsafe to call unless the processor has it.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn edge_times_avx2(first: f64, dt_ns: f64, t_ns: &mut [i64]) {
+    edge_times_lanes(first, dt_ns, t_ns)
+}
+
+/// The edge times for indices and times below 2^52: [`round_ns`] of each, in operations that
+/// vectorize.
+#[inline(always)]
+fn edge_times_lanes(first: f64, dt_ns: f64, t_ns: &mut [i64]) {
+    let bias = TWO_52.to_bits() as i64;
+    for (i, out) in t_ns.iter_mut().enumerate() {
+        let t = (first + i as f64) * dt_ns;
+        let whole = t.trunc();
+        let r = if t - whole >= 0.5 { whole + 1.0 } else { whole };
+        *out = (r + TWO_52).to_bits() as i64 - bias;
     }
 }
 
@@ -284,7 +328,31 @@ pub fn encoder_overrides(traces: &Traces) -> Vec<String> {
 
 #[cfg(test)]
 mod tests {
-    use super::{is_identity, round_ns, to_raw};
+    use super::{edge_index, edge_times, is_identity, round_ns, to_raw};
+
+    #[test]
+    fn the_edge_times_in_lanes_are_those_of_the_plain_loop() {
+        // Speeds whose step hits every fraction and exact halves, from the first edge and from
+        // far on, up to where the lanes give way to the plain loop (2^52 ns).
+        let cases = [
+            (0u64, 1e9 / 54_000.0),
+            (12_345, 1e9 / 5_400_000.0),
+            (1 << 40, 33333.333333333336),
+            (7, 0.5),
+            (3, 2.5),
+            (1 << 30, 4.0e6),
+            (0, 0.0),
+            (5, f64::NAN),
+        ];
+        for (first, dt) in cases {
+            let mut t = vec![0i64; 5003];
+            edge_times(first, dt, &mut t);
+            for (i, &x) in t.iter().enumerate() {
+                let want = round_ns(edge_index(first + i as u64) * dt);
+                assert_eq!(x, want, "first {first}, dt {dt}, edge {i}");
+            }
+        }
+    }
 
     #[test]
     fn the_identity_conversion_equals_to_raw_on_every_kind_of_value() {
