@@ -355,7 +355,7 @@ impl AngleDomain {
                         && (first_edge - self.pend_base) as usize == buf.len()
                         && buf.len() + data.len() <= 64 * self.edges_per_rev
                     {
-                        buf.extend(data.iter().map(|&raw| raw as f64 * gain + offset));
+                        extend_scaled(buf, data, gain, offset);
                         present.resize(present.len() + data.len(), true);
                         self.filled_to[ch] = self.filled_to[ch].max(first_edge + data.len() as u64);
                         continue;
@@ -686,7 +686,10 @@ impl AngleDomain {
                 dst.resize(start, f64::NAN);
                 if !faulty && src.len() >= slots && all_present(present, slots) {
                     // Edge for edge, every sample present: a plain copy.
-                    dst.extend(src.range(..slots));
+                    let (a, b) = src.as_slices();
+                    let in_a = slots.min(a.len());
+                    dst.extend_from_slice(&a[..in_a]);
+                    dst.extend_from_slice(&b[..slots - in_a]);
                     continue;
                 }
                 for i in 0..slots {
@@ -731,6 +734,25 @@ impl AngleDomain {
 }
 
 /// Whether the first `n` pending samples all arrived.
+/// Appends `raw * gain + offset` of every raw sample to `buf`, written through the deque's
+/// two slices so that the conversion runs in lanes (an element-wise push does not).
+fn extend_scaled(buf: &mut VecDeque<f64>, data: &[f32], gain: f64, offset: f64) {
+    let old = buf.len();
+    buf.resize(old + data.len(), 0.0);
+    let (a, b) = buf.as_mut_slices();
+    let (in_a, in_b) = if old >= a.len() {
+        (&mut [][..], &mut b[old - a.len()..])
+    } else {
+        (&mut a[old..], b)
+    };
+    let (d_a, d_b) = data.split_at(in_a.len());
+    for (out, raw) in [(in_a, d_a), (in_b, d_b)] {
+        for (o, &r) in out.iter_mut().zip(raw) {
+            *o = r as f64 * gain + offset;
+        }
+    }
+}
+
 fn all_present(present: &VecDeque<bool>, n: usize) -> bool {
     let (a, b) = present.as_slices();
     let in_a = n.min(a.len());

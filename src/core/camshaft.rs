@@ -110,7 +110,7 @@ pub fn cycle_means(
     spec: &CamshaftSpec,
     displacement_total_m3: f64,
 ) -> Option<CamTorque> {
-    if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
+    if values.is_empty() {
         return None;
     }
     // One pass for both sums. The angles only grow along the window, so the whole number of
@@ -139,6 +139,11 @@ pub fn cycle_means(
             sum += v;
             n += 1;
         }
+    }
+    // A value that is not finite leaves the sum of all not finite: only then is the window
+    // scanned for one (a sum that overflowed is no reason to refuse).
+    if !all.is_finite() && values.iter().any(|v| !v.is_finite()) {
+        return None;
     }
     let mean_nm = all / values.len() as f64;
     (n > 0).then(|| CamTorque {

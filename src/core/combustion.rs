@@ -49,10 +49,11 @@
 //! there is no knock analysis here.
 
 use std::collections::VecDeque;
+use std::ops::Range;
 
 use serde::{Deserialize, Serialize};
 
-use super::trace::VolumeTable;
+use super::trace::Volumes;
 
 /// `[combustion]`, used where `engine.fired = true`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -213,11 +214,10 @@ pub fn gamma_air(t_k: f64) -> f64 {
 
 /// The charge's gas constant times its mass (J/K), from its state at IVC: the pressure there
 /// (the mean of a few samples) and `ivc_temperature_c`.
-fn charge_mr(p_bar: &[f64], vol: &VolumeTable, spec: &CombustionSpec) -> f64 {
-    let v = &vol.v_m3;
+fn charge_mr(p_bar: &[f64], vol: &Volumes, spec: &CombustionSpec) -> f64 {
     let j = vol.range([spec.ivc_deg, spec.ivc_deg + vol.step_deg]).start;
-    let j = j.min(v.len() - 1);
-    state_pressure(p_bar, j, p_bar.len()) * 1e5 * v[j] / (spec.ivc_temperature_c + 273.15)
+    let j = j.min(vol.len() - 1);
+    state_pressure(p_bar, j, p_bar.len()) * 1e5 * vol.v(j) / (spec.ivc_temperature_c + 273.15)
 }
 
 /// The pressure of a state at sample `j` (bar): the mean of the few samples around it, before
@@ -266,6 +266,9 @@ pub struct HeatRelease {
     pub rate_j_per_deg: Vec<f64>,
     /// The heat released since the window's start (J).
     pub cumulative_j: Vec<f64>,
+    /// The volumes (m^3) and their derivatives (m^3/deg) at the window's samples, where the
+    /// core's view of them is shifted (else the table's own are read).
+    volumes: [Vec<f64>; 2],
 }
 
 /// The heat release of one cylinder cycle into `heat`, and its burn: `p_bar` (pegged,
@@ -273,7 +276,7 @@ pub struct HeatRelease {
 /// where it has none). `None` when the window holds fewer than three samples inside the trace.
 pub fn analyze(
     p_bar: &[f64],
-    vol: &VolumeTable,
+    vol: &Volumes,
     n_comp: Option<f64>,
     spec: &CombustionSpec,
     heat: &mut HeatRelease,
@@ -285,16 +288,22 @@ pub fn analyze(
         return None;
     }
     let step = vol.step_deg;
-    let (v, dv) = (&vol.v_m3, &vol.dv_m3_per_deg);
+    let HeatRelease {
+        first,
+        rate_j_per_deg: rate,
+        cumulative_j: cumulative,
+        volumes,
+    } = heat;
+    // The volumes at the window's samples, from `lo` on.
+    let [v, dv] = window_volumes(vol, lo..hi, volumes);
     let n = n_comp.filter(|x| x.is_finite() && *x > 1.0).unwrap_or(1.32);
     // The window's first state, from which the motored pressure of the misfire test starts.
-    let (p0, v0) = (state_pressure(p_bar, lo, hi), v[lo]);
+    let (p0, v0) = (state_pressure(p_bar, lo, hi), v[0]);
     let mr = match spec.gamma {
         Some(_) => f64::NAN,
         None => charge_mr(p_bar, vol, spec),
     };
-    heat.first = lo;
-    let rate = &mut heat.rate_j_per_deg;
+    *first = lo;
     rate.clear();
     rate.resize(hi - lo, 0.0);
     let window = Window {
@@ -319,7 +328,6 @@ pub fn analyze(
     }
     let dp_max = (dp_max.0 / (2.0 * step), dp_max.1);
     // The cumulative heat release, its maximum and the minimum before it.
-    let cumulative = &mut heat.cumulative_j;
     cumulative.clear();
     cumulative.push(0.0);
     let mut q = 0.0;
@@ -339,14 +347,14 @@ pub fn analyze(
     }
     let released = q_max - q_min;
     // The highest pressure ratio on a grid of about 2 deg: the ratio is smooth, and the
-    // motored pressure is a power per point. (The volume table's ln V is not used: a table
-    // moved to a new TDC offset holds it only in the exponents' windows.) The scan stops at
+    // motored pressure is a power per point. (The table's ln V is not read: a shifted view
+    // gives it only to first order.) The scan stops at
     // the first ratio that shows combustion: the flag needs no more, and a burning cycle then
     // pays for about a third of the window's powers.
     let stride = ((2.0 / step).round() as usize).max(1);
     let mut ratio = f64::NEG_INFINITY;
     for j in (lo..hi).step_by(stride) {
-        ratio = ratio.max(p_bar[j] / (p0 * (n * (v0 / v[j]).ln()).exp()));
+        ratio = ratio.max(p_bar[j] / (p0 * (n * (v0 / v[j - lo]).ln()).exp()));
         if ratio >= spec.misfire_pressure_ratio {
             break;
         }
@@ -392,7 +400,25 @@ pub struct Stage {
     pub carries_to_next: bool,
 }
 
-/// The samples of a heat-release window.
+/// The volumes and their derivatives at the samples `r`: the table's own slices, or, for a
+/// shifted view, the view's values written into `out` (for the window only, not the cycle).
+fn window_volumes<'a>(
+    vol: &Volumes<'a>,
+    r: Range<usize>,
+    out: &'a mut [Vec<f64>; 2],
+) -> [&'a [f64]; 2] {
+    match vol.parts() {
+        (t, None) => [&t.v_m3[r.clone()], &t.dv_m3_per_deg[r]],
+        (_, Some(_)) => {
+            let [v, dv] = out;
+            vol.write(r, v, dv);
+            [v, dv]
+        }
+    }
+}
+
+/// The samples of a heat-release window: the pressure of the cycle's trace, the volumes from
+/// its first sample `lo` on.
 struct Window<'a> {
     p_bar: &'a [f64],
     v: &'a [f64],
@@ -411,8 +437,8 @@ impl Window<'_> {
             let j = self.lo + i;
             let dp_bar = (p[j + 1] - p[j - 1]) / (2.0 * self.step);
             let p_pa = p[j] * 1e5;
-            let g = gamma(p_pa * v[j]);
-            *r = (g * p_pa * dv[j] + v[j] * dp_bar * 1e5) / (g - 1.0);
+            let g = gamma(p_pa * v[i]);
+            *r = (g * p_pa * dv[i] + v[i] * dp_bar * 1e5) / (g - 1.0);
         }
     }
 }
@@ -499,6 +525,8 @@ impl ImepStability {
 mod tests {
     use super::*;
     use crate::core::kinematics::Geometry;
+    use crate::core::trace::VolumeTable;
+    use crate::core::volumes::BaseVolumes;
 
     fn geometry() -> Geometry {
         Geometry::new(86.0, 75.0, 118.0, 0.0, 17.0).unwrap()
@@ -547,7 +575,7 @@ mod tests {
         let (p, vol) = first_law(1.35, |_| 0.0, 0.5);
         let b = analyze(
             &p,
-            &vol,
+            &vol.view(),
             Some(1.35),
             &spec(1.35),
             &mut HeatRelease::default(),
@@ -573,7 +601,7 @@ mod tests {
         };
         let (p, vol) = first_law(1.35, rate, 0.5);
         let mut heat = HeatRelease::default();
-        let b = analyze(&p, &vol, Some(1.35), &spec(1.35), &mut heat).unwrap();
+        let b = analyze(&p, &vol.view(), Some(1.35), &spec(1.35), &mut heat).unwrap();
         assert!(!b.misfire);
         assert!((b.heat_release_j - q).abs() < 0.5, "{b:?}");
         for (x, got) in MFB_FRACTIONS.iter().zip(b.mfb_deg) {
@@ -594,17 +622,32 @@ mod tests {
     }
 
     #[test]
-    fn a_table_moved_to_a_new_tdc_offset_gives_the_same_burn() {
-        // A table the core writes for a shifted view holds no ln V.
+    fn a_view_at_a_new_tdc_offset_gives_the_same_burn() {
+        // The stage reads no ln V (a table without it gives the same burn), and a view of a
+        // table built 0.03 deg away, shifted onto the trace's angles, gives the burn of the
+        // table built there within 1e-5 deg and 1e-3 J of 400 (the step's dV/dtheta is first
+        // order: 1e-4 J and 2e-6 deg measured).
         let rate = |th: f64| if (0.0..20.0).contains(&th) { 20.0 } else { 0.0 };
         let (p, vol) = first_law(1.35, rate, 0.5);
-        let mut moved = vol.clone();
-        moved.ln_v.iter_mut().for_each(|x| *x = f64::NAN);
+        let mut no_ln = vol.clone();
+        no_ln.ln_v.iter_mut().for_each(|x| *x = f64::NAN);
         let spec = spec(1.35);
-        let a = analyze(&p, &vol, Some(1.35), &spec, &mut HeatRelease::default()).unwrap();
-        let b = analyze(&p, &moved, Some(1.35), &spec, &mut HeatRelease::default()).unwrap();
+        let burn = |v: &Volumes| analyze(&p, v, None, &spec, &mut HeatRelease::default());
+        let a = burn(&vol.view()).unwrap();
         assert!(!a.misfire);
-        assert_eq!(a, b);
+        assert_eq!(a, burn(&no_ln.view()).unwrap());
+        let base = BaseVolumes::new(&geometry(), -360.03, 0.5, vol.len(), 0.0);
+        let shifted = base.at(0.03);
+        assert!(shifted.parts().1.is_some());
+        let b = burn(&shifted).unwrap();
+        assert!(
+            (a.heat_release_j - b.heat_release_j).abs() < 1e-3,
+            "{a:?}\n{b:?}"
+        );
+        for (x, y) in a.mfb_deg.iter().zip(&b.mfb_deg) {
+            assert!((x.unwrap() - y.unwrap()).abs() < 1e-5, "{a:?}\n{b:?}");
+        }
+        assert_eq!(a.dpdtheta_max_deg.to_bits(), b.dpdtheta_max_deg.to_bits());
     }
 
     #[test]

@@ -176,8 +176,7 @@ impl Core {
         let ind = thermo::indicated(&self.filtered[k], &vol, &self.geometry, windows);
         let burn = self.spec.combustion.as_ref().and_then(|spec| {
             let heat = &mut self.combustion.heat;
-            let table = vol.table(&mut self.vol);
-            combustion::analyze(&self.filtered[k], table, ind.n_comp, spec, heat)
+            combustion::analyze(&self.filtered[k], &vol, ind.n_comp, spec, heat)
         });
         let every = self.spec.traces.every_cycles as u64;
         if every > 0 && self.next_cycle % every == 0 {

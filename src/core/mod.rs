@@ -63,7 +63,6 @@ use kinematics::Geometry;
 use slow::SlowMean;
 use spec::{CoreSpec, TdcMethod};
 use tdc::TdcEstimator;
-use trace::VolumeTable;
 
 /// Why a core cannot be built from a (validated) config.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -153,7 +152,6 @@ pub struct Core {
     bufs: Vec<Vec<f64>>,
     filtered: Vec<Vec<f64>>,
     scratch: Vec<f64>,
-    vol: VolumeTable,
     reference_buf: Vec<f64>,
     /// The combustion stage's scratch and IMEPn window (fired engines).
     combustion: combustion::Stage,
@@ -218,13 +216,6 @@ impl Core {
             bufs: vec![Vec::new(); spec.engine.cylinders as usize],
             filtered: vec![Vec::new(); spec.engine.cylinders as usize],
             scratch: Vec::new(),
-            vol: VolumeTable {
-                theta0_true_deg: 0.0,
-                step_deg: step,
-                v_m3: Vec::new(),
-                dv_m3_per_deg: Vec::new(),
-                ln_v: Vec::new(),
-            },
             reference_buf: Vec::new(),
             combustion: combustion::Stage::default(),
             spec: spec.clone(),

@@ -3,7 +3,6 @@
 use std::ops::Range;
 
 use super::kinematics::Geometry;
-use super::simd::avx2_dispatch;
 
 /// One cylinder's pressure over one 720 deg cycle window, on the recorded angle grid.
 ///
@@ -151,10 +150,7 @@ impl<'a> Volumes<'a> {
         let t = self.table;
         match self.shift {
             None => t.v_m3[j],
-            Some(s) => {
-                let d = s.d_deg;
-                t.v_m3[j] + d * (t.dv_m3_per_deg[j] + 0.5 * d * s.d2v[j])
-            }
+            Some(s) => step_v(s.d_deg, t.v_m3[j], t.dv_m3_per_deg[j], s.d2v[j]),
         }
     }
 
@@ -164,7 +160,32 @@ impl<'a> Volumes<'a> {
         let t = self.table;
         match self.shift {
             None => t.dv_m3_per_deg[j],
-            Some(s) => t.dv_m3_per_deg[j] + s.d_deg * s.d2v[j],
+            Some(s) => step_dv(s.d_deg, t.dv_m3_per_deg[j], s.d2v[j]),
+        }
+    }
+
+    /// [`Volumes::v`] and [`Volumes::dv`] at the samples `r` into `v` and `dv`, in one pass
+    /// over the table's slices.
+    pub fn write(&self, r: Range<usize>, v: &mut Vec<f64>, dv: &mut Vec<f64>) {
+        let t = self.table;
+        let (v0, dv0) = (&t.v_m3[r.clone()], &t.dv_m3_per_deg[r.clone()]);
+        v.clear();
+        dv.clear();
+        match self.shift {
+            None => {
+                v.extend_from_slice(v0);
+                dv.extend_from_slice(dv0);
+            }
+            Some(s) => {
+                let (d, d2) = (s.d_deg, &s.d2v[r]);
+                v.extend(
+                    v0.iter()
+                        .zip(dv0)
+                        .zip(d2)
+                        .map(|((&a, &b), &c)| step_v(d, a, b, c)),
+                );
+                dv.extend(dv0.iter().zip(d2).map(|(&b, &c)| step_dv(d, b, c)));
+            }
         }
     }
 
@@ -178,44 +199,16 @@ impl<'a> Volumes<'a> {
             Some(s) => t.ln_v[j] + s.d_deg * t.dv_m3_per_deg[j] / t.v_m3[j],
         }
     }
-
-    /// The view as a table: the table itself when it is not shifted, else written into `out`,
-    /// volumes and their derivatives only: its `ln_v` is NaN (what reads a whole table, the
-    /// combustion stage, does not need it, and a logarithm per sample would cost it more than
-    /// its own work).
-    pub fn table<'b>(&self, out: &'b mut VolumeTable) -> &'b VolumeTable
-    where
-        'a: 'b,
-    {
-        let Some(s) = self.shift else {
-            return self.table;
-        };
-        let (t, len) = (self.table, self.len());
-        out.theta0_true_deg = self.theta0_true_deg;
-        out.step_deg = self.step_deg;
-        out.v_m3.resize(len, 0.0);
-        out.dv_m3_per_deg.resize(len, 0.0);
-        taylor_shift(
-            s.d_deg,
-            [&t.v_m3, &t.dv_m3_per_deg, s.d2v],
-            [&mut out.v_m3, &mut out.dv_m3_per_deg],
-        );
-        out.ln_v.clear();
-        out.ln_v.resize(len, f64::NAN);
-        out
-    }
 }
 
-avx2_dispatch! {
-    /// The volumes and their derivatives `d` deg on from `[v, dv, d2v]`, to second and first
-    /// order: [`Volumes::v`] and [`Volumes::dv`] for every sample.
-    fn taylor_shift = taylor_shift_lanes(d: f64, from: [&[f64]; 3], to: [&mut [f64]; 2]) -> ()
-}
-
+/// The volume `d` deg on from `v0`, to second order.
 #[inline(always)]
-fn taylor_shift_lanes(d: f64, [v0, dv0, d2]: [&[f64]; 3], [v, dv]: [&mut [f64]; 2]) {
-    for ((((v, dv), v0), dv0), d2) in v.iter_mut().zip(dv.iter_mut()).zip(v0).zip(dv0).zip(d2) {
-        *v = v0 + d * (dv0 + 0.5 * d * d2);
-        *dv = dv0 + d * d2;
-    }
+fn step_v(d: f64, v0: f64, dv0: f64, d2v: f64) -> f64 {
+    v0 + d * (dv0 + 0.5 * d * d2v)
+}
+
+/// The volume's derivative `d` deg on from `dv0`, to first order.
+#[inline(always)]
+fn step_dv(d: f64, dv0: f64, d2v: f64) -> f64 {
+    dv0 + d * d2v
 }

@@ -91,7 +91,8 @@ fn burn_of(e: &Engine) -> Burn {
         ivc_temperature_c: e.t_ivc_k - 273.15,
         ..CombustionSpec::default()
     };
-    combustion::analyze(&p, &vol, None, &spec, &mut HeatRelease::default()).expect("a window")
+    combustion::analyze(&p, &vol.view(), None, &spec, &mut HeatRelease::default())
+        .expect("a window")
 }
 
 #[test]
