@@ -733,7 +733,6 @@ impl AngleDomain {
     }
 }
 
-/// Whether the first `n` pending samples all arrived.
 /// Appends `raw * gain + offset` of every raw sample to `buf`, written through the deque's
 /// two slices so that the conversion runs in lanes (an element-wise push does not).
 fn extend_scaled(buf: &mut VecDeque<f64>, data: &[f32], gain: f64, offset: f64) {
@@ -753,6 +752,7 @@ fn extend_scaled(buf: &mut VecDeque<f64>, data: &[f32], gain: f64, offset: f64) 
     }
 }
 
+/// Whether the first `n` pending samples all arrived.
 fn all_present(present: &VecDeque<bool>, n: usize) -> bool {
     let (a, b) = present.as_slices();
     let in_a = n.min(a.len());

@@ -244,10 +244,7 @@ fn trapezoid_triple_lanes(p: &[f64], xs: [&[f64]; 3]) -> [f64; 3] {
 /// time, whatever the number of columns).
 #[inline(always)]
 fn trapezoid_sums<const K: usize>(p: &[f64], xs: [&[f64]; K]) -> [f64; K] {
-    let m = xs
-        .iter()
-        .fold(p.len(), |m, x| m.min(x.len()))
-        .saturating_sub(1);
+    let m = intervals(p, &xs);
     if m == 0 {
         // Fewer than two points enclose no area (and an empty slice has no p[1..]).
         return [0.0; K];
@@ -274,15 +271,20 @@ fn trapezoid_sums<const K: usize>(p: &[f64], xs: [&[f64]; K]) -> [f64; K] {
     acc.map(|a| 0.5 * ((a[0] + a[1]) + (a[2] + a[3])))
 }
 
+/// The intervals that `p` and every column of `xs` hold: one less than their shortest length.
+#[inline(always)]
+fn intervals<const K: usize>(p: &[f64], xs: &[&[f64]; K]) -> usize {
+    xs.iter()
+        .fold(p.len(), |m, x| m.min(x.len()))
+        .saturating_sub(1)
+}
+
 /// The sums of [`trapezoid_sums`] summed by parts, `sum x_j (p_j-1 - p_j+1)` plus the ends,
 /// so that each column costs one multiply-add per sample: for the shifted view, whose three
 /// columns would otherwise cost more than the table they replace.
 #[inline(always)]
 fn trapezoid_sums_by_parts<const K: usize>(p: &[f64], xs: [&[f64]; K]) -> [f64; K] {
-    let m = xs
-        .iter()
-        .fold(p.len(), |m, x| m.min(x.len()))
-        .saturating_sub(1);
+    let m = intervals(p, &xs);
     if m == 0 {
         return [0.0; K];
     }
