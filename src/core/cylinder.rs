@@ -3,7 +3,7 @@
 
 //!
 //! The stages run in this order on the filtered window, each a function of its own with only
-//! the state it needs: [`tdc_offset`], [`volume_table`], [`peg`], [`peg_in_place`], then the
+//! the state it needs: [`tdc_offset`], [`volumes_at`], [`peg`], [`peg_in_place`], then the
 //! indicated values ([`thermo::indicated`]), on a fired engine the combustion
 //! ([`combustion::analyze`]), and the trace. A further stage on the pegged pressure and the
 //! volumes is one more call here and one more part of the result; the others do not change.
@@ -144,7 +144,7 @@ impl Core {
             step_deg: step,
             len: n + 1,
         };
-        let vol = volume_table(
+        let vol = volumes_at(
             &mut self.cylinders[k].base,
             &self.geometry,
             layout,
@@ -293,7 +293,7 @@ struct WindowLayout {
 /// The volumes of the window at the true angles of `offset`: the cylinder's base table, read
 /// through a Taylor step when the offset is near its own, and a new base (counted) when it is
 /// not.
-fn volume_table<'a>(
+fn volumes_at<'a>(
     base: &'a mut Option<BaseVolumes>,
     geometry: &Geometry,
     layout: WindowLayout,
